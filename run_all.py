@@ -27,7 +27,8 @@ from annvs_bag import bagfile
 from annvs_controller.episodes import pose_error
 from annvs_controller.scenarios import Scenario, default_scenario, random_scenario
 from annvs_msgs_py import convert, launch, schemas, topics
-from annvs_vision.target import xyz_rpy
+from annvs_msgs_py.poses import xyz_rpy
+from annvs_msgs_py.status import Status, StatusCode
 
 STARTUP_TIMEOUT = 30.0  # s of wall time for the nodes to come up and the controller to report
 LINGER = 0.3  # s of wall time before stopping: the last messages reach the recorder
@@ -93,7 +94,7 @@ class Monitor:
         from annvs_msgs_py import qos
 
         self.node = rclpy.create_node("annvs_run_all", context=context)
-        self.status: dict[str, str] | None = None
+        self.status: Status | None = None
         self.converged_at: float | None = None  # servo time of the first converged status
         self.poses: dict[str, bytes] = {}  # last raw pose per topic, decoded once at the end
         self.features = False  # the camera's features flow
@@ -129,10 +130,13 @@ class Monitor:
         return count
 
     def on_status(self, msg) -> None:
-        self.status = {kv.key: kv.value for kv in msg.status[0].values}
-        self.status["message"] = msg.status[0].message
-        if self.status["message"] == "converged" and self.converged_at is None:
-            self.converged_at = float(self.status["servo_time_s"])
+        try:
+            self.status = convert.from_status(msg)
+        except ValueError as err:
+            self.node.get_logger().warning(f"/servo/status rejected: {err}")
+            return
+        if self.status.code == StatusCode.CONVERGED and self.converged_at is None:
+            self.converged_at = self.status.value("servo_time_s")
 
     def on_features(self, _msg: bytes) -> None:
         self.features = True
@@ -212,9 +216,9 @@ def servo(args: argparse.Namespace, monitor: Monitor, procs: dict, executor) -> 
             executor.spin_once(timeout_sec=0.05)
             if died := dead(procs):
                 return died
-            servo_time = float(monitor.status.get("servo_time_s", 0.0))
-            bar.set_postfix_str(f"error {float(monitor.status['error_px']):.2f} px, "
-                                f"{monitor.status['message']}", refresh=False)
+            servo_time = monitor.status.value("servo_time_s", 0.0)
+            bar.set_postfix_str(f"error {monitor.status.value('error_px'):.2f} px, "
+                                f"{monitor.status.message}", refresh=False)
             bar.update(min(servo_time, args.max_time) - bar.n)
             if monitor.converged_at is not None:
                 return "converged"
@@ -227,7 +231,7 @@ def servo(args: argparse.Namespace, monitor: Monitor, procs: dict, executor) -> 
 
 
 def summarise(args, scenario: Scenario, monitor: Monitor, outcome: str) -> dict:
-    s = monitor.status or {}
+    s = monitor.status
     bag, counts = None, dict(monitor.counts)
     if not args.no_record:
         try:
@@ -240,9 +244,10 @@ def summarise(args, scenario: Scenario, monitor: Monitor, outcome: str) -> dict:
         mm, deg = pose_error(camera, target @ scenario.desired_pose)
     return {
         "law": args.law, "outcome": outcome, "converged": outcome == "converged",
-        "final_status": s.get("message"),
-        "final_error_px": float(s["error_px"]) if s.get("error_px") not in (None, "nan") else None,
-        "time_to_converge_s": monitor.converged_at, "iterations": int(s.get("iteration", 0)),
+        "final_status": s.message if s else None,
+        "final_error_px": s.value("error_px") if s and np.isfinite(s.value("error_px")) else None,
+        "time_to_converge_s": monitor.converged_at,
+        "iterations": int(s.value("iteration", 0)) if s else 0,
         "final_pose_error_mm": mm, "final_pose_error_deg": deg, "seed": args.seed,
         "initial_q": [float(v) for v in scenario.q0], "message_counts": counts,
         "bag": bag,

@@ -33,7 +33,7 @@ def _episode(seed: int) -> tuple[int, bool, str, int, float, float, float, float
         _state.update(robot=robot, camera=camera, sim=Simulator(robot))
     robot, camera = _state["robot"], _state["camera"]
     r = run_episode(random_scenario(seed, robot, camera), JacobianLaw(robot, camera),
-                    seed=seed, sim=_state["sim"])
+                    sim=_state["sim"])
     return (seed, r.converged, r.reason, r.steps, r.time, r.final_error_px, r.pose_error_mm,
             r.pose_error_deg)
 

@@ -16,9 +16,10 @@ from collections.abc import Callable
 import cv2
 import numpy as np
 
+from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_vision import render
 from annvs_vision.scene import Scene
-from annvs_vision.target import box_points, pose_from_xyz_rpy
+from annvs_vision.target import box_points
 
 
 def measure(fn: Callable[[], object], frames: int) -> np.ndarray:

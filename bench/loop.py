@@ -22,7 +22,7 @@ import numpy as np
 
 from annvs_controller.scenarios import default_scenario
 from annvs_msgs_py import convert, launch, qos, topics
-from annvs_vision.target import xyz_rpy
+from annvs_msgs_py.poses import xyz_rpy
 
 
 def measure(rate: float, seconds: float) -> dict:

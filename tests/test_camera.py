@@ -4,9 +4,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_vision.camera import CentralCamera
 from annvs_vision.scene import Scene
-from annvs_vision.target import TargetMotion, box_points, pose_from_xyz_rpy
+from annvs_vision.target import TargetMotion, box_points
 
 CAM = CentralCamera()
 LOOK = pose_from_xyz_rpy([0.0, 0.0, -0.5, 0.0, 0.0, 0.0])  # camera 0.5 m before the target

@@ -9,9 +9,10 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float64MultiArray
 
 from annvs_msgs_py import convert, qos, topics
-from annvs_vision.node import DESIRED_POSE, TARGET_POSE
+from annvs_msgs_py.defaults import DESIRED_POSE, TARGET_POSE
+from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_vision.scene import Scene
-from annvs_vision.target import TargetMotion, pose_from_xyz_rpy
+from annvs_vision.target import TargetMotion
 
 SCENE = Scene(motion=TargetMotion(pose_from_xyz_rpy(TARGET_POSE)),
               desired_pose=pose_from_xyz_rpy(DESIRED_POSE))
@@ -51,19 +52,19 @@ def test_publishes_the_projection_of_the_pose_it_receives(ros):
     assert ros.spin_until(lambda: len(features) >= 40 and desired and images, timeout=30), \
         ros.procs[0].log.read_text()
 
-    uv, depth, visible = SCENE.project(POSE, 0.0)
-    expected = convert.join_features(uv, depth, visible)
-    assert visible.all()
+    f = SCENE.project(POSE, 0.0)
+    expected = convert.join_features(f)
+    assert f.visible.all()
     for msg in features[-10:]:
-        np.testing.assert_allclose(convert.from_features(msg, 8), expected, rtol=1e-6, atol=1e-4)
+        np.testing.assert_allclose(convert.from_polygon(msg, 8), expected, rtol=1e-6, atol=1e-4)
         assert msg.header.frame_id == topics.CAMERA_FRAME
     stamps = [convert.from_stamp(m.header.stamp) for m in features]
     assert 0 < stamps[-1] <= state["t"] + 1e-6  # sim time, not the wall clock
     period = (stamps[-1] - stamps[0]) / (len(stamps) - 1)
     assert abs(period - 0.02) < 0.002, np.diff(stamps)  # 50 Hz of sim time
     d = SCENE.desired_features()
-    np.testing.assert_allclose(convert.from_features(desired[-1], 8),
-                               convert.join_features(d.uv, d.depth, d.visible), atol=1e-4)
+    np.testing.assert_allclose(convert.from_polygon(desired[-1], 8), convert.join_features(d),
+                               atol=1e-4)
 
     view = SCENE.epipolar(POSE, 0.0)
     np.testing.assert_allclose(convert.from_multiarray(fundamental[-1], (3, 3)), view.F,
@@ -103,7 +104,7 @@ def test_malformed_or_stale_poses_give_no_features_and_the_node_lives_on(ros):
     assert ros.spin_until(lambda: len(features) >= 10, timeout=10)
     true_camera = SCENE.camera.miscalibrated(1.05)
     uv, _, visible = true_camera.project_point(SCENE.world_points(0.0), POSE)
-    got, _, seen = convert.split_features(convert.from_features(features[-1], 8))
+    got, _, seen = convert.from_features(features[-1], 8)
     assert np.array_equal(seen, visible)
     assert np.max(np.abs(got - uv)) < 0.3  # detected in the image of the true camera
 

@@ -11,6 +11,7 @@ from std_msgs.msg import String
 from annvs_controller.laws import JacobianLaw, Observation
 from annvs_controller.scenarios import default_scenario
 from annvs_msgs_py import convert, qos, topics
+from annvs_msgs_py.features import Features
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 
@@ -34,7 +35,7 @@ class Feeder:
         uv_s, d_s, vis_s = self.camera.project_point(self.sc.points, self.sc.desired_pose)
         self.star = (uv_s, d_s)
         n.create_publisher(PolygonStamped, topics.FEATURES_DESIRED, qos.LATCHED).publish(
-            convert.to_features(convert.join_features(uv_s, d_s, vis_s), topics.CAMERA_FRAME))
+            convert.to_features(Features(uv_s, d_s, vis_s), topics.CAMERA_FRAME))
         self.commands = ros.collect(JointState, topics.JOINT_COMMAND)
         self.status = ros.collect(DiagnosticArray, topics.SERVO_STATUS)
 
@@ -48,12 +49,12 @@ class Feeder:
         self.joints.publish(convert.to_joint_state(q, np.zeros(6), np.zeros(6), t))
         self.ros.spin_for(0.05)  # joint states first, as at 250 Hz in the real loop
         if uvz is not None:
-            self.feat.publish(convert.to_features(uvz, topics.CAMERA_FRAME, t))
+            self.feat.publish(convert.to_polygon(uvz, topics.CAMERA_FRAME, t))
 
     def features(self, q: np.ndarray) -> tuple:
         P = self.sc.target_pose[:3, :3] @ self.sc.points + self.sc.target_pose[:3, 3:]
         uv, depth, vis = self.camera.project_point(P, self.robot.fkine(q, "camera_optical"))
-        return uv, depth, vis, convert.join_features(uv, depth, vis)
+        return uv, depth, vis, convert.join_features(Features(uv, depth, vis))
 
     def check_command(self, law, q: np.ndarray, uv: np.ndarray, depth: np.ndarray) -> None:
         """The last servo command equals ``law`` on the same observation (float32 features, as
@@ -93,14 +94,14 @@ def test_command_equals_the_ros_free_law_and_bad_input_holds(ros):
     feeder.check_command(JacobianLaw(feeder.robot, feeder.camera, gain=2.0), q, uv, depth)
 
     # a NaN in the features: holding, logged, node alive
-    msg = convert.to_features(uvz, topics.CAMERA_FRAME, feeder.now())
+    msg = convert.to_polygon(uvz, topics.CAMERA_FRAME, feeder.now())
     msg.polygon.points[2].x = float("nan")
     feeder.send(q)
     feeder.feat.publish(msg)
     s = feeder.wait_status(lambda s: s["message"] == "holding: malformed features")
     assert s is not None
     # wrong count
-    msg = convert.to_features(uvz[:7], topics.CAMERA_FRAME, feeder.now())
+    msg = convert.to_polygon(uvz[:7], topics.CAMERA_FRAME, feeder.now())
     feeder.feat.publish(msg)
     assert feeder.wait_status(lambda s: s["message"] == "holding: malformed features")
     # a point not visible
@@ -116,7 +117,7 @@ def test_command_equals_the_ros_free_law_and_bad_input_holds(ros):
     t_served = max(convert.from_stamp(m.header.stamp) for m in feeder.status
                    if m.status[0].message == "servoing")
     feeder.send(q)
-    feeder.feat.publish(convert.to_features(uvz, topics.CAMERA_FRAME, t_served + 0.001))
+    feeder.feat.publish(convert.to_polygon(uvz, topics.CAMERA_FRAME, t_served + 0.001))
     assert feeder.wait_status(lambda s: s["message"].startswith("holding: old features"))
     # and it still servos after all that
     feeder.send(q, uvz)

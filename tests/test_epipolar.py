@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
+from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_vision import epipolar
 from annvs_vision.camera import CentralCamera
 from annvs_vision.scene import Scene
-from annvs_vision.target import box_points, pose_from_xyz_rpy
+from annvs_vision.target import box_points
 
 CAM1 = CentralCamera()
 CAM2 = CentralCamera(f=6e-3, pp=(480.0, 520.0))

@@ -3,7 +3,7 @@
 import numpy as np
 import pinocchio as pin
 
-from annvs_controller.episodes import pose_error, run_episode, run_free_camera
+from annvs_controller.episodes import pose_error, run_episode, run_free_camera, scenario_scene
 from annvs_controller.laws import JacobianLaw
 from annvs_controller.scenarios import default_scenario, random_scenario
 from annvs_sim.simulator import Simulator
@@ -20,9 +20,11 @@ def test_jacobian_law_converges_on_default_scenario(robot, camera):
 
 def test_episode_is_deterministic_for_a_seed(robot, camera):
     s = random_scenario(7, robot, camera)
-    a = run_episode(s, JacobianLaw(robot, camera), seed=3, noise_px=0.5, max_time=1.0)
-    b = run_episode(s, JacobianLaw(robot, camera), seed=3, noise_px=0.5, max_time=1.0)
+    a, b, c = (run_episode(s, JacobianLaw(robot, camera), scenario_scene(s, noise_px=0.5,
+                                                                         seed=seed), max_time=1.0)
+               for seed in (3, 3, 4))
     np.testing.assert_array_equal(a.qd_cmd, b.qd_cmd)
+    assert not np.array_equal(a.qd_cmd, c.qd_cmd)  # the noise really is drawn from the seed
 
 
 def test_jacobian_law_converges_on_95_percent_of_50_envelope_starts(robot, camera):

@@ -5,6 +5,7 @@ import pinocchio as pin
 import pytest
 
 from annvs_msgs_py import convert
+from annvs_msgs_py.features import Features
 from annvs_msgs_py.topics import JOINT_NAMES
 
 
@@ -70,22 +71,22 @@ def test_features_round_trip_and_visibility_encoding():
     uv = np.array([[100.0, 900.5, 1200.0, 0.0], [250.25, 10.0, 500.0, 0.0]])
     depth = np.array([0.5, 0.75, 0.6, -0.2])
     visible = np.array([True, True, False, False])
-    uvz = convert.join_features(uv, depth, visible)
-    msg = convert.to_features(uvz, "camera_optical", 3.0)
-    back = convert.from_features(msg, n=4)
-    uv2, d2, vis2 = convert.split_features(back)
+    msg = convert.to_features(Features(uv, depth, visible), "camera_optical", 3.0)
+    back = convert.from_polygon(msg, n=4)
+    uv2, d2, vis2 = convert.from_features(msg, n=4)
     np.testing.assert_allclose(uv2[:, :3], uv[:, :3], atol=1e-4)  # float32 on the wire
     np.testing.assert_array_equal(vis2, visible)
     np.testing.assert_allclose(d2[:3], depth[:3], rtol=1e-6)
     assert back[3].tolist() == [0.0, 0.0, 0.0]  # behind the camera
+    assert back[2].tolist() == pytest.approx([1200.0, 500.0, -0.6])  # in front, outside
 
 
 def test_features_reject_wrong_count_and_nan():
-    msg = convert.to_features(np.ones((8, 3)), "camera_optical")
+    msg = convert.to_polygon(np.ones((8, 3)), "camera_optical")
     with pytest.raises(ValueError, match="8 points, expected 4"):
         convert.from_features(msg, n=4)
     with pytest.raises(ValueError, match="non-finite"):
-        convert.to_features(np.full((8, 3), np.nan), "camera_optical")
+        convert.to_polygon(np.full((8, 3), np.nan), "camera_optical")
     msg.polygon.points[2].x = float("nan")
     with pytest.raises(ValueError, match="non-finite"):
         convert.from_features(msg)
@@ -116,3 +117,22 @@ def test_camera_info_round_trip():
 def test_stamp_round_trip():
     for t in (0.0, 1.999999999, 1234.5):
         assert abs(convert.from_stamp(convert.to_stamp(t)) - t) < 1e-9
+
+
+def test_status_round_trip_carries_the_code_and_numbers():
+    from annvs_msgs_py.status import Status, StatusCode
+
+    s = Status(StatusCode.NOT_VISIBLE, "points [3] not visible",
+               {"law": "jacobian", "error_px": 1.5, "iteration": 7})
+    msg = convert.to_status(s, "annvs_controller", "puma560", 2.5)
+    assert msg.status[0].message == "holding: points [3] not visible"
+    assert msg.status[0].level == msg.status[0].WARN
+    back = convert.from_status(msg)
+    assert back.code == StatusCode.NOT_VISIBLE and back.holding
+    assert back.reason == s.reason and back.value("error_px") == 1.5
+    assert back.values["law"] == "jacobian" and back.value("iteration") == 7
+    ok = convert.from_status(convert.to_status(Status(StatusCode.CONVERGED), "c", "p", 0.0))
+    assert ok.code == StatusCode.CONVERGED and not ok.holding and ok.reason == ""
+    msg.status[0].values = [kv for kv in msg.status[0].values if kv.key != "code"]
+    with pytest.raises(ValueError, match="no valid servo status code"):
+        convert.from_status(msg)

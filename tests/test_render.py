@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_vision import render
 from annvs_vision.scene import Scene
-from annvs_vision.target import pose_from_xyz_rpy
 
 
 def _separation(uv):

@@ -30,8 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from annvs_controller.laws import Law, Observation, saturate
+from annvs_msgs_py.defaults import JOINT_MARGIN, MAX_JOINT_VELOCITY
+from annvs_msgs_py.topics import N_POINTS
 
-N_POINTS = 8
 N_FEATURES = 2 * N_POINTS
 N_INPUTS = 2 * N_FEATURES + 12
 N_OUTPUTS = 6
@@ -201,8 +202,8 @@ class ANNLaw:
     robot: object
     camera: object = None
     fallback: Law | None = None
-    max_joint_velocity: float | np.ndarray = 1.0
-    joint_margin: float = 0.05
+    max_joint_velocity: float | np.ndarray = MAX_JOINT_VELOCITY
+    joint_margin: float = JOINT_MARGIN
     name: str = "ann"
     info: dict[str, float | str] = field(default_factory=dict)
 

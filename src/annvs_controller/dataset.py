@@ -2,13 +2,13 @@
 
 Each pattern is the law's input at visual sample k, ``x_k = [s_k, s_k - s*, q_k, Δq_{k-1}]``
 (``ann.pattern_input``), and the target ``Δq_k = q̇_k · dt``: the joint change the Jacobian law
-(Eq. 12, gain ``GAIN``, current-depth interaction) commands over the frame, *before* its
+(Eq. 12, the default gain, current-depth interaction) commands over the frame, *before* its
 whole-vector saturation (saturation stays outside the network, in both laws). Episodes run the
 full PUMA 560 dynamics (``episodes.run_episode``) from seeded envelope starts
 (``scenarios.random_scenario``); ``episode_setup`` draws, per seed, a static target (60 %) or a
 target moving on a linear or circular path (paper Fig. 1), and pixel noise σ = 0.5 px on a quarter
-of the runs. Static runs go on to ‖e‖ < ``CONVERGE_PX`` (finer than the 0.5 px goal, so the final
-approach is in the data).
+of the runs. Static runs go on to ‖e‖ < ``TRAIN_CONVERGE_PX`` (finer than the servo's 0.5 px, so
+the final approach is in the data).
 
 ``collect`` runs the episodes on a process pool; with a model file the ANN drives the arm and the
 Jacobian law only labels the visited states (DAgger, ``train.py``).
@@ -35,15 +35,13 @@ from pathlib import Path
 import numpy as np
 
 from annvs_controller.ann import INPUT_NAMES, MLP, ANNLaw, pattern_input
-from annvs_controller.episodes import run_episode
+from annvs_controller.episodes import run_episode, scenario_scene
 from annvs_controller.laws import JacobianLaw, Law, Observation, saturate
 from annvs_controller.scenarios import random_scenario
+from annvs_msgs_py.defaults import FRAME_DT, GAIN, JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_sim.simulator import Simulator
 
-GAIN = 2.0
-MAX_JOINT_VELOCITY = 1.0
-FRAME_DT = 0.02
-CONVERGE_PX = 0.1
+TRAIN_CONVERGE_PX = 0.1
 MAX_TIME_STATIC = 8.0
 MAX_TIME_MOVING = 4.0
 SEED_START = 1000  # training seeds start here; evaluation uses seeds below (evaluate.py)
@@ -72,7 +70,7 @@ class Labeller:
         qd = qd_sat if self.actor is None else self.actor.step(obs)
         self.info = self.teacher.info if self.actor is None else self.actor.info
         self.X.append(pattern_input(obs.uv, obs.uv_star, obs.q, obs.dq_prev))
-        self.Y.append(qd_t * obs.dt)
+        self.Y.append(qd_t * FRAME_DT)  # Δq over the frame period the network is trained for
         self.A.append(qd)
         self.T.append(qd_sat)
         self.sources.append(self.info.get("source", "jacobian"))
@@ -87,7 +85,7 @@ class Config:
     mix: bool = True  # training mix of moving targets and noise (else static, noise_px)
     noise_px: float = 0.0
     focal_scale: float = 1.0  # true camera focal length / assumed
-    converge_px: float = CONVERGE_PX
+    converge_px: float = TRAIN_CONVERGE_PX
     max_time: float = MAX_TIME_STATIC
     gain: float = GAIN
     fallback: bool = False  # ANN falls back to the Jacobian law outside its training range
@@ -119,7 +117,6 @@ def _init_worker(cfg: Config) -> None:
     robot = Puma560()
     camera = CentralCamera()
     _W.update(cfg=cfg, robot=robot, camera=camera,
-              true_camera=camera.miscalibrated(cfg.focal_scale),
               mlp=MLP.load(cfg.model) if cfg.model else None)
 
 
@@ -136,9 +133,8 @@ def _episode(seed: int) -> dict:
         fallback = JacobianLaw(robot, camera, gain=cfg.gain) if cfg.fallback else None
         actor = ANNLaw(_W["mlp"], robot, camera, fallback)
     lab = Labeller(teacher, actor)
-    res = run_episode(scenario, lab, seed=int(seed), max_time=max_time, frame_dt=FRAME_DT,
-                      camera=camera, true_camera=_W["true_camera"], noise_px=noise,
-                      motion=motion, converge_px=cfg.converge_px,
+    scene = scenario_scene(scenario, camera, motion, noise, cfg.focal_scale, seed=int(seed))
+    res = run_episode(scenario, lab, scene, max_time, FRAME_DT, cfg.converge_px,
                       sim=Simulator(robot))  # fresh: its clock starts at 0 whichever worker
     out = {"seed": int(seed), "kind": kind, "reason": res.reason, "converged": res.converged,
            "steps": res.steps, "time": res.time, "final_error_px": res.final_error_px,
@@ -258,7 +254,7 @@ def make_meta(seeds, cfg: Config) -> dict:
     return {"format": FORMAT, "inputs": list(INPUT_NAMES),
             "target": "Jacobian-law joint change over one frame, before saturation (rad)",
             "law": {"name": "jacobian", "gain": cfg.gain, "interaction": "current",
-                    "max_joint_velocity": MAX_JOINT_VELOCITY, "joint_margin": 0.05},
+                    "max_joint_velocity": MAX_JOINT_VELOCITY, "joint_margin": JOINT_MARGIN},
             "actor": "jacobian" if cfg.model is None else f"ann:{Path(cfg.model).name}",
             "frame_dt": FRAME_DT, "converge_px": cfg.converge_px, "mix": cfg.mix,
             "scenario": "random_scenario (±30°, ±15 cm envelope)", "seeds": [int(s) for s in seeds],

@@ -1,7 +1,9 @@
-"""Closed-loop servoing without ROS: simulator + camera model + law in one process.
+"""Closed-loop servoing without ROS: simulator, camera scene and servo core in one process.
 
-``run_episode`` is paper Fig. 3 in one loop: the annvs_sim ``Simulator`` (full PUMA 560
-dynamics, 1 kHz) under the law's joint-velocity commands, a camera frame every ``frame_dt``
+``run_episode`` is paper Fig. 3 in one loop, on the node's code path: the annvs_sim
+``Simulator`` (full PUMA 560 dynamics, 1 kHz) under the joint-velocity commands of the same
+``servo.Servo`` the ``annvs-controller`` node runs, fed by the camera node's ``Scene`` (projected
+or rendered and detected features, pixel noise, miscalibration) a frame every ``frame_dt``
 (20 ms), deterministic for a seed. ``run_free_camera`` is the free-flying camera of MVTB's
 ``IBVS`` class (no arm: the camera pose is integrated by the exponential map), to compare the
 law with Corke's toolbox on the book's examples.
@@ -14,18 +16,21 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from annvs_controller.laws import Law, Observation, feature_error, ibvs_velocity
+from annvs_controller.laws import Law, feature_error, ibvs_velocity
 from annvs_controller.scenarios import Scenario
+from annvs_controller.servo import Servo, ServoParams
+from annvs_msgs_py.defaults import CONVERGE_PX, FRAME_DT
+from annvs_msgs_py.status import StatusCode
 from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera
+from annvs_vision.scene import Scene
 from annvs_vision.target import TargetMotion
-
-CONVERGE_PX = 0.5  # ‖e‖₂ over the stacked 16-vector, as MVTB's IBVS
 
 
 @dataclass
 class EpisodeResult:
-    """Outcome and trajectories of one closed-loop run (one row per visual sample)."""
+    """Outcome and trajectories of one closed-loop run (one row per law step, the converged one
+    included)."""
 
     converged: bool
     reason: str  # converged | timeout | lost_features
@@ -48,60 +53,65 @@ def pose_error(T: np.ndarray, T_star: np.ndarray) -> tuple[float, float]:
             float(np.degrees(np.linalg.norm(pin.log3(dT[:3, :3])))))
 
 
+def scenario_scene(
+    scenario: Scenario, camera: CentralCamera | None = None, motion: TargetMotion | None = None,
+    noise_px: float = 0.0, focal_scale: float = 1.0, pp_offset: tuple[float, float] = (0.0, 0.0),
+    feature_source: str = "projected", seed: int = 0,
+) -> Scene:
+    """The camera node's ``Scene`` for a scenario: ``camera`` is the assumed camera (the image is
+    made by ``camera.miscalibrated(focal_scale, pp_offset)``), ``motion`` moves the target
+    (default: static at ``scenario.target_pose``), ``noise_px`` is the pixel noise σ."""
+    return Scene(camera, motion or TargetMotion(scenario.target_pose), scenario.points,
+                 scenario.desired_pose, noise_px, focal_scale, pp_offset, feature_source,
+                 seed=seed)
+
+
 def run_episode(
     scenario: Scenario,
     law: Law,
-    seed: int = 0,
+    scene: Scene | None = None,
     max_time: float = 20.0,
-    frame_dt: float = 0.02,
-    camera: CentralCamera | None = None,
-    true_camera: CentralCamera | None = None,
-    noise_px: float = 0.0,
-    motion: TargetMotion | None = None,
+    frame_dt: float = FRAME_DT,
     converge_px: float = CONVERGE_PX,
     sim: Simulator | None = None,
 ) -> EpisodeResult:
-    """Servo the arm from ``scenario.q0`` until ‖e‖ < ``converge_px`` or ``max_time`` (sim s).
+    """Servo the arm from ``scenario.q0`` until converged (‖e‖ < ``converge_px``) or
+    ``max_time`` (sim s), through ``Servo`` as the node does.
 
-    ``camera`` is the camera the law assumes, ``true_camera`` the one that makes the image
-    (default: the same; give ``camera.miscalibrated(...)`` to test calibration errors);
-    ``noise_px`` is the σ of Gaussian pixel noise; ``motion`` moves the target (default static).
-    The episode fails as ``lost_features`` as soon as a point leaves the image.
+    ``scene`` makes the features (default: ``scenario_scene(scenario)``, noise-free, projected);
+    ``law`` is the law the servo runs. The episode fails as ``lost_features`` as soon as the
+    servo holds because a point left the image, as ``hold`` on any other hold.
     """
-    camera = camera or CentralCamera()
-    true_camera = true_camera or camera
-    motion = motion or TargetMotion(scenario.target_pose)
-    rng = np.random.default_rng(seed)
+    scene = scene or scenario_scene(scenario)
     if sim is None:
         sim = Simulator(q0=scenario.q0)
     else:
         sim.reset(scenario.q0)
     t_start = sim.t
-    P_t = np.vstack([scenario.points, np.ones(scenario.points.shape[1])])
-    uv_star, depth_star, _ = true_camera.project_point(scenario.points, scenario.desired_pose)
+    servo = Servo(ServoParams(converge_threshold=converge_px), lambda _robot, _camera: law)
+    servo.set_robot(sim.robot)
+    servo.set_camera(scene.camera.K, scene.camera.imagesize)
+    servo.set_desired(scene.desired_features())
     rows: list[tuple] = []
-    q_prev = sim.q.copy()
     reason, e_norm = "timeout", np.inf
     for _ in range(int(round(max_time / frame_dt))):
-        P_w = (motion.pose(sim.t - t_start) @ P_t)[:3]
-        uv, depth, visible = true_camera.project_point(P_w, sim.camera_pose())
-        if not visible.all():
-            reason = "lost_features"
+        t = sim.t
+        servo.set_joints(sim.q.copy(), t)
+        frame = scene.observe(sim.camera_pose(), t - t_start)
+        cmd = servo.step(frame, t, t)
+        status = cmd.status
+        if status.holding:
+            reason = "lost_features" if status.code == StatusCode.NOT_VISIBLE else "hold"
             break
-        if noise_px > 0:
-            uv = uv + rng.normal(0.0, noise_px, uv.shape)
-        e_norm = float(np.linalg.norm(feature_error(uv, uv_star)))
-        if e_norm < converge_px:
+        e_norm = status.value("error_px")
+        rows.append((frame.uv, cmd.q, cmd.qd, e_norm, cmd.q - rows[-1][1] if rows else
+                     np.zeros(6)))
+        if status.code == StatusCode.CONVERGED:
             reason = "converged"
             break
-        q = sim.q.copy()
-        obs = Observation(uv, uv_star, depth, depth_star, q, q - q_prev, frame_dt)
-        qd = law.step(obs)
-        rows.append((uv, q, qd, e_norm, q - q_prev))
-        q_prev = q
-        sim.command(qd)
+        sim.command(cmd.qd)
         sim.advance(frame_dt)
-    T_star = motion.pose(sim.t - t_start) @ scenario.desired_pose
+    T_star = scene.desired_camera_pose(sim.t - t_start)
     mm, deg = pose_error(sim.camera_pose(), T_star)
     return EpisodeResult(reason == "converged", reason, len(rows), sim.t - t_start, e_norm, mm, deg,
                          *_stack(rows, scenario.points.shape[1]))

@@ -13,9 +13,10 @@ from typing import Protocol
 
 import numpy as np
 
+from annvs_msgs_py.defaults import GAIN, INTERACTION, JOINT_MARGIN, MAX_JOINT_VELOCITY
+from annvs_msgs_py.topics import CAMERA_FRAME
+
 INTERACTIONS = ("current", "desired", "mean")
-GAIN = 2.0  # default λ (1/s): 99.9% of envelope starts converge, median 3.4 s (bench/accuracy.py)
-MAX_JOINT_VELOCITY = 1.0  # default saturation, rad/s
 
 
 @dataclass
@@ -143,13 +144,13 @@ class JacobianLaw:
     robot: object
     camera: object
     gain: float = GAIN
-    interaction: str = "current"
+    interaction: str = INTERACTION
     max_joint_velocity: float | np.ndarray = MAX_JOINT_VELOCITY
     adaptive: tuple[float, float, float] | None = None
-    joint_margin: float = 0.05
+    joint_margin: float = JOINT_MARGIN
     eps: float = 0.05
     lam_max: float = 0.1
-    frame: str = "camera_optical"
+    frame: str = CAMERA_FRAME
     name: str = "jacobian"
     info: dict[str, float | str] = field(default_factory=dict)
 

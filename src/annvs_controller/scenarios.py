@@ -1,13 +1,8 @@
 """Servoing scenarios: where the target is, where the camera should be, where the arm starts.
 
-The default scenario (all poses in ``world`` = robot base, z up, metres and radians):
-the target (a 0.2 x 0.2 x 0.1 m box) stands 0.5 m in front of the desired camera pose, which
-looks horizontally along world +x from (0.60, -0.15, 0.60) with the image upright; the desired
-camera pose in the target frame is 0.5 m along the target's -z axis, facing it. The arm starts
-from the camera pose ``DEFAULT_START`` relative to the desired one (translation 5 cm, 5 cm,
--10 cm in the desired camera frame, then roll -10°, pitch -10°, yaw 30° about its x, y, z: the
-image turned 30° about the optical axis, the camera 10 cm further back), reached by numerical
-inverse kinematics (``ikine_LM``).
+``default_scenario`` is the documented default of ``annvs_msgs_py.defaults`` (target pose,
+desired camera pose in the target frame, start offset), the start reached by numerical inverse
+kinematics (``ikine_LM``); all poses in ``world`` = robot base, z up, metres and radians.
 
 ``random_scenario(seed)`` draws a start from the envelope: a rotation of up to 30° about a random
 axis and a translation of up to ±15 cm per axis from the desired camera pose, with all 8 points
@@ -22,32 +17,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pinocchio as pin
 
+from annvs_msgs_py import defaults
+from annvs_msgs_py.poses import pose_from_xyz_rpy
+from annvs_msgs_py.topics import CAMERA_FRAME
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 from annvs_vision.target import box_points
 
-CAMERA_FRAME = "camera_optical"
 IMAGE_MARGIN = 20.0
-DEFAULT_START = (0.05, 0.05, -0.10, np.radians(-10), np.radians(-10), np.radians(30))
-
-
-def look_at(position: np.ndarray, z_axis: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
-    """4x4 pose at ``position`` with z axis ``z_axis`` and x axis as near ``x_hint`` as can be."""
-    z = np.asarray(z_axis, float) / np.linalg.norm(z_axis)
-    x = np.asarray(x_hint, float) - z * np.dot(x_hint, z)
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-    T[:3, 3] = position
-    return T
-
-
-def offset_pose(xyz_rpy: tuple[float, ...]) -> np.ndarray:
-    """4x4 from a translation (m) then roll, pitch, yaw (rad) applied in the moved frame."""
-    T = np.eye(4)
-    T[:3, :3] = pin.rpy.rpyToMatrix(*xyz_rpy[3:])
-    T[:3, 3] = xyz_rpy[:3]
-    return T
 
 
 def ikine_LM(
@@ -84,9 +61,9 @@ class Scenario:
         return self.target_pose @ self.desired_pose
 
 
-DESIRED_CAMERA_POSE = look_at(np.array([0.60, -0.15, 0.60]), np.array([1.0, 0, 0]),
-                              np.array([0, -1.0, 0]))
-DESIRED_IN_TARGET = offset_pose((0.0, 0.0, -0.5, 0.0, 0.0, 0.0))
+TARGET_POSE = pose_from_xyz_rpy(defaults.TARGET_POSE)
+DESIRED_IN_TARGET = pose_from_xyz_rpy(defaults.DESIRED_POSE)
+DESIRED_CAMERA_POSE = TARGET_POSE @ DESIRED_IN_TARGET
 Q_SEED = np.array([0.0, -0.9, 0.07, 0.0, -0.72, -np.pi / 2])
 
 
@@ -101,10 +78,9 @@ def default_scenario(robot: Puma560 | None = None) -> Scenario:
     robot = robot or Puma560()
     q_star, ok = ikine_LM(robot, DESIRED_CAMERA_POSE, Q_SEED)
     assert ok, "default desired camera pose unreachable"
-    q0, ok = _start(robot, DESIRED_CAMERA_POSE, q_star, offset_pose(DEFAULT_START))
+    q0, ok = _start(robot, DESIRED_CAMERA_POSE, q_star, pose_from_xyz_rpy(defaults.START_OFFSET))
     assert ok, "default start unreachable"
-    return Scenario(DESIRED_CAMERA_POSE @ np.linalg.inv(DESIRED_IN_TARGET), DESIRED_IN_TARGET,
-                    q0, q_star, box_points())
+    return Scenario(TARGET_POSE, DESIRED_IN_TARGET, q0, q_star, box_points())
 
 
 def visible_with_margin(camera: CentralCamera, P_world: np.ndarray, pose: np.ndarray,

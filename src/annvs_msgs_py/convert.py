@@ -17,10 +17,13 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from annvs_msgs_py.features import Features
+from annvs_msgs_py.status import Status, StatusCode
 from annvs_msgs_py.topics import JOINT_NAMES
 
 
@@ -124,22 +127,22 @@ def from_pose_stamped(msg: PoseStamped) -> np.ndarray:
     return T
 
 
-# --- PolygonStamped <-> Nx3 features -------------------------------------------------------------
+# --- PolygonStamped <-> Nx3 points, Features ----------------------------------------------------
 
-def to_features(uvz: np.ndarray, frame_id: str, stamp: float = 0.0) -> PolygonStamped:
-    """Nx3 array of (u px, v px, z) -> PolygonStamped (layout in the module docstring)."""
-    uvz = _finite("features", np.asarray(uvz, dtype=float))
-    if uvz.ndim != 2 or uvz.shape[1] != 3:
-        raise ValueError(f"features: expected an Nx3 array, got shape {uvz.shape}")
+def to_polygon(points: np.ndarray, frame_id: str, stamp: float = 0.0) -> PolygonStamped:
+    """Nx3 array -> PolygonStamped (float32 on the wire, as Point32 carries it)."""
+    points = _finite("polygon", np.asarray(points, dtype=float))
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"polygon: expected an Nx3 array, got shape {points.shape}")
     msg = PolygonStamped()
     msg.header.frame_id = frame_id
     msg.header.stamp = to_stamp(stamp)
-    msg.polygon.points = [Point32(x=float(u), y=float(v), z=float(z)) for u, v, z in uvz]
+    msg.polygon.points = [Point32(x=float(x), y=float(y), z=float(z)) for x, y, z in points]
     return msg
 
 
-def from_features(msg: PolygonStamped, n: int | None = None) -> np.ndarray:
-    """PolygonStamped -> Nx3 array of (u, v, z); ``n`` checks the point count."""
+def from_polygon(msg: PolygonStamped, n: int | None = None) -> np.ndarray:
+    """PolygonStamped -> Nx3 array; ``n`` checks the point count."""
     pts = msg.polygon.points
     if n is not None and len(pts) != n:
         raise ValueError(f"PolygonStamped.polygon.points: {len(pts)} points, expected {n}")
@@ -147,18 +150,27 @@ def from_features(msg: PolygonStamped, n: int | None = None) -> np.ndarray:
     return _finite("PolygonStamped.polygon.points", a)
 
 
-def split_features(uvz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Nx3 (u, v, z) -> (uv 2xN pixels, depth N metres, visible N bool); see the layout above."""
-    visible = uvz[:, 2] > 0
-    return uvz[:, :2].T.copy(), np.abs(uvz[:, 2]), visible
+def to_features(f: Features, frame_id: str, stamp: float = 0.0) -> PolygonStamped:
+    """Features -> PolygonStamped of (u px, v px, z) (layout in the module docstring)."""
+    return to_polygon(join_features(f), frame_id, stamp)
 
 
-def join_features(uv: np.ndarray, depth: np.ndarray, visible: np.ndarray) -> np.ndarray:
-    """(uv 2xN, depth N, visible N) -> Nx3 (u, v, z) with the visibility encoding above."""
-    uv = np.asarray(uv, dtype=float)
-    depth = np.asarray(depth, dtype=float)
+def from_features(msg: PolygonStamped, n: int | None = None) -> Features:
+    """PolygonStamped of (u, v, z) -> Features; ``n`` checks the point count."""
+    return split_features(from_polygon(msg, n))
+
+
+def split_features(uvz: np.ndarray) -> Features:
+    """Nx3 (u, v, z) -> Features (uv 2xN pixels, depth N metres, visible N); layout above."""
+    return Features(uvz[:, :2].T.copy(), np.abs(uvz[:, 2]), uvz[:, 2] > 0)
+
+
+def join_features(f: Features) -> np.ndarray:
+    """Features -> Nx3 (u, v, z) with the visibility encoding above."""
+    uv = np.asarray(f.uv, dtype=float)
+    depth = np.asarray(f.depth, dtype=float)
     behind = depth <= 0
-    z = np.where(visible & ~behind, depth, np.where(behind, 0.0, -depth))
+    z = np.where(f.visible & ~behind, depth, np.where(behind, 0.0, -depth))
     u = np.where(behind, 0.0, uv[0])
     v = np.where(behind, 0.0, uv[1])
     return np.column_stack([u, v, z])
@@ -227,3 +239,36 @@ def from_camera_info(msg: CameraInfo) -> tuple[np.ndarray, tuple[int, int]]:
             f"CameraInfo: image {msg.width}x{msg.height}, fx={K[0, 0]}, fy={K[1, 1]} not usable"
         )
     return K, (int(msg.width), int(msg.height))
+
+
+# --- DiagnosticArray <-> Status ------------------------------------------------------------------
+
+def to_status(status: Status, name: str, hardware_id: str, stamp: float) -> DiagnosticArray:
+    """Status -> DiagnosticArray of one DiagnosticStatus: WARN while holding, else OK; the values
+    as text, first ``code`` (the StatusCode number) and ``holding_reason``."""
+    values = {"code": int(status.code), "holding_reason": status.reason if status.holding else "",
+              **status.values}
+    out = DiagnosticArray(status=[DiagnosticStatus(
+        level=DiagnosticStatus.WARN if status.holding else DiagnosticStatus.OK, name=name,
+        hardware_id=hardware_id, message=status.message,
+        values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])])
+    out.header.stamp = to_stamp(stamp)
+    return out
+
+
+def from_status(msg: DiagnosticArray) -> Status:
+    """DiagnosticArray written by ``to_status`` -> Status (numbers as float, the rest as text)."""
+    if not msg.status:
+        raise ValueError("DiagnosticArray.status: empty")
+    values: dict[str, float | str] = {}
+    for kv in msg.status[0].values:
+        try:
+            values[kv.key] = float(kv.value)
+        except ValueError:
+            values[kv.key] = kv.value
+    try:
+        code = StatusCode(int(values.pop("code")))
+    except (KeyError, ValueError, TypeError) as err:
+        raise ValueError(f"DiagnosticArray: no valid servo status code ({err})") from err
+    reason = str(values.pop("holding_reason", ""))
+    return Status(code, reason, values)

@@ -20,9 +20,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from annvs_msgs_py import convert, qos, runtime, topics
+from annvs_msgs_py import convert, defaults, qos, runtime, topics
 from annvs_sim.puma560 import Puma560
-from annvs_sim.simulator import Q_HOME, Simulator
+from annvs_sim.simulator import Simulator
 
 MAX_CATCH_UP = 0.1  # s of sim time: a longer stall (a paused process) is skipped, not replayed
 
@@ -42,17 +42,20 @@ class SimNode(Node):
         M = pin.SE3(pin.rpy.rpyToMatrix(*mount[3:]), np.array(mount[:3])).homogeneous
         robot = Puma560(camera_mount=M)
         lo, hi = robot.qlim
-        q0 = d(self, "initial_q", Q_HOME.tolist(), "start joint angles, rad (6)",
+        q0 = d(self, "initial_q", list(defaults.INITIAL_Q), "start joint angles, rad (6); "
+               "default: the default scenario's start",
                lambda v: _finite(v, 6) and np.all((lo <= v) & (v <= hi)),
                f"6 finite joint angles inside qlim {np.round(robot.qlim, 3).tolist()}")
-        rate = d(self, "rate", 1000.0, "physics rate, Hz of sim time",
+        rate = d(self, "rate", defaults.SIM_RATE, "physics rate, Hz of sim time",
                  lambda v: _finite(v) and 500.0 <= v <= 100_000.0, "500 <= rate <= 100000")
         self.publish_rate = d(
-            self, "publish_rate", 250.0, "/clock, /joint_states, /camera/pose rate, Hz of sim time",
+            self, "publish_rate", defaults.PUBLISH_RATE,
+            "/clock, /joint_states, /camera/pose rate, Hz of sim time",
             lambda v: _finite(v) and 100.0 <= v <= rate, "100 <= publish_rate <= rate")
         self.rtf = d(self, "real_time_factor", 1.0, "sim seconds per wall second",
                      lambda v: _finite(v) and 0.01 <= v <= 100.0, "0.01 <= value <= 100")
-        timeout = d(self, "command_timeout", 0.1, "s of sim time after which commands are stale",
+        timeout = d(self, "command_timeout", defaults.COMMAND_TIMEOUT,
+                    "s of sim time after which commands are stale",
                     lambda v: _finite(v) and v > 0, "a value > 0")
         self.sim = Simulator(robot, q0=np.array(q0), dt=1.0 / rate, command_timeout=timeout)
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.STREAM)

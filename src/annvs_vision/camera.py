@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from annvs_msgs_py import defaults
+
 
 class CentralCamera:
     """Pinhole camera: focal length ``f`` (m), square pixels of side ``rho`` (m),
@@ -20,10 +22,10 @@ class CentralCamera:
 
     def __init__(
         self,
-        f: float = 8e-3,
-        rho: float = 10e-6,
-        imagesize: tuple[int, int] = (1000, 1000),
-        pp: tuple[float, float] = (500.0, 500.0),
+        f: float = defaults.FOCAL_LENGTH,
+        rho: float = defaults.PIXEL_SIZE,
+        imagesize: tuple[int, int] = defaults.IMAGE_SIZE,
+        pp: tuple[float, float] = defaults.PRINCIPAL_POINT,
     ):
         if not (np.isfinite(f) and f > 0 and np.isfinite(rho) and rho > 0):
             raise ValueError(f"CentralCamera: f={f} m and rho={rho} m must be > 0")
@@ -38,6 +40,18 @@ class CentralCamera:
         self.pp = (float(pp[0]), float(pp[1]))
         fpx = self.f / self.rho
         self.K = np.array([[fpx, 0.0, self.pp[0]], [0.0, fpx, self.pp[1]], [0.0, 0.0, 1.0]])
+
+    @classmethod
+    def from_K(cls, K: np.ndarray, imagesize: tuple[int, int],
+               rho: float = defaults.PIXEL_SIZE) -> CentralCamera:
+        """The camera of intrinsics ``K`` (3x3, pixels; CameraInfo's k) exactly, fx and fy may
+        differ; ``f = fx * rho`` is only nominal (what the laws use is K)."""
+        K = np.asarray(K, dtype=float)
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+            raise ValueError(f"CentralCamera.from_K: K must be a finite 3x3, got {K.tolist()}")
+        cam = cls(K[0, 0] * rho, rho, imagesize, (K[0, 2], K[1, 2]))
+        cam.K = K.copy()
+        return cam
 
     def __repr__(self) -> str:
         return (f"CentralCamera(f={self.f}, rho={self.rho}, imagesize={self.imagesize}, "

@@ -18,14 +18,13 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float64MultiArray
 
-from annvs_msgs_py import convert, qos, topics
+from annvs_msgs_py import convert, defaults, qos, topics
+from annvs_msgs_py.features import Features
+from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_msgs_py.runtime import ParameterError, declare, default_to_sim_time, spin_node
 from annvs_vision.camera import CentralCamera
-from annvs_vision.scene import FEATURE_SOURCES, FUNDAMENTAL_SOURCES, Features, Scene
-from annvs_vision.target import BOX_SIZE, MOTIONS, TargetMotion, box_points, pose_from_xyz_rpy
-
-TARGET_POSE = [1.1, -0.15, 0.6, -math.pi / 2, 0.0, -math.pi / 2]
-DESIRED_POSE = [0.0, 0.0, -0.5, 0.0, 0.0, 0.0]
+from annvs_vision.scene import FEATURE_SOURCES, FUNDAMENTAL_SOURCES, Scene
+from annvs_vision.target import MOTIONS, TargetMotion, box_points
 
 
 def _positive(v) -> bool:
@@ -41,31 +40,32 @@ class CameraNode(Node):
         super().__init__("annvs_camera")
         default_to_sim_time(self)
         d = partial(declare, self)
-        rate = d("rate", 50.0, "feature rate (Hz, node clock)", _positive, "> 0")
+        rate = d("rate", defaults.FRAME_RATE, "feature rate (Hz, node clock)", _positive, "> 0")
         image_rate = d("image_rate", 10.0, "image rate (Hz), 0 = off", lambda v: 0 <= v <= 30,
                        "0..30")
         self.image_period = 1.0 / image_rate if image_rate > 0 else 0.0
         self.pose_timeout = d("pose_timeout", 0.1, "camera pose older than this is stale (s)",
                               _positive, "> 0")
-        f = d("f", 8e-3, "focal length (m)", _positive, "> 0")
-        rho = d("rho", 10e-6, "pixel size (m)", _positive, "> 0")
-        size = d("imagesize", [1000, 1000], "image width, height (px)",
+        f = d("f", defaults.FOCAL_LENGTH, "focal length (m)", _positive, "> 0")
+        rho = d("rho", defaults.PIXEL_SIZE, "pixel size (m)", _positive, "> 0")
+        size = d("imagesize", list(defaults.IMAGE_SIZE), "image width, height (px)",
                  lambda v: len(v) == 2 and min(v) > 0, "2 positive integers")
-        pp = d("pp", [500.0, 500.0], "principal point u0, v0 (px)", _finite_list(2), "2 floats")
-        box = d("target_size", list(BOX_SIZE), "box size x, y, z (m)",
+        pp = d("pp", list(defaults.PRINCIPAL_POINT), "principal point u0, v0 (px)",
+               _finite_list(2), "2 floats")
+        box = d("target_size", list(defaults.BOX_SIZE), "box size x, y, z (m)",
                 lambda v: len(v) == 3 and min(v) > 0, "3 positive floats")
         twist = d("target_twist", 0.0, "rotation of the box's +z face about z (rad)",
                   math.isfinite, "finite")
-        T0 = d("target_pose", TARGET_POSE, "target in world at t=0: x y z (m) roll pitch yaw "
-               "(rad)", _finite_list(6), "6 floats")
+        T0 = d("target_pose", list(defaults.TARGET_POSE), "target in world at t=0: x y z (m) "
+               "roll pitch yaw (rad)", _finite_list(6), "6 floats")
         kind = d("target_motion", "static", "static | linear | circular",
                  lambda v: v in MOTIONS, " | ".join(MOTIONS))
         speed = d("target_speed", 0.0, "target speed (m/s)", math.isfinite, "finite")
         direction = d("target_direction", [1.0, 0.0, 0.0], "linear motion direction (world)",
                       lambda v: _finite_list(3)(v) and any(v), "non-zero 3-vector")
         radius = d("target_radius", 0.1, "circular motion radius (m)", _positive, "> 0")
-        desired = d("desired_pose", DESIRED_POSE, "desired camera pose in the target frame: "
-                    "x y z (m) roll pitch yaw (rad)", _finite_list(6), "6 floats")
+        desired = d("desired_pose", list(defaults.DESIRED_POSE), "desired camera pose in the "
+                    "target frame: x y z (m) roll pitch yaw (rad)", _finite_list(6), "6 floats")
         sigma = d("noise_sigma", 0.0, "pixel noise std (px)", lambda v: v >= 0, ">= 0")
         scale = d("focal_scale", 1.0, "true focal length / assumed", _positive, "> 0")
         offset = d("pp_offset", [0.0, 0.0], "true principal point - assumed (px)",
@@ -113,8 +113,7 @@ class CameraNode(Node):
             self.get_logger().warning(f"rejected /camera/pose: {err}", throttle_duration_sec=1.0)
 
     def features_msg(self, f: Features, t: float) -> PolygonStamped:
-        uvz = convert.join_features(f.uv, f.depth, f.visible)
-        return convert.to_features(uvz, topics.CAMERA_FRAME, t)
+        return convert.to_features(f, topics.CAMERA_FRAME, t)
 
     def tick(self) -> None:
         t = self.now()
@@ -140,7 +139,7 @@ class CameraNode(Node):
         cam = self.scene.camera
         out = [
             (self.pub_features, self.features_msg(f, t)),
-            (self.pub_epipoles, convert.to_features(e, topics.CAMERA_FRAME, t)),
+            (self.pub_epipoles, convert.to_polygon(e, topics.CAMERA_FRAME, t)),
             (self.pub_f, convert.to_multiarray(view.F, ["rows", "cols"])),
             (self.pub_info, convert.to_camera_info(cam.K, cam.imagesize, topics.CAMERA_FRAME, t)),
             (self.pub_target, convert.to_pose_stamped(

@@ -9,9 +9,10 @@ CameraInfo). The image is made by ``true_camera = camera.miscalibrated(focal_sca
 so a controller can be tested on a camera it does not know exactly. The desired features are
 what the true camera sees at the desired pose (taught by showing), noise-free.
 
-Default desired pose (``DESIRED_POSE``, camera in the target frame): 0.5 m along the target's
--z axis, optical axis along the target's +z through the box centre, image x along target x: the
-box faces are 0.45 m and 0.55 m away, all 8 points within 180 px of the image centre.
+Default desired pose (``annvs_msgs_py.defaults.DESIRED_POSE``, camera in the target frame):
+0.5 m along the target's -z axis, optical axis along the target's +z through the box centre,
+image x along target x: the box faces are 0.45 m and 0.55 m away, all 8 points within 180 px of
+the image centre.
 """
 
 from __future__ import annotations
@@ -20,21 +21,16 @@ from typing import NamedTuple
 
 import numpy as np
 
+from annvs_msgs_py import defaults
+from annvs_msgs_py.features import Features
+from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_vision import epipolar, render
 from annvs_vision.camera import CentralCamera
 from annvs_vision.target import TargetMotion, box_points
 
-DESIRED_POSE = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, -0.5], [0, 0, 0, 1.0]])
+DESIRED_POSE = pose_from_xyz_rpy(defaults.DESIRED_POSE)
 FEATURE_SOURCES = ("projected", "detected")
 FUNDAMENTAL_SOURCES = ("analytic", "estimated")
-
-
-class Features(NamedTuple):
-    """uv 2xN (px, NaN behind the camera), depth N (m, along the optical axis), visible N."""
-
-    uv: np.ndarray
-    depth: np.ndarray
-    visible: np.ndarray
 
 
 class EpipolarView(NamedTuple):

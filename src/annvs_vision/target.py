@@ -10,10 +10,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import pinocchio as pin
 
-BOX_SIZE = (0.2, 0.2, 0.1)
-"""Default box (x, y, z) in metres: about 320 x 320 px at 0.5 m with the default camera."""
+from annvs_msgs_py.defaults import BOX_SIZE
 
 MOTIONS = ("static", "linear", "circular")
 
@@ -33,22 +31,6 @@ def box_points(size: Sequence[float] = BOX_SIZE, twist: float = 0.0) -> np.ndarr
     cz, sz = np.cos(twist), np.sin(twist)
     top = np.array([[cz, -sz], [sz, cz]]) @ square
     return np.vstack([np.hstack([square, top]), np.repeat([-c, c], 4)])
-
-
-def pose_from_xyz_rpy(xyz_rpy: Sequence[float]) -> np.ndarray:
-    """[x, y, z (m), roll, pitch, yaw (rad)] -> 4x4, R = Rz(yaw) Ry(pitch) Rx(roll) (REP 103)."""
-    v = np.asarray(xyz_rpy, dtype=float)
-    if v.shape != (6,) or not np.all(np.isfinite(v)):
-        raise ValueError(f"pose: expected 6 finite values [x y z roll pitch yaw], got {v.tolist()}")
-    T = np.eye(4)
-    T[:3, :3] = pin.rpy.rpyToMatrix(v[3], v[4], v[5])
-    T[:3, 3] = v[:3]
-    return T
-
-
-def xyz_rpy(T: np.ndarray) -> list[float]:
-    """4x4 -> [x, y, z (m), roll, pitch, yaw (rad)], the inverse of ``pose_from_xyz_rpy``."""
-    return [float(v) for v in T[:3, 3]] + [float(v) for v in pin.rpy.matrixToRpy(T[:3, :3])]
 
 
 class TargetMotion:

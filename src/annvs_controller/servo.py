@@ -1,0 +1,274 @@
+"""The servo core (MoveIt Servo's ``Servo``): inputs with their stamps in, a command with a typed
+status out. ROS-free: the ``annvs-controller`` node and the ROS-free loop
+(``episodes.run_episode``) both drive it, so datasets, evaluation and benches run the node's code.
+
+``Servo`` owns every decision between the messages and the law: which inputs are missing, stale,
+out of order, from the future or implausible; visibility; time jumps; the previous joint change
+Δq_{k-1}; convergence; and the reason for each hold (``annvs_msgs_py.status.StatusCode``). A hold
+is a zero joint velocity. All times are seconds of the node's clock (sim time in the loop).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from annvs_controller.laws import INTERACTIONS, JacobianLaw, Law, Observation, feature_error
+from annvs_msgs_py import defaults
+from annvs_msgs_py.features import Features
+from annvs_msgs_py.status import Status, StatusCode
+from annvs_vision.camera import CentralCamera
+
+LAWS = ("jacobian", "ann")
+FALLBACKS = ("jacobian", "hold")
+FOCAL_RANGE = (1.0, 1e6)
+"""Plausible focal lengths fx, fy in pixels (CameraInfo is rejected outside)."""
+
+
+@dataclass(frozen=True)
+class ServoParams:
+    """The controller's parameters (the ``annvs-controller`` node declares one per field)."""
+
+    law: str = "jacobian"
+    gain: float = defaults.GAIN
+    interaction: str = defaults.INTERACTION
+    max_joint_velocity: float = defaults.MAX_JOINT_VELOCITY
+    joint_margin: float = defaults.JOINT_MARGIN
+    adaptive_gain: tuple[float, float, float] | None = None
+    fallback: str = "jacobian"
+    converge_threshold: float = defaults.CONVERGE_PX
+    input_timeout: float = defaults.INPUT_TIMEOUT
+    clock_timeout: float = defaults.CLOCK_TIMEOUT
+
+    def __post_init__(self):
+        if self.law not in LAWS or self.fallback not in FALLBACKS:
+            raise ValueError(f"law {self.law!r} / fallback {self.fallback!r}: expected one of "
+                             f"{LAWS} / {FALLBACKS}")
+        if self.interaction not in INTERACTIONS:
+            raise ValueError(f"interaction {self.interaction!r}: expected one of {INTERACTIONS}")
+
+
+def make_law(params: ServoParams, robot, camera: CentralCamera, mlp=None) -> Law:
+    """The law ``params.law`` for this robot and assumed camera (``mlp`` for the ANN law)."""
+    jacobian = JacobianLaw(robot, camera, params.gain, params.interaction,
+                           params.max_joint_velocity, params.adaptive_gain, params.joint_margin)
+    if params.law == "jacobian":
+        return jacobian
+    from annvs_controller.ann import ANNLaw
+
+    return ANNLaw(mlp, robot, camera, jacobian if params.fallback == "jacobian" else None,
+                  params.max_joint_velocity, params.joint_margin)
+
+
+def check_camera(K: np.ndarray, imagesize: tuple[int, int]) -> None:
+    """ValueError unless fx, fy are in ``FOCAL_RANGE`` px and the principal point lies within the
+    image ± its size."""
+    (w, h), (fx, fy, cx, cy) = imagesize, (K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+    lo, hi = FOCAL_RANGE
+    if not (lo <= fx <= hi and lo <= fy <= hi):
+        raise ValueError(f"fx={fx:.6g}, fy={fy:.6g} px outside [{lo:g}, {hi:g}]")
+    if not (-w <= cx <= 2 * w and -h <= cy <= 2 * h):
+        raise ValueError(f"principal point ({cx:.6g}, {cy:.6g}) px outside the image "
+                         f"{w}x{h} ± its size")
+
+
+def in_image(f: Features, imagesize: tuple[int, int]) -> np.ndarray:
+    """Per point: visible, in front and inside the image ``imagesize`` (w, h)."""
+    w, h = imagesize
+    u, v = f.uv
+    with np.errstate(invalid="ignore"):
+        return f.visible & (f.depth > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+
+
+@dataclass
+class Command:
+    """Joint velocity ``qd`` (6,) rad/s computed at ``q`` (None before any joint state), its
+    ``status`` and ``stamp`` (the camera frame it answers; the clock time for holds)."""
+
+    qd: np.ndarray
+    q: np.ndarray | None
+    status: Status
+    stamp: float
+
+
+@dataclass
+class Servo:
+    """The servo core. Feed it ``set_robot``, ``set_camera``, ``set_desired``, ``set_joints`` as
+    those inputs arrive and ``step`` on every feature frame; call ``watchdog`` on a wall-clock
+    timer. ``law_factory(robot, camera)`` builds the law (default ``make_law`` with ``mlp``);
+    ``log`` receives one line per rejected input or fault."""
+
+    params: ServoParams = field(default_factory=ServoParams)
+    law_factory: Callable[[object, CentralCamera], Law] | None = None
+    mlp: object = None
+    log: Callable[[str], None] = lambda _line: None
+
+    def __post_init__(self):
+        self.robot = self.camera = self.law = None
+        self.desired: Features | None = None
+        self.q: np.ndarray | None = None
+        self.mount_fault = ""
+        self.rejected = 0  # frames rejected for their stamps
+        self._clock_value, self._clock_wall = math.nan, time.monotonic()
+        self.reset()
+
+    # --- inputs --------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Forget every stamp and the Δq bookkeeping: a new servo run (after a clock jump)."""
+        self.t_prev = self.t_frame = self.t_q = self.t_last = -math.inf
+        self.q_prev: np.ndarray | None = None
+        self.iteration = 0
+        self.t_servo: float | None = None
+
+    def clock_jumped(self, now: float) -> None:
+        """The clock went back (a restarted sim): reset and serve the next frame."""
+        self.log(f"clock jumped back to t={now:.3f} s: servo stamps reset")
+        self.reset()
+
+    def set_robot(self, robot) -> None:
+        """The robot model (``jacobe``, ``qlim``, ``camera_mount``). A different camera mount
+        while servoing is refused: the servo holds until the original mount is back."""
+        if self.robot is not None and self.iteration > 0:
+            if not np.allclose(robot.camera_mount, self.robot.camera_mount, atol=1e-9):
+                if not self.mount_fault:
+                    self.log("robot_description: camera mount changed while servoing, holding "
+                             "(restart the controller to servo with the new mount)")
+                self.mount_fault = "camera mount changed while servoing"
+                return
+            self.mount_fault = ""
+            return
+        self.robot = robot
+        self._make_law()
+
+    def set_camera(self, K: np.ndarray, imagesize: tuple[int, int]) -> None:
+        """The assumed intrinsics (CameraInfo); ValueError if implausible (``check_camera``)."""
+        if self.camera is not None and self.camera.imagesize == tuple(imagesize) and \
+                np.array_equal(self.camera.K, K):
+            return
+        check_camera(K, imagesize)
+        self.camera = CentralCamera.from_K(K, imagesize)
+        if self.desired is not None and not in_image(self.desired, imagesize).all():
+            self.desired = None
+            self.log("desired features outside the image of the new camera_info: dropped")
+        self._make_law()
+
+    def set_desired(self, f: Features) -> None:
+        """The desired features s*; ValueError unless every point is in front of the camera
+        (z > 0) and, once the camera is known, inside its image."""
+        if not np.all(f.visible & (f.depth > 0)):
+            raise ValueError(f"desired points {np.flatnonzero(~f.visible).tolist()} not visible "
+                             "(z <= 0)")
+        if self.camera is not None and not in_image(f, self.camera.imagesize).all():
+            bad = np.flatnonzero(~in_image(f, self.camera.imagesize)).tolist()
+            raise ValueError(f"desired points {bad} outside the {self.camera.imagesize} image")
+        self.desired = f
+
+    def set_joints(self, q: np.ndarray, now: float) -> None:
+        """Joint positions (6,) rad received at clock time ``now``."""
+        self._tick(now)
+        self.q, self.t_q = q, now
+
+    def _make_law(self) -> None:
+        if self.robot is not None and self.camera is not None:
+            factory = self.law_factory or (lambda r, c: make_law(self.params, r, c, self.mlp))
+            self.law = factory(self.robot, self.camera)
+
+    def _tick(self, now: float) -> None:
+        """Track the clock: a step back resets the stamps (``clock_jumped``)."""
+        if now < self.t_last:
+            self.clock_jumped(now)
+        self.t_last = now
+
+    # --- outputs -------------------------------------------------------------------------------
+
+    def step(self, frame: Features, stamp: float, now: float) -> Command | None:
+        """The command for a feature frame of camera time ``stamp`` received at ``now``; None
+        when the frame is rejected for its stamp (not newer than the last one served, or more
+        than ``input_timeout`` ahead of the clock: never stored)."""
+        start = time.perf_counter()
+        self._tick(now)
+        if stamp > now + self.params.input_timeout:
+            self.rejected += 1
+            self.log(f"features stamped t={stamp:.3f} s, {stamp - now:.3f} s ahead of the clock: "
+                     "rejected")
+            return None
+        if stamp <= self.t_prev:
+            self.rejected += 1
+            self.log(f"features at t={stamp:.3f} s not newer than the last, ignored")
+            return None
+        self.t_frame = now
+        code, reason = self._not_ready(frame, stamp, now)
+        if code is not None:
+            return self.hold(code, now, reason)
+        star = self.desired
+        dt = stamp - self.t_prev if math.isfinite(self.t_prev) else 0.0
+        q = self.q.copy()
+        dq_prev = np.zeros(6) if self.q_prev is None else q - self.q_prev
+        obs = Observation(frame.uv, star.uv, frame.depth, star.depth, q, dq_prev, dt)
+        try:
+            qd = np.asarray(self.law.step(obs), dtype=float)
+        except Exception as err:  # noqa: BLE001 (any failure of a law holds the arm, node stays up)
+            self.log(f"law {self.params.law} failed: {type(err).__name__}: {err}")
+            return self.hold(StatusCode.LAW_ERROR, now, f"law error: {type(err).__name__}: {err}")
+        if qd.shape != (6,) or not np.isfinite(qd).all():
+            return self.hold(StatusCode.LAW_ERROR, now, "law error: non-finite command")
+        if self.law.info.get("source") == "hold":  # the ANN law refused these inputs
+            return self.hold(StatusCode.LAW_REFUSED, now, str(self.law.info.get("reason", "")))
+        self.t_prev, self.q_prev = stamp, q
+        self.iteration += 1
+        if self.t_servo is None:
+            self.t_servo = stamp
+        e = float(np.linalg.norm(feature_error(frame.uv, star.uv)))
+        code = StatusCode.CONVERGED if e < self.params.converge_threshold else \
+            StatusCode.SERVOING
+        return Command(qd, q, Status(code, "", self._values(
+            e, stamp, (time.perf_counter() - start) * 1e6, self.law.info)), stamp)
+
+    def hold(self, code: StatusCode, now: float, reason: str = "") -> Command:
+        """Zero joint velocity with the reason; the next step starts Δq afresh."""
+        self.q_prev = None
+        return Command(np.zeros(6), self.q, Status(code, reason, self._values(
+            math.nan, now, 0.0, {})), now)
+
+    def watchdog(self, now: float) -> Command | None:
+        """Called on a wall-clock timer: a hold while the clock stands still (``clock_timeout``
+        of wall time) or no frame came for ``input_timeout``; else None."""
+        wall = time.monotonic()
+        if now != self._clock_value:
+            self._clock_value, self._clock_wall = now, wall
+            self._tick(now)
+        if wall - self._clock_wall > self.params.clock_timeout:
+            return self.hold(StatusCode.NO_CLOCK, now, f"no clock (time stands at {now:.3f} s)")
+        if now - self.t_frame > self.params.input_timeout:
+            code = StatusCode.NO_FEATURES if self.t_frame == -math.inf else \
+                StatusCode.STALE_FEATURES
+            return self.hold(code, now)
+        return None
+
+    def _not_ready(self, f: Features, stamp: float, now: float) -> tuple[StatusCode | None, str]:
+        missing = [name for name, v in (("robot_description", self.robot), ("camera_info",
+                   self.camera), ("desired features", self.desired), ("joint states", self.q))
+                   if v is None]
+        if missing:
+            return StatusCode.WAITING, "waiting for " + ", ".join(missing)
+        if self.mount_fault:
+            return StatusCode.MOUNT_CHANGED, self.mount_fault
+        if now - stamp > self.params.input_timeout:
+            return StatusCode.OLD_FEATURES, f"old features ({now - stamp:.2f} s)"
+        if now - self.t_q > self.params.input_timeout:
+            return StatusCode.STALE_JOINT_STATES, ""
+        seen = in_image(f, self.camera.imagesize)
+        if not seen.all():
+            return StatusCode.NOT_VISIBLE, f"points {np.flatnonzero(~seen).tolist()} not visible"
+        return None, ""
+
+    def _values(self, e: float, stamp: float, compute_us: float, info: dict) -> dict:
+        return {"law": self.params.law, "error_px": e, "iteration": self.iteration,
+                "compute_us": compute_us, "rejected_frames": self.rejected,
+                "servo_time_s": stamp - self.t_servo if self.t_servo is not None else 0.0,
+                **info}

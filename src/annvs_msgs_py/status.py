@@ -1,0 +1,79 @@
+"""The servo's typed status (MoveIt Servo's ``StatusCode``): one code, one map from code to text.
+
+Consumers switch on ``Status.code``, never on the message text. On the wire (``/servo/status``,
+diagnostic_msgs/DiagnosticArray) the code travels as the ``code`` value and the text as the
+DiagnosticStatus message; ``annvs_msgs_py.convert.to_status`` / ``from_status`` convert.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+
+class StatusCode(IntEnum):
+    """What the servo did with its last input. Codes from ``HOLDING`` up hold the arm still."""
+
+    SERVOING = 0
+    CONVERGED = 1
+    HOLDING = 10  # first hold code
+    WAITING = 10  # an input has not arrived yet
+    WAITING_FOR_SUBSCRIBERS = 11
+    NO_FEATURES = 12
+    STALE_FEATURES = 13
+    OLD_FEATURES = 14
+    STALE_JOINT_STATES = 15
+    MALFORMED_FEATURES = 16
+    NOT_VISIBLE = 17
+    LAW_REFUSED = 18  # the law refused its inputs (the ANN outside its range, no fallback)
+    LAW_ERROR = 19  # the law raised or returned a non-finite command
+    NO_CLOCK = 20
+    MOUNT_CHANGED = 21
+
+
+TEXT: dict[StatusCode, str] = {
+    StatusCode.SERVOING: "servoing",
+    StatusCode.CONVERGED: "converged",
+    StatusCode.WAITING: "waiting for inputs",
+    StatusCode.WAITING_FOR_SUBSCRIBERS: "waiting for subscribers",
+    StatusCode.NO_FEATURES: "no features",
+    StatusCode.STALE_FEATURES: "stale features",
+    StatusCode.OLD_FEATURES: "old features",
+    StatusCode.STALE_JOINT_STATES: "stale joint states",
+    StatusCode.MALFORMED_FEATURES: "malformed features",
+    StatusCode.NOT_VISIBLE: "points not visible",
+    StatusCode.LAW_REFUSED: "law refused its inputs",
+    StatusCode.LAW_ERROR: "law error",
+    StatusCode.NO_CLOCK: "no clock",
+    StatusCode.MOUNT_CHANGED: "camera mount changed",
+}
+
+
+@dataclass(frozen=True)
+class Status:
+    """``code``; ``reason`` (a hold's cause in words, default ``TEXT[code]``); ``values``: the
+    numbers and law details of this step (error_px, iteration, compute_us, servo_time_s, law, and
+    what the law reports: gain, cond, damping / source, reason)."""
+
+    code: StatusCode
+    reason: str = ""
+    values: dict[str, float | str] = field(default_factory=dict)
+
+    @property
+    def holding(self) -> bool:
+        return self.code >= StatusCode.HOLDING
+
+    @property
+    def message(self) -> str:
+        """``servoing``, ``converged`` or ``holding: <reason>``."""
+        if not self.holding:
+            return TEXT[self.code]
+        return f"holding: {self.reason or TEXT[self.code]}"
+
+    def value(self, key: str, default: float = math.nan) -> float:
+        """A numeric value as float (``default`` when absent or not a number)."""
+        try:
+            return float(self.values[key])
+        except (KeyError, TypeError, ValueError):
+            return default
