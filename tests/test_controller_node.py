@@ -5,6 +5,7 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import String
 
@@ -29,8 +30,10 @@ class Feeder:
         self.robot, self.camera, self.sc = Puma560(), CentralCamera(), default_scenario()
         self.feat = n.create_publisher(PolygonStamped, topics.FEATURES, qos.STREAM)
         self.joints = n.create_publisher(JointState, topics.JOINT_STATES, qos.STREAM)
-        n.create_publisher(String, topics.ROBOT_DESCRIPTION, qos.LATCHED).publish(
-            String(data=self.robot.urdf()))
+        self.urdf = n.create_publisher(String, topics.ROBOT_DESCRIPTION, qos.LATCHED)
+        self.urdf.publish(String(data=self.robot.urdf()))
+        self.sim_time: float | None = None  # set: publish /clock, stamp with it (sim time)
+        self.clock = n.create_publisher(Clock, topics.CLOCK, qos.STREAM)
         self.info = n.create_publisher(CameraInfo, topics.CAMERA_INFO, qos.STREAM)
         uv_s, d_s, vis_s = self.camera.project_point(self.sc.points, self.sc.desired_pose)
         self.star = (uv_s, d_s)
@@ -40,9 +43,14 @@ class Feeder:
         self.status = ros.collect(DiagnosticArray, topics.SERVO_STATUS)
 
     def now(self) -> float:
+        if self.sim_time is not None:
+            return self.sim_time
         return self.ros.node.get_clock().now().nanoseconds * 1e-9
 
     def send(self, q: np.ndarray, uvz: np.ndarray | None = None) -> None:
+        if self.sim_time is not None:
+            self.sim_time += 0.02
+            self.clock.publish(Clock(clock=convert.to_stamp(self.sim_time)))
         t = self.now()
         self.info.publish(convert.to_camera_info(self.camera.K, self.camera.imagesize,
                                                  topics.CAMERA_FRAME, t))
@@ -152,3 +160,50 @@ def test_ann_law_runs_the_shipped_model_like_the_ros_free_law(ros):
     status = feeder.send_until(q, uvz, lambda s: s["message"] == "servoing")
     assert status is not None and status["law"] == "ann" and status["source"] == "ann"
     feeder.check_command(ANNLaw.load(SHIPPED_MODEL, feeder.robot, feeder.camera), q, uv, depth)
+
+
+def test_time_and_input_faults_hold_log_and_recover(ros):
+    """Through the process: a frame from the future, a clock that stops and one that jumps back,
+    implausible camera_info, bad desired features, a camera mount changed while servoing."""
+    feeder = Feeder(ros)
+    feeder.sim_time = 300.0
+    proc = ros.spawn("annvs-controller")  # sim time (the default), /clock from the feeder
+    q = feeder.sc.q0
+    _, _, _, uvz = feeder.features(q)
+    servoing = lambda s: s["message"] == "servoing"  # noqa: E731
+    assert feeder.send_until(q, uvz, servoing)
+    log = lambda: proc.log.read_text()  # noqa: E731
+
+    feeder.feat.publish(convert.to_polygon(uvz, topics.CAMERA_FRAME, feeder.now() + 1000.0))
+    assert ros.spin_until(lambda: "ahead of the clock: rejected" in log(), timeout=5)
+    feeder.send(q, uvz)  # the next real frame is served: nothing was stored
+    assert feeder.wait_status(servoing, 2.0)
+
+    start = len(feeder.status)  # the clock stops: "no clock" at >= 5 Hz of wall time
+    ros.spin_for(1.6)
+    no_clock = [m for m in feeder.status[start:]
+                if m.status[0].message.startswith("holding: no clock")]
+    assert len(no_clock) >= 5, [m.status[0].message for m in feeder.status[start:]]
+
+    feeder.sim_time = 0.5  # the sim restarted: its clock jumps back
+    feeder.send(q)
+    feeder.send(q, uvz)
+    assert feeder.wait_status(servoing, 2.0), [m.status[0].message for m in feeder.status[-5:]]
+    assert "clock jumped back" in log()
+
+    bad = convert.to_camera_info(np.diag([1e-300, 800.0, 1.0]), (1000, 1000), "camera_optical")
+    feeder.info.publish(bad)
+    assert ros.spin_until(lambda: "camera_info rejected: fx=1e-300" in log(), timeout=5)
+    star = convert.to_features(Features(*feeder.camera.project_point(
+        feeder.sc.points, feeder.sc.desired_pose)), topics.CAMERA_FRAME)
+    star.polygon.points[1].z = -0.5
+    ros.node.create_publisher(PolygonStamped, topics.FEATURES_DESIRED, qos.LATCHED).publish(star)
+    assert ros.spin_until(lambda: "desired features rejected" in log(), timeout=5)
+
+    moved = Puma560(camera_mount=np.diag([1.0, 1.0, 1.0, 1.0]) + np.eye(4, k=3) * 100.0)
+    feeder.urdf.publish(String(data=moved.urdf()))
+    assert ros.spin_until(lambda: "camera mount changed while servoing" in log(), timeout=5)
+    feeder.send(q, uvz)
+    s = feeder.wait_status(lambda s: s["message"] == "holding: camera mount changed while "
+                           "servoing", 2.0)
+    assert s is not None and proc.poll() is None and "Traceback" not in log()

@@ -78,9 +78,7 @@ class ControllerNode(Node):
                 mlp = MLP.load(model_path)
             except (FileNotFoundError, ValueError) as err:
                 raise ParameterError(f"parameter 'model_path': {err}") from err
-        log = self.get_logger()
-        self.servo = Servo(params, mlp=mlp, log=lambda line: log.warning(
-            line, throttle_duration_sec=1.0))
+        self.servo = Servo(params, mlp=mlp, log=self.get_logger().warning)
         self.cmd_pub = self.create_publisher(JointState, topics.JOINT_COMMAND, qos.STREAM)
         self.status_pub = self.create_publisher(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
         self.create_subscription(PolygonStamped, topics.FEATURES, self.on_features, qos.STREAM)
@@ -99,14 +97,19 @@ class ControllerNode(Node):
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _rejected(self, what: str, err: Exception) -> None:
-        self.get_logger().warning(f"{what} rejected: {err}", throttle_duration_sec=1.0)
+    def _rejected(self, what: str, err: Exception, stream: bool = True) -> None:
+        """Log a rejected message: once a second for a stream, every time for a latched topic
+        (rclpy throttles per call site)."""
+        if stream:
+            self.get_logger().warning(f"{what} rejected: {err}", throttle_duration_sec=1.0)
+        else:
+            self.get_logger().error(f"{what} rejected: {err}")
 
     def on_description(self, msg: String) -> None:
         try:
             self.servo.set_robot(robot_from_description(msg.data))
         except (ValueError, RuntimeError) as err:
-            self._rejected("robot_description", err)
+            self._rejected("robot_description", err, stream=False)
 
     def on_camera_info(self, msg: CameraInfo) -> None:
         try:
@@ -118,7 +121,7 @@ class ControllerNode(Node):
         try:
             self.servo.set_desired(convert.from_features(msg, topics.N_POINTS))
         except ValueError as err:
-            self._rejected("desired features", err)
+            self._rejected("desired features", err, stream=False)
 
     def on_joints(self, msg: JointState) -> None:
         try:

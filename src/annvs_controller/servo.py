@@ -25,6 +25,7 @@ from annvs_vision.camera import CentralCamera
 
 LAWS = ("jacobian", "ann")
 FALLBACKS = ("jacobian", "hold")
+LOG_PERIOD = 1.0  # s of wall time between two log lines of one kind
 FOCAL_RANGE = (1.0, 1e6)
 """Plausible focal lengths fx, fy in pixels (CameraInfo is rejected outside)."""
 
@@ -100,7 +101,8 @@ class Servo:
     """The servo core. Feed it ``set_robot``, ``set_camera``, ``set_desired``, ``set_joints`` as
     those inputs arrive and ``step`` on every feature frame; call ``watchdog`` on a wall-clock
     timer. ``law_factory(robot, camera)`` builds the law (default ``make_law`` with ``mlp``);
-    ``log`` receives one line per rejected input or fault."""
+    ``log`` receives a line per rejected input or fault, at most one a second of each kind
+    (``LOG_PERIOD``)."""
 
     params: ServoParams = field(default_factory=ServoParams)
     law_factory: Callable[[object, CentralCamera], Law] | None = None
@@ -114,6 +116,7 @@ class Servo:
         self.mount_fault = ""
         self.rejected = 0  # frames rejected for their stamps
         self._clock_value, self._clock_wall = math.nan, time.monotonic()
+        self._logged: dict[str, float] = {}
         self.reset()
 
     # --- inputs --------------------------------------------------------------------------------
@@ -125,9 +128,15 @@ class Servo:
         self.iteration = 0
         self.t_servo: float | None = None
 
+    def _warn(self, kind: str, line: str) -> None:
+        wall = time.monotonic()
+        if wall - self._logged.get(kind, -math.inf) >= LOG_PERIOD:
+            self._logged[kind] = wall
+            self.log(line)
+
     def clock_jumped(self, now: float) -> None:
         """The clock went back (a restarted sim): reset and serve the next frame."""
-        self.log(f"clock jumped back to t={now:.3f} s: servo stamps reset")
+        self._warn("clock", f"clock jumped back to t={now:.3f} s: servo stamps reset")
         self.reset()
 
     def set_robot(self, robot) -> None:
@@ -136,7 +145,7 @@ class Servo:
         if self.robot is not None and self.iteration > 0:
             if not np.allclose(robot.camera_mount, self.robot.camera_mount, atol=1e-9):
                 if not self.mount_fault:
-                    self.log("robot_description: camera mount changed while servoing, holding "
+                    self._warn("mount", "robot_description: camera mount changed while servoing, holding "
                              "(restart the controller to servo with the new mount)")
                 self.mount_fault = "camera mount changed while servoing"
                 return
@@ -154,7 +163,8 @@ class Servo:
         self.camera = CentralCamera.from_K(K, imagesize)
         if self.desired is not None and not in_image(self.desired, imagesize).all():
             self.desired = None
-            self.log("desired features outside the image of the new camera_info: dropped")
+            self._warn("desired", "desired features outside the image of the new camera_info: "
+                       "dropped")
         self._make_law()
 
     def set_desired(self, f: Features) -> None:
@@ -194,12 +204,12 @@ class Servo:
         self._tick(now)
         if stamp > now + self.params.input_timeout:
             self.rejected += 1
-            self.log(f"features stamped t={stamp:.3f} s, {stamp - now:.3f} s ahead of the clock: "
+            self._warn("future", f"features stamped t={stamp:.3f} s, {stamp - now:.3f} s ahead of the clock: "
                      "rejected")
             return None
         if stamp <= self.t_prev:
             self.rejected += 1
-            self.log(f"features at t={stamp:.3f} s not newer than the last, ignored")
+            self._warn("order", f"features at t={stamp:.3f} s not newer than the last, ignored")
             return None
         self.t_frame = now
         code, reason = self._not_ready(frame, stamp, now)
@@ -213,7 +223,7 @@ class Servo:
         try:
             qd = np.asarray(self.law.step(obs), dtype=float)
         except Exception as err:  # noqa: BLE001 (any failure of a law holds the arm, node stays up)
-            self.log(f"law {self.params.law} failed: {type(err).__name__}: {err}")
+            self._warn("law", f"law {self.params.law} failed: {type(err).__name__}: {err}")
             return self.hold(StatusCode.LAW_ERROR, now, f"law error: {type(err).__name__}: {err}")
         if qd.shape != (6,) or not np.isfinite(qd).all():
             return self.hold(StatusCode.LAW_ERROR, now, "law error: non-finite command")
