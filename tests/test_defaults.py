@@ -1,4 +1,4 @@
-"""One source of defaults: the nodes started by hand with no parameters servo the default scenario."""
+"""One source of defaults: the nodes started by hand, no parameters, servo the default scenario."""
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray

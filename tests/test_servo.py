@@ -186,7 +186,7 @@ def test_a_failing_law_becomes_a_hold_with_the_reason(robot, camera, world, resu
 
 
 def test_the_ann_refusing_its_inputs_holds(robot, camera, world):
-    from annvs_controller.ann import SHIPPED_MODEL, MLP
+    from annvs_controller.ann import MLP, SHIPPED_MODEL
 
     servo = Servo(ServoParams(law="ann", fallback="hold"), mlp=MLP.load(SHIPPED_MODEL))
     servo.set_robot(robot)

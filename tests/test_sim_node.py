@@ -7,8 +7,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from annvs_msgs_py import convert, qos, topics
-from annvs_sim.simulator import Q_HOME
+from annvs_msgs_py import convert, defaults, qos, topics
+from annvs_sim.puma560 import Puma560
 
 TIMEOUT = 0.1
 
@@ -56,11 +56,12 @@ def test_publishes_clock_states_pose_and_description(ros):
     m = states[-1]
     assert list(m.name) == list(topics.JOINT_NAMES)
     assert len(m.position) == len(m.velocity) == len(m.effort) == 6
-    np.testing.assert_allclose(m.position, Q_HOME, atol=1e-3)  # at rest, holding
+    np.testing.assert_allclose(m.position, defaults.INITIAL_Q, atol=1e-3)  # at rest, holding
     assert abs(m.effort[1]) > 1.0  # N m: holding the arm against gravity
     assert poses and poses[-1].header.frame_id == topics.WORLD_FRAME
     T = convert.from_pose_stamped(poses[-1])
-    assert T[2, 2] < -0.99  # the default camera looks down
+    start = Puma560().fkine(np.array(defaults.INITIAL_Q), topics.CAMERA_FRAME)
+    np.testing.assert_allclose(T, start, atol=2e-3)  # the camera at the default scenario's start
     # rates in sim time over the last second of messages (1 s wall = 1 s sim at factor 1)
     stamps = np.array([convert.from_stamp(s.header.stamp) for s in states[n0:]])
     span = stamps[-1] - stamps[0]

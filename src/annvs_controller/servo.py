@@ -145,8 +145,9 @@ class Servo:
         if self.robot is not None and self.iteration > 0:
             if not np.allclose(robot.camera_mount, self.robot.camera_mount, atol=1e-9):
                 if not self.mount_fault:
-                    self._warn("mount", "robot_description: camera mount changed while servoing, holding "
-                             "(restart the controller to servo with the new mount)")
+                    self._warn("mount", "robot_description: camera mount changed while "
+                               "servoing, holding (restart the controller to servo with the new "
+                               "mount)")
                 self.mount_fault = "camera mount changed while servoing"
                 return
             self.mount_fault = ""
@@ -204,8 +205,8 @@ class Servo:
         self._tick(now)
         if stamp > now + self.params.input_timeout:
             self.rejected += 1
-            self._warn("future", f"features stamped t={stamp:.3f} s, {stamp - now:.3f} s ahead of the clock: "
-                     "rejected")
+            self._warn("future", f"features stamped t={stamp:.3f} s, {stamp - now:.3f} s ahead "
+                       "of the clock: rejected")
             return None
         if stamp <= self.t_prev:
             self.rejected += 1
