@@ -4,7 +4,9 @@
 Starts each node as its own OS process in a fresh ROS 2 graph (own ROS_DOMAIN_ID, localhost
 discovery), waits until the controller reports, servos until converged or ``--max-time``
 (simulation seconds), stops every child (SIGINT, SIGTERM, SIGKILL), prints a summary and writes
-``--out DIR/summary.json``. Exit status 0 if and only if the servo converged.
+``--out DIR/summary.json``. A moving target (``--target-motion``) is tracked until
+``--max-time``; the summary then has tracking statistics after the transient. Exit status 0 if
+and only if the servo converged (static target) or tracked (moving target).
 
     python run_all.py                      # default scenario, Jacobian law
     python run_all.py --seed 3 --out runs/s3
@@ -29,6 +31,7 @@ from annvs_controller.scenarios import Scenario, default_scenario, random_scenar
 from annvs_msgs_py import convert, launch, schemas, topics
 from annvs_msgs_py.poses import xyz_rpy
 from annvs_msgs_py.status import Status, StatusCode
+from annvs_vision.target import MOTIONS
 
 STARTUP_TIMEOUT = 30.0  # s of wall time for the nodes to come up and the controller to report
 LINGER = 0.3  # s of wall time before stopping: the last messages reach the recorder
@@ -46,7 +49,10 @@ def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]
         "annvs-sim": {"initial_q": [float(v) for v in scenario.q0],
                       "real_time_factor": args.real_time_factor},
         "annvs-camera": {"target_pose": xyz_rpy(scenario.target_pose),
-                         "desired_pose": xyz_rpy(scenario.desired_pose)},
+                         "desired_pose": xyz_rpy(scenario.desired_pose),
+                         "target_motion": args.target_motion, "target_speed": args.target_speed,
+                         "target_direction": list(args.target_direction),
+                         "target_radius": args.target_radius},
         "annvs-controller": {"law": args.law, "wait_for_subscribers": 1 + len(record),
                              "wait_for_status_subscribers": 1 + len(record)},
     }
@@ -68,7 +74,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--record-images", action="store_true",
                    help="record /camera/image_raw too (1 MB each; see README on UDP and images)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--target-motion", default="static", choices=list(MOTIONS),
+                   help="target motion (a moving target is tracked until --max-time)")
+    p.add_argument("--target-speed", type=float, default=0.05, help="m/s, linear or circular")
+    p.add_argument("--target-direction", type=float, nargs=3, default=(0.0, 1.0, 0.0),
+                   metavar=("X", "Y", "Z"), help="linear motion direction in world")
+    p.add_argument("--target-radius", type=float, default=0.1, help="circular motion radius, m")
     args = p.parse_args(argv)
+    if not (np.isfinite(args.target_speed) and 0 <= args.target_speed <= 1.0):
+        p.error("--target-speed must be in 0..1 m/s")
+    if not (np.all(np.isfinite(args.target_direction)) and any(args.target_direction)):
+        p.error("--target-direction must be a finite non-zero vector")
+    if not (np.isfinite(args.target_radius) and args.target_radius > 0):
+        p.error("--target-radius must be > 0")
     if args.max_time <= 0 or args.real_time_factor <= 0:
         p.error("--max-time and --real-time-factor must be > 0")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
@@ -96,7 +114,10 @@ class Monitor:
         self.node = rclpy.create_node("annvs_run_all", context=context)
         self.status: Status | None = None
         self.converged_at: float | None = None  # servo time of the first converged status
-        self.poses: dict[str, bytes] = {}  # last raw pose per topic, decoded once at the end
+        self.tracking_at: float | None = None  # servo time of the first tracking status
+        self.errors: list[tuple[float, float]] = []  # (servo time s, ‖e‖ px) of each step
+        self.camera_poses: list[bytes] = []  # raw, decoded once at the end (pose lag)
+        self.target_poses: list[bytes] = []
         self.features = False  # the camera's features flow
         self.counts: dict[str, int] = {}
         self.node.create_subscription(DiagnosticArray, topics.SERVO_STATUS, self.on_status,
@@ -135,23 +156,63 @@ class Monitor:
         except ValueError as err:
             self.node.get_logger().warning(f"/servo/status rejected: {err}")
             return
+        t = self.status.value("servo_time_s")
         if self.status.code == StatusCode.CONVERGED and self.converged_at is None:
-            self.converged_at = self.status.value("servo_time_s")
+            self.converged_at = t
+        if self.status.code == StatusCode.TRACKING and self.tracking_at is None:
+            self.tracking_at = t
+        if not self.status.holding:
+            self.errors.append((t, self.status.value("error_px")))
+            self.servo_start = convert.from_stamp(msg.header.stamp) - t
 
     def on_features(self, _msg: bytes) -> None:
         self.features = True
 
     def _keep(self, name: str):
+        series = self.camera_poses if name == topics.CAMERA_POSE else self.target_poses
+
         def keep(raw: bytes) -> None:
-            self.poses[name] = raw
+            series.append(raw)
         return keep
+
+    def tracking(self, desired_pose: np.ndarray) -> dict:
+        """Tracking statistics after the transient (from the first tracking status, else the
+        second half of the run): mean and p95 ‖e‖ px, mean and p95 pose lag mm."""
+        from geometry_msgs.msg import PoseStamped
+        from rclpy.serialization import deserialize_message
+
+        if not self.errors:
+            return {}
+        t = np.array([e[0] for e in self.errors])
+        e = np.array([e[1] for e in self.errors])
+        start = self.tracking_at if self.tracking_at is not None else t[-1] / 2
+        steady = e[t >= start]
+
+        def series(raws):
+            msgs = [deserialize_message(r, PoseStamped) for r in raws]
+            return (np.array([convert.from_stamp(m.header.stamp) for m in msgs]),
+                    [convert.from_pose_stamped(m) for m in msgs])
+
+        out = {"from_servo_time_s": float(start), "mean_error_px": float(np.mean(steady)),
+               "p95_error_px": float(np.percentile(steady, 95))}
+        (tc, cams), (tt, targets) = series(self.camera_poses), series(self.target_poses)
+        if len(tt) and len(tc):
+            t0 = self.servo_start + start  # sim time of the first steady step
+            lags = [pose_error(cams[int(np.clip(np.searchsorted(tc, ts), 0, len(tc) - 1))],
+                               T @ desired_pose)[0] for ts, T in zip(tt, targets, strict=True)
+                    if ts >= t0]
+            if lags:
+                out |= {"mean_lag_mm": float(np.mean(lags)), "p95_lag_mm":
+                        float(np.percentile(lags, 95))}
+        return out
 
     def pose(self, name: str) -> np.ndarray | None:
         """The last pose received on ``name`` (4x4), or None."""
         from geometry_msgs.msg import PoseStamped
         from rclpy.serialization import deserialize_message
 
-        raw = self.poses.get(name)
+        raws = self.camera_poses if name == topics.CAMERA_POSE else self.target_poses
+        raw = raws[-1] if raws else None
         return None if raw is None else convert.from_pose_stamped(
             deserialize_message(raw, PoseStamped))
 
@@ -220,10 +281,10 @@ def servo(args: argparse.Namespace, monitor: Monitor, procs: dict, executor) -> 
             bar.set_postfix_str(f"error {monitor.status.value('error_px'):.2f} px, "
                                 f"{monitor.status.message}", refresh=False)
             bar.update(min(servo_time, args.max_time) - bar.n)
-            if monitor.converged_at is not None:
+            if monitor.converged_at is not None and args.target_motion == "static":
                 return "converged"
             if servo_time > args.max_time:
-                return "timeout"
+                return "tracked" if monitor.tracking_at is not None else "timeout"
             if time.monotonic() > deadline:
                 return "wall-clock timeout"
     finally:
@@ -244,6 +305,9 @@ def summarise(args, scenario: Scenario, monitor: Monitor, outcome: str) -> dict:
         mm, deg = pose_error(camera, target @ scenario.desired_pose)
     return {
         "law": args.law, "outcome": outcome, "converged": outcome == "converged",
+        "target_motion": args.target_motion, "time_to_track_s": monitor.tracking_at,
+        "tracking": monitor.tracking(scenario.desired_pose)
+        if args.target_motion != "static" else None,
         "final_status": s.message if s else None,
         "final_error_px": s.value("error_px") if s and np.isfinite(s.value("error_px")) else None,
         "time_to_converge_s": monitor.converged_at,
@@ -261,6 +325,11 @@ def print_table(summaries: list[dict]) -> None:
             "final_pose_error_mm", "final_pose_error_deg", "bag"]
     topics_seen = sorted({t for s in summaries for t in s["message_counts"]})
     rows = [(k, [s[k] for s in summaries]) for k in keys]
+    if any(s["tracking"] for s in summaries):
+        keys = ["time_to_track_s"] + [f"tracking {k}" for k in ("from_servo_time_s",
+                "mean_error_px", "p95_error_px", "mean_lag_mm", "p95_lag_mm")]
+        rows += [(k, [s["tracking"].get(k.split()[-1]) if k.startswith("tracking") else s[k]
+                      for s in summaries]) for k in keys]
     rows += [(f"count {t}", [s["message_counts"].get(t) for s in summaries]) for t in topics_seen]
     width = max(len(k) for k, _ in rows)
     cell = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)  # noqa: E731
@@ -328,7 +397,8 @@ def main(argv: list[str] | None = None) -> int:
         (args.out / "summary.json").write_text(json.dumps(summaries, indent=2) + "\n")
     outcomes = ", ".join(f"{s['law']} {s['outcome']}" for s in summaries)
     print(f"annvs: {outcomes}; summary in {args.out / 'summary.json'}")
-    return 0 if all(s["converged"] for s in summaries) and len(summaries) == len(laws) else 1
+    ok = all(s["outcome"] in ("converged", "tracked") for s in summaries)
+    return 0 if ok and len(summaries) == len(laws) else 1
 
 
 if __name__ == "__main__":

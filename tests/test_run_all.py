@@ -13,6 +13,7 @@ from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 
 from annvs_msgs_py import convert, topics
+from annvs_msgs_py.status import StatusCode
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -53,8 +54,8 @@ def test_run_all_converges_and_writes_a_summary(ros, tmp_path):
             [c for c in reader.connections if c.topic == name])]
             for name in (topics.JOINT_COMMAND, topics.SERVO_STATUS)}
     assert len(msgs[topics.JOINT_COMMAND]) == summary["message_counts"][topics.JOINT_COMMAND]
-    steps = [int(next(kv.value for kv in m.status[0].values if kv.key == "iteration"))
-             for m in msgs[topics.SERVO_STATUS] if not m.status[0].message.startswith("holding")]
+    values = [{kv.key: kv.value for kv in m.status[0].values} for m in msgs[topics.SERVO_STATUS]]
+    steps = [int(v["iteration"]) for v in values if int(v["code"]) < StatusCode.HOLDING]
     assert steps == list(range(1, len(steps) + 1))  # from step 1, no gap
     assert len(steps) >= summary["iterations"] - 2 > 50  # a message in flight at shutdown
     servo_commands = sum(any(m.velocity) for m in msgs[topics.JOINT_COMMAND])
@@ -99,3 +100,19 @@ def test_run_all_with_the_shipped_ann_converges(ros, tmp_path):
     assert summary["final_error_px"] < 0.5 and summary["bag"] is None
     # without a bag the counts are run_all's own, from when it discovered each topic
     assert summary["iterations"] > 50 and summary["message_counts"][topics.JOINT_COMMAND] > 50
+
+
+def test_run_all_tracks_a_moving_target_and_plots_it(ros, tmp_path):
+    proc = run_all(ros, tmp_path / "run", "--target-motion", "linear", "--target-speed", "0.05",
+                   "--max-time", "6")
+    output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, output
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["outcome"] == "tracked" and summary["time_to_track_s"] < 5.0
+    tracking = summary["tracking"]
+    assert tracking["mean_error_px"] < 2.0 and tracking["mean_lag_mm"] < 5.0, tracking
+    assert "tracking mean_error_px" in output  # in the table
+    plots = subprocess.run([sys.executable, "-m", "annvs_bag.plot", summary["bag"], "--out",
+                            str(tmp_path / "plots")], capture_output=True, text=True, env=ros.env,
+                           timeout=120)
+    assert plots.returncode == 0 and (tmp_path / "plots" / "tracking.png").is_file(), plots

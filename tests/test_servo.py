@@ -247,3 +247,33 @@ def test_converged_below_the_threshold(robot, camera, world):
     servo.set_joints(sc.q_star, 0.0)
     cmd = servo.step(frame_at(robot, world, sc.q_star), 0.0, 0.0)
     assert cmd.status.code == StatusCode.CONVERGED and cmd.status.value("error_px") < 0.5
+
+
+def test_below_the_threshold_a_moving_target_is_tracking_a_still_one_converged(robot, camera,
+                                                                              world):
+    sc = world[0]
+    servo = ready_servo(robot, camera, world)
+    star = world[1].desired_features()
+    codes = []
+    for k in range(30):  # the features drift at 20 px/s in u, through zero error at t = 0.5 s
+        t = k * DT
+        uv = star.uv + np.array([[20.0 * (t - 0.5)], [0.0]])
+        servo.set_joints(sc.q_star, t)  # the arm stands still: all motion is the target's
+        codes.append(servo.step(Features(uv, star.depth, star.visible), t, t).status)
+    assert codes[25].code == StatusCode.TRACKING, codes[25]
+    assert codes[29].value("target_rate_px_s") == pytest.approx(20 * np.sqrt(8), rel=0.01)
+    assert [c.code for c in codes[:4]] == [StatusCode.SERVOING] * 4
+    servo = ready_servo(robot, camera, world)
+    servo.set_joints(sc.q_star, 0.0)
+    assert servo.step(star, 0.0, 0.0).status.code == StatusCode.CONVERGED
+
+
+def test_q_at_a_frame_stamp_is_interpolated_in_the_joint_history():
+    servo = Servo()
+    for k in range(5):
+        servo.set_joints(np.full(6, float(k)), 10.0 + k, stamp=k * 0.004)
+    np.testing.assert_allclose(servo.q_at(0.006), 1.5)
+    np.testing.assert_allclose(servo.q_at(-1.0), 0.0)  # held at the ends
+    np.testing.assert_allclose(servo.q_at(1.0), 4.0)
+    servo.set_joints(np.full(6, 9.0), 15.0, stamp=0.016)  # same stamp again: the newest counts
+    np.testing.assert_allclose(servo.q_at(0.016), 9.0)

@@ -3,8 +3,10 @@
 ``annvs-plot BAG --out DIR`` writes, for the topics the bag holds:
 ``features.png`` (feature trajectories in the image plane, desired positions marked; paper
 Fig. 5), ``joint_velocity.png`` (joint velocity commands, waist/shoulder/elbow and the three
-wrist joints; paper Fig. 6), ``error.png`` (feature error norm, log scale) and ``epipoles.png``
-(both epipoles over time). Times are header stamps (sim time), from the first message.
+wrist joints; paper Fig. 6), ``error.png`` (feature error norm, log scale), ``epipoles.png``
+(both epipoles over time) and, when the target moved, ``tracking.png`` (the tracking error on a
+linear scale over the target's speed and the servo's estimate of the target-induced feature
+rate). Times are header stamps (sim time), from the first message.
 """
 
 from __future__ import annotations
@@ -26,8 +28,9 @@ from annvs_msgs_py.schemas import SchemaError, message_class  # noqa: E402
 
 WANTED = (
     topics.FEATURES, topics.FEATURES_DESIRED, topics.JOINT_COMMAND, topics.SERVO_STATUS,
-    topics.EPIPOLES,
+    topics.EPIPOLES, topics.TARGET_POSE,
 )
+MOVED_M = 1e-3  # the target "moved" when it went further than this (m)
 
 
 EPIPOLE_LINEAR_PX = 1000.0  # linear axis within about one image width, logarithmic beyond
@@ -103,18 +106,11 @@ def plot_joint_velocity(data: dict, out: Path, t0: float) -> Path:
 
 def error_series(data: dict) -> tuple[np.ndarray, np.ndarray]:
     """(t, |e| px): ``error_px`` of /servo/status, else |s - s*| from the features."""
+    t, e = status_value(data, "error_px")
+    if e.size:
+        return t, e
     t, e = [], []
-    for s, m in data.get(topics.SERVO_STATUS, []):
-        for status in m.status:
-            values = {kv.key: kv.value for kv in status.values}
-            if "error_px" in values:
-                try:
-                    e.append(float(values["error_px"]))
-                    t.append(s)
-                except ValueError:
-                    pass
-                break
-    if not e and data.get(topics.FEATURES) and data.get(topics.FEATURES_DESIRED):
+    if data.get(topics.FEATURES) and data.get(topics.FEATURES_DESIRED):
         D = _points(data[topics.FEATURES_DESIRED][-1][1])[:, :2]
         for s, m in data[topics.FEATURES]:
             t.append(s)
@@ -133,6 +129,48 @@ def plot_error(t: np.ndarray, e: np.ndarray, out: Path, t0: float) -> Path:
     ax.set_title("Feature error norm")
     ax.grid(True, which="both", alpha=0.3)
     return _save(fig, out / "error.png")
+
+
+def status_value(data: dict, key: str) -> tuple[np.ndarray, np.ndarray]:
+    """(t, value) of a numeric value of /servo/status (steps where it is a number)."""
+    t, v = [], []
+    for s, m in data.get(topics.SERVO_STATUS, []):
+        for kv in m.status[0].values if m.status else []:
+            if kv.key == key:
+                try:
+                    v.append(float(kv.value))
+                    t.append(s)
+                except ValueError:
+                    pass
+    return np.array(t), np.array(v)
+
+
+def target_track(data: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(t, target position in world, m, K x 3) from /target/pose."""
+    msgs = data.get(topics.TARGET_POSE, [])
+    p = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in msgs])
+    return np.array([s for s, _ in msgs]), p.reshape(-1, 3)
+
+
+def plot_tracking(data: dict, out: Path, t0: float) -> Path:
+    """A moving target: ‖e‖ (px, linear) above the target's speed (mm/s) and the servo's
+    estimate of the target-induced feature rate ‖∂ê/∂t‖ (px/s)."""
+    t, e = error_series(data)
+    tp, p = target_track(data)
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 6))
+    axes[0].plot(t - t0, e)
+    axes[0].set_ylim(0, max(5.0, float(np.nanpercentile(e, 95))) if e.size else 5.0)
+    axes[0].set_ylabel("|e| [px]")
+    axes[0].set_title("Tracking error (transient clipped at its 95th percentile)")
+    axes[0].grid(True, alpha=0.3)
+    speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.maximum(np.diff(tp), 1e-9) * 1e3
+    axes[1].plot(tp[1:] - t0, speed, label="target speed [mm/s]")
+    tr, rate = status_value(data, "target_rate_px_s")
+    if rate.size:
+        axes[1].plot(tr - t0, rate, label="servo estimate |de/dt| [px/s]")
+    _label(axes[1], "mm/s, px/s", "Target motion")
+    axes[1].set_xlabel("t [s]")
+    return _save(fig, out / "tracking.png")
 
 
 def plot_epipoles(data: dict, out: Path, t0: float) -> Path:
@@ -187,6 +225,9 @@ def plot_bag(path: str | Path, out: str | Path) -> list[Path]:
         written.append(plot_error(t, e, out, t0))
     if data.get(topics.EPIPOLES):
         written.append(plot_epipoles(data, out, t0))
+    _, p = target_track(data)
+    if len(p) > 1 and np.max(np.linalg.norm(p - p[0], axis=1)) > MOVED_M:
+        written.append(plot_tracking(data, out, t0))
     return written
 
 

@@ -1,17 +1,21 @@
 """The ANN law (paper Sec. 4, Eq. 15): a four-layer MLP maps features and joint state to Δq_k.
 
-Network input (paper Eq. 15, ``N_INPUTS`` = 44, in this order): the stacked features
-``s_k = [u1, v1, ..., u8, v8]`` (16, px), the feature error ``e_k = s_k - s*`` (16, px), the joint
-positions ``q_k`` (6, rad) and the previous joint change ``Δq_{k-1} = q_k - q_{k-1}`` (6, rad).
+Network input (paper Eq. 15 and one block beyond it, ``N_INPUTS`` = 60, in this order): the
+stacked features ``s_k = [u1, v1, ..., u8, v8]`` (16, px), the feature error ``e_k = s_k - s*``
+(16, px), the joint positions ``q_k`` (6, rad), the previous joint change
+``Δq_{k-1} = q_k - q_{k-1}`` (6, rad) and the servo's target-motion term ``∂ê/∂t`` (16, px/s;
+``annvs_controller.tracking``, zero for a static target), so that the network can track a
+moving target as the compensated Jacobian law does.
 Output: the Jacobian law's joint change over one visual sample, ``Δq_k = q̇_k · dt`` (6, rad), before
 saturation (saturation and joint margins stay explicit, outside the network, in both laws).
 
 Layers: input, two tanh hidden layers, linear output (four layers). Two output structures:
 
 - ``direct`` (paper Eq. 15): ``Δq = N(x)``;
-- ``gain`` (beyond the paper): the output layer holds a 6x16 matrix ``M(x)`` and ``Δq = M(x)·e``:
-  the network stands in for the time-varying ``λ·dt·J_θ⁻¹·L⁺`` of Eq. 12 itself, so that Δq is
-  exactly zero at e = 0 and the loop has its equilibrium exactly at the goal.
+- ``gain`` (beyond the paper): the output layer holds a 6x32 matrix ``M(x)`` and
+  ``Δq = M(x)·[e; ∂ê/∂t]``: the network stands in for the time-varying ``dt·J_θ⁻¹·L⁺·[λ, 1]`` of
+  Eq. 12 with target-motion compensation, so that Δq is exactly zero at e = 0 for a static
+  target and the loop has its equilibrium exactly at the goal.
 
 Model file: safetensors (no pickle), tensors ``W1 b1 W2 b2 W3 b3`` (torch ``nn.Linear`` layout,
 W of shape (out, in)) and ``x_mean x_std x_min x_max y_mean y_std``; the safetensors metadata
@@ -34,13 +38,16 @@ from annvs_msgs_py.defaults import JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.topics import N_POINTS
 
 N_FEATURES = 2 * N_POINTS
-N_INPUTS = 2 * N_FEATURES + 12
+N_INPUTS = 3 * N_FEATURES + 12
 N_OUTPUTS = 6
 STRUCTURES = ("direct", "gain")
 INPUT_NAMES = tuple(
     [f"{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"]
     + [f"e_{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"]
-    + [f"q{i}" for i in range(1, 7)] + [f"dq_prev{i}" for i in range(1, 7)])
+    + [f"q{i}" for i in range(1, 7)] + [f"dq_prev{i}" for i in range(1, 7)]
+    + [f"edot_{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"])
+GAIN_INPUTS = np.r_[N_FEATURES:2 * N_FEATURES, 2 * N_FEATURES + 12:N_INPUTS]
+"""The inputs that ``M(x)`` multiplies (structure ``gain``): e and ∂ê/∂t."""
 TENSORS = ("W1", "b1", "W2", "b2", "W3", "b3", "x_mean", "x_std", "x_min", "x_max",
            "y_mean", "y_std")
 SHIPPED_MODEL = Path(__file__).resolve().parents[2] / "models" / "ann.safetensors"
@@ -51,16 +58,19 @@ more than this fraction of the range (max - min) on either side."""
 
 
 def pattern_input(uv: np.ndarray, uv_star: np.ndarray, q: np.ndarray,
-                  dq_prev: np.ndarray) -> np.ndarray:
-    """Eq. 15 input x_k = [s_k, s_k - s*, q_k, Δq_{k-1}] (44,): px, px, rad, rad.
+                  dq_prev: np.ndarray, e_dot: np.ndarray | None = None) -> np.ndarray:
+    """Eq. 15 input x_k = [s_k, s_k - s*, q_k, Δq_{k-1}] and ∂ê/∂t (60,): px, px, rad, rad, px/s.
 
-    ``uv``/``uv_star`` are 2x8 (or K x 2 x 8 for a batch, then q, dq_prev are K x 6)."""
+    ``uv``/``uv_star`` are 2x8 (or K x 2 x 8 for a batch, then q, dq_prev, e_dot are K x 6,
+    K x 6, K x 16); ``e_dot`` None is zeros (no target-motion term)."""
     uv, uv_star = np.asarray(uv, float), np.asarray(uv_star, float)
     if uv.ndim == 2:
         s = uv.T.ravel()
-        return np.concatenate((s, s - uv_star.T.ravel(), q, dq_prev))
+        return np.concatenate((s, s - uv_star.T.ravel(), q, dq_prev,
+                               np.zeros(N_FEATURES) if e_dot is None else e_dot))
     s = uv.transpose(0, 2, 1).reshape(len(uv), -1)
-    return np.hstack((s, s - uv_star.T.ravel(), q, dq_prev))
+    return np.hstack((s, s - uv_star.T.ravel(), q, dq_prev,
+                      np.zeros((len(uv), N_FEATURES)) if e_dot is None else e_dot))
 
 
 def torch_mlp(n_in: int, hidden: tuple[int, int], n_out: int):
@@ -72,10 +82,10 @@ def torch_mlp(n_in: int, hidden: tuple[int, int], n_out: int):
 
 
 def output_size(structure: str) -> int:
-    """Network output width: 6 (``direct``) or 6x16 (``gain``)."""
+    """Network output width: 6 (``direct``) or 6x32 (``gain``)."""
     if structure not in STRUCTURES:
         raise ValueError(f"structure {structure!r}: expected one of {STRUCTURES}")
-    return N_OUTPUTS if structure == "direct" else N_OUTPUTS * N_FEATURES
+    return N_OUTPUTS if structure == "direct" else N_OUTPUTS * len(GAIN_INPUTS)
 
 
 def save_model(path: str | Path, tensors: dict[str, np.ndarray], structure: str,
@@ -89,7 +99,7 @@ def save_model(path: str | Path, tensors: dict[str, np.ndarray], structure: str,
     output_size(structure)
     save_file({k: np.ascontiguousarray(tensors[k], dtype=np.float64) for k in TENSORS},
               str(path), metadata={"structure": structure, "frame_dt": repr(float(frame_dt)),
-                                   "format": "annvs-mlp-1"})
+                                   "format": "annvs-mlp-2"})
 
 
 @dataclass
@@ -124,11 +134,11 @@ class MLP:
         if self.structure == "direct":  # Δq = μ_y + σ_y ⊙ N(x_n)
             self._W3 = t["W3"] * t["y_std"][:, None]
             self._b3 = t["b3"] * t["y_std"] + t["y_mean"]
-        else:  # Δq = diag(σ_y) M(x_n) diag(1/σ_e) e
-            scale = (t["y_std"][:, None] / t["x_std"][N_FEATURES:2 * N_FEATURES])[..., None]
-            H = self._W2.shape[0]
-            self._W3 = (t["W3"].reshape(N_OUTPUTS, N_FEATURES, H) * scale).reshape(-1, H)
-            self._b3 = (t["b3"].reshape(N_OUTPUTS, N_FEATURES) * scale[..., 0]).ravel()
+        else:  # Δq = diag(σ_y) M(x_n) diag(1/σ_z) z, z = x[GAIN_INPUTS]
+            nz, H = len(GAIN_INPUTS), self._W2.shape[0]
+            scale = (t["y_std"][:, None] / t["x_std"][GAIN_INPUTS])[..., None]
+            self._W3 = (t["W3"].reshape(N_OUTPUTS, nz, H) * scale).reshape(-1, H)
+            self._b3 = (t["b3"].reshape(N_OUTPUTS, nz) * scale[..., 0]).ravel()
         span = t["x_max"] - t["x_min"]
         self.lo = t["x_min"] - RANGE_MARGIN * span
         self.hi = t["x_max"] + RANGE_MARGIN * span
@@ -163,16 +173,16 @@ class MLP:
         return cls(tensors, meta["structure"], frame_dt, str(path))
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        """Δq (6,) rad for one input x (44,), or (K, 6) for a batch (K, 44)."""
+        """Δq (6,) rad for one input x (60,), or (K, 6) for a batch (K, 60)."""
         h = np.tanh(self._W1 @ x.T + (self._b1 if x.ndim == 1 else self._b1[:, None]))
         h = np.tanh(self._W2 @ h + (self._b2 if x.ndim == 1 else self._b2[:, None]))
         y = self._W3 @ h + (self._b3 if x.ndim == 1 else self._b3[:, None])
         if self.structure == "direct":
             return y.T
-        e = x[..., N_FEATURES:2 * N_FEATURES]
+        z = x[..., GAIN_INPUTS]
         if x.ndim == 1:
-            return y.reshape(N_OUTPUTS, N_FEATURES) @ e
-        return np.einsum("ijk,kj->ki", y.reshape(N_OUTPUTS, N_FEATURES, -1), e)
+            return y.reshape(N_OUTPUTS, len(GAIN_INPUTS)) @ z
+        return np.einsum("ijk,kj->ki", y.reshape(N_OUTPUTS, len(GAIN_INPUTS), -1), z)
 
     def in_range(self, x: np.ndarray) -> bool:
         """True if every input is finite and within the training range (``RANGE_MARGIN``)."""
@@ -224,7 +234,7 @@ class ANNLaw:
         return cls(MLP.load(path), robot, camera, fallback, **kwargs)
 
     def step(self, obs: Observation) -> np.ndarray:
-        x = pattern_input(obs.uv, obs.uv_star, obs.q, obs.dq_prev)
+        x = pattern_input(obs.uv, obs.uv_star, obs.q, obs.dq_prev, obs.e_dot)
         e = x[N_FEATURES:2 * N_FEATURES]
         e_norm = math.sqrt(e @ e)
         if not self.mlp.in_range(x):

@@ -1,19 +1,21 @@
 """Training patterns (paper Sec. 5.1, Eq. 15): servo runs of the Jacobian law, labelled per step.
 
-Each pattern is the law's input at visual sample k, ``x_k = [s_k, s_k - s*, q_k, Δq_{k-1}]``
-(``ann.pattern_input``), and the target ``Δq_k = q̇_k · dt``: the joint change the Jacobian law
-(Eq. 12, the default gain, current-depth interaction) commands over the frame, *before* its
+Each pattern is the law's input at visual sample k,
+``x_k = [s_k, s_k - s*, q_k, Δq_{k-1}, ∂ê/∂t]`` (``ann.pattern_input``; ∂ê/∂t is the servo's
+target-motion estimate), and the target ``Δq_k = q̇_k · dt``: the joint change the Jacobian law
+(Eq. 12 with target-motion compensation, the default gain, current-depth interaction) commands
+over the frame, *before* its
 whole-vector saturation (saturation stays outside the network, in both laws). Episodes run the
 full PUMA 560 dynamics (``episodes.run_episode``) from seeded envelope starts
 (``scenarios.random_scenario``); ``episode_setup`` draws, per seed, a static target (60 %) or a
-target moving on a linear or circular path (paper Fig. 1), and pixel noise σ = 0.5 px on a quarter
-of the runs. Static runs go on to ‖e‖ < ``TRAIN_CONVERGE_PX`` (finer than the servo's 0.5 px, so
-the final approach is in the data).
+target moving on a linear or circular path at 1 to 10 cm/s (paper Fig. 1), and pixel noise
+σ = 0.5 px on a quarter of the runs. Static runs go on to ‖e‖ < ``TRAIN_CONVERGE_PX`` (finer
+than the servo's 0.5 px, so the final approach is in the data).
 
 ``collect`` runs the episodes on a process pool; with a model file the ANN drives the arm and the
 Jacobian law only labels the visited states (DAgger, ``train.py``).
 
-File format (``.npz``, read with ``load``, no pickle): ``X`` (n, 44) float64 inputs (order
+File format (``.npz``, read with ``load``, no pickle): ``X`` (n, 60) float64 inputs (order
 ``ann.INPUT_NAMES``); ``Y`` (n, 6) float64 targets Δq_k (rad); ``episode`` (n,) int32 index into
 the per-episode arrays ``seeds`` (E,) int64, ``kinds`` (E,) str (static | linear | circular),
 ``converged`` (E,) bool; ``step`` (n,) int32 visual sample index k; ``meta`` a JSON string (law
@@ -43,9 +45,9 @@ from annvs_sim.simulator import Simulator
 
 TRAIN_CONVERGE_PX = 0.1
 MAX_TIME_STATIC = 8.0
-MAX_TIME_MOVING = 4.0
+MAX_TIME_MOVING = 6.0
 SEED_START = 1000  # training seeds start here; evaluation uses seeds below (evaluate.py)
-FORMAT = "annvs-patterns-1"
+FORMAT = "annvs-patterns-2"
 
 
 @dataclass
@@ -69,7 +71,7 @@ class Labeller:
         qd_sat = saturate(qd_t, np.full(6, self.qd_max))
         qd = qd_sat if self.actor is None else self.actor.step(obs)
         self.info = self.teacher.info if self.actor is None else self.actor.info
-        self.X.append(pattern_input(obs.uv, obs.uv_star, obs.q, obs.dq_prev))
+        self.X.append(pattern_input(obs.uv, obs.uv_star, obs.q, obs.dq_prev, obs.e_dot))
         self.Y.append(qd_t * FRAME_DT)  # Δq over the frame period the network is trained for
         self.A.append(qd)
         self.T.append(qd_sat)
@@ -99,7 +101,7 @@ def episode_setup(seed: int, scenario, mix: bool):
     rng = np.random.default_rng([seed, 1])
     kind = rng.choice(["static", "linear", "circular"], p=[0.6, 0.2, 0.2]) if mix else "static"
     noise = 0.5 if mix and rng.uniform() < 0.25 else 0.0
-    speed = rng.uniform(0.01, 0.04)
+    speed = rng.uniform(0.01, 0.1)
     direction = rng.normal(size=3)
     radius = rng.uniform(0.05, 0.15)
     motion = TargetMotion(scenario.target_pose, str(kind), speed if kind != "static" else 0.0,
@@ -187,7 +189,8 @@ class Patterns:
     @classmethod
     def from_episodes(cls, results: list[dict], meta: dict) -> Patterns:
         lens = [len(r["X"]) for r in results]
-        X = np.concatenate([r["X"] for r in results]) if results else np.zeros((0, 44))
+        n_in = len(INPUT_NAMES)
+        X = np.concatenate([r["X"] for r in results]) if results else np.zeros((0, n_in))
         Y = np.concatenate([r["Y"] for r in results]) if results else np.zeros((0, 6))
         steps = [np.arange(n, dtype=np.int32) for n in lens]
         p = cls(X, Y, np.repeat(np.arange(len(results), dtype=np.int32), lens),

@@ -11,7 +11,7 @@ law with Corke's toolbox on the book's examples.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
@@ -44,6 +44,8 @@ class EpisodeResult:
     qd_cmd: np.ndarray = field(repr=False)  # (K, 6) rad/s
     errors: np.ndarray = field(repr=False)  # (K,) ‖e‖ px
     dq_prev: np.ndarray = field(repr=False)  # (K, 6) Δq_{k-1} rad
+    times: np.ndarray = field(repr=False)  # (K,) s since the start
+    pose_errors_mm: np.ndarray = field(repr=False)  # (K,) camera to the (moving) desired pose
 
 
 def pose_error(T: np.ndarray, T_star: np.ndarray) -> tuple[float, float]:
@@ -74,9 +76,11 @@ def run_episode(
     frame_dt: float = FRAME_DT,
     converge_px: float = CONVERGE_PX,
     sim: Simulator | None = None,
+    params: ServoParams | None = None,
 ) -> EpisodeResult:
     """Servo the arm from ``scenario.q0`` until converged (‖e‖ < ``converge_px``) or
-    ``max_time`` (sim s), through ``Servo`` as the node does.
+    ``max_time`` (sim s), through ``Servo`` as the node does (``params``: its parameters; a
+    moving target is tracked to ``max_time``).
 
     ``scene`` makes the features (default: ``scenario_scene(scenario)``, noise-free, projected);
     ``law`` is the law the servo runs. The episode fails as ``lost_features`` as soon as the
@@ -88,7 +92,8 @@ def run_episode(
     else:
         sim.reset(scenario.q0)
     t_start = sim.t
-    servo = Servo(ServoParams(converge_threshold=converge_px), lambda _robot, _camera: law)
+    params = replace(params or ServoParams(), converge_threshold=converge_px)
+    servo = Servo(params, lambda _robot, _camera: law)
     servo.set_robot(sim.robot)
     servo.set_camera(scene.camera.K, scene.camera.imagesize)
     servo.set_desired(scene.desired_features())
@@ -104,8 +109,9 @@ def run_episode(
             reason = "lost_features" if status.code == StatusCode.NOT_VISIBLE else "hold"
             break
         e_norm = status.value("error_px")
+        mm = pose_error(sim.camera_pose(), scene.desired_camera_pose(t - t_start))[0]
         rows.append((frame.uv, cmd.q, cmd.qd, e_norm, cmd.q - rows[-1][1] if rows else
-                     np.zeros(6)))
+                     np.zeros(6), t - t_start, mm))
         if status.code == StatusCode.CONVERGED:
             reason = "converged"
             break
@@ -120,9 +126,8 @@ def run_episode(
 def _stack(rows: list[tuple], n: int) -> tuple[np.ndarray, ...]:
     if not rows:
         z6 = np.zeros((0, 6))
-        return np.zeros((0, 2, n)), z6, z6, np.zeros(0), z6
-    uv, q, qd, e, dq = zip(*rows, strict=True)
-    return np.array(uv), np.array(q), np.array(qd), np.array(e), np.array(dq)
+        return np.zeros((0, 2, n)), z6, z6, np.zeros(0), z6, np.zeros(0), np.zeros(0)
+    return tuple(np.array(col) for col in zip(*rows, strict=True))
 
 
 def run_free_camera(

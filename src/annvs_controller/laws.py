@@ -30,6 +30,7 @@ class Observation:
     q: np.ndarray  # (6,) joint positions, rad
     dq_prev: np.ndarray  # (6,) previous joint change Δq_{k-1} = q_k - q_{k-1}, rad
     dt: float  # visual sample period, s
+    e_dot: np.ndarray | None = None  # (2N,) target-motion term ∂ê/∂t (+ integral), px/s
 
 
 class Law(Protocol):
@@ -69,8 +70,11 @@ def interaction_matrix(
 def ibvs_velocity(
     uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, camera, gain: float,
     interaction: str = "current", depth_star: np.ndarray | None = None,
+    e_dot: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Eq. 4: camera twist v = -λ · L⁺ · e, (6,) [m/s, rad/s] in the camera frame.
+    """Eq. 4: camera twist v = -λ · L⁺ · e, (6,) [m/s, rad/s] in the camera frame; with the
+    target-motion term ``e_dot`` = ∂ê/∂t (2N, px/s) v = -L⁺ · (λ·e + ∂ê/∂t) (Chaumette &
+    Hutchinson 2006, moving targets).
 
     ``depth_star`` (desired depths) is needed for the ``desired`` and ``mean`` interactions.
     """
@@ -79,7 +83,8 @@ def ibvs_velocity(
             raise ValueError(f"interaction {interaction!r} needs depth_star")
         depth_star = depth
     L = interaction_matrix(camera, uv, depth, uv_star, depth_star, interaction)
-    return -gain * np.linalg.pinv(L) @ feature_error(uv, uv_star)
+    e = gain * feature_error(uv, uv_star)
+    return -np.linalg.pinv(L) @ (e if e_dot is None else e + e_dot)
 
 
 def adaptive_gain(e_norm: float, lam0: float, lam_inf: float, slope0: float) -> float:
@@ -164,7 +169,7 @@ class JacobianLaw:
         e_norm = float(np.linalg.norm(e))
         lam = self.gain if self.adaptive is None else adaptive_gain(e_norm, *self.adaptive)
         v_c = ibvs_velocity(obs.uv, obs.uv_star, obs.depth, self.camera, lam,
-                            self.interaction, obs.depth_star)
+                            self.interaction, obs.depth_star, obs.e_dot)
         J_c = self.robot.jacobe(obs.q, frame=self.frame)
         qd, damping, cond = joint_velocity(J_c, v_c, self.eps, self.lam_max)
         qd = saturate(limit_margin(obs.q, qd, self.robot.qlim, self.joint_margin), self.qd_max)

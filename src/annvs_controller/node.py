@@ -58,6 +58,20 @@ def declare_params(node: Node) -> tuple[ServoParams, str, int, int]:
         input_timeout=d("input_timeout", defaults.INPUT_TIMEOUT, "hold when features or joint "
                         "states are older than (s)", lambda v: 0 < v <= 10, "0 < value <= 10"),
         adaptive_gain=tuple(adaptive) if len(adaptive) == 3 else None,
+        target_compensation=d("target_compensation", defaults.TARGET_COMPENSATION,
+                              "estimate the target's motion and feed it forward (moving "
+                              "targets)"),
+        tracking_alpha=d("tracking_alpha", defaults.TRACKING_ALPHA, "alpha of the target-motion "
+                         "filter", lambda v: 0 < v <= 1, "0 < value <= 1"),
+        tracking_beta=d("tracking_beta", defaults.TRACKING_BETA, "its beta (rate gain)",
+                        lambda v: 0 < v < 1, "0 < value < 1"),
+        tracking_gamma=d("tracking_gamma", defaults.TRACKING_GAMMA, "its gamma (acceleration "
+                         "gain), 0 = alpha-beta", lambda v: 0 <= v < 1, "0 <= value < 1"),
+        integral_gain=d("integral_gain", defaults.INTEGRAL_GAIN, "integral term gain (1/s), "
+                        "0 = off", lambda v: 0 <= v <= 100, "0 <= value <= 100"),
+        tracking_rate=d("tracking_rate", defaults.TRACKING_RATE, "px/s: converged with the "
+                        "target-motion estimate above this is 'tracking'", _positive,
+                        "a finite value > 0"),
     )
     model = d("model_path", str(SHIPPED_MODEL), "law ann: the model file (safetensors)")
     listeners = d("wait_for_subscribers", 1, "hold until this many subscribers listen to "
@@ -78,7 +92,10 @@ class ControllerNode(Node):
                 mlp = MLP.load(model_path)
             except (FileNotFoundError, ValueError) as err:
                 raise ParameterError(f"parameter 'model_path': {err}") from err
-        self.servo = Servo(params, mlp=mlp, log=self.get_logger().warning)
+        try:
+            self.servo = Servo(params, mlp=mlp, log=self.get_logger().warning)
+        except ValueError as err:  # parameters valid one by one, not together
+            raise ParameterError(f"parameters tracking_alpha/beta/gamma: {err}") from err
         self.cmd_pub = self.create_publisher(JointState, topics.JOINT_COMMAND, qos.STREAM)
         self.status_pub = self.create_publisher(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
         self.create_subscription(PolygonStamped, topics.FEATURES, self.on_features, qos.STREAM)
@@ -125,7 +142,8 @@ class ControllerNode(Node):
 
     def on_joints(self, msg: JointState) -> None:
         try:
-            self.servo.set_joints(convert.from_joint_state(msg), self.now())
+            self.servo.set_joints(convert.from_joint_state(msg), self.now(),
+                                  convert.from_stamp(msg.header.stamp))
         except ValueError as err:
             self._rejected("joint_states", err)
 

@@ -10,21 +10,28 @@ is a zero joint velocity. All times are seconds of the node's clock (sim time in
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from annvs_controller.laws import INTERACTIONS, JacobianLaw, Law, Observation, feature_error
+from annvs_controller.tracking import TargetRateEstimator, own_motion_change
 from annvs_msgs_py import defaults
 from annvs_msgs_py.features import Features
 from annvs_msgs_py.status import Status, StatusCode
+from annvs_msgs_py.topics import CAMERA_FRAME
 from annvs_vision.camera import CentralCamera
 
 LAWS = ("jacobian", "ann")
 FALLBACKS = ("jacobian", "hold")
+INTEGRAL_LIMIT = 500.0
+"""px/s: the integral term λ_i·∫e dt is clamped to this norm (anti-windup)."""
+JOINT_HISTORY = 32  # joint states kept (at 250 Hz: 128 ms) to interpolate q at a frame stamp
 LOG_PERIOD = 1.0  # s of wall time between two log lines of one kind
 FOCAL_RANGE = (1.0, 1e6)
 """Plausible focal lengths fx, fy in pixels (CameraInfo is rejected outside)."""
@@ -44,6 +51,12 @@ class ServoParams:
     converge_threshold: float = defaults.CONVERGE_PX
     input_timeout: float = defaults.INPUT_TIMEOUT
     clock_timeout: float = defaults.CLOCK_TIMEOUT
+    target_compensation: bool = defaults.TARGET_COMPENSATION
+    tracking_alpha: float = defaults.TRACKING_ALPHA
+    tracking_beta: float = defaults.TRACKING_BETA
+    tracking_gamma: float = defaults.TRACKING_GAMMA
+    integral_gain: float = defaults.INTEGRAL_GAIN
+    tracking_rate: float = defaults.TRACKING_RATE
 
     def __post_init__(self):
         if self.law not in LAWS or self.fallback not in FALLBACKS:
@@ -113,10 +126,13 @@ class Servo:
         self.robot = self.camera = self.law = None
         self.desired: Features | None = None
         self.q: np.ndarray | None = None
+        self._joints: deque[tuple[float, np.ndarray]] = deque(maxlen=JOINT_HISTORY)
         self.mount_fault = ""
         self.rejected = 0  # frames rejected for their stamps
         self._clock_value, self._clock_wall = math.nan, time.monotonic()
         self._logged: dict[str, float] = {}
+        self.estimator = TargetRateEstimator(self.params.tracking_alpha,
+                                             self.params.tracking_beta, self.params.tracking_gamma)
         self.reset()
 
     # --- inputs --------------------------------------------------------------------------------
@@ -124,7 +140,8 @@ class Servo:
     def reset(self) -> None:
         """Forget every stamp and the Δq bookkeeping: a new servo run (after a clock jump)."""
         self.t_prev = self.t_frame = self.t_q = self.t_last = -math.inf
-        self.q_prev: np.ndarray | None = None
+        self._joints.clear()
+        self._forget()
         self.iteration = 0
         self.t_servo: float | None = None
 
@@ -179,10 +196,22 @@ class Servo:
             raise ValueError(f"desired points {bad} outside the {self.camera.imagesize} image")
         self.desired = f
 
-    def set_joints(self, q: np.ndarray, now: float) -> None:
-        """Joint positions (6,) rad received at clock time ``now``."""
+    def set_joints(self, q: np.ndarray, now: float, stamp: float | None = None) -> None:
+        """Joint positions (6,) rad received at clock time ``now``, measured at ``stamp``
+        (default ``now``): the last ``JOINT_HISTORY`` are kept to know q at a frame's stamp."""
         self._tick(now)
         self.q, self.t_q = q, now
+        self._joints.append((now if stamp is None else stamp, q))
+
+    def q_at(self, t: float) -> np.ndarray:
+        """q at time t, linearly interpolated in the joint-state history (held at its ends)."""
+        ts = [s for s, _ in self._joints]
+        i = bisect.bisect_right(ts, t)  # the newest sample at or before t is i - 1
+        if i == 0 or i == len(ts):
+            return self._joints[max(i - 1, 0)][1]
+        (t0, q0), (t1, q1) = self._joints[i - 1], self._joints[i]
+        w = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+        return q0 + w * (q1 - q0)
 
     def _make_law(self) -> None:
         if self.robot is not None and self.camera is not None:
@@ -220,7 +249,10 @@ class Servo:
         dt = stamp - self.t_prev if math.isfinite(self.t_prev) else 0.0
         q = self.q.copy()
         dq_prev = np.zeros(6) if self.q_prev is None else q - self.q_prev
-        obs = Observation(frame.uv, star.uv, frame.depth, star.depth, q, dq_prev, dt)
+        e = feature_error(frame.uv, star.uv)
+        q_frame = self.q_at(stamp)
+        e_dot = self._target_term(frame, e, q_frame, stamp)
+        obs = Observation(frame.uv, star.uv, frame.depth, star.depth, q, dq_prev, dt, e_dot)
         try:
             qd = np.asarray(self.law.step(obs), dtype=float)
         except Exception as err:  # noqa: BLE001 (any failure of a law holds the arm, node stays up)
@@ -230,19 +262,58 @@ class Servo:
             return self.hold(StatusCode.LAW_ERROR, now, "law error: non-finite command")
         if self.law.info.get("source") == "hold":  # the ANN law refused these inputs
             return self.hold(StatusCode.LAW_REFUSED, now, str(self.law.info.get("reason", "")))
-        self.t_prev, self.q_prev = stamp, q
+        self.t_prev, self.q_prev, self.frame_prev, self.q_frame_prev = stamp, q, frame, q_frame
         self.iteration += 1
         if self.t_servo is None:
             self.t_servo = stamp
-        e = float(np.linalg.norm(feature_error(frame.uv, star.uv)))
-        code = StatusCode.CONVERGED if e < self.params.converge_threshold else \
-            StatusCode.SERVOING
-        return Command(qd, q, Status(code, "", self._values(
-            e, stamp, (time.perf_counter() - start) * 1e6, self.law.info)), stamp)
+        e_norm = float(np.linalg.norm(e))
+        rate = float(np.linalg.norm(self.estimator.rate)) if self.estimator.rate.size else 0.0
+        code = StatusCode.SERVOING
+        if e_norm < self.params.converge_threshold:
+            code = StatusCode.TRACKING if rate > self.params.tracking_rate else \
+                StatusCode.CONVERGED
+        values = self._values(e_norm, stamp, (time.perf_counter() - start) * 1e6, self.law.info)
+        values["target_rate_px_s"] = rate
+        return Command(qd, q, Status(code, "", values), stamp)
+
+    def _target_term(self, frame: Features, e: np.ndarray, q: np.ndarray,
+                     stamp: float) -> np.ndarray | None:
+        """∂ê/∂t (``tracking``) plus the integral term, px/s, or None when both are off; ``q``
+        is the arm's q at the frame's ``stamp``."""
+        p = self.params
+        if not p.target_compensation and p.integral_gain == 0:
+            return None
+        out = np.zeros_like(e)
+        dt = stamp - self.t_prev
+        if p.target_compensation:
+            de_own = None
+            if self.q_prev is not None:  # the camera's own motion since the last frame served
+                uv = 0.5 * (frame.uv + self.frame_prev.uv)
+                depth = 0.5 * (frame.depth + self.frame_prev.depth)
+                L = self.camera.visjac_p(uv, depth)
+                de_own = own_motion_change(L, self.robot.jacobe(q, CAMERA_FRAME),
+                                           q - self.q_frame_prev)
+            out += self.estimator.update(e, de_own, dt)
+        if p.integral_gain > 0:
+            self.integral += e * dt
+            term = p.integral_gain * self.integral
+            norm = float(np.linalg.norm(term))
+            if norm > INTEGRAL_LIMIT:
+                self.integral *= INTEGRAL_LIMIT / norm
+                term *= INTEGRAL_LIMIT / norm
+            out += term
+        return out
+
+    def _forget(self) -> None:
+        """Drop Δq_{k-1}, the target-motion estimate and the integral (a hold, a reset)."""
+        self.q_prev = self.frame_prev = self.q_frame_prev = None
+        self.estimator.reset()
+        self.integral = 0.0
 
     def hold(self, code: StatusCode, now: float, reason: str = "") -> Command:
-        """Zero joint velocity with the reason; the next step starts Δq afresh."""
-        self.q_prev = None
+        """Zero joint velocity with the reason; the next step starts Δq and the target-motion
+        estimate afresh."""
+        self._forget()
         return Command(np.zeros(6), self.q, Status(code, reason, self._values(
             math.nan, now, 0.0, {})), now)
 

@@ -24,8 +24,8 @@ import numpy as np
 
 from annvs_controller import dataset
 from annvs_controller.ann import (
+    GAIN_INPUTS,
     INPUT_NAMES,
-    N_FEATURES,
     N_INPUTS,
     N_OUTPUTS,
     output_size,
@@ -92,7 +92,7 @@ def _predict(net, xn, en, structure: str):
     out = net(xn)
     if structure == "direct":
         return out
-    return (out.view(-1, N_OUTPUTS, N_FEATURES) @ en.unsqueeze(-1)).squeeze(-1)
+    return (out.view(-1, N_OUTPUTS, len(GAIN_INPUTS)) @ en.unsqueeze(-1)).squeeze(-1)
 
 
 def fit(patterns: dataset.Patterns, cfg: TrainConfig = TrainConfig(), progress: bool = True,
@@ -116,7 +116,7 @@ def fit(patterns: dataset.Patterns, cfg: TrainConfig = TrainConfig(), progress: 
 
     def tensors(rows):
         xn = (X[rows] - norm["x_mean"]) / norm["x_std"]
-        en = X[rows, N_FEATURES:2 * N_FEATURES] / norm["x_std"][N_FEATURES:2 * N_FEATURES]
+        en = X[rows][:, GAIN_INPUTS] / norm["x_std"][GAIN_INPUTS]
         yn = (Y[rows] - norm["y_mean"]) / norm["y_std"]
         return [torch.tensor(a, dtype=torch.float32) for a in (xn, en, yn)]
 
@@ -194,7 +194,7 @@ def write_card(path: Path, result: TrainResult, cfg: TrainConfig, patterns: data
     card = {
         "model": path.with_suffix(".safetensors").name, "format": "annvs-mlp-1 (safetensors)",
         "paper": "Al-Junaid 2015, Eq. 15 (inputs/outputs), Eq. 16 (loss)",
-        "inputs": list(INPUT_NAMES), "input_units": "px (s, s - s*), rad (q, dq_prev)",
+        "inputs": list(INPUT_NAMES), "input_units": "px (s, s - s*), rad (q, dq_prev), px/s (edot)",
         "outputs": [f"dq{i}" for i in range(1, 7)],
         "output_meaning": "Jacobian-law joint change over one frame before saturation, rad",
         "structure": cfg.structure,

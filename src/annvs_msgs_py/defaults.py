@@ -43,6 +43,14 @@ JOINT_MARGIN = 0.05  # rad: no motion further towards a joint limit closer than 
 CONVERGE_PX = 0.5  # converged when ‖e‖₂ over the stacked 16-vector is below (px), as MVTB
 INPUT_TIMEOUT = 0.2  # s: features or joint states older than this make the arm hold
 CLOCK_TIMEOUT = 0.5  # s of wall time without sim time advancing: "no clock"
+TARGET_COMPENSATION = True  # estimate the target's motion and feed it forward
+# α-β-γ filter of e (annvs_controller.tracking), fading memory θ = 0.7: α = 1 − θ³,
+# β = 1.5 (1 − θ)² (1 + θ), γ = 0.5 (1 − θ)³ (bench/tracking.py measured θ = 0.65 … 0.9)
+TRACKING_ALPHA = 0.657
+TRACKING_BETA = 0.2295
+TRACKING_GAMMA = 0.0135
+INTEGRAL_GAIN = 0.0  # λ_i (1/s) of the optional integral term, 0 = off
+TRACKING_RATE = 5.0  # px/s: below the threshold with ‖∂ê/∂t‖ above this is "tracking"
 
 # --- simulator -----------------------------------------------------------------------------------
 SIM_RATE = 1000.0  # physics steps per second of sim time

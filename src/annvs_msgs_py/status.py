@@ -17,6 +17,7 @@ class StatusCode(IntEnum):
 
     SERVOING = 0
     CONVERGED = 1
+    TRACKING = 2  # below the threshold while the target moves: the servo goes on
     HOLDING = 10  # first hold code
     WAITING = 10  # an input has not arrived yet
     WAITING_FOR_SUBSCRIBERS = 11
@@ -35,6 +36,7 @@ class StatusCode(IntEnum):
 TEXT: dict[StatusCode, str] = {
     StatusCode.SERVOING: "servoing",
     StatusCode.CONVERGED: "converged",
+    StatusCode.TRACKING: "tracking",
     StatusCode.WAITING: "waiting for inputs",
     StatusCode.WAITING_FOR_SUBSCRIBERS: "waiting for subscribers",
     StatusCode.NO_FEATURES: "no features",

@@ -37,7 +37,8 @@ class TargetMotion:
     """Target pose in ``world`` at time t (s): ``static``; ``linear`` along ``direction`` (world,
     normalised) at ``speed`` (m/s); ``circular`` in the world xy plane, radius ``radius`` (m), at
     ``speed`` (m/s) along the circle, starting at the initial pose and turning counter-clockwise
-    about +z. The orientation stays that of ``pose0``; the motion starts at t = ``t0``."""
+    about +z. The orientation stays that of ``pose0``; the motion runs from t = ``t0`` to
+    ``t1`` (s; default: for ever), the target stands still before and after."""
 
     def __init__(
         self,
@@ -47,6 +48,7 @@ class TargetMotion:
         direction: Sequence[float] = (1.0, 0.0, 0.0),
         radius: float = 0.1,
         t0: float = 0.0,
+        t1: float = np.inf,
     ):
         if kind not in MOTIONS:
             raise ValueError(f"TargetMotion: kind {kind!r} not one of {MOTIONS}")
@@ -63,12 +65,15 @@ class TargetMotion:
         self.direction = d / np.linalg.norm(d) if kind == "linear" else d
         self.radius = float(radius)
         self.t0 = float(t0)
+        self.t1 = float(t1)
+        if not self.t1 >= self.t0:
+            raise ValueError(f"TargetMotion: stop time t1={t1} before start time t0={t0}")
 
     def pose(self, t: float) -> np.ndarray:
         """4x4 target pose in ``world`` at time t (s)."""
         if self.kind == "static" or self.speed == 0.0:
             return self.pose0
-        s = self.speed * max(t - self.t0, 0.0)
+        s = self.speed * (min(t, self.t1) - self.t0 if t > self.t0 else 0.0)
         T = self.pose0.copy()
         if self.kind == "linear":
             T[:3, 3] += s * self.direction

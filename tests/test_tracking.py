@@ -1,0 +1,76 @@
+"""Moving targets: the target-motion estimate, the feed-forward in the servo, and tracking."""
+
+import numpy as np
+import pytest
+
+from annvs_controller.episodes import run_episode, scenario_scene
+from annvs_controller.laws import JacobianLaw
+from annvs_controller.scenarios import random_scenario
+from annvs_controller.servo import ServoParams
+from annvs_controller.tracking import TargetRateEstimator
+from annvs_vision.target import TargetMotion
+
+DT = 0.02
+
+
+def test_estimator_recovers_a_constant_target_rate_through_own_motion():
+    rng = np.random.default_rng(0)
+    rate = rng.normal(0, 50, 16)  # px/s the target makes
+    f = TargetRateEstimator()
+    e = np.zeros(16)
+    for _ in range(200):
+        own = rng.normal(0, 2, 16)  # px the camera's own motion makes this frame (known)
+        e = e + own + rate * DT
+        est = f.update(e, own, DT)
+    np.testing.assert_allclose(est, rate, atol=1e-6)
+
+
+def test_estimator_noise_matches_the_alpha_beta_formula():
+    rng = np.random.default_rng(1)
+    f = TargetRateEstimator(0.2, 0.02, 0.0)
+    sigma, out = 0.5, []
+    for k in range(20000):
+        out.append(f.update(rng.normal(0, sigma, 16), None if k == 0 else np.zeros(16), DT))
+    std = np.std(np.array(out[1000:]))
+    a, b = 0.2, 0.02
+    expected = sigma * np.sqrt(2 * b * b / (DT * DT * a * (4 - 2 * a - b)))  # 0.84 px/s
+    assert std == pytest.approx(expected, rel=0.1)
+
+
+def test_estimator_rejects_bad_gains_and_resets():
+    with pytest.raises(ValueError, match="0 <= gamma < beta < alpha <= 1"):
+        TargetRateEstimator(0.1, 0.2)
+    f = TargetRateEstimator()
+    f.update(np.ones(16), None, DT)
+    f.update(2 * np.ones(16), np.zeros(16), DT)
+    assert np.any(f.rate)
+    f.reset()
+    assert not np.any(f.update(np.ones(16), np.zeros(16), DT))  # first frame again
+
+
+def _run(robot, camera, motion_args, compensation=True, noise=0.0, seed=2, max_time=8.0):
+    s = random_scenario(seed, robot, camera)
+    motion = TargetMotion(s.target_pose, *motion_args)
+    return run_episode(s, JacobianLaw(robot, camera), scenario_scene(s, motion=motion,
+                       noise_px=noise, seed=seed), max_time=max_time,
+                       params=ServoParams(target_compensation=compensation))
+
+
+def test_compensation_tracks_a_linear_target_the_proportional_law_lags(robot, camera):
+    on = _run(robot, camera, ("linear", 0.05, (0, 1, 0)), max_time=5.0)
+    off = _run(robot, camera, ("linear", 0.05, (0, 1, 0)), compensation=False, max_time=5.0)
+    steady = on.times >= 3.0
+    assert on.reason == off.reason == "timeout"  # a moving target: no end at "converged"
+    assert np.mean(on.errors[steady]) < 1.0 and np.mean(on.pose_errors_mm[steady]) < 1.0
+    assert np.mean(off.errors[steady]) > 50.0  # λ-proportional lag (≈ 115 px)
+
+
+def test_circular_target_is_tracked_within_2_px(robot, camera):
+    r = _run(robot, camera, ("circular", 0.05, (1, 0, 0), 0.1), max_time=6.0)
+    assert np.mean(r.errors[r.times >= 3.0]) < 2.0
+
+
+def test_after_the_target_stops_the_error_is_below_half_a_pixel_within_1_s(robot, camera):
+    r = _run(robot, camera, ("linear", 0.05, (0, 1, 0), 0.1, 0.0, 4.0), max_time=6.0)
+    assert np.max(r.errors[(r.times > 3.0) & (r.times < 4.0)]) < 1.0  # tracked while moving
+    assert r.converged and 4.0 < r.time <= 5.0  # converged (still, < 0.5 px) within 1 s
