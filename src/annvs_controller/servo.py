@@ -31,6 +31,7 @@ LAWS = ("jacobian", "ann")
 FALLBACKS = ("jacobian", "hold")
 INTEGRAL_LIMIT = 500.0
 """px/s: the integral term λ_i·∫e dt is clamped to this norm (anti-windup)."""
+MAX_GAP = 1.0  # s between two frames served beyond which the target-motion estimate restarts
 JOINT_HISTORY = 32  # joint states kept (at 250 Hz: 128 ms) to interpolate q at a frame stamp
 LOG_PERIOD = 1.0  # s of wall time between two log lines of one kind
 FOCAL_RANGE = (1.0, 1e6)
@@ -287,7 +288,9 @@ class Servo:
         dt = stamp - self.t_prev
         if p.target_compensation:
             de_own = None
-            if self.q_prev is not None:  # the camera's own motion since the last frame served
+            if dt > MAX_GAP:
+                self.estimator.reset()
+            elif self.frame_prev is not None:  # the camera's own motion since the last frame
                 uv = 0.5 * (frame.uv + self.frame_prev.uv)
                 depth = 0.5 * (frame.depth + self.frame_prev.depth)
                 L = self.camera.visjac_p(uv, depth)
@@ -305,15 +308,15 @@ class Servo:
         return out
 
     def _forget(self) -> None:
-        """Drop Δq_{k-1}, the target-motion estimate and the integral (a hold, a reset)."""
+        """Drop Δq_{k-1}, the target-motion estimate and the integral (a reset)."""
         self.q_prev = self.frame_prev = self.q_frame_prev = None
         self.estimator.reset()
         self.integral = 0.0
 
     def hold(self, code: StatusCode, now: float, reason: str = "") -> Command:
-        """Zero joint velocity with the reason; the next step starts Δq and the target-motion
-        estimate afresh."""
-        self._forget()
+        """Zero joint velocity with the reason; the next step starts Δq_{k-1} afresh (the
+        target-motion estimate goes on: the target does not stop because the arm does)."""
+        self.q_prev = None
         return Command(np.zeros(6), self.q, Status(code, reason, self._values(
             math.nan, now, 0.0, {})), now)
 

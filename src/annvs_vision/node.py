@@ -1,6 +1,7 @@
 """``annvs-camera``: the eye-in-hand camera of the loop, a thin ROS 2 shell over ``scene.Scene``.
 
-Subscribes ``/camera/pose``; at ``rate`` Hz (node clock, sim time by default) publishes the
+Subscribes ``/camera/pose``; at ``rate`` Hz (node clock, sim time by default) publishes, for the
+latest pose and stamped with its time (the image is taken where and when the camera was), the
 features, F, the epipoles, CameraInfo and the target pose, the image at ``image_rate``, and the
 desired features once (latched). A missing, stale (older than ``pose_timeout``) or malformed pose
 gives no output for that frame and a rate-limited warning.
@@ -122,9 +123,9 @@ class CameraNode(Node):
             self.get_logger().warning(f"no usable camera pose ({age}): no features",
                                       throttle_duration_sec=1.0)
             return
-        T = self.pose[1]
+        t_pose, T = self.pose  # the frame is taken where and when the camera was: at t_pose
         try:  # build every message first: publish all of the frame or none of it
-            out = self.frame_msgs(T, t)
+            out = self.frame_msgs(T, t_pose)
         except ValueError as err:
             self.get_logger().warning(f"frame dropped: {err}", throttle_duration_sec=1.0)
             return
