@@ -88,8 +88,9 @@ def test_model_file_round_trips_and_numpy_matches_torch(small_model, patterns):
     net.double()
     x = patterns.X[::97]
     with torch.no_grad():
-        M = net(torch.tensor((x - t["x_mean"]) / t["x_std"])).numpy().reshape(-1, 6, 16)
-    ref = t["y_std"] * np.einsum("kij,kj->ki", M, x[:, 16:32] / t["x_std"][16:32])
+        M = net(torch.tensor((x - t["x_mean"]) / t["x_std"])).numpy().reshape(-1, 6, 32)
+    z = np.hstack([x[:, 16:32], x[:, 44:60]])  # e and de/dt, what M(x) multiplies
+    ref = t["y_std"] * np.einsum("kij,kj->ki", M, z / np.r_[t["x_std"][16:32], t["x_std"][44:]])
     np.testing.assert_allclose(mlp(x), ref, rtol=1e-5, atol=1e-9)
     np.testing.assert_allclose(mlp(x[3]), ref[3], rtol=1e-5, atol=1e-9)
 
@@ -108,7 +109,7 @@ def test_model_with_wrong_input_size_is_rejected(small_model, tmp_path, robot, c
     t["W1"] = t["W1"][:, :40].copy()
     path = tmp_path / "narrow.safetensors"
     save_file(t, str(path), metadata={"structure": "gain", "frame_dt": "0.02"})
-    with pytest.raises(ValueError, match=r"narrow.safetensors.*W1.*44 inputs"):
+    with pytest.raises(ValueError, match=r"narrow.safetensors.*W1.*60 inputs"):
         ANNLaw.load(path, robot, camera)
 
 
@@ -141,7 +142,7 @@ def test_command_never_exceeds_saturation(small_model, robot, camera, patterns):
     law = ANNLaw.load(small_model[0], robot, camera, max_joint_velocity=0.05)
     for x in patterns.X[::50]:
         obs = Observation(x[:16].reshape(8, 2).T, (x[:16] - x[16:32]).reshape(8, 2).T,
-                          np.ones(8), np.ones(8), x[32:38], x[38:], 0.02)
+                          np.ones(8), np.ones(8), x[32:38], x[38:44], 0.02, x[44:])
         qd = law.step(obs)
         assert np.all(np.isfinite(qd)) and np.all(np.abs(qd) <= 0.05 + 1e-12)
 
@@ -154,9 +155,13 @@ def test_ann_law_runs_without_torch():
 
 
 def test_pattern_input_is_eq15_order(default_obs):
-    x = pattern_input(default_obs.uv, default_obs.uv_star, default_obs.q, np.arange(6.0))
-    assert x.shape == (N_INPUTS,)
+    x = pattern_input(default_obs.uv, default_obs.uv_star, default_obs.q, np.arange(6.0),
+                      np.arange(16.0) + 100)
+    assert x.shape == (N_INPUTS,) == (60,)
     assert x[0] == default_obs.uv[0, 0] and x[1] == default_obs.uv[1, 0]
     assert x[16] == default_obs.uv[0, 0] - default_obs.uv_star[0, 0]
     np.testing.assert_array_equal(x[32:38], default_obs.q)
-    np.testing.assert_array_equal(x[38:], np.arange(6.0))
+    np.testing.assert_array_equal(x[38:44], np.arange(6.0))
+    np.testing.assert_array_equal(x[44:], np.arange(16.0) + 100)  # the target-motion term
+    zero = pattern_input(default_obs.uv, default_obs.uv_star, default_obs.q, np.arange(6.0))
+    assert not zero[44:].any()

@@ -28,8 +28,9 @@ def test_patterns_are_the_jacobian_law_inputs_and_its_unsaturated_targets(small)
     rows = patterns.episode == 1
     assert summaries[1]["converged"] and rows.sum() == res.steps
     uv_star = patterns.X[rows][0, :16] - patterns.X[rows][0, 16:32]
-    np.testing.assert_allclose(patterns.X[rows], pattern_input(
-        res.features, uv_star.reshape(8, 2).T, res.q, res.dq_prev), atol=1e-9)
+    np.testing.assert_allclose(patterns.X[rows][:, :44], pattern_input(
+        res.features, uv_star.reshape(8, 2).T, res.q, res.dq_prev)[:, :44], atol=1e-9)
+    assert np.abs(patterns.X[rows][:, 44:]).max() < 50  # de/dt: a static target, own motion out
     qd = np.array([saturate(y / dataset.FRAME_DT, np.ones(6)) for y in patterns.Y[rows]])
     np.testing.assert_allclose(qd, res.qd_cmd, atol=1e-12)  # the law drove the arm
     assert np.abs(patterns.Y[rows]).max() > dataset.FRAME_DT  # targets are kept unsaturated
