@@ -35,7 +35,7 @@ def patterns():
 def small_model(patterns, tmp_path_factory):
     result = train.fit(patterns, SMALL, progress=False)
     path = tmp_path_factory.mktemp("ann") / "small.safetensors"
-    save_model(path, result.tensors, SMALL.structure, dataset.FRAME_DT)
+    save_model(path, result.tensors, SMALL.structure, dataset.FRAME_DT, dataset.GAIN)
     return path, result
 
 
@@ -88,9 +88,9 @@ def test_model_file_round_trips_and_numpy_matches_torch(small_model, patterns):
     net.double()
     x = patterns.X[::97]
     with torch.no_grad():
-        M = net(torch.tensor((x - t["x_mean"]) / t["x_std"])).numpy().reshape(-1, 6, 32)
-    z = np.hstack([x[:, 16:32], x[:, 44:60]])  # e and de/dt, what M(x) multiplies
-    ref = t["y_std"] * np.einsum("kij,kj->ki", M, z / np.r_[t["x_std"][16:32], t["x_std"][44:]])
+        M = net(torch.tensor((x - t["x_mean"]) / t["x_std"])).numpy().reshape(-1, 6, 16)
+    z = x[:, 16:32] + x[:, 44:60] / dataset.GAIN  # e + de/dt / λ, what M(x) multiplies
+    ref = t["y_std"] * np.einsum("kij,kj->ki", M, z / t["x_std"][16:32])
     np.testing.assert_allclose(mlp(x), ref, rtol=1e-5, atol=1e-9)
     np.testing.assert_allclose(mlp(x[3]), ref[3], rtol=1e-5, atol=1e-9)
 
@@ -108,7 +108,7 @@ def test_model_with_wrong_input_size_is_rejected(small_model, tmp_path, robot, c
     t = load_file(str(small_model[0]))
     t["W1"] = t["W1"][:, :40].copy()
     path = tmp_path / "narrow.safetensors"
-    save_file(t, str(path), metadata={"structure": "gain", "frame_dt": "0.02"})
+    save_file(t, str(path), metadata={"structure": "gain", "frame_dt": "0.02", "gain": "2.0"})
     with pytest.raises(ValueError, match=r"narrow.safetensors.*W1.*60 inputs"):
         ANNLaw.load(path, robot, camera)
 

@@ -12,14 +12,17 @@ saturation (saturation and joint margins stay explicit, outside the network, in 
 Layers: input, two tanh hidden layers, linear output (four layers). Two output structures:
 
 - ``direct`` (paper Eq. 15): ``Δq = N(x)``;
-- ``gain`` (beyond the paper): the output layer holds a 6x32 matrix ``M(x)`` and
-  ``Δq = M(x)·[e; ∂ê/∂t]``: the network stands in for the time-varying ``dt·J_θ⁻¹·L⁺·[λ, 1]`` of
-  Eq. 12 with target-motion compensation, so that Δq is exactly zero at e = 0 for a static
-  target and the loop has its equilibrium exactly at the goal.
+- ``gain`` (beyond the paper): the output layer holds a 6x16 matrix ``M(x)`` and
+  ``Δq = M(x)·(e + ∂ê/∂t / λ)`` (``augmented_error``, λ the teacher's gain, kept in the model
+  file): the network stands in for the time-varying ``λ·dt·J_θ⁻¹·L⁺`` of Eq. 12, which the
+  compensated law applies to exactly that vector, so that Δq is exactly zero at e = 0 for a
+  static target, the loop has its equilibrium exactly at the goal, and the feed-forward is as
+  accurate as the gain.
 
 Model file: safetensors (no pickle), tensors ``W1 b1 W2 b2 W3 b3`` (torch ``nn.Linear`` layout,
 W of shape (out, in)) and ``x_mean x_std x_min x_max y_mean y_std``; the safetensors metadata
-holds ``structure`` and ``frame_dt``. A JSON model card sits beside it (``<stem>.json``).
+holds ``structure``, ``frame_dt`` and ``gain`` (the teacher's λ). A JSON model card sits beside
+it (``<stem>.json``).
 
 Inference is numpy only (normalisation folded into the first and last layers at load time):
 this module never imports torch except in ``torch_mlp``, the training network.
@@ -46,8 +49,8 @@ INPUT_NAMES = tuple(
     + [f"e_{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"]
     + [f"q{i}" for i in range(1, 7)] + [f"dq_prev{i}" for i in range(1, 7)]
     + [f"edot_{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"])
-GAIN_INPUTS = np.r_[N_FEATURES:2 * N_FEATURES, 2 * N_FEATURES + 12:N_INPUTS]
-"""The inputs that ``M(x)`` multiplies (structure ``gain``): e and ∂ê/∂t."""
+E_SLICE = slice(N_FEATURES, 2 * N_FEATURES)
+EDOT_SLICE = slice(2 * N_FEATURES + 12, N_INPUTS)
 TENSORS = ("W1", "b1", "W2", "b2", "W3", "b3", "x_mean", "x_std", "x_min", "x_max",
            "y_mean", "y_std")
 SHIPPED_MODEL = Path(__file__).resolve().parents[2] / "models" / "ann.safetensors"
@@ -85,11 +88,17 @@ def output_size(structure: str) -> int:
     """Network output width: 6 (``direct``) or 6x32 (``gain``)."""
     if structure not in STRUCTURES:
         raise ValueError(f"structure {structure!r}: expected one of {STRUCTURES}")
-    return N_OUTPUTS if structure == "direct" else N_OUTPUTS * len(GAIN_INPUTS)
+    return N_OUTPUTS if structure == "direct" else N_OUTPUTS * N_FEATURES
+
+
+def augmented_error(x: np.ndarray, gain: float) -> np.ndarray:
+    """e + ∂ê/∂t / λ (px) of inputs x (60,) or (K, 60): what the compensated Jacobian law
+    (Eq. 12 with the target-motion term) and the ``gain`` network multiply."""
+    return x[..., E_SLICE] + x[..., EDOT_SLICE] / gain
 
 
 def save_model(path: str | Path, tensors: dict[str, np.ndarray], structure: str,
-               frame_dt: float) -> None:
+               frame_dt: float, gain: float) -> None:
     """Write the weights and normalisation (``TENSORS``) as safetensors."""
     from safetensors.numpy import save_file
 
@@ -99,6 +108,7 @@ def save_model(path: str | Path, tensors: dict[str, np.ndarray], structure: str,
     output_size(structure)
     save_file({k: np.ascontiguousarray(tensors[k], dtype=np.float64) for k in TENSORS},
               str(path), metadata={"structure": structure, "frame_dt": repr(float(frame_dt)),
+                                   "gain": repr(float(gain)),
                                    "format": "annvs-mlp-2"})
 
 
@@ -109,6 +119,7 @@ class MLP:
     tensors: dict[str, np.ndarray]
     structure: str
     frame_dt: float
+    gain: float
     path: str = ""
 
     def __post_init__(self):
@@ -134,11 +145,11 @@ class MLP:
         if self.structure == "direct":  # Δq = μ_y + σ_y ⊙ N(x_n)
             self._W3 = t["W3"] * t["y_std"][:, None]
             self._b3 = t["b3"] * t["y_std"] + t["y_mean"]
-        else:  # Δq = diag(σ_y) M(x_n) diag(1/σ_z) z, z = x[GAIN_INPUTS]
-            nz, H = len(GAIN_INPUTS), self._W2.shape[0]
-            scale = (t["y_std"][:, None] / t["x_std"][GAIN_INPUTS])[..., None]
-            self._W3 = (t["W3"].reshape(N_OUTPUTS, nz, H) * scale).reshape(-1, H)
-            self._b3 = (t["b3"].reshape(N_OUTPUTS, nz) * scale[..., 0]).ravel()
+        else:  # Δq = diag(σ_y) M(x_n) diag(1/σ_e) z, z = augmented_error(x)
+            H = self._W2.shape[0]
+            scale = (t["y_std"][:, None] / t["x_std"][E_SLICE])[..., None]
+            self._W3 = (t["W3"].reshape(N_OUTPUTS, N_FEATURES, H) * scale).reshape(-1, H)
+            self._b3 = (t["b3"].reshape(N_OUTPUTS, N_FEATURES) * scale[..., 0]).ravel()
         span = t["x_max"] - t["x_min"]
         self.lo = t["x_min"] - RANGE_MARGIN * span
         self.hi = t["x_max"] + RANGE_MARGIN * span
@@ -161,16 +172,17 @@ class MLP:
             raise ValueError(f"ANN model file {path}: not a readable safetensors file ({exc})") \
                 from exc
         missing = [k for k in TENSORS if k not in tensors]
-        if missing or "structure" not in meta or "frame_dt" not in meta:
+        if missing or not {"structure", "frame_dt", "gain"} <= set(meta):
             raise ValueError(f"ANN model file {path}: missing {missing or 'metadata'}")
         try:
-            frame_dt = float(meta["frame_dt"])
+            frame_dt, gain = float(meta["frame_dt"]), float(meta["gain"])
         except ValueError as exc:
-            raise ValueError(f"ANN model file {path}: bad frame_dt {meta['frame_dt']!r}") from exc
-        if meta["structure"] not in STRUCTURES or not frame_dt > 0:
-            raise ValueError(f"ANN model file {path}: bad structure {meta['structure']!r} or "
-                             f"frame_dt {frame_dt}")
-        return cls(tensors, meta["structure"], frame_dt, str(path))
+            raise ValueError(f"ANN model file {path}: bad frame_dt {meta['frame_dt']!r} or gain "
+                             f"{meta['gain']!r}") from exc
+        if meta["structure"] not in STRUCTURES or not (frame_dt > 0 and 0 < gain < np.inf):
+            raise ValueError(f"ANN model file {path}: bad structure {meta['structure']!r}, "
+                             f"frame_dt {frame_dt} or gain {gain}")
+        return cls(tensors, meta["structure"], frame_dt, gain, str(path))
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Δq (6,) rad for one input x (60,), or (K, 6) for a batch (K, 60)."""
@@ -179,10 +191,10 @@ class MLP:
         y = self._W3 @ h + (self._b3 if x.ndim == 1 else self._b3[:, None])
         if self.structure == "direct":
             return y.T
-        z = x[..., GAIN_INPUTS]
+        z = augmented_error(x, self.gain)
         if x.ndim == 1:
-            return y.reshape(N_OUTPUTS, len(GAIN_INPUTS)) @ z
-        return np.einsum("ijk,kj->ki", y.reshape(N_OUTPUTS, len(GAIN_INPUTS), -1), z)
+            return y.reshape(N_OUTPUTS, N_FEATURES) @ z
+        return np.einsum("ijk,kj->ki", y.reshape(N_OUTPUTS, N_FEATURES, -1), z)
 
     def in_range(self, x: np.ndarray) -> bool:
         """True if every input is finite and within the training range (``RANGE_MARGIN``)."""

@@ -24,10 +24,12 @@ import numpy as np
 
 from annvs_controller import dataset
 from annvs_controller.ann import (
-    GAIN_INPUTS,
+    E_SLICE,
     INPUT_NAMES,
+    N_FEATURES,
     N_INPUTS,
     N_OUTPUTS,
+    augmented_error,
     output_size,
     save_model,
     torch_mlp,
@@ -92,7 +94,7 @@ def _predict(net, xn, en, structure: str):
     out = net(xn)
     if structure == "direct":
         return out
-    return (out.view(-1, N_OUTPUTS, len(GAIN_INPUTS)) @ en.unsqueeze(-1)).squeeze(-1)
+    return (out.view(-1, N_OUTPUTS, N_FEATURES) @ en.unsqueeze(-1)).squeeze(-1)
 
 
 def fit(patterns: dataset.Patterns, cfg: TrainConfig = TrainConfig(), progress: bool = True,
@@ -116,7 +118,7 @@ def fit(patterns: dataset.Patterns, cfg: TrainConfig = TrainConfig(), progress: 
 
     def tensors(rows):
         xn = (X[rows] - norm["x_mean"]) / norm["x_std"]
-        en = X[rows][:, GAIN_INPUTS] / norm["x_std"][GAIN_INPUTS]
+        en = augmented_error(X[rows], dataset.GAIN) / norm["x_std"][E_SLICE]
         yn = (Y[rows] - norm["y_mean"]) / norm["y_std"]
         return [torch.tensor(a, dtype=torch.float32) for a in (xn, en, yn)]
 
@@ -265,7 +267,7 @@ def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult, cfg: Tr
                                desc=f"DAgger {r}")
         patterns = patterns + new
         result = fit(patterns, cfg, progress, init=result.tensors)
-        save_model(model, result.tensors, cfg.structure, dataset.FRAME_DT)
+        save_model(model, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
         histories.append(result.history)
         rows.append({"round": r, "patterns": int(len(patterns.X)),
                      **closed_loop(model, val_seeds, workers, progress)})
@@ -285,7 +287,7 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
     seeds = range(dataset.SEED_START, dataset.SEED_START + episodes)
     patterns, _ = dataset.build(seeds, dataset.Config(), workers, progress)
     result = fit(patterns, cfg, progress)
-    save_model(model, result.tensors, cfg.structure, dataset.FRAME_DT)
+    save_model(model, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
     val_seeds = range(VALIDATION_SEED_START, VALIDATION_SEED_START + val_starts)
     patterns, result, rows, hists = dagger(model, patterns, result, cfg, rounds, dagger_episodes,
                                            workers, progress, val_seeds)
@@ -336,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     patterns = dataset.load(a.data)
     result = fit(patterns, cfg, progress)
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    save_model(a.out, result.tensors, cfg.structure, dataset.FRAME_DT)
+    save_model(a.out, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
     extra = {}
     if a.dagger_rounds > 0:
         val = range(VALIDATION_SEED_START, VALIDATION_SEED_START + 100)
