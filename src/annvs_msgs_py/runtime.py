@@ -2,24 +2,95 @@
 
 A bad parameter raises ``ParameterError`` naming it; ``spin_node`` prints that and exits 2, so
 ``annvs-sim --ros-args -p rate:=-5`` fails at start-up with a message naming ``rate``.
+``declare_schema`` declares a node's ``annvs_msgs_py.params`` schema (typed, ranged, read-only
+unless live); ``on_live_change`` validates live values and hands them to the node.
 """
 
 from __future__ import annotations
 
 import array
+import math
 import sys
 from collections.abc import Callable
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from annvs_msgs_py.params import Param, ParameterError
 
-class ParameterError(ValueError):
-    """A node parameter with a value the node cannot use."""
+__all__ = ["ParameterError", "declare", "declare_schema", "on_live_change", "spin_node"]
+INT_MAX = 2**63 - 1
+
+
+def descriptor(p: Param) -> ParameterDescriptor:
+    """The ROS descriptor of ``p``: statically typed, ranged (scalars), read-only unless live."""
+    d = ParameterDescriptor(name=p.name, description=p.description,
+                            additional_constraints=p.constraint, read_only=not p.live)
+    if not p.is_list and (p.lo is not None or p.hi is not None):
+        if p.kind is float:
+            d.floating_point_range = [FloatingPointRange(
+                from_value=-math.inf if p.lo is None else float(p.lo),
+                to_value=math.inf if p.hi is None else float(p.hi), step=0.0)]
+        elif p.kind is int:
+            d.integer_range = [IntegerRange(
+                from_value=-INT_MAX if p.lo is None else int(p.lo),
+                to_value=INT_MAX if p.hi is None else int(p.hi), step=1)]
+    return d
+
+
+def declare_schema(node: Node, schema: list[Param]) -> dict[str, Any]:
+    """Declare every parameter of ``schema``; their start-up values, validated (ParameterError
+    naming the first bad one; integers given for float parameters become floats)."""
+    values = {}
+    for p in schema:
+        override = node._parameter_overrides.get(p.name)
+        value = p.validate(p.default if override is None else override.value)
+        if override is not None:
+            node._parameter_overrides[p.name] = Parameter(p.name, value=value)
+        default = list(p.default) if p.is_list else p.default
+        node.declare_parameter(p.name, default, descriptor(p))
+        values[p.name] = value
+    return values
+
+
+def on_live_change(node: Node, schema: list[Param],
+                   apply: Callable[[dict[str, Any]], None]) -> None:
+    """Accept a set_parameters request only if every value passes its Param (integers for float
+    parameters are taken as floats) and ``apply(changes)`` does not raise ValueError, whose
+    text is then the reason of the refusal. Read-only ones rclpy refuses itself."""
+    by_name = {p.name: p for p in schema}
+
+    def as_floats(params: list[Parameter]) -> list[Parameter]:
+        out = []
+        for q in params:
+            p = by_name.get(q.name)
+            if p is not None and p.kind is float and q.type_ in (
+                    Parameter.Type.INTEGER, Parameter.Type.INTEGER_ARRAY):
+                q = Parameter(q.name, value=p.coerce(q.value))
+            out.append(q)
+        return out
+
+    def on_set(params: list[Parameter]) -> SetParametersResult:
+        try:
+            changes = {q.name: by_name[q.name].validate(q.value) for q in params
+                       if q.name in by_name}
+            if changes:
+                apply(changes)
+        except ValueError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    node.add_pre_set_parameters_callback(as_floats)
+    node.add_on_set_parameters_callback(on_set)
 
 
 def declare(
@@ -87,3 +158,19 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> Non
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def publisher_gids(node: Node, topic: str) -> dict[str, str]:
+    """The live publishers on ``topic`` (a resolved name) in the node's graph: {GID hex: the
+    publishing node's fully qualified name}; not those whose node the graph does not know yet."""
+    return {bytes(i.endpoint_gid).hex(): (i.node_namespace.rstrip("/") + "/" + i.node_name)
+            for i in node.get_publishers_info_by_topic(topic)
+            if i.node_name != "_NODE_NAME_UNKNOWN_"}
+
+
+def publisher_gid(node: Node, topic: str) -> str:
+    """The GID (hex) of this node's publisher on ``topic`` (a resolved name), '' until the graph
+    shows it (a node with two publishers on the topic, or two nodes of the same name, make it
+    ambiguous: the first is taken)."""
+    me = node.get_fully_qualified_name()
+    return next((gid for gid, name in publisher_gids(node, topic).items() if name == me), "")

@@ -9,7 +9,6 @@ gives no output for that frame and a rate-limited warning.
 from __future__ import annotations
 
 import math
-from functools import partial
 
 import cv2
 import numpy as np
@@ -18,71 +17,38 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float64MultiArray
 
-from annvs_msgs_py import convert, defaults, qos, topics
+from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.features import Features
 from annvs_msgs_py.poses import pose_from_xyz_rpy
-from annvs_msgs_py.runtime import ParameterError, declare, default_to_sim_time, spin_node
+from annvs_msgs_py.runtime import (
+    ParameterError,
+    declare_schema,
+    default_to_sim_time,
+    on_live_change,
+    spin_node,
+)
 from annvs_vision.camera import CentralCamera
-from annvs_vision.scene import FEATURE_SOURCES, FUNDAMENTAL_SOURCES, Scene
-from annvs_vision.target import MOTIONS, TargetMotion, box_points
-
-
-def _positive(v) -> bool:
-    return math.isfinite(v) and v > 0
-
-
-def _finite_list(n: int):
-    return lambda v: len(v) == n and all(math.isfinite(x) for x in v)
+from annvs_vision.params import SCHEMA
+from annvs_vision.scene import Scene
+from annvs_vision.target import TargetMotion, box_points
 
 
 class CameraNode(Node):
     def __init__(self):
         super().__init__("annvs_camera")
         default_to_sim_time(self)
-        d = partial(declare, self)
-        rate = d("rate", defaults.FRAME_RATE, "feature rate (Hz, node clock)", _positive, "> 0")
-        image_rate = d("image_rate", 10.0, "image rate (Hz), 0 = off", lambda v: 0 <= v <= 30,
-                       "0..30")
+        v = self.values = declare_schema(self, SCHEMA)
+        rate, image_rate = v["rate"], v["image_rate"]
         self.image_period = 1.0 / image_rate if image_rate > 0 else 0.0
-        self.pose_timeout = d("pose_timeout", 0.1, "camera pose older than this is stale (s)",
-                              _positive, "> 0")
-        f = d("f", defaults.FOCAL_LENGTH, "focal length (m)", _positive, "> 0")
-        rho = d("rho", defaults.PIXEL_SIZE, "pixel size (m)", _positive, "> 0")
-        size = d("imagesize", list(defaults.IMAGE_SIZE), "image width, height (px)",
-                 lambda v: len(v) == 2 and min(v) > 0, "2 positive integers")
-        pp = d("pp", list(defaults.PRINCIPAL_POINT), "principal point u0, v0 (px)",
-               _finite_list(2), "2 floats")
-        box = d("target_size", list(defaults.BOX_SIZE), "box size x, y, z (m)",
-                lambda v: len(v) == 3 and min(v) > 0, "3 positive floats")
-        twist = d("target_twist", 0.0, "rotation of the box's +z face about z (rad)",
-                  math.isfinite, "finite")
-        T0 = d("target_pose", list(defaults.TARGET_POSE), "target in world at t=0: x y z (m) "
-               "roll pitch yaw (rad)", _finite_list(6), "6 floats")
-        kind = d("target_motion", "static", "static | linear | circular",
-                 lambda v: v in MOTIONS, " | ".join(MOTIONS))
-        speed = d("target_speed", 0.0, "target speed (m/s)", math.isfinite, "finite")
-        direction = d("target_direction", [1.0, 0.0, 0.0], "linear motion direction (world)",
-                      lambda v: _finite_list(3)(v) and any(v), "non-zero 3-vector")
-        radius = d("target_radius", 0.1, "circular motion radius (m)", _positive, "> 0")
-        desired = d("desired_pose", list(defaults.DESIRED_POSE), "desired camera pose in the "
-                    "target frame: x y z (m) roll pitch yaw (rad)", _finite_list(6), "6 floats")
-        sigma = d("noise_sigma", 0.0, "pixel noise std (px)", lambda v: v >= 0, ">= 0")
-        scale = d("focal_scale", 1.0, "true focal length / assumed", _positive, "> 0")
-        offset = d("pp_offset", [0.0, 0.0], "true principal point - assumed (px)",
-                   _finite_list(2), "2 floats")
-        source = d("feature_source", "projected", "projected | detected",
-                   lambda v: v in FEATURE_SOURCES, " | ".join(FEATURE_SOURCES))
-        fsource = d("fundamental_source", "analytic", "analytic | estimated",
-                    lambda v: v in FUNDAMENTAL_SOURCES, " | ".join(FUNDAMENTAL_SOURCES))
-        dot = d("dot_radius", 0.005, "rendered dot radius (m)", _positive, "> 0")
-        edges = d("draw_edges", False, "draw the box edges in the image")
-        seed = d("seed", 0, "noise seed")
+        self.pose_timeout = v["pose_timeout"]
         try:
-            camera = CentralCamera(f, rho, tuple(size), tuple(pp))
-            motion = TargetMotion(pose_from_xyz_rpy(T0), kind, speed, direction, radius)
-            self.scene = Scene(camera, motion, box_points(box, twist),
-                               pose_from_xyz_rpy(desired), sigma, scale, tuple(offset), source,
-                               fsource, dot, edges, seed=seed)
+            camera = CentralCamera(v["f"], v["rho"], tuple(v["imagesize"]), tuple(v["pp"]))
+            self.scene = Scene(camera, self.motion(pose_from_xyz_rpy(v["target_pose"]), 0.0),
+                               box_points(v["target_size"], v["target_twist"]),
+                               pose_from_xyz_rpy(v["desired_pose"]), v["noise_sigma"],
+                               v["focal_scale"], tuple(v["pp_offset"]), v["feature_source"],
+                               v["fundamental_source"], v["dot_radius"], v["draw_edges"],
+                               seed=v["seed"])
         except ValueError as err:
             raise ParameterError(f"camera/target parameters: {err}") from err
         cv2.setNumThreads(1)  # on cores shared with sim and controller, threads only wait
@@ -99,6 +65,27 @@ class CameraNode(Node):
         self.create_subscription(PoseStamped, topics.CAMERA_POSE, self.on_pose, qos.STREAM)
         self.create_timer(1.0 / rate, self.tick)
         self.pub_desired.publish(self.features_msg(self.scene.desired_features(), self.now()))
+        on_live_change(self, SCHEMA, self.apply)
+
+    def motion(self, pose0: np.ndarray, t0: float) -> TargetMotion:
+        """The target motion of the parameters, from ``pose0`` at time ``t0``."""
+        v = self.values
+        return TargetMotion(pose0, v["target_motion"], v["target_speed"], v["target_direction"],
+                            v["target_radius"], t0)
+
+    def apply(self, changes: dict) -> None:
+        """Live parameters: noise, pose timeout, and the target motion, which goes on from
+        where the target is now (ValueError refuses them)."""
+        old, self.values = self.values, {**self.values, **changes}
+        try:
+            if any(k.startswith("target_") for k in changes):
+                t = self.now()
+                self.scene.motion = self.motion(self.scene.target_pose(t), t)
+        except ValueError:
+            self.values = old
+            raise
+        self.scene.noise_sigma, self.pose_timeout = self.values["noise_sigma"], \
+            self.values["pose_timeout"]
 
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

@@ -1,0 +1,57 @@
+"""The ``annvs-controller`` node's parameters (ROS-free schema, ``annvs_msgs_py.params``)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from annvs_controller.laws import INTERACTIONS
+from annvs_controller.servo import FALLBACKS, LAWS, ServoParams
+from annvs_msgs_py import defaults
+from annvs_msgs_py.params import Param
+
+
+def _adaptive(v: list[float]) -> bool:
+    return v == [0.0] or (len(v) == 3 and all(0 < x < math.inf for x in v))
+
+
+SCHEMA: list[Param] = [
+    Param("law", "jacobian", "control law: jacobian (Eq. 12) or ann (Eq. 15)", choices=LAWS),
+    Param("model_path", "", "law ann: the model file (safetensors); \"\" = the shipped "
+          "models/ann.safetensors", expect="a readable model file (law ann)"),
+    Param("fallback", "jacobian", "law ann, inputs far outside the training range: use the "
+          "jacobian law or hold", choices=FALLBACKS, live=True),
+    Param("gain", defaults.GAIN, "IBVS gain lambda (1/s)", 0.0, 100.0, lambda v: v > 0,
+          "0 < value <= 100", live=True),
+    Param("interaction", defaults.INTERACTION, "interaction matrix at the current, desired or "
+          "mean features (as ViSP)", choices=INTERACTIONS, live=True),
+    Param("adaptive_gain", [0.0], "ViSP adaptive gain [lambda0, lambda_inf, slope0], or [0.0] "
+          "for the constant gain", check=_adaptive, expect="[0.0] or three finite values > 0",
+          live=True),
+    Param("max_joint_velocity", defaults.MAX_JOINT_VELOCITY, "joint velocity saturation "
+          "(rad/s); the whole vector is scaled to it", 0.0, 10.0, lambda v: v > 0,
+          "0 < value <= 10", live=True),
+    Param("converge_threshold", defaults.CONVERGE_PX, "converged when the feature error norm "
+          "(16-vector, px) is below", 0.0, 1000.0, lambda v: v > 0, "0 < value <= 1000",
+          live=True),
+    Param("input_timeout", defaults.INPUT_TIMEOUT, "hold when features or joint states are "
+          "older than this (s), or a frame arrives older", 0.0, 10.0, lambda v: v > 0,
+          "0 < value <= 10", live=True),
+    Param("wait_for_subscribers", 1, "hold at start-up until this many subscribers listen to "
+          "joint_command (the sim; run_all adds its recorder)", 0, 100),
+    Param("wait_for_status_subscribers", 0, "and this many to servo/status (run_all: itself "
+          "and its recorder)", 0, 100),
+    Param("lifecycle", False, "a managed node: comes up unconfigured and waits for the "
+          "configure and activate transitions (false: configures and activates itself)"),
+]
+LIVE = frozenset(p.name for p in SCHEMA if p.live)
+
+
+def servo_params(values: dict[str, Any]) -> ServoParams:
+    """ServoParams from validated parameter values (``annvs_msgs_py.params``)."""
+    adaptive = values["adaptive_gain"]
+    return ServoParams(
+        law=values["law"], fallback=values["fallback"], gain=values["gain"],
+        interaction=values["interaction"], max_joint_velocity=values["max_joint_velocity"],
+        converge_threshold=values["converge_threshold"], input_timeout=values["input_timeout"],
+        adaptive_gain=tuple(adaptive) if len(adaptive) == 3 else None)
