@@ -247,3 +247,39 @@ def test_converged_below_the_threshold(robot, camera, world):
     servo.set_joints(sc.q_star, 0.0)
     cmd = servo.step(frame_at(robot, world, sc.q_star), 0.0, 0.0)
     assert cmd.status.code == StatusCode.CONVERGED and cmd.status.value("error_px") < 0.5
+
+
+def test_set_params_swaps_the_law_live_and_refuses_another_law(robot, camera, world):
+    servo = ready_servo(robot, camera, world)
+    f = frame_at(robot, world)
+    slow = servo.step(f, 0.0, 0.0)
+    servo.set_params(ServoParams(gain=0.5))
+    fast = servo.step(f, DT, DT)
+    assert fast.status.value("gain") == 0.5 and slow.status.value("gain") == 2.0
+    np.testing.assert_allclose(fast.qd, slow.qd * 0.25, rtol=1e-6)  # same frame, same q
+    with pytest.raises(ValueError, match="law cannot change"):
+        servo.set_params(ServoParams(law="ann"))
+    assert servo.params.gain == 0.5
+
+
+def test_pause_stop_and_start(robot, camera, world):
+    servo = ready_servo(robot, camera, world)
+    f, q = frame_at(robot, world), world[0].q0
+
+    def step(t):
+        servo.set_joints(q, t)
+        return servo.step(f, t, t)
+
+    assert step(0.0).status.code == StatusCode.SERVOING
+    servo.pause(True)
+    held = step(DT)
+    assert held.status.code == StatusCode.PAUSED and not held.qd.any()
+    assert servo.watchdog(0.5).status.code == StatusCode.PAUSED  # no frames: still paused
+    servo.pause(False)
+    cmd = step(0.6)
+    assert cmd.status.code == StatusCode.SERVOING and cmd.status.value("iteration") == 2
+    servo.stop()
+    servo.pause(False)  # resuming a pause does not start a stopped servo
+    assert step(0.62).status.code == StatusCode.STOPPED
+    servo.start()  # a new run from iteration 1
+    assert step(0.64).status.value("iteration") == 1

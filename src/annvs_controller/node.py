@@ -1,9 +1,12 @@
 """``annvs-controller``: the ROS 2 shell of ``servo.Servo`` (MoveIt Servo's ``ServoNode``).
 
-Subscribes /camera/features, /camera/features_desired, /camera/camera_info, /joint_states and
-/robot_description; publishes /joint_command (velocity) and /servo/status, both stamped with the
+Subscribes camera/features, camera/features_desired, camera/camera_info, joint_states and
+robot_description; publishes joint_command (velocity) and servo/status, both stamped with the
 camera frame they answer. Every decision (staleness, ordering, time jumps, visibility, holds) is
-the servo core's; this node reads parameters, converts messages and publishes.
+the servo core's; this node reads parameters, converts messages and publishes. A managed node
+(rclpy.lifecycle): configure loads and checks the model and takes the inputs, activate commands;
+``lifecycle:=false`` (default) goes through both at start-up. Services ``~/pause_servo``
+(SetBool), ``~/start``, ``~/stop`` (Trigger); live parameters (``params.SCHEMA``).
 """
 
 from __future__ import annotations
@@ -12,87 +15,127 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped
 from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import String
+from std_srvs.srv import SetBool, Trigger
 
 from annvs_controller.ann import MLP, SHIPPED_MODEL
 from annvs_controller.description import robot_from_description
-from annvs_controller.laws import INTERACTIONS
-from annvs_controller.servo import FALLBACKS, LAWS, Command, Servo, ServoParams
-from annvs_msgs_py import convert, defaults, qos, topics
-from annvs_msgs_py.runtime import ParameterError, declare, default_to_sim_time, spin_node
+from annvs_controller.params import SCHEMA, servo_params
+from annvs_controller.servo import Command, Servo
+from annvs_msgs_py import convert, qos, topics
+from annvs_msgs_py.runtime import (
+    ParameterError,
+    declare_schema,
+    default_to_sim_time,
+    on_live_change,
+    publisher_gid,
+    spin_node,
+)
 from annvs_msgs_py.status import StatusCode
 
 WATCHDOG_PERIOD = 0.05  # s of wall time
+OK = TransitionCallbackReturn.SUCCESS
 
 
-def _positive(v: float) -> bool:
-    return 0 < v < float("inf")
-
-
-def declare_params(node: Node) -> tuple[ServoParams, str, int, int]:
-    """The node's parameters: (servo parameters, model path, command and status subscribers to
-    wait for)."""
-    d = lambda *a: declare(node, *a)  # noqa: E731
-    adaptive = d("adaptive_gain", [0.0], "ViSP adaptive gain [l0, l_inf, slope0] or [0.0] for "
-                 "the constant gain", lambda v: v == [0.0] or (len(v) == 3 and all(
-                     map(_positive, v))), "[0.0] or three finite values > 0")
-    p = ServoParams(
-        law=d("law", "jacobian", "control law: jacobian (Eq. 12) or ann (Eq. 15)",
-              lambda v: v in LAWS, f"one of {LAWS}"),
-        fallback=d("fallback", "jacobian", "law ann, inputs outside the training range: "
-                   "jacobian (use that law) or hold", lambda v: v in FALLBACKS,
-                   f"one of {FALLBACKS}"),
-        gain=d("gain", defaults.GAIN, "IBVS gain lambda (1/s)", lambda v: 0 < v <= 100,
-               "0 < gain <= 100"),
-        interaction=d("interaction", defaults.INTERACTION, "interaction matrix at current, "
-                      "desired or mean features", lambda v: v in INTERACTIONS,
-                      f"one of {INTERACTIONS}"),
-        max_joint_velocity=d("max_joint_velocity", defaults.MAX_JOINT_VELOCITY,
-                             "joint velocity saturation (rad/s, whole vector scaled)",
-                             lambda v: 0 < v <= 10, "0 < value <= 10"),
-        converge_threshold=d("converge_threshold", defaults.CONVERGE_PX,
-                             "converged when the feature error norm is below (px)",
-                             _positive, "a finite value > 0"),
-        input_timeout=d("input_timeout", defaults.INPUT_TIMEOUT, "hold when features or joint "
-                        "states are older than (s)", lambda v: 0 < v <= 10, "0 < value <= 10"),
-        adaptive_gain=tuple(adaptive) if len(adaptive) == 3 else None,
-    )
-    model = d("model_path", str(SHIPPED_MODEL), "law ann: the model file (safetensors)")
-    listeners = d("wait_for_subscribers", 1, "hold until this many subscribers listen to "
-                  "/joint_command (the sim; run_all adds its recorder)", lambda v: v >= 0, ">= 0")
-    watchers = d("wait_for_status_subscribers", 0, "and this many to /servo/status (run_all: "
-                 "itself, its recorder)", lambda v: v >= 0, ">= 0")
-    return p, model, listeners, watchers
-
-
-class ControllerNode(Node):
+class ControllerNode(LifecycleNode):
     def __init__(self):
         super().__init__("annvs_controller")
         default_to_sim_time(self)
-        params, model_path, self.listeners, self.watchers = declare_params(self)
-        mlp = None
-        if params.law == "ann":
-            try:
-                mlp = MLP.load(model_path)
-            except (FileNotFoundError, ValueError) as err:
-                raise ParameterError(f"parameter 'model_path': {err}") from err
-        self.servo = Servo(params, mlp=mlp, log=self.get_logger().warning)
+        self.values = declare_schema(self, SCHEMA)
+        self.servo: Servo | None = None
+        self.active, self.subs, self.error, self.gid = False, [], "", ""
         self.cmd_pub = self.create_publisher(JointState, topics.JOINT_COMMAND, qos.STREAM)
         self.status_pub = self.create_publisher(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
-        self.create_subscription(PolygonStamped, topics.FEATURES, self.on_features, qos.STREAM)
-        self.create_subscription(PolygonStamped, topics.FEATURES_DESIRED, self.on_desired,
-                                 qos.LATCHED)
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_joints, qos.STREAM)
-        self.create_subscription(CameraInfo, topics.CAMERA_INFO, self.on_camera_info, qos.STREAM)
-        self.create_subscription(String, topics.ROBOT_DESCRIPTION, self.on_description,
-                                 qos.LATCHED)
+        self.create_service(SetBool, "~/pause_servo", self.on_pause)
+        self.create_service(Trigger, "~/start", self.on_start)
+        self.create_service(Trigger, "~/stop", self.on_stop)
+        on_live_change(self, SCHEMA, self.apply)
         self._jump = self.get_clock().create_jump_callback(
             JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1)),
-            post_callback=lambda _jump: self.servo.clock_jumped(self.now()))
+            post_callback=lambda _jump: self.servo and self.servo.clock_jumped(self.now()))
         self.create_timer(WATCHDOG_PERIOD, self.watchdog, clock=Clock(
             clock_type=ClockType.STEADY_TIME))
+        if not self.values["lifecycle"]:
+            if self.trigger_configure() != OK:
+                raise ParameterError(self.error)
+            self.trigger_activate()
+
+    # --- lifecycle ------------------------------------------------------------------------------
+
+    def on_configure(self, _state: LifecycleState) -> TransitionCallbackReturn:
+        """Load and check the model, build the servo (stopped) and take its inputs."""
+        mlp = None
+        if self.values["law"] == "ann":
+            path = self.values["model_path"] or str(SHIPPED_MODEL)
+            try:
+                mlp = MLP.load(path)
+            except (FileNotFoundError, ValueError) as err:
+                self.error = f"parameter 'model_path': {err}"
+                self.get_logger().error(f"configure failed: {self.error}")
+                return TransitionCallbackReturn.FAILURE
+        self.servo = Servo(servo_params(self.values), mlp=mlp, log=self.get_logger().warning)
+        self.servo.stop()
+        sub = self.create_subscription
+        self.subs = [
+            sub(PolygonStamped, topics.FEATURES, self.on_features, qos.STREAM),
+            sub(PolygonStamped, topics.FEATURES_DESIRED, self.on_desired, qos.LATCHED),
+            sub(JointState, topics.JOINT_STATES, self.on_joints, qos.STREAM),
+            sub(CameraInfo, topics.CAMERA_INFO, self.on_camera_info, qos.STREAM),
+            sub(String, topics.ROBOT_DESCRIPTION, self.on_description, qos.LATCHED)]
+        return OK
+
+    def on_activate(self, _state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = True
+        self.servo.start()
+        return OK
+
+    def on_deactivate(self, _state: LifecycleState) -> TransitionCallbackReturn:
+        self.servo.stop()
+        self.publish(self.servo.hold(StatusCode.STOPPED, self.now(), "deactivated"))
+        self.active = False
+        return OK
+
+    def on_cleanup(self, _state: LifecycleState) -> TransitionCallbackReturn:
+        for s in self.subs:
+            self.destroy_subscription(s)
+        self.subs, self.servo = [], None
+        return OK
+
+    # --- services and live parameters -----------------------------------------------------------
+
+    def on_pause(self, req: SetBool.Request, res: SetBool.Response) -> SetBool.Response:
+        res.success, res.message = self._call(lambda: self.servo.pause(req.data),
+                                              "paused" if req.data else "resumed")
+        return res
+
+    def on_start(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        res.success, res.message = self._call(self.servo and self.servo.start, "servoing")
+        return res
+
+    def _call(self, action, done: str) -> tuple[bool, str]:
+        """(success, message) of a service: refused unless active (lifecycle)."""
+        if not self.active:
+            return False, "not active (lifecycle): configure and activate first"
+        action()
+        return True, done
+
+    def on_stop(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        if self.servo is not None:
+            self.servo.stop()
+        res.success, res.message = True, "stopped"
+        return res
+
+    def apply(self, changes: dict) -> None:
+        """Live parameters: the servo gets them at once (ValueError refuses them)."""
+        values = {**self.values, **changes}
+        params = servo_params(values)
+        if self.servo is not None:
+            self.servo.set_params(params)
+        self.values = values
+
+    # --- inputs and outputs ---------------------------------------------------------------------
 
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -136,8 +179,9 @@ class ControllerNode(Node):
         except ValueError as err:
             self._rejected("features", err)
             return self.publish(self.servo.hold(StatusCode.MALFORMED_FEATURES, now))
-        if self.servo.iteration == 0:
-            for pub, n in ((self.cmd_pub, self.listeners), (self.status_pub, self.watchers)):
+        if self.servo.iteration == 0 and self.servo.halted is None:
+            for pub, n in ((self.cmd_pub, self.values["wait_for_subscribers"]),
+                           (self.status_pub, self.values["wait_for_status_subscribers"])):
                 if pub.get_subscription_count() < n:
                     return self.publish(self.servo.hold(
                         StatusCode.WAITING_FOR_SUBSCRIBERS, now,
@@ -147,15 +191,19 @@ class ControllerNode(Node):
             self.publish(cmd)
 
     def watchdog(self) -> None:
-        cmd = self.servo.watchdog(self.now())
+        cmd = self.servo.watchdog(self.now()) if self.servo is not None else None
         if cmd is not None:
             self.publish(cmd)
 
     def publish(self, cmd: Command) -> None:
         # position: the q the command was computed at; effort: zeros, unused (a trailing empty
         # float64[] would make the message unreadable by rosbags)
-        self.cmd_pub.publish(convert.to_joint_state(cmd.q, cmd.qd, [0.0] * 6, cmd.stamp))
-        self.status_pub.publish(convert.to_status(cmd.status, "annvs_controller", "puma560",
+        if self.active:  # frame_id: the publisher's identity, for the sim's one commander
+            msg = convert.to_joint_state(cmd.q, cmd.qd, [0.0] * 6, cmd.stamp)
+            self.gid = self.gid or publisher_gid(self, self.cmd_pub.topic_name)
+            msg.header.frame_id = self.gid
+            self.cmd_pub.publish(msg)
+        self.status_pub.publish(convert.to_status(cmd.status, self.get_name(), "puma560",
                                                   cmd.stamp))
 
 

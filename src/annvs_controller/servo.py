@@ -117,6 +117,7 @@ class Servo:
         self.rejected = 0  # frames rejected for their stamps
         self._clock_value, self._clock_wall = math.nan, time.monotonic()
         self._logged: dict[str, float] = {}
+        self.halted: StatusCode | None = None  # PAUSED or STOPPED: every step holds
         self.reset()
 
     # --- inputs --------------------------------------------------------------------------------
@@ -138,6 +139,34 @@ class Servo:
         """The clock went back (a restarted sim): reset and serve the next frame."""
         self._warn("clock", f"clock jumped back to t={now:.3f} s: servo stamps reset")
         self.reset()
+
+    def set_params(self, params: ServoParams) -> None:
+        """New parameters for the running servo; the law is rebuilt with them. ValueError (and
+        nothing changes) for another law, or parameters the law refuses."""
+        if params.law != self.params.law:
+            raise ValueError(f"law {params.law!r}: the law cannot change while running")
+        old, law = self.params, self.law
+        self.params = params
+        try:
+            self._make_law()
+        except ValueError:
+            self.params, self.law = old, law
+            raise
+
+    def pause(self, paused: bool) -> None:
+        """Hold the arm (PAUSED) until ``pause(False)``; a stopped servo stays stopped."""
+        if self.halted != StatusCode.STOPPED:
+            self.halted = StatusCode.PAUSED if paused else None
+
+    def stop(self) -> None:
+        """Hold the arm (STOPPED) until ``start``, which begins a new servo run."""
+        self.halted = StatusCode.STOPPED
+
+    def start(self) -> None:
+        """Servo (again): after ``stop`` a new run from iteration 0; also ends a pause."""
+        if self.halted == StatusCode.STOPPED:
+            self.reset()
+        self.halted = None
 
     def set_robot(self, robot) -> None:
         """The robot model (``jacobe``, ``qlim``, ``camera_mount``). A different camera mount
@@ -203,6 +232,9 @@ class Servo:
         than ``input_timeout`` ahead of the clock: never stored)."""
         start = time.perf_counter()
         self._tick(now)
+        if self.halted is not None:
+            self.t_frame = now
+            return self.hold(self.halted, now)
         if stamp > now + self.params.input_timeout:
             self.rejected += 1
             self._warn("future", f"features stamped t={stamp:.3f} s, {stamp - now:.3f} s ahead "
@@ -258,7 +290,7 @@ class Servo:
         if now - self.t_frame > self.params.input_timeout:
             code = StatusCode.NO_FEATURES if self.t_frame == -math.inf else \
                 StatusCode.STALE_FEATURES
-            return self.hold(code, now)
+            return self.hold(self.halted or code, now)
         return None
 
     def _not_ready(self, f: Features, stamp: float, now: float) -> tuple[StatusCode | None, str]:

@@ -30,6 +30,8 @@ class StatusCode(IntEnum):
     LAW_ERROR = 19  # the law raised or returned a non-finite command
     NO_CLOCK = 20
     MOUNT_CHANGED = 21
+    PAUSED = 22  # ~/pause_servo (MoveIt Servo's)
+    STOPPED = 23  # ~/stop, or a managed controller not active; ~/start servos anew
 
 
 TEXT: dict[StatusCode, str] = {
@@ -47,6 +49,8 @@ TEXT: dict[StatusCode, str] = {
     StatusCode.LAW_ERROR: "law error",
     StatusCode.NO_CLOCK: "no clock",
     StatusCode.MOUNT_CHANGED: "camera mount changed",
+    StatusCode.PAUSED: "paused",
+    StatusCode.STOPPED: "stopped",
 }
 
 
