@@ -7,7 +7,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from annvs_msgs_py import convert, defaults, qos, topics
+from annvs_msgs_py import convert, defaults, qos, runtime, topics
 from annvs_sim.puma560 import Puma560
 
 TIMEOUT = 0.1
@@ -16,6 +16,9 @@ TIMEOUT = 0.1
 def start_sim(ros, **params):
     proc = ros.spawn("annvs-sim", {"publish_rate": 250.0, "command_timeout": TIMEOUT, **params})
     states = ros.collect(JointState, topics.JOINT_STATES)
+    ros.last_stamp = None
+    ros.node.create_subscription(Clock, topics.CLOCK, lambda m: setattr(
+        ros, "last_stamp", m.clock), qos.STREAM)
     pub = ros.node.create_publisher(JointState, topics.JOINT_COMMAND, qos.STREAM)
     assert ros.spin_until(lambda: len(states) > 5 and pub.get_subscription_count() > 0, 20), (
         proc.log.read_text()
@@ -30,8 +33,13 @@ def command(ros, pub, qd, seconds, rate=50.0, names=topics.JOINT_NAMES, states=N
     moment in which a loaded machine starves this process past the command timeout).
     """
     n0 = len(states) if states is not None else 0
+    gid = ""
     for _ in range(int(seconds * rate)):
         msg = JointState(name=list(names), velocity=list(qd))
+        # stamped with the sim time, identified by this publisher's GID (the sim's commander)
+        msg.header.stamp = ros.last_stamp
+        gid = gid or runtime.publisher_gid(ros.node, pub.topic_name)
+        msg.header.frame_id = gid
         pub.publish(msg)
         ros.spin_for(1.0 / rate)
     if states is not None:

@@ -61,17 +61,20 @@ def test_velocity_step_is_tracked_to_95_percent_within_50_ms():
     assert np.all(np.abs(sim.qd - cmd) <= 0.05 * np.abs(cmd)), sim.qd / cmd
 
 
-def test_commands_are_clipped_to_the_speed_limits():
+def test_commands_are_scaled_as_a_whole_to_the_speed_limits():
     sim = Simulator()
+    cmd = np.array([100.0, -50.0, 20.0, 10.0, -5.0, 1.0])
     peak = np.zeros(6)
     for _ in range(30):
-        sim.command(np.full(6, 100.0))
+        sim.command(cmd)
         sim.step(10)
         peak = np.maximum(peak, np.abs(sim.qd))
     qd_max = sim.robot.qd_max
+    expected = cmd * qd_max[0] / 100.0  # joint 1 is the binding one; the direction is kept
+    np.testing.assert_allclose(sim.qd_cmd, expected)
     # torque saturation scales the whole acceleration demand: no joint overshoots its limit
     assert np.all(peak <= 1.001 * qd_max)
-    np.testing.assert_allclose(sim.qd, qd_max, rtol=1e-3)
+    np.testing.assert_allclose(sim.qd, expected, rtol=1e-3, atol=1e-3)
 
 
 def test_halts_when_commands_stop_then_holds_position():

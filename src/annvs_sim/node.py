@@ -20,49 +20,43 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from annvs_msgs_py import convert, defaults, qos, runtime, topics
+from annvs_msgs_py import convert, qos, runtime, topics
+from annvs_sim.commander import Commander, CommandError
+from annvs_sim.params import SCHEMA
 from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
 
 MAX_CATCH_UP = 0.1  # s of sim time: a longer stall (a paused process) is skipped, not replayed
 
 
-def _finite(v, n: int | None = None) -> bool:
-    a = np.asarray(v, dtype=float)
-    return bool(np.all(np.isfinite(a)) and (n is None or a.shape == (n,)))
-
-
 class SimNode(Node):
     def __init__(self):
         super().__init__("annvs_sim")
-        d = runtime.declare
-        mount = d(self, "camera_mount", [0.0] * 6,
-                  "camera_optical in flange: x y z (m) roll pitch yaw (rad)",
-                  lambda v: _finite(v, 6), "6 finite values [x, y, z, roll, pitch, yaw]")
+        v = runtime.declare_schema(self, SCHEMA)
+        mount = v["camera_mount"]
         M = pin.SE3(pin.rpy.rpyToMatrix(*mount[3:]), np.array(mount[:3])).homogeneous
         robot = Puma560(camera_mount=M)
         lo, hi = robot.qlim
-        q0 = d(self, "initial_q", list(defaults.INITIAL_Q), "start joint angles, rad (6); "
-               "default: the default scenario's start",
-               lambda v: _finite(v, 6) and np.all((lo <= v) & (v <= hi)),
-               f"6 finite joint angles inside qlim {np.round(robot.qlim, 3).tolist()}")
-        rate = d(self, "rate", defaults.SIM_RATE, "physics rate, Hz of sim time",
-                 lambda v: _finite(v) and 500.0 <= v <= 100_000.0, "500 <= rate <= 100000")
-        self.publish_rate = d(
-            self, "publish_rate", defaults.PUBLISH_RATE,
-            "/clock, /joint_states, /camera/pose rate, Hz of sim time",
-            lambda v: _finite(v) and 100.0 <= v <= rate, "100 <= publish_rate <= rate")
-        self.rtf = d(self, "real_time_factor", 1.0, "sim seconds per wall second",
-                     lambda v: _finite(v) and 0.01 <= v <= 100.0, "0.01 <= value <= 100")
-        timeout = d(self, "command_timeout", defaults.COMMAND_TIMEOUT,
-                    "s of sim time after which commands are stale",
-                    lambda v: _finite(v) and v > 0, "a value > 0")
-        self.sim = Simulator(robot, q0=np.array(q0), dt=1.0 / rate, command_timeout=timeout)
+        rate, self.rtf, timeout = v["rate"], v["real_time_factor"], v["command_timeout"]
+        q0 = np.array(v["initial_q"])
+        self.publish_rate = v["publish_rate"]
+        for name, ok, expect in (
+                ("initial_q", np.all((lo <= q0) & (q0 <= hi)),
+                 f"6 joint angles inside qlim {np.round(robot.qlim, 3).tolist()}"),
+                ("publish_rate", self.publish_rate <= rate, f"<= rate ({rate:g})")):
+            if not ok:
+                raise runtime.ParameterError(f"parameter '{name}' = {v[name]!r}: expected {expect}")
+        self.sim = Simulator(robot, q0=q0, dt=1.0 / rate, command_timeout=timeout)
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.STREAM)
         self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, qos.STREAM)
         self.pub_pose = self.create_publisher(PoseStamped, topics.CAMERA_POSE, qos.STREAM)
         self.pub_urdf = self.create_publisher(String, topics.ROBOT_DESCRIPTION, qos.LATCHED)
-        self.create_subscription(JointState, topics.JOINT_COMMAND, self.on_command, qos.STREAM)
+        self.sub_cmd = self.create_subscription(JointState, topics.JOINT_COMMAND,
+                                                self.on_command, qos.STREAM)
+        name = v["commander"] and self.resolve_node_name(v["commander"])
+        self.commander = Commander(lambda: runtime.publisher_gids(self, self.sub_cmd.topic_name),
+                                   robot.qd_max, timeout, name)
+        runtime.on_live_change(self, SCHEMA, self.apply)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.pub_urdf.publish(String(data=self.sim.robot.urdf()))
         self.tick_steps = max(1, round(rate / self.publish_rate))
@@ -88,11 +82,35 @@ class SimNode(Node):
             convert.to_pose_stamped(sim.camera_pose(), topics.WORLD_FRAME, t)
         )
 
+    def resolve_node_name(self, name: str) -> str:
+        return name if name.startswith("/") else \
+            self.get_namespace().rstrip("/") + "/" + name
+
+    def apply(self, changes: dict) -> None:
+        """Live parameters: the command timeout."""
+        self.sim.command_timeout = self.commander.timeout = changes.get(
+            "command_timeout", self.sim.command_timeout)
+
     def on_command(self, msg: JointState) -> None:
+        stamp, commander = convert.from_stamp(msg.header.stamp), self.commander.node
         try:
-            self.sim.command(convert.from_joint_state(msg, "velocity"))
+            qd = self.commander.check(msg.header.frame_id, stamp, self.sim.t,
+                                      convert.from_joint_state(msg, "velocity"))
+        except CommandError as err:
+            self.get_logger().warning(f"command rejected ({err.kind}): {err}",
+                                      throttle_duration_sec=1.0)
+            return
         except ValueError as err:
+            self.commander.counts["malformed"] += 1
             self.get_logger().warning(f"command ignored: {err}", throttle_duration_sec=1.0)
+            return
+        if self.commander.node != commander:
+            self.get_logger().info(f"commander: {self.commander.node}")
+        self.sim.command(qd, stamp)
+
+    def destroy_node(self) -> None:
+        print(f"annvs-sim: commands {dict(self.commander.counts)}", flush=True)
+        super().destroy_node()
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.sim.reset()

@@ -2,8 +2,9 @@
 
 Each physics step (default 1 kHz) does, in this order:
 
-1. reference: the commanded joint velocity ``qd_ref`` (clipped to ``qd_max``), or, once the last
-   command is older than ``command_timeout``, ``qd_ref`` ramped to zero at ``halt_decel``. A joint
+1. reference: the commanded joint velocity ``qd_ref`` (scaled as a whole to ``qd_max``), or,
+   once the last command is older than ``command_timeout``, ``qd_ref`` ramped to zero at
+   ``halt_decel``. A joint
    whose ``qd_ref`` is zero holds the position ``q_ref`` it had when it stopped (so it never
    drifts); a moving joint is velocity-controlled only (``q_ref = q``, no wind-up);
 2. servo (computed torque + PD): ``tau = M(q) qdd* + C(q, qd) qd + g(q) - tau_f(qd)`` with
@@ -101,13 +102,14 @@ class Simulator:
         self._still = True
 
     def command(self, qd_cmd: np.ndarray, t: float | None = None) -> None:
-        """Set the joint-velocity target (rad/s), clipped to qd_max, issued at sim time t."""
+        """Set the joint-velocity target (rad/s) issued at sim time t; a vector beyond qd_max
+        is scaled down as a whole (its direction kept)."""
         qd = np.array(qd_cmd, dtype=float).ravel()
         if qd.shape != (6,):
             raise ValueError(f"qd_cmd: expected 6 joint velocities, got {qd.size}")
         if not np.all(np.isfinite(qd)):
             raise ValueError(f"qd_cmd: non-finite value in {qd.tolist()}")
-        np.clip(qd, -self._qd_max, self._qd_max, out=self.qd_cmd)
+        self.qd_cmd[:] = qd / max(1.0, float(np.max(np.abs(qd) / self._qd_max)))
         self.t_cmd = self.t if t is None else float(t)
         self._new = self._ramping = True
 
