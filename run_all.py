@@ -1,13 +1,17 @@
 #!/usr/bin/env python3
 """The whole annvs system in one command: sim, camera, controller (and recorder) as processes.
 
-Starts each node as its own OS process in a fresh ROS 2 graph (own ROS_DOMAIN_ID, localhost
-discovery), waits until the controller reports, servos until converged or ``--max-time``
-(simulation seconds), stops every child (SIGINT, SIGTERM, SIGKILL), prints a summary and writes
-``--out DIR/summary.json``. Exit status 0 if and only if the servo converged.
+Starts each node as its own OS process in a fresh ROS 2 graph (own reserved ROS_DOMAIN_ID,
+localhost discovery), optionally in a namespace or only some of the nodes (the others run on
+another host: ``--nodes``, ``--discovery-range SUBNET``), waits until the controller reports,
+servos until converged or ``--max-time`` (simulation seconds), stops every child (SIGINT,
+SIGTERM, SIGKILL), prints a summary and writes ``--out DIR/summary.json``. Exit status 0 if and
+only if the servo converged.
 
     python run_all.py                      # default scenario, Jacobian law
     python run_all.py --seed 3 --out runs/s3
+    python run_all.py --nodes sim --discovery-range SUBNET --domain-id 7  # host A
+    python run_all.py --nodes camera,controller --discovery-range SUBNET --domain-id 7
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import sys
 import time
@@ -34,22 +39,27 @@ STARTUP_TIMEOUT = 30.0  # s of wall time for the nodes to come up and the contro
 LINGER = 0.3  # s of wall time before stopping: the last messages reach the recorder
 FAILURE_GRACE = 1.0  # sim s the others keep running after a child died: the sim halts the arm
                      # (command timeout 0.1 s), the recorder records it
+NODES = {"sim": "annvs-sim", "camera": "annvs-camera", "controller": "annvs-controller"}
 
 
 def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]:
     """Parameters of each node for this run, in start order (a --params-file overrides them)."""
     record = {} if args.no_record else {"annvs-record": {"output": str(args.out / "bag")}}
     if record and not args.record_images:
-        record["annvs-record"]["exclude"] = f"^{topics.IMAGE_RAW}$"
-    return {
+        image = topics.resolve(topics.IMAGE_RAW, args.namespace or "/")
+        record["annvs-record"]["exclude"] = f"^{re.escape(image)}$"
+    params = {
         **record,
         "annvs-sim": {"initial_q": [float(v) for v in scenario.q0],
-                      "real_time_factor": args.real_time_factor},
+                      "real_time_factor": args.real_time_factor,
+                      "commander": "annvs_controller"},
         "annvs-camera": {"target_pose": xyz_rpy(scenario.target_pose),
                          "desired_pose": xyz_rpy(scenario.desired_pose)},
         "annvs-controller": {"law": args.law, "wait_for_subscribers": 1 + len(record),
                              "wait_for_status_subscribers": 1 + len(record)},
     }
+    return {script: p for script, p in params.items()
+            if script == "annvs-record" or script in args.scripts}
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -63,7 +73,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--real-time-factor", type=float, default=1.0, help="sim speed vs wall clock")
     p.add_argument("--params-file", type=Path, default=None, help="ROS 2 params YAML for all nodes")
     p.add_argument("--domain-id", type=int, default=None,
-                   help="ROS_DOMAIN_ID of the run (default: a random free one in 1..232)")
+                   help="ROS_DOMAIN_ID of the run (default: one reserved in 1..100)")
+    p.add_argument("--namespace", default="",
+                   help="run the system in this ROS namespace (e.g. /robot1; /clock too)")
+    p.add_argument("--nodes", default=",".join(NODES),
+                   help="start only these of sim,camera,controller (the others run elsewhere)")
+    p.add_argument("--discovery-range", default="LOCALHOST", choices=["LOCALHOST", "SUBNET"],
+                   help="ROS_AUTOMATIC_DISCOVERY_RANGE: SUBNET for nodes on several hosts")
     p.add_argument("--no-record", action="store_true", help="do not record a bag")
     p.add_argument("--record-images", action="store_true",
                    help="record /camera/image_raw too (1 MB each; see README on UDP and images)")
@@ -73,6 +89,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--max-time and --real-time-factor must be > 0")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         p.error("--domain-id must be in 0..232")
+    if args.namespace and not re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", args.namespace):
+        p.error(f"--namespace {args.namespace!r}: expected e.g. /robot1")
+    nodes = [n.strip() for n in args.nodes.split(",") if n.strip()]
+    if not nodes or any(n not in NODES for n in nodes):
+        p.error(f"--nodes {args.nodes!r}: expected some of {','.join(NODES)}")
+    args.scripts = [NODES[n] for n in NODES if n in nodes]
     if args.params_file is not None and not args.params_file.is_file():
         p.error(f"--params-file {args.params_file}: no such file")
     args.out = args.out or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -86,14 +108,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 class Monitor:
     """run_all's own node: follows /servo/status and the poses, counts messages per topic."""
 
-    def __init__(self, context, count: bool):
+    def __init__(self, context, count: bool, namespace: str = ""):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PolygonStamped, PoseStamped
 
         from annvs_msgs_py import qos
 
-        self.node = rclpy.create_node("annvs_run_all", context=context)
+        self.node = rclpy.create_node("annvs_run_all", context=context,
+                                      namespace=namespace or None)
+        self.namespace = self.node.get_namespace()
         self.status: Status | None = None
         self.converged_at: float | None = None  # servo time of the first converged status
         self.poses: dict[str, bytes] = {}  # last raw pose per topic, decoded once at the end
@@ -115,13 +139,15 @@ class Monitor:
         for name, types in self.node.get_topic_names_and_types():
             if name in self.counts or name.startswith("/rosout") or name == "/parameter_events":
                 continue
+            if self.namespace != "/" and not name.startswith(self.namespace + "/"):
+                continue  # another system's
             try:
                 msg_type = schemas.message_class(types[0])
             except schemas.SchemaError:
                 continue  # a foreign type not installed here: not counted
             self.counts[name] = 0
-            profile = qos.LATCHED if name in (topics.ROBOT_DESCRIPTION,
-                                              topics.FEATURES_DESIRED) else qos.STREAM
+            profile = qos.LATCHED if topics.relative(name, self.namespace) in (
+                topics.ROBOT_DESCRIPTION, topics.FEATURES_DESIRED) else qos.STREAM
             self.node.create_subscription(msg_type, name, self._counter(name), profile, raw=True)
 
     def _counter(self, name: str):
@@ -157,7 +183,7 @@ class Monitor:
 
 
 def start_node(args: argparse.Namespace, script: str, params: dict, env: dict):
-    cmd = launch.node_command(script, params)
+    cmd = launch.node_command(script, params, args.namespace)
     if args.params_file is not None:
         cmd += ["--params-file", str(args.params_file)]
     return launch.start(cmd, env, args.out / f"{script}.log")
@@ -195,12 +221,13 @@ def run(args: argparse.Namespace, scenario: Scenario, env: dict, monitor: Monito
     for script in params:
         if script != "annvs-controller":
             procs[script] = start_node(args, script, params[script], env)
-    why = wait_for(executor, procs, lambda: monitor.features, "/camera/features")
+    why = wait_for(executor, procs, lambda: monitor.features, topics.FEATURES)
     if why:
         return why
-    procs["annvs-controller"] = start_node(args, "annvs-controller", params["annvs-controller"],
-                                           env)
-    why = wait_for(executor, procs, lambda: monitor.status is not None, "/servo/status")
+    if "annvs-controller" in params:
+        procs["annvs-controller"] = start_node(args, "annvs-controller",
+                                               params["annvs-controller"], env)
+    why = wait_for(executor, procs, lambda: monitor.status is not None, topics.SERVO_STATUS)
     return why or servo(args, monitor, procs, executor)
 
 
@@ -272,7 +299,8 @@ def print_table(summaries: list[dict]) -> None:
 
 def servo_once(args: argparse.Namespace, scenario: Scenario) -> dict:
     """One run of the whole system with ``args.law`` into ``args.out``; its summary."""
-    env = launch.ros_env(args.domain_id)
+    domain = launch.held_domain_id() if args.domain_id is None else args.domain_id
+    env = launch.ros_env(domain, discovery=args.discovery_range)
     os.environ.update(env)  # run_all's own node joins the same isolated graph
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -280,12 +308,13 @@ def servo_once(args: argparse.Namespace, scenario: Scenario) -> dict:
 
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    monitor = Monitor(context, count=args.no_record)
+    monitor = Monitor(context, count=args.no_record, namespace=args.namespace)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(monitor.node)
     procs: dict = {}
     args.out.mkdir(parents=True, exist_ok=True)
-    print(f"annvs: law {args.law}, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, logs in {args.out}",
+    print(f"annvs: law {args.law}, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, namespace "
+          f"{args.namespace or '/'}, nodes {','.join(args.scripts)}, logs in {args.out}",
           flush=True)
     try:
         outcome = run(args, scenario, env, monitor, executor, procs)

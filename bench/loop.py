@@ -32,7 +32,7 @@ def measure(rate: float, seconds: float) -> dict:
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
-    env = launch.ros_env()
+    env = launch.ros_env(launch.held_domain_id())
     os.environ.update(env)
     sc = default_scenario()
     log = Path(tempfile.gettempdir()) / "annvs-bench-loop.log"

@@ -65,7 +65,7 @@ def cpu_seconds(pid: int) -> float:
 
 
 def run(rate: float, seconds: float, publishers: int, tmp: Path) -> dict:
-    env = launch.ros_env()
+    env = launch.ros_env(launch.held_domain_id())
     bag = Path(tempfile.mkdtemp(dir=tmp)) / "bag"
     rec = launch.start(launch.node_command("annvs-record", {
         "output": str(bag), "exclude": "^/(rosout|parameter_events)$"}), env, tmp / "rec.log")

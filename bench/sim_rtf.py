@@ -55,7 +55,7 @@ def node_rate(params: dict, seconds: float) -> tuple[float, float]:
     """(/joint_states per wall second, sim seconds per wall second) of a running annvs-sim."""
     from annvs_msgs_py import launch
 
-    env = launch.ros_env()
+    env = launch.ros_env(launch.held_domain_id())
     os.environ.update(env)
     import rclpy
     from sensor_msgs.msg import JointState

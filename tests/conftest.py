@@ -1,6 +1,7 @@
 """Fixtures for tests that run real ROS 2 processes in an isolated graph.
 
-Each ``ros`` fixture gets its own ROS_DOMAIN_ID, localhost-only discovery and UDP-only Fast DDS
+Each ``ros`` fixture gets its own ROS_DOMAIN_ID (reserved: ``launch.reserved_domain_id``),
+localhost-only discovery and UDP-only Fast DDS
 (nothing left in /dev/shm), an rclpy node in the test process on that domain, and a launcher
 whose children are stopped (SIGINT, SIGTERM, SIGKILL) when the test ends.
 """
@@ -8,6 +9,7 @@ whose children are stopped (SIGINT, SIGTERM, SIGKILL) when the test ends.
 from __future__ import annotations
 
 import os
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -22,7 +24,8 @@ class RosGraph:
         import rclpy
 
         self.tmp_path = tmp_path
-        self.env = launch.ros_env()
+        self._domain = launch.reserved_domain_id()
+        self.env = launch.ros_env(self._domain.__enter__())
         self._saved = {k: os.environ.get(k) for k in self.env}
         os.environ.update(self.env)
         self.context = rclpy.Context()
@@ -41,6 +44,14 @@ class RosGraph:
             cmd += args
         log = self.tmp_path / f"{script}-{len(self.procs)}.log"
         proc = launch.start(cmd, self.env, log)
+        proc.log = log
+        self.procs.append(proc)
+        return proc
+
+    def spawn_python(self, code: str, *args: str):
+        """Run ``python -c code args`` as a child process (log in tmp_path)."""
+        log = self.tmp_path / f"python-{len(self.procs)}.log"
+        proc = launch.start([sys.executable, "-c", code, *args], self.env, log)
         proc.log = log
         self.procs.append(proc)
         return proc
@@ -74,6 +85,7 @@ class RosGraph:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+        self._domain.__exit__(None, None, None)
         for k, v in self._saved.items():
             if v is None:
                 os.environ.pop(k, None)

@@ -29,8 +29,10 @@ def test_child_process_reaches_test_node_and_stops_on_sigint(ros, tmp_path):
     assert proc.poll() is not None
 
 
-def test_graphs_get_distinct_environments():
-    a, b = launch.ros_env(domain_id=7), launch.ros_env(domain_id=8)
-    assert a["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    assert a["ROS_DOMAIN_ID"] != b["ROS_DOMAIN_ID"]
-    assert 1 <= int(launch.ros_env()["ROS_DOMAIN_ID"]) <= 232
+def test_graphs_get_distinct_reserved_domain_ids():
+    with launch.reserved_domain_id() as a, launch.reserved_domain_id() as b:
+        assert a != b and 1 <= a <= 100 and 1 <= b <= 100
+        env = launch.ros_env(a)
+        assert env["ROS_DOMAIN_ID"] == str(a)
+        assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert launch.ros_env(3, discovery="SUBNET")["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"

@@ -15,6 +15,7 @@ from sensor_msgs.msg import JointState
 from annvs_msgs_py import convert, topics
 
 ROOT = Path(__file__).resolve().parents[1]
+COMMAND, STATUS = topics.resolve(topics.JOINT_COMMAND), topics.resolve(topics.SERVO_STATUS)
 
 
 def run_all(ros, out: Path, *extra: str) -> subprocess.Popen:
@@ -51,13 +52,13 @@ def test_run_all_converges_and_writes_a_summary(ros, tmp_path):
     with AnyReader([Path(summary["bag"])]) as reader:
         msgs = {name: [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(
             [c for c in reader.connections if c.topic == name])]
-            for name in (topics.JOINT_COMMAND, topics.SERVO_STATUS)}
-    assert len(msgs[topics.JOINT_COMMAND]) == summary["message_counts"][topics.JOINT_COMMAND]
+            for name in (COMMAND, STATUS)}
+    assert len(msgs[COMMAND]) == summary["message_counts"][COMMAND]
     steps = [int(next(kv.value for kv in m.status[0].values if kv.key == "iteration"))
-             for m in msgs[topics.SERVO_STATUS] if not m.status[0].message.startswith("holding")]
+             for m in msgs[STATUS] if not m.status[0].message.startswith("holding")]
     assert steps == list(range(1, len(steps) + 1))  # from step 1, no gap
     assert len(steps) >= summary["iterations"] - 2 > 50  # a message in flight at shutdown
-    servo_commands = sum(any(m.velocity) for m in msgs[topics.JOINT_COMMAND])
+    servo_commands = sum(any(m.velocity) for m in msgs[COMMAND])
     assert abs(servo_commands - len(steps)) <= 1
 
 
@@ -98,4 +99,4 @@ def test_run_all_with_the_shipped_ann_converges(ros, tmp_path):
     assert summary["law"] == "ann" and summary["converged"]
     assert summary["final_error_px"] < 0.5 and summary["bag"] is None
     # without a bag the counts are run_all's own, from when it discovered each topic
-    assert summary["iterations"] > 50 and summary["message_counts"][topics.JOINT_COMMAND] > 50
+    assert summary["iterations"] > 50 and summary["message_counts"][COMMAND] > 50

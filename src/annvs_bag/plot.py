@@ -41,12 +41,18 @@ def load(path: str | Path) -> dict[str, list[tuple[float, object]]]:
     """(header time s, decoded message) per plotted topic present in the bag."""
     reader = BagReader(path)
     out: dict[str, list] = {}
-    for m in reader.messages(WANTED):
+    names = {}  # bag topic -> annvs topic name, in whatever namespace the run was
+    for m in reader.messages():
+        if m.topic not in names:
+            names[m.topic] = next((w for w in WANTED if m.topic == w or m.topic.endswith(
+                "/" + w)), None)
+        if names[m.topic] is None:
+            continue
         try:
             msg = deserialize_message(m.data, message_class(m.type))
         except (SchemaError, ValueError, TypeError, RuntimeError) as err:
             raise BagError(f"{m.topic}: cannot decode {m.type}: {err}") from None
-        out.setdefault(m.topic, []).append((_stamp(msg), msg))
+        out.setdefault(names[m.topic], []).append((_stamp(msg), msg))
     if reader.truncated:
         print(f"warning: {reader.file} is truncated; plotting its readable part", file=sys.stderr)
     return out

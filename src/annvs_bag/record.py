@@ -133,6 +133,11 @@ class Recorder(Node):
         self.discover()
 
     def selected(self, topic: str) -> bool:
+        """In a namespace (``-r __ns:=/robot1``) only that namespace's topics; then include,
+        exclude."""
+        ns = self.get_namespace()
+        if ns != "/" and not topic.startswith(ns + "/"):
+            return False
         if self.include is not None and not self.include.search(topic):
             return False
         return self.exclude is None or not self.exclude.search(topic)

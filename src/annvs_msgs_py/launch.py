@@ -1,31 +1,54 @@
 """Start and stop annvs processes in an isolated ROS 2 graph (there is no ros2 launch on PyPI).
 
-``ros_env`` gives a child environment with its own ``ROS_DOMAIN_ID``, localhost-only discovery
-and UDP-only Fast DDS transport (no /dev/shm segments left behind by a killed process).
+``reserved_domain_id`` locks a ``ROS_DOMAIN_ID`` for a run; ``ros_env`` gives a child environment
+with that id, localhost-only discovery (or the subnet's, for several hosts) and UDP-only Fast DDS
+transport (no /dev/shm segments left behind by a killed process).
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import random
 import signal
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-
-def free_domain_id() -> int:
-    """A ROS_DOMAIN_ID in 1..232 drawn from the OS's entropy (parallel runs rarely collide)."""
-    return random.SystemRandom().randint(1, 232)
+import domain_coordinator
 
 
-def ros_env(domain_id: int | None = None, base: dict[str, str] | None = None) -> dict[str, str]:
-    """Environment for a child ROS process in an isolated, localhost-only graph."""
+@contextlib.contextmanager
+def reserved_domain_id() -> Iterator[int]:
+    """A ROS_DOMAIN_ID in 1..100 that no other annvs run or test on this machine (network
+    namespace) holds while the context lasts: ``domain_coordinator`` (ros-jazzy-domain-coordinator,
+    as ROS 2's own tests use it) binds TCP port 32768 + id as the lock. The search starts at a
+    random id, so successive runs rarely reuse one another's id right away."""
+    first = random.SystemRandom().randrange(100)
+    count = itertools.count(first)
+    with domain_coordinator.domain_id(lambda: next(count) % 100 + 1) as domain_id:
+        yield domain_id
+
+
+_HELD: list = []
+
+
+def held_domain_id() -> int:
+    """A ``reserved_domain_id`` held until this process exits (scripts, run_all)."""
+    reservation = reserved_domain_id()
+    _HELD.append(reservation)
+    return reservation.__enter__()
+
+
+def ros_env(domain_id: int, base: dict[str, str] | None = None,
+            discovery: str = "LOCALHOST") -> dict[str, str]:
+    """Environment for a child ROS process in graph ``domain_id``, discovery range
+    ``discovery`` (LOCALHOST: this host only; SUBNET: other hosts too)."""
     env = dict(os.environ if base is None else base)
-    env["ROS_DOMAIN_ID"] = str(free_domain_id() if domain_id is None else domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery
     env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     env["PYTHONUNBUFFERED"] = "1"
@@ -65,14 +88,18 @@ def stop(proc: subprocess.Popen, timeout: float = 5.0) -> int:
     return proc.wait()
 
 
-def node_command(script: str, params: dict[str, object] | None = None) -> list[str]:
-    """Command line for an annvs entry script of this environment with ``-p name:=value``."""
+def node_command(script: str, params: dict[str, object] | None = None,
+                 namespace: str = "") -> list[str]:
+    """Command line for an annvs entry script of this environment with ``-p name:=value``; in
+    ``namespace`` (``/clock`` remapped into it too, so each system keeps its own clock)."""
     exe = Path(sys.executable).with_name(script)
     cmd = [str(exe)]
-    if params:
+    if params or namespace:
         cmd.append("--ros-args")
-        for k, v in params.items():
-            cmd += ["-p", f"{k}:={_param_text(v)}"]
+    for k, v in (params or {}).items():
+        cmd += ["-p", f"{k}:={_param_text(v)}"]
+    if namespace:
+        cmd += ["-r", f"__ns:={namespace}", "-r", f"/clock:={namespace}/clock"]
     return cmd
 
 

@@ -1,18 +1,23 @@
-"""Topic names, frames and joint names of the annvs system (docs/architecture.md, topic table)."""
+"""Topic names, frames and joint names of the annvs system (docs/architecture.md, topic table).
+
+Topic names are relative, so ``--ros-args -r __ns:=/robot1`` moves a whole system (and
+relative remaps work); only ``/clock`` is absolute, as rclpy's time source expects (run_all
+remaps it into a system's namespace). Services are private (``~/reset``, ``~/pause_servo``).
+"""
 
 CLOCK = "/clock"
-ROBOT_DESCRIPTION = "/robot_description"
-JOINT_STATES = "/joint_states"
-JOINT_COMMAND = "/joint_command"
-CAMERA_POSE = "/camera/pose"
-TARGET_POSE = "/target/pose"
-CAMERA_INFO = "/camera/camera_info"
-IMAGE_RAW = "/camera/image_raw"
-FEATURES = "/camera/features"
-FEATURES_DESIRED = "/camera/features_desired"
-EPIPOLES = "/camera/epipoles"
-FUNDAMENTAL = "/camera/fundamental"
-SERVO_STATUS = "/servo/status"
+ROBOT_DESCRIPTION = "robot_description"
+JOINT_STATES = "joint_states"
+JOINT_COMMAND = "joint_command"
+CAMERA_POSE = "camera/pose"
+TARGET_POSE = "target/pose"
+CAMERA_INFO = "camera/camera_info"
+IMAGE_RAW = "camera/image_raw"
+FEATURES = "camera/features"
+FEATURES_DESIRED = "camera/features_desired"
+EPIPOLES = "camera/epipoles"
+FUNDAMENTAL = "camera/fundamental"
+SERVO_STATUS = "servo/status"
 
 WORLD_FRAME = "world"
 FLANGE_FRAME = "flange"
@@ -21,3 +26,17 @@ TARGET_FRAME = "target"
 
 JOINT_NAMES: tuple[str, ...] = tuple(f"joint{i}" for i in range(1, 7))
 N_POINTS = 8
+
+
+def resolve(name: str, namespace: str = "/") -> str:
+    """The absolute name of topic ``name`` in ``namespace`` (absolute names stay as they are)."""
+    if name.startswith("/"):
+        return name
+    return namespace.rstrip("/") + "/" + name
+
+
+def relative(name: str, namespace: str = "/") -> str:
+    """The annvs topic name of the absolute ``name`` seen in ``namespace`` (inverse of
+    ``resolve``; a name outside the namespace is returned as it is)."""
+    prefix = namespace.rstrip("/") + "/"
+    return name[len(prefix):] if name.startswith(prefix) and name != CLOCK else name

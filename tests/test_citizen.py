@@ -1,0 +1,216 @@
+"""A good ROS 2 citizen, through real processes: live parameters, services, the managed
+controller, the sim's one commander, namespaces."""
+
+import json
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from diagnostic_msgs.msg import DiagnosticArray
+from lifecycle_msgs.msg import State, Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+
+from annvs_bag.bagfile import counts
+from annvs_msgs_py import convert, launch, topics
+from annvs_msgs_py.status import StatusCode
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def call(ros, srv_type, name: str, request, timeout: float = 20.0):
+    client = ros.node.create_client(srv_type, name)
+    assert client.wait_for_service(timeout_sec=timeout), name
+    future = client.call_async(request)
+    assert ros.spin_until(future.done, timeout), name
+    return future.result()
+
+
+def set_params(ros, node: str, **values) -> list:
+    """The SetParametersResult of each value, set one at a time on ``node``."""
+    client = AsyncParameterClient(ros.node, node)
+    assert client.wait_for_services(timeout_sec=20.0)
+    results = []
+    for name, value in values.items():
+        future = client.set_parameters([Parameter(name, value=value)])
+        assert ros.spin_until(future.done, 10.0)
+        results.append(future.result().results[0])
+    return results
+
+
+def statuses(ros) -> list:
+    """Decoded /servo/status, with the wall time each arrived."""
+    box: list = []
+    ros.node.create_subscription(
+        DiagnosticArray, topics.SERVO_STATUS,
+        lambda m: box.append((time.monotonic(), convert.from_status(m))), 100)
+    return box
+
+
+def start_loop(ros, **controller) -> None:
+    ros.spawn("annvs-sim", {"commander": "annvs_controller"})
+    ros.spawn("annvs-camera")
+    ros.spawn("annvs-controller", {"wait_for_status_subscribers": 1, **controller})
+
+
+def test_live_parameters_apply_within_half_a_second_and_bad_ones_are_refused(ros):
+    status = statuses(ros)
+    start_loop(ros, gain=0.3)
+    assert ros.spin_until(lambda: status and status[-1][1].code == StatusCode.SERVOING, 60)
+    assert status[-1][1].value("gain") == 0.3
+    t0 = time.monotonic()
+    [ok] = set_params(ros, "/annvs_controller", gain=5.0)
+    assert ok.successful, ok.reason
+    assert ros.spin_until(lambda: status[-1][1].value("gain") == 5.0, 5.0)
+    latency = next(t for t, s in status if t > t0 and s.value("gain") == 5.0) - t0
+    print(f"live gain change seen in /servo/status after {latency * 1000:.0f} ms")
+    assert latency < 0.5
+    bad = set_params(ros, "/annvs_controller", gain="abc", law="foo", interaction="sideways")
+    bad += set_params(ros, "/annvs_controller", gain=-1.0)
+    bad += set_params(ros, "/annvs_controller", gain=0.0)
+    assert [r.successful for r in bad] == [False] * 5
+    assert "type" in bad[0].reason and "read-only" in bad[1].reason
+    assert "interaction" in bad[2].reason and "0 < value <= 100" in bad[4].reason
+    ros.spin_for(0.3)
+    assert status[-1][1].value("gain") == 5.0  # unchanged by the refusals
+    [ok] = set_params(ros, "/annvs_controller", gain=4)  # an integer for a float: taken
+    assert ok.successful and ros.spin_until(lambda: status[-1][1].value("gain") == 4.0, 5.0)
+    camera = set_params(ros, "/annvs_camera", image_rate=500.0, noise_sigma=-1.0,
+                        target_motion="zigzag")
+    assert [r.successful for r in camera] == [False] * 3
+    assert "read-only" in camera[0].reason
+    [ok] = set_params(ros, "/annvs_camera", noise_sigma=0.2)
+    assert ok.successful
+    [sim] = set_params(ros, "/annvs_sim", rate=2000.0)
+    assert not sim.successful and "read-only" in sim.reason
+
+
+def test_pause_start_stop_and_the_managed_controller(ros):
+    status = statuses(ros)
+    commands = ros.collect(JointState, topics.JOINT_COMMAND)
+    start_loop(ros, lifecycle=True, gain=1.0)
+    state = lambda: call(ros, GetState, "/annvs_controller/get_state",  # noqa: E731
+                         GetState.Request()).current_state.id
+    assert state() == State.PRIMARY_STATE_UNCONFIGURED
+    refused = call(ros, Trigger, "/annvs_controller/start", Trigger.Request())
+    assert not refused.success and "not active" in refused.message
+    change = lambda t: call(ros, ChangeState, "/annvs_controller/change_state",  # noqa: E731
+                            ChangeState.Request(transition=Transition(id=t))).success
+    assert change(Transition.TRANSITION_CONFIGURE) and state() == State.PRIMARY_STATE_INACTIVE
+    assert ros.spin_until(lambda: status and status[-1][1].code == StatusCode.STOPPED, 30)
+    assert not commands  # inactive: no command at all
+    assert change(Transition.TRANSITION_ACTIVATE) and state() == State.PRIMARY_STATE_ACTIVE
+    servoing = lambda: status[-1][1].code == StatusCode.SERVOING  # noqa: E731
+    assert ros.spin_until(servoing, 30)
+
+    assert call(ros, SetBool, "/annvs_controller/pause_servo", SetBool.Request(data=True)).success
+    assert ros.spin_until(lambda: status[-1][1].code == StatusCode.PAUSED, 5)
+    ros.spin_for(0.5)
+    assert all(s.code == StatusCode.PAUSED for _, s in status[-10:])
+    assert not any(commands[-1].velocity)
+    assert call(ros, SetBool, "/annvs_controller/pause_servo", SetBool.Request(data=False)).success
+    assert ros.spin_until(servoing, 5)
+    paused_at = status[-1][1].value("iteration")
+    assert paused_at > 1  # resumed, the same run
+
+    assert call(ros, Trigger, "/annvs_controller/stop", Trigger.Request()).success
+    assert ros.spin_until(lambda: status[-1][1].code == StatusCode.STOPPED, 5)
+    assert call(ros, Trigger, "/annvs_controller/start", Trigger.Request()).success
+    assert ros.spin_until(servoing, 5)
+    assert status[-1][1].value("iteration") < paused_at  # a new run
+    assert ros.spin_until(lambda: status[-1][1].code == StatusCode.CONVERGED, 60)
+
+    assert change(Transition.TRANSITION_DEACTIVATE) and state() == State.PRIMARY_STATE_INACTIVE
+    ros.spin_for(0.3)
+    n = len(commands)
+    assert not any(commands[-1].velocity)  # the last command held the arm
+    ros.spin_for(1.0)
+    assert len(commands) == n and status[-1][1].code == StatusCode.STOPPED
+
+
+def test_configure_fails_on_a_bad_model_and_the_node_stays_up(ros):
+    proc = ros.spawn("annvs-controller", {"lifecycle": True, "law": "ann",
+                                          "model_path": str(ros.tmp_path / "none.safetensors")})
+    ok = call(ros, ChangeState, "/annvs_controller/change_state",
+              ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CONFIGURE)))
+    assert not ok.success
+    state = call(ros, GetState, "/annvs_controller/get_state", GetState.Request())
+    assert state.current_state.id == State.PRIMARY_STATE_UNCONFIGURED and proc.poll() is None
+    assert "parameter 'model_path'" in proc.log.read_text()
+
+
+FOREIGN = """
+import sys, time, rclpy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from annvs_msgs_py import convert, qos, runtime
+rclpy.init()
+n = rclpy.create_node(sys.argv[1])
+pub = n.create_publisher(JointState, 'joint_command', qos.STREAM)
+now = [None]
+n.create_subscription(Clock, '/clock', lambda m: now.__setitem__(0, m.clock), qos.STREAM)
+sent = 0
+try:
+    while True:
+        rclpy.spin_once(n, timeout_sec=0.01)
+        if now[0] is None or not pub.get_subscription_count():
+            continue
+        msg = convert.to_joint_state([0.0] * 6, [1.5] * 6, [0.0] * 6)
+        msg.header.stamp = now[0]  # a fresh stamp and a real identity: only not the commander
+        msg.header.frame_id = runtime.publisher_gid(n, pub.topic_name) if sys.argv[2] == 'gid' \\
+            else ''
+        pub.publish(msg)
+        sent += 1
+except KeyboardInterrupt:
+    print('sent', sent, flush=True)
+"""
+
+
+def test_foreign_publishers_are_rejected_while_the_servo_converges(ros, tmp_path):
+    foreign = [ros.spawn_python(FOREIGN, name, kind) for name, kind in (
+        ("intruder", "gid"), ("annvs_test_script", "none"))]
+    out = tmp_path / "run"
+    run = subprocess.run([sys.executable, str(ROOT / "run_all.py"), "--out", str(out),
+                          "--no-progress", "--no-record", "--domain-id",
+                          ros.env["ROS_DOMAIN_ID"]], env=ros.env, capture_output=True,
+                         text=True, timeout=180)
+    for p in foreign:
+        launch.stop(p)
+    assert run.returncode == 0, run.stdout + run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["converged"] and summary["final_pose_error_mm"] < 2.0
+    log = (out / "annvs-sim.log").read_text()
+    assert re.findall(r"commander: (\S+)", log) == ["/annvs_controller"]
+    got = {k: int(v) for k, v in re.findall(r"'(\w+)': (\d+)", log.split("commands")[-1])}
+    sent = [int(re.search(r"sent (\d+)", p.log.read_text())[1]) for p in foreign]
+    print(f"foreign commands sent {sent}, sim counts {got}")
+    assert got.get("foreign", 0) > 100 and got.get("unidentified", 0) > 100
+    assert got["foreign"] + got["unidentified"] <= sum(sent)
+    assert "command rejected (foreign): from /intruder" in log
+
+
+def test_two_namespaced_systems_on_one_domain_servo_independently(ros, tmp_path):
+    runs = {}
+    for ns, seed in (("/robot1", []), ("/robot2", ["--seed", "3"])):
+        runs[ns] = subprocess.Popen(
+            [sys.executable, str(ROOT / "run_all.py"), "--out", str(tmp_path / ns[1:]),
+             "--no-progress", "--namespace", ns, "--domain-id", ros.env["ROS_DOMAIN_ID"],
+             *seed], env=ros.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    outputs = {ns: p.communicate(timeout=240)[0] for ns, p in runs.items()}
+    for ns, p in runs.items():
+        assert p.returncode == 0, outputs[ns]
+        summary = json.loads((tmp_path / ns[1:] / "summary.json").read_text())
+        assert summary["converged"] and summary["final_pose_error_mm"] < 2.0
+        print(f"{ns}: converged in {summary['time_to_converge_s']:.2f} s")
+        bag = counts(tmp_path / ns[1:] / "bag")  # the recorder took its own system only
+        assert bag[f"{ns}/joint_command"] > 50 and bag[f"{ns}/clock"] > 100
+        assert all(t.startswith(ns + "/") for t in bag), sorted(bag)
+        log = (tmp_path / ns[1:] / "annvs-sim.log").read_text()
+        assert re.findall(r"commander: (\S+)", log) == [f"{ns}/annvs_controller"]
+    assert json.loads((tmp_path / "robot1" / "summary.json").read_text())["initial_q"] != \
+        json.loads((tmp_path / "robot2" / "summary.json").read_text())["initial_q"]
