@@ -18,7 +18,7 @@ run: $(STAMP)
 	$(PY) run_all.py $(or $(ARGS),--compare)
 
 test: $(STAMP)
-	$(PY) -m ruff check src tests bench run_all.py
+	$(PY) -m ruff check src tests bench launch run_all.py
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
 # Regenerates the shipped ANN model from scratch (patterns, training, DAgger; ~5 min on 2 cores).
@@ -26,7 +26,7 @@ model: $(STAMP)
 	$(VENV)/bin/annvs-train --regenerate models/ --workers 2
 
 lint: $(STAMP)
-	$(PY) -m ruff check src tests bench run_all.py
+	$(PY) -m ruff check src tests bench launch run_all.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info

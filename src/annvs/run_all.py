@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """The whole annvs system in one command: sim, camera, controller (and recorder) as processes.
 
 Starts each node as its own OS process in a fresh ROS 2 graph (own reserved ROS_DOMAIN_ID,
@@ -8,10 +7,10 @@ servos until converged or ``--max-time`` (simulation seconds), stops every child
 SIGTERM, SIGKILL), prints a summary and writes ``--out DIR/summary.json``. Exit status 0 if and
 only if the servo converged.
 
-    python run_all.py                      # default scenario, Jacobian law
-    python run_all.py --seed 3 --out runs/s3
-    python run_all.py --nodes sim --discovery-range SUBNET --domain-id 7  # host A
-    python run_all.py --nodes camera,controller --discovery-range SUBNET --domain-id 7
+    annvs-run                              # default scenario, Jacobian law (= python run_all.py)
+    annvs-run --seed 3 --out runs/s3
+    annvs-run --nodes sim --discovery-range SUBNET --domain-id 7  # host A
+    annvs-run --nodes camera,controller --discovery-range SUBNET --domain-id 7
 """
 
 from __future__ import annotations

@@ -1,0 +1,58 @@
+"""annvs with ``ros2 launch`` (a full ROS 2 install), as ``annvs-run`` starts it from PyPI.
+
+    ros2 launch annvs annvs.launch.py
+    ros2 launch annvs annvs.launch.py namespace:=/robot1 law:=ann nodes:=camera,controller
+
+Starts sim, camera and controller (and the recorder with ``record:=true``) with the shipped
+params file (``share/annvs/config/annvs.yaml``, or ``params_file:=...``), in ``namespace``
+(``/clock`` remapped into it, so two systems on one domain keep their own clocks). The
+executables are the installed console scripts (on PATH after ``pip install``). Unlike
+annvs-run it does not wait for the camera before starting the controller: the controller
+holds until its inputs and ``wait_for_subscribers`` are there.
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+NODES = {  # run_all's --nodes name: (executable, node name)
+    "sim": ("annvs-sim", "annvs_sim"),
+    "camera": ("annvs-camera", "annvs_camera"),
+    "controller": ("annvs-controller", "annvs_controller"),
+    "recorder": ("annvs-record", "annvs_recorder"),
+}
+
+
+def nodes(context) -> list:
+    arg = lambda name: LaunchConfiguration(name).perform(context)  # noqa: E731
+    ns, record = arg("namespace").rstrip("/"), arg("record") == "true"
+    selected = arg("nodes").split(",") + (["recorder"] if record else [])
+    overrides = {
+        "sim": {"commander": "annvs_controller"},
+        "camera": {},
+        "controller": {"law": arg("law"), "wait_for_subscribers": 1 + record,
+                       "wait_for_status_subscribers": int(record)},
+        "recorder": {"exclude": f"^{ns}/camera/image_raw$"},
+    }
+    return [Node(executable=exe, name=name, namespace=ns or None, output="screen",
+                 parameters=[arg("params_file"), overrides[key]] if key != "recorder" else
+                 [overrides[key]], remappings=[("/clock", f"{ns}/clock")] if ns else [])
+            for key, (exe, name) in NODES.items() if key in selected]
+
+
+def generate_launch_description() -> LaunchDescription:
+    share = get_package_share_directory("annvs")
+    return LaunchDescription([
+        DeclareLaunchArgument("namespace", default_value="", description="e.g. /robot1"),
+        DeclareLaunchArgument("law", default_value="jacobian", choices=["jacobian", "ann"]),
+        DeclareLaunchArgument("nodes", default_value="sim,camera,controller",
+                              description="some of sim,camera,controller"),
+        DeclareLaunchArgument("record", default_value="false", choices=["true", "false"]),
+        DeclareLaunchArgument("params_file",
+                              default_value=os.path.join(share, "config", "annvs.yaml")),
+        OpaqueFunction(function=nodes),
+    ])
