@@ -14,10 +14,11 @@ holds until its inputs and ``wait_for_subscribers`` are there.
 import os
 
 from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+from launch import LaunchDescription
 
 NODES = {  # run_all's --nodes name: (executable, node name)
     "sim": ("annvs-sim", "annvs_sim"),
