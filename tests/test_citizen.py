@@ -214,3 +214,19 @@ def test_two_namespaced_systems_on_one_domain_servo_independently(ros, tmp_path)
         assert re.findall(r"commander: (\S+)", log) == [f"{ns}/annvs_controller"]
     assert json.loads((tmp_path / "robot1" / "summary.json").read_text())["initial_q"] != \
         json.loads((tmp_path / "robot2" / "summary.json").read_text())["initial_q"]
+
+
+def test_the_shipped_params_file_loads_in_a_namespace_and_integers_are_floats(ros):
+    from rclpy.parameter_client import AsyncParameterClient
+
+    states = ros.collect(JointState, "/r1/joint_states")
+    proc = ros.spawn("annvs-sim", args=["--ros-args", "--params-file", str(
+        ROOT / "config" / "annvs.yaml"), "-p", "publish_rate:=500", "-r", "__ns:=/r1"])
+    assert ros.spin_until(lambda: len(states) > 5, 30), proc.log.read_text()
+    client = AsyncParameterClient(ros.node, "/r1/annvs_sim")
+    assert client.wait_for_services(timeout_sec=20.0)
+    future = client.get_parameters(["rate", "publish_rate", "commander"])
+    assert ros.spin_until(future.done, 10.0)
+    rate, publish_rate, commander = (v for v in future.result().values)
+    assert (rate.double_value, publish_rate.double_value, commander.string_value) == (
+        1000.0, 500.0, "")

@@ -38,8 +38,8 @@ def test_pip_install_puts_annvs_in_the_ament_index(tmp_path):
                     str(tmp_path / "whl")], check=True, timeout=300, cwd=src)
     wheel = next((tmp_path / "whl").glob("annvs-*.whl"))
     prefix = tmp_path / "prefix"
-    subprocess.run([*pip, "install", "--no-deps", "--no-index", "--prefix", str(prefix),
-                    str(wheel)], check=True, timeout=300)
+    subprocess.run([*pip, "install", "--no-deps", "--no-index", "--ignore-installed",
+                    "--prefix", str(prefix), str(wheel)], check=True, timeout=300)
     code = ("from ament_index_python.packages import get_package_share_directory as g; "
             "print(g('annvs'))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
