@@ -27,7 +27,7 @@ def test_values_are_coerced_and_checked_naming_the_parameter():
         with pytest.raises(ParameterError, match=f"parameter 'gain' = .*expected .*{why}"):
             gain.validate(bad)
     law = Param("law", "jacobian", "law", choices=("jacobian", "ann"))
-    with pytest.raises(ParameterError, match="jacobian | ann"):
+    with pytest.raises(ParameterError, match="one of jacobian, ann"):
         law.validate("foo")
     size = Param("imagesize", [1000, 1000], "size", 1, 100_000, lambda v: len(v) == 2)
     assert size.validate([640, 480]) == [640, 480]

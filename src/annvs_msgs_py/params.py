@@ -56,7 +56,9 @@ class Param:
         if self.expect:
             return self.expect
         if self.choices:
-            return " | ".join(self.choices)
+            return "one of " + ", ".join(self.choices)
+        if self.kind is bool:
+            return "true or false"
         lo = "" if self.lo is None else f"{self.lo:g} <= "
         hi = "" if self.hi is None else f" <= {self.hi:g}"
         each = "each " if self.is_list else ""
@@ -129,7 +131,8 @@ def _text(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):
-        return f"{v:.6g}" if abs(v) < 1e6 else f"{v:g}"
+        text = f"{v:.6g}"
+        return text if any(c in text for c in ".en") else text + ".0"
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_text(x) for x in v) + "]"
     return str(v) if v != "" else '""'
