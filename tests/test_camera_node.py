@@ -49,7 +49,8 @@ def test_publishes_the_projection_of_the_pose_it_receives(ros):
     images = ros.collect(Image, topics.IMAGE_RAW, qos.IMAGE)
     ros.spawn("annvs-camera", {"image_rate": 10.0})  # sim time by default: /clock from here
     state = _pose_publisher(ros, sim_time=True)
-    assert ros.spin_until(lambda: len(features) >= 40 and desired and images and target, timeout=30), \
+    assert ros.spin_until(lambda: len(features) >= 40 and desired and images and target,
+                          timeout=30), \
         ros.procs[0].log.read_text()
 
     f = SCENE.project(POSE, 0.0)
