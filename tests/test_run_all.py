@@ -16,6 +16,7 @@ from annvs_msgs_py import convert, topics
 from annvs_msgs_py.status import StatusCode
 
 ROOT = Path(__file__).resolve().parents[1]
+COMMAND, STATUS = topics.resolve(topics.JOINT_COMMAND), topics.resolve(topics.SERVO_STATUS)
 
 
 def run_all(ros, out: Path, *extra: str) -> subprocess.Popen:
@@ -52,13 +53,13 @@ def test_run_all_converges_and_writes_a_summary(ros, tmp_path):
     with AnyReader([Path(summary["bag"])]) as reader:
         msgs = {name: [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(
             [c for c in reader.connections if c.topic == name])]
-            for name in (topics.JOINT_COMMAND, topics.SERVO_STATUS)}
-    assert len(msgs[topics.JOINT_COMMAND]) == summary["message_counts"][topics.JOINT_COMMAND]
-    values = [{kv.key: kv.value for kv in m.status[0].values} for m in msgs[topics.SERVO_STATUS]]
+            for name in (COMMAND, STATUS)}
+    assert len(msgs[COMMAND]) == summary["message_counts"][COMMAND]
+    values = [{kv.key: kv.value for kv in m.status[0].values} for m in msgs[STATUS]]
     steps = [int(v["iteration"]) for v in values if int(v["code"]) < StatusCode.HOLDING]
     assert steps == list(range(1, len(steps) + 1))  # from step 1, no gap
     assert len(steps) >= summary["iterations"] - 2 > 50  # a message in flight at shutdown
-    servo_commands = sum(any(m.velocity) for m in msgs[topics.JOINT_COMMAND])
+    servo_commands = sum(any(m.velocity) for m in msgs[COMMAND])
     assert abs(servo_commands - len(steps)) <= 1
 
 
@@ -99,7 +100,8 @@ def test_run_all_with_the_shipped_ann_converges(ros, tmp_path):
     assert summary["law"] == "ann" and summary["converged"]
     assert summary["final_error_px"] < 0.5 and summary["bag"] is None
     # without a bag the counts are run_all's own, from when it discovered each topic
-    assert summary["iterations"] > 50 and summary["message_counts"][topics.JOINT_COMMAND] > 50
+    assert summary["iterations"] > 50 and summary["message_counts"][COMMAND] > 50
+
 
 
 def test_run_all_tracks_a_moving_target_and_plots_it(ros, tmp_path):
