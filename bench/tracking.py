@@ -5,10 +5,13 @@ PUMA 560 dynamics, the node's ``Servo`` with target-motion compensation).
     .venv/bin/python bench/tracking.py --starts 5 --json runs/tracking.json
 
 Cases: linear along world x, y and z and the 0.1 m circle, at 2.5, 5 and 10 cm/s; a target that
-moves at 5 cm/s along y from t = 2 s to t = 5 s and stops; each with and without 0.5 px noise.
-8 s runs; "steady" is t ≥ 4 s. Columns: steady mean / p95 ‖e‖ (px), mean pose lag (mm, camera to
-the moving desired pose), time to first reach 1 px (s), recovery after the stop (s until ‖e‖
-stays below 0.5 px; with noise, below 1.5× the static noise floor). ``--compensation off`` runs
+moves at 5 cm/s along y and stops; each with and without 0.5 px noise. The arm first converges on
+the still target (3 s), then the target moves for 3 s (a linear path centred on its nominal
+pose, so that it stays within the arm's reach: ±15 cm at 10 cm/s) or, for start-stop, for 2 s
+and stands still again. "Steady" is from 1 s after the motion starts to its end. Columns:
+steady mean / p95 ‖e‖ (px), mean pose lag (mm, camera to the moving desired pose), time from the
+motion's start to the first ‖e‖ < 1 px after it left 1 px (s), recovery after the stop (s until
+‖e‖ stays below 0.5 px; with noise, below 1.5× the static noise floor). ``--compensation off`` runs
 the plain proportional law for comparison. Ends with the static accuracy check (the Jacobian law
 on ``--static`` envelope starts) and the goals with pass / fail.
 """
@@ -18,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import replace
 from multiprocessing import get_context
 
 import numpy as np
@@ -32,8 +36,8 @@ from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera
 from annvs_vision.target import TargetMotion
 
-MAX_TIME, STEADY = 8.0, 4.0
-STOP = (2.0, 5.0)  # the start-stop target moves between these times (s)
+MOVE, STEADY = (3.0, 6.0), 4.0  # the target moves between these times (s); steady from STEADY
+STOP = (3.0, 5.0)  # the start-stop target moves between these times (s), the run ends at 7 s
 DIRECTIONS = {"x": (1.0, 0, 0), "y": (0, 1.0, 0), "z": (0, 0, 1.0)}
 _W: dict = {}
 
@@ -59,20 +63,28 @@ def _run(job: tuple[str, dict, int]) -> dict:
     robot, camera = _W["robot"], _W["camera"]
     s = random_scenario(seed, robot, camera)
     kind, _, axis = case["motion"].partition(" ")
-    t0, t1 = STOP if kind == "start-stop" else (0.0, np.inf)
-    motion = TargetMotion(s.target_pose, "circular" if kind == "circular" else "linear",
-                          case["speed"], DIRECTIONS.get(axis, (1.0, 0, 0)), 0.1, t0, t1)
+    t0, t1 = STOP if kind == "start-stop" else MOVE
+    direction = np.array(DIRECTIONS.get(axis, (1.0, 0, 0)))
+    pose0 = s.target_pose.copy()
+    if kind != "circular":  # centre the path on the nominal pose
+        pose0[:3, 3] -= 0.5 * case["speed"] * (t1 - t0) * direction
+    motion = TargetMotion(pose0, "circular" if kind == "circular" else "linear",
+                          case["speed"], direction, 0.1, t0, t1)
+    s = replace(s, target_pose=pose0)
     jac = JacobianLaw(robot, camera)
     law = jac if law_name == "jacobian" else ANNLaw.load(SHIPPED_MODEL, robot, camera, jac)
     r = run_episode(s, law, scenario_scene(s, motion=motion, noise_px=case["noise"], seed=seed),
-                    max_time=MAX_TIME, sim=_W["sim"], params=_W["params"])
-    steady = r.times >= STEADY
-    reached = np.flatnonzero(r.errors < 1.0)
+                    max_time=t1 + 2.0 if kind == "start-stop" else t1, sim=_W["sim"],
+                    params=_W["params"], until_converged=False)
+    steady = (r.times >= STEADY) & (r.times <= t1)
+    left = np.flatnonzero((r.times >= t0) & (r.errors >= 1.0))
+    reached = np.flatnonzero((r.times > r.times[left[0]]) & (r.errors < 1.0)) if left.size \
+        else np.array([])
     out = {"law": law_name, **case, "seed": seed, "reason": r.reason,
            "mean_px": float(np.mean(r.errors[steady])) if steady.any() else np.nan,
            "p95_px": float(np.percentile(r.errors[steady], 95)) if steady.any() else np.nan,
            "lag_mm": float(np.mean(r.pose_errors_mm[steady])) if steady.any() else np.nan,
-           "reach_1px_s": float(r.times[reached[0]]) if reached.size else np.nan}
+           "reach_1px_s": float(r.times[reached[0]] - t0) if reached.size else np.nan}
     if kind == "start-stop":
         floor = 0.5 if case["noise"] == 0 else 1.5 * _W["floor"]
         above = np.flatnonzero((r.times >= t1) & (r.errors >= floor))
@@ -94,7 +106,7 @@ def summarise(rows: list[dict]) -> list[dict]:
     out = []
     for (law, motion, speed, noise), rs in groups.items():
         row = {"law": law, "motion": motion, "speed_cm_s": 100 * speed, "noise_px": noise,
-               "starts": len(rs), "lost": sum(r["reason"] != "timeout" for r in rs)}
+               "starts": len(rs), "lost": sum(r["reason"] in ("lost_features", "hold") for r in rs)}
         for key in ("mean_px", "p95_px", "lag_mm", "reach_1px_s", "recovery_s"):
             vals = [r[key] for r in rs if key in r]
             if vals:

@@ -77,10 +77,12 @@ def run_episode(
     converge_px: float = CONVERGE_PX,
     sim: Simulator | None = None,
     params: ServoParams | None = None,
+    until_converged: bool = True,
 ) -> EpisodeResult:
     """Servo the arm from ``scenario.q0`` until converged (‖e‖ < ``converge_px``) or
     ``max_time`` (sim s), through ``Servo`` as the node does (``params``: its parameters; a
-    moving target is tracked to ``max_time``).
+    moving target is tracked to ``max_time``; ``until_converged=False`` runs to ``max_time``
+    whatever the error).
 
     ``scene`` makes the features (default: ``scenario_scene(scenario)``, noise-free, projected);
     ``law`` is the law the servo runs. The episode fails as ``lost_features`` as soon as the
@@ -112,7 +114,7 @@ def run_episode(
         mm = pose_error(sim.camera_pose(), scene.desired_camera_pose(t - t_start))[0]
         rows.append((frame.uv, cmd.q, cmd.qd, e_norm, cmd.q - rows[-1][1] if rows else
                      np.zeros(6), t - t_start, mm))
-        if status.code == StatusCode.CONVERGED:
+        if status.code == StatusCode.CONVERGED and until_converged:
             reason = "converged"
             break
         sim.command(cmd.qd)
