@@ -216,8 +216,12 @@ def counts(directory: str | os.PathLike) -> dict[str, int]:
         info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
         return {t["topic_metadata"]["name"]: int(t["message_count"])
                 for t in info["topics_with_message_count"]}
-    except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
-        raise BagError(f"{meta}: cannot read the message counts ({err})") from None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as err:
+        raise BagError(f"{meta}: cannot read the message counts ({_one_line(err)})") from None
+
+
+def _one_line(err: Exception) -> str:
+    return " ".join(str(err).split())
 
 
 def is_regex(text: str) -> bool:
@@ -241,8 +245,8 @@ def mcap_file(path: str | os.PathLike) -> Path:
         try:
             info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
             files = [path / f for f in info["relative_file_paths"]]
-        except (yaml.YAMLError, KeyError, TypeError) as err:
-            raise BagError(f"{meta}: not rosbag2 metadata ({err})") from None
+        except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as err:
+            raise BagError(f"{meta}: not rosbag2 metadata ({_one_line(err)})") from None
         if len(files) == 1 and files[0].is_file():
             return files[0]
     found = sorted(path.glob("*.mcap"))
@@ -256,9 +260,13 @@ class BagReader:
 
     def __init__(self, path: str | os.PathLike):
         self.file = mcap_file(path)
-        with open(self.file, "rb") as f:
-            if f.read(8) != _MAGIC:
-                raise BagError(f"{self.file}: not an MCAP file (bad magic)")
+        try:
+            with open(self.file, "rb") as f:
+                magic = f.read(8)
+        except OSError as err:
+            raise BagError(f"{self.file}: cannot open ({err.strerror})") from None
+        if magic != _MAGIC:
+            raise BagError(f"{self.file}: not an MCAP file (bad magic)")
         self.truncated = False
         self.topics: dict[str, TopicInfo] = {}
         self.definitions: dict[str, str] = {}

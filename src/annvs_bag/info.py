@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> None:
         if args.reindex:
             counts = reindex(args.bag, args.reindex)
             print(f"reindexed {sum(counts.values())} messages into {args.reindex}")
-    except (BagError, FileExistsError) as err:
+    except (BagError, OSError) as err:  # OSError: --reindex OUT not writable, or not empty
         print(f"error: {err}", file=sys.stderr)
         sys.exit(1)
 

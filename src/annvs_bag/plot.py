@@ -196,12 +196,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", default=None, help="directory for the PNGs (default: BAG_plots)")
     args = parser.parse_args(argv)
     bag = Path(args.bag)
-    out = args.out or bag.with_name(f"{bag.stem}_plots")
+    out = Path(args.out or bag.with_name(f"{bag.stem}_plots"))
+    if out.exists() and not out.is_dir():
+        parser.error(f"--out {out} is a file, not a directory")
     try:
         for p in plot_bag(args.bag, out):
             print(p)
     except BagError as err:
         print(f"error: {err}", file=sys.stderr)
+        sys.exit(1)
+    except OSError as err:  # --out not writable
+        print(f"error: --out {out}: {err.strerror or err}", file=sys.stderr)
         sys.exit(1)
 
 

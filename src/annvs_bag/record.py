@@ -24,7 +24,7 @@ from rclpy.qos import (
 )
 
 from annvs_bag.bagfile import COMPRESSION, BagWriter, header_stamp_ns, is_regex
-from annvs_msgs_py.runtime import ParameterError, declare, spin_node
+from annvs_msgs_py.runtime import ParameterError, between, declare, spin_node
 from annvs_msgs_py.schemas import (
     SchemaError,
     has_header,
@@ -98,20 +98,20 @@ class Recorder(Node):
             is_regex, "a regular expression",
         )
         period = declare(
-            self, "discovery_period", 0.1, "s between topic discovery passes",
-            lambda v: v > 0, "> 0",
+            self, "discovery_period", 0.1, "s between topic discovery passes, 0.01..10",
+            *between(0.01, 10.0),
         )
         self.depth = declare(
-            self, "queue_depth", 1000, "subscription queue depth per topic",
-            lambda v: v >= 1, ">= 1",
+            self, "queue_depth", 1000, "subscription queue depth per topic, 1..100000",
+            *between(1, 100_000),
         )
         chunk_size = declare(
-            self, "chunk_size", 1 << 20, "bytes of messages per MCAP chunk",
-            lambda v: v >= 1024, ">= 1024",
+            self, "chunk_size", 1 << 20, "bytes of messages per MCAP chunk, 1024..2^30",
+            *between(1024, 1 << 30),
         )
         flush_period = declare(
-            self, "flush_period", 1.0, "s between chunk flushes (what a SIGKILL can lose)",
-            lambda v: v > 0, "> 0",
+            self, "flush_period", 1.0,
+            "s between chunk flushes (what a SIGKILL can lose), 0.01..60", *between(0.01, 60.0),
         )
         compression = declare(
             self, "compression", "lz4", "chunk compression: lz4 or none",

@@ -25,7 +25,7 @@ from rosgraph_msgs.msg import Clock
 
 from annvs_bag.bagfile import BagError, BagReader, is_regex
 from annvs_msgs_py.qos import STREAM
-from annvs_msgs_py.runtime import ParameterError, declare, spin_node
+from annvs_msgs_py.runtime import ParameterError, between, declare, spin_node
 from annvs_msgs_py.schemas import SchemaError, message_class
 from annvs_msgs_py.topics import CLOCK
 
@@ -49,23 +49,24 @@ class Replay(Node):
         super().__init__("annvs_replay", parameter_overrides=overrides or [])
         bag = declare(self, "bag", "", "rosbag2 directory or .mcap file to replay",
                       lambda v: bool(v), "a bag path")
-        self.rate = declare(self, "rate", 1.0, "playback speed factor", lambda v: v > 0, "> 0")
+        self.rate = declare(self, "rate", 1.0, "playback speed factor, 0.01..100",
+                            *between(0.01, 100.0))
         self.loop = declare(self, "loop", False, "start again at the end")
         topics = declare(self, "topics", "", "regex: replay only topics it matches (empty: all)",
                          is_regex, "a regular expression")
-        self.offset = declare(self, "start_offset", 0.0, "s into the bag to start at",
-                              lambda v: v >= 0, ">= 0")
-        self.delay = declare(self, "delay", 1.0, "s to wait (for discovery) before playing",
-                             lambda v: v >= 0, ">= 0")
+        self.offset = declare(self, "start_offset", 0.0, "s into the bag to start at, 0..1e6",
+                              *between(0.0, 1e6))
+        self.delay = declare(self, "delay", 1.0, "s to wait (for discovery) before playing, "
+                             "0..60", *between(0.0, 60.0))
         self.wait_subscribers = declare(
             self, "wait_subscribers", False,
             "after the delay, wait until every replayed topic has a subscriber",
         )
         self.clock_rate = declare(self, "clock_rate", 100.0,
-                                  "Hz of /clock made from log times when the bag has none",
-                                  lambda v: v >= 0, ">= 0")
-        depth = declare(self, "queue_depth", 1000, "publisher queue depth", lambda v: v >= 1,
-                        ">= 1")
+                                  "Hz of /clock made from log times when the bag has none, "
+                                  "0..1000, 0 = none", *between(0.0, 1000.0))
+        depth = declare(self, "queue_depth", 1000, "publisher queue depth, 1..100000",
+                        *between(1, 100_000))
         try:
             self.reader = BagReader(bag)
             infos = self.reader.scan()

@@ -1,18 +1,24 @@
 """What every annvs node's ``main()`` shares: declared, validated parameters and a clean spin.
 
 A bad parameter raises ``ParameterError`` naming it; ``spin_node`` prints that and exits 2, so
-``annvs-sim --ros-args -p rate:=-5`` fails at start-up with a message naming ``rate``.
+``annvs-sim --ros-args -p rate:=-5`` fails at start-up with a message naming ``rate``. Every
+float parameter must be finite; ``between`` gives the check of a documented range. Bad ROS
+arguments (``-p rate`` without a value, a missing or unparsable ``--params-file``) also exit 2
+with one line.
 """
 
 from __future__ import annotations
 
 import array
+import math
+import re
 import sys
 from collections.abc import Callable
 from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -33,7 +39,8 @@ def declare(
     """Declare a parameter with a description, read it, and check it (``expect`` says what).
 
     A float parameter (or list of floats) also takes integers (``rate:=500``), as a user types
-    them; any other type than the default's is a ParameterError naming the parameter.
+    them, and must be finite; any other type than the default's is a ParameterError naming the
+    parameter.
     """
     floats = isinstance(default, float) or (
         isinstance(default, list) and default and isinstance(default[0], float))
@@ -59,7 +66,19 @@ def _as_floats(name: str, value: Any, is_list: bool, expect: str) -> Any:
         raise ParameterError(f"parameter '{name}' = {value!r}: expected "
                              f"{expect or ('a list of numbers' if is_list else 'a number')}")
     floats = [float(v) for v in items]
+    if not all(math.isfinite(v) for v in floats):
+        raise ParameterError(f"parameter '{name}' = {value!r}: expected finite values"
+                             f"{' (' + expect + ')' if expect else ''}")
     return floats if is_list else floats[0]
+
+
+def between(lo: float, hi: float, lo_open: bool = False) -> tuple[Callable[[Any], bool], str]:
+    """``check`` and ``expect`` of ``declare`` for a number in [lo, hi] (or (lo, hi])."""
+    def check(v: Any) -> bool:
+        return math.isfinite(v) and (lo < v if lo_open else lo <= v) and v <= hi
+    def text(x: float) -> str:
+        return f"{x:g}" if isinstance(x, float) else str(x)
+    return check, f"{text(lo)} {'<' if lo_open else '<='} value <= {text(hi)}"
 
 
 def default_to_sim_time(node: Node) -> None:
@@ -69,8 +88,13 @@ def default_to_sim_time(node: Node) -> None:
 
 
 def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> None:
-    """Init, build the node, spin until SIGINT/SIGTERM, shut down; exit 2 on a bad parameter."""
-    rclpy.init(args=args)
+    """Init, build the node, spin until SIGINT/SIGTERM, shut down; exit 2 on a bad parameter or
+    bad ROS arguments, with one line naming it."""
+    try:
+        rclpy.init(args=args)
+    except RCLError as err:
+        print(f"error: bad ROS arguments: {ros_error(err)}", file=sys.stderr, flush=True)
+        sys.exit(2)
     try:
         node = factory()
     except (ParameterError, rclpy.exceptions.ParameterException) as err:
@@ -87,3 +111,9 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> Non
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def ros_error(err: Exception) -> str:
+    """An rcl error message without its C source locations (``, at file.c:123``)."""
+    text = re.sub(r",? at /?\S+\.c:\d+", "", str(err))
+    return text.removeprefix("failed to initialize rcl: ").strip()

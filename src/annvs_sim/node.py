@@ -32,28 +32,36 @@ def _finite(v, n: int | None = None) -> bool:
     return bool(np.all(np.isfinite(a)) and (n is None or a.shape == (n,)))
 
 
+def _within(pose, xyz: float, rpy: float) -> bool:
+    """x y z roll pitch yaw inside the given bounds."""
+    return bool(np.all(np.abs(pose[:3]) <= xyz) and np.all(np.abs(pose[3:]) <= rpy))
+
+
 class SimNode(Node):
     def __init__(self):
         super().__init__("annvs_sim")
         d = runtime.declare
         mount = d(self, "camera_mount", [0.0] * 6,
-                  "camera_optical in flange: x y z (m) roll pitch yaw (rad)",
-                  lambda v: _finite(v, 6), "6 finite values [x, y, z, roll, pitch, yaw]")
+                  "camera_optical in flange: x y z (m, each within 1) roll pitch yaw (rad, each "
+                  "within 2 pi)", lambda v: _finite(v, 6) and _within(v, 1.0, 2 * np.pi),
+                  "6 values [x, y, z, roll, pitch, yaw], |xyz| <= 1 m, |rpy| <= 2 pi")
         M = pin.SE3(pin.rpy.rpyToMatrix(*mount[3:]), np.array(mount[:3])).homogeneous
         robot = Puma560(camera_mount=M)
         lo, hi = robot.qlim
         q0 = d(self, "initial_q", Q_HOME.tolist(), "start joint angles, rad (6)",
                lambda v: _finite(v, 6) and np.all((lo <= v) & (v <= hi)),
                f"6 finite joint angles inside qlim {np.round(robot.qlim, 3).tolist()}")
-        rate = d(self, "rate", 1000.0, "physics rate, Hz of sim time",
+        rate = d(self, "rate", 1000.0, "physics rate, Hz of sim time, 500..100000",
                  lambda v: _finite(v) and 500.0 <= v <= 100_000.0, "500 <= rate <= 100000")
         self.publish_rate = d(
-            self, "publish_rate", 250.0, "/clock, /joint_states, /camera/pose rate, Hz of sim time",
+            self, "publish_rate", 250.0,
+            "/clock, /joint_states, /camera/pose rate, Hz of sim time, 100..rate",
             lambda v: _finite(v) and 100.0 <= v <= rate, "100 <= publish_rate <= rate")
-        self.rtf = d(self, "real_time_factor", 1.0, "sim seconds per wall second",
-                     lambda v: _finite(v) and 0.01 <= v <= 100.0, "0.01 <= value <= 100")
-        timeout = d(self, "command_timeout", 0.1, "s of sim time after which commands are stale",
-                    lambda v: _finite(v) and v > 0, "a value > 0")
+        self.rtf = d(self, "real_time_factor", 1.0, "sim seconds per wall second, 0.01..100",
+                     *runtime.between(0.01, 100.0))
+        timeout = d(self, "command_timeout", 0.1,
+                    "s of sim time after which commands are stale, 0.005..1 (a safety limit)",
+                    *runtime.between(0.005, 1.0))
         self.sim = Simulator(robot, q0=np.array(q0), dt=1.0 / rate, command_timeout=timeout)
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.STREAM)
         self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, qos.STREAM)

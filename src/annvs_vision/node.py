@@ -19,7 +19,13 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float64MultiArray
 
 from annvs_msgs_py import convert, qos, topics
-from annvs_msgs_py.runtime import ParameterError, declare, default_to_sim_time, spin_node
+from annvs_msgs_py.runtime import (
+    ParameterError,
+    between,
+    declare,
+    default_to_sim_time,
+    spin_node,
+)
 from annvs_vision.camera import CentralCamera
 from annvs_vision.scene import FEATURE_SOURCES, FUNDAMENTAL_SOURCES, Features, Scene
 from annvs_vision.target import BOX_SIZE, MOTIONS, TargetMotion, box_points, pose_from_xyz_rpy
@@ -28,12 +34,16 @@ TARGET_POSE = [1.1, -0.15, 0.6, -math.pi / 2, 0.0, -math.pi / 2]
 DESIRED_POSE = [0.0, 0.0, -0.5, 0.0, 0.0, 0.0]
 
 
-def _positive(v) -> bool:
-    return math.isfinite(v) and v > 0
+_POSE = "6 values [x, y, z, roll, pitch, yaw], |xyz| <= 10 m, |rpy| <= 2 pi"
 
 
-def _finite_list(n: int):
-    return lambda v: len(v) == n and all(math.isfinite(x) for x in v)
+def _bounded(n: int, bound: float):
+    """Check: n finite values, each within ±bound."""
+    return lambda v: len(v) == n and all(math.isfinite(x) and abs(x) <= bound for x in v)
+
+
+def _pose(v) -> bool:
+    return len(v) == 6 and _bounded(3, 10.0)(v[:3]) and _bounded(3, 2 * math.pi)(v[3:])
 
 
 class CameraNode(Node):
@@ -41,42 +51,49 @@ class CameraNode(Node):
         super().__init__("annvs_camera")
         default_to_sim_time(self)
         d = partial(declare, self)
-        rate = d("rate", 50.0, "feature rate (Hz, node clock)", _positive, "> 0")
-        image_rate = d("image_rate", 10.0, "image rate (Hz), 0 = off", lambda v: 0 <= v <= 30,
-                       "0..30")
+        rate = d("rate", 50.0, "feature rate (Hz, node clock), 1..1000", *between(1.0, 1000.0))
+        image_rate = d("image_rate", 10.0, "image rate (Hz), 0..30, 0 = off",
+                       *between(0.0, 30.0))
         self.image_period = 1.0 / image_rate if image_rate > 0 else 0.0
-        self.pose_timeout = d("pose_timeout", 0.1, "camera pose older than this is stale (s)",
-                              _positive, "> 0")
-        f = d("f", 8e-3, "focal length (m)", _positive, "> 0")
-        rho = d("rho", 10e-6, "pixel size (m)", _positive, "> 0")
-        size = d("imagesize", [1000, 1000], "image width, height (px)",
-                 lambda v: len(v) == 2 and min(v) > 0, "2 positive integers")
-        pp = d("pp", [500.0, 500.0], "principal point u0, v0 (px)", _finite_list(2), "2 floats")
-        box = d("target_size", list(BOX_SIZE), "box size x, y, z (m)",
-                lambda v: len(v) == 3 and min(v) > 0, "3 positive floats")
-        twist = d("target_twist", 0.0, "rotation of the box's +z face about z (rad)",
-                  math.isfinite, "finite")
-        T0 = d("target_pose", TARGET_POSE, "target in world at t=0: x y z (m) roll pitch yaw "
-               "(rad)", _finite_list(6), "6 floats")
+        self.pose_timeout = d("pose_timeout", 0.1, "camera pose older than this is stale (s), "
+                              "0.001..10", *between(0.001, 10.0))
+        f = d("f", 8e-3, "focal length (m), 1e-4..1", *between(1e-4, 1.0))
+        rho = d("rho", 10e-6, "pixel size (m), 1e-7..1e-3", *between(1e-7, 1e-3))
+        size = d("imagesize", [1000, 1000], "image width, height (px), each 1..10000",
+                 lambda v: len(v) == 2 and all(1 <= x <= 10_000 for x in v),
+                 "2 integers in 1..10000")
+        pp = d("pp", [500.0, 500.0], "principal point u0, v0 (px), each within 1e5",
+               _bounded(2, 1e5), "2 values, |value| <= 1e5")
+        box = d("target_size", list(BOX_SIZE), "box size x, y, z (m), each 0.001..10",
+                lambda v: len(v) == 3 and all(1e-3 <= x <= 10.0 for x in v),
+                "3 values in 0.001..10")
+        twist = d("target_twist", 0.0, "rotation of the box's +z face about z (rad), -pi..pi",
+                  *between(-math.pi, math.pi))
+        T0 = d("target_pose", TARGET_POSE, "target in world at t=0: x y z (m, each within 10) "
+               "roll pitch yaw (rad, each within 2 pi)", _pose, _POSE)
         kind = d("target_motion", "static", "static | linear | circular",
                  lambda v: v in MOTIONS, " | ".join(MOTIONS))
-        speed = d("target_speed", 0.0, "target speed (m/s)", math.isfinite, "finite")
-        direction = d("target_direction", [1.0, 0.0, 0.0], "linear motion direction (world)",
-                      lambda v: _finite_list(3)(v) and any(v), "non-zero 3-vector")
-        radius = d("target_radius", 0.1, "circular motion radius (m)", _positive, "> 0")
+        speed = d("target_speed", 0.0, "target speed (m/s), -10..10", *between(-10.0, 10.0))
+        direction = d("target_direction", [1.0, 0.0, 0.0],
+                      "linear motion direction (world), each -1..1, not all 0",
+                      lambda v: _bounded(3, 1.0)(v) and any(v), "non-zero 3-vector in [-1, 1]")
+        radius = d("target_radius", 0.1, "circular motion radius (m), 0.001..10",
+                   *between(1e-3, 10.0))
         desired = d("desired_pose", DESIRED_POSE, "desired camera pose in the target frame: "
-                    "x y z (m) roll pitch yaw (rad)", _finite_list(6), "6 floats")
-        sigma = d("noise_sigma", 0.0, "pixel noise std (px)", lambda v: v >= 0, ">= 0")
-        scale = d("focal_scale", 1.0, "true focal length / assumed", _positive, "> 0")
-        offset = d("pp_offset", [0.0, 0.0], "true principal point - assumed (px)",
-                   _finite_list(2), "2 floats")
+                    "x y z (m, each within 10) roll pitch yaw (rad, each within 2 pi)",
+                    _pose, _POSE)
+        sigma = d("noise_sigma", 0.0, "pixel noise std (px), 0..100", *between(0.0, 100.0))
+        scale = d("focal_scale", 1.0, "true focal length / assumed, 0.5..2",
+                  *between(0.5, 2.0))
+        offset = d("pp_offset", [0.0, 0.0], "true principal point - assumed (px), each within "
+                   "1000", _bounded(2, 1000.0), "2 values, |value| <= 1000")
         source = d("feature_source", "projected", "projected | detected",
                    lambda v: v in FEATURE_SOURCES, " | ".join(FEATURE_SOURCES))
         fsource = d("fundamental_source", "analytic", "analytic | estimated",
                     lambda v: v in FUNDAMENTAL_SOURCES, " | ".join(FUNDAMENTAL_SOURCES))
-        dot = d("dot_radius", 0.005, "rendered dot radius (m)", _positive, "> 0")
+        dot = d("dot_radius", 0.005, "rendered dot radius (m), 1e-4..0.1", *between(1e-4, 0.1))
         edges = d("draw_edges", False, "draw the box edges in the image")
-        seed = d("seed", 0, "noise seed")
+        seed = d("seed", 0, "noise seed, 0..2^31-1", lambda v: 0 <= v < 2**31, "0..2147483647")
         try:
             camera = CentralCamera(f, rho, tuple(size), tuple(pp))
             motion = TargetMotion(pose_from_xyz_rpy(T0), kind, speed, direction, radius)
