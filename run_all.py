@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import sys
@@ -22,6 +23,7 @@ from datetime import datetime
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from annvs_bag import bagfile
 from annvs_controller.episodes import pose_error
@@ -33,6 +35,8 @@ STARTUP_TIMEOUT = 30.0  # s of wall time for the nodes to come up and the contro
 LINGER = 0.3  # s of wall time before stopping: the last messages reach the recorder
 FAILURE_GRACE = 1.0  # sim s the others keep running after a child died: the sim halts the arm
                      # (command timeout 0.1 s), the recorder records it
+MAX_TIME = 3600.0  # s, the largest --max-time
+SEED_MAX = 2**32 - 1
 
 
 def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]:
@@ -57,9 +61,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--compare", action="store_true",
                    help="run the jacobian and the ann law on the same start, side by side")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<time>)")
-    p.add_argument("--max-time", type=float, default=30.0, help="servo time limit, sim seconds")
-    p.add_argument("--seed", type=int, default=None, help="random start from the envelope")
-    p.add_argument("--real-time-factor", type=float, default=1.0, help="sim speed vs wall clock")
+    p.add_argument("--max-time", type=float, default=30.0,
+                   help=f"time limit of the run from the controller's start, sim seconds, "
+                        f"0 < value <= {MAX_TIME:g}")
+    p.add_argument("--seed", type=int, default=None,
+                   help=f"random start from the envelope, 0..{SEED_MAX}")
+    p.add_argument("--real-time-factor", type=float, default=1.0,
+                   help="sim speed vs wall clock, 0.01..100")
     p.add_argument("--params-file", type=Path, default=None, help="ROS 2 params YAML for all nodes")
     p.add_argument("--domain-id", type=int, default=None,
                    help="ROS_DOMAIN_ID of the run (default: a random free one in 1..232)")
@@ -68,18 +76,41 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="record /camera/image_raw too (1 MB each; see README on UDP and images)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
-    if args.max_time <= 0 or args.real_time_factor <= 0:
-        p.error("--max-time and --real-time-factor must be > 0")
+    if not (math.isfinite(args.max_time) and 0 < args.max_time <= MAX_TIME):
+        p.error(f"--max-time {args.max_time}: expected 0 < value <= {MAX_TIME:g} (sim seconds)")
+    if not (math.isfinite(args.real_time_factor) and 0.01 <= args.real_time_factor <= 100):
+        p.error(f"--real-time-factor {args.real_time_factor}: expected 0.01..100")
+    if args.seed is not None and not 0 <= args.seed <= SEED_MAX:
+        p.error(f"--seed {args.seed}: expected 0..{SEED_MAX}")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         p.error("--domain-id must be in 0..232")
-    if args.params_file is not None and not args.params_file.is_file():
-        p.error(f"--params-file {args.params_file}: no such file")
+    if args.params_file is not None and (why := params_file_problem(args.params_file)):
+        p.error(f"--params-file {args.params_file}: {why}")
     args.out = args.out or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
+    if args.out.exists() and not args.out.is_dir():
+        p.error(f"--out {args.out} is a file, not a directory")
     bags = [args.out / law / "bag" for law in ("jacobian", "ann")] if args.compare else [
         args.out / "bag"]
     if not args.no_record and any(b.exists() for b in bags):
         p.error(f"{args.out} already holds a bag: choose another --out")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        p.error(f"--out {args.out}: {err.strerror or err}")
     return args
+
+
+def params_file_problem(path: Path) -> str:
+    """Why ``path`` is not a ROS 2 parameters YAML ('' if it looks like one)."""
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        return "no such file"
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        return " ".join(str(err).split())
+    if not isinstance(data, dict):
+        return "expected a mapping of node names to {ros__parameters: {...}}"
+    return ""  # the nodes check the rest; run_all prints a failing node's own error line
 
 
 class Monitor:
@@ -152,18 +183,70 @@ class Monitor:
             deserialize_message(raw, PoseStamped))
 
 
+class SimClock:
+    """The sim's /clock as seen by run_all (raw, the stamp read straight from the CDR bytes)."""
+
+    def __init__(self, node):
+        from rosgraph_msgs.msg import Clock
+
+        from annvs_msgs_py import qos
+
+        self.now: float | None = None  # sim s
+        self.received = -math.inf  # time.monotonic() of the last /clock
+        node.create_subscription(Clock, topics.CLOCK, self.on_clock, qos.STREAM, raw=True)
+
+    def on_clock(self, raw: bytes) -> None:
+        ns = bagfile.header_stamp_ns(raw)  # Clock is a bare stamp: the same layout as a Header's
+        if ns is not None:
+            self.now, self.received = ns * 1e-9, time.monotonic()
+
+
+def recorder_name() -> str:
+    """The recorder's node name in this run: unique, so a killed one's stale match cannot pass."""
+    return f"annvs_recorder_{os.getpid()}"
+
+
+def live_subscribers(node, need: dict[str, set[str]]) -> bool:
+    """Every topic of ``need`` has a subscription by each node named there, present in the graph."""
+    present = set(node.get_node_names())
+    for name, nodes in need.items():
+        subscribed = {i.node_name for i in node.get_subscriptions_info_by_topic(name)}
+        if not nodes <= subscribed & present:
+            return False
+    return True
+
+
 def start_node(args: argparse.Namespace, script: str, params: dict, env: dict):
     cmd = launch.node_command(script, params)
+    if script == "annvs-record":
+        cmd += ["-r", f"__node:={recorder_name()}"]
     if args.params_file is not None:
         cmd += ["--params-file", str(args.params_file)]
-    return launch.start(cmd, env, args.out / f"{script}.log")
+    proc = launch.start(cmd, env, args.out / f"{script}.log")
+    proc.log = args.out / f"{script}.log"
+    return proc
+
+
+def error_line(log: Path) -> str:
+    """The line of a node's log that says why it stopped ('' if none)."""
+    try:
+        lines = [ln.strip() for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    for pick in (lambda ln: ln.startswith("error:"), lambda ln: "[FATAL]" in ln or
+                 "[ERROR]" in ln, lambda ln: True):
+        found = [ln for ln in lines if pick(ln)]
+        if found:
+            return found[-1][:300]
+    return ""
 
 
 def dead(procs: dict) -> str:
-    """'' while every child runs, else which one exited and how."""
+    """'' while every child runs, else which one exited, how, and its own error line."""
     for name, p in procs.items():
         if p.poll() is not None:
-            return f"{name} exited with code {p.returncode}"
+            why = error_line(p.log) if hasattr(p, "log") else ""
+            return f"{name} exited with code {p.returncode}" + (f": {why}" if why else "")
     return ""
 
 
@@ -180,28 +263,47 @@ def wait_for(executor, procs: dict, ready, what: str) -> str:
 
 
 def run(args: argparse.Namespace, scenario: Scenario, env: dict, monitor: Monitor, executor,
-        procs: dict) -> str:
+        procs: dict, clock: SimClock) -> str:
     """Start the nodes in stages, servo, and return the outcome as a word.
 
-    The recorder starts first; the controller last, once the camera's features flow, and it
-    holds until the sim and the recorder listen to its commands, so the whole servo run is
-    seen and recorded from its first step.
+    The recorder starts first; the controller last, once the camera's features and the sim's
+    /clock flow, and it holds until the sim and the recorder listen to its commands, so the
+    whole servo run is seen and recorded from its first step. run_all itself waits for live
+    subscribers: the sim (its /clock flows) and this run's recorder (a node name of its own)
+    subscribed to /joint_command and /servo/status, every child alive; a stale match left by a
+    killed process does not count. ``--max-time`` runs from the controller's start, in sim time.
     """
     params = node_params(args, scenario)
     for script in params:
         if script != "annvs-controller":
             procs[script] = start_node(args, script, params[script], env)
-    why = wait_for(executor, procs, lambda: monitor.features, "/camera/features")
+    why = wait_for(executor, procs, lambda: monitor.features and clock.now is not None,
+                   "/camera/features and /clock")
     if why:
         return why
     procs["annvs-controller"] = start_node(args, "annvs-controller", params["annvs-controller"],
                                            env)
-    why = wait_for(executor, procs, lambda: monitor.status is not None, "/servo/status")
-    return why or servo(args, monitor, procs, executor)
+    t_start = clock.now
+    need = {topics.JOINT_COMMAND: {"annvs_sim"}}
+    if not args.no_record:
+        need[topics.JOINT_COMMAND].add(recorder_name())
+        need[topics.SERVO_STATUS] = {recorder_name()}
+    why = wait_for(executor, procs, lambda: monitor.status is not None and
+                   time.monotonic() - clock.received < 1.0 and
+                   live_subscribers(monitor.node, need),
+                   "/servo/status with live subscribers (" + ", ".join(
+                       f"{t}: {' '.join(sorted(n))}" for t, n in need.items()) + ")")
+    return why or servo(args, monitor, procs, executor, clock, t_start)
 
 
-def servo(args: argparse.Namespace, monitor: Monitor, procs: dict, executor) -> str:
-    """Spin until converged, time out, or a child dies."""
+def servo(args: argparse.Namespace, monitor: Monitor, procs: dict, executor, clock: SimClock,
+          t_start: float) -> str:
+    """Spin until converged, ``--max-time`` of sim time since ``t_start``, or a child dies.
+
+    The limit counts whatever the servo does (a controller that holds from its first frame
+    times out too); a wall-clock limit of twice that (scaled by the real-time factor) catches a
+    sim that stops its clock.
+    """
     from tqdm import tqdm
 
     deadline = time.monotonic() + 2 * args.max_time / args.real_time_factor + STARTUP_TIMEOUT
@@ -212,13 +314,13 @@ def servo(args: argparse.Namespace, monitor: Monitor, procs: dict, executor) -> 
             executor.spin_once(timeout_sec=0.05)
             if died := dead(procs):
                 return died
-            servo_time = float(monitor.status.get("servo_time_s", 0.0))
+            elapsed = clock.now - t_start
             bar.set_postfix_str(f"error {float(monitor.status['error_px']):.2f} px, "
                                 f"{monitor.status['message']}", refresh=False)
-            bar.update(min(servo_time, args.max_time) - bar.n)
+            bar.update(min(elapsed, args.max_time) - bar.n)
             if monitor.converged_at is not None:
                 return "converged"
-            if servo_time > args.max_time:
+            if elapsed > args.max_time:
                 return "timeout"
             if time.monotonic() > deadline:
                 return "wall-clock timeout"
@@ -276,6 +378,7 @@ def servo_once(args: argparse.Namespace, scenario: Scenario) -> dict:
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     monitor = Monitor(context, count=args.no_record)
+    clock = SimClock(monitor.node)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(monitor.node)
     procs: dict = {}
@@ -283,7 +386,7 @@ def servo_once(args: argparse.Namespace, scenario: Scenario) -> dict:
     print(f"annvs: law {args.law}, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, logs in {args.out}",
           flush=True)
     try:
-        outcome = run(args, scenario, env, monitor, executor, procs)
+        outcome = run(args, scenario, env, monitor, executor, procs, clock)
         grace = LINGER
         if dead(procs):
             grace = FAILURE_GRACE / args.real_time_factor
