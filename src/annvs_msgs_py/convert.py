@@ -103,7 +103,9 @@ def to_pose_stamped(T: np.ndarray, frame_id: str, stamp: float = 0.0) -> PoseSta
     msg.header.stamp = to_stamp(stamp)
     p, q = msg.pose.position, msg.pose.orientation
     p.x, p.y, p.z = (float(v) for v in T[:3, 3])
-    xyzw = pin.Quaternion(T[:3, :3]).coeffs()
+    # not pin.Quaternion(R): that constructor leaks 80 B per call (pin 4.1.0; the sim's memory
+    # grew 1.2 MB per minute at 250 poses/s); SE3ToXYZQUAT gives the same Eigen quaternion
+    xyzw = pin.SE3ToXYZQUAT(pin.SE3(T))[3:]
     if xyzw[3] < 0:
         xyzw = -xyzw
     q.x, q.y, q.z, q.w = (float(v) for v in xyzw)
