@@ -1,0 +1,120 @@
+"""The sim and the recorder under a /joint_command flood from other processes.
+
+    .venv/bin/python bench/flood.py [--rate 40000] [--seconds 5] [--publishers 2] [--json F]
+
+Starts annvs-sim (real_time_factor 1) and annvs-record in a fresh ROS graph, then
+``--publishers`` processes that together send ``--rate`` valid zero-velocity JointState commands
+per second on /joint_command for ``--seconds``. A bench node follows /joint_states: the sim's
+real-time factor during the flood (sim time advanced / wall time) and the largest wall-clock gap
+between two /joint_states. Then the bag is read back: commands sent, recorded, and the drops the
+recorder itself reported (its end-of-run counts).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from annvs_bag.bagfile import BagReader, header_stamp_ns
+from annvs_msgs_py import launch, topics
+
+
+def publish(rate: float, seconds: float, start: float) -> None:
+    """Flood process: at the common ``start`` (epoch s), ``rate * seconds`` commands."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from annvs_msgs_py import qos
+
+    rclpy.init()
+    node = rclpy.create_node("bench_flood")
+    pub = node.create_publisher(JointState, topics.JOINT_COMMAND, qos.STREAM)
+    end = time.monotonic() + 30
+    while pub.get_subscription_count() < 2 and time.monotonic() < end:  # sim and recorder
+        time.sleep(0.01)
+    msg = JointState(name=list(topics.JOINT_NAMES), position=[0.0] * 6, velocity=[0.0] * 6,
+                     effort=[0.0] * 6)
+    time.sleep(max(0.0, start - time.time()))
+    n, total = 0, int(rate * seconds)
+    t0 = time.monotonic()
+    while n < total:
+        due = int((time.monotonic() - t0) * rate) + 1
+        while n < min(due, total):
+            pub.publish(msg)
+            n += 1
+        time.sleep(0.001)
+    print(f"{n} {time.monotonic() - t0:.6f}", flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def run(rate: float, seconds: float, publishers: int, tmp: Path) -> dict:
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from annvs_msgs_py import qos
+
+    env = launch.ros_env()
+    os.environ.update(env)
+    bag = tmp / "bag"
+    rec = launch.start(launch.node_command("annvs-record", {
+        "output": str(bag), "include": f"^{topics.JOINT_COMMAND}$"}), env, tmp / "rec.log")
+    sim = launch.start(launch.node_command("annvs-sim"), env, tmp / "sim.log")
+    rclpy.init()
+    node = rclpy.create_node("bench_flood_observer")
+    seen: list[tuple[float, float]] = []  # (wall s, sim s) of each /joint_states
+    node.create_subscription(JointState, topics.JOINT_STATES, lambda raw: seen.append(
+        (time.monotonic(), header_stamp_ns(raw) * 1e-9)), qos.STREAM, raw=True)
+    start = time.time() + 5.0
+    pubs = [subprocess.Popen([sys.executable, __file__, "--publish", str(rate / publishers),
+                              str(seconds), str(start)], env=env, stdout=subprocess.PIPE,
+                             text=True) for _ in range(publishers)]
+    t_start = time.monotonic() + (start - time.time())
+    while any(p.poll() is None for p in pubs):
+        rclpy.spin_once(node, timeout_sec=0.01)
+    t_end = time.monotonic()
+    results = [p.communicate()[0].split() for p in pubs]
+    node.destroy_node()
+    rclpy.shutdown()
+    launch.stop(sim)
+    launch.stop(rec)
+    during = [(w, s) for w, s in seen if t_start <= w <= t_end]
+    gaps = [b[0] - a[0] for a, b in zip(during, during[1:], strict=False)]
+    sent = sum(int(r[0]) for r in results)
+    recorded = sum(1 for _ in BagReader(bag).messages())
+    log = (tmp / "rec.log").read_text()
+    dropped = re.search(rf"{topics.JOINT_COMMAND}: \d+ recorded, (\d+) dropped", log)
+    return {
+        "rate_asked": rate, "rate_sent": sum(int(r[0]) / float(r[1]) for r in results),
+        "sim_real_time_factor": (during[-1][1] - during[0][1]) / (during[-1][0] - during[0][0]),
+        "max_joint_states_gap_s": max(gaps), "sent": sent, "recorded": recorded,
+        "recorder_reported_dropped": int(dropped.group(1)) if dropped else None,
+    }
+
+
+def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--publish":
+        publish(float(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4]))
+        return
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--rate", type=float, default=40000.0, help="commands/s, all publishers")
+    p.add_argument("--seconds", type=float, default=5.0)
+    p.add_argument("--publishers", type=int, default=2)
+    p.add_argument("--json", type=Path, default=None)
+    a = p.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        row = run(a.rate, a.seconds, a.publishers, Path(tmp))
+    print(json.dumps(row, indent=1))
+    if a.json:
+        a.json.write_text(json.dumps(row, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
