@@ -5,9 +5,11 @@
 Starts annvs-sim (real_time_factor 1) and annvs-record in a fresh ROS graph, then
 ``--publishers`` processes that together send ``--rate`` valid zero-velocity JointState commands
 per second on /joint_command for ``--seconds``. A bench node follows /joint_states: the sim's
-real-time factor during the flood (sim time advanced / wall time) and the largest wall-clock gap
-between two /joint_states. Then the bag is read back: commands sent, recorded, and the drops the
-recorder itself reported (its end-of-run counts).
+real-time factor during the flood (1 - the sim time lost, from the last /joint_states before the
+flood to the first one a second after it, per wall second of flood) and the largest wall-clock
+gap between two /joint_states as the bench receives them. Then the bag is read back: commands
+sent, recorded, and the drops the recorder itself reported (its end-of-run counts), and the CPU
+share of the sim and the recorder during the flood.
 """
 
 from __future__ import annotations
@@ -77,9 +79,16 @@ def run(rate: float, seconds: float, publishers: int, tmp: Path) -> dict:
                               str(seconds), str(start)], env=env, stdout=subprocess.PIPE,
                              text=True) for _ in range(publishers)]
     t_start = time.monotonic() + (start - time.time())
+    cpu0: dict[str, float] = {}
     while any(p.poll() is None for p in pubs):
         rclpy.spin_once(node, timeout_sec=0.01)
+        if not cpu0 and time.monotonic() >= t_start:
+            cpu0 = {"sim": cpu_seconds(sim.pid), "recorder": cpu_seconds(rec.pid)}
     t_end = time.monotonic()
+    cpu = {"sim": cpu_seconds(sim.pid), "recorder": cpu_seconds(rec.pid)}
+    quiet = time.monotonic() + 1.0  # the backlog delivered: stamps arrive on time again
+    while time.monotonic() < quiet + 0.2:
+        rclpy.spin_once(node, timeout_sec=0.01)
     results = [p.communicate()[0].split() for p in pubs]
     node.destroy_node()
     rclpy.shutdown()
@@ -87,16 +96,28 @@ def run(rate: float, seconds: float, publishers: int, tmp: Path) -> dict:
     launch.stop(rec)
     during = [(w, s) for w, s in seen if t_start <= w <= t_end]
     gaps = [b[0] - a[0] for a, b in zip(during, during[1:], strict=False)]
+    # sim time lost: from the last state before the flood to the first one a second after it
+    # (the observer's own delays during the flood do not count)
+    before = max((ws for ws in seen if ws[0] < t_start), key=lambda ws: ws[0])
+    after = min((ws for ws in seen if ws[0] >= quiet), key=lambda ws: ws[0])
+    lost = (after[0] - before[0]) - (after[1] - before[1])
     sent = sum(int(r[0]) for r in results)
     recorded = sum(1 for _ in BagReader(bag).messages())
     log = (tmp / "rec.log").read_text()
     dropped = re.search(rf"{topics.JOINT_COMMAND}: \d+ recorded, (\d+) dropped", log)
     return {
         "rate_asked": rate, "rate_sent": sum(int(r[0]) / float(r[1]) for r in results),
-        "sim_real_time_factor": (during[-1][1] - during[0][1]) / (during[-1][0] - during[0][0]),
+        "sim_real_time_factor": 1.0 - lost / (t_end - t_start),
         "max_joint_states_gap_s": max(gaps), "sent": sent, "recorded": recorded,
         "recorder_reported_dropped": int(dropped.group(1)) if dropped else None,
+        **{f"{k}_cpu_share": (cpu[k] - cpu0[k]) / (t_end - t_start) for k in cpu},
     }
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (s)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def main() -> None:

@@ -15,6 +15,8 @@ import numpy as np
 import pinocchio as pin
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -25,6 +27,8 @@ from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Q_HOME, Simulator
 
 MAX_CATCH_UP = 0.1  # s of sim time: a longer stall (a paused process) is skipped, not replayed
+MAX_COMMAND_BYTES = 4096  # a 6-joint JointState is ~280 B of CDR; larger ones are not decoded
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # only the latest counts
 
 
 def _finite(v, n: int | None = None) -> bool:
@@ -67,7 +71,8 @@ class SimNode(Node):
         self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, qos.STREAM)
         self.pub_pose = self.create_publisher(PoseStamped, topics.CAMERA_POSE, qos.STREAM)
         self.pub_urdf = self.create_publisher(String, topics.ROBOT_DESCRIPTION, qos.LATCHED)
-        self.create_subscription(JointState, topics.JOINT_COMMAND, self.on_command, qos.STREAM)
+        self.sub_command = self.create_subscription(
+            JointState, topics.JOINT_COMMAND, self.on_command, COMMAND_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.pub_urdf.publish(String(data=self.sim.robot.urdf()))
         self.tick_steps = max(1, round(rate / self.publish_rate))
@@ -93,10 +98,21 @@ class SimNode(Node):
             convert.to_pose_stamped(sim.camera_pose(), topics.WORLD_FRAME, t)
         )
 
-    def on_command(self, msg: JointState) -> None:
+    def on_command(self, raw: bytes) -> None:
+        """Take every command waiting, decode only the latest: a flood costs one take each.
+
+        The physics steps only on the timer, so the commands in between would be overwritten
+        unread anyway.
+        """
+        with self.sub_command.handle:
+            while (taken := self.sub_command.handle.take_message(JointState, True)) is not None:
+                raw = taken[0]
         try:
-            self.sim.command(convert.from_joint_state(msg, "velocity"))
-        except ValueError as err:
+            if len(raw) > MAX_COMMAND_BYTES:
+                raise ValueError(f"{len(raw)} bytes, expected at most {MAX_COMMAND_BYTES}")
+            self.sim.command(convert.from_joint_state(deserialize_message(raw, JointState),
+                                                      "velocity"))
+        except Exception as err:  # noqa: BLE001 (any malformed bytes: drop, log, stay up)
             self.get_logger().warning(f"command ignored: {err}", throttle_duration_sec=1.0)
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
