@@ -10,11 +10,13 @@ are printed and kept in ``metadata.yaml``.
 
 from __future__ import annotations
 
+import bisect
 import re
 import time
 from collections.abc import Callable
 from datetime import datetime
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -34,6 +36,30 @@ from annvs_msgs_py.schemas import (
 )
 
 DRAIN = 500  # messages taken per callback at most (other topics and timers get their turn)
+
+
+class SequenceGaps:
+    """Messages lost on one topic, from the publishers' sequence numbers (1, 2, 3, ... each).
+
+    The message info has no publisher id, so each number continues the stream whose last number
+    is the largest one below it (a new stream if none is): the sum of the gaps is then exact
+    for in-order streams, whatever publisher each number is credited to.
+    """
+
+    def __init__(self) -> None:
+        self.lasts: list[int] = []  # sorted
+        self.dropped = 0
+
+    def add(self, seq: int | None) -> None:
+        if not seq:
+            return
+        i = bisect.bisect_left(self.lasts, seq) - 1
+        if i < 0:  # below every stream: a new publisher
+            bisect.insort(self.lasts, seq)
+            return
+        self.dropped += seq - self.lasts[i] - 1
+        del self.lasts[i]
+        bisect.insort(self.lasts, seq)
 
 
 def qos_dict(qos: QoSProfile) -> dict:
@@ -126,6 +152,10 @@ class Recorder(Node):
             raise ParameterError(f"parameter 'output' = {output!r}: {err}") from None
         self.subs: dict = {}
         self.writers: dict = {}
+        self.gaps: dict[str, SequenceGaps] = {}
+        self.warned = 0  # drops last logged
+        self.status = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0, self.report)
         self.skipped: set[str] = set()
         self.create_timer(period, self.discover)
         self.create_timer(flush_period, self.bag.flush)
@@ -158,8 +188,10 @@ class Recorder(Node):
         )
         stamped = has_header(type_name)
         bag = self.bag
+        gaps = self.gaps[topic] = SequenceGaps()
 
         def write(data: bytes, info: dict) -> None:
+            gaps.add(info.get("publication_sequence_number"))
             log_time = info.get("received_timestamp") or time.time_ns()
             stamp = header_stamp_ns(data) if stamped else None
             bag.write(topic, data, log_time, stamp if stamp is not None else
@@ -177,13 +209,35 @@ class Recorder(Node):
         self.writers[topic] = write
         self.get_logger().info(f"recording {topic} [{type_name}]")
 
+    def dropped(self) -> dict[str, int]:
+        """Messages published but never received, per topic."""
+        return {topic: g.dropped for topic, g in self.gaps.items()}
+
+    def report(self) -> None:
+        """/diagnostics: recorded and dropped per topic; a warning while drops grow."""
+        counts, dropped = {t.name: t.count for t in self.bag.topics.values()}, self.dropped()
+        total = sum(dropped.values())
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [DiagnosticStatus(
+            level=DiagnosticStatus.WARN if total else DiagnosticStatus.OK,
+            name=self.get_name(), message=f"{total} dropped" if total else "ok",
+            values=[KeyValue(key=f"{t} {k}", value=str(v)) for t in sorted(counts)
+                    for k, v in (("recorded", counts[t]), ("dropped", dropped.get(t, 0)))])]
+        self.status.publish(msg)
+        if total > self.warned:
+            self.warned = total
+            self.get_logger().warning(f"{total} messages dropped so far: " + ", ".join(
+                f"{t} {n}" for t, n in sorted(dropped.items()) if n))
+
     def destroy_node(self) -> None:
         for topic, sub in self.subs.items():  # what arrived after the last callback
             drain(sub, self.writers[topic])
-        counts = self.bag.close()
-        print(f"bag {self.bag.dir}: {sum(counts.values())} messages", flush=True)
+        counts, dropped = self.bag.close(), self.dropped()
+        print(f"bag {self.bag.dir}: {sum(counts.values())} messages, "
+              f"{sum(dropped.values())} dropped", flush=True)
         for topic, n in sorted(counts.items()):
-            print(f"  {topic}: {n}", flush=True)
+            print(f"  {topic}: {n} recorded, {dropped.get(topic, 0)} dropped", flush=True)
         super().destroy_node()
 
 
