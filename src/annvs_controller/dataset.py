@@ -27,7 +27,10 @@ import hashlib
 import json
 import multiprocessing as mp
 import subprocess
+import sys
+import tempfile
 import time
+import zipfile
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -235,9 +238,13 @@ def load(path: str | Path) -> Patterns:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"pattern file {path}: no such file")
-    with np.load(path, allow_pickle=False) as z:
-        p = Patterns(z["X"], z["Y"], z["episode"], z["step"], z["seeds"], z["kinds"],
-                     z["converged"], json.loads(str(z["meta"])))
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            p = Patterns(z["X"], z["Y"], z["episode"], z["step"], z["seeds"], z["kinds"],
+                         z["converged"], json.loads(str(z["meta"])))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+        raise ValueError(f"pattern file {path}: not a pattern file ({type(err).__name__})"
+                         ) from None
     if p.meta.get("format") != FORMAT or p.sha256() != p.meta.get("sha256"):
         raise ValueError(f"pattern file {path}: wrong format or SHA-256 mismatch")
     return p
@@ -273,6 +280,19 @@ def build(seeds, cfg: Config = Config(), workers: int = 2, progress: bool = True
     return Patterns.from_episodes(results, make_meta(seeds, cfg)), summaries
 
 
+def writable(path: Path) -> str:
+    """Why a file cannot be written at ``path`` ('' if it can; makes the parent folder)."""
+    if path.is_dir():
+        return "is a directory, expected a file"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path.parent):
+            pass
+    except OSError as err:
+        return err.strerror or str(err)
+    return ""
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="Generate ANN training patterns (paper Sec. 5.1).")
     p.add_argument("--episodes", type=int, default=1000, help="number of servo runs")
@@ -285,8 +305,25 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.episodes < 1 or args.workers < 1:
         p.error("--episodes and --workers must be >= 1")
+    if args.seed_start < 0:
+        p.error(f"--seed-start {args.seed_start}: expected >= 0")
+    if why := writable(args.out):
+        p.error(f"--out {args.out}: {why}")
+    if args.model is not None:
+        try:
+            MLP.load(args.model)
+        except (OSError, ValueError) as err:
+            p.error(f"--model: {err}")
     if args.seed_start < SEED_START:
         print(f"warning: seeds below {SEED_START} are the evaluation set (evaluate.py)")
+    try:
+        return _run(args)
+    except (OSError, ValueError) as err:  # an unusable model, an unwritable --out
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+
+
+def _run(args: argparse.Namespace) -> int:
     seeds = range(args.seed_start, args.seed_start + args.episodes)
     cfg = Config(model=str(args.model) if args.model else None)
     t0 = time.perf_counter()

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from pathlib import Path
 
 import numpy as np
 
 from annvs_controller import dataset
-from annvs_controller.ann import SHIPPED_MODEL
+from annvs_controller.ann import MLP, SHIPPED_MODEL
 
 NOISY_CONVERGE_PX = 3.0
 CONDITIONS = {  # name: (noise_px, focal_scale, converge_px)
@@ -105,6 +106,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
+    if not 1 <= a.starts <= 1000 or a.workers < 1:
+        p.error("--starts must be in 1..1000 (seeds 1000+ are training) and --workers >= 1")
+    if not (math.isfinite(a.max_time) and 0 < a.max_time <= 600):
+        p.error(f"--max-time {a.max_time}: expected 0 < value <= 600 (sim seconds)")
+    if a.json is not None and (why := dataset.writable(a.json)):
+        p.error(f"--json {a.json}: {why}")
+    try:
+        MLP.load(a.model)
+        held_out(a.model, a.starts)
+    except (OSError, ValueError) as err:
+        p.error(f"--model: {err}")
     t0 = time.perf_counter()
     rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.conditions, not a.no_progress)
     print(table(rows))

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -323,6 +324,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
+    for name in ("episodes", "dagger_episodes", "epochs", "workers"):
+        if getattr(a, name) < 1:
+            p.error(f"--{name.replace('_', '-')} {getattr(a, name)}: expected >= 1")
+    if a.dagger_rounds < 0 or a.seed < 0 or min(a.hidden) < 1:
+        p.error("--dagger-rounds and --seed must be >= 0, --hidden sizes >= 1")
+    if why := dataset.writable(a.out):
+        p.error(f"--out {a.out}: {why}")
+    try:
+        return _run(p, a)
+    except (OSError, ValueError) as err:  # an unreadable pattern file, say
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+
+
+def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
     cfg = TrainConfig(structure=a.structure, hidden=tuple(a.hidden), epochs=a.epochs, seed=a.seed)
     progress = not a.no_progress
     if a.regenerate:
