@@ -1,0 +1,187 @@
+"""Bad command lines and parameters for every entry script but annvs-controller: each gives a
+non-zero exit and one message naming the problem, never a traceback.
+
+The rows run each script's ``main`` in this process (fast); a few run the installed scripts as
+processes, to check what a user sees on the terminal.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from annvs_bag.bagfile import BagWriter
+from annvs_msgs_py import launch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory) -> dict[str, str]:
+    """Paths the rows refer to as {name}."""
+    d = tmp_path_factory.mktemp("bad")
+    good = BagWriter(d / "good")
+    good.add_topic("/t", "std_msgs/msg/String", "string data\n", [])
+    good.write("/t", b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", 1, 1)
+    good.close()
+    binary = d / "binary"
+    binary.mkdir()
+    (binary / "metadata.yaml").write_bytes(b"\x89\xff\xfe\x00\x01binary")
+    (d / "params_binary.yaml").write_bytes(b"\x00\xff\xfe garbage: [")
+    (d / "a_file").write_text("not a directory\n")
+    (d / "full").mkdir()
+    (d / "full" / "x").write_text("x")
+    return {"good": str(d / "good"), "binary": str(binary),
+            "params_binary": str(d / "params_binary.yaml"), "a_file": str(d / "a_file"),
+            "missing": str(d / "missing"), "full": str(d / "full"),
+            "unwritable": "/proc/annvs/out", "out": str(d / "out")}
+
+
+def _node(module: str, script: str):
+    def main(argv: list[str]) -> None:
+        importlib.import_module(module).main([script, *argv])
+    return main
+
+
+def _cli(module: str):
+    def main(argv: list[str]) -> int | None:
+        return importlib.import_module(module).main(argv)
+    return main
+
+
+def _run_all(argv: list[str]) -> None:
+    spec = importlib.util.spec_from_file_location("run_all", ROOT / "run_all.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.parse_args(argv)
+
+
+SIM, CAMERA = _node("annvs_sim.node", "annvs-sim"), _node("annvs_vision.node", "annvs-camera")
+RECORD, REPLAY = _node("annvs_bag.record", "annvs-record"), _node("annvs_bag.replay",
+                                                                   "annvs-replay")
+INFO, PLOT = _cli("annvs_bag.info"), _cli("annvs_bag.plot")
+DATASET, TRAIN = _cli("annvs_controller.dataset"), _cli("annvs_controller.train")
+BENCH = _cli("annvs_controller.evaluate")
+
+ROS = "--ros-args"
+ROWS = [  # (id, main, argv, what the message must name)
+    ("sim-p-without-value", SIM, [ROS, "-p", "rate"], r"bad ROS arguments.*-p rate"),
+    ("sim-params-file-missing", SIM, [ROS, "--params-file", "{missing}"],
+     r"bad ROS arguments.*params file.*missing"),
+    ("sim-params-file-binary", SIM, [ROS, "--params-file", "{params_binary}"],
+     r"bad ROS arguments.*params file"),
+    ("sim-rate-nan", SIM, [ROS, "-p", "rate:=.nan"], r"parameter 'rate'.*finite"),
+    ("sim-rate-low", SIM, [ROS, "-p", "rate:=10.0"], r"parameter 'rate'.*500"),
+    ("sim-command-timeout-1e9", SIM, [ROS, "-p", "command_timeout:=1e9"],
+     r"parameter 'command_timeout'.*<= 1"),
+    ("sim-rtf-zero", SIM, [ROS, "-p", "real_time_factor:=0.0"], r"'real_time_factor'"),
+    ("sim-rtf-text", SIM, [ROS, "-p", "real_time_factor:=fast"], r"'real_time_factor'"),
+    ("sim-initial-q", SIM, [ROS, "-p", "initial_q:=[9.0,0.0,0.0,0.0,0.0,0.0]"], r"'initial_q'"),
+    ("sim-camera-mount", SIM, [ROS, "-p", "camera_mount:=[5.0,0.0,0.0,0.0,0.0,0.0]"],
+     r"'camera_mount'"),
+    ("camera-rate-1e-300", CAMERA, [ROS, "-p", "rate:=1e-300"], r"parameter 'rate'"),
+    ("camera-rate-inf", CAMERA, [ROS, "-p", "rate:=.inf"], r"parameter 'rate'.*finite"),
+    ("camera-image-rate", CAMERA, [ROS, "-p", "image_rate:=31.0"], r"'image_rate'"),
+    ("camera-seed", CAMERA, [ROS, "-p", "seed:=-1"], r"'seed'"),
+    ("camera-pose", CAMERA, [ROS, "-p", "target_pose:=[1.0,2.0]"], r"'target_pose'"),
+    ("camera-noise", CAMERA, [ROS, "-p", "noise_sigma:=-1.0"], r"'noise_sigma'"),
+    ("camera-imagesize", CAMERA, [ROS, "-p", "imagesize:=[0,0]"], r"'imagesize'"),
+    ("camera-speed", CAMERA, [ROS, "-p", "target_speed:=1e6"], r"'target_speed'"),
+    ("camera-f-nan", CAMERA, [ROS, "-p", "f:=.nan"], r"parameter 'f'"),
+    ("record-depth", RECORD, [ROS, "-p", "queue_depth:=0"], r"'queue_depth'"),
+    ("record-flush", RECORD, [ROS, "-p", "flush_period:=.inf"], r"'flush_period'"),
+    ("record-regex", RECORD, [ROS, "-p", "include:=("], r"'include'"),
+    ("record-output-unwritable", RECORD, [ROS, "-p", "output:={unwritable}"], r"'output'"),
+    ("record-output-full", RECORD, [ROS, "-p", "output:={full}"], r"'output'.*not empty"),
+    ("replay-no-bag", REPLAY, [], r"parameter 'bag'"),
+    ("replay-missing", REPLAY, ["{missing}"], r"no such bag"),
+    ("replay-binary-metadata", REPLAY, ["{binary}"], r"metadata.yaml: not rosbag2 metadata"),
+    ("replay-rate-nan", REPLAY, ["{good}", "--rate", "nan"], r"parameter 'rate'"),
+    ("replay-rate-text", REPLAY, ["{good}", "--rate", "x"], r"--rate"),
+    ("replay-offset", REPLAY, ["{good}", "--start-offset", "-1"], r"'start_offset'"),
+    ("replay-delay", REPLAY, ["{good}", ROS, "-p", "delay:=1e9"], r"'delay'"),
+    ("bag-info-missing", INFO, ["{missing}"], r"no such bag"),
+    ("bag-info-binary-metadata", INFO, ["{binary}"], r"not rosbag2 metadata"),
+    ("bag-info-reindex-unwritable", INFO, ["{good}", "--reindex", "{unwritable}"],
+     r"/proc/annvs"),
+    ("bag-info-reindex-full", INFO, ["{good}", "--reindex", "{full}"], r"not empty"),
+    ("plot-missing", PLOT, ["{missing}"], r"no such bag"),
+    ("plot-binary-metadata", PLOT, ["{binary}"], r"not rosbag2 metadata"),
+    ("plot-out-file", PLOT, ["{good}", "--out", "{a_file}"], r"--out .* is a file"),
+    ("dataset-episodes", DATASET, ["--episodes", "0"], r"--episodes"),
+    ("dataset-seed", DATASET, ["--seed-start", "-5"], r"--seed-start"),
+    ("dataset-model", DATASET, ["--model", "{a_file}"], r"--model.*a_file"),
+    ("dataset-out", DATASET, ["--out", "{unwritable}"], r"--out"),
+    ("train-no-data", TRAIN, ["--out", "{out}/m.safetensors"], r"--data"),
+    ("train-missing-data", TRAIN, ["--data", "{missing}", "--out", "{out}/m.safetensors"],
+     r"pattern file .*missing"),
+    ("train-corrupt-data", TRAIN, ["--data", "{a_file}", "--out", "{out}/m.safetensors"],
+     r"pattern file .*a_file"),
+    ("train-epochs", TRAIN, ["--epochs", "0"], r"--epochs"),
+    ("train-out", TRAIN, ["--out", "{a_file}/m"], r"--out"),
+    ("bench-starts", BENCH, ["--starts", "0"], r"--starts"),
+    ("bench-max-time", BENCH, ["--max-time", "nan"], r"--max-time"),
+    ("bench-model", BENCH, ["--model", "{missing}"], r"--model.*missing"),
+    ("bench-json", BENCH, ["--json", "{unwritable}"], r"--json"),
+    ("run_all-seed", _run_all, ["--seed", "-1"], r"--seed -1"),
+    ("run_all-max-time-nan", _run_all, ["--max-time", "nan"], r"--max-time nan"),
+    ("run_all-max-time-inf", _run_all, ["--max-time", "inf"], r"--max-time inf"),
+    ("run_all-rtf", _run_all, ["--real-time-factor", "0"], r"--real-time-factor"),
+    ("run_all-out-file", _run_all, ["--out", "{a_file}"], r"--out .* is a file"),
+    ("run_all-out-unwritable", _run_all, ["--out", "{unwritable}"], r"--out"),
+    ("run_all-params-missing", _run_all, ["--params-file", "{missing}"], r"no such file"),
+    ("run_all-params-binary", _run_all, ["--params-file", "{params_binary}"], r"--params-file"),
+    ("run_all-domain", _run_all, ["--domain-id", "999"], r"--domain-id"),
+]
+
+
+@pytest.fixture
+def isolated(monkeypatch):
+    """Nodes made in this process join a graph of their own."""
+    for k, v in launch.ros_env().items():
+        monkeypatch.setenv(k, v)
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize(("main", "argv", "pattern"), [r[1:] for r in ROWS],
+                         ids=[r[0] for r in ROWS])
+def test_bad_input_fails_with_one_named_line(main, argv, pattern, files, isolated, capsys):
+    argv = [a.format(**files) for a in argv]
+    try:
+        code = main(argv)
+    except SystemExit as exit_:
+        code = exit_.code
+    out = capsys.readouterr()
+    text = out.out + out.err
+    assert code not in (0, None), text
+    assert "Traceback" not in text
+    errors = [ln for ln in text.splitlines() if "error:" in ln]
+    assert len(errors) == 1, text
+    assert re.search(pattern, errors[0]), errors[0]
+
+
+PROCESS_ROWS = [  # the installed scripts, as a user runs them
+    (["annvs-sim", ROS, "-p", "rate"], r"error: bad ROS arguments"),
+    (["annvs-camera", ROS, "-p", "rate:=1e-300"], r"error: parameter 'rate'"),
+    (["annvs-bag-info", "{binary}"], r"error: .*not rosbag2 metadata"),
+    (["annvs-plot", "{good}", "--out", "{a_file}"], r"error: --out"),
+]
+
+
+@pytest.mark.timeout(120)
+def test_entry_scripts_print_one_line_no_traceback(files):
+    env = launch.ros_env()
+    procs = [subprocess.Popen(
+        [str(Path(sys.executable).with_name(argv[0])), *[a.format(**files) for a in argv[1:]]],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        for argv, _ in PROCESS_ROWS]
+    for proc, (argv, pattern) in zip(procs, PROCESS_ROWS, strict=True):
+        out, _ = proc.communicate(timeout=60)
+        assert proc.returncode != 0, (argv, out)
+        assert "Traceback" not in out, out
+        assert re.search(pattern, out), (argv, out)
