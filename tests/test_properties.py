@@ -1,0 +1,180 @@
+"""Property-based tests (hypothesis): message conversions, the CDR header-stamp parser, and bag
+writer -> reader round trips, also cut at any byte."""
+
+from __future__ import annotations
+
+import struct
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from rclpy.serialization import serialize_message
+
+from annvs_bag.bagfile import BagError, BagReader, BagWriter, header_stamp_ns
+from annvs_msgs_py import convert
+from annvs_msgs_py.topics import JOINT_NAMES
+
+SETTINGS = settings(max_examples=60, deadline=None,
+                    suppress_health_check=[HealthCheck.function_scoped_fixture])
+finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+bad = st.sampled_from([float("nan"), float("inf"), -float("inf")])
+six = st.lists(finite, min_size=6, max_size=6)
+
+
+@SETTINGS
+@given(q=six, qd=six, tau=six, order=st.permutations(range(6)),
+       t=st.floats(0, 1e6, allow_nan=False))
+def test_joint_state_round_trip_in_any_joint_order(q, qd, tau, order, t):
+    msg = convert.to_joint_state(q, qd, tau, t)
+    msg.name = [msg.name[i] for i in order]
+    for field in ("position", "velocity", "effort"):
+        setattr(msg, field, [getattr(msg, field)[i] for i in order])
+    for field, want in (("position", q), ("velocity", qd), ("effort", tau)):
+        np.testing.assert_array_equal(convert.from_joint_state(msg, field), want)
+    assert abs(convert.from_stamp(msg.header.stamp) - t) <= 1e-9 + 1e-15 * t
+
+
+@SETTINGS
+@given(q=six, where=st.integers(0, 5), value=bad, n=st.integers(0, 12))
+def test_joint_state_rejects_non_finite_and_wrong_lengths(q, where, value, n):
+    msg = convert.to_joint_state(q)
+    msg.position = q[:where] + [value] + q[where + 1:]
+    with pytest.raises(ValueError, match="non-finite"):
+        convert.from_joint_state(msg)
+    msg.position = [0.0] * n
+    if n != len(JOINT_NAMES):
+        with pytest.raises(ValueError, match=f"{n} values for 6 names"):
+            convert.from_joint_state(msg)
+    with pytest.raises(ValueError, match="values for 6 joints"):
+        convert.to_joint_state([0.0] * (n if n != 6 else 7))
+
+
+quaternions = st.lists(st.floats(-1, 1, allow_nan=False), min_size=4, max_size=4).filter(
+    lambda v: np.linalg.norm(v) > 0.1)
+
+
+@SETTINGS
+@given(xyzw=quaternions, p=st.lists(st.floats(-100, 100, allow_nan=False), min_size=3,
+                                     max_size=3))
+def test_pose_round_trip(xyzw, p):
+    x, y, z, w = np.array(xyzw) / np.linalg.norm(xyzw)
+    T = np.eye(4)
+    T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    T[:3, 3] = p
+    msg = convert.to_pose_stamped(T, "world", 1.0)
+    assert msg.pose.orientation.w >= 0
+    np.testing.assert_allclose(convert.from_pose_stamped(msg), T, atol=1e-9)
+
+
+@SETTINGS
+@given(scale=st.one_of(st.floats(0, 0.99), st.floats(1.01, 10)), value=bad,
+       field=st.sampled_from(["x", "y", "z"]))
+def test_pose_rejects_non_unit_quaternions_and_non_finite(scale, value, field):
+    msg = convert.to_pose_stamped(np.eye(4), "world")
+    msg.pose.orientation.w = scale
+    with pytest.raises(ValueError, match="quaternion norm"):
+        convert.from_pose_stamped(msg)
+    msg = convert.to_pose_stamped(np.eye(4), "world")
+    setattr(msg.pose.position, field, value)
+    with pytest.raises(ValueError, match="non-finite"):
+        convert.from_pose_stamped(msg)
+
+
+float32 = st.floats(-1e4, 1e4, allow_nan=False, width=32)
+
+
+@SETTINGS
+@given(uvz=st.lists(st.tuples(float32, float32, float32), min_size=0, max_size=12),
+       value=bad)
+def test_features_round_trip_and_rejection(uvz, value):
+    a = np.array(uvz, dtype=float).reshape(-1, 3)
+    msg = convert.to_features(a, "camera_optical", 2.0)
+    np.testing.assert_array_equal(convert.from_features(msg, len(a)), a)
+    with pytest.raises(ValueError, match="points, expected"):
+        convert.from_features(msg, len(a) + 1)
+    if len(a):
+        msg.polygon.points[-1].y = value
+        with pytest.raises(ValueError, match="non-finite"):
+            convert.from_features(msg)
+    with pytest.raises(ValueError, match="Nx3"):
+        convert.to_features(np.zeros((len(a), 2)), "camera_optical")
+
+
+@SETTINGS
+@given(shape=st.lists(st.integers(1, 4), min_size=1, max_size=3), data=st.data())
+def test_multiarray_round_trip_and_malformed_layouts(shape, data):
+    n = int(np.prod(shape))
+    M = np.array(data.draw(st.lists(finite, min_size=n, max_size=n))).reshape(shape)
+    msg = convert.to_multiarray(M)
+    np.testing.assert_array_equal(convert.from_multiarray(msg, tuple(shape)), M)
+    msg.data = list(msg.data) + [0.0]
+    with pytest.raises(ValueError, match="values for layout"):
+        convert.from_multiarray(msg)
+    msg.data = list(msg.data)[:-1]
+    with pytest.raises(ValueError, match="shape"):
+        convert.from_multiarray(msg, (*shape, 2))
+
+
+@SETTINGS
+@given(sec=st.integers(0, 2**31 - 1), nsec=st.integers(0, 999_999_999),
+       frame=st.text(max_size=20))
+def test_header_stamp_of_a_serialized_message(sec, nsec, frame):
+    msg = PoseStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = sec, nsec, frame
+    assert header_stamp_ns(serialize_message(msg)) == sec * 1_000_000_000 + nsec
+    big = b"\x00\x00\x00\x00" + struct.pack(">iI", sec, nsec) + b"\x00" * 4  # big-endian CDR
+    assert header_stamp_ns(big) == sec * 1_000_000_000 + nsec
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.binary(max_size=64))
+def test_header_stamp_of_any_bytes_is_none_or_a_time(data):
+    ns = header_stamp_ns(data)
+    assert ns is None or (isinstance(ns, int) and ns >= 0)
+    if len(data) < 12:
+        assert ns is None
+
+
+messages = st.lists(st.tuples(st.integers(0, 2), st.binary(max_size=300),
+                              st.integers(0, 2**62)), max_size=40)
+
+
+def _write(directory: Path, msgs, compression: str) -> list[tuple[str, bytes, int]]:
+    writer = BagWriter(directory, chunk_size=1024, compression=compression)
+    for k in range(3):
+        writer.add_topic(f"/t{k}", "std_msgs/msg/String", "string data\n", [])
+    written = []
+    for k, payload, t in msgs:
+        writer.write(f"/t{k}", payload, t, t + 1)
+        written.append((f"/t{k}", payload, t))
+    writer.close()
+    return written
+
+
+@settings(max_examples=40, deadline=None)
+@given(msgs=messages, compression=st.sampled_from(["lz4", "none"]), cut=st.floats(0, 1))
+def test_bag_round_trip_and_a_cut_at_any_byte_reads_a_prefix(msgs, compression, cut):
+    with tempfile.TemporaryDirectory() as tmp:
+        written = _write(Path(tmp) / "bag", msgs, compression)
+        reader = BagReader(Path(tmp) / "bag")
+        got = [(m.topic, m.data, m.log_time) for m in reader.messages()]
+        assert got == written and not reader.truncated
+        assert all(m.publish_time == m.log_time + 1 for m in reader.messages())
+        mcap = reader.file.read_bytes()
+        cut_at = int(cut * len(mcap))
+        short = Path(tmp) / "short.mcap"
+        short.write_bytes(mcap[:cut_at])
+        if cut_at < 8:  # not even the magic
+            with pytest.raises(BagError, match="not an MCAP file"):
+                BagReader(short)
+            return
+        cut_reader = BagReader(short)
+        part = [(m.topic, m.data, m.log_time) for m in cut_reader.messages()]  # never raises
+        assert part == written[:len(part)]
+        assert cut_reader.truncated == (cut_at < len(mcap))
