@@ -7,10 +7,14 @@ processes, to check what a user sees on the terminal.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
+import io
+import json
 import re
 import subprocess
 import sys
+import traceback
 from pathlib import Path
 
 import pytest
@@ -140,24 +144,42 @@ ROWS = [  # (id, main, argv, what the message must name)
 ]
 
 
-@pytest.fixture
-def isolated(monkeypatch):
-    """Nodes made in this process join a graph of their own."""
-    for k, v in launch.ros_env().items():
-        monkeypatch.setenv(k, v)
+NODES = (SIM, CAMERA, RECORD, REPLAY)
 
 
-@pytest.mark.timeout(60)
+def run_row(main, argv: list[str]) -> tuple[int | str | None, str]:
+    """Exit code and output of one row's ``main``, run in this process."""
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+        try:
+            code = main(argv)
+        except SystemExit as exit_:
+            code = exit_.code
+        except Exception:  # noqa: BLE001 (reported as the traceback a user would see)
+            out.write(traceback.format_exc())
+            code = "exception"
+    return code, out.getvalue()
+
+
+@pytest.fixture(scope="module")
+def node_results(files) -> dict[str, list]:
+    """The node rows, run in one child process in a graph of its own: a node made in the test
+    process would leave DDS threads behind, and a later fork (dataset workers) could hang."""
+    proc = subprocess.run([sys.executable, __file__, json.dumps(files)], env=launch.ros_env(),
+                          capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.splitlines()[-1])
+
+
+@pytest.mark.timeout(250)
 @pytest.mark.parametrize(("main", "argv", "pattern"), [r[1:] for r in ROWS],
                          ids=[r[0] for r in ROWS])
-def test_bad_input_fails_with_one_named_line(main, argv, pattern, files, isolated, capsys):
-    argv = [a.format(**files) for a in argv]
-    try:
-        code = main(argv)
-    except SystemExit as exit_:
-        code = exit_.code
-    out = capsys.readouterr()
-    text = out.out + out.err
+def test_bad_input_fails_with_one_named_line(request, main, argv, pattern, files):
+    row = request.node.callspec.id
+    if main in NODES:
+        code, text = request.getfixturevalue("node_results")[row]
+    else:
+        code, text = run_row(main, [a.format(**files) for a in argv])
     assert code not in (0, None), text
     assert "Traceback" not in text
     errors = [ln for ln in text.splitlines() if "error:" in ln]
@@ -185,3 +207,9 @@ def test_entry_scripts_print_one_line_no_traceback(files):
         assert proc.returncode != 0, (argv, out)
         assert "Traceback" not in out, out
         assert re.search(pattern, out), (argv, out)
+
+
+if __name__ == "__main__":  # the node rows, for node_results: {row id: [code, output]}
+    paths = json.loads(sys.argv[1])
+    print(json.dumps({r[0]: run_row(r[1], [a.format(**paths) for a in r[2]])
+                      for r in ROWS if r[1] in NODES}))

@@ -178,3 +178,24 @@ def test_bag_round_trip_and_a_cut_at_any_byte_reads_a_prefix(msgs, compression, 
         part = [(m.topic, m.data, m.log_time) for m in cut_reader.messages()]  # never raises
         assert part == written[:len(part)]
         assert cut_reader.truncated == (cut_at < len(mcap))
+
+
+@settings(max_examples=100, deadline=None)
+@given(streams=st.lists(st.lists(st.booleans(), max_size=60), min_size=1, max_size=3),
+       data=st.data())
+def test_sequence_gaps_count_what_was_never_received(streams, data):
+    from annvs_bag.record import SequenceGaps
+
+    queues, missing = [], 0
+    for kept in streams:  # publisher k sends 1, 2, 3, ...; the first arrives, some others not
+        got = [1 + i for i, keep in enumerate([True, *kept]) if keep]
+        queues.append(got)
+        missing += (got[-1] - got[0] + 1 - len(got)) if got else 0
+    gaps = SequenceGaps()
+    while any(queues):  # the publishers' streams interleaved in any order, each in order
+        k = data.draw(st.sampled_from([i for i, q in enumerate(queues) if q]))
+        gaps.add(queues[k].pop(0))
+    if len(streams) == 1:
+        assert gaps.dropped == missing
+    else:  # no publisher id: which stream a number continues is a guess, never an overcount
+        assert 0 <= gaps.dropped <= missing

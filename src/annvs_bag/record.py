@@ -42,8 +42,10 @@ class SequenceGaps:
     """Messages lost on one topic, from the publishers' sequence numbers (1, 2, 3, ... each).
 
     The message info has no publisher id, so each number continues the stream whose last number
-    is the largest one below it (a new stream if none is): the sum of the gaps is then exact
-    for in-order streams, whatever publisher each number is credited to.
+    is the largest one below it (a new stream if none is). Exact for one publisher; with several
+    it can credit a number to the wrong one and miss a gap (an undercount, tested, when each
+    publisher's first message arrives). What a publisher sent before the recorder subscribed
+    is never counted.
     """
 
     def __init__(self) -> None:
@@ -171,8 +173,10 @@ class Recorder(Node):
         for topic, types in self.get_topic_names_and_types():
             if topic in self.subs or topic in self.skipped or not self.selected(topic):
                 continue
-            offered = [p.qos_profile for p in self.get_publishers_info_by_topic(topic)]
-            if offered:  # a topic without publishers waits: their QoS decides ours
+            offered = [p.qos_profile for p in self.get_publishers_info_by_topic(topic)
+                       if (p.node_name, p.node_namespace) != (self.get_name(),
+                                                              self.get_namespace())]
+            if offered:  # a topic without publishers (but its own /diagnostics) waits
                 self.subscribe(topic, types[0], offered)
 
     def subscribe(self, topic: str, type_name: str, offered: list[QoSProfile]) -> None:
