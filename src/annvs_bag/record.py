@@ -10,11 +10,13 @@ are printed and kept in ``metadata.yaml``.
 
 from __future__ import annotations
 
+import bisect
 import re
 import time
 from collections.abc import Callable
 from datetime import datetime
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -24,7 +26,7 @@ from rclpy.qos import (
 )
 
 from annvs_bag.bagfile import COMPRESSION, BagWriter, header_stamp_ns, is_regex
-from annvs_msgs_py.runtime import ParameterError, declare, spin_node
+from annvs_msgs_py.runtime import ParameterError, between, declare, spin_node
 from annvs_msgs_py.schemas import (
     SchemaError,
     has_header,
@@ -34,6 +36,32 @@ from annvs_msgs_py.schemas import (
 )
 
 DRAIN = 500  # messages taken per callback at most (other topics and timers get their turn)
+
+
+class SequenceGaps:
+    """Messages lost on one topic, from the publishers' sequence numbers (1, 2, 3, ... each).
+
+    The message info has no publisher id, so each number continues the stream whose last number
+    is the largest one below it (a new stream if none is). Exact for one publisher; with several
+    it can credit a number to the wrong one and miss a gap (an undercount, tested, when each
+    publisher's first message arrives). What a publisher sent before the recorder subscribed
+    is never counted.
+    """
+
+    def __init__(self) -> None:
+        self.lasts: list[int] = []  # sorted
+        self.dropped = 0
+
+    def add(self, seq: int | None) -> None:
+        if not seq:
+            return
+        i = bisect.bisect_left(self.lasts, seq) - 1
+        if i < 0:  # below every stream: a new publisher
+            bisect.insort(self.lasts, seq)
+            return
+        self.dropped += seq - self.lasts[i] - 1
+        del self.lasts[i]
+        bisect.insort(self.lasts, seq)
 
 
 def qos_dict(qos: QoSProfile) -> dict:
@@ -98,20 +126,20 @@ class Recorder(Node):
             is_regex, "a regular expression",
         )
         period = declare(
-            self, "discovery_period", 0.1, "s between topic discovery passes",
-            lambda v: v > 0, "> 0",
+            self, "discovery_period", 0.1, "s between topic discovery passes, 0.01..10",
+            *between(0.01, 10.0),
         )
         self.depth = declare(
-            self, "queue_depth", 1000, "subscription queue depth per topic",
-            lambda v: v >= 1, ">= 1",
+            self, "queue_depth", 1000, "subscription queue depth per topic, 1..100000",
+            *between(1, 100_000),
         )
         chunk_size = declare(
-            self, "chunk_size", 1 << 20, "bytes of messages per MCAP chunk",
-            lambda v: v >= 1024, ">= 1024",
+            self, "chunk_size", 1 << 20, "bytes of messages per MCAP chunk, 1024..2^30",
+            *between(1024, 1 << 30),
         )
         flush_period = declare(
-            self, "flush_period", 1.0, "s between chunk flushes (what a SIGKILL can lose)",
-            lambda v: v > 0, "> 0",
+            self, "flush_period", 1.0,
+            "s between chunk flushes (what a SIGKILL can lose), 0.01..60", *between(0.01, 60.0),
         )
         compression = declare(
             self, "compression", "lz4", "chunk compression: lz4 or none",
@@ -126,6 +154,10 @@ class Recorder(Node):
             raise ParameterError(f"parameter 'output' = {output!r}: {err}") from None
         self.subs: dict = {}
         self.writers: dict = {}
+        self.gaps: dict[str, SequenceGaps] = {}
+        self.warned = 0  # drops last logged
+        self.status = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0, self.report)
         self.skipped: set[str] = set()
         self.create_timer(period, self.discover)
         self.create_timer(flush_period, self.bag.flush)
@@ -146,8 +178,10 @@ class Recorder(Node):
         for topic, types in self.get_topic_names_and_types():
             if topic in self.subs or topic in self.skipped or not self.selected(topic):
                 continue
-            offered = [p.qos_profile for p in self.get_publishers_info_by_topic(topic)]
-            if offered:  # a topic without publishers waits: their QoS decides ours
+            offered = [p.qos_profile for p in self.get_publishers_info_by_topic(topic)
+                       if (p.node_name, p.node_namespace) != (self.get_name(),
+                                                              self.get_namespace())]
+            if offered:  # a topic without publishers (but its own /diagnostics) waits
                 self.subscribe(topic, types[0], offered)
 
     def subscribe(self, topic: str, type_name: str, offered: list[QoSProfile]) -> None:
@@ -163,8 +197,10 @@ class Recorder(Node):
         )
         stamped = has_header(type_name)
         bag = self.bag
+        gaps = self.gaps[topic] = SequenceGaps()
 
         def write(data: bytes, info: dict) -> None:
+            gaps.add(info.get("publication_sequence_number"))
             log_time = info.get("received_timestamp") or time.time_ns()
             stamp = header_stamp_ns(data) if stamped else None
             bag.write(topic, data, log_time, stamp if stamp is not None else
@@ -182,13 +218,35 @@ class Recorder(Node):
         self.writers[topic] = write
         self.get_logger().info(f"recording {topic} [{type_name}]")
 
+    def dropped(self) -> dict[str, int]:
+        """Messages published but never received, per topic."""
+        return {topic: g.dropped for topic, g in self.gaps.items()}
+
+    def report(self) -> None:
+        """/diagnostics: recorded and dropped per topic; a warning while drops grow."""
+        counts, dropped = {t.name: t.count for t in self.bag.topics.values()}, self.dropped()
+        total = sum(dropped.values())
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [DiagnosticStatus(
+            level=DiagnosticStatus.WARN if total else DiagnosticStatus.OK,
+            name=self.get_name(), message=f"{total} dropped" if total else "ok",
+            values=[KeyValue(key=f"{t} {k}", value=str(v)) for t in sorted(counts)
+                    for k, v in (("recorded", counts[t]), ("dropped", dropped.get(t, 0)))])]
+        self.status.publish(msg)
+        if total > self.warned:
+            self.warned = total
+            self.get_logger().warning(f"{total} messages dropped so far: " + ", ".join(
+                f"{t} {n}" for t, n in sorted(dropped.items()) if n))
+
     def destroy_node(self) -> None:
         for topic, sub in self.subs.items():  # what arrived after the last callback
             drain(sub, self.writers[topic])
-        counts = self.bag.close()
-        print(f"bag {self.bag.dir}: {sum(counts.values())} messages", flush=True)
+        counts, dropped = self.bag.close(), self.dropped()
+        print(f"bag {self.bag.dir}: {sum(counts.values())} messages, "
+              f"{sum(dropped.values())} dropped", flush=True)
         for topic, n in sorted(counts.items()):
-            print(f"  {topic}: {n}", flush=True)
+            print(f"  {topic}: {n} recorded, {dropped.get(topic, 0)} dropped", flush=True)
         super().destroy_node()
 
 

@@ -1,15 +1,18 @@
 """What every annvs node's ``main()`` shares: declared, validated parameters and a clean spin.
 
 A bad parameter raises ``ParameterError`` naming it; ``spin_node`` prints that and exits 2, so
-``annvs-sim --ros-args -p rate:=-5`` fails at start-up with a message naming ``rate``.
-``declare_schema`` declares a node's ``annvs_msgs_py.params`` schema (typed, ranged, read-only
-unless live); ``on_live_change`` validates live values and hands them to the node.
+``annvs-sim --ros-args -p rate:=-5`` fails at start-up with a message naming ``rate``. Bad ROS
+arguments (``-p rate`` without a value, a missing or unparsable ``--params-file``) also exit 2
+with one line. ``declare_schema`` declares a node's ``annvs_msgs_py.params`` schema (typed,
+ranged, read-only unless live); ``on_live_change`` validates live values and hands them to the
+node.
 """
 
 from __future__ import annotations
 
 import array
 import math
+import re
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -21,6 +24,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -130,7 +134,20 @@ def _as_floats(name: str, value: Any, is_list: bool, expect: str) -> Any:
         raise ParameterError(f"parameter '{name}' = {value!r}: expected "
                              f"{expect or ('a list of numbers' if is_list else 'a number')}")
     floats = [float(v) for v in items]
+    if not all(math.isfinite(v) for v in floats):
+        raise ParameterError(f"parameter '{name}' = {value!r}: expected finite values"
+                             f"{' (' + expect + ')' if expect else ''}")
     return floats if is_list else floats[0]
+
+
+def between(lo: float, hi: float, lo_open: bool = False) -> tuple[Callable[[Any], bool], str]:
+    """``check`` and ``expect`` of ``declare`` for a number in [lo, hi] (or (lo, hi])."""
+    def check(v: Any) -> bool:
+        return math.isfinite(v) and (lo < v if lo_open else lo <= v) and v <= hi
+
+    def text(x: float) -> str:
+        return f"{x:g}" if isinstance(x, float) else str(x)
+    return check, f"{text(lo)} {'<' if lo_open else '<='} value <= {text(hi)}"
 
 
 def default_to_sim_time(node: Node) -> None:
@@ -140,8 +157,13 @@ def default_to_sim_time(node: Node) -> None:
 
 
 def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> None:
-    """Init, build the node, spin until SIGINT/SIGTERM, shut down; exit 2 on a bad parameter."""
-    rclpy.init(args=args)
+    """Init, build the node, spin until SIGINT/SIGTERM, shut down; exit 2 on a bad parameter or
+    bad ROS arguments, with one line naming it."""
+    try:
+        rclpy.init(args=args)
+    except RCLError as err:
+        print(f"error: bad ROS arguments: {ros_error(err)}", file=sys.stderr, flush=True)
+        sys.exit(2)
     try:
         node = factory()
     except (ParameterError, rclpy.exceptions.ParameterException) as err:
@@ -174,3 +196,9 @@ def publisher_gid(node: Node, topic: str) -> str:
     ambiguous: the first is taken)."""
     me = node.get_fully_qualified_name()
     return next((gid for gid, name in publisher_gids(node, topic).items() if name == me), "")
+
+
+def ros_error(err: Exception) -> str:
+    """An rcl error message without its C source locations (``, at file.c:123``)."""
+    text = re.sub(r",? at /?\S+\.c:\d+", "", str(err))
+    return text.removeprefix("failed to initialize rcl: ").strip()

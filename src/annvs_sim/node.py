@@ -15,6 +15,8 @@ import numpy as np
 import pinocchio as pin
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -27,6 +29,8 @@ from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
 
 MAX_CATCH_UP = 0.1  # s of sim time: a longer stall (a paused process) is skipped, not replayed
+MAX_COMMAND_BYTES = 4096  # a 6-joint JointState is ~300 B of CDR; larger ones are not decoded
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # only the latest counts
 
 
 class SimNode(Node):
@@ -52,7 +56,7 @@ class SimNode(Node):
         self.pub_pose = self.create_publisher(PoseStamped, topics.CAMERA_POSE, qos.STREAM)
         self.pub_urdf = self.create_publisher(String, topics.ROBOT_DESCRIPTION, qos.LATCHED)
         self.sub_cmd = self.create_subscription(JointState, topics.JOINT_COMMAND,
-                                                self.on_command, qos.STREAM)
+                                                self.on_command, COMMAND_QOS, raw=True)
         name = v["commander"] and self.resolve_node_name(v["commander"])
         self.commander = Commander(lambda: runtime.publisher_gids(self, self.sub_cmd.topic_name),
                                    robot.qd_max, timeout, name)
@@ -91,22 +95,40 @@ class SimNode(Node):
         self.sim.command_timeout = self.commander.timeout = changes.get(
             "command_timeout", self.sim.command_timeout)
 
-    def on_command(self, msg: JointState) -> None:
-        stamp, commander = convert.from_stamp(msg.header.stamp), self.commander.node
+    def on_command(self, raw: bytes) -> None:
+        """Take every command waiting (at most the QoS depth), newest first, and obey the
+        newest one the commander accepts: a flood costs one take each, and the physics steps
+        only on the timer, so older commands would be overwritten unread anyway."""
+        waiting = [raw]
+        with self.sub_cmd.handle:
+            while (taken := self.sub_cmd.handle.take_message(JointState, True)) is not None:
+                waiting.append(taken[0])
+        for raw in reversed(waiting):
+            if self.obey(raw):
+                return
+
+    def obey(self, raw: bytes) -> bool:
+        """Check one raw command and, if the commander accepts it, set the velocity target."""
+        commander = self.commander.node
         try:
+            if len(raw) > MAX_COMMAND_BYTES:
+                raise ValueError(f"{len(raw)} bytes, expected at most {MAX_COMMAND_BYTES}")
+            msg = deserialize_message(raw, JointState)
+            stamp = convert.from_stamp(msg.header.stamp)
             qd = self.commander.check(msg.header.frame_id, stamp, self.sim.t,
                                       convert.from_joint_state(msg, "velocity"))
         except CommandError as err:
             self.get_logger().warning(f"command rejected ({err.kind}): {err}",
                                       throttle_duration_sec=1.0)
-            return
-        except ValueError as err:
+            return False
+        except Exception as err:  # noqa: BLE001 (any malformed bytes: drop, log, stay up)
             self.commander.counts["malformed"] += 1
             self.get_logger().warning(f"command ignored: {err}", throttle_duration_sec=1.0)
-            return
+            return False
         if self.commander.node != commander:
             self.get_logger().info(f"commander: {self.commander.node}")
         self.sim.command(qd, stamp)
+        return True
 
     def destroy_node(self) -> None:
         print(f"annvs-sim: commands {dict(self.commander.counts)}", flush=True)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from annvs_msgs_py import defaults
 from annvs_msgs_py.params import Param
 
@@ -14,10 +16,12 @@ SCHEMA: list[Param] = [
           "sim time", 100.0, 100_000.0, expect="100 <= value <= rate"),
     Param("real_time_factor", 1.0, "sim seconds per wall second", 0.01, 100.0),
     Param("command_timeout", defaults.COMMAND_TIMEOUT, "s of sim time: a command stamped "
-          "earlier is stale; the arm halts smoothly (20 rad/s^2) this long after the last one",
-          0.0, 10.0, lambda v: v > 0, "0 < value <= 10", live=True),
+          "earlier is stale; the arm halts smoothly (20 rad/s^2) this long after the last one "
+          "(a safety limit)", 0.005, 1.0, live=True),
     Param("camera_mount", [0.0] * 6, "camera_optical in flange: x y z (m) roll pitch yaw (rad)",
-          check=lambda v: len(v) == 6, expect="6 finite values"),
+          check=lambda v: len(v) == 6 and all(abs(x) <= 1.0 for x in v[:3])
+          and all(abs(x) <= 2 * math.pi for x in v[3:]),
+          expect="6 values, |x y z| <= 1 m, |roll pitch yaw| <= 2 pi"),
     Param("commander", "", "the node whose commands the sim obeys (relative names resolve in "
           "the sim's namespace); \"\" = the first identified publisher"),
 ]
