@@ -63,7 +63,7 @@ def run(rate: float, seconds: float, publishers: int, tmp: Path) -> dict:
 
     from annvs_msgs_py import qos
 
-    env = launch.ros_env()
+    env = launch.ros_env(launch.held_domain_id())
     os.environ.update(env)
     bag = tmp / "bag"
     rec = launch.start(launch.node_command("annvs-record", {

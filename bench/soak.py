@@ -52,7 +52,7 @@ def soak(minutes: float, rtf: float, warmup: float, out: Path) -> dict:
 
     from annvs_msgs_py import qos
 
-    env = launch.ros_env()
+    env = launch.ros_env(launch.held_domain_id())
     os.environ.update(env)
     sc = default_scenario()
     procs = {
