@@ -38,14 +38,15 @@ FAILURE_GRACE = 1.0  # sim s the others keep running after a child died: the sim
 def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]:
     """Parameters of each node for this run, in start order (a --params-file overrides them)."""
     record = {} if args.no_record else {"annvs-record": {"output": str(args.out / "bag")}}
-    if record and not args.record_images:
+    if record and args.no_record_images:
         record["annvs-record"]["exclude"] = f"^{topics.IMAGE_RAW}$"
     return {
         **record,
         "annvs-sim": {"initial_q": [float(v) for v in scenario.q0],
                       "real_time_factor": args.real_time_factor},
         "annvs-camera": {"target_pose": xyz_rpy(scenario.target_pose),
-                         "desired_pose": xyz_rpy(scenario.desired_pose)},
+                         "desired_pose": xyz_rpy(scenario.desired_pose),
+                         "image_rate": args.image_rate},
         "annvs-controller": {"law": args.law, "wait_for_subscribers": 1 + len(record),
                              "wait_for_status_subscribers": 1 + len(record)},
     }
@@ -64,12 +65,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--domain-id", type=int, default=None,
                    help="ROS_DOMAIN_ID of the run (default: a random free one in 1..232)")
     p.add_argument("--no-record", action="store_true", help="do not record a bag")
-    p.add_argument("--record-images", action="store_true",
-                   help="record /camera/image_raw too (1 MB each; see README on UDP and images)")
+    p.add_argument("--no-record-images", action="store_true",
+                   help="leave /camera/image_raw (1 MB each) out of the bag")
+    p.add_argument("--image-rate", type=float, default=10.0,
+                   help="camera image rate, Hz (0..30, 0 = no image)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     if args.max_time <= 0 or args.real_time_factor <= 0:
         p.error("--max-time and --real-time-factor must be > 0")
+    if not 0 <= args.image_rate <= 30:
+        p.error("--image-rate must be in 0..30")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         p.error("--domain-id must be in 0..232")
     if args.params_file is not None and not args.params_file.is_file():

@@ -1,19 +1,23 @@
 """The ROS loop's achieved rate and camera-frame -> command latency (real processes over DDS).
 
     .venv/bin/python bench/loop.py                 # camera at 50 and 100 Hz, 10 s each
+    .venv/bin/python bench/loop.py --rates 50 --image-rates 0 30   # without, with 30 Hz images
 
 Starts annvs-sim, annvs-camera (``rate`` = 50 or 100 Hz) and annvs-controller in an isolated
 graph, servos the default scenario and keeps servoing at the goal. A bench node receives both
 /camera/features and /joint_command; a command carries the stamp of the frame it answers, so
 latency = (wall time the command arrived) - (wall time that frame arrived), i.e. the controller's
 receive + law + publish time (the two DDS hops it adds to the bench's own). Also reported: the
-commands per second of sim time (achieved rate) and the controller's own compute_us.
+commands per second of sim time (achieved rate) and the controller's own compute_us. With an
+image rate > 0 another process subscribes to /camera/image_raw (1 MB mono8) and counts them.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -24,8 +28,39 @@ from annvs_controller.scenarios import default_scenario
 from annvs_msgs_py import convert, launch, qos, topics
 from annvs_vision.target import xyz_rpy
 
+IMAGE_READER = """
+import rclpy
+from sensor_msgs.msg import Image
+from annvs_msgs_py import qos
+rclpy.init()
+node = rclpy.create_node("annvs_bench_image_reader")
+n = 0
+def count(_msg: bytes) -> None:
+    global n
+    n += 1
+node.create_subscription(Image, "/camera/image_raw", count, qos.IMAGE, raw=True)
+try:
+    rclpy.spin(node)
+except KeyboardInterrupt:
+    pass
+print(n)
+"""
 
-def measure(rate: float, seconds: float) -> dict:
+
+def start_image_reader(env: dict) -> subprocess.Popen:
+    """A process subscribing to /camera/image_raw; it prints its count when stopped."""
+    return subprocess.Popen([sys.executable, "-c", IMAGE_READER], env=env,
+                            stdout=subprocess.PIPE, start_new_session=True, text=True)
+
+
+def stop_image_reader(proc: subprocess.Popen) -> int:
+    """Stop a reader of ``start_image_reader``; the images it received."""
+    launch.stop(proc)
+    out = proc.stdout.read().strip()
+    return int(out) if out.isdigit() else 0
+
+
+def measure(rate: float, seconds: float, image_rate: float = 0.0) -> dict:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PolygonStamped
@@ -39,7 +74,7 @@ def measure(rate: float, seconds: float) -> dict:
     procs = [
         launch.start(launch.node_command("annvs-sim", {"initial_q": sc.q0.tolist()}), env, log),
         launch.start(launch.node_command("annvs-camera", {
-            "rate": rate, "image_rate": 0.0, "target_pose": xyz_rpy(sc.target_pose),
+            "rate": rate, "image_rate": image_rate, "target_pose": xyz_rpy(sc.target_pose),
             "desired_pose": xyz_rpy(sc.desired_pose)}), env, log),
         launch.start(launch.node_command("annvs-controller", {}), env, log),
     ]
@@ -73,9 +108,11 @@ def measure(rate: float, seconds: float) -> dict:
         while not latency and time.monotonic() < end:  # start-up, discovery
             executor.spin_once(timeout_sec=0.05)
         latency.clear(), stamps.clear(), compute.clear()
+        reader = start_image_reader(env) if image_rate else None
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
+        images = stop_image_reader(reader) if reader else 0
     finally:
         for p in reversed(procs):
             launch.stop(p)
@@ -84,7 +121,8 @@ def measure(rate: float, seconds: float) -> dict:
         rclpy.try_shutdown(context=context)
     lat = np.array(latency) * 1e3
     span = stamps[-1] - stamps[0] if len(stamps) > 1 else float("nan")
-    return {"rate": rate, "achieved": (len(stamps) - 1) / span, "n": len(lat),
+    return {"rate": rate, "image_rate": image_rate, "images": images / seconds,
+            "achieved": (len(stamps) - 1) / span, "n": len(lat),
             "median": np.median(lat), "p99": np.percentile(lat, 99),
             "compute": np.median(compute) if compute else float("nan")}
 
@@ -92,14 +130,17 @@ def measure(rate: float, seconds: float) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--rates", type=float, nargs="+", default=[50.0, 100.0])
+    p.add_argument("--image-rates", type=float, nargs="+", default=[0.0],
+                   help="camera image rates (Hz); > 0: the bench node subscribes to the image")
     p.add_argument("--seconds", type=float, default=10.0)
     args = p.parse_args()
-    rows = [measure(rate, args.seconds) for rate in args.rates]
-    print("\n| camera rate (Hz) | commands/s achieved (sim) | frames | latency median (ms) "
-          "| latency p99 (ms) | law compute median (µs) |")
-    print("|---|---|---|---|---|---|")
+    rows = [measure(rate, args.seconds, image) for rate in args.rates for image in args.image_rates]
+    print("\n| camera rate (Hz) | image subscriber: images/s | commands/s achieved (sim) | frames "
+          "| latency median (ms) | latency p99 (ms) | law compute median (µs) |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['rate']:.0f} | {r['achieved']:.1f} | {r['n']} | {r['median']:.2f} "
+        sub = f"{r['images']:.1f} (image_rate {r['image_rate']:.0f})" if r["image_rate"] else "none"
+        print(f"| {r['rate']:.0f} | {sub} | {r['achieved']:.1f} | {r['n']} | {r['median']:.2f} "
               f"| {r['p99']:.2f} | {r['compute']:.0f} |")
 
 

@@ -1,7 +1,7 @@
 """Fixtures for tests that run real ROS 2 processes in an isolated graph.
 
-Each ``ros`` fixture gets its own ROS_DOMAIN_ID, localhost-only discovery and UDP-only Fast DDS
-(nothing left in /dev/shm), an rclpy node in the test process on that domain, and a launcher
+Each ``ros`` fixture gets its own ROS_DOMAIN_ID, localhost-only discovery and annvs's Fast DDS
+profile (fastdds.xml), an rclpy node in the test process on that domain, and a launcher
 whose children are stopped (SIGINT, SIGTERM, SIGKILL) when the test ends.
 """
 

@@ -1,7 +1,7 @@
 """Start and stop annvs processes in an isolated ROS 2 graph (there is no ros2 launch on PyPI).
 
 ``ros_env`` gives a child environment with its own ``ROS_DOMAIN_ID``, localhost-only discovery
-and UDP-only Fast DDS transport (no /dev/shm segments left behind by a killed process).
+and annvs's Fast DDS profile (``fastdds.xml``: shared memory sized for the 1 MB image).
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from annvs_msgs_py import FASTDDS_PROFILE
+
 
 def free_domain_id() -> int:
     """A ROS_DOMAIN_ID in 1..232 drawn from the OS's entropy (parallel runs rarely collide)."""
@@ -26,7 +28,7 @@ def ros_env(domain_id: int | None = None, base: dict[str, str] | None = None) ->
     env = dict(os.environ if base is None else base)
     env["ROS_DOMAIN_ID"] = str(free_domain_id() if domain_id is None else domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", FASTDDS_PROFILE)  # one given explicitly wins
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     env["PYTHONUNBUFFERED"] = "1"
     return env
