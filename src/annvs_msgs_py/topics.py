@@ -13,6 +13,8 @@ FEATURES_DESIRED = "/camera/features_desired"
 EPIPOLES = "/camera/epipoles"
 FUNDAMENTAL = "/camera/fundamental"
 SERVO_STATUS = "/servo/status"
+TF = "/tf"
+TF_STATIC = "/tf_static"
 
 WORLD_FRAME = "world"
 FLANGE_FRAME = "flange"

@@ -2,7 +2,8 @@
 
 A wall timer ticks every ``1 / publish_rate / real_time_factor`` s; each tick advances the
 Simulator by as many ``1 / rate`` physics steps as the wall clock (scaled by real_time_factor)
-asks for, then publishes ``/clock``, ``/joint_states`` and ``/camera/pose`` stamped with sim time.
+asks for, then publishes ``/clock``, ``/joint_states``, ``/camera/pose`` and ``/tf`` (world -> link1
+... link6) stamped with sim time; ``/tf_static`` (link6 -> flange -> camera_optical) is latched.
 ``/joint_command`` (JointState, velocity field) sets the velocity target; commands older than
 ``command_timeout`` bring the arm to a smooth halt. ``/robot_description`` is latched.
 """
@@ -21,6 +22,8 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from annvs_msgs_py import convert, qos, runtime, topics
+from annvs_msgs_py.tf import TfPublisher
+from annvs_sim import frames
 from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Q_HOME, Simulator
 
@@ -62,6 +65,7 @@ class SimNode(Node):
         self.create_subscription(JointState, topics.JOINT_COMMAND, self.on_command, qos.STREAM)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.pub_urdf.publish(String(data=self.sim.robot.urdf()))
+        self.tf = TfPublisher(self, frames.static_transforms(robot), self.sim.t)
         self.tick_steps = max(1, round(rate / self.publish_rate))
         self.wall0, self.steps = time.monotonic(), 0
         self.create_timer(1.0 / self.publish_rate / self.rtf, self.on_tick)
@@ -84,6 +88,7 @@ class SimNode(Node):
         self.pub_pose.publish(
             convert.to_pose_stamped(sim.camera_pose(), topics.WORLD_FRAME, t)
         )
+        self.tf.send(frames.joint_transforms(sim.robot, sim.q), t)
 
     def on_command(self, msg: JointState) -> None:
         try:

@@ -1,9 +1,9 @@
 """``annvs-camera``: the eye-in-hand camera of the loop, a thin ROS 2 shell over ``scene.Scene``.
 
 Subscribes ``/camera/pose``; at ``rate`` Hz (node clock, sim time by default) publishes the
-features, F, the epipoles, CameraInfo and the target pose, the image at ``image_rate``, and the
-desired features once (latched). A missing, stale (older than ``pose_timeout``) or malformed pose
-gives no output for that frame and a rate-limited warning.
+features, F, the epipoles, CameraInfo, the target pose (also on ``/tf``: world -> target), the
+image at ``image_rate``, and the desired features once (latched). A missing, stale (older than
+``pose_timeout``) or malformed pose gives no output for that frame and a rate-limited warning.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from std_msgs.msg import Float64MultiArray
 
 from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.runtime import ParameterError, declare, default_to_sim_time, spin_node
+from annvs_msgs_py.tf import TfPublisher, to_tf_message
 from annvs_vision.camera import CentralCamera
 from annvs_vision.scene import FEATURE_SOURCES, FUNDAMENTAL_SOURCES, Features, Scene
 from annvs_vision.target import BOX_SIZE, MOTIONS, TargetMotion, box_points, pose_from_xyz_rpy
@@ -96,6 +97,7 @@ class CameraNode(Node):
         self.pub_info = self.create_publisher(CameraInfo, topics.CAMERA_INFO, qos.STREAM)
         self.pub_target = self.create_publisher(PoseStamped, topics.TARGET_POSE, qos.STREAM)
         self.pub_image = self.create_publisher(Image, topics.IMAGE_RAW, qos.IMAGE)
+        self.tf = TfPublisher(self)
         self.create_subscription(PoseStamped, topics.CAMERA_POSE, self.on_pose, qos.STREAM)
         self.create_timer(1.0 / rate, self.tick)
         self.pub_desired.publish(self.features_msg(self.scene.desired_features(), self.now()))
@@ -138,13 +140,14 @@ class CameraNode(Node):
         view = self.scene.epipolar(T, t, f)
         e = np.array([view.epipoles.e1, view.epipoles.e2])
         cam = self.scene.camera
+        target = self.scene.target_pose(t)
         out = [
             (self.pub_features, self.features_msg(f, t)),
             (self.pub_epipoles, convert.to_features(e, topics.CAMERA_FRAME, t)),
             (self.pub_f, convert.to_multiarray(view.F, ["rows", "cols"])),
             (self.pub_info, convert.to_camera_info(cam.K, cam.imagesize, topics.CAMERA_FRAME, t)),
-            (self.pub_target, convert.to_pose_stamped(
-                self.scene.target_pose(t), topics.WORLD_FRAME, t)),
+            (self.pub_target, convert.to_pose_stamped(target, topics.WORLD_FRAME, t)),
+            (self.tf.pub, to_tf_message([(topics.WORLD_FRAME, topics.TARGET_FRAME, target)], t)),
         ]
         if self.image_period and t - self.last_image >= self.image_period - 1e-9:
             self.last_image = t

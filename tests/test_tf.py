@@ -1,0 +1,92 @@
+"""TF from the Pinocchio model: the transforms, tf2_msgs on the wire, and in the bag."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from geometry_msgs.msg import PoseStamped
+from rosbags.highlevel import AnyReader
+from tf2_msgs.msg import TFMessage
+
+from annvs_msgs_py import convert, launch, schemas, topics
+from annvs_msgs_py.tf import STATIC, from_transform_stamped, to_tf_message
+from annvs_sim.frames import LINK_FRAMES, joint_transforms, static_transforms
+from annvs_sim.puma560 import Puma560
+
+MOUNT = [0.01, -0.02, 0.05, 0.1, -0.2, 0.3]
+JAZZY_TFMESSAGE_HASH = "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"
+
+
+def chain(transforms: dict[str, tuple[str, np.ndarray]], child: str, root: str) -> np.ndarray:
+    """Pose of ``child`` in ``root`` from child -> (parent, T) entries."""
+    T = np.eye(4)
+    while child != root:
+        parent, M = transforms[child]
+        T, child = M @ T, parent
+    return T
+
+
+def mount() -> np.ndarray:
+    return pin.SE3(pin.rpy.rpyToMatrix(*MOUNT[3:]), np.array(MOUNT[:3])).homogeneous
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_chained_transforms_are_the_forward_kinematics(seed):
+    robot = Puma560(camera_mount=mount())
+    lo, hi = robot.qlim
+    q = np.random.default_rng(seed).uniform(lo, hi)
+    tree = {c: (p, T) for p, c, T in joint_transforms(robot, q) + static_transforms(robot)}
+    for name in (*LINK_FRAMES, topics.FLANGE_FRAME, topics.CAMERA_FRAME):
+        np.testing.assert_allclose(chain(tree, name, topics.WORLD_FRAME), robot.fkine(q, name),
+                                   atol=1e-12)
+    msg = to_tf_message(joint_transforms(robot, q), 1.5)
+    assert [t.child_frame_id for t in msg.transforms] == list(LINK_FRAMES)
+    for t, (_, _, T) in zip(msg.transforms, joint_transforms(robot, q), strict=True):
+        np.testing.assert_allclose(from_transform_stamped(t), T, atol=1e-12)
+
+
+def test_tf2_msgs_is_jazzys():
+    assert schemas.type_hash("tf2_msgs/msg/TFMessage") == JAZZY_TFMESSAGE_HASH
+    assert "geometry_msgs/TransformStamped[] transforms" in schemas.msg_text(
+        "tf2_msgs/msg/TFMessage")
+
+
+def test_sim_and_camera_publish_tf_that_a_subscriber_and_the_bag_receive(ros, tmp_path):
+    tf = ros.collect(TFMessage, topics.TF)
+    poses, targets = ros.collect(PoseStamped, topics.CAMERA_POSE), ros.collect(
+        PoseStamped, topics.TARGET_POSE)
+    bag = tmp_path / "bag"
+    ros.spawn("annvs-record", {"output": str(bag), "exclude": "^/camera/image_raw$"})
+    ros.spawn("annvs-sim", {"camera_mount": MOUNT})
+    ros.spawn("annvs-camera", {"image_rate": 0.0})
+    assert ros.spin_until(lambda: len(targets) > 20 and len(tf) > 100, timeout=40), \
+        ros.procs[1].log.read_text()
+    static = ros.collect(TFMessage, topics.TF_STATIC, STATIC)  # a late joiner gets it
+    assert ros.spin_until(lambda: static, timeout=10)
+
+    tree = {t.child_frame_id: (t.header.frame_id, from_transform_stamped(t))
+            for t in static[0].transforms}
+    assert set(tree) == {topics.FLANGE_FRAME, topics.CAMERA_FRAME}
+    by_stamp: dict[float, dict] = {}
+    for msg in tf:
+        for t in msg.transforms:
+            by_stamp.setdefault(convert.from_stamp(t.header.stamp), {})[t.child_frame_id] = (
+                t.header.frame_id, from_transform_stamped(t))
+    pose = next(p for p in reversed(poses) if convert.from_stamp(p.header.stamp) in by_stamp
+                and LINK_FRAMES[-1] in by_stamp[convert.from_stamp(p.header.stamp)])
+    links = by_stamp[convert.from_stamp(pose.header.stamp)]
+    np.testing.assert_allclose(chain({**tree, **links}, topics.CAMERA_FRAME, topics.WORLD_FRAME),
+                               convert.from_pose_stamped(pose), atol=1e-6)
+    target = targets[-1]
+    got = by_stamp[convert.from_stamp(target.header.stamp)][topics.TARGET_FRAME]
+    assert got[0] == topics.WORLD_FRAME
+    np.testing.assert_allclose(got[1], convert.from_pose_stamped(target), atol=1e-6)
+
+    assert launch.stop(ros.procs[0]) == 0  # SIGINT: the recorder finishes the bag
+    with AnyReader([bag]) as reader:
+        conns = {c.topic: c for c in reader.connections}
+        assert conns[topics.TF].msgtype == conns[topics.TF_STATIC].msgtype == \
+            "tf2_msgs/msg/TFMessage"
+        frames = set()
+        for c, _, raw in reader.messages([conns[topics.TF], conns[topics.TF_STATIC]]):
+            frames |= {t.child_frame_id for t in reader.deserialize(raw, c.msgtype).transforms}
+    assert frames == {*LINK_FRAMES, topics.FLANGE_FRAME, topics.CAMERA_FRAME, topics.TARGET_FRAME}
