@@ -228,3 +228,16 @@ def test_urdf_loads_into_an_identical_model(puma):
             np.testing.assert_allclose(
                 d.oMf[other.getFrameId(frame)].homogeneous, puma.fkine(q, frame), atol=1e-12
             )
+
+
+def test_urdf_has_visuals_of_every_link_and_the_camera(puma, tmp_path):
+    path = tmp_path / "puma560.urdf"
+    path.write_text(puma.urdf())
+    model = pin.buildModelFromUrdf(str(path))
+    visuals = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL)
+    links = {o.name.rsplit("_", 1)[0] for o in visuals.geometryObjects}
+    assert links == {f"link{i}" for i in range(1, 7)} | {"camera_optical"}
+    # the drawn arm spans the real one: the pedestal cylinder is d1 long, the upper arm a2
+    lengths = sorted(round(o.geometry.halfLength * 2, 5) for o in visuals.geometryObjects
+                     if isinstance(o.geometry, pin.hppfcl.Cylinder))
+    assert {0.67183, 0.4318, 0.15005, 0.0203} <= set(lengths)

@@ -87,6 +87,35 @@ def _xyz(p: np.ndarray) -> str:
     return " ".join(f"{v:.17g}" for v in p)
 
 
+LINK_RADIUS = 0.05  # m, the drawn links; joints are drawn as housings of 1.3 x that radius
+CAMERA_BOX = (0.05, 0.04, 0.06)  # m, the drawn camera body, behind the optical frame
+
+
+def _visual(geometry: str, xyz: str, rpy: str = "0 0 0", material: str = "grey") -> list[str]:
+    return [
+        "    <visual>",
+        f'      <origin xyz="{xyz}" rpy="{rpy}"/>',
+        f"      <geometry>{geometry}</geometry>",
+        f'      <material name="{material}"/>',
+        "    </visual>",
+    ]
+
+
+def link_visuals(L: Link) -> list[str]:
+    """URDF <visual>s of a link in its joint frame: a housing about the joint axis (z), a
+    cylinder along the offset d (z), one along the length a (x, at z = d)."""
+    r = LINK_RADIUS
+    out = _visual(f'<cylinder radius="{1.3 * r:.4g}" length="{2.6 * r:.4g}"/>', "0 0 0",
+                  material="orange")
+    if abs(L.d) > 1e-9:
+        out += _visual(f'<cylinder radius="{r:.4g}" length="{abs(L.d):.17g}"/>',
+                       f"0 0 {L.d / 2:.17g}")
+    if abs(L.a) > 1e-9:
+        out += _visual(f'<cylinder radius="{r:.4g}" length="{abs(L.a):.17g}"/>',
+                       f"{L.a / 2:.17g} 0 {L.d:.17g}", f"0 {pi / 2:.17g} 0")
+    return out
+
+
 class Puma560:
     """PUMA 560 (Corke's Toolbox table) with a flange frame and a camera frame on it.
 
@@ -206,8 +235,13 @@ class Puma560:
     # --- description --------------------------------------------------------------------------
 
     def urdf(self) -> str:
-        """URDF of the arm, the flange and the camera frame, generated from ``LINKS``."""
-        out = ['<?xml version="1.0"?>', '<robot name="puma560">', f'  <link name="{WORLD_FRAME}"/>']
+        """URDF of the arm, the flange and the camera frame, generated from ``LINKS``, with
+        visuals (cylinders along the DH offsets and lengths, the camera as a box) for viewers."""
+        out = ['<?xml version="1.0"?>', '<robot name="puma560">',
+               '  <material name="grey"><color rgba="0.7 0.7 0.72 1"/></material>',
+               '  <material name="orange"><color rgba="0.95 0.55 0.1 1"/></material>',
+               '  <material name="black"><color rgba="0.1 0.1 0.1 1"/></material>',
+               f'  <link name="{WORLD_FRAME}"/>']
         parent, placement = WORLD_FRAME, pin.SE3.Identity()
         for i, L in enumerate(LINKS):
             name, A = f"link{i + 1}", dh_transform(L)
@@ -224,6 +258,7 @@ class Puma560:
                 f' effort="{TAU_MAX[i]:.17g}" velocity="{QD_MAX[i]:.17g}"/>',
                 '  </joint>',
                 f'  <link name="{name}">',
+                *link_visuals(L),
                 '    <inertial>',
                 f'      <origin xyz="{_xyz(com)}" rpy="{_rpy(A.rotation)}"/>',
                 f'      <mass value="{L.m:.17g}"/>',
@@ -245,5 +280,9 @@ class Puma560:
                 '  </joint>',
                 f'  <link name="{name}"/>',
             ]
+        bx, by, bz = CAMERA_BOX  # the camera body behind the optical frame (z forward)
+        out[-1:] = [f'  <link name="{CAMERA_FRAME}">',
+                    *_visual(f'<box size="{bx} {by} {bz}"/>', f"0 0 {-bz / 2}", material="black"),
+                    "  </link>"]
         out.append("</robot>")
         return "\n".join(out) + "\n"
