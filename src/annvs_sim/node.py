@@ -3,7 +3,8 @@
 A wall timer ticks every ``1 / publish_rate / real_time_factor`` s; each tick advances the
 Simulator by as many ``1 / rate`` physics steps as the wall clock (scaled by real_time_factor)
 asks for, then publishes ``/clock``, ``/joint_states``, ``/camera/pose`` and ``/tf`` (world -> link1
-... link6) stamped with sim time; ``/tf_static`` (link6 -> flange -> camera_optical) is latched.
+... link6) stamped with sim time; ``/tf_static`` (link6 -> flange -> camera_optical) is latched;
+``/diagnostics`` once a second (wall clock).
 ``/joint_command`` (JointState, velocity field) sets the velocity target; commands older than
 ``command_timeout`` bring the arm to a smooth halt. ``/robot_description`` is latched.
 """
@@ -14,6 +15,7 @@ import time
 
 import numpy as np
 import pinocchio as pin
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -23,6 +25,7 @@ from std_srvs.srv import Trigger
 
 from annvs_msgs_py import convert, qos, runtime, topics
 from annvs_msgs_py.tf import TfPublisher
+from annvs_msgs_py.viz import Diagnostics
 from annvs_sim import frames
 from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Q_HOME, Simulator
@@ -69,6 +72,8 @@ class SimNode(Node):
         self.tick_steps = max(1, round(rate / self.publish_rate))
         self.wall0, self.steps = time.monotonic(), 0
         self.create_timer(1.0 / self.publish_rate / self.rtf, self.on_tick)
+        self.last_report = (self.wall0, self.sim.t)
+        Diagnostics(self, "annvs_sim", self.report)
         self.publish_state()
 
     def on_tick(self) -> None:
@@ -89,6 +94,18 @@ class SimNode(Node):
             convert.to_pose_stamped(sim.camera_pose(), topics.WORLD_FRAME, t)
         )
         self.tf.send(frames.joint_transforms(sim.robot, sim.q), t)
+
+    def report(self):
+        """Diagnostics of the last second: sim time, achieved real-time factor, command state."""
+        (wall0, t0), wall, t = self.last_report, time.monotonic(), self.sim.t
+        self.last_report = (wall, t)
+        rtf = (t - t0) / (wall - wall0)
+        ok = abs(rtf - self.rtf) <= 0.1 * self.rtf
+        values = {"sim_time_s": f"{t:.3f}", "real_time_factor": f"{rtf:.3f}",
+                  "commanded": self.sim.commanded}
+        if ok:
+            return DiagnosticStatus.OK, "ok", values
+        return DiagnosticStatus.WARN, f"real-time factor {rtf:.2f}, asked {self.rtf:.2f}", values
 
     def on_command(self, msg: JointState) -> None:
         try:

@@ -2,7 +2,9 @@
 
 Subscribes ``/camera/pose``; at ``rate`` Hz (node clock, sim time by default) publishes the
 features, F, the epipoles, CameraInfo, the target pose (also on ``/tf``: world -> target), the
-image at ``image_rate``, and the desired features once (latched). A missing, stale (older than
+target points in ``camera_optical`` (metres), the image at ``image_rate`` with the current and
+desired features as image markers, the desired features once (latched), and ``/diagnostics``
+once a second. A missing, stale (older than
 ``pose_timeout``) or malformed pose gives no output for that frame and a rate-limited warning.
 """
 
@@ -13,14 +15,17 @@ from functools import partial
 
 import cv2
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PolygonStamped, PoseStamped
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import ImageMarker
 
 from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.runtime import ParameterError, declare, default_to_sim_time, spin_node
 from annvs_msgs_py.tf import TfPublisher, to_tf_message
+from annvs_msgs_py.viz import CURRENT, DESIRED, Diagnostics, to_image_marker, to_point_cloud
 from annvs_vision.camera import CentralCamera
 from annvs_vision.scene import FEATURE_SOURCES, FUNDAMENTAL_SOURCES, Features, Scene
 from annvs_vision.target import BOX_SIZE, MOTIONS, TargetMotion, box_points, pose_from_xyz_rpy
@@ -97,7 +102,11 @@ class CameraNode(Node):
         self.pub_info = self.create_publisher(CameraInfo, topics.CAMERA_INFO, qos.STREAM)
         self.pub_target = self.create_publisher(PoseStamped, topics.TARGET_POSE, qos.STREAM)
         self.pub_image = self.create_publisher(Image, topics.IMAGE_RAW, qos.IMAGE)
+        self.pub_markers = self.create_publisher(ImageMarker, topics.IMAGE_MARKERS, qos.STREAM)
+        self.pub_points = self.create_publisher(PointCloud2, topics.POINTS, qos.STREAM)
         self.tf = TfPublisher(self)
+        self.frames, self.dropped, self.visible = 0, 0, 0  # since the last diagnostics
+        Diagnostics(self, "annvs_camera", self.report)
         self.create_subscription(PoseStamped, topics.CAMERA_POSE, self.on_pose, qos.STREAM)
         self.create_timer(1.0 / rate, self.tick)
         self.pub_desired.publish(self.features_msg(self.scene.desired_features(), self.now()))
@@ -124,15 +133,18 @@ class CameraNode(Node):
             age = "none received" if self.pose is None else f"{t - self.pose[0]:.3f} s old"
             self.get_logger().warning(f"no usable camera pose ({age}): no features",
                                       throttle_duration_sec=1.0)
+            self.dropped += 1
             return
         T = self.pose[1]
         try:  # build every message first: publish all of the frame or none of it
             out = self.frame_msgs(T, t)
         except ValueError as err:
             self.get_logger().warning(f"frame dropped: {err}", throttle_duration_sec=1.0)
+            self.dropped += 1
             return
         for pub, msg in out:
             pub.publish(msg)
+        self.frames += 1
 
     def frame_msgs(self, T: np.ndarray, t: float) -> list:
         """(publisher, message) pairs of one frame at camera pose T (4x4 in world), time t."""
@@ -141,6 +153,7 @@ class CameraNode(Node):
         e = np.array([view.epipoles.e1, view.epipoles.e2])
         cam = self.scene.camera
         target = self.scene.target_pose(t)
+        self.visible = int(f.visible.sum())
         out = [
             (self.pub_features, self.features_msg(f, t)),
             (self.pub_epipoles, convert.to_features(e, topics.CAMERA_FRAME, t)),
@@ -148,11 +161,29 @@ class CameraNode(Node):
             (self.pub_info, convert.to_camera_info(cam.K, cam.imagesize, topics.CAMERA_FRAME, t)),
             (self.pub_target, convert.to_pose_stamped(target, topics.WORLD_FRAME, t)),
             (self.tf.pub, to_tf_message([(topics.WORLD_FRAME, topics.TARGET_FRAME, target)], t)),
+            (self.pub_points, to_point_cloud(self.scene.camera_points(T, t), topics.CAMERA_FRAME,
+                                             t)),
         ]
         if self.image_period and t - self.last_image >= self.image_period - 1e-9:
             self.last_image = t
             out.append((self.pub_image, self.image_msg(self.scene.render(T, t), t)))
+            d, frame = self.scene.desired_features(), topics.CAMERA_FRAME
+            out += [
+                (self.pub_markers, to_image_marker(f.uv, f.visible, "features", CURRENT, frame, t)),
+                (self.pub_markers, to_image_marker(d.uv, d.visible, "desired", DESIRED, frame, t)),
+            ]
         return out
+
+    def report(self):
+        """Diagnostics of the last second: frames published and dropped, pose age."""
+        age = self.now() - self.pose[0] if self.pose is not None else float("nan")
+        values = {"frames": self.frames, "dropped": self.dropped, "visible_points": self.visible,
+                  "pose_age_s": f"{age:.3f}", "image_rate_hz": 1 / self.image_period
+                  if self.image_period else 0.0}
+        ok = self.frames > 0 and self.dropped == 0
+        message = "ok" if ok else f"{self.dropped} frames dropped, {self.frames} published"
+        self.frames = self.dropped = 0
+        return DiagnosticStatus.OK if ok else DiagnosticStatus.WARN, message, values
 
     def image_msg(self, img: np.ndarray, t: float) -> Image:
         msg = Image(height=img.shape[0], width=img.shape[1], encoding="mono8", step=img.shape[1])

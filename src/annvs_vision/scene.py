@@ -115,6 +115,11 @@ class Scene:
         T = self.motion.pose(t)
         return T[:3, :3] @ self.points + T[:3, 3:]
 
+    def camera_points(self, camera_pose: np.ndarray, t: float) -> np.ndarray:
+        """3xN target points in the camera frame at ``camera_pose`` (4x4 in world), time t (m)."""
+        R, p = camera_pose[:3, :3], camera_pose[:3, 3:]
+        return R.T @ (self.world_points(t) - p)
+
     def desired_camera_pose(self, t: float) -> np.ndarray:
         """4x4 desired camera pose in world at time t (it moves with the target)."""
         return self.motion.pose(t) @ self.desired_pose
