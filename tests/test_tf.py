@@ -7,6 +7,7 @@ from geometry_msgs.msg import PoseStamped
 from rosbags.highlevel import AnyReader
 from tf2_msgs.msg import TFMessage
 
+from annvs_bag.scene3d import Scene, plot_scene
 from annvs_msgs_py import convert, launch, schemas, topics
 from annvs_msgs_py.tf import STATIC, from_transform_stamped, to_tf_message
 from annvs_sim.frames import LINK_FRAMES, joint_transforms, static_transforms
@@ -81,7 +82,10 @@ def test_sim_and_camera_publish_tf_that_a_subscriber_and_the_bag_receive(ros, tm
     assert got[0] == topics.WORLD_FRAME
     np.testing.assert_allclose(got[1], convert.from_pose_stamped(target), atol=1e-6)
 
-    assert launch.stop(ros.procs[0]) == 0  # SIGINT: the recorder finishes the bag
+    # the recorder (and this node) subscribe to /tf_static; then SIGINT finishes the bag
+    assert ros.spin_until(lambda: ros.node.count_subscribers(topics.TF_STATIC) >= 2, timeout=10)
+    ros.spin_for(0.5)
+    assert launch.stop(ros.procs[0]) == 0
     with AnyReader([bag]) as reader:
         conns = {c.topic: c for c in reader.connections}
         assert conns[topics.TF].msgtype == conns[topics.TF_STATIC].msgtype == \
@@ -90,3 +94,10 @@ def test_sim_and_camera_publish_tf_that_a_subscriber_and_the_bag_receive(ros, tm
         for c, _, raw in reader.messages([conns[topics.TF], conns[topics.TF_STATIC]]):
             frames |= {t.child_frame_id for t in reader.deserialize(raw, c.msgtype).transforms}
     assert frames == {*LINK_FRAMES, topics.FLANGE_FRAME, topics.CAMERA_FRAME, topics.TARGET_FRAME}
+
+    # annvs-plot's 3-D scene draws the arm from the bag's TF: its tip is the camera
+    scene = Scene(bag)
+    S = scene.skeleton(scene.arms[-1])  # world, link1 ... link6, flange, camera_optical
+    assert S.shape == (3, 9)
+    np.testing.assert_allclose(S[:, -1], scene.camera[max(scene.camera)][:3, 3], atol=1e-3)
+    assert plot_scene(bag, tmp_path) == tmp_path / "scene3d.png"

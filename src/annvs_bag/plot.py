@@ -3,8 +3,9 @@
 ``annvs-plot BAG --out DIR`` writes, for the topics the bag holds:
 ``features.png`` (feature trajectories in the image plane, desired positions marked; paper
 Fig. 5), ``joint_velocity.png`` (joint velocity commands, waist/shoulder/elbow and the three
-wrist joints; paper Fig. 6), ``error.png`` (feature error norm, log scale) and ``epipoles.png``
-(both epipoles over time). Times are header stamps (sim time), from the first message.
+wrist joints; paper Fig. 6), ``error.png`` (feature error norm, log scale), ``epipoles.png``
+(both epipoles over time) and ``scene3d.png`` (the arm at start and end, the camera's path, the
+target points; ``annvs_bag.scene3d``). Times are header stamps (sim time), from the first message.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 
 from annvs_bag.bagfile import BagError, BagReader  # noqa: E402
+from annvs_bag.scene3d import plot_scene  # noqa: E402
 from annvs_msgs_py import topics  # noqa: E402
 from annvs_msgs_py.schemas import SchemaError, message_class  # noqa: E402
 
@@ -187,6 +189,8 @@ def plot_bag(path: str | Path, out: str | Path) -> list[Path]:
         written.append(plot_error(t, e, out, t0))
     if data.get(topics.EPIPOLES):
         written.append(plot_epipoles(data, out, t0))
+    if scene := plot_scene(path, out):
+        written.append(scene)
     return written
 
 
