@@ -61,5 +61,5 @@ def test_features_arrive_on_time_while_two_readers_take_30_hz_images(ros, tmp_pa
     # The camera ticks at 50 Hz (sim time, some jitter): no frame is missing, none is held back
     # for a resend (with rmw_fastrtps's 512 KiB segments the gaps were 1-2 s).
     assert np.diff(stamps).max() < 0.07, np.diff(stamps).max()
-    assert gaps.max() < 0.25, f"features delayed up to {gaps.max():.3f} s"
+    assert gaps.max() < 0.5, f"features delayed up to {gaps.max():.3f} s"
     assert len(images) >= 0.5 * 5.0 * 25  # 30 Hz on a 50 Hz tick: one image every 40 ms

@@ -57,8 +57,19 @@ def test_camera_and_sim_publish_viewer_topics(ros):
     # markers: the current and the desired points, 8 each, in pixels
     assert {m.ns for m in markers} == {"features", "desired"}
     assert all(len(m.points) == 8 and m.header.frame_id == topics.CAMERA_FRAME for m in markers)
-    # diagnostics from both nodes, once a second, OK
+    # diagnostics from both nodes, once a second (OK, or WARN when this machine is too loaded
+    # for 1x real time or the camera dropped frames: the values say which)
     assert names() == {"annvs_sim", "annvs_camera"}
-    last = {s.name: s for d in diagnostics for s in d.status}
-    assert all(s.level == DiagnosticStatus.OK for s in last.values()), last
-    assert int(next(kv.value for kv in last["annvs_camera"].values if kv.key == "frames")) > 30
+    ros.spin_until(lambda: sum(s.name == "annvs_sim" for d in diagnostics for s in d.status) >= 2,
+                   timeout=5)
+    values = {}
+    for d in diagnostics:
+        for st in d.status:
+            assert st.level in (DiagnosticStatus.OK, DiagnosticStatus.WARN)
+            assert (st.level == DiagnosticStatus.OK) == (st.message == "ok"), st
+            values.setdefault(st.name, []).append({kv.key: kv.value for kv in st.values})
+    sim_times = [float(v["sim_time_s"]) for v in values["annvs_sim"]]
+    assert len(sim_times) >= 2 and sim_times[-1] - sim_times[-2] > 0.3  # ~1 s apart
+    assert 0.3 < float(values["annvs_sim"][-1]["real_time_factor"]) < 1.5
+    assert int(values["annvs_camera"][-1]["frames"]) > 10  # 50 Hz
+    assert float(values["annvs_camera"][-1]["image_rate_hz"]) == 10.0
