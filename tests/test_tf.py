@@ -4,12 +4,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from geometry_msgs.msg import PoseStamped
+from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 from tf2_msgs.msg import TFMessage
 
 from annvs_bag.scene3d import Scene, plot_scene
 from annvs_msgs_py import convert, launch, schemas, topics
-from annvs_msgs_py.tf import STATIC, from_transform_stamped, to_tf_message
+from annvs_msgs_py.tf import STATIC, from_transform_stamped, to_tf_cdr, to_tf_message
 from annvs_sim.frames import LINK_FRAMES, joint_transforms, static_transforms
 from annvs_sim.puma560 import Puma560
 
@@ -43,6 +44,18 @@ def test_chained_transforms_are_the_forward_kinematics(seed):
     assert [t.child_frame_id for t in msg.transforms] == list(LINK_FRAMES)
     for t, (_, _, T) in zip(msg.transforms, joint_transforms(robot, q), strict=True):
         np.testing.assert_allclose(from_transform_stamped(t), T, atol=1e-12)
+
+
+def test_hand_serialized_tf_is_what_rclpy_serializes():
+    robot = Puma560(camera_mount=mount())
+    q = np.random.default_rng(7).uniform(*robot.qlim)
+    for transforms in (joint_transforms(robot, q), static_transforms(robot), []):
+        raw = to_tf_cdr(transforms, 1234.5678)
+        expected = to_tf_message(transforms, 1234.5678)
+        assert len(raw) == len(serialize_message(expected))  # rclpy's padding bytes are garbage
+        assert deserialize_message(raw, TFMessage) == expected
+    with pytest.raises(ValueError, match="world -> target"):
+        to_tf_cdr([("world", "target", np.full((4, 4), np.nan))], 0.0)
 
 
 def test_tf2_msgs_is_jazzys():

@@ -6,7 +6,9 @@ the type's full ``ros2msg`` schema (``annvs_msgs_py.schemas``), log time = DDS r
 Two derived channels in Foxglove's own schemas: ``/foxglove/transforms`` (FrameTransforms, from
 ``/tf`` and ``/tf_static``) and ``/camera/image_annotations`` (ImageAnnotations: the latest
 ``/camera/image_markers`` of each namespace, drawn over ``/camera/image_raw``). Nothing is
-decoded until a client subscribes.
+decoded until a client subscribes. Latched topics (``/robot_description``, ``/tf_static``, ...:
+every publisher transient local) are sent again to each client that subscribes later, as a
+transient-local subscription would get them.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from foxglove.messages import (
     Vector3,
 )
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from annvs_bag.bagfile import is_regex
@@ -71,6 +74,22 @@ def points_annotation(marker) -> PointsAnnotation:
         thickness=float(marker.scale))
 
 
+class Subscriptions(foxglove.ServerListener):
+    """Topics clients subscribed to since the last ``take`` (called from the SDK's threads)."""
+
+    def __init__(self):
+        self.topics: set[str] = set()
+
+    def on_subscribe(self, client, channel) -> None:
+        self.topics.add(channel.topic)
+
+    def take(self) -> set[str]:
+        out = set()
+        while self.topics:
+            out.add(self.topics.pop())
+        return out
+
+
 class Bridge(Node):
     """Discovers topics, subscribes raw, logs every message to a foxglove-sdk WebSocket server."""
 
@@ -86,8 +105,10 @@ class Bridge(Node):
         self.depth = declare(self, "queue_depth", 1000, "subscription depth per topic",
                              lambda v: v >= 1, ">= 1")
         self.exclude = re.compile(exclude) if exclude else None
+        self.joined = Subscriptions()
         try:
-            self.server = foxglove.start_server(name="annvs", host=host, port=port)
+            self.server = foxglove.start_server(name="annvs", host=host, port=port,
+                                                server_listener=self.joined)
         except Exception as err:  # the SDK raises its own error types for bind failures
             raise ParameterError(f"cannot listen on {host}:{port}: {err}") from None
         self.channels: dict[str, foxglove.Channel] = {}
@@ -96,11 +117,14 @@ class Bridge(Node):
         self.transforms = FrameTransformsChannel(TRANSFORMS)
         self.annotations = ImageAnnotationsChannel(ANNOTATIONS)
         self.markers: dict[str, PointsAnnotation] = {}
+        self.latched: dict[str, bytes] = {}  # the last message of each latched topic
         self.create_timer(period, self.discover)
         self.get_logger().info(f"Foxglove WebSocket on ws://{host}:{self.server.port}")
         self.discover()
 
     def discover(self) -> None:
+        for topic in self.joined.take() & self.latched.keys():  # a late joiner
+            self.channels[topic].log(self.latched[topic], log_time=time.time_ns())
         for topic, types in self.get_topic_names_and_types():
             if (topic in self.subs or topic in self.skipped or QUIET.match(topic)
                     or self.exclude is not None and self.exclude.search(topic)):
@@ -123,10 +147,14 @@ class Bridge(Node):
                            topics.TF_STATIC: (self.transforms, self.on_tf),
                            topics.IMAGE_MARKERS: (self.annotations, self.on_marker),
                            }.get(topic, (None, None))
+        qos = match_qos(offered, self.depth)
+        latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
 
         def forward(data: bytes, info: dict) -> None:
             log_time = info.get("received_timestamp") or time.time_ns()
             channel.log(data, log_time=log_time)
+            if latched:
+                self.latched[topic] = data
             if derived is not None and derived.has_sinks():
                 derive(deserialize_message(data, msg_type), log_time)
 
@@ -135,8 +163,7 @@ class Bridge(Node):
             drain(self.subs[topic], forward, DRAIN)
 
         self.channels[topic] = channel
-        self.subs[topic] = self.create_subscription(
-            msg_type, topic, on_message, match_qos(offered, self.depth), raw=True)
+        self.subs[topic] = self.create_subscription(msg_type, topic, on_message, qos, raw=True)
         self.get_logger().info(f"forwarding {topic} [{type_name}]")
 
     def on_tf(self, msg, log_time: int) -> None:

@@ -1,12 +1,15 @@
 """TF as robot_state_publisher sends it: ``/tf`` (moving joints), ``/tf_static`` (fixed, latched).
 
 A transform is ``(parent, child, T)`` with T the 4x4 pose of ``child`` in ``parent`` (metres).
+The nodes publish TF serialized here (``to_tf_cdr``, little-endian CDR as rclpy writes it): at
+250 Hz, building and serializing six rclpy TransformStamped objects cost ~0.8 ms a message.
 ``tf2_msgs`` has no PyPI wheel: annvs builds it from ``interfaces/tf2_msgs`` (``make interfaces``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import struct
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -27,21 +30,50 @@ STATIC = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 Transform = tuple[str, str, np.ndarray]
 
 
-def to_transform_stamped(parent: str, child: str, T: np.ndarray, t: float) -> TransformStamped:
-    """Pose of ``child`` in ``parent`` (4x4) at time t (s) -> TransformStamped."""
+def _translation_quaternion(parent: str, child: str, T: np.ndarray) -> list[float]:
+    """x y z, qx qy qz qw (qw >= 0) of a finite 4x4 transform."""
     T = np.asarray(T, dtype=float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise ValueError(f"transform {parent} -> {child}: expected a finite 4x4 matrix")
+    xyzw = pin.Quaternion(T[:3, :3]).coeffs()
+    return [*T[:3, 3].tolist(), *(-xyzw if xyzw[3] < 0 else xyzw).tolist()]
+
+
+def to_transform_stamped(parent: str, child: str, T: np.ndarray, t: float) -> TransformStamped:
+    """Pose of ``child`` in ``parent`` (4x4) at time t (s) -> TransformStamped."""
+    x, y, z, qx, qy, qz, qw = _translation_quaternion(parent, child, T)
     msg = TransformStamped()
     msg.header.frame_id, msg.child_frame_id = parent, child
     msg.header.stamp = to_stamp(t)
     tr, r = msg.transform.translation, msg.transform.rotation
-    tr.x, tr.y, tr.z = (float(v) for v in T[:3, 3])
-    xyzw = pin.Quaternion(T[:3, :3]).coeffs()
-    if xyzw[3] < 0:
-        xyzw = -xyzw
-    r.x, r.y, r.z, r.w = (float(v) for v in xyzw)
+    tr.x, tr.y, tr.z = x, y, z
+    r.x, r.y, r.z, r.w = qx, qy, qz, qw
     return msg
+
+
+def to_tf_cdr(transforms: Sequence[Transform], t: float) -> bytes:
+    """The serialized tf2_msgs/TFMessage of ``to_tf_message`` (CDR, little endian)."""
+    stamp = to_stamp(t)
+    buf = bytearray(b"\0\x01\0\0")  # encapsulation: CDR_LE; alignment counts from after it
+
+    def align(n: int) -> None:
+        buf.extend(bytes(-(len(buf) - 4) % n))
+
+    def string(text: str) -> None:
+        b = text.encode() + b"\0"
+        align(4)
+        buf.extend(struct.pack("<I", len(b)) + b)
+
+    buf.extend(struct.pack("<I", len(transforms)))
+    for parent, child, T in transforms:
+        values = _translation_quaternion(parent, child, T)
+        align(4)
+        buf.extend(struct.pack("<iI", stamp.sec, stamp.nanosec))
+        string(parent)
+        string(child)
+        align(8)
+        buf.extend(struct.pack("<7d", *values))
+    return bytes(buf)
 
 
 def to_tf_message(transforms: Iterable[Transform], t: float) -> TFMessage:
@@ -67,5 +99,5 @@ class TfPublisher:
             self.pub_static = node.create_publisher(TFMessage, TF_STATIC, STATIC)
             self.pub_static.publish(to_tf_message(static, stamp))
 
-    def send(self, transforms: Iterable[Transform], t: float) -> None:
-        self.pub.publish(to_tf_message(transforms, t))
+    def send(self, transforms: Sequence[Transform], t: float) -> None:
+        self.pub.publish(to_tf_cdr(transforms, t))

@@ -16,8 +16,8 @@ LINK_FRAMES: tuple[str, ...] = tuple(f"link{i}" for i in range(1, 7))
 
 
 def joint_transforms(robot: Puma560, q: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
-    """(parent, child, 4x4 child in parent) of each revolute joint at q (rad)."""
-    data = robot.model.createData()
+    """(parent, child, 4x4 child in parent) of each revolute joint at q (rad); uses robot.data."""
+    data = robot.data
     pin.forwardKinematics(robot.model, data, np.asarray(q, float))
     parents = (WORLD_FRAME, *LINK_FRAMES[:-1])
     return [(p, c, data.liMi[i + 1].homogeneous)

@@ -24,7 +24,7 @@ from visualization_msgs.msg import ImageMarker
 
 from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.runtime import ParameterError, declare, default_to_sim_time, spin_node
-from annvs_msgs_py.tf import TfPublisher, to_tf_message
+from annvs_msgs_py.tf import TfPublisher, to_tf_cdr
 from annvs_msgs_py.viz import CURRENT, DESIRED, Diagnostics, to_image_marker, to_point_cloud
 from annvs_vision.camera import CentralCamera
 from annvs_vision.scene import FEATURE_SOURCES, FUNDAMENTAL_SOURCES, Features, Scene
@@ -160,7 +160,7 @@ class CameraNode(Node):
             (self.pub_f, convert.to_multiarray(view.F, ["rows", "cols"])),
             (self.pub_info, convert.to_camera_info(cam.K, cam.imagesize, topics.CAMERA_FRAME, t)),
             (self.pub_target, convert.to_pose_stamped(target, topics.WORLD_FRAME, t)),
-            (self.tf.pub, to_tf_message([(topics.WORLD_FRAME, topics.TARGET_FRAME, target)], t)),
+            (self.tf.pub, to_tf_cdr([(topics.WORLD_FRAME, topics.TARGET_FRAME, target)], t)),
             (self.pub_points, to_point_cloud(self.scene.camera_points(T, t), topics.CAMERA_FRAME,
                                              t)),
         ]
