@@ -94,8 +94,8 @@ float32 = st.floats(-1e4, 1e4, allow_nan=False, width=32)
        value=bad)
 def test_features_round_trip_and_rejection(uvz, value):
     a = np.array(uvz, dtype=float).reshape(-1, 3)
-    msg = convert.to_features(a, "camera_optical", 2.0)
-    np.testing.assert_array_equal(convert.from_features(msg, len(a)), a)
+    msg = convert.to_polygon(a, "camera_optical", 2.0)
+    np.testing.assert_array_equal(convert.from_polygon(msg, len(a)), a)
     with pytest.raises(ValueError, match="points, expected"):
         convert.from_features(msg, len(a) + 1)
     if len(a):
@@ -103,7 +103,7 @@ def test_features_round_trip_and_rejection(uvz, value):
         with pytest.raises(ValueError, match="non-finite"):
             convert.from_features(msg)
     with pytest.raises(ValueError, match="Nx3"):
-        convert.to_features(np.zeros((len(a), 2)), "camera_optical")
+        convert.to_polygon(np.zeros((len(a), 2)), "camera_optical")
 
 
 @SETTINGS

@@ -52,7 +52,7 @@ SEED_MAX = 2**32 - 1
 def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]:
     """Parameters of each node for this run, in start order (a --params-file overrides them)."""
     record = {} if args.no_record else {"annvs-record": {"output": str(args.out / "bag")}}
-    if record and not args.record_images:
+    if record and args.no_record_images:
         image = topics.resolve(topics.IMAGE_RAW, args.namespace or "/")
         record["annvs-record"]["exclude"] = f"^{re.escape(image)}$"
     params = {
@@ -64,7 +64,7 @@ def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]
                          "desired_pose": xyz_rpy(scenario.desired_pose),
                          "target_motion": args.target_motion, "target_speed": args.target_speed,
                          "target_direction": list(args.target_direction),
-                         "target_radius": args.target_radius},
+                         "target_radius": args.target_radius, "image_rate": args.image_rate},
         "annvs-controller": {"law": args.law, "wait_for_subscribers": 1 + len(record),
                              "wait_for_status_subscribers": 1 + len(record)},
     }
@@ -95,8 +95,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--discovery-range", default="LOCALHOST", choices=["LOCALHOST", "SUBNET"],
                    help="ROS_AUTOMATIC_DISCOVERY_RANGE: SUBNET for nodes on several hosts")
     p.add_argument("--no-record", action="store_true", help="do not record a bag")
-    p.add_argument("--record-images", action="store_true",
-                   help="record /camera/image_raw too (1 MB each; see README on UDP and images)")
+    p.add_argument("--no-record-images", action="store_true",
+                   help="leave /camera/image_raw (1 MB each) out of the bag")
+    p.add_argument("--image-rate", type=float, default=10.0,
+                   help="camera image rate, Hz (0..30, 0 = no image)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--target-motion", default="static", choices=list(MOTIONS),
                    help="target motion (a moving target is tracked until --max-time)")
@@ -117,6 +119,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error(f"--real-time-factor {args.real_time_factor}: expected 0.01..100")
     if args.seed is not None and not 0 <= args.seed <= SEED_MAX:
         p.error(f"--seed {args.seed}: expected 0..{SEED_MAX}")
+    if not 0 <= args.image_rate <= 30:
+        p.error("--image-rate must be in 0..30")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         p.error("--domain-id must be in 0..232")
     if args.namespace and not re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", args.namespace):

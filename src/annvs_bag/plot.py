@@ -4,9 +4,10 @@
 ``features.png`` (feature trajectories in the image plane, desired positions marked; paper
 Fig. 5), ``joint_velocity.png`` (joint velocity commands, waist/shoulder/elbow and the three
 wrist joints; paper Fig. 6), ``error.png`` (feature error norm, log scale), ``epipoles.png``
-(both epipoles over time) and, when the target moved, ``tracking.png`` (the tracking error on a
-linear scale over the target's speed and the servo's estimate of the target-induced feature
-rate). Times are header stamps (sim time), from the first message.
+(both epipoles over time), ``scene3d.png`` (the arm at start and end, the camera's path, the
+target points; ``annvs_bag.scene3d``) and, when the target moved, ``tracking.png`` (the tracking
+error on a linear scale over the target's speed and the servo's estimate of the target-induced
+feature rate). Times are header stamps (sim time), from the first message.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 
 from annvs_bag.bagfile import BagError, BagReader  # noqa: E402
+from annvs_bag.scene3d import plot_scene  # noqa: E402
 from annvs_msgs_py import topics  # noqa: E402
 from annvs_msgs_py.schemas import SchemaError, message_class  # noqa: E402
 
@@ -47,8 +49,7 @@ def load(path: str | Path) -> dict[str, list[tuple[float, object]]]:
     names = {}  # bag topic -> annvs topic name, in whatever namespace the run was
     for m in reader.messages():
         if m.topic not in names:
-            names[m.topic] = next((w for w in WANTED if m.topic == w or m.topic.endswith(
-                "/" + w)), None)
+            names[m.topic] = topics.match(m.topic, WANTED)
         if names[m.topic] is None:
             continue
         try:
@@ -234,6 +235,8 @@ def plot_bag(path: str | Path, out: str | Path) -> list[Path]:
     _, p = target_track(data)
     if len(p) > 1 and np.max(np.linalg.norm(p - p[0], axis=1)) > MOVED_M:
         written.append(plot_tracking(data, out, t0))
+    if scene := plot_scene(path, out):
+        written.append(scene)
     return written
 
 

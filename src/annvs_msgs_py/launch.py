@@ -1,8 +1,8 @@
 """Start and stop annvs processes in an isolated ROS 2 graph (there is no ros2 launch on PyPI).
 
 ``reserved_domain_id`` locks a ``ROS_DOMAIN_ID`` for a run; ``ros_env`` gives a child environment
-with that id, localhost-only discovery (or the subnet's, for several hosts) and UDP-only Fast DDS
-transport (no /dev/shm segments left behind by a killed process).
+with that id, localhost-only discovery (or the subnet's, for several hosts) and annvs's Fast DDS
+profile (``fastdds.xml``: shared memory sized for the 1 MB image).
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import domain_coordinator
+
+from annvs_msgs_py import FASTDDS_PROFILE
 
 
 @contextlib.contextmanager
@@ -49,7 +51,7 @@ def ros_env(domain_id: int, base: dict[str, str] | None = None,
     env = dict(os.environ if base is None else base)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery
-    env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", FASTDDS_PROFILE)  # one given explicitly wins
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     env["PYTHONUNBUFFERED"] = "1"
     return env

@@ -18,6 +18,11 @@ FEATURES_DESIRED = "camera/features_desired"
 EPIPOLES = "camera/epipoles"
 FUNDAMENTAL = "camera/fundamental"
 SERVO_STATUS = "servo/status"
+IMAGE_MARKERS = "camera/image_markers"
+POINTS = "camera/points"
+DIAGNOSTICS = "/diagnostics"  # absolute, as diagnostic aggregators expect
+TF = "/tf"  # absolute, as tf2 expects
+TF_STATIC = "/tf_static"
 
 WORLD_FRAME = "world"
 FLANGE_FRAME = "flange"
@@ -40,3 +45,9 @@ def relative(name: str, namespace: str = "/") -> str:
     ``resolve``; a name outside the namespace is returned as it is)."""
     prefix = namespace.rstrip("/") + "/"
     return name[len(prefix):] if name.startswith(prefix) and name != CLOCK else name
+
+
+def match(name: str, wanted: tuple[str, ...]) -> str | None:
+    """The annvs topic of ``wanted`` that the absolute ``name`` (a bag's, the graph's) is, in
+    whatever namespace the run was (``/robot1/camera/pose`` is ``camera/pose``), or None."""
+    return next((w for w in wanted if name == w or name.endswith("/" + w.lstrip("/"))), None)
