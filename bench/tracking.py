@@ -6,10 +6,10 @@ PUMA 560 dynamics, the node's ``Servo`` with target-motion compensation).
 
 Cases: linear along world x, y and z and the 0.1 m circle, at 2.5, 5 and 10 cm/s; a target that
 moves at 5 cm/s along y and stops; each with and without 0.5 px noise. The arm first converges on
-the still target (3 s), then the target moves for 3 s (a linear path centred on its nominal
-pose, so that it stays within the arm's reach: ±15 cm at 10 cm/s) or, for start-stop, for 2 s
-and stands still again. "Steady" is from 1 s after the motion starts to its end. Columns:
-steady mean / p95 ‖e‖ (px), mean pose lag (mm, camera to the moving desired pose), time from the
+the still target (3 s), then the target moves for 3 s (linear: towards the arm along −x, aside
+along +y, up along +z, so that it stays within the arm's reach: 30 cm at 10 cm/s) or, for
+start-stop, for 2 s and stands still again. "Steady" is from 1 s after the motion starts to its
+end. Columns: steady mean / p95 ‖e‖ (px), mean pose lag (mm, camera to the moving desired pose), time from the
 motion's start to the first ‖e‖ < 1 px after it left 1 px (s), recovery after the stop (s until
 ‖e‖ stays below 0.5 px; with noise, below 1.5× the static noise floor). ``--compensation off`` runs
 the plain proportional law for comparison. Ends with the static accuracy check (the Jacobian law
@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import replace
 from multiprocessing import get_context
 
 import numpy as np
@@ -38,7 +37,7 @@ from annvs_vision.target import TargetMotion
 
 MOVE, STEADY = (3.0, 6.0), 4.0  # the target moves between these times (s); steady from STEADY
 STOP = (3.0, 5.0)  # the start-stop target moves between these times (s), the run ends at 7 s
-DIRECTIONS = {"x": (1.0, 0, 0), "y": (0, 1.0, 0), "z": (0, 0, 1.0)}
+DIRECTIONS = {"x": (-1.0, 0, 0), "y": (0, 1.0, 0), "z": (0, 0, 1.0)}  # towards the arm, aside, up
 _W: dict = {}
 
 
@@ -64,13 +63,8 @@ def _run(job: tuple[str, dict, int]) -> dict:
     s = random_scenario(seed, robot, camera)
     kind, _, axis = case["motion"].partition(" ")
     t0, t1 = STOP if kind == "start-stop" else MOVE
-    direction = np.array(DIRECTIONS.get(axis, (1.0, 0, 0)))
-    pose0 = s.target_pose.copy()
-    if kind != "circular":  # centre the path on the nominal pose
-        pose0[:3, 3] -= 0.5 * case["speed"] * (t1 - t0) * direction
-    motion = TargetMotion(pose0, "circular" if kind == "circular" else "linear",
-                          case["speed"], direction, 0.1, t0, t1)
-    s = replace(s, target_pose=pose0)
+    motion = TargetMotion(s.target_pose, "circular" if kind == "circular" else "linear",
+                          case["speed"], DIRECTIONS.get(axis, (1.0, 0, 0)), 0.1, t0, t1)
     jac = JacobianLaw(robot, camera)
     law = jac if law_name == "jacobian" else ANNLaw.load(SHIPPED_MODEL, robot, camera, jac)
     r = run_episode(s, law, scenario_scene(s, motion=motion, noise_px=case["noise"], seed=seed),

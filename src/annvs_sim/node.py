@@ -147,8 +147,9 @@ class SimNode(Node):
             self.commander.counts["malformed"] += 1
             self.get_logger().warning(f"command ignored: {err}", throttle_duration_sec=1.0)
             return False
-        if self.commander.node != commander:
-            self.get_logger().info(f"commander: {self.commander.node}")
+        finally:  # a commander is identified by its first command, even a rejected one
+            if self.commander.node != commander:
+                self.get_logger().info(f"commander: {self.commander.node}")
         self.sim.command(qd, stamp)
         return True
 
