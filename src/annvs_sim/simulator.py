@@ -62,16 +62,18 @@ class Simulator:
         self.data = self.model.createData()
         self.dt, self.command_timeout = float(dt), float(command_timeout)
         self.kp, self.kd, self.max_lag = float(kp), float(kd), float(max_lag)
-        self._kp, self._kd = np.full(6, self.kp), np.full(6, self.kd)  # arrays: faster products
-        self._lag, self._zero, self._inf = np.full(6, self.max_lag), np.zeros(6), np.full(6, np.inf)
         self._dv = halt_decel * dt
         self._lo, self._hi = self.robot.qlim[0].copy(), self.robot.qlim[1].copy()
-        self._lo_list, self._hi_list = self._lo.tolist(), self._hi.tolist()
+        self._bounds = list(zip(self._lo.tolist(), self._hi.tolist(), strict=True))
         self._tau_max, self._qd_max = self.robot.tau_max, self.robot.qd_max
+        self._tau_max_list = self._tau_max.tolist()
         self._friction, self._servo = friction, servo
         self.coulomb_velocity = float(coulomb_velocity)
-        self._inv_vc = np.full(6, 1.0 / coulomb_velocity)
-        self._nBv, self._nCm, self._nCd = self.robot._nBv, self.robot._nCm, self.robot._nCd
+        self._inv_vc = 1.0 / self.coulomb_velocity
+        self._fric = list(zip(self.robot._nBv.tolist(), self.robot._nCm.tolist(),
+                              self.robot._nCd.tolist(), strict=True))
+        self._zero, self._inf = np.zeros(6), np.full(6, np.inf)
+        self._a, self._u = np.zeros(6), np.zeros(6)  # RNEA and ABA inputs, reused every step
         self._cam = self.model.getFrameId(CAMERA_FRAME)
         self.q0 = self._checked_q(Q_HOME if q0 is None else q0, "q0")
         self.t = 0.0
@@ -117,52 +119,79 @@ class Simulator:
         return self.t - self.t_cmd <= self.command_timeout
 
     def step(self, n: int = 1) -> None:
-        """Advance n physics steps of dt (written for speed: few numpy calls, no Python scalars)."""
-        model, data, dt = self.model, self.data, self.dt
-        nBv, nCm, nCd, inv_vc = self._nBv, self._nCm, self._nCd, self._inv_vc
-        q, qd, q_ref, qd_ref = self.q, self.qd, self.q_ref, self.qd_ref
-        tau_max = self._tau_max
-        lo_l, hi_l = self._lo_list, self._hi_list
-        kp, kd, lag = self._kp, self._kd, self._lag
-        mn, mx = np.minimum, np.maximum
-        zero = self._zero
+        """Advance n physics steps of dt.
+
+        Written for speed: per step the two Pinocchio calls (RNEA, ABA) on reused arrays, and
+        Python float arithmetic on 6-element lists for the rest (cheaper than numpy calls on
+        6-vectors). Every operation is the elementwise IEEE one of the array form in the module
+        docstring, in the same order, so trajectories are bit-identical to it.
+        """
+        model, data, dt, rnea, aba = self.model, self.data, self.dt, pin.rnea, pin.aba
+        q, qd, qd_ref, a_in, u_in = self.q, self.qd, self.qd_ref, self._a, self._u
+        kp, kd, lag, inv_vc = self.kp, self.kd, self.max_lag, self._inv_vc
+        fric, tau_max, bounds = self._fric, self._tau_max_list, self._bounds
+        q_l, qd_l, q_ref, qd_ref_l = q.tolist(), qd.tolist(), self.q_ref.tolist(), qd_ref.tolist()
+        tau, qdd = self.tau, self.qdd
+        friction, servo = self._friction, self._servo
         for _ in range(n):
+            # 1. reference
             if self.t - self.t_cmd <= self.command_timeout:
                 if self._new:
                     qd_ref[:] = self.qd_cmd
                     self._new, self._moving, self._still = False, qd_ref.all(), not qd_ref.any()
+                    qd_ref_l = qd_ref.tolist()
             elif self._ramping:
-                qd_ref -= mn(mx(qd_ref, -self._dv), self._dv)
+                qd_ref -= np.minimum(np.maximum(qd_ref, -self._dv), self._dv)
                 self._ramping, self._moving = qd_ref.any(), qd_ref.all()
                 self._still = not self._ramping
-            if self._friction:  # Puma560.friction(qd, coulomb_velocity), inlined for speed
-                c = mn(mx(qd * inv_vc, -1.0), 1.0)
-                tau_f = nBv * qd + nCm * c + nCd * np.abs(c)
+                qd_ref_l = qd_ref.tolist()
+            # friction tau_f = nBv qd + nCm c + nCd |c|, c = clip(qd / coulomb_velocity, -1, 1),
+            # and the servo's acceleration demand a (2.), one pass over the joints
+            moving, still = self._moving, self._still
+            if not (moving or still):  # stopped joints hold q_ref, moving ones follow q
+                q_ref = [p if r != 0.0 else h for p, r, h in zip(q_l, qd_ref_l, q_ref, strict=True)]
+            elif moving:  # every joint moving: velocity loop only
+                q_ref = q_l
+            tau_f, a = [], []
+            for v, p, h, r, (b, cm, cd) in zip(qd_l, q_l, q_ref, qd_ref_l, fric, strict=True):
+                if friction:
+                    c = v * inv_vc
+                    c = -1.0 if c < -1.0 else 1.0 if c > 1.0 else c
+                    tau_f.append(b * v + cm * c + cd * abs(c))
+                else:
+                    tau_f.append(0.0)
+                if moving:
+                    a.append(kd * (r - v))
+                else:
+                    e = h - p
+                    e = -lag if e < -lag else lag if e > lag else e
+                    a.append(kp * e - kd * v if still else kp * e + kd * (r - v))
+            # 2. servo: one RNEA, torque saturation
+            if servo:
+                a_in[:] = a
+                r_l = rnea(model, data, q, qd, a_in).tolist()
+                tau_l = [x - f for x, f in zip(r_l, tau_f, strict=True)]
+                for x, m in zip(tau_l, tau_max, strict=True):
+                    if abs(x) > m:
+                        tau_l = self._saturate(np.array(tau_l), np.array(tau_f)).tolist()
+                        break
             else:
-                tau_f = zero
-            if self._servo:
-                if self._moving:  # every joint moving: velocity loop only
-                    q_ref[:] = q
-                    a = kd * (qd_ref - qd)
-                elif self._still:  # every joint holds its q_ref
-                    a = kp * mn(mx(q_ref - q, -lag), lag) - kd * qd
-                else:  # stopped joints hold q_ref, moving ones follow q
-                    np.copyto(q_ref, q, where=qd_ref != 0.0)
-                    a = kp * mn(mx(q_ref - q, -lag), lag) + kd * (qd_ref - qd)
-                tau = pin.rnea(model, data, q, qd, a) - tau_f
-                if np.any(np.abs(tau) > tau_max):
-                    tau = self._saturate(tau, tau_f)
-            else:
-                tau = zero
-            self.tau[:] = tau
-            self.qdd[:] = pin.aba(model, data, q, qd, tau + tau_f)
-            qd += self.qdd * dt
-            q += qd * dt
-            for x, lo_i, hi_i in zip(q.tolist(), lo_l, hi_l, strict=True):
-                if not lo_i <= x <= hi_i:  # also true for NaN
+                tau_l = [0.0] * 6
+            # 3. plant
+            u_in[:] = [x + f for x, f in zip(tau_l, tau_f, strict=True)]
+            qdd_l = aba(model, data, q, qd, u_in).tolist()
+            # 4. semi-implicit Euler, 5. hard stops
+            qd_l = [v + x * dt for v, x in zip(qd_l, qdd_l, strict=True)]
+            q_l = [p + v * dt for p, v in zip(q_l, qd_l, strict=True)]
+            qd[:], q[:] = qd_l, q_l
+            for x, (lo, hi) in zip(q_l, bounds, strict=True):
+                if not lo <= x <= hi:  # also true for NaN
                     self._hard_stop()
+                    q_l, qd_l = q.tolist(), qd.tolist()
                     break
             self.t += dt
+        if n > 0:
+            tau[:], qdd[:], self.q_ref[:] = tau_l, qdd_l, q_ref
 
     def _saturate(self, tau: np.ndarray, tau_f: np.ndarray) -> np.ndarray:
         """Scale the servo's acceleration demand so that every torque fits in tau_max.
