@@ -8,10 +8,13 @@ of the camera frame expressed in the camera frame (rows [v; ω]), ``lam`` the ga
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+import pinocchio as pin
+from numpy.linalg import _umath_linalg as _la  # the LAPACK gufuncs behind np.linalg (pinned)
 
 INTERACTIONS = ("current", "desired", "mean")
 GAIN = 2.0  # default λ (1/s): 99.9% of envelope starts converge, median 3.4 s (bench/accuracy.py)
@@ -134,7 +137,8 @@ def joint_velocity(
 class JacobianLaw:
     """Eq. 12: θ̇ = K_p · J_θ(θ)⁻¹ · L⁺ · (f_d - f_c), the classical joint-space IBVS law.
 
-    ``robot`` provides ``jacobe(q, frame)`` and ``qlim``; ``camera`` provides ``visjac_p``.
+    ``robot`` provides ``jacobe(q, frame)``, ``qlim`` and its Pinocchio ``model``/``data``;
+    ``camera`` provides ``visjac_p``, ``K`` and ``pp`` (read once, at construction).
     ``gain`` is λ (1/s); ``adaptive`` = (λ0, λ∞, λ'0) replaces it by ViSP's adaptive gain.
     The command is saturated as a whole vector to ``max_joint_velocity`` and joints within
     ``joint_margin`` of a limit do not move further towards it.
@@ -157,8 +161,89 @@ class JacobianLaw:
         if self.interaction not in INTERACTIONS:
             raise ValueError(f"interaction {self.interaction!r}: expected one of {INTERACTIONS}")
         self.qd_max = np.broadcast_to(np.asarray(self.max_joint_velocity, dtype=float), (6,))
+        # Constants of the fused step (robot and camera are read here, once).
+        model = self.robot.model
+        self._model, self._data, self._fid = model, self.robot.data, model.getFrameId(self.frame)
+        self._inv_f = np.array([1.0 / self.camera.K[0, 0], 1.0 / self.camera.K[1, 1]])
+        self._pp = np.array(self.camera.pp)
+        self._C = _monomials_to_rows(self.camera.K[0, 0], self.camera.K[1, 1])
+        self._lo_l, self._hi_l = (self.robot.qlim[0] + self.joint_margin).tolist(), \
+            (self.robot.qlim[1] - self.joint_margin).tolist()
+        self._qd_max_l = self.qd_max.tolist()
+        self._eps2 = self.eps**2 * (1.0 + 1e-9)
+        self._n = 0
+
+    def _buffers(self, n: int) -> None:
+        """Preallocate the fused step's arrays for n points."""
+        self._n = n
+        self._B = np.zeros((n, 14))  # per point: [1,x,y]⊗[1,x,y] (9), [1,x,y]/Z (3), e_u, e_v
+        self._B[:, 0] = 1.0
+        self._B2 = self._B.copy()  # the desired features' monomials ("mean" interaction)
+        self._A = np.zeros((n, 14))  # per point: L_u (6), e_u, L_v (6), e_v
+        self._Le = self._A.reshape(2 * n, 7)  # [L | e], rows u1, v1, u2, ...
+
+    def _fill(self, B: np.ndarray, uv: np.ndarray, depth: np.ndarray) -> None:
+        """Monomials of Eq. 14 for the points uv (2xN, px) at depths Z (N,), into B[:, :12]."""
+        P = B[:, 0:3]
+        np.subtract(uv.T, self._pp, out=P[:, 1:3])
+        P[:, 1:3] *= self._inv_f
+        np.multiply(P[:, :, None], P[:, None, :], out=B[:, 0:9].reshape(-1, 3, 3))
+        np.divide(P, depth[:, None], out=B[:, 9:12])
 
     def step(self, obs: Observation) -> np.ndarray:
+        """Eq. 12 with Eq. 4 and Eq. 14, fused: equal to ``reference_step`` to ~1e-13.
+
+        One matmul builds [L | e] (Eq. 14, Eq. 3), one more gives LᵀL and Lᵀe; v = -λ (LᵀL)⁻¹Lᵀe
+        is Eq. 4 by a 6x6 solve instead of pinv(L) (an SVD), and q̇ = J⁻¹v (Eq. 12) a 6x6 solve
+        with cond(J) from the eigenvalues of JᵀJ instead of an SVD of J. Where L is not well
+        conditioned (cond(L) > 1e3) Eq. 4 falls back to ``ibvs_velocity``, and where σ_min(J)
+        < ε the damped solve is ``dls_solve`` itself. No validation: the inputs must be finite,
+        depths > 0 (the node and the episodes check them).
+        """
+        uv, uv_star = obs.uv, obs.uv_star
+        if uv.shape[1] != self._n:
+            self._buffers(uv.shape[1])
+        B, E = self._B, self._B[:, 12:14]
+        np.subtract(uv.T, uv_star.T, out=E)
+        e_norm = math.sqrt(np.vdot(E, E))
+        lam = self.gain if self.adaptive is None else adaptive_gain(e_norm, *self.adaptive)
+        if self.interaction == "current":
+            self._fill(B, uv, obs.depth)
+        else:
+            self._fill(B, uv_star, obs.depth_star)
+            if self.interaction == "mean":
+                self._fill(self._B2, uv, obs.depth)
+                B[:, :12] += self._B2[:, :12]
+                B[:, :12] *= 0.5
+        np.matmul(B, self._C, out=self._A)
+        Le = self._Le
+        G = Le[:, :6].T @ Le  # [LᵀL | Lᵀe]
+        w = _la.eigvalsh_lo(G[:, :6])
+        if w[0] > 1e-6 * w[-1]:
+            v_c = _la.solve1(G[:, :6], G[:, 6]) * -lam
+        else:
+            v_c = ibvs_velocity(uv, uv_star, obs.depth, self.camera, lam, self.interaction,
+                                obs.depth_star)
+        J = pin.computeFrameJacobian(self._model, self._data, obs.q, self._fid, pin.LOCAL)
+        w = _la.eigvalsh_lo(J.T @ J)
+        if w[0] >= self._eps2:
+            qd, damping, cond = _la.solve1(J, v_c), 0.0, math.sqrt(w[-1] / w[0])
+        else:
+            qd, damping, cond = dls_solve(J, v_c, self.eps, self.lam_max)
+        # limit_margin and saturate, on Python floats
+        for x, lo, hi, d in zip(obs.q.tolist(), self._lo_l, self._hi_l, qd.tolist(),
+                                strict=True):
+            if (x < lo and d < 0) or (x > hi and d > 0):
+                qd = limit_margin(obs.q, qd, self.robot.qlim, self.joint_margin)
+                break
+        ratio = max([abs(d) / m for d, m in zip(qd.tolist(), self._qd_max_l, strict=True)])
+        if ratio > 1.0:
+            qd = qd / ratio
+        self.info = {"error_px": e_norm, "gain": lam, "damping": damping, "cond": cond}
+        return qd
+
+    def reference_step(self, obs: Observation) -> np.ndarray:
+        """Eq. 12 as the composition of the named functions (Eq. 3, 4, 14, DLS, limits)."""
         e = feature_error(obs.uv, obs.uv_star)
         e_norm = float(np.linalg.norm(e))
         lam = self.gain if self.adaptive is None else adaptive_gain(e_norm, *self.adaptive)
@@ -170,3 +255,19 @@ class JacobianLaw:
         self.info = {"error_px": e_norm, "gain": lam, "damping": damping,
                      "cond": cond}
         return qd
+
+
+def _monomials_to_rows(fu: float, fv: float) -> np.ndarray:
+    """14x14 map from a point's monomials ``JacobianLaw._fill`` to its rows of [L | e] (Eq. 14).
+
+    Monomials: [1,x,y]⊗[1,x,y] (index 3i+j), then 1/Z, x/Z, y/Z, then e_u, e_v; output: the
+    u row of L (6), e_u, the v row of L (6), e_v.
+    """
+    C = np.zeros((14, 14))
+    one, x, y, xx, xy, yy, iz, xz, yz = 0, 1, 2, 4, 5, 8, 9, 10, 11
+    for row, col, c in ((iz, 0, -fu), (xz, 2, fu), (xy, 3, fu), (one, 4, -fu), (xx, 4, -fu),
+                        (y, 5, fu), (12, 6, 1.0),
+                        (iz, 8, -fv), (yz, 9, fv), (one, 10, fv), (yy, 10, fv), (xy, 11, -fv),
+                        (x, 12, -fv), (13, 13, 1.0)):
+        C[row, col] = c
+    return C

@@ -1,0 +1,63 @@
+"""The fused ``JacobianLaw.step`` equals the composition of the named functions (Eq. 3, 4, 12,
+14, DLS, limits) to 1e-9 on many random states, including near-singular arms and ill-conditioned
+interaction matrices, for every interaction and with or without saturation and adaptive gain."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from annvs_controller.laws import JacobianLaw, Observation
+from annvs_sim.puma560 import Puma560
+from annvs_vision.camera import CentralCamera
+
+ROBOT, CAMERA = Puma560(), CentralCamera()
+
+
+def random_observation(rng: np.random.Generator, q5: float | None = None,
+                       spread: float = 400.0) -> Observation:
+    """Features anywhere in the image (±spread px about the centre), depths 0.2-2 m, q within
+    the limits (joint 5 = ``q5``: the PUMA's wrist singularity at 0)."""
+    q = rng.uniform(ROBOT.qlim[0] * 0.98, ROBOT.qlim[1] * 0.98)
+    if q5 is not None:
+        q[4] = q5
+    c = np.array(CAMERA.pp)[:, None]
+    return Observation(c + rng.uniform(-spread, spread, (2, 8)),
+                       c + rng.uniform(-300, 300, (2, 8)), rng.uniform(0.2, 2.0, 8),
+                       rng.uniform(0.2, 2.0, 8), q, rng.normal(0, 0.01, 6), 0.02)
+
+
+def observations() -> list[Observation]:
+    rng = np.random.default_rng(14)
+    obs = [random_observation(rng) for _ in range(300)]
+    obs += [random_observation(rng, q5) for q5 in (0.0, 1e-9, 1e-6, 1e-4, 1e-3, 0.01, 0.03)
+            for _ in range(10)]  # damped (σ_min < ε) and around the ε boundary
+    obs += [random_observation(rng, spread=s) for s in (1e-3, 1e-2, 0.1, 1.0) for _ in range(10)]
+    return obs  # the last: points bunched together, L nearly rank 3 (Eq. 4 falls back to pinv)
+
+
+@pytest.mark.parametrize("kwargs", [
+    {}, {"interaction": "desired"}, {"interaction": "mean"}, {"max_joint_velocity": np.inf},
+    {"adaptive": (4.0, 0.4, 30.0), "max_joint_velocity": 0.5},
+])
+def test_fused_step_equals_reference_composition(kwargs):
+    fast, ref = JacobianLaw(ROBOT, CAMERA, **kwargs), JacobianLaw(ROBOT, CAMERA, **kwargs)
+    damped = 0
+    for obs in observations():
+        qd_fast, qd_ref = fast.step(obs), ref.reference_step(obs)
+        scale = max(1.0, float(np.abs(qd_ref).max()))
+        np.testing.assert_allclose(qd_fast, qd_ref, rtol=0, atol=1e-9 * scale)
+        assert fast.info.keys() == ref.info.keys() == {"error_px", "gain", "damping", "cond"}
+        for k, v in ref.info.items():
+            assert fast.info[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
+        damped += ref.info["damping"] > 0
+    assert damped >= 30  # the near-singular states really were damped
+
+
+def test_fused_step_returns_a_new_array_each_call():
+    law = JacobianLaw(ROBOT, CAMERA)
+    obs = observations()[:2]
+    a = law.step(obs[0])
+    a_copy = a.copy()
+    law.step(obs[1])
+    np.testing.assert_array_equal(a, a_copy)
