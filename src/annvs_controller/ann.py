@@ -212,9 +212,19 @@ class ANNLaw:
             raise ValueError(f"max_joint_velocity {self.max_joint_velocity}: must be > 0")
         self._lo = self.robot.qlim[0] + self.joint_margin
         self._hi = self.robot.qlim[1] - self.joint_margin
-        self._qmid, self._qhalf = (self._lo + self._hi) / 2, (self._hi - self._lo) / 2
         self._rate = 1.0 / self.mlp.frame_dt
         self._inv_qd_max = 1.0 / self.qd_max
+        # The fused step: MLP.__call__'s chain on preallocated buffers, limits on Python floats.
+        m = self.mlp
+        self._x = np.zeros(N_INPUTS)
+        self._s = self._x[:N_FEATURES].reshape(N_POINTS, 2)
+        self._e2 = self._x[N_FEATURES:2 * N_FEATURES].reshape(N_POINTS, 2)
+        self._e = self._x[N_FEATURES:2 * N_FEATURES]
+        self._h1, self._h2 = np.zeros(m._W1.shape[0]), np.zeros(m._W2.shape[0])
+        self._y = np.zeros(m._W3.shape[0])
+        self._M = self._y.reshape(N_OUTPUTS, N_FEATURES) if m.structure == "gain" else None
+        self._limits = list(zip(self._lo.tolist(), self._hi.tolist(), strict=True))
+        self._inv_qd_max_l = self._inv_qd_max.tolist()
 
     @classmethod
     def load(cls, path: str | Path, robot, camera=None, fallback: Law | None = None,
@@ -223,6 +233,46 @@ class ANNLaw:
         return cls(MLP.load(path), robot, camera, fallback, **kwargs)
 
     def step(self, obs: Observation) -> np.ndarray:
+        """Eq. 15 in the loop, fused: bit-identical to ``pattern_input`` then ``MLP.__call__``
+        and ``laws.limit_margin`` / ``laws.saturate`` (the same operations on reused buffers)."""
+        m, x = self.mlp, self._x
+        np.copyto(self._s, obs.uv.T)  # x = [s, s - s*, q, Δq_{k-1}] (pattern_input)
+        np.subtract(self._s, obs.uv_star.T, out=self._e2)
+        x[32:38], x[38:44] = obs.q, obs.dq_prev
+        e = self._e
+        e_norm = math.sqrt(e @ e)
+        if not (np.abs(x - m._mid) <= m._half).all():  # MLP.in_range; NaN compares False
+            if not np.isfinite(x).all():
+                return self._hold(e_norm, "non-finite input")
+            k = m.out_of_range(x)
+            reason = f"input {INPUT_NAMES[k]} = {x[k]:.4g} outside training range"
+            if self.fallback is None:
+                return self._hold(e_norm, reason)
+            qd = saturate(self.fallback.step(obs), self.qd_max)
+            self.info = {**self.fallback.info, "error_px": e_norm, "source": "fallback",
+                         "reason": reason}
+            return qd
+        # Finite and bounded inputs, finite weights and tanh: the output is finite.
+        h1, h2, y = self._h1, self._h2, self._y
+        np.matmul(m._W1, x, out=h1)
+        h1 += m._b1
+        np.tanh(h1, out=h1)
+        np.matmul(m._W2, h1, out=h2)
+        h2 += m._b2
+        np.tanh(h2, out=h2)
+        np.matmul(m._W3, h2, out=y)
+        y += m._b3
+        qd = (y if self._M is None else self._M @ e) * self._rate
+        for i, ((lo, hi), q_i, d) in enumerate(zip(self._limits, obs.q.tolist(), qd.tolist(),
+                                                   strict=True)):
+            if (q_i < lo and d < 0) or (q_i > hi and d > 0):  # laws.limit_margin
+                qd[i] = 0.0
+        self.info = {"error_px": e_norm, "source": "ann", "reason": ""}
+        ratio = max([abs(d) * r for d, r in zip(qd.tolist(), self._inv_qd_max_l, strict=True)])
+        return qd / ratio if ratio > 1.0 else qd
+
+    def reference_step(self, obs: Observation) -> np.ndarray:
+        """Eq. 15 as ``pattern_input``, ``MLP.__call__``, then the limits (``step`` equals it)."""
         x = pattern_input(obs.uv, obs.uv_star, obs.q, obs.dq_prev)
         e = x[N_FEATURES:2 * N_FEATURES]
         e_norm = math.sqrt(e @ e)
@@ -240,7 +290,7 @@ class ANNLaw:
         # Finite and bounded inputs, finite weights and tanh: the output is finite.
         qd = self.mlp(x) * self._rate
         q = obs.q
-        if (np.abs(q - self._qmid) > self._qhalf).any():  # near a joint limit (laws.limit_margin)
+        if ((q < self._lo) | (q > self._hi)).any():  # near a joint limit (laws.limit_margin)
             qd[((q < self._lo) & (qd < 0)) | ((q > self._hi) & (qd > 0))] = 0.0
         self.info = {"error_px": e_norm, "source": "ann", "reason": ""}
         ratio = (np.abs(qd) * self._inv_qd_max).max()

@@ -1,0 +1,80 @@
+"""The fused ``ANNLaw.step`` is bit-identical to ``reference_step`` (``pattern_input``,
+``MLP.__call__``, joint margins, whole-vector saturation): in range, at joint margins, out of the
+training range (fallback and hold), non-finite input."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from annvs_controller.ann import MLP, SHIPPED_MODEL, ANNLaw
+from annvs_controller.laws import JacobianLaw, Observation
+from annvs_sim.puma560 import Puma560
+from annvs_vision.camera import CentralCamera
+
+ROBOT, CAMERA = Puma560(), CentralCamera()
+
+
+def observations() -> list[Observation]:
+    """States inside the shipped model's training range, the same out of range, one non-finite."""
+    t = MLP.load(SHIPPED_MODEL).tensors
+    rng = np.random.default_rng(15)
+    obs = []
+    for _ in range(300):
+        x = rng.uniform(t["x_min"], t["x_max"])
+        s, e = x[:16].reshape(8, 2).T, 0.5 * x[16:32].reshape(8, 2).T
+        obs.append(Observation(s, s - e, rng.uniform(0.3, 1, 8), rng.uniform(0.3, 1, 8),
+                               x[32:38], x[38:44], 0.02))
+    for o in obs[:20]:
+        obs.append(Observation(o.uv + 400.0, o.uv_star, o.depth, o.depth_star, o.q, o.dq_prev,
+                               o.dt))
+    o = obs[0]
+    obs.append(Observation(o.uv * np.nan, o.uv_star, o.depth, o.depth_star, o.q, o.dq_prev, o.dt))
+    return obs
+
+
+def narrow_robot() -> SimpleNamespace:
+    """Joint limits 0.2 rad either side of the training range's centre: the 0.05 rad margins
+    act on many in-range states (the PUMA's own limits are far outside the training range)."""
+    t = MLP.load(SHIPPED_MODEL).tensors
+    mid = (t["x_min"][32:38] + t["x_max"][32:38]) / 2
+    return SimpleNamespace(qlim=np.array([mid - 0.2, mid + 0.2]))
+
+
+def same_info(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(
+        a[k] == b[k] or (isinstance(a[k], float) and math.isnan(a[k]) and math.isnan(b[k]))
+        for k in a)
+
+
+@pytest.mark.parametrize("fallback", [False, True])
+@pytest.mark.parametrize("max_joint_velocity", [1.0, 0.3])
+def test_fused_step_is_bit_identical_to_reference(fallback, max_joint_velocity):
+    jac = JacobianLaw(ROBOT, CAMERA) if fallback else None
+    robot = narrow_robot()
+    fast = ANNLaw.load(SHIPPED_MODEL, robot, CAMERA, jac, max_joint_velocity=max_joint_velocity)
+    ref = ANNLaw.load(SHIPPED_MODEL, robot, CAMERA, jac, max_joint_velocity=max_joint_velocity)
+    sources = set()
+    limited = 0
+    for obs in observations():
+        qd_fast = fast.step(obs)
+        info_fast = dict(fast.info)
+        qd_ref = ref.reference_step(obs)
+        np.testing.assert_array_equal(qd_fast, qd_ref)
+        assert same_info(info_fast, ref.info)
+        sources.add(info_fast["source"])
+        limited += bool(info_fast["source"] == "ann" and np.any(qd_fast == 0.0))
+    assert sources == {"ann", "hold", "fallback" if fallback else "hold"}
+    assert limited >= 30  # the joint margins really acted
+
+
+def test_fused_step_returns_a_new_array_each_call():
+    law = ANNLaw.load(SHIPPED_MODEL, ROBOT, CAMERA)
+    obs = observations()
+    a = law.step(obs[0])
+    a_copy = a.copy()
+    law.step(obs[1])
+    np.testing.assert_array_equal(a, a_copy)
