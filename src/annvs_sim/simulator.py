@@ -19,6 +19,8 @@ Units: rad, rad/s, rad/s^2, N m, s. Time ``t`` is simulation time.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -72,7 +74,7 @@ class Simulator:
         self._inv_vc = 1.0 / self.coulomb_velocity
         self._fric = list(zip(self.robot._nBv.tolist(), self.robot._nCm.tolist(),
                               self.robot._nCd.tolist(), strict=True))
-        self._zero, self._inf = np.zeros(6), np.full(6, np.inf)
+        self._zero = np.zeros(6)
         self._a, self._u = np.zeros(6), np.zeros(6)  # RNEA and ABA inputs, reused every step
         self._cam = self.model.getFrameId(CAMERA_FRAME)
         self.q0 = self._checked_q(Q_HOME if q0 is None else q0, "q0")
@@ -169,42 +171,56 @@ class Simulator:
             # 2. servo: one RNEA, torque saturation
             if servo:
                 a_in[:] = a
-                r_l = rnea(model, data, q, qd, a_in).tolist()
-                tau_l = [x - f for x, f in zip(r_l, tau_f, strict=True)]
-                for x, m in zip(tau_l, tau_max, strict=True):
-                    if abs(x) > m:
-                        tau_l = self._saturate(np.array(tau_l), np.array(tau_f)).tolist()
-                        break
+                tau_l, u, over = [], [], False
+                for x, f, m in zip(rnea(model, data, q, qd, a_in).tolist(), tau_f, tau_max,
+                                   strict=True):
+                    x -= f
+                    tau_l.append(x)
+                    u.append(x + f)  # 3. the plant's torque
+                    over = over or abs(x) > m
+                if over:
+                    tau_l = self._saturate(tau_l, tau_f)
+                    u = [x + f for x, f in zip(tau_l, tau_f, strict=True)]
             else:
                 tau_l = [0.0] * 6
-            # 3. plant
-            u_in[:] = [x + f for x, f in zip(tau_l, tau_f, strict=True)]
+                u = [x + f for x, f in zip(tau_l, tau_f, strict=True)]
+            # 3. plant, 4. semi-implicit Euler, 5. hard stops
+            u_in[:] = u
             qdd_l = aba(model, data, q, qd, u_in).tolist()
-            # 4. semi-implicit Euler, 5. hard stops
-            qd_l = [v + x * dt for v, x in zip(qd_l, qdd_l, strict=True)]
-            q_l = [p + v * dt for p, v in zip(q_l, qd_l, strict=True)]
-            qd[:], q[:] = qd_l, q_l
-            for x, (lo, hi) in zip(q_l, bounds, strict=True):
-                if not lo <= x <= hi:  # also true for NaN
-                    self._hard_stop()
-                    q_l, qd_l = q.tolist(), qd.tolist()
-                    break
+            qd_n, q_n, out = [], [], False
+            for v, x, p, (lo, hi) in zip(qd_l, qdd_l, q_l, bounds, strict=True):
+                v += x * dt
+                p += v * dt
+                qd_n.append(v)
+                q_n.append(p)
+                out = out or not lo <= p <= hi  # also true for NaN
+            qd[:], q[:], qd_l, q_l = qd_n, q_n, qd_n, q_n
+            if out:
+                self._hard_stop()
+                q_l, qd_l = q.tolist(), qd.tolist()
             self.t += dt
         if n > 0:
             tau[:], qdd[:], self.q_ref[:] = tau_l, qdd_l, q_ref
 
-    def _saturate(self, tau: np.ndarray, tau_f: np.ndarray) -> np.ndarray:
+    def _saturate(self, tau: list[float], tau_f: list[float]) -> list[float]:
         """Scale the servo's acceleration demand so that every torque fits in tau_max.
 
         ``tau = b + M qdd*`` with the bias ``b`` (gravity, Coriolis, friction): the largest
         ``s <= 1`` with ``|b + s M qdd*| <= tau_max`` keeps the direction of the joint motion
         (clipping joints one by one would let the coupling drive the others past their target).
+        Lists of 6 floats, as in ``step``.
         """
-        b = pin.rnea(self.model, self.data, self.q, self.qd, self._zero) - tau_f
-        Ma = tau - b
-        s = np.divide(np.copysign(self._tau_max, Ma) - b, Ma, out=self._inf.copy(), where=Ma != 0)
-        tau = b + min(max(s.min(), 0.0), 1.0) * Ma  # s < 0: bias alone is past the limit
-        return np.minimum(np.maximum(tau, -self._tau_max), self._tau_max)
+        r = pin.rnea(self.model, self.data, self.q, self.qd, self._zero).tolist()
+        b = [x - f for x, f in zip(r, tau_f, strict=True)]
+        Ma = [t - x for t, x in zip(tau, b, strict=True)]
+        s = min([(math.copysign(m, d) - x) / d if d != 0 else math.inf
+                 for m, d, x in zip(self._tau_max_list, Ma, b, strict=True)])
+        s = min(max(s, 0.0), 1.0)  # s < 0: bias alone is past the limit
+        out = []
+        for x, d, m in zip(b, Ma, self._tau_max_list, strict=True):
+            t = x + s * d
+            out.append(-m if t < -m else m if t > m else t)
+        return out
 
     def _hard_stop(self) -> None:
         q, qd = self.q, self.qd
