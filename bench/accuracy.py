@@ -15,6 +15,7 @@ import time
 from multiprocessing import Pool
 
 import numpy as np
+from report import Report, add_json_argument
 from tqdm import tqdm
 
 from annvs_controller.episodes import run_episode
@@ -43,6 +44,7 @@ def main() -> None:
     p.add_argument("--n", type=int, default=1000, help="number of seeded starts")
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2)
+    add_json_argument(p)
     args = p.parse_args()
     seeds = range(args.first_seed, args.first_seed + args.n)
     t0 = time.perf_counter()
@@ -52,18 +54,21 @@ def main() -> None:
     ok = [r for r in rows if r[1]]
     steps = np.array([r[3] for r in ok])
     t = np.array([r[4] for r in ok])
-    print("\n| starts | converged | steps median / p95 | time to converge median / p95 (s) "
-          "| final ‖e‖ max (px) | pose error median (mm, deg) | wall (s) |")
-    print("|---|---|---|---|---|---|---|")
-    print(f"| {args.n} | {len(ok)} ({100 * len(ok) / args.n:.1f}%) "
-          f"| {np.median(steps):.0f} / {np.percentile(steps, 95):.0f} "
-          f"| {np.median(t):.2f} / {np.percentile(t, 95):.2f} "
-          f"| {max(r[5] for r in ok):.3f} "
-          f"| {np.median([r[6] for r in ok]):.2f}, {np.median([r[7] for r in ok]):.3f} "
-          f"| {wall:.0f} |")
+    print()
+    rep = Report("accuracy")
+    rep.table("convergence", [
+        ("starts", "d"), ("converged", "s"), ("steps median / p95", "s"),
+        ("time to converge median / p95 (s)", "s"), ("final ‖e‖ max (px)", ".3f"),
+        ("pose error median (mm, deg)", "s"), ("wall (s)", ".0f")],
+        [(args.n, f"{len(ok)} ({100 * len(ok) / args.n:.1f}%)",
+          f"{np.median(steps):.0f} / {np.percentile(steps, 95):.0f}",
+          f"{np.median(t):.2f} / {np.percentile(t, 95):.2f}", max(r[5] for r in ok),
+          f"{np.median([r[6] for r in ok]):.2f}, {np.median([r[7] for r in ok]):.3f}", wall)])
     failed = [(r[0], r[2]) for r in rows if not r[1]]
     if failed:
-        print(f"\nnot converged (seed, reason): {failed}")
+        rep.note(f"not converged (seed, reason): {failed}")
+    rep.data["extra"]["episodes"] = [list(r) for r in rows]
+    rep.write(args.json)
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from collections.abc import Callable
 
 import cv2
 import numpy as np
+from report import Report, add_json_argument
 
 from annvs_vision import render
 from annvs_vision.scene import Scene
@@ -37,6 +38,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=2000, help="frames per cheap row")
     parser.add_argument("--cv-threads", type=int, default=1, help="OpenCV threads (node: 1)")
+    add_json_argument(parser)
     args = parser.parse_args()
     frames = args.frames
     cv2.setNumThreads(args.cv_threads)
@@ -76,13 +78,14 @@ def main() -> None:
         ("**detected frame** (render + detect + visjac_p + F + epipoles)",
          measure(frame(detected), n_img)),
     ]
-    print(f"camera frame cost, {frames} frames per row ({n_img} for image rows), "
-          f"OpenCV threads {cv2.getNumThreads()}\n")
-    print("| step | median (us) | p95 (us) | core share at 50 Hz |")
-    print("|---|---:|---:|---:|")
-    for name, us in rows:
-        med, p95 = np.median(us), np.percentile(us, 95)
-        print(f"| {name} | {med:.1f} | {p95:.1f} | {med * 50 / 1e6:.2%} |")
+    rep = Report("camera_frame")
+    rep.note(f"camera frame cost, {frames} frames per row ({n_img} for image rows), "
+             f"OpenCV threads {cv2.getNumThreads()}\n")
+    rep.table("frame", [("step", "s"), ("median (µs)", ".1f"), ("p95 (µs)", ".1f"),
+                        ("core share at 50 Hz", ".2%")],
+              [(name, np.median(us), np.percentile(us, 95), np.median(us) * 50 / 1e6)
+               for name, us in rows])
+    rep.write(args.json)
 
 
 if __name__ == "__main__":

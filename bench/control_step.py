@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from report import Report, add_json_argument
 
 from annvs_controller.ann import SHIPPED_MODEL, ANNLaw, pattern_input, torch_mlp
 from annvs_controller.episodes import run_episode
@@ -53,6 +54,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--model", type=Path, default=SHIPPED_MODEL)
     p.add_argument("--repeat", type=int, default=20)
+    add_json_argument(p)
     a = p.parse_args()
     robot, camera = Puma560(), CentralCamera()
     jac = JacobianLaw(robot, camera, gain=2.0)
@@ -60,7 +62,11 @@ def main() -> None:
     run_episode(default_scenario(robot), rec)
     ann = ANNLaw.load(a.model, robot, camera, fallback=jac)
     rows = {"Jacobian law (Eq. 12), `JacobianLaw.step`": time_calls(jac.step, rec.obs, a.repeat),
-            "ANN law (Eq. 15), numpy, `ANNLaw.step`": time_calls(ann.step, rec.obs, a.repeat)}
+            "ANN law (Eq. 15), numpy, `ANNLaw.step`": time_calls(ann.step, rec.obs, a.repeat),
+            "Jacobian law before issue 14, `JacobianLaw.reference_step`":
+            time_calls(jac.reference_step, rec.obs, a.repeat),
+            "ANN law before issue 14, `ANNLaw.reference_step`":
+            time_calls(ann.reference_step, rec.obs, a.repeat)}
     import torch
 
     torch.set_num_threads(1)
@@ -75,12 +81,13 @@ def main() -> None:
     rows["network only, numpy (`MLP.__call__`)"] = time_calls(
         ann.mlp, [pattern_input(o.uv, o.uv_star, o.q, o.dq_prev) for o in rec.obs], a.repeat)
     base = np.median(rows["Jacobian law (Eq. 12), `JacobianLaw.step`"])
-    print(f"{len(rec.obs)} observations x {a.repeat} repeats per row, model {a.model.name}\n")
-    print("| per control step | median µs | p99 µs | median vs Jacobian law |")
-    print("|---|---|---|---|")
-    for name, us in rows.items():
-        print(f"| {name} | {np.median(us):.1f} | {np.percentile(us, 99):.1f} | "
-              f"{np.median(us) / base:.2f}x |")
+    rep = Report("control_step")
+    rep.note(f"{len(rec.obs)} observations x {a.repeat} repeats per row, model {a.model.name}\n")
+    rep.table("laws", [("per control step", "s"), ("median µs", ".1f"), ("p99 µs", ".1f"),
+                       ("median vs Jacobian law", "s")],
+              [(name, np.median(us), np.percentile(us, 99), f"{np.median(us) / base:.2f}x")
+               for name, us in rows.items()])
+    rep.write(a.json)
 
 
 if __name__ == "__main__":

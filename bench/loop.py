@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from report import Report, add_json_argument
 
 from annvs_controller.scenarios import default_scenario
 from annvs_msgs_py import convert, launch, qos, topics
@@ -93,14 +94,17 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--rates", type=float, nargs="+", default=[50.0, 100.0])
     p.add_argument("--seconds", type=float, default=10.0)
+    add_json_argument(p)
     args = p.parse_args()
     rows = [measure(rate, args.seconds) for rate in args.rates]
-    print("\n| camera rate (Hz) | commands/s achieved (sim) | frames | latency median (ms) "
-          "| latency p99 (ms) | law compute median (µs) |")
-    print("|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['rate']:.0f} | {r['achieved']:.1f} | {r['n']} | {r['median']:.2f} "
-              f"| {r['p99']:.2f} | {r['compute']:.0f} |")
+    print()
+    rep = Report("loop")
+    rep.table("latency", [("camera rate (Hz)", ".0f"), ("commands/s achieved (sim)", ".1f"),
+                          ("frames", "d"), ("latency median (ms)", ".2f"),
+                          ("latency p99 (ms)", ".2f"), ("law compute median (µs)", ".0f")],
+              [(r["rate"], r["achieved"], r["n"], r["median"], r["p99"], r["compute"])
+               for r in rows])
+    rep.write(args.json)
 
 
 if __name__ == "__main__":

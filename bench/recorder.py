@@ -21,6 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from report import Report, add_json_argument
+
 from annvs_bag.bagfile import BagReader
 from annvs_msgs_py import launch
 
@@ -113,21 +115,25 @@ def main() -> None:
     p.add_argument("--publishers", type=int, default=2)
     p.add_argument("--publish", nargs=4, metavar=("TOPIC", "RATE", "SECONDS", "START"),
                    help=argparse.SUPPRESS)
+    add_json_argument(p)
     args = p.parse_args()
     if args.publish:
         publish(args.publish[0], *map(float, args.publish[1:]))
         return
-    print(f"{os.cpu_count()} cores, {args.publishers} publisher processes, "
-          f"{args.seconds:g} s per rate, JointState 276 B")
-    print("| asked msg/s | published msg/s | recorded msg/s | MB/s | sent | lost | duplicated "
-          "| recorder CPU |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    rep = Report("recorder")
+    rep.note(f"{os.cpu_count()} cores, {args.publishers} publisher processes, "
+             f"{args.seconds:g} s per rate, JointState 276 B")
     with tempfile.TemporaryDirectory() as tmp:
+        rows = []
         for rate in args.rates:
             r = run(rate, args.seconds, args.publishers, Path(tmp))
-            print(f"| {r['rate']:.0f} | {r['achieved']:.0f} | {r['msg_s']:.0f} | "
-                  f"{r['mb_s']:.2f} | {r['sent']} | {r['lost']} | {r['duplicated']} | "
-                  f"{r['cpu']:.0f} % |", flush=True)
+            print(f"  {r['rate']:.0f} msg/s asked: {r['msg_s']:.0f} recorded", flush=True)
+            rows.append((r["rate"], r["achieved"], r["msg_s"], r["mb_s"], r["sent"], r["lost"],
+                         r["duplicated"], f"{r['cpu']:.0f} %"))
+    rep.table("throughput", [("asked msg/s", ".0f"), ("published msg/s", ".0f"),
+                             ("recorded msg/s", ".0f"), ("MB/s", ".2f"), ("sent", "d"),
+                             ("lost", "d"), ("duplicated", "d"), ("recorder CPU", "s")], rows)
+    rep.write(args.json)
 
 
 if __name__ == "__main__":

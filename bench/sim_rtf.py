@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from report import Report, add_json_argument
 
 from annvs_sim.simulator import Simulator
 
@@ -95,27 +96,30 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=3.0, help="sim seconds per scenario")
     ap.add_argument("--node-seconds", type=float, default=4.0, help="wall seconds per node run")
     ap.add_argument("--no-node", action="store_true", help="skip the ROS node runs")
+    add_json_argument(ap)
     args = ap.parse_args()
 
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    print()
-    print("| simulator scenario (1 kHz, full dynamics) | CPU µs / step | wall µs / step "
-          "| real-time factor |")
-    print("|---|---:|---:|---:|")
+    rep = Report("sim_rtf")
+    rep.note(f"load average {rep.data['load_average_1min']:.2f} on {os.cpu_count()} cores\n")
+    rows = []
     for scenario in ("hold (no command)", "smooth 50 Hz commands (0.5 Hz sines)",
                      "random full-speed steps every 20 ms (torque-saturated)"):
         cpu, wall, rtf = sim_rtf(scenario, args.seconds)
-        print(f"| {scenario} | {cpu:.1f} | {wall:.1f} | {rtf:.0f}x |")
-    if args.no_node:
-        return
-    print()
-    print("| annvs-sim node | /joint_states target (Hz wall) | achieved (Hz wall) "
-          "| achieved (per sim s) | achieved real-time factor |")
-    print("|---|---:|---:|---:|---:|")
-    for rate, rtf in ((250.0, 1.0), (500.0, 1.0), (250.0, 4.0)):
-        hz, got = node_rate({"publish_rate": rate, "real_time_factor": rtf}, args.node_seconds)
-        print(f"| publish_rate {rate:.0f}, real_time_factor {rtf:g} | {rate * rtf:.0f} "
-              f"| {hz:.0f} | {hz / got:.0f} | {got:.2f} |")
+        rows.append((scenario, cpu, wall, f"{rtf:.0f}x"))
+    rep.table("simulator", [("simulator scenario (1 kHz, full dynamics)", "s"),
+                            ("CPU µs / step", ".1f"), ("wall µs / step", ".1f"),
+                            ("real-time factor", "s")], rows)
+    if not args.no_node:
+        rows = []
+        for rate, rtf in ((250.0, 1.0), (500.0, 1.0), (250.0, 4.0)):
+            hz, got = node_rate({"publish_rate": rate, "real_time_factor": rtf},
+                                args.node_seconds)
+            rows.append((f"publish_rate {rate:.0f}, real_time_factor {rtf:g}", rate * rtf, hz,
+                         hz / got, got))
+        rep.table("node", [("annvs-sim node", "s"), ("/joint_states target (Hz wall)", ".0f"),
+                           ("achieved (Hz wall)", ".0f"), ("achieved (per sim s)", ".0f"),
+                           ("achieved real-time factor", ".2f")], rows)
+    rep.write(args.json)
 
 
 if __name__ == "__main__":

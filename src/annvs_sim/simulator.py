@@ -135,6 +135,7 @@ class Simulator:
         q_l, qd_l, q_ref, qd_ref_l = q.tolist(), qd.tolist(), self.q_ref.tolist(), qd_ref.tolist()
         tau, qdd = self.tau, self.qdd
         friction, servo = self._friction, self._servo
+        tau_f = self._friction_torque(qd_l)  # then updated with qd at the end of each step
         for _ in range(n):
             # 1. reference
             if self.t - self.t_cmd <= self.command_timeout:
@@ -147,24 +148,17 @@ class Simulator:
                 self._ramping, self._moving = qd_ref.any(), qd_ref.all()
                 self._still = not self._ramping
                 qd_ref_l = qd_ref.tolist()
-            # friction tau_f = nBv qd + nCm c + nCd |c|, c = clip(qd / coulomb_velocity, -1, 1),
-            # and the servo's acceleration demand a (2.), one pass over the joints
+            # 2. the servo's acceleration demand a
             moving, still = self._moving, self._still
-            if not (moving or still):  # stopped joints hold q_ref, moving ones follow q
-                q_ref = [p if r != 0.0 else h for p, r, h in zip(q_l, qd_ref_l, q_ref, strict=True)]
-            elif moving:  # every joint moving: velocity loop only
+            if moving:  # every joint moving: velocity loop only
                 q_ref = q_l
-            tau_f, a = [], []
-            for v, p, h, r, (b, cm, cd) in zip(qd_l, q_l, q_ref, qd_ref_l, fric, strict=True):
-                if friction:
-                    c = v * inv_vc
-                    c = -1.0 if c < -1.0 else 1.0 if c > 1.0 else c
-                    tau_f.append(b * v + cm * c + cd * abs(c))
-                else:
-                    tau_f.append(0.0)
-                if moving:
-                    a.append(kd * (r - v))
-                else:
+                a = [kd * (r - v) for r, v in zip(qd_ref_l, qd_l, strict=True)]
+            else:
+                if not still:  # stopped joints hold q_ref, moving ones follow q
+                    q_ref = [p if r != 0.0 else h for p, r, h in zip(q_l, qd_ref_l, q_ref,
+                                                                    strict=True)]
+                a = []
+                for p, h, r, v in zip(q_l, q_ref, qd_ref_l, qd_l, strict=True):
                     e = h - p
                     e = -lag if e < -lag else lag if e > lag else e
                     a.append(kp * e - kd * v if still else kp * e + kd * (r - v))
@@ -188,19 +182,45 @@ class Simulator:
             u_in[:] = u
             qdd_l = aba(model, data, q, qd, u_in).tolist()
             qd_n, q_n, out = [], [], False
-            for v, x, p, (lo, hi) in zip(qd_l, qdd_l, q_l, bounds, strict=True):
-                v += x * dt
-                p += v * dt
-                qd_n.append(v)
-                q_n.append(p)
-                out = out or not lo <= p <= hi  # also true for NaN
+            if friction:  # and the next step's friction, in the same pass
+                tau_f = []
+                for v, x, p, (lo, hi), (b, cm, cd) in zip(qd_l, qdd_l, q_l, bounds, fric,
+                                                          strict=True):
+                    v += x * dt
+                    p += v * dt
+                    qd_n.append(v)
+                    q_n.append(p)
+                    out = out or not lo <= p <= hi  # also true for NaN
+                    c = v * inv_vc
+                    c = -1.0 if c < -1.0 else 1.0 if c > 1.0 else c
+                    tau_f.append(b * v + cm * c + cd * abs(c))
+            else:
+                for v, x, p, (lo, hi) in zip(qd_l, qdd_l, q_l, bounds, strict=True):
+                    v += x * dt
+                    p += v * dt
+                    qd_n.append(v)
+                    q_n.append(p)
+                    out = out or not lo <= p <= hi
             qd[:], q[:], qd_l, q_l = qd_n, q_n, qd_n, q_n
             if out:
                 self._hard_stop()
                 q_l, qd_l = q.tolist(), qd.tolist()
+                tau_f = self._friction_torque(qd_l)
             self.t += dt
         if n > 0:
             tau[:], qdd[:], self.q_ref[:] = tau_l, qdd_l, q_ref
+
+    def _friction_torque(self, qd: list[float]) -> list[float]:
+        """tau_f = nBv qd + nCm c + nCd |c|, c = clip(qd / coulomb_velocity, -1, 1) (or zeros
+        without friction): ``Puma560.friction(qd, coulomb_velocity)`` on a list."""
+        if not self._friction:
+            return [0.0] * 6
+        out = []
+        for v, (b, cm, cd) in zip(qd, self._fric, strict=True):
+            c = v * self._inv_vc
+            c = -1.0 if c < -1.0 else 1.0 if c > 1.0 else c
+            out.append(b * v + cm * c + cd * abs(c))
+        return out
 
     def _saturate(self, tau: list[float], tau_f: list[float]) -> list[float]:
         """Scale the servo's acceleration demand so that every torque fits in tau_max.

@@ -1,0 +1,32 @@
+"""bench/report.py tables and bench/readme.py, which copies them into README blocks."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+
+import readme  # noqa: E402
+from report import Report  # noqa: E402
+
+
+def test_table_markdown_json_and_readme_block(tmp_path, capsys):
+    rep = Report("demo")
+    md = rep.table("t", [("name", "s"), ("µs", ".1f"), ("share", ".0%")],
+                   [("a", 1.234, 0.5), ("b", 10.0, 0.25)])
+    assert md.splitlines() == ["| name | µs | share |", "|---|---:|---:|",
+                               "| a | 1.2 | 50% |", "| b | 10.0 | 25% |"]
+    assert md in capsys.readouterr().out
+    rep.write(tmp_path / "demo.json")
+    doc = json.loads((tmp_path / "demo.json").read_text())
+    assert doc["tables"][0]["id"] == "demo/t" and doc["tables"][0]["rows"][0] == ["a", 1.234, 0.5]
+    text = "intro\n<!-- bench demo/t -->\nold table\n<!-- /bench -->\n<!-- bench x/y -->\nkeep\n" \
+           "<!-- /bench -->\n"
+    new, missing = readme.update(text, [doc])
+    assert missing == []
+    assert "old table" not in new and md in new and "keep" in new
+    assert "bench/demo.py" in new
+    _, missing = readme.update("no blocks\n", [doc])
+    assert missing == ["demo/t"]
