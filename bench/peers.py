@@ -104,16 +104,14 @@ def jacobian_floor(law: JacobianLaw, obs: Observation) -> None:
     """The numpy / LAPACK / Pinocchio calls of the fused ``JacobianLaw.step`` and nothing else."""
     B, A, Le = law._B, law._A, law._Le
     np.subtract(obs.uv.T, obs.uv_star.T, out=B[:, 12:14])
-    np.vdot(B[:, 12:14], B[:, 12:14])
     P = B[:, 0:3]
-    np.subtract(obs.uv.T, law._pp, out=P[:, 1:3])
-    np.multiply(P[:, 1:3], law._inv_f, out=P[:, 1:3])
+    np.copyto(P[:, 1:3], obs.uv.T)
     np.multiply(P[:, :, None], P[:, None, :], out=B[:, 0:9].reshape(-1, 3, 3))
     np.divide(P, obs.depth[:, None], out=B[:, 9:12])
     np.matmul(B, law._C, out=A)
-    G = Le[:, :6].T @ Le
-    la.eigvalsh_lo(G[:, :6])
-    v = la.solve1(G[:, :6], G[:, 6]) * -2.0
+    G = Le.T @ Le
+    la.eigvalsh_lo(G[:6, :6])
+    v = la.solve1(G[:6, :6], G[:6, 6]) * -2.0
     J = pin.computeFrameJacobian(law._model, law._data, obs.q, law._fid, pin.LOCAL)
     la.eigvalsh_lo(J.T @ J)
     la.solve1(J, v)

@@ -164,9 +164,7 @@ class JacobianLaw:
         # Constants of the fused step (robot and camera are read here, once).
         model = self.robot.model
         self._model, self._data, self._fid = model, self.robot.data, model.getFrameId(self.frame)
-        self._inv_f = np.array([1.0 / self.camera.K[0, 0], 1.0 / self.camera.K[1, 1]])
-        self._pp = np.array(self.camera.pp)
-        self._C = _monomials_to_rows(self.camera.K[0, 0], self.camera.K[1, 1])
+        self._C = _monomials_to_rows(self.camera.K[0, 0], self.camera.K[1, 1], *self.camera.pp)
         self._lo_l, self._hi_l = (self.robot.qlim[0] + self.joint_margin).tolist(), \
             (self.robot.qlim[1] - self.joint_margin).tolist()
         self._qd_max_l = self.qd_max.tolist()
@@ -176,7 +174,7 @@ class JacobianLaw:
     def _buffers(self, n: int) -> None:
         """Preallocate the fused step's arrays for n points."""
         self._n = n
-        self._B = np.zeros((n, 14))  # per point: [1,x,y]⊗[1,x,y] (9), [1,x,y]/Z (3), e_u, e_v
+        self._B = np.zeros((n, 14))  # per point: [1,u,v]⊗[1,u,v] (9), [1,u,v]/Z (3), e_u, e_v
         self._B[:, 0] = 1.0
         self._B2 = self._B.copy()  # the desired features' monomials ("mean" interaction)
         self._A = np.zeros((n, 14))  # per point: L_u (6), e_u, L_v (6), e_v
@@ -185,16 +183,16 @@ class JacobianLaw:
     def _fill(self, B: np.ndarray, uv: np.ndarray, depth: np.ndarray) -> None:
         """Monomials of Eq. 14 for the points uv (2xN, px) at depths Z (N,), into B[:, :12]."""
         P = B[:, 0:3]
-        np.subtract(uv.T, self._pp, out=P[:, 1:3])
-        P[:, 1:3] *= self._inv_f
+        np.copyto(P[:, 1:3], uv.T)
         np.multiply(P[:, :, None], P[:, None, :], out=B[:, 0:9].reshape(-1, 3, 3))
         np.divide(P, depth[:, None], out=B[:, 9:12])
 
     def step(self, obs: Observation) -> np.ndarray:
         """Eq. 12 with Eq. 4 and Eq. 14, fused: equal to ``reference_step`` to ~1e-13.
 
-        One matmul builds [L | e] (Eq. 14, Eq. 3), one more gives LᵀL and Lᵀe; v = -λ (LᵀL)⁻¹Lᵀe
-        is Eq. 4 by a 6x6 solve instead of pinv(L) (an SVD), and q̇ = J⁻¹v (Eq. 12) a 6x6 solve
+        One matmul builds [L | e] (Eq. 14, Eq. 3), one more gives LᵀL, Lᵀe and eᵀe;
+        v = -λ (LᵀL)⁻¹Lᵀe is Eq. 4 by a 6x6 solve instead of pinv(L) (an SVD), and q̇ = J⁻¹v
+        (Eq. 12) a 6x6 solve
         with cond(J) from the eigenvalues of JᵀJ instead of an SVD of J. Where L is not well
         conditioned (cond(L) > 1e3) Eq. 4 falls back to ``ibvs_velocity``, and where σ_min(J)
         < ε the damped solve is ``dls_solve`` itself. No validation: the inputs must be finite,
@@ -203,10 +201,8 @@ class JacobianLaw:
         uv, uv_star = obs.uv, obs.uv_star
         if uv.shape[1] != self._n:
             self._buffers(uv.shape[1])
-        B, E = self._B, self._B[:, 12:14]
-        np.subtract(uv.T, uv_star.T, out=E)
-        e_norm = math.sqrt(np.vdot(E, E))
-        lam = self.gain if self.adaptive is None else adaptive_gain(e_norm, *self.adaptive)
+        B = self._B
+        np.subtract(uv.T, uv_star.T, out=B[:, 12:14])
         if self.interaction == "current":
             self._fill(B, uv, obs.depth)
         else:
@@ -217,10 +213,12 @@ class JacobianLaw:
                 B[:, :12] *= 0.5
         np.matmul(B, self._C, out=self._A)
         Le = self._Le
-        G = Le[:, :6].T @ Le  # [LᵀL | Lᵀe]
-        w = _la.eigvalsh_lo(G[:, :6])
+        G = Le.T @ Le  # [LᵀL, Lᵀe; eᵀL, eᵀe]
+        e_norm = math.sqrt(G[6, 6])
+        lam = self.gain if self.adaptive is None else adaptive_gain(e_norm, *self.adaptive)
+        w = _la.eigvalsh_lo(G[:6, :6])
         if w[0] > 1e-6 * w[-1]:
-            v_c = _la.solve1(G[:, :6], G[:, 6]) * -lam
+            v_c = _la.solve1(G[:6, :6], G[:6, 6]) * -lam
         else:
             v_c = ibvs_velocity(uv, uv_star, obs.depth, self.camera, lam, self.interaction,
                                 obs.depth_star)
@@ -257,17 +255,29 @@ class JacobianLaw:
         return qd
 
 
-def _monomials_to_rows(fu: float, fv: float) -> np.ndarray:
-    """14x14 map from a point's monomials ``JacobianLaw._fill`` to its rows of [L | e] (Eq. 14).
+def _monomials_to_rows(fu: float, fv: float, u0: float, v0: float) -> np.ndarray:
+    """14x14 map from a point's monomials (``JacobianLaw._fill``) to its rows of [L | e].
 
-    Monomials: [1,x,y]⊗[1,x,y] (index 3i+j), then 1/Z, x/Z, y/Z, then e_u, e_v; output: the
-    u row of L (6), e_u, the v row of L (6), e_v.
+    Monomials: [1,u,v]⊗[1,u,v] (index 3i+j), then 1/Z, u/Z, v/Z, then e_u, e_v; output: the
+    u row of L (6), e_u, the v row of L (6), e_v. L is Eq. 14 (``CentralCamera.visjac_p``) with
+    x = (u - u0)/fu, y = (v - v0)/fv expanded into these monomials.
     """
+    a, b, c, d = 1.0 / fu, -u0 / fu, 1.0 / fv, -v0 / fv  # x = a u + b, y = c v + d
+    one, u, v, uu, uv, vv, iz, uz, vz, eu, ev = 0, 1, 2, 4, 5, 8, 9, 10, 11, 12, 13
     C = np.zeros((14, 14))
-    one, x, y, xx, xy, yy, iz, xz, yz = 0, 1, 2, 4, 5, 8, 9, 10, 11
-    for row, col, c in ((iz, 0, -fu), (xz, 2, fu), (xy, 3, fu), (one, 4, -fu), (xx, 4, -fu),
-                        (y, 5, fu), (12, 6, 1.0),
-                        (iz, 8, -fv), (yz, 9, fv), (one, 10, fv), (yy, 10, fv), (xy, 11, -fv),
-                        (x, 12, -fv), (13, 13, 1.0)):
-        C[row, col] = c
+    for row, col, k in (
+        (iz, 0, -fu),  # -fu/Z
+        (uz, 2, fu * a), (iz, 2, fu * b),  # fu x/Z
+        (uv, 3, fu * a * c), (u, 3, fu * a * d), (v, 3, fu * b * c), (one, 3, fu * b * d),
+        (uu, 4, -fu * a * a), (u, 4, -2 * fu * a * b), (one, 4, -fu * (1 + b * b)),
+        (v, 5, fu * c), (one, 5, fu * d),  # fu y
+        (eu, 6, 1.0),
+        (iz, 8, -fv),  # -fv/Z
+        (vz, 9, fv * c), (iz, 9, fv * d),  # fv y/Z
+        (vv, 10, fv * c * c), (v, 10, 2 * fv * c * d), (one, 10, fv * (1 + d * d)),
+        (uv, 11, -fv * a * c), (u, 11, -fv * a * d), (v, 11, -fv * b * c), (one, 11, -fv * b * d),
+        (u, 12, -fv * a), (one, 12, -fv * b),  # -fv x
+        (ev, 13, 1.0),
+    ):
+        C[row, col] = k
     return C
