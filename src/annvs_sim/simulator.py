@@ -68,7 +68,7 @@ class Simulator:
         self._lo, self._hi = self.robot.qlim[0].copy(), self.robot.qlim[1].copy()
         self._bounds = list(zip(self._lo.tolist(), self._hi.tolist(), strict=True))
         self._tau_max, self._qd_max = self.robot.tau_max, self.robot.qd_max
-        self._tau_max_list = self._tau_max.tolist()
+        self._tau_max_list, self._neg_qd_max = self._tau_max.tolist(), -self._qd_max
         self._friction, self._servo = friction, servo
         self.coulomb_velocity = float(coulomb_velocity)
         self._inv_vc = 1.0 / self.coulomb_velocity
@@ -109,9 +109,9 @@ class Simulator:
         qd = np.array(qd_cmd, dtype=float).ravel()
         if qd.shape != (6,):
             raise ValueError(f"qd_cmd: expected 6 joint velocities, got {qd.size}")
-        if not np.all(np.isfinite(qd)):
+        if not np.isfinite(qd).all():
             raise ValueError(f"qd_cmd: non-finite value in {qd.tolist()}")
-        np.clip(qd, -self._qd_max, self._qd_max, out=self.qd_cmd)
+        np.minimum(np.maximum(qd, self._neg_qd_max), self._qd_max, out=self.qd_cmd)  # clip
         self.t_cmd = self.t if t is None else float(t)
         self._new = self._ramping = True
 
