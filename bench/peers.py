@@ -124,7 +124,7 @@ def ann_floor(law: ANNLaw, obs: Observation) -> None:
     np.subtract(law._s, obs.uv_star.T, out=law._e2)
     x[32:38], x[38:44] = obs.q, obs.dq_prev
     law._e @ law._e
-    (np.abs(x - m._mid) <= m._half).all()
+    np.count_nonzero(np.abs(x - m._mid) <= m._half)
     np.matmul(m._W1, x, out=law._h1)
     law._h1 += m._b1
     np.tanh(law._h1, out=law._h1)
