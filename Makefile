@@ -3,7 +3,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint model clean
+.PHONY: run test lint model peers bench clean
 
 $(PY):
 	python3.11 -m venv $(VENV) || python3 -m venv $(VENV)
@@ -24,6 +24,19 @@ test: $(STAMP)
 # Regenerates the shipped ANN model from scratch (patterns, training, DAgger; ~5 min on 2 cores).
 model: $(STAMP)
 	$(VENV)/bin/annvs-train --regenerate models/ --workers 2
+
+# The control step vs ViSP 3.5 (C++): builds shared/peers/visp into build/visp-peer; needs
+# `apt-get install -y libvisp-dev g++ pkg-config` (bench/peers.py says so when they are missing).
+peers: $(STAMP)
+	$(PY) bench/peers.py --json out/peers.json
+
+# The ROS-free speed benches, JSON in out/, then their tables copied into README.md.
+bench: $(STAMP)
+	$(PY) bench/peers.py --json out/peers.json
+	$(PY) bench/control_step.py --json out/control_step.json
+	$(PY) bench/sim_rtf.py --no-node --json out/sim_rtf.json
+	$(PY) bench/patterns.py --json out/patterns.json
+	$(PY) bench/readme.py out/peers.json out/control_step.json out/sim_rtf.json out/patterns.json
 
 lint: $(STAMP)
 	$(PY) -m ruff check src tests bench run_all.py
