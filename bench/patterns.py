@@ -1,65 +1,95 @@
-"""Training-pattern throughput (``annvs-dataset``'s ``dataset.build``) and the patterns' SHA-256.
+"""Training-pattern throughput (``annvs-dataset``) and the patterns' SHA-256, vs a baseline commit.
 
-    .venv/bin/python bench/patterns.py [--episodes 200] [--workers 2] [--json out/patterns.json]
+    .venv/bin/python bench/patterns.py [--episodes 200] [--rounds 3] [--baseline c57552e]
+                                       [--json out/patterns.json]
 
-Two rows on the same seeds: the Jacobian-law teacher as shipped (the fused ``JacobianLaw.step``)
-and the teacher on ``JacobianLaw.reference_step`` (the composition of the named functions, the
-step before issue 14), whose patterns are bit-identical to those of commit c57552e (sha256
-94f2769c… for seeds 1000-1019): the simulator and the ANN are bit-identical; the fused law
-changes the labels by rounding only (the table shows by how much).
+Each round runs ``annvs-dataset --episodes N`` (2 workers) three times on the same seeds: the code
+of ``--baseline`` (``git archive`` of its ``src/`` on PYTHONPATH; c57552e is the code before
+issue 14), this code, and this code with the Jacobian-law teacher on
+``JacobianLaw.reference_step`` (the composition of the named functions). Speed-ups are per
+round, medians over rounds. The simulator and the ANN law are bit-identical to the baseline, so
+the reference-teacher patterns have the baseline's SHA-256; the fused ``JacobianLaw.step``
+changes the labels by rounding only (the note says by how much).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import time
+import re
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
 
 import numpy as np
 from report import Report, add_json_argument
 
-from annvs_controller import dataset, laws
+from annvs_controller import dataset
+
+ROOT = Path(__file__).resolve().parents[1]
+REFERENCE_TEACHER = ("import sys; from annvs_controller import dataset, laws; "
+                     "laws.JacobianLaw.step = laws.JacobianLaw.reference_step; "
+                     "raise SystemExit(dataset.main(sys.argv[1:]))")
 
 
-def build(seeds: range, workers: int, reference: bool) -> tuple[dataset.Patterns, float]:
-    """Patterns of the default training mix, and the wall time (s)."""
-    fused = laws.JacobianLaw.step
-    if reference:  # forked workers inherit the class attribute
-        laws.JacobianLaw.step = laws.JacobianLaw.reference_step
-    try:
-        t0 = time.perf_counter()
-        patterns, _ = dataset.build(seeds, dataset.Config(), workers=workers, progress=False)
-        return patterns, time.perf_counter() - t0
-    finally:
-        laws.JacobianLaw.step = fused
+def run(args: list[str], out: Path, pythonpath: Path | None = None,
+        code: str | None = None) -> tuple[float, dataset.Patterns]:
+    """One ``annvs-dataset`` run in a fresh interpreter: (its own wall time in s, patterns)."""
+    env = dict(os.environ)
+    if pythonpath is not None:
+        env["PYTHONPATH"] = str(pythonpath)
+    cmd = [sys.executable, *(["-c", code] if code else ["-m", "annvs_controller.dataset"])]
+    res = subprocess.run([*cmd, *args, "--out", str(out), "--no-progress"], env=env,
+                         check=True, capture_output=True, text=True)
+    return float(re.search(r" in ([0-9.]+) s = ", res.stdout).group(1)), dataset.load(out)
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--seed-start", type=int, default=dataset.SEED_START)
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--baseline", default="c57552e", help="git revision to compare with")
     add_json_argument(p)
     a = p.parse_args()
-    seeds = range(a.seed_start, a.seed_start + a.episodes)
-    fast, t_fast = build(seeds, a.workers, reference=False)
-    ref, t_ref = build(seeds, a.workers, reference=True)
-    same_shape = fast.X.shape == ref.X.shape
-    dX = float(np.abs(fast.X - ref.X).max()) if same_shape else float("nan")
-    dY = float(np.abs(fast.Y - ref.Y).max()) if same_shape else float("nan")
+    args = ["--episodes", str(a.episodes), "--workers", str(a.workers)]
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", a.baseline, "src"],
+                                 check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(tmp)], input=archive, check=True)
+        walls: dict[str, list[float]] = {"baseline": [], "fused": [], "reference": []}
+        pats: dict[str, dataset.Patterns] = {}
+        for _ in range(a.rounds):
+            for key, kw in (("baseline", {"pythonpath": tmp / "src"}), ("fused", {}),
+                            ("reference", {"code": REFERENCE_TEACHER})):
+                wall, pats[key] = run(args, tmp / f"{key}.npz", **kw)
+                walls[key].append(wall)
+    base = np.array(walls["baseline"])
+    rows = []
+    for key, name in (("baseline", f"baseline {a.baseline} (before issue 14)"),
+                      ("fused", "this code (fused `JacobianLaw.step` teacher)"),
+                      ("reference", "this code, teacher on `JacobianLaw.reference_step`")):
+        w = np.array(walls[key])
+        rows.append((name, len(pats[key].X), float(np.median(w)),
+                     60 * a.episodes / float(np.median(w)), float(np.median(base / w)),
+                     pats[key].meta["sha256"][:16]))
     rep = Report("patterns")
-    rep.note(f"{a.episodes} episodes (seeds {seeds.start}-{seeds.stop - 1}) on {a.workers} "
-             f"workers, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}\n")
-    rep.table("throughput", [
-        ("teacher", "s"), ("patterns", "d"), ("wall (s)", ".1f"), ("episodes/min", ".0f"),
-        ("sha256 of X, Y", "s")],
-        [("`JacobianLaw.step` (fused, as shipped)", len(fast.X), t_fast,
-          60 * a.episodes / t_fast, fast.meta["sha256"][:16]),
-         ("`JacobianLaw.reference_step`", len(ref.X), t_ref, 60 * a.episodes / t_ref,
-          ref.meta["sha256"][:16])])
-    same = same_shape and bool(np.array_equal(fast.episode, ref.episode))
-    rep.note(f"fused vs reference teacher: same episode lengths {same}, max |ΔX| {dX:.1e}, "
-             f"max |ΔY| {dY:.1e} rad")
+    rep.note(f"{a.episodes} episodes (seeds {dataset.SEED_START}-"
+             f"{dataset.SEED_START + a.episodes - 1}) on {a.workers} workers, {a.rounds} rounds, "
+             f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}\n")
+    rep.table("throughput", [("annvs-dataset", "s"), ("patterns", "d"), ("wall (s)", ".1f"),
+                             ("episodes/min", ".0f"), ("speed-up vs baseline", ".2f"),
+                             ("sha256 of X, Y", "s")], rows)
+    f, r = pats["fused"], pats["reference"]
+    same = f.X.shape == r.X.shape and bool(np.array_equal(f.episode, r.episode))
+    identical = pats["baseline"].meta["sha256"] == r.meta["sha256"]
+    rep.note(f"reference-teacher patterns bit-identical to the baseline's: {identical}; "
+             f"fused vs reference teacher: same episodes and lengths {same}"
+             + (f", max |ΔX| {np.abs(f.X - r.X).max():.1e}, max |ΔY| "
+                f"{np.abs(f.Y - r.Y).max():.1e} rad" if same else ""))
+    rep.data["extra"]["walls"] = walls
     rep.write(a.json)
 
 
