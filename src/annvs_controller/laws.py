@@ -192,11 +192,10 @@ class JacobianLaw:
 
         One matmul builds [L | e] (Eq. 14, Eq. 3), one more gives LᵀL, Lᵀe and eᵀe;
         v = -λ (LᵀL)⁻¹Lᵀe is Eq. 4 by a 6x6 solve instead of pinv(L) (an SVD), and q̇ = J⁻¹v
-        (Eq. 12) a 6x6 solve
-        with cond(J) from the eigenvalues of JᵀJ instead of an SVD of J. Where L is not well
-        conditioned (cond(L) > 1e3) Eq. 4 falls back to ``ibvs_velocity``, and where σ_min(J)
-        < ε the damped solve is ``dls_solve`` itself. No validation: the inputs must be finite,
-        depths > 0 (the node and the episodes check them).
+        (Eq. 12) a 6x6 solve with cond(J) from the eigenvalues of JᵀJ instead of an SVD of J.
+        Where L is not well conditioned (cond(L) > 1e3) Eq. 4 falls back to ``ibvs_velocity``,
+        and where σ_min(J) < ε the damped solve is ``dls_solve`` itself. No validation: the
+        inputs must be finite, depths > 0 (the node and the episodes check them).
         """
         uv, uv_star = obs.uv, obs.uv_star
         if uv.shape[1] != self._n:
