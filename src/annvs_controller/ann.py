@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from operator import le, mul
 from pathlib import Path
 
 import numpy as np
@@ -224,7 +225,7 @@ class ANNLaw:
         self._h1, self._h2 = np.zeros(m._W1.shape[0]), np.zeros(m._W2.shape[0])
         self._y = np.zeros(m._W3.shape[0])
         self._M = self._y.reshape(N_OUTPUTS, N_FEATURES) if m.structure == "gain" else None
-        self._limits = list(zip(self._lo.tolist(), self._hi.tolist(), strict=True))
+        self._lo_l, self._hi_l = self._lo.tolist(), self._hi.tolist()
         self._inv_qd_max_l = self._inv_qd_max.tolist()
 
     @classmethod
@@ -264,12 +265,14 @@ class ANNLaw:
         np.matmul(m._W3, h2, out=y)
         y += m._b3
         qd = (y if self._M is None else self._M @ e) * self._rate
-        for i, ((lo, hi), q_i, d) in enumerate(zip(self._limits, obs.q.tolist(), qd.tolist(),
-                                                   strict=True)):
-            if (q_i < lo and d < 0) or (q_i > hi and d > 0):  # laws.limit_margin
-                qd[i] = 0.0
+        q = obs.q.tolist()
+        if not (all(map(le, self._lo_l, q)) and all(map(le, q, self._hi_l))):  # near a limit
+            for i, (lo, hi, q_i, d) in enumerate(zip(self._lo_l, self._hi_l, q, qd.tolist(),
+                                                     strict=True)):
+                if (q_i < lo and d < 0) or (q_i > hi and d > 0):  # laws.limit_margin
+                    qd[i] = 0.0
         self.info = {"error_px": e_norm, "source": "ann", "reason": ""}
-        ratio = max([abs(d) * r for d, r in zip(qd.tolist(), self._inv_qd_max_l, strict=True)])
+        ratio = max(map(mul, map(abs, qd.tolist()), self._inv_qd_max_l))
         return qd / ratio if ratio > 1.0 else qd
 
     def reference_step(self, obs: Observation) -> np.ndarray:

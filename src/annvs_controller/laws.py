@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from operator import le, truediv
 from typing import Protocol
 
 import numpy as np
@@ -227,13 +228,11 @@ class JacobianLaw:
             qd, damping, cond = _la.solve1(J, v_c), 0.0, math.sqrt(w[-1] / w[0])
         else:
             qd, damping, cond = dls_solve(J, v_c, self.eps, self.lam_max)
-        # limit_margin and saturate, on Python floats
-        for x, lo, hi, d in zip(obs.q.tolist(), self._lo_l, self._hi_l, qd.tolist(),
-                                strict=True):
-            if (x < lo and d < 0) or (x > hi and d > 0):
-                qd = limit_margin(obs.q, qd, self.robot.qlim, self.joint_margin)
-                break
-        ratio = max([abs(d) / m for d, m in zip(qd.tolist(), self._qd_max_l, strict=True)])
+        # limit_margin (only near a limit) and saturate, on Python floats
+        q = obs.q.tolist()
+        if not (all(map(le, self._lo_l, q)) and all(map(le, q, self._hi_l))):
+            qd = limit_margin(obs.q, qd, self.robot.qlim, self.joint_margin)
+        ratio = max(map(truediv, map(abs, qd.tolist()), self._qd_max_l))
         if ratio > 1.0:
             qd = qd / ratio
         self.info = {"error_px": e_norm, "gain": lam, "damping": damping, "cond": cond}
