@@ -136,20 +136,21 @@ class Simulator:
         tau, qdd = self.tau, self.qdd
         friction, servo = self._friction, self._servo
         tau_f = self._friction_torque(qd_l)  # then updated with qd at the end of each step
+        t, t_cmd, timeout = self.t, self.t_cmd, self.command_timeout
+        new, ramping, moving, still = self._new, self._ramping, self._moving, self._still
         for _ in range(n):
             # 1. reference
-            if self.t - self.t_cmd <= self.command_timeout:
-                if self._new:
+            if t - t_cmd <= timeout:
+                if new:
                     qd_ref[:] = self.qd_cmd
-                    self._new, self._moving, self._still = False, qd_ref.all(), not qd_ref.any()
+                    new, moving, still = False, bool(qd_ref.all()), not qd_ref.any()
                     qd_ref_l = qd_ref.tolist()
-            elif self._ramping:
+            elif ramping:
                 qd_ref -= np.minimum(np.maximum(qd_ref, -self._dv), self._dv)
-                self._ramping, self._moving = qd_ref.any(), qd_ref.all()
-                self._still = not self._ramping
+                ramping, moving = bool(qd_ref.any()), bool(qd_ref.all())
+                still = not ramping
                 qd_ref_l = qd_ref.tolist()
             # 2. the servo's acceleration demand a
-            moving, still = self._moving, self._still
             if moving:  # every joint moving: velocity loop only
                 q_ref = q_l
                 a = [kd * (r - v) for r, v in zip(qd_ref_l, qd_l, strict=True)]
@@ -203,10 +204,12 @@ class Simulator:
                     out = out or not lo <= p <= hi
             qd[:], q[:], qd_l, q_l = qd_n, q_n, qd_n, q_n
             if out:
+                self.t = t
                 self._hard_stop()
                 q_l, qd_l = q.tolist(), qd.tolist()
                 tau_f = self._friction_torque(qd_l)
-            self.t += dt
+            t += dt
+        self.t, self._new, self._ramping, self._moving, self._still = t, new, ramping, moving, still
         if n > 0:
             tau[:], qdd[:], self.q_ref[:] = tau_l, qdd_l, q_ref
 
