@@ -46,8 +46,9 @@ def build_peer(peer_dir: Path, build_dir: Path) -> Path:
     if not missing and subprocess.run(["pkg-config", "--exists", "visp"]).returncode != 0:
         missing.append("libvisp-dev (pkg-config finds no visp)")
     if missing:
-        sys.exit(f"bench/peers.py: the ViSP peer needs {', '.join(missing)}: run `{APT}` "
-                 "(Debian 12 ships ViSP 3.5.0)")
+        print(f"bench/peers.py: the ViSP peer needs {', '.join(missing)}: run `{APT}` "
+              "(Debian 12 ships ViSP 3.5.0)", file=sys.stderr)
+        sys.exit(2)
     exe = build_dir / "ibvs_peer"
     sources = [peer_dir / "ibvs_peer.cpp", peer_dir / "build.sh"]
     if not exe.exists() or exe.stat().st_mtime < max(s.stat().st_mtime for s in sources):
