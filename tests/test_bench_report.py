@@ -6,6 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 
 import readme  # noqa: E402
@@ -30,3 +32,15 @@ def test_table_markdown_json_and_readme_block(tmp_path, capsys):
     assert "bench/demo.py" in new
     _, missing = readme.update("no blocks\n", [doc])
     assert missing == ["demo/t"]
+
+
+def test_replay_of_the_visp_peer_scenarios_takes_visps_iteration_counts():
+    """annvs's Eq. 4 + exponential map on the peer's scenarios: ViSP's published update counts
+    (shared/peers/visp/README.md: 80/10, 74/9, 75/9 for λ = 0.08 / 0.5)."""
+    import peers
+
+    path = peers.PEER_DIR / "scenarios.txt"
+    if not path.is_file():
+        pytest.skip(f"no ViSP peer scenarios at {path}")
+    counts = [peers.replay(s, float(g))[1] for s in peers.read_scenarios(path) for g in s["gains"]]
+    assert counts == [80, 10, 74, 9, 75, 9]
