@@ -1,4 +1,4 @@
-"""bench/report.py tables and bench/readme.py, which copies them into README blocks."""
+"""bench/report.py tables, bench/readme.py (tables into README blocks), bench/peers.py replay."""
 
 from __future__ import annotations
 
