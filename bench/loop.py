@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from report import Report, add_json_argument
 
 from annvs_controller.scenarios import default_scenario
 from annvs_msgs_py import convert, launch, qos, topics
@@ -133,15 +134,19 @@ def main() -> None:
     p.add_argument("--image-rates", type=float, nargs="+", default=[0.0],
                    help="camera image rates (Hz); > 0: the bench node subscribes to the image")
     p.add_argument("--seconds", type=float, default=10.0)
+    add_json_argument(p)
     args = p.parse_args()
     rows = [measure(rate, args.seconds, image) for rate in args.rates for image in args.image_rates]
-    print("\n| camera rate (Hz) | image subscriber: images/s | commands/s achieved (sim) | frames "
-          "| latency median (ms) | latency p99 (ms) | law compute median (µs) |")
-    print("|---|---|---|---|---|---|---|")
-    for r in rows:
-        sub = f"{r['images']:.1f} (image_rate {r['image_rate']:.0f})" if r["image_rate"] else "none"
-        print(f"| {r['rate']:.0f} | {sub} | {r['achieved']:.1f} | {r['n']} | {r['median']:.2f} "
-              f"| {r['p99']:.2f} | {r['compute']:.0f} |")
+    print()
+    rep = Report("loop")
+    rep.table("latency", [("camera rate (Hz)", ".0f"), ("image subscriber: images/s", "s"),
+                          ("commands/s achieved (sim)", ".1f"), ("frames", "d"),
+                          ("latency median (ms)", ".2f"), ("latency p99 (ms)", ".2f"),
+                          ("law compute median (µs)", ".0f")],
+              [(r["rate"], f"{r['images']:.1f} (image_rate {r['image_rate']:.0f})"
+                if r["image_rate"] else "none", r["achieved"], r["n"], r["median"], r["p99"],
+                r["compute"]) for r in rows])
+    rep.write(args.json)
 
 
 if __name__ == "__main__":

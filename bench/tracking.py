@@ -9,11 +9,11 @@ moves at 5 cm/s along y and stops; each with and without 0.5 px noise. The arm f
 the still target (3 s), then the target moves for 3 s (linear: towards the arm along −x, aside
 along +y, up along +z, so that it stays within the arm's reach: 30 cm at 10 cm/s) or, for
 start-stop, for 2 s and stands still again. "Steady" is from 1 s after the motion starts to its
-end. Columns: steady mean / p95 ‖e‖ (px), mean pose lag (mm, camera to the moving desired pose), time from the
-motion's start to the first ‖e‖ < 1 px after it left 1 px (s), recovery after the stop (s until
-‖e‖ stays below 0.5 px; with noise, below 1.5× the static noise floor). ``--compensation off`` runs
-the plain proportional law for comparison. Ends with the static accuracy check (the Jacobian law
-on ``--static`` envelope starts) and the goals with pass / fail.
+end. Columns: steady mean / p95 ‖e‖ (px), mean pose lag (mm, camera to the moving desired
+pose), time from the motion's start to the first ‖e‖ < 1 px after it left 1 px (s), recovery
+after the stop (s until ‖e‖ stays below 0.5 px; with noise, below 1.5× the static noise floor).
+``--compensation off`` runs the plain proportional law for comparison. Ends with the static
+accuracy check (the Jacobian law on ``--static`` envelope starts) and the goals, pass or fail.
 """
 
 from __future__ import annotations

@@ -70,7 +70,7 @@ class Labeller:
     sources: list = field(default_factory=list)
 
     def step(self, obs: Observation) -> np.ndarray:
-        qd_t = self.teacher.step(obs)
+        qd_t = self.teacher.reference_step(obs)  # the composed Eq. 12: labels reproduce bit for bit
         qd_sat = saturate(qd_t, np.full(6, self.qd_max))
         qd = qd_sat if self.actor is None else self.actor.step(obs)
         self.info = self.teacher.info if self.actor is None else self.actor.info

@@ -20,6 +20,8 @@ Units: rad, rad/s, rad/s^2, N m, s. Time ``t`` is simulation time.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -63,16 +65,18 @@ class Simulator:
         self.data = self.model.createData()
         self.dt, self.command_timeout = float(dt), float(command_timeout)
         self.kp, self.kd, self.max_lag = float(kp), float(kd), float(max_lag)
-        self._kp, self._kd = np.full(6, self.kp), np.full(6, self.kd)  # arrays: faster products
-        self._lag, self._zero, self._inf = np.full(6, self.max_lag), np.zeros(6), np.full(6, np.inf)
         self._dv = halt_decel * dt
         self._lo, self._hi = self.robot.qlim[0].copy(), self.robot.qlim[1].copy()
-        self._lo_list, self._hi_list = self._lo.tolist(), self._hi.tolist()
+        self._bounds = list(zip(self._lo.tolist(), self._hi.tolist(), strict=True))
         self._tau_max, self._qd_max = self.robot.tau_max, self.robot.qd_max
+        self._tau_max_list, self._neg_qd_max = self._tau_max.tolist(), -self._qd_max
         self._friction, self._servo = friction, servo
         self.coulomb_velocity = float(coulomb_velocity)
-        self._inv_vc = np.full(6, 1.0 / coulomb_velocity)
-        self._nBv, self._nCm, self._nCd = self.robot._nBv, self.robot._nCm, self.robot._nCd
+        self._inv_vc = 1.0 / self.coulomb_velocity
+        self._fric = list(zip(self.robot._nBv.tolist(), self.robot._nCm.tolist(),
+                              self.robot._nCd.tolist(), strict=True))
+        self._zero = np.zeros(6)
+        self._a, self._u = np.zeros(6), np.zeros(6)  # RNEA and ABA inputs, reused every step
         self._cam = self.model.getFrameId(CAMERA_FRAME)
         self.q0 = self._checked_q(Q_HOME if q0 is None else q0, "q0")
         self.t = 0.0
@@ -107,7 +111,7 @@ class Simulator:
         qd = np.array(qd_cmd, dtype=float).ravel()
         if qd.shape != (6,):
             raise ValueError(f"qd_cmd: expected 6 joint velocities, got {qd.size}")
-        if not np.all(np.isfinite(qd)):
+        if not np.isfinite(qd).all():
             raise ValueError(f"qd_cmd: non-finite value in {qd.tolist()}")
         self.qd_cmd[:] = qd / max(1.0, float(np.max(np.abs(qd) / self._qd_max)))
         self.t_cmd = self.t if t is None else float(t)
@@ -119,65 +123,129 @@ class Simulator:
         return self.t - self.t_cmd <= self.command_timeout
 
     def step(self, n: int = 1) -> None:
-        """Advance n physics steps of dt (written for speed: few numpy calls, no Python scalars)."""
-        model, data, dt = self.model, self.data, self.dt
-        nBv, nCm, nCd, inv_vc = self._nBv, self._nCm, self._nCd, self._inv_vc
-        q, qd, q_ref, qd_ref = self.q, self.qd, self.q_ref, self.qd_ref
-        tau_max = self._tau_max
-        lo_l, hi_l = self._lo_list, self._hi_list
-        kp, kd, lag = self._kp, self._kd, self._lag
-        mn, mx = np.minimum, np.maximum
-        zero = self._zero
-        for _ in range(n):
-            if self.t - self.t_cmd <= self.command_timeout:
-                if self._new:
-                    qd_ref[:] = self.qd_cmd
-                    self._new, self._moving, self._still = False, qd_ref.all(), not qd_ref.any()
-            elif self._ramping:
-                qd_ref -= mn(mx(qd_ref, -self._dv), self._dv)
-                self._ramping, self._moving = qd_ref.any(), qd_ref.all()
-                self._still = not self._ramping
-            if self._friction:  # Puma560.friction(qd, coulomb_velocity), inlined for speed
-                c = mn(mx(qd * inv_vc, -1.0), 1.0)
-                tau_f = nBv * qd + nCm * c + nCd * np.abs(c)
-            else:
-                tau_f = zero
-            if self._servo:
-                if self._moving:  # every joint moving: velocity loop only
-                    q_ref[:] = q
-                    a = kd * (qd_ref - qd)
-                elif self._still:  # every joint holds its q_ref
-                    a = kp * mn(mx(q_ref - q, -lag), lag) - kd * qd
-                else:  # stopped joints hold q_ref, moving ones follow q
-                    np.copyto(q_ref, q, where=qd_ref != 0.0)
-                    a = kp * mn(mx(q_ref - q, -lag), lag) + kd * (qd_ref - qd)
-                tau = pin.rnea(model, data, q, qd, a) - tau_f
-                if np.any(np.abs(tau) > tau_max):
-                    tau = self._saturate(tau, tau_f)
-            else:
-                tau = zero
-            self.tau[:] = tau
-            self.qdd[:] = pin.aba(model, data, q, qd, tau + tau_f)
-            qd += self.qdd * dt
-            q += qd * dt
-            for x, lo_i, hi_i in zip(q.tolist(), lo_l, hi_l, strict=True):
-                if not lo_i <= x <= hi_i:  # also true for NaN
-                    self._hard_stop()
-                    break
-            self.t += dt
+        """Advance n physics steps of dt.
 
-    def _saturate(self, tau: np.ndarray, tau_f: np.ndarray) -> np.ndarray:
+        Written for speed: per step the two Pinocchio calls (RNEA, ABA) on reused arrays, and
+        Python float arithmetic on 6-element lists for the rest (cheaper than numpy calls on
+        6-vectors). Every operation is the elementwise IEEE one of the array form in the module
+        docstring, in the same order, so trajectories are bit-identical to it.
+        """
+        model, data, dt, rnea, aba = self.model, self.data, self.dt, pin.rnea, pin.aba
+        q, qd, qd_ref, a_in, u_in = self.q, self.qd, self.qd_ref, self._a, self._u
+        kp, kd, lag, inv_vc = self.kp, self.kd, self.max_lag, self._inv_vc
+        fric, tau_max, bounds = self._fric, self._tau_max_list, self._bounds
+        q_l, qd_l, q_ref, qd_ref_l = q.tolist(), qd.tolist(), self.q_ref.tolist(), qd_ref.tolist()
+        tau, qdd = self.tau, self.qdd
+        friction, servo = self._friction, self._servo
+        tau_f = self._friction_torque(qd_l)  # then updated with qd at the end of each step
+        t, t_cmd, timeout = self.t, self.t_cmd, self.command_timeout
+        new, ramping, moving, still = self._new, self._ramping, self._moving, self._still
+        for _ in range(n):
+            # 1. reference
+            if t - t_cmd <= timeout:
+                if new:
+                    qd_ref[:] = self.qd_cmd
+                    new, moving, still = False, bool(qd_ref.all()), not qd_ref.any()
+                    qd_ref_l = qd_ref.tolist()
+            elif ramping:
+                qd_ref -= np.minimum(np.maximum(qd_ref, -self._dv), self._dv)
+                ramping, moving = bool(qd_ref.any()), bool(qd_ref.all())
+                still = not ramping
+                qd_ref_l = qd_ref.tolist()
+            # 2. the servo's acceleration demand a
+            if moving:  # every joint moving: velocity loop only
+                q_ref = q_l
+                a = [kd * (r - v) for r, v in zip(qd_ref_l, qd_l, strict=True)]
+            else:
+                if not still:  # stopped joints hold q_ref, moving ones follow q
+                    q_ref = [p if r != 0.0 else h for p, r, h in zip(q_l, qd_ref_l, q_ref,
+                                                                    strict=True)]
+                a = []
+                for p, h, r, v in zip(q_l, q_ref, qd_ref_l, qd_l, strict=True):
+                    e = h - p
+                    e = -lag if e < -lag else lag if e > lag else e
+                    a.append(kp * e - kd * v if still else kp * e + kd * (r - v))
+            # 2. servo: one RNEA, torque saturation
+            if servo:
+                a_in[:] = a
+                tau_l, u, over = [], [], False
+                for x, f, m in zip(rnea(model, data, q, qd, a_in).tolist(), tau_f, tau_max,
+                                   strict=True):
+                    x -= f
+                    tau_l.append(x)
+                    u.append(x + f)  # 3. the plant's torque
+                    over = over or abs(x) > m
+                if over:
+                    tau_l = self._saturate(tau_l, tau_f)
+                    u = [x + f for x, f in zip(tau_l, tau_f, strict=True)]
+            else:
+                tau_l = [0.0] * 6
+                u = [x + f for x, f in zip(tau_l, tau_f, strict=True)]
+            # 3. plant, 4. semi-implicit Euler, 5. hard stops
+            u_in[:] = u
+            qdd_l = aba(model, data, q, qd, u_in).tolist()
+            qd_n, q_n, out = [], [], False
+            if friction:  # and the next step's friction, in the same pass
+                tau_f = []
+                for v, x, p, (lo, hi), (b, cm, cd) in zip(qd_l, qdd_l, q_l, bounds, fric,
+                                                          strict=True):
+                    v += x * dt
+                    p += v * dt
+                    qd_n.append(v)
+                    q_n.append(p)
+                    out = out or not lo <= p <= hi  # also true for NaN
+                    c = v * inv_vc
+                    c = -1.0 if c < -1.0 else 1.0 if c > 1.0 else c
+                    tau_f.append(b * v + cm * c + cd * abs(c))
+            else:
+                for v, x, p, (lo, hi) in zip(qd_l, qdd_l, q_l, bounds, strict=True):
+                    v += x * dt
+                    p += v * dt
+                    qd_n.append(v)
+                    q_n.append(p)
+                    out = out or not lo <= p <= hi
+            qd[:], q[:], qd_l, q_l = qd_n, q_n, qd_n, q_n
+            if out:
+                self.t = t
+                self._hard_stop()
+                q_l, qd_l = q.tolist(), qd.tolist()
+                tau_f = self._friction_torque(qd_l)
+            t += dt
+        self.t, self._new, self._ramping, self._moving, self._still = t, new, ramping, moving, still
+        if n > 0:
+            tau[:], qdd[:], self.q_ref[:] = tau_l, qdd_l, q_ref
+
+    def _friction_torque(self, qd: list[float]) -> list[float]:
+        """tau_f = nBv qd + nCm c + nCd |c|, c = clip(qd / coulomb_velocity, -1, 1) (or zeros
+        without friction): ``Puma560.friction(qd, coulomb_velocity)`` on a list."""
+        if not self._friction:
+            return [0.0] * 6
+        out = []
+        for v, (b, cm, cd) in zip(qd, self._fric, strict=True):
+            c = v * self._inv_vc
+            c = -1.0 if c < -1.0 else 1.0 if c > 1.0 else c
+            out.append(b * v + cm * c + cd * abs(c))
+        return out
+
+    def _saturate(self, tau: list[float], tau_f: list[float]) -> list[float]:
         """Scale the servo's acceleration demand so that every torque fits in tau_max.
 
         ``tau = b + M qdd*`` with the bias ``b`` (gravity, Coriolis, friction): the largest
         ``s <= 1`` with ``|b + s M qdd*| <= tau_max`` keeps the direction of the joint motion
         (clipping joints one by one would let the coupling drive the others past their target).
+        Lists of 6 floats, as in ``step``.
         """
-        b = pin.rnea(self.model, self.data, self.q, self.qd, self._zero) - tau_f
-        Ma = tau - b
-        s = np.divide(np.copysign(self._tau_max, Ma) - b, Ma, out=self._inf.copy(), where=Ma != 0)
-        tau = b + min(max(s.min(), 0.0), 1.0) * Ma  # s < 0: bias alone is past the limit
-        return np.minimum(np.maximum(tau, -self._tau_max), self._tau_max)
+        r = pin.rnea(self.model, self.data, self.q, self.qd, self._zero).tolist()
+        b = [x - f for x, f in zip(r, tau_f, strict=True)]
+        Ma = [t - x for t, x in zip(tau, b, strict=True)]
+        s = min([(math.copysign(m, d) - x) / d if d != 0 else math.inf
+                 for m, d, x in zip(self._tau_max_list, Ma, b, strict=True)])
+        s = min(max(s, 0.0), 1.0)  # s < 0: bias alone is past the limit
+        out = []
+        for x, d, m in zip(b, Ma, self._tau_max_list, strict=True):
+            t = x + s * d
+            out.append(-m if t < -m else m if t > m else t)
+        return out
 
     def _hard_stop(self) -> None:
         q, qd = self.q, self.qd
