@@ -7,7 +7,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 
 from annvs_controller.laws import JacobianLaw, Observation
 from annvs_controller.scenarios import default_scenario
@@ -98,8 +98,12 @@ def test_command_equals_the_ros_free_law_and_bad_input_holds(ros):
     q = feeder.sc.q0
     uv, depth, _, uvz = feeder.features(q)
     # first, a good frame: the command must equal the ROS-free law on the same observation
+    state = ros.collect(Float64MultiArray, topics.SERVO_STATE)
     assert feeder.send_until(q, uvz, lambda s: s["message"] == "servoing")
     feeder.check_command(JacobianLaw(feeder.robot, feeder.camera, gain=2.0), q, uv, depth)
+    assert ros.spin_until(lambda: any(m.data[0] == 0 for m in state), 5)  # the numbers too
+    numbers = next(m for m in state if m.data[0] == 0)
+    assert numbers.data[1] > 10 and numbers.data[2] >= 1  # error_px, iteration
 
     # a NaN in the features: holding, logged, node alive
     msg = convert.to_polygon(uvz, topics.CAMERA_FRAME, feeder.now())

@@ -136,3 +136,12 @@ def test_status_round_trip_carries_the_code_and_numbers():
     msg.status[0].values = [kv for kv in msg.status[0].values if kv.key != "code"]
     with pytest.raises(ValueError, match="no valid servo status code"):
         convert.from_status(msg)
+
+
+def test_servo_state_holds_the_status_numbers():
+    from annvs_msgs_py.status import Status, StatusCode
+
+    msg = convert.to_servo_state(Status(StatusCode.TRACKING, "", {"error_px": 0.4, "iteration": 9,
+                                                                  "servo_time_s": 2.5}))
+    assert msg.layout.dim[0].label.split() == list(convert.SERVO_STATE)
+    assert list(msg.data[:4]) == [2.0, 0.4, 9.0, 2.5] and np.isnan(msg.data[4])

@@ -17,7 +17,7 @@ from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import CameraInfo, JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 from annvs_controller.ann import MLP, SHIPPED_MODEL
@@ -48,6 +48,7 @@ class ControllerNode(LifecycleNode):
         self.active, self.subs, self.error, self.gid = False, [], "", ""
         self.cmd_pub = self.create_publisher(JointState, topics.JOINT_COMMAND, qos.STREAM)
         self.status_pub = self.create_publisher(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
+        self.state_pub = self.create_publisher(Float64MultiArray, topics.SERVO_STATE, qos.STREAM)
         self.create_service(SetBool, "~/pause_servo", self.on_pause)
         self.create_service(Trigger, "~/start", self.on_start)
         self.create_service(Trigger, "~/stop", self.on_stop)
@@ -212,6 +213,7 @@ class ControllerNode(LifecycleNode):
             self.cmd_pub.publish(msg)
         self.status_pub.publish(convert.to_status(cmd.status, self.get_name(), "puma560",
                                                   cmd.stamp))
+        self.state_pub.publish(convert.to_servo_state(cmd.status))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -274,3 +274,17 @@ def from_status(msg: DiagnosticArray) -> Status:
         raise ValueError(f"DiagnosticArray: no valid servo status code ({err})") from err
     reason = str(values.pop("holding_reason", ""))
     return Status(code, reason, values)
+
+
+SERVO_STATE = ("code", "error_px", "iteration", "servo_time_s", "compute_us", "target_rate_px_s")
+"""The numbers of ``servo/state``, in this order (NaN where the status has none)."""
+
+
+def to_servo_state(status: Status) -> Float64MultiArray:
+    """The status as the numbers ``SERVO_STATE`` (a plot panel takes ``servo/state.data[1]``);
+    the layout's one dimension is labelled with their names."""
+    msg = Float64MultiArray()
+    msg.layout.dim.append(MultiArrayDimension(label=" ".join(SERVO_STATE), size=len(SERVO_STATE),
+                                              stride=len(SERVO_STATE)))
+    msg.data = [float(status.code)] + [status.value(k) for k in SERVO_STATE[1:]]
+    return msg

@@ -18,6 +18,7 @@ FEATURES_DESIRED = "camera/features_desired"
 EPIPOLES = "camera/epipoles"
 FUNDAMENTAL = "camera/fundamental"
 SERVO_STATUS = "servo/status"
+SERVO_STATE = "servo/state"  # the status as numbers, for plot panels (convert.SERVO_STATE)
 IMAGE_MARKERS = "camera/image_markers"
 POINTS = "camera/points"
 DIAGNOSTICS = "/diagnostics"  # absolute, as diagnostic aggregators expect
