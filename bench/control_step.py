@@ -25,7 +25,7 @@ from annvs_vision.camera import CentralCamera
 
 
 class Recorder:
-    """Drives with the Jacobian law and keeps every observation."""
+    """Drives with a law and keeps every observation."""
 
     name = "recorder"
 

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from control_step import Recorder
 from numpy.linalg import _umath_linalg as la
 from report import Report, add_json_argument
 
@@ -124,6 +125,7 @@ def ann_floor(law: ANNLaw, obs: Observation) -> None:
     np.copyto(law._s, obs.uv.T)
     np.subtract(law._s, obs.uv_star.T, out=law._e2)
     x[32:38], x[38:44] = obs.q, obs.dq_prev
+    law._edot[:] = 0.0 if obs.e_dot is None else obs.e_dot
     law._e @ law._e
     np.count_nonzero(np.abs(x - m._mid) <= m._half)
     np.matmul(m._W1, x, out=law._h1)
@@ -134,20 +136,9 @@ def ann_floor(law: ANNLaw, obs: Observation) -> None:
     np.tanh(law._h2, out=law._h2)
     np.matmul(m._W3, law._h2, out=law._y)
     law._y += m._b3
-    (law._M @ law._e) * law._rate
-
-
-class Recorder:
-    """Drives with a law and keeps every observation."""
-
-    name = "recorder"
-
-    def __init__(self, law):
-        self.law, self.obs, self.info = law, [], {}
-
-    def step(self, obs: Observation) -> np.ndarray:
-        self.obs.append(obs)
-        return self.law.step(obs)
+    np.divide(law._edot, m.gain, out=law._z)
+    np.add(law._e, law._z, out=law._z)
+    (law._M @ law._z) * law._rate
 
 
 def main() -> None:

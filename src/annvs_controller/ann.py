@@ -272,16 +272,7 @@ class ANNLaw:
         e = self._e
         e_norm = math.sqrt(e @ e)
         if np.count_nonzero(np.abs(x - m._mid) <= m._half) != N_INPUTS:  # not MLP.in_range
-            if not np.isfinite(x).all():
-                return self._hold(e_norm, "non-finite input")
-            k = m.out_of_range(x)
-            reason = f"input {INPUT_NAMES[k]} = {x[k]:.4g} outside training range"
-            if self.fallback is None:
-                return self._hold(e_norm, reason)
-            qd = saturate(self.fallback.step(obs), self.qd_max)
-            self.info = {**self.fallback.info, "error_px": e_norm, "source": "fallback",
-                         "reason": reason}
-            return qd
+            return self._outside(x, e_norm, obs)
         # Finite and bounded inputs, finite weights and tanh: the output is finite.
         h1, h2, y = self._h1, self._h2, self._y
         np.matmul(m._W1, x, out=h1)
@@ -315,16 +306,7 @@ class ANNLaw:
         e = x[N_FEATURES:2 * N_FEATURES]
         e_norm = math.sqrt(e @ e)
         if not self.mlp.in_range(x):
-            if not np.isfinite(x).all():
-                return self._hold(e_norm, "non-finite input")
-            k = self.mlp.out_of_range(x)
-            reason = f"input {INPUT_NAMES[k]} = {x[k]:.4g} outside training range"
-            if self.fallback is None:
-                return self._hold(e_norm, reason)
-            qd = saturate(self.fallback.step(obs), self.qd_max)
-            self.info = {**self.fallback.info, "error_px": e_norm, "source": "fallback",
-                         "reason": reason}
-            return qd
+            return self._outside(x, e_norm, obs)
         # Finite and bounded inputs, finite weights and tanh: the output is finite.
         qd = self.mlp(x) * self._rate
         q = obs.q
@@ -333,6 +315,19 @@ class ANNLaw:
         self.info = {"error_px": e_norm, "source": "ann", "reason": ""}
         ratio = (np.abs(qd) * self._inv_qd_max).max()
         return qd / ratio if ratio > 1.0 else qd
+
+    def _outside(self, x: np.ndarray, e_norm: float, obs: Observation) -> np.ndarray:
+        """Inputs outside the training range (or not finite): hold, or the fallback law."""
+        if not np.isfinite(x).all():
+            return self._hold(e_norm, "non-finite input")
+        k = self.mlp.out_of_range(x)
+        reason = f"input {INPUT_NAMES[k]} = {x[k]:.4g} outside training range"
+        if self.fallback is None:
+            return self._hold(e_norm, reason)
+        qd = saturate(self.fallback.step(obs), self.qd_max)
+        self.info = {**self.fallback.info, "error_px": e_norm, "source": "fallback",
+                     "reason": reason}
+        return qd
 
     def _hold(self, e_norm: float, reason: str) -> np.ndarray:
         self.info = {"error_px": e_norm, "source": "hold", "reason": reason}
