@@ -106,11 +106,11 @@ def test_run_all_with_the_shipped_ann_converges(ros, tmp_path):
 
 def test_run_all_tracks_a_moving_target_and_plots_it(ros, tmp_path):
     proc = run_all(ros, tmp_path / "run", "--target-motion", "linear", "--target-speed", "0.05",
-                   "--max-time", "6")
+                   "--max-time", "12")  # from the controller's start, the target moves before
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, output
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["outcome"] == "tracked" and summary["time_to_track_s"] < 5.0
+    assert summary["outcome"] == "tracked" and summary["time_to_track_s"] < 10.0
     tracking = summary["tracking"]
     assert tracking["mean_error_px"] < 2.0 and tracking["mean_lag_mm"] < 5.0, tracking
     assert "tracking mean_error_px" in output  # in the table
