@@ -261,7 +261,8 @@ def test_below_the_threshold_a_moving_target_is_tracking_a_still_one_converged(r
         servo.set_joints(sc.q_star, t)  # the arm stands still: all motion is the target's
         codes.append(servo.step(Features(uv, star.depth, star.visible), t, t).status)
     assert codes[25].code == StatusCode.TRACKING, codes[25]
-    assert codes[29].value("target_rate_px_s") == pytest.approx(20 * np.sqrt(8), rel=0.01)
+    assert np.linalg.norm(servo.estimator.rate) == pytest.approx(20 * np.sqrt(8), rel=0.01)
+    assert 10.0 < codes[29].value("target_rate_px_s") < 20 * np.sqrt(8)  # averaged, 0.25 s
     assert [c.code for c in codes[:4]] == [StatusCode.SERVOING] * 4
     servo = ready_servo(robot, camera, world)
     servo.set_joints(sc.q_star, 0.0)
@@ -313,3 +314,17 @@ def test_pause_stop_and_start(robot, camera, world):
     assert step(0.62).status.code == StatusCode.STOPPED
     servo.start()  # a new run from iteration 1
     assert step(0.64).status.value("iteration") == 1
+
+
+def test_a_still_target_seen_with_pixel_noise_converges_not_tracking(robot, camera, world):
+    sc = world[0]
+    rng = np.random.default_rng(3)
+    servo = ready_servo(robot, camera, world, converge_threshold=3.0)
+    star = world[1].desired_features()
+    codes = []
+    for k in range(150):  # 3 s at the goal, 0.5 px noise: the frame-to-frame rate is ~25 px/s
+        t = k * DT
+        servo.set_joints(sc.q_star, t)
+        uv = star.uv + rng.normal(0, 0.5, star.uv.shape)
+        codes.append(servo.step(Features(uv, star.depth, star.visible), t, t).status.code)
+    assert codes[-50:].count(StatusCode.CONVERGED) >= 45, codes[-50:]

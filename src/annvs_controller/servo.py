@@ -31,6 +31,7 @@ LAWS = ("jacobian", "ann")
 FALLBACKS = ("jacobian", "hold")
 INTEGRAL_LIMIT = 500.0
 """px/s: the integral term λ_i·∫e dt is clamped to this norm (anti-windup)."""
+TRACKING_WINDOW = 0.25  # s: time constant of the average that tells a moving target
 MAX_GAP = 1.0  # s between two frames served beyond which the target-motion estimate restarts
 JOINT_HISTORY = 32  # joint states kept (at 250 Hz: 128 ms) to interpolate q at a frame stamp
 LOG_PERIOD = 1.0  # s of wall time between two log lines of one kind
@@ -300,7 +301,7 @@ class Servo:
         if self.t_servo is None:
             self.t_servo = stamp
         e_norm = float(np.linalg.norm(e))
-        rate = float(np.linalg.norm(self.estimator.rate)) if self.estimator.rate.size else 0.0
+        rate = self._moving(dt)
         code = StatusCode.SERVOING
         if e_norm < self.params.converge_threshold:
             code = StatusCode.TRACKING if rate > self.params.tracking_rate else \
@@ -322,6 +323,7 @@ class Servo:
             de_own = None
             if dt > MAX_GAP:
                 self.estimator.reset()
+                self._rate_avg = None
             elif self.frame_prev is not None:  # the camera's own motion since the last frame
                 uv = 0.5 * (frame.uv + self.frame_prev.uv)
                 depth = 0.5 * (frame.depth + self.frame_prev.depth)
@@ -339,11 +341,24 @@ class Servo:
             out += term
         return out
 
+    def _moving(self, dt: float) -> float:
+        """‖∂ê/∂t‖ averaged over ``TRACKING_WINDOW`` (px/s): whether the target moves, above the
+        noise of the frame-to-frame estimate (σ = 0.5 px gives ~25 px/s unaveraged, ~5 px/s
+        averaged)."""
+        if not self.estimator.rate.size:
+            return 0.0
+        if self._rate_avg is None or not dt > 0:
+            self._rate_avg = self.estimator.rate.copy()
+        else:
+            self._rate_avg += dt / (TRACKING_WINDOW + dt) * (self.estimator.rate - self._rate_avg)
+        return float(np.linalg.norm(self._rate_avg))
+
     def _forget(self) -> None:
         """Drop Δq_{k-1}, the target-motion estimate and the integral (a reset)."""
         self.q_prev = self.frame_prev = self.q_frame_prev = None
         self.estimator.reset()
         self.integral = 0.0
+        self._rate_avg: np.ndarray | None = None
 
     def hold(self, code: StatusCode, now: float, reason: str = "") -> Command:
         """Zero joint velocity with the reason; the next step starts Δq_{k-1} afresh (the
