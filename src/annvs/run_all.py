@@ -62,9 +62,7 @@ def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]
                       "commander": "annvs_controller"},
         "annvs-camera": {"target_pose": xyz_rpy(scenario.target_pose),
                          "desired_pose": xyz_rpy(scenario.desired_pose),
-                         "target_motion": args.target_motion, "target_speed": args.target_speed,
-                         "target_direction": list(args.target_direction),
-                         "target_radius": args.target_radius, "image_rate": args.image_rate},
+                         "image_rate": args.image_rate},  # the target moves from the servo's start
         "annvs-controller": {"law": args.law, "wait_for_subscribers": 1 + len(record),
                              "wait_for_status_subscribers": 1 + len(record)},
     }
@@ -236,6 +234,23 @@ class Monitor:
             series.append(raw)
         return keep
 
+    def start_motion(self, values: dict) -> None:
+        """Set the camera node's target motion live (it moves from where the target is), as the
+        servo takes its first step: a target that moved while the nodes came up could have left
+        the view before the servo began."""
+        from rclpy.parameter import Parameter
+        from rclpy.parameter_client import AsyncParameterClient
+
+        client = AsyncParameterClient(self.node, "annvs_camera")
+        future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+
+        def done(f) -> None:
+            bad = [r.reason for r in f.result().results if not r.successful]
+            if bad:
+                print(f"annvs: target motion refused by the camera: {bad}", flush=True)
+        future.add_done_callback(done)
+        self._motion_client = client  # kept alive until the reply
+
     def tracking(self, desired_pose: np.ndarray) -> dict:
         """Tracking statistics after the transient (from the first tracking status, else the
         second half of the run): mean and p95 ‖e‖ px, mean and p95 pose lag mm."""
@@ -406,6 +421,10 @@ def servo(args: argparse.Namespace, monitor: Monitor, procs: dict, executor, clo
     """
     from tqdm import tqdm
 
+    motion = None if args.target_motion == "static" else {
+        "target_motion": args.target_motion, "target_speed": args.target_speed,
+        "target_direction": [float(v) for v in args.target_direction],
+        "target_radius": args.target_radius}
     deadline = time.monotonic() + 2 * args.max_time / args.real_time_factor + STARTUP_TIMEOUT
     bar = tqdm(total=args.max_time, unit="s", disable=args.no_progress, mininterval=0.5,
                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s sim, {postfix}")
@@ -415,6 +434,9 @@ def servo(args: argparse.Namespace, monitor: Monitor, procs: dict, executor, clo
             if died := dead(procs):
                 return died
             elapsed = clock.now - t_start
+            if motion is not None and not monitor.status.holding:
+                monitor.start_motion(motion)
+                motion = None
             bar.set_postfix_str(f"error {monitor.status.value('error_px'):.2f} px, "
                                 f"{monitor.status.message}", refresh=False)
             bar.update(min(elapsed, args.max_time) - bar.n)
