@@ -90,7 +90,8 @@ def test_sim_and_camera_publish_tf_that_a_subscriber_and_the_bag_receive(ros, tm
     links = by_stamp[convert.from_stamp(pose.header.stamp)]
     np.testing.assert_allclose(chain({**tree, **links}, topics.CAMERA_FRAME, topics.WORLD_FRAME),
                                convert.from_pose_stamped(pose), atol=1e-6)
-    target = targets[-1]
+    target = next(p for p in reversed(targets)  # one whose TF arrived too
+                  if topics.TARGET_FRAME in by_stamp.get(convert.from_stamp(p.header.stamp), {}))
     got = by_stamp[convert.from_stamp(target.header.stamp)][topics.TARGET_FRAME]
     assert got[0] == topics.WORLD_FRAME
     np.testing.assert_allclose(got[1], convert.from_pose_stamped(target), atol=1e-6)
