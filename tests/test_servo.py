@@ -274,8 +274,9 @@ def test_q_at_a_frame_stamp_is_interpolated_in_the_joint_history():
     for k in range(5):
         servo.set_joints(np.full(6, float(k)), 10.0 + k, stamp=k * 0.004)
     np.testing.assert_allclose(servo.q_at(0.006), 1.5)
-    np.testing.assert_allclose(servo.q_at(-1.0), 0.0)  # held at the ends
-    np.testing.assert_allclose(servo.q_at(1.0), 4.0)
+    np.testing.assert_allclose(servo.q_at(-0.003), 0.0)  # held at the ends, a little
+    np.testing.assert_allclose(servo.q_at(0.019), 4.0)
+    assert servo.q_at(-1.0) is None and servo.q_at(1.0) is None  # outside: unknown
     servo.set_joints(np.full(6, 9.0), 15.0, stamp=0.016)  # same stamp again: the newest counts
     np.testing.assert_allclose(servo.q_at(0.016), 9.0)
 

@@ -44,6 +44,8 @@ def test_estimator_rejects_bad_gains_and_resets():
     f.update(np.ones(16), None, DT)
     f.update(2 * np.ones(16), np.zeros(16), DT)
     assert np.any(f.rate)
+    rate = f.update(3 * np.ones(16), None, DT).copy()  # own motion unknown: the rate is kept
+    assert np.array_equal(rate, f.rate) and np.any(rate)
     f.reset()
     assert not np.any(f.update(np.ones(16), np.zeros(16), DT))  # first frame again
 

@@ -33,7 +33,8 @@ INTEGRAL_LIMIT = 500.0
 """px/s: the integral term λ_i·∫e dt is clamped to this norm (anti-windup)."""
 TRACKING_WINDOW = 0.25  # s: time constant of the average that tells a moving target
 MAX_GAP = 1.0  # s between two frames served beyond which the target-motion estimate restarts
-JOINT_HISTORY = 32  # joint states kept (at 250 Hz: 128 ms) to interpolate q at a frame stamp
+JOINT_HISTORY = 128  # joint states kept (at 250 Hz: 0.5 s) to interpolate q at a frame stamp
+JOINT_SLACK = 0.005  # s: q at a stamp this far beyond the history's ends is its end value
 LOG_PERIOD = 1.0  # s of wall time between two log lines of one kind
 FOCAL_RANGE = (1.0, 1e6)
 """Plausible focal lengths fx, fy in pixels (CameraInfo is rejected outside)."""
@@ -234,9 +235,12 @@ class Servo:
         self.q, self.t_q = q, now
         self._joints.append((now if stamp is None else stamp, q))
 
-    def q_at(self, t: float) -> np.ndarray:
-        """q at time t, linearly interpolated in the joint-state history (held at its ends)."""
+    def q_at(self, t: float) -> np.ndarray | None:
+        """q at time t, linearly interpolated in the joint-state history (held at its ends, for
+        ``JOINT_SLACK`` s); None when t lies outside it (too old, or not received yet)."""
         ts = [s for s, _ in self._joints]
+        if not ts or t < ts[0] - JOINT_SLACK or t > ts[-1] + JOINT_SLACK:
+            return None
         i = bisect.bisect_right(ts, t)  # the newest sample at or before t is i - 1
         if i == 0 or i == len(ts):
             return self._joints[max(i - 1, 0)][1]
@@ -324,7 +328,8 @@ class Servo:
             if dt > MAX_GAP:
                 self.estimator.reset()
                 self._rate_avg = None
-            elif self.frame_prev is not None:  # the camera's own motion since the last frame
+            elif self.frame_prev is not None and q is not None and \
+                    self.q_frame_prev is not None:  # the camera's own motion since the last frame
                 uv = 0.5 * (frame.uv + self.frame_prev.uv)
                 depth = 0.5 * (frame.depth + self.frame_prev.depth)
                 L = self.camera.visjac_p(uv, depth)

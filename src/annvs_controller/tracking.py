@@ -50,9 +50,14 @@ class TargetRateEstimator:
 
     def update(self, e: np.ndarray, de_own: np.ndarray | None, dt: float) -> np.ndarray:
         """Fold in the error ``e`` (px) measured ``dt`` s after the last one, ``de_own`` the
-        own-motion change since then (None: first frame); the rate estimate (px/s)."""
-        if self.e_hat is None or de_own is None or not dt > 0:
+        own-motion change since then; the rate estimate (px/s). The first frame starts the
+        filter at rest; a frame whose own motion is unknown (None) re-anchors e and keeps the
+        rate (the target goes on moving)."""
+        if self.e_hat is None:
             self.e_hat, self.rate, self.accel = e.copy(), np.zeros_like(e), np.zeros_like(e)
+            return self.rate
+        if de_own is None or not dt > 0:
+            self.e_hat = e.copy()
             return self.rate
         e_pred = self.e_hat + de_own + dt * self.rate + 0.5 * dt * dt * self.accel
         innovation = e - e_pred
