@@ -8,6 +8,7 @@
     publish_rate: 250.0
     real_time_factor: 1.0
     command_timeout: 0.1
+    command_max_age: 0.3
     camera_mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     commander: ""
 /**/annvs_camera:

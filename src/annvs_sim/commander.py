@@ -81,7 +81,7 @@ class Commander:
             self.identify(gid)
             if abs(now - stamp) > self.timeout:
                 raise CommandError("stale", f"stamped t={stamp:.3f} s at sim time "
-                                   f"{now:.3f} s (command_timeout {self.timeout:g} s)")
+                                   f"{now:.3f} s (command_max_age {self.timeout:g} s)")
             s = float(np.max(np.abs(qd) / self.qd_max))
             if s > self.reject_factor:
                 raise CommandError("excessive", f"{s:.3g} times the joint speed limits "

@@ -65,7 +65,7 @@ class SimNode(Node):
                                                 self.on_command, COMMAND_QOS, raw=True)
         name = v["commander"] and self.resolve_node_name(v["commander"])
         self.commander = Commander(lambda: runtime.publisher_gids(self, self.sub_cmd.topic_name),
-                                   robot.qd_max, timeout, name)
+                                   robot.qd_max, v["command_max_age"], name)
         runtime.on_live_change(self, SCHEMA, self.apply)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.pub_urdf.publish(String(data=self.sim.robot.urdf()))
@@ -113,9 +113,9 @@ class SimNode(Node):
             self.get_namespace().rstrip("/") + "/" + name
 
     def apply(self, changes: dict) -> None:
-        """Live parameters: the command timeout."""
-        self.sim.command_timeout = self.commander.timeout = changes.get(
-            "command_timeout", self.sim.command_timeout)
+        """Live parameters: the command timeout and the largest command age."""
+        self.sim.command_timeout = changes.get("command_timeout", self.sim.command_timeout)
+        self.commander.timeout = changes.get("command_max_age", self.commander.timeout)
 
     def on_command(self, raw: bytes) -> None:
         """Take every command waiting (at most the QoS depth), newest first, and obey the

@@ -15,9 +15,12 @@ SCHEMA: list[Param] = [
     Param("publish_rate", defaults.PUBLISH_RATE, "clock, joint_states, camera/pose rate, Hz of "
           "sim time", 100.0, 100_000.0, expect="100 <= value <= rate"),
     Param("real_time_factor", 1.0, "sim seconds per wall second", 0.01, 100.0),
-    Param("command_timeout", defaults.COMMAND_TIMEOUT, "s of sim time: a command stamped "
-          "earlier is stale; the arm halts smoothly (20 rad/s^2) this long after the last one "
-          "(a safety limit)", 0.005, 1.0, live=True),
+    Param("command_timeout", defaults.COMMAND_TIMEOUT, "s of sim time: the arm halts smoothly "
+          "(20 rad/s^2) this long after the last accepted command (a safety limit)", 0.005, 1.0,
+          live=True),
+    Param("command_max_age", defaults.COMMAND_MAX_AGE, "s of sim time: a command stamped more "
+          "than this before (or after) the sim's time is stale and rejected (the controller "
+          "stamps a command with the camera frame it answers)", 0.005, 1.0, live=True),
     Param("camera_mount", [0.0] * 6, "camera_optical in flange: x y z (m) roll pitch yaw (rad)",
           check=lambda v: len(v) == 6 and all(abs(x) <= 1.0 for x in v[:3])
           and all(abs(x) <= 2 * math.pi for x in v[3:]),
