@@ -253,7 +253,7 @@ class Monitor:
 
     def tracking(self, desired_pose: np.ndarray) -> dict:
         """Tracking statistics after the transient (from the first tracking status, else the
-        second half of the run): mean and p95 ‖e‖ px, mean and p95 pose lag mm."""
+        second half of the run): mean, median and p95 ‖e‖ px, mean and p95 pose lag mm."""
         from geometry_msgs.msg import PoseStamped
         from rclpy.serialization import deserialize_message
 
@@ -270,6 +270,7 @@ class Monitor:
                     [convert.from_pose_stamped(m) for m in msgs])
 
         out = {"from_servo_time_s": float(start), "mean_error_px": float(np.mean(steady)),
+               "median_error_px": float(np.median(steady)),
                "p95_error_px": float(np.percentile(steady, 95))}
         (tc, cams), (tt, targets) = series(self.camera_poses), series(self.target_poses)
         if len(tt) and len(tc):
@@ -486,7 +487,7 @@ def print_table(summaries: list[dict]) -> None:
     rows = [(k, [s[k] for s in summaries]) for k in keys]
     if any(s["tracking"] for s in summaries):
         keys = ["time_to_track_s"] + [f"tracking {k}" for k in ("from_servo_time_s",
-                "mean_error_px", "p95_error_px", "mean_lag_mm", "p95_lag_mm")]
+                "mean_error_px", "median_error_px", "p95_error_px", "mean_lag_mm", "p95_lag_mm")]
         rows += [(k, [s["tracking"].get(k.split()[-1]) if k.startswith("tracking") else s[k]
                       for s in summaries]) for k in keys]
     rows += [(f"count {t}", [s["message_counts"].get(t) for s in summaries]) for t in topics_seen]
