@@ -37,8 +37,11 @@ def set_params(ros, node: str, **values) -> list:
     assert client.wait_for_services(timeout_sec=20.0)
     results = []
     for name, value in values.items():
-        future = client.set_parameters([Parameter(name, value=value)])
-        assert ros.spin_until(future.done, 10.0)
+        for _ in range(3):  # a request sent as the reply path is still matching can be lost
+            future = client.set_parameters([Parameter(name, value=value)])
+            if ros.spin_until(future.done, 5.0):
+                break
+        assert future.done(), f"{node}: no reply to set_parameters {name}"
         results.append(future.result().results[0])
     return results
 
