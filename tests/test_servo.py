@@ -329,3 +329,14 @@ def test_a_still_target_seen_with_pixel_noise_converges_not_tracking(robot, came
         uv = star.uv + rng.normal(0, 0.5, star.uv.shape)
         codes.append(servo.step(Features(uv, star.depth, star.visible), t, t).status.code)
     assert codes[-50:].count(StatusCode.CONVERGED) >= 45, codes[-50:]
+
+
+def test_the_integral_term_starts_at_zero_and_stays_finite(robot, camera, world):
+    servo = ready_servo(robot, camera, world, integral_gain=1.0)
+    f = frame_at(robot, world)
+    for k in range(3):
+        servo.set_joints(world[0].q0, k * DT)
+        cmd = servo.step(f, k * DT, k * DT)
+        assert cmd.status.code == StatusCode.SERVOING, cmd.status
+    e = f.uv.T.ravel() - world[1].desired_features().uv.T.ravel()
+    np.testing.assert_allclose(servo.integral, 2 * DT * e)  # the first frame adds nothing

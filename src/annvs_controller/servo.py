@@ -289,7 +289,7 @@ class Servo:
         dq_prev = np.zeros(6) if self.q_prev is None else q - self.q_prev
         e = feature_error(frame.uv, star.uv)
         q_frame = self.q_at(stamp)
-        e_dot = self._target_term(frame, e, q_frame, stamp)
+        e_dot = self._target_term(frame, e, q_frame, dt)
         obs = Observation(frame.uv, star.uv, frame.depth, star.depth, q, dq_prev, dt, e_dot)
         try:
             qd = np.asarray(self.law.step(obs), dtype=float)
@@ -314,15 +314,15 @@ class Servo:
         values["target_rate_px_s"] = rate
         return Command(qd, q, Status(code, "", values), stamp)
 
-    def _target_term(self, frame: Features, e: np.ndarray, q: np.ndarray,
-                     stamp: float) -> np.ndarray | None:
+    def _target_term(self, frame: Features, e: np.ndarray, q: np.ndarray | None,
+                     dt: float) -> np.ndarray | None:
         """∂ê/∂t (``tracking``) plus the integral term, px/s, or None when both are off; ``q``
-        is the arm's q at the frame's ``stamp``."""
+        is the arm's q at the frame's stamp, ``dt`` the time since the last frame served (0 for
+        the first)."""
         p = self.params
         if not p.target_compensation and p.integral_gain == 0:
             return None
         out = np.zeros_like(e)
-        dt = stamp - self.t_prev
         if p.target_compensation:
             de_own = None
             if dt > MAX_GAP:
