@@ -223,9 +223,9 @@ class Servo:
         if not np.all(f.visible & (f.depth > 0)):
             raise ValueError(f"desired points {np.flatnonzero(~f.visible).tolist()} not visible "
                              "(z <= 0)")
-        if self.camera is not None and not in_image(f, self.camera.imagesize).all():
-            bad = np.flatnonzero(~in_image(f, self.camera.imagesize)).tolist()
-            raise ValueError(f"desired points {bad} outside the {self.camera.imagesize} image")
+        if self.camera is not None and not (seen := in_image(f, self.camera.imagesize)).all():
+            raise ValueError(f"desired points {np.flatnonzero(~seen).tolist()} outside the "
+                             f"{self.camera.imagesize} image")
         self.desired = f
 
     def set_joints(self, q: np.ndarray, now: float, stamp: float | None = None) -> None:
