@@ -104,14 +104,15 @@ def run_episode(
     for _ in range(int(round(max_time / frame_dt))):
         t = sim.t
         servo.set_joints(sim.q.copy(), t)
-        frame = scene.observe(sim.camera_pose(), t - t_start)
+        T = sim.camera_pose()
+        frame = scene.observe(T, t - t_start)
         cmd = servo.step(frame, t, t)
         status = cmd.status
         if status.holding:
             reason = "lost_features" if status.code == StatusCode.NOT_VISIBLE else "hold"
             break
         e_norm = status.value("error_px")
-        mm = pose_error(sim.camera_pose(), scene.desired_camera_pose(t - t_start))[0]
+        mm = pose_error(T, scene.desired_camera_pose(t - t_start))[0]
         rows.append((frame.uv, cmd.q, cmd.qd, e_norm, cmd.q - rows[-1][1] if rows else
                      np.zeros(6), t - t_start, mm))
         if status.code == StatusCode.CONVERGED and until_converged:
