@@ -159,7 +159,7 @@ def params_file_problem(path: Path) -> str:
 class Monitor:
     """run_all's own node: follows /servo/status and the poses, counts messages per topic."""
 
-    def __init__(self, context, count: bool, namespace: str = ""):
+    def __init__(self, context, count: bool, namespace: str = "", series: bool = False):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PolygonStamped, PoseStamped
@@ -173,8 +173,10 @@ class Monitor:
         self.converged_at: float | None = None  # servo time of the first converged status
         self.tracking_at: float | None = None  # servo time of the first tracking status
         self.errors: list[tuple[float, float]] = []  # (servo time s, ‖e‖ px) of each step
-        self.camera_poses: list[bytes] = []  # raw, decoded once at the end (pose lag)
-        self.target_poses: list[bytes] = []
+        # raw poses per topic, decoded once at the end: every one with ``series`` (the pose lag
+        # of a moving target), else the last one
+        self.poses: dict[str, list[bytes]] = {topics.CAMERA_POSE: [], topics.TARGET_POSE: []}
+        self.series = series
         self.features = False  # the camera's features flow
         self.counts: dict[str, int] = {}
         self.node.create_subscription(DiagnosticArray, topics.SERVO_STATUS, self.on_status,
@@ -228,10 +230,13 @@ class Monitor:
         self.features = True
 
     def _keep(self, name: str):
-        series = self.camera_poses if name == topics.CAMERA_POSE else self.target_poses
+        raws = self.poses[name]
 
         def keep(raw: bytes) -> None:
-            series.append(raw)
+            if self.series:
+                raws.append(raw)
+            else:
+                raws[:] = [raw]
         return keep
 
     def start_motion(self, values: dict) -> None:
@@ -272,7 +277,8 @@ class Monitor:
         out = {"from_servo_time_s": float(start), "mean_error_px": float(np.mean(steady)),
                "median_error_px": float(np.median(steady)),
                "p95_error_px": float(np.percentile(steady, 95))}
-        (tc, cams), (tt, targets) = series(self.camera_poses), series(self.target_poses)
+        (tc, cams), (tt, targets) = (series(self.poses[n]) for n in (topics.CAMERA_POSE,
+                                                                     topics.TARGET_POSE))
         if len(tt) and len(tc):
             t0 = self.servo_start + start  # sim time of the first steady step
             lags = [pose_error(cams[int(np.clip(np.searchsorted(tc, ts), 0, len(tc) - 1))],
@@ -288,7 +294,7 @@ class Monitor:
         from geometry_msgs.msg import PoseStamped
         from rclpy.serialization import deserialize_message
 
-        raws = self.camera_poses if name == topics.CAMERA_POSE else self.target_poses
+        raws = self.poses[name]
         raw = raws[-1] if raws else None
         return None if raw is None else convert.from_pose_stamped(
             deserialize_message(raw, PoseStamped))
@@ -510,7 +516,8 @@ def servo_once(args: argparse.Namespace, scenario: Scenario) -> dict:
 
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    monitor = Monitor(context, count=args.no_record, namespace=args.namespace)
+    monitor = Monitor(context, count=args.no_record, namespace=args.namespace,
+                      series=args.target_motion != "static")
     clock = SimClock(monitor.node)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(monitor.node)
