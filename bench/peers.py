@@ -120,7 +120,7 @@ def jacobian_floor(law: JacobianLaw, obs: Observation) -> None:
 
 
 def ann_floor(law: ANNLaw, obs: Observation) -> None:
-    """The numpy calls of the fused ``ANNLaw.step`` and nothing else."""
+    """The numpy calls of the fused ``ANNLaw.step`` (``factored`` network) and nothing else."""
     m, x = law.mlp, law._x
     np.copyto(law._s, obs.uv.T)
     np.subtract(law._s, obs.uv_star.T, out=law._e2)
@@ -128,17 +128,24 @@ def ann_floor(law: ANNLaw, obs: Observation) -> None:
     law._edot[:] = 0.0 if obs.e_dot is None else obs.e_dot
     law._e @ law._e
     np.count_nonzero(np.abs(x - m._mid) <= m._half)
-    np.matmul(m._W1, x, out=law._h1)
-    law._h1 += m._b1
-    np.tanh(law._h1, out=law._h1)
-    np.matmul(m._W2, law._h1, out=law._h2)
-    law._h2 += m._b2
-    np.tanh(law._h2, out=law._h2)
-    np.matmul(m._W3, law._h2, out=law._y)
-    law._y += m._b3
+    f = law._fbuf["a"][0]
+    np.sin(x[33:38], out=f[:5])
+    np.cos(x[33:38], out=f[5:])
+    law._fbuf["b"][0][:] = x[:16]
+    for name, (W1, b1, W2, b2, W3, b3) in m.factors.items():
+        inp, h1, h2, y = law._fbuf[name]
+        np.matmul(W1, inp, out=h1)
+        h1 += b1
+        np.tanh(h1, out=h1)
+        np.matmul(W2, h1, out=h2)
+        h2 += b2
+        np.tanh(h2, out=h2)
+        np.matmul(W3, h2, out=y)
+        y += b3
     np.divide(law._edot, m.gain, out=law._z)
     np.add(law._e, law._z, out=law._z)
-    (law._M @ law._z) * law._rate
+    np.matmul(law._B, law._z, out=law._Bz)
+    (law._A @ law._Bz) * law._rate
 
 
 def main() -> None:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from safetensors.numpy import load_file, save_file
 
-from annvs_controller import dataset, train
+from annvs_controller import dataset, factors, train
 from annvs_controller.ann import (
     MLP,
     N_INPUTS,
@@ -27,7 +27,7 @@ SMALL = train.TrainConfig(hidden=(32, 32), epochs=120, batch=256, patience=20, s
 @pytest.fixture(scope="module")
 def patterns():
     """100 Jacobian-law runs from envelope starts (static target) on 2 workers."""
-    return dataset.build(range(1000, 1100), dataset.Config(mix=False, converge_px=0.5),
+    return dataset.build(range(1000, 1100), dataset.Config(family="nominal", converge_px=0.5),
                          workers=2, progress=False)[0]
 
 
@@ -165,3 +165,61 @@ def test_pattern_input_is_eq15_order(default_obs):
     np.testing.assert_array_equal(x[44:], np.arange(16.0) + 100)  # the target-motion term
     zero = pattern_input(default_obs.uv, default_obs.uv_star, default_obs.q, np.arange(6.0))
     assert not zero[44:].any()
+
+
+def test_jacobian_law_factors_exactly_into_the_two_targets(patterns):
+    """Δq_J = J_θ⁻¹ · (-λ·dt·L⁺) · (e + ∂ê/∂t/λ) at every state where no joint margin acted."""
+    rows = slice(0, None, 13)
+    X, Z = patterns.X[rows], patterns.Z[rows]
+    A, B = factors.factor_targets(X[:, 32:38], X[:, :16], Z)
+    z = X[:, 16:32] + X[:, 44:60] / dataset.GAIN
+    dq = np.einsum("nij,njk,nk->ni", A.reshape(-1, 6, 6), B.reshape(-1, 6, 16), z)
+    np.testing.assert_allclose(dq, patterns.Y[rows], rtol=1e-9, atol=1e-13)
+
+
+@pytest.fixture(scope="module")
+def factored(patterns, tmp_path_factory):
+    """A small ``factored`` model: 2 epochs on the patterns' states and 20 synthetic scenarios."""
+    cfg = train.FactorConfig(hidden=(16, 16), epochs=2, warm_epochs=1)
+    synthetic = dataset.synthetic_states(range(5_000_000, 5_000_020), "nominal", 50)
+    result = train.train_model(patterns, cfg, False, synthetic=synthetic)
+    path = tmp_path_factory.mktemp("ann") / "factored.safetensors"
+    save_model(path, result.tensors, "factored", dataset.FRAME_DT, dataset.GAIN)
+    return path, result, cfg, synthetic
+
+
+def test_factored_model_matches_torch_and_is_reproducible(factored, patterns):
+    import torch
+
+    path, result, cfg, synthetic = factored
+    t = result.tensors
+    x = patterns.X[::211]
+    out = {}
+    for f, inputs in (("a", np.hstack([np.sin(x[:, 33:38]), np.cos(x[:, 33:38])])),
+                      ("b", x[:, :16])):
+        net = torch_mlp(inputs.shape[1], cfg.hidden, t[f"{f}.W3"].shape[0]).double()
+        net.load_state_dict({f"{2 * (i - 1)}.{k}": torch.tensor(t[f"{f}.{w}{i}"])
+                             for i in (1, 2, 3) for w, k in (("W", "weight"), ("b", "bias"))})
+        with torch.no_grad():
+            out[f] = net(torch.tensor((inputs - t[f"{f}.in_mean"]) / t[f"{f}.in_std"])).numpy()
+        out[f] *= t[f"{f}.out_scale"]
+    z = x[:, 16:32] + x[:, 44:60] / dataset.GAIN
+    ref = np.einsum("nij,njk,nk->ni", out["a"].reshape(-1, 6, 6), out["b"].reshape(-1, 6, 16), z)
+    mlp = MLP.load(path)
+    np.testing.assert_allclose(mlp(x), ref, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(mlp(x[2]), ref[2], rtol=1e-9, atol=1e-15)
+    again = train.train_model(patterns, cfg, False, synthetic=synthetic)
+    for k in result.tensors:
+        np.testing.assert_array_equal(again.tensors[k], result.tensors[k])
+
+
+@pytest.mark.parametrize("model", ["small", "factored"])
+def test_fused_step_equals_reference_step(model, small_model, factored, patterns, robot, camera):
+    path = (small_model if model == "small" else factored)[0]
+    fast, ref = ANNLaw.load(path, robot, camera), ANNLaw.load(path, robot, camera)
+    for x, z in zip(patterns.X[::97], patterns.Z[::97], strict=True):
+        s = x[:16].reshape(8, 2).T
+        obs = Observation(s, s - x[16:32].reshape(8, 2).T, z, z, x[32:38], x[38:44], 0.02,
+                          x[44:60])
+        np.testing.assert_array_equal(fast.step(obs), ref.reference_step(obs))
+        assert fast.info == ref.info

@@ -9,11 +9,12 @@ from annvs_controller import dataset
 from annvs_controller.ann import pattern_input
 from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, saturate
-from annvs_controller.scenarios import random_scenario
+from annvs_controller.scenarios import FAMILIES, episode_conditions, sample_scenario
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 
-CFG = dataset.Config(mix=False, converge_px=0.5)
+CFG = dataset.Config(family="nominal", converge_px=0.5)
+NOMINAL = FAMILIES["nominal"].space
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +25,8 @@ def small():
 def test_patterns_are_the_jacobian_law_inputs_and_its_unsaturated_targets(small):
     patterns, summaries = small
     robot, camera = Puma560(), CentralCamera()
-    res = run_episode(random_scenario(1001, robot, camera), JacobianLaw(robot, camera, gain=2.0))
+    res = run_episode(sample_scenario(1001, NOMINAL, robot, camera),
+                      JacobianLaw(robot, camera, gain=2.0))
     rows = patterns.episode == 1
     assert summaries[1]["converged"] and rows.sum() == res.steps
     uv_star = patterns.X[rows][0, :16] - patterns.X[rows][0, 16:32]
@@ -35,6 +37,7 @@ def test_patterns_are_the_jacobian_law_inputs_and_its_unsaturated_targets(small)
     np.testing.assert_allclose(qd, res.qd_cmd, atol=1e-12)  # the law drove the arm
     assert np.abs(patterns.Y[rows]).max() > dataset.FRAME_DT  # targets are kept unsaturated
     np.testing.assert_array_equal(patterns.step[rows], np.arange(res.steps))
+    assert patterns.Z.shape == (len(patterns.X), 8) and np.all(patterns.Z[rows] > 0.2)
 
 
 def test_pattern_file_round_trips_with_metadata(small, tmp_path):
@@ -58,8 +61,9 @@ def test_tampered_or_missing_pattern_file_is_rejected(small, tmp_path):
 
 
 def test_parallel_collection_equals_serial_with_moving_targets():
-    seeds = list(range(1000, 1009))  # three chunks of 4 over 2 workers; 1000, 1002: moving
-    assert dataset.episode_setup(1000, random_scenario(1000), True)[1] == "linear"
+    seeds = list(range(1000, 1009))  # three chunks of 4 over 2 workers, moving targets among
+    kinds = [episode_conditions(s, FAMILIES["workspace"], sample_scenario(s)).kind for s in seeds]
+    assert kinds[2] != "static" and kinds.count("static") < 9
     ser, _ = dataset.build(seeds, dataset.Config(), workers=1, progress=False)
     par, _ = dataset.build(seeds, dataset.Config(), workers=2, progress=False)
     np.testing.assert_array_equal(par.X, ser.X)
@@ -68,15 +72,20 @@ def test_parallel_collection_equals_serial_with_moving_targets():
     np.testing.assert_array_equal(alone.X, ser.X[ser.episode == 2])
 
 
-def test_training_mix_has_moving_targets_and_noise():
-    base = random_scenario(1000)
-    setups = [dataset.episode_setup(s, base, mix=True) for s in range(1000, 1100)]
-    kinds = [k for _, k, _, _ in setups]
-    assert 40 <= kinds.count("static") <= 80 and kinds.count("linear") > 5
+def test_training_mix_has_moving_targets_noise_and_focal_errors():
+    base = sample_scenario(1000)
+    setups = [episode_conditions(s, FAMILIES["workspace"], base) for s in range(1000, 1100)]
+    kinds = [c.kind for c in setups]
+    assert 55 <= kinds.count("static") <= 85 and kinds.count("linear") > 5
     assert kinds.count("circular") > 5
-    assert 10 <= sum(n > 0 for _, _, n, _ in setups) <= 40
-    moving = [m for m, k, _, _ in setups if k != "static"][0]
+    assert 10 <= sum(c.noise_px > 0 for c in setups) <= 40
+    focal = np.array([c.focal_scale for c in setups])
+    assert np.all(np.abs(focal - 1) <= 0.05) and focal.std() > 0.02
+    moving = [c.motion for c in setups if c.kind != "static"][0]
     assert not np.allclose(moving.pose(1.0), moving.pose(0.0))
+    extremes = [episode_conditions(s, FAMILIES["focal ±5 %"], base).focal_scale
+                for s in range(20)]
+    assert set(np.round(extremes, 12)) == {0.95, 1.05}
 
 
 def test_aggregation_keeps_episodes_apart(small):

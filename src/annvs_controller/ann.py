@@ -9,7 +9,7 @@ moving target as the compensated Jacobian law does.
 Output: the Jacobian law's joint change over one visual sample, ``Δq_k = q̇_k · dt`` (6, rad), before
 saturation (saturation and joint margins stay explicit, outside the network, in both laws).
 
-Layers: input, two tanh hidden layers, linear output (four layers). Two output structures:
+Layers: input, two tanh hidden layers, linear output (four layers). Three output structures:
 
 - ``direct`` (paper Eq. 15): ``Δq = N(x)``;
 - ``gain`` (beyond the paper): the output layer holds a 6x16 matrix ``M(x)`` and
@@ -17,10 +17,20 @@ Layers: input, two tanh hidden layers, linear output (four layers). Two output s
   file): the network stands in for the time-varying ``λ·dt·J_θ⁻¹·L⁺`` of Eq. 12, which the
   compensated law applies to exactly that vector, so that Δq is exactly zero at e = 0 for a
   static target, the loop has its equilibrium exactly at the goal, and the feed-forward is as
-  accurate as the gain.
+  accurate as the gain;
+- ``factored`` (beyond the paper, the shipped one): two such networks, one per inverse of
+  Eq. 12, ``Δq = A(q)·B(s)·(e + ∂ê/∂t / λ)``: ``A`` (6x6) stands in for the robot's
+  ``J_θ(θ)⁻¹`` (damped as the Jacobian law's DLS) from ``joint_features(q)`` = sin, cos of
+  q2..q6 (the camera-frame Jacobian does not depend on q1), ``B`` (6x16) for ``-λ·dt·L⁺`` of
+  Eq. 4 from the features s alone (the depths are implicit in s: the target's shape is known).
+  Each factor is a function of 5 or 6 degrees of freedom instead of their product's 11, and
+  has an exact target that needs no servo run (``train.factor_targets``), so that it can be
+  trained on the states of every scenario in the workspace distribution.
 
 Model file: safetensors (no pickle), tensors ``W1 b1 W2 b2 W3 b3`` (torch ``nn.Linear`` layout,
-W of shape (out, in)) and ``x_mean x_std x_min x_max y_mean y_std``; the safetensors metadata
+W of shape (out, in)) and ``x_mean x_std x_min x_max y_mean y_std`` (``factored``: per factor
+``a.*`` and ``b.*``, the weights, ``in_mean in_std`` and ``out_scale``, then ``x_min x_max`` of
+the 60 inputs, ``FACTORED_TENSORS``); the safetensors metadata
 holds ``structure``, ``frame_dt`` and ``gain`` (the teacher's λ). A JSON model card sits beside
 it (``<stem>.json``).
 
@@ -44,7 +54,7 @@ from annvs_msgs_py.topics import N_POINTS
 N_FEATURES = 2 * N_POINTS
 N_INPUTS = 3 * N_FEATURES + 12
 N_OUTPUTS = 6
-STRUCTURES = ("direct", "gain")
+STRUCTURES = ("direct", "gain", "factored")
 INPUT_NAMES = tuple(
     [f"{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"]
     + [f"e_{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"]
@@ -54,6 +64,10 @@ E_SLICE = slice(N_FEATURES, 2 * N_FEATURES)
 EDOT_SLICE = slice(2 * N_FEATURES + 12, N_INPUTS)
 TENSORS = ("W1", "b1", "W2", "b2", "W3", "b3", "x_mean", "x_std", "x_min", "x_max",
            "y_mean", "y_std")
+FACTOR_TENSORS = ("W1", "b1", "W2", "b2", "W3", "b3", "in_mean", "in_std", "out_scale")
+FACTORED_TENSORS = tuple(f"{f}.{k}" for f in "ab" for k in FACTOR_TENSORS) + ("x_min", "x_max")
+FACTOR_SHAPES = {"a": (10, 36), "b": (N_FEATURES, N_OUTPUTS * N_FEATURES)}
+"""Inputs and outputs of the factors: A from ``joint_features`` (10) to 6x6, B from s to 6x16."""
 SHIPPED_MODEL = Path(__file__).resolve().parents[2] / "models" / "ann.safetensors"
 """The trained model shipped with the repository (``make model`` regenerates it)."""
 RANGE_MARGIN = 0.25
@@ -77,6 +91,13 @@ def pattern_input(uv: np.ndarray, uv_star: np.ndarray, q: np.ndarray,
                       np.zeros((len(uv), N_FEATURES)) if e_dot is None else e_dot))
 
 
+def joint_features(q: np.ndarray) -> np.ndarray:
+    """Input of the ``factored`` A network: [sin q2..q6, cos q2..q6] (10,) or (K, 10) of joint
+    angles q (6,) or (K, 6), rad."""
+    q = np.asarray(q, float)[..., 1:]
+    return np.concatenate((np.sin(q), np.cos(q)), axis=-1)
+
+
 def torch_mlp(n_in: int, hidden: tuple[int, int], n_out: int):
     """The training network (torch): Linear-tanh-Linear-tanh-Linear, the four layers of Eq. 15."""
     from torch import nn
@@ -86,7 +107,7 @@ def torch_mlp(n_in: int, hidden: tuple[int, int], n_out: int):
 
 
 def output_size(structure: str) -> int:
-    """Network output width: 6 (``direct``) or 6x32 (``gain``)."""
+    """Network output width: 6 (``direct``) or 6x16 (``gain``; ``factored``: its B factor)."""
     if structure not in STRUCTURES:
         raise ValueError(f"structure {structure!r}: expected one of {STRUCTURES}")
     return N_OUTPUTS if structure == "direct" else N_OUTPUTS * N_FEATURES
@@ -103,11 +124,12 @@ def save_model(path: str | Path, tensors: dict[str, np.ndarray], structure: str,
     """Write the weights and normalisation (``TENSORS``) as safetensors."""
     from safetensors.numpy import save_file
 
-    missing = set(TENSORS) - set(tensors)
+    missing = set(FACTORED_TENSORS if structure == "factored" else TENSORS) - set(tensors)
     if missing:
         raise ValueError(f"save_model: missing tensors {sorted(missing)}")
     output_size(structure)
-    save_file({k: np.ascontiguousarray(tensors[k], dtype=np.float64) for k in TENSORS},
+    names = FACTORED_TENSORS if structure == "factored" else TENSORS
+    save_file({k: np.ascontiguousarray(tensors[k], dtype=np.float64) for k in names},
               str(path), metadata={"structure": structure, "frame_dt": repr(float(frame_dt)),
                                    "gain": repr(float(gain)),
                                    "format": "annvs-mlp-2"})
@@ -124,6 +146,9 @@ class MLP:
     path: str = ""
 
     def __post_init__(self):
+        if self.structure == "factored":
+            self._fold_factors()
+            return
         t = self.tensors
         hidden = t["W1"].shape[0]
         shapes = {"W1": (hidden, N_INPUTS), "b1": (hidden,), "W2": (t["W2"].shape[0], hidden),
@@ -151,10 +176,50 @@ class MLP:
             scale = (t["y_std"][:, None] / t["x_std"][E_SLICE])[..., None]
             self._W3 = (t["W3"].reshape(N_OUTPUTS, N_FEATURES, H) * scale).reshape(-1, H)
             self._b3 = (t["b3"].reshape(N_OUTPUTS, N_FEATURES) * scale[..., 0]).ravel()
+        self._range()
+
+    def _range(self) -> None:
+        t = self.tensors
         span = t["x_max"] - t["x_min"]
         self.lo = t["x_min"] - RANGE_MARGIN * span
         self.hi = t["x_max"] + RANGE_MARGIN * span
         self._mid, self._half = (self.lo + self.hi) / 2, (self.hi - self.lo) / 2
+
+    def _fold_factors(self) -> None:
+        """Check the ``factored`` tensors and fold each factor's normalisation into its first and
+        last layers: ``self.factors`` = {"a": (W1, b1, W2, b2, W3, b3), "b": (...)}."""
+        t = self.tensors
+        self.factors = {}
+        for f, (n_in, n_out) in FACTOR_SHAPES.items():
+            g = {k: t[f"{f}.{k}"] for k in FACTOR_TENSORS}
+            h1, h2 = g["W1"].shape[0], g["W2"].shape[0]
+            shapes = {"W1": (h1, n_in), "b1": (h1,), "W2": (h2, h1), "b2": (h2,),
+                      "W3": (n_out, h2), "b3": (n_out,), "in_mean": (n_in,), "in_std": (n_in,),
+                      "out_scale": (n_out,)}
+            for k, shape in shapes.items():
+                if g[k].shape != shape:
+                    raise ValueError(f"{self.path}: tensor {f}.{k} has shape {g[k].shape}, "
+                                     f"expected {shape}")
+                if not np.all(np.isfinite(g[k])):
+                    raise ValueError(f"{self.path}: tensor {f}.{k} is not finite")
+            if np.any(g["in_std"] <= 0):
+                raise ValueError(f"{self.path}: {f}.in_std must be > 0")
+            W1 = g["W1"] / g["in_std"]
+            self.factors[f] = (W1, g["b1"] - W1 @ g["in_mean"], g["W2"], g["b2"],
+                               g["W3"] * g["out_scale"][:, None], g["b3"] * g["out_scale"])
+        for k in ("x_min", "x_max"):
+            if t[k].shape != (N_INPUTS,) or not np.all(np.isfinite(t[k])):
+                raise ValueError(f"{self.path}: tensor {k} must be {N_INPUTS} finite values")
+        self._range()
+
+    def factor(self, name: str, inputs: np.ndarray) -> np.ndarray:
+        """Output of factor ``name`` ("a": A (6x6) of ``joint_features``; "b": B (6x16) of s) for
+        one input (flat) or a batch (K, n)."""
+        W1, b1, W2, b2, W3, b3 = self.factors[name]
+        if inputs.ndim == 1:
+            return W3 @ np.tanh(W2 @ np.tanh(W1 @ inputs + b1) + b2) + b3
+        h = np.tanh(inputs @ W1.T + b1)
+        return np.tanh(h @ W2.T + b2) @ W3.T + b3
 
     @classmethod
     def load(cls, path: str | Path) -> MLP:
@@ -172,7 +237,8 @@ class MLP:
         except (SafetensorError, OSError, ValueError) as exc:
             raise ValueError(f"ANN model file {path}: not a readable safetensors file ({exc})") \
                 from exc
-        missing = [k for k in TENSORS if k not in tensors]
+        names = FACTORED_TENSORS if meta.get("structure") == "factored" else TENSORS
+        missing = [k for k in names if k not in tensors]
         if missing or not {"structure", "frame_dt", "gain"} <= set(meta):
             raise ValueError(f"ANN model file {path}: missing {missing or 'metadata'}")
         try:
@@ -187,6 +253,16 @@ class MLP:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Δq (6,) rad for one input x (60,), or (K, 6) for a batch (K, 60)."""
+        if self.structure == "factored" and x.ndim == 1:  # Δq = A(q)·B(s)·augmented_error(x)
+            A = self.factor("a", joint_features(x[32:38])).reshape(6, 6)
+            B = self.factor("b", x[:N_FEATURES]).reshape(N_OUTPUTS, N_FEATURES)
+            return A @ (B @ augmented_error(x, self.gain))
+        if self.structure == "factored":
+            A = self.factor("a", joint_features(x[..., 32:38]))
+            B = self.factor("b", x[..., :N_FEATURES])
+            Bz = np.einsum("...ij,...j->...i", B.reshape(*B.shape[:-1], N_OUTPUTS, N_FEATURES),
+                           augmented_error(x, self.gain))
+            return np.einsum("...ij,...j->...i", A.reshape(*A.shape[:-1], 6, 6), Bz)
         h = np.tanh(self._W1 @ x.T + (self._b1 if x.ndim == 1 else self._b1[:, None]))
         h = np.tanh(self._W2 @ h + (self._b2 if x.ndim == 1 else self._b2[:, None]))
         y = self._W3 @ h + (self._b3 if x.ndim == 1 else self._b3[:, None])
@@ -246,9 +322,17 @@ class ANNLaw:
         self._e2 = self._x[N_FEATURES:2 * N_FEATURES].reshape(N_POINTS, 2)
         self._e = self._x[E_SLICE]
         self._edot, self._z = self._x[EDOT_SLICE], np.zeros(N_FEATURES)
-        self._h1, self._h2 = np.zeros(m._W1.shape[0]), np.zeros(m._W2.shape[0])
-        self._y = np.zeros(m._W3.shape[0])
-        self._M = self._y.reshape(N_OUTPUTS, N_FEATURES) if m.structure == "gain" else None
+        if m.structure != "factored":
+            self._h1, self._h2 = np.zeros(m._W1.shape[0]), np.zeros(m._W2.shape[0])
+            self._y = np.zeros(m._W3.shape[0])
+            self._M = self._y.reshape(N_OUTPUTS, N_FEATURES) if m.structure == "gain" else None
+        else:  # per factor: input, two hidden layers, output
+            self._fbuf = {f: (np.zeros(W[0].shape[1]), np.zeros(W[0].shape[0]),
+                              np.zeros(W[2].shape[0]), np.zeros(W[4].shape[0]))
+                          for f, W in m.factors.items()}
+            self._A = self._fbuf["a"][3].reshape(6, 6)
+            self._B = self._fbuf["b"][3].reshape(N_OUTPUTS, N_FEATURES)
+            self._Bz = np.zeros(N_OUTPUTS)
         self._lo_l, self._hi_l = self._lo.tolist(), self._hi.tolist()
         self._inv_qd_max_l = self._inv_qd_max.tolist()
 
@@ -274,22 +358,7 @@ class ANNLaw:
         if np.count_nonzero(np.abs(x - m._mid) <= m._half) != N_INPUTS:  # not MLP.in_range
             return self._outside(x, e_norm, obs)
         # Finite and bounded inputs, finite weights and tanh: the output is finite.
-        h1, h2, y = self._h1, self._h2, self._y
-        np.matmul(m._W1, x, out=h1)
-        h1 += m._b1
-        np.tanh(h1, out=h1)
-        np.matmul(m._W2, h1, out=h2)
-        h2 += m._b2
-        np.tanh(h2, out=h2)
-        np.matmul(m._W3, h2, out=y)
-        y += m._b3
-        if self._M is None:
-            qd = y * self._rate
-        else:  # Δq = M(x)·augmented_error(x), the same operations
-            z = self._z
-            np.divide(self._edot, m.gain, out=z)
-            np.add(e, z, out=z)
-            qd = (self._M @ z) * self._rate
+        qd = self._factored(x) * self._rate if m.structure == "factored" else self._single(x)
         q = obs.q.tolist()
         if not (all(map(le, self._lo_l, q)) and all(map(le, q, self._hi_l))):  # near a limit
             for i, (lo, hi, q_i, d) in enumerate(zip(self._lo_l, self._hi_l, q, qd.tolist(),
@@ -299,6 +368,47 @@ class ANNLaw:
         self.info = {"error_px": e_norm, "source": "ann", "reason": ""}
         ratio = max(map(mul, map(abs, qd.tolist()), self._inv_qd_max_l))
         return qd / ratio if ratio > 1.0 else qd
+
+    def _single(self, x: np.ndarray) -> np.ndarray:
+        """q̇ of the ``direct`` and ``gain`` networks: ``MLP.__call__`` on the buffers."""
+        m, h1, h2, y = self.mlp, self._h1, self._h2, self._y
+        np.matmul(m._W1, x, out=h1)
+        h1 += m._b1
+        np.tanh(h1, out=h1)
+        np.matmul(m._W2, h1, out=h2)
+        h2 += m._b2
+        np.tanh(h2, out=h2)
+        np.matmul(m._W3, h2, out=y)
+        y += m._b3
+        if self._M is None:
+            return y * self._rate
+        z = self._z  # Δq = M(x)·augmented_error(x), the same operations
+        np.divide(self._edot, m.gain, out=z)
+        np.add(self._e, z, out=z)
+        return (self._M @ z) * self._rate
+
+    def _factored(self, x: np.ndarray) -> np.ndarray:
+        """Δq = A(q)·B(s)·z of the ``factored`` network: ``MLP.__call__`` on the buffers."""
+        m = self.mlp
+        f = self._fbuf["a"][0]
+        np.sin(x[33:38], out=f[:5])  # joint_features
+        np.cos(x[33:38], out=f[5:])
+        self._fbuf["b"][0][:] = x[:N_FEATURES]
+        for name, (W1, b1, W2, b2, W3, b3) in m.factors.items():
+            inp, h1, h2, y = self._fbuf[name]
+            np.matmul(W1, inp, out=h1)
+            h1 += b1
+            np.tanh(h1, out=h1)
+            np.matmul(W2, h1, out=h2)
+            h2 += b2
+            np.tanh(h2, out=h2)
+            np.matmul(W3, h2, out=y)
+            y += b3
+        z = self._z
+        np.divide(self._edot, m.gain, out=z)
+        np.add(self._e, z, out=z)
+        np.matmul(self._B, z, out=self._Bz)
+        return self._A @ self._Bz
 
     def reference_step(self, obs: Observation) -> np.ndarray:
         """Eq. 15 as ``pattern_input``, ``MLP.__call__``, then the limits (``step`` equals it)."""

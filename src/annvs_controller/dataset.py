@@ -6,11 +6,13 @@ target-motion estimate), and the target ``Δq_k = q̇_k · dt``: the joint chang
 (Eq. 12 with target-motion compensation, the default gain, current-depth interaction) commands
 over the frame, *before* its
 whole-vector saturation (saturation stays outside the network, in both laws). Episodes run the
-full PUMA 560 dynamics (``episodes.run_episode``) from seeded envelope starts
-(``scenarios.random_scenario``); ``episode_setup`` draws, per seed, a static target (60 %) or a
-target moving on a linear or circular path at 1 to 10 cm/s (paper Fig. 1), and pixel noise
-σ = 0.5 px on a quarter of the runs. Static runs go on to ‖e‖ < ``TRAIN_CONVERGE_PX`` (finer
-than the servo's 0.5 px, so the final approach is in the data).
+full PUMA 560 dynamics (``episodes.run_episode``) on seeded scenarios of one family of the
+workspace distribution (``scenarios.FAMILIES``, default ``workspace``: target moved and turned,
+desired pose nearer, farther, off-axis, rolled, envelope and wide starts, a moving target on
+30 % of the seeds, σ = 0.5 px noise on 25 %, focal length within ±5 %;
+``scenarios.episode_conditions``). Static runs go on to ‖e‖ < ``TRAIN_CONVERGE_PX`` (finer
+than the servo's 0.5 px, so the final approach is in the data), moving ones for
+``MAX_TIME_MOVING``.
 
 ``collect`` runs the episodes on a process pool; with a model file the ANN drives the arm and the
 Jacobian law only labels the visited states (DAgger, ``train.py``).
@@ -18,8 +20,10 @@ Jacobian law only labels the visited states (DAgger, ``train.py``).
 File format (``.npz``, read with ``load``, no pickle): ``X`` (n, 60) float64 inputs (order
 ``ann.INPUT_NAMES``); ``Y`` (n, 6) float64 targets Δq_k (rad); ``episode`` (n,) int32 index into
 the per-episode arrays ``seeds`` (E,) int64, ``kinds`` (E,) str (static | linear | circular),
-``converged`` (E,) bool; ``step`` (n,) int32 visual sample index k; ``meta`` a JSON string (law
-parameters, frame period, seeds, code version, creation time, SHA-256 of X and Y).
+``converged`` (E,) bool; ``step`` (n,) int32 visual sample index k; ``Z`` (n, 8) float64 the
+points' depths (m: what the teacher's interaction matrix used; not a network input); ``meta`` a
+JSON string (law parameters, frame period, family, seeds, code version, creation time, SHA-256
+of X, Y and Z).
 """
 
 from __future__ import annotations
@@ -42,15 +46,19 @@ import numpy as np
 from annvs_controller.ann import INPUT_NAMES, MLP, ANNLaw, pattern_input
 from annvs_controller.episodes import run_episode, scenario_scene
 from annvs_controller.laws import JacobianLaw, Law, Observation, saturate
-from annvs_controller.scenarios import random_scenario
+from annvs_controller.scenarios import FAMILIES, episode_conditions, sample_scenario
 from annvs_msgs_py.defaults import FRAME_DT, GAIN, JOINT_MARGIN, MAX_JOINT_VELOCITY
+from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
 from annvs_sim.simulator import Simulator
 
 TRAIN_CONVERGE_PX = 0.1
 MAX_TIME_STATIC = 8.0
 MAX_TIME_MOVING = 6.0
+TAIL_S = 1.0  # tail_error_px: mean ‖e‖ over the last second of an episode (moving targets)
+TRACKING_SUCCESS_PX = 3.0  # a moving-target episode succeeds if it ends with tail_error_px below
 SEED_START = 1000  # training seeds start here; evaluation uses seeds below (evaluate.py)
-FORMAT = "annvs-patterns-2"
+SYNTHETIC_SEED_START = 5_000_000  # scenarios of synthetic_states
+FORMAT = "annvs-patterns-3"
 
 
 @dataclass
@@ -65,6 +73,7 @@ class Labeller:
     info: dict = field(default_factory=dict)
     X: list = field(default_factory=list)
     Y: list = field(default_factory=list)
+    Z: list = field(default_factory=list)  # point depths, m
     A: list = field(default_factory=list)  # actor's command, rad/s
     T: list = field(default_factory=list)  # teacher's saturated command, rad/s
     sources: list = field(default_factory=list)
@@ -76,6 +85,7 @@ class Labeller:
         self.info = self.teacher.info if self.actor is None else self.actor.info
         self.X.append(pattern_input(obs.uv, obs.uv_star, obs.q, obs.dq_prev, obs.e_dot))
         self.Y.append(qd_t * FRAME_DT)  # Δq over the frame period the network is trained for
+        self.Z.append(obs.depth)
         self.A.append(qd)
         self.T.append(qd_sat)
         self.sources.append(self.info.get("source", "jacobian"))
@@ -87,29 +97,13 @@ class Config:
     """What every episode of one ``collect`` call shares."""
 
     model: str | None = None  # ANN model file: the ANN drives (DAgger / evaluation)
-    mix: bool = True  # training mix of moving targets and noise (else static, noise_px)
-    noise_px: float = 0.0
-    focal_scale: float = 1.0  # true camera focal length / assumed
+    family: str = "workspace"  # scenarios.FAMILIES: the scenarios and episode conditions
     converge_px: float = TRAIN_CONVERGE_PX
+    noisy_converge_px: float = 0.0  # with pixel noise (0: run to max_time)
     max_time: float = MAX_TIME_STATIC
     gain: float = GAIN
     fallback: bool = False  # ANN falls back to the Jacobian law outside its training range
     record: bool = True  # return the patterns (else only the per-episode summary)
-
-
-def episode_setup(seed: int, scenario, mix: bool):
-    """Per-seed target motion, noise and time limit: (TargetMotion, kind, noise_px, max_time)."""
-    from annvs_vision.target import TargetMotion
-
-    rng = np.random.default_rng([seed, 1])
-    kind = rng.choice(["static", "linear", "circular"], p=[0.6, 0.2, 0.2]) if mix else "static"
-    noise = 0.5 if mix and rng.uniform() < 0.25 else 0.0
-    speed = rng.uniform(0.01, 0.1)
-    direction = rng.normal(size=3)
-    radius = rng.uniform(0.05, 0.15)
-    motion = TargetMotion(scenario.target_pose, str(kind), speed if kind != "static" else 0.0,
-                          direction, radius)
-    return motion, str(kind), noise, MAX_TIME_STATIC if kind == "static" else MAX_TIME_MOVING
 
 
 _W: dict = {}
@@ -128,20 +122,25 @@ def _init_worker(cfg: Config) -> None:
 def _episode(seed: int) -> dict:
     """One labelled episode in this worker: summary, and the patterns if ``cfg.record``."""
     cfg, robot, camera = _W["cfg"], _W["robot"], _W["camera"]
-    scenario = random_scenario(int(seed), robot, camera)
-    motion, kind, noise, max_time = episode_setup(int(seed), scenario, cfg.mix)
-    if not cfg.mix:
-        noise, max_time = cfg.noise_px, cfg.max_time
+    family = FAMILIES[cfg.family]
+    scenario = sample_scenario(int(seed), family.space, robot, camera)
+    c = episode_conditions(int(seed), family, scenario)
+    max_time = cfg.max_time if c.kind == "static" else min(cfg.max_time, MAX_TIME_MOVING)
     teacher = JacobianLaw(robot, camera, gain=cfg.gain, max_joint_velocity=np.inf)
     actor = None
     if _W["mlp"] is not None:
         fallback = JacobianLaw(robot, camera, gain=cfg.gain) if cfg.fallback else None
         actor = ANNLaw(_W["mlp"], robot, camera, fallback)
     lab = Labeller(teacher, actor)
-    scene = scenario_scene(scenario, camera, motion, noise, cfg.focal_scale, seed=int(seed))
-    res = run_episode(scenario, lab, scene, max_time, FRAME_DT, cfg.converge_px,
+    scene = scenario_scene(scenario, camera, c.motion, c.noise_px, c.focal_scale, seed=int(seed))
+    converge_px = cfg.converge_px if c.noise_px == 0 else cfg.noisy_converge_px
+    res = run_episode(scenario, lab, scene, max_time, FRAME_DT, converge_px,
                       sim=Simulator(robot))  # fresh: its clock starts at 0 whichever worker
-    out = {"seed": int(seed), "kind": kind, "reason": res.reason, "converged": res.converged,
+    tail = res.errors[res.times >= res.time - TAIL_S] if res.steps else np.array([np.inf])
+    out = {"seed": int(seed), "kind": c.kind, "reason": res.reason, "converged": res.converged,
+           "tail_error_px": float(tail.mean()), "noise_px": c.noise_px,
+           "success": res.converged if c.kind == "static" else
+           res.reason == "timeout" and float(tail.mean()) < TRACKING_SUCCESS_PX,
            "steps": res.steps, "time": res.time, "final_error_px": res.final_error_px,
            "pose_error_mm": res.pose_error_mm, "pose_error_deg": res.pose_error_deg,
            "not_ann_steps": sum(s != "ann" for s in lab.sources) if actor else 0}
@@ -151,6 +150,7 @@ def _episode(seed: int) -> dict:
     if cfg.record:
         out["X"] = np.array(lab.X).reshape(-1, len(INPUT_NAMES))
         out["Y"] = np.array(lab.Y).reshape(-1, 6)
+        out["Z"] = np.array(lab.Z).reshape(-1, N_POINTS)
     return out
 
 
@@ -176,6 +176,36 @@ def collect(seeds, cfg: Config = Config(), workers: int = 2, progress: bool = Tr
     return out
 
 
+def synthetic_states(seeds, family: str = "workspace", per_scenario: int = 200,
+                     jitter: float = 0.05) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Arm states around the servo paths of ``family``'s scenarios, without a servo run (what the
+    ``factored`` network's exact targets need, ``train.factor_targets``): per seed, joint angles
+    on the segment from q0 to q* plus N(0, ``jitter``²) rad per joint, and the features (px) and
+    depths (m) the camera sees there; states with a point outside the image are redrawn.
+    Returns q (n, 6), s (n, 16, ``ann.pattern_input`` order), Z (n, 8)."""
+    from annvs_sim.puma560 import Puma560
+    from annvs_vision.camera import CentralCamera
+
+    robot, camera = Puma560(), CentralCamera()
+    w, h = camera.imagesize
+    Q, S, Z = [], [], []
+    for seed in seeds:
+        sc = sample_scenario(int(seed), FAMILIES[family].space, robot, camera)
+        rng = np.random.default_rng([int(seed), 7])
+        P = sc.target_pose[:3, :3] @ sc.points + sc.target_pose[:3, 3:]
+        k = 0
+        while k < per_scenario:
+            q = sc.q_star + rng.uniform() * (sc.q0 - sc.q_star) + rng.normal(0.0, jitter, 6)
+            uv, depth, _ = camera.project_point(P, robot.fkine(q, CAMERA_FRAME))
+            if np.all(depth > 0) and np.all((uv >= 0) & (uv < [[w], [h]])):
+                Q.append(q)
+                S.append(uv.T.ravel())
+                Z.append(depth)
+                k += 1
+    return np.array(Q).reshape(-1, 6), np.array(S).reshape(-1, 2 * N_POINTS), \
+        np.array(Z).reshape(-1, N_POINTS)
+
+
 @dataclass
 class Patterns:
     """A training set (module docstring: the file format)."""
@@ -188,6 +218,7 @@ class Patterns:
     kinds: np.ndarray
     converged: np.ndarray
     meta: dict
+    Z: np.ndarray  # (n, 8) point depths at each pattern, m (the teacher's, not a network input)
 
     @classmethod
     def from_episodes(cls, results: list[dict], meta: dict) -> Patterns:
@@ -195,12 +226,13 @@ class Patterns:
         n_in = len(INPUT_NAMES)
         X = np.concatenate([r["X"] for r in results]) if results else np.zeros((0, n_in))
         Y = np.concatenate([r["Y"] for r in results]) if results else np.zeros((0, 6))
+        Z = np.concatenate([r["Z"] for r in results]) if results else np.zeros((0, N_POINTS))
         steps = [np.arange(n, dtype=np.int32) for n in lens]
         p = cls(X, Y, np.repeat(np.arange(len(results), dtype=np.int32), lens),
                 np.concatenate(steps) if steps else np.zeros(0, np.int32),
                 np.array([r["seed"] for r in results], dtype=np.int64),
                 np.array([r["kind"] for r in results], dtype=str),
-                np.array([r["converged"] for r in results], dtype=bool), dict(meta))
+                np.array([r["converged"] for r in results], dtype=bool), dict(meta), Z)
         p.meta["sha256"] = p.sha256()
         return p
 
@@ -213,21 +245,23 @@ class Patterns:
                      np.concatenate([self.step, other.step]),
                      np.concatenate([self.seeds, other.seeds]),
                      np.concatenate([self.kinds, other.kinds]),
-                     np.concatenate([self.converged, other.converged]), meta)
+                     np.concatenate([self.converged, other.converged]), meta,
+                     np.vstack([self.Z, other.Z]))
         p.meta["sha256"] = p.sha256()
         return p
 
     def sha256(self) -> str:
-        """SHA-256 of the float64 bytes of X then Y."""
+        """SHA-256 of the float64 bytes of X, Y then Z."""
         h = hashlib.sha256(np.ascontiguousarray(self.X, np.float64).tobytes())
         h.update(np.ascontiguousarray(self.Y, np.float64).tobytes())
+        h.update(np.ascontiguousarray(self.Z, np.float64).tobytes())
         return h.hexdigest()
 
     def save(self, path: str | Path) -> None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "wb") as f:
-            np.savez(f, X=self.X, Y=self.Y, episode=self.episode, step=self.step,
+            np.savez(f, X=self.X, Y=self.Y, Z=self.Z, episode=self.episode, step=self.step,
                      seeds=self.seeds, kinds=self.kinds, converged=self.converged,
                      meta=np.array(json.dumps(self.meta)))
 
@@ -240,7 +274,7 @@ def load(path: str | Path) -> Patterns:
     try:
         with np.load(path, allow_pickle=False) as z:
             p = Patterns(z["X"], z["Y"], z["episode"], z["step"], z["seeds"], z["kinds"],
-                         z["converged"], json.loads(str(z["meta"])))
+                         z["converged"], json.loads(str(z["meta"])), z["Z"])
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
         raise ValueError(f"pattern file {path}: not a pattern file ({type(err).__name__})"
                          ) from None
@@ -266,8 +300,8 @@ def make_meta(seeds, cfg: Config) -> dict:
             "law": {"name": "jacobian", "gain": cfg.gain, "interaction": "current",
                     "max_joint_velocity": MAX_JOINT_VELOCITY, "joint_margin": JOINT_MARGIN},
             "actor": "jacobian" if cfg.model is None else f"ann:{Path(cfg.model).name}",
-            "frame_dt": FRAME_DT, "converge_px": cfg.converge_px, "mix": cfg.mix,
-            "scenario": "random_scenario (±30°, ±15 cm envelope)", "seeds": [int(s) for s in seeds],
+            "frame_dt": FRAME_DT, "converge_px": cfg.converge_px, "family": cfg.family,
+            "seeds": [int(s) for s in seeds],
             "code_version": code_version(), "created": datetime.now(UTC).isoformat()}
 
 
@@ -275,7 +309,7 @@ def build(seeds, cfg: Config = Config(), workers: int = 2, progress: bool = True
           desc: str = "patterns") -> tuple[Patterns, list[dict]]:
     """Collect labelled episodes for ``seeds`` into a ``Patterns`` set (and the summaries)."""
     results = collect(seeds, cfg, workers, progress, desc)
-    summaries = [{k: v for k, v in r.items() if k not in ("X", "Y")} for r in results]
+    summaries = [{k: v for k, v in r.items() if k not in ("X", "Y", "Z")} for r in results]
     return Patterns.from_episodes(results, make_meta(seeds, cfg)), summaries
 
 

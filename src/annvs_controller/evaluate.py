@@ -1,16 +1,20 @@
-"""ANN law vs Jacobian law on held-out envelope starts (``annvs-bench``, ``bench/ann_eval.py``).
+"""ANN law vs Jacobian law per scenario family on held-out seeds (``annvs-bench``).
 
-Starts are ``random_scenario(seed)`` for seeds 0 .. n-1: training uses seeds from
-``dataset.SEED_START`` (1000) up, DAgger and its validation from 2 000 000 and 3 000 000 up, and
-the model card's seed ranges are checked to be disjoint from them. Conditions: nominal; pixel
-noise σ = 0.5 px (per coordinate; the noise alone gives ‖e‖ ≈ 2 px over the 16 coordinates, so
-there "converged" means a measured ‖e‖ < ``NOISY_CONVERGE_PX``); focal length ±5 % (the true
-camera's focal length scaled, the laws assume the nominal one).
+Families are ``scenarios.FAMILIES``: nominal; target moved; target turned; desired nearer,
+farther, off-axis, rolled; wide starts; moving target; noise; focal ±5 %; and all of them at
+once (``workspace``, the training distribution). Seeds 0 .. n-1 of each family: training uses
+seeds from ``dataset.SEED_START`` (1000) up, DAgger and its validation from 2 000 000 and
+3 000 000 up, synthetic states from 5 000 000 up, and the model card's seed ranges are checked
+to be disjoint from them. A static episode succeeds when ‖e‖ < 0.5 px (with σ = 0.5 px noise, whose
+‖e‖ alone is ≈ 2 px over the 16 coordinates, a measured ‖e‖ < ``NOISY_CONVERGE_PX``); a moving
+target's when it is still in view at ``max_time`` with a mean ‖e‖ over the last second below
+``dataset.TRACKING_SUCCESS_PX``.
 
-Per law and condition: success rate, median visual samples to converge, median final ‖e‖ (px),
-median final camera pose error (mm, deg), and the paper's own metric (Sec. 5.2): the largest
-|Δq_ANN - Δq_Jacobian| (rad) over the first 60 iterations, both laws' saturated commands at the
-same states along the ANN's closed-loop run (median over starts, and the worst start).
+Per law and family: success rate, median visual samples to converge, median final ‖e‖ (px),
+median final camera pose error (mm, deg), for the ANN the share of steps the fallback (the
+Jacobian law) took, and the paper's own metric (Sec. 5.2): the largest |Δq_ANN - Δq_Jacobian|
+(rad) over the first 60 iterations, both laws' saturated commands at the same states along the
+ANN's closed-loop run (median over starts, and the worst start).
 """
 
 from __future__ import annotations
@@ -25,14 +29,9 @@ import numpy as np
 
 from annvs_controller import dataset
 from annvs_controller.ann import MLP, SHIPPED_MODEL
+from annvs_controller.scenarios import FAMILIES
 
 NOISY_CONVERGE_PX = 3.0
-CONDITIONS = {  # name: (noise_px, focal_scale, converge_px)
-    "nominal": (0.0, 1.0, 0.5),
-    "noise σ=0.5 px": (0.5, 1.0, NOISY_CONVERGE_PX),
-    "focal +5 %": (0.0, 1.05, 0.5),
-    "focal -5 %": (0.0, 0.95, 0.5),
-}
 
 
 def held_out(model: Path, n: int) -> range:
@@ -48,35 +47,37 @@ def held_out(model: Path, n: int) -> range:
 
 
 def summarise(results: list[dict], ann: bool) -> dict:
-    """The table row of one law under one condition."""
-    ok = [r for r in results if r["converged"]]
+    """The table row of one law on one family."""
+    ok = [r for r in results if r["success"]]
 
     def med(key: str, rs: list[dict]) -> float:
         return float(np.nanmedian([r[key] for r in rs])) if rs else float("nan")
 
     row = {"starts": len(results), "success": len(ok) / len(results),
-           "steps": med("steps", ok), "final_px": med("final_error_px", results),
-           "final_px_converged_max": max((r["final_error_px"] for r in ok), default=float("nan")),
+           "steps": med("steps", [r for r in ok if r["converged"]]),
+           "final_px": med("final_error_px", results),
            "pose_mm": med("pose_error_mm", results), "pose_deg": med("pose_error_deg", results),
            "reasons": {k: sum(r["reason"] == k for r in results)
-                       for k in ("converged", "timeout", "lost_features")}}
+                       for k in ("converged", "timeout", "lost_features", "hold")}}
     if ann:
         row["dq60_median"] = med("dq_diff60_max", results)
         row["dq60_worst"] = float(np.nanmax([r["dq_diff60_max"] for r in results]))
         row["not_ann_steps"] = int(sum(r["not_ann_steps"] for r in results))
+        row["fallback_share"] = row["not_ann_steps"] / max(1, sum(r["steps"] for r in results))
     return row
 
 
 def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0,
-             conditions: list[str] | None = None, progress: bool = True) -> dict:
-    """Rows keyed (condition, law) for the Jacobian law and the ANN law of ``model``."""
+             families: list[str] | None = None, progress: bool = True) -> dict:
+    """Rows keyed (family, law) for the Jacobian law and the ANN law of ``model`` (with the
+    Jacobian law as its fallback, as the node runs it)."""
     seeds = held_out(model, n)
     rows = {}
-    for name in conditions or list(CONDITIONS):
-        noise, focal, conv = CONDITIONS[name]
+    for name in families or list(FAMILIES):
         for law, path in (("jacobian", None), ("ann", str(model))):
-            cfg = dataset.Config(model=path, mix=False, noise_px=noise, focal_scale=focal,
-                                 converge_px=conv, max_time=max_time, record=False)
+            cfg = dataset.Config(model=path, family=name, converge_px=0.5,
+                                 noisy_converge_px=NOISY_CONVERGE_PX, max_time=max_time,
+                                 fallback=True, record=False)
             res = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}")
             rows[(name, law)] = summarise(res, law == "ann")
     return rows
@@ -84,25 +85,29 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
 
 def table(rows: dict) -> str:
     """Markdown table of ``evaluate`` rows."""
-    lines = ["| condition | law | success | steps (median) | final ‖e‖ px (median) | "
-             "pose error mm / deg (median) | max\\|Δq_ANN−Δq_J\\| first 60 it., rad "
-             "(median / worst) |",
-             "|---|---|---|---|---|---|---|"]
-    for (cond, law), r in rows.items():
-        dq = (f"{r['dq60_median']:.1e} / {r['dq60_worst']:.1e}" if "dq60_median" in r else "—")
-        lines.append(f"| {cond} | {law} | {100 * r['success']:.1f} % ({r['reasons']['converged']}"
-                     f"/{r['starts']}) | {r['steps']:.0f} | {r['final_px']:.3f} | "
-                     f"{r['pose_mm']:.2f} / {r['pose_deg']:.3f} | {dq} |")
+    lines = ["| family | law | success | steps (median) | final ‖e‖ px (median) | "
+             "pose error mm / deg (median) | fallback steps | max\\|Δq_ANN−Δq_J\\| first 60 "
+             "it., rad (median / worst) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for (fam, law), r in rows.items():
+        ann = "dq60_median" in r
+        dq = f"{r['dq60_median']:.1e} / {r['dq60_worst']:.1e}" if ann else "—"
+        fb = f"{100 * r['fallback_share']:.2f} %" if ann else "—"
+        lines.append(f"| {fam} | {law} | {100 * r['success']:.1f} % "
+                     f"({round(r['success'] * r['starts'])}/{r['starts']}) | {r['steps']:.0f} | "
+                     f"{r['final_px']:.3f} | {r['pose_mm']:.2f} / {r['pose_deg']:.3f} | {fb} | "
+                     f"{dq} |")
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description="ANN law vs Jacobian law on held-out starts.")
+    p = argparse.ArgumentParser(description="ANN law vs Jacobian law per scenario family.")
     p.add_argument("--model", type=Path, default=SHIPPED_MODEL, help="ANN model file")
     p.add_argument("--starts", type=int, default=200, help="held-out starts (seeds 0..n-1)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--max-time", type=float, default=10.0, help="per episode, sim seconds")
-    p.add_argument("--conditions", nargs="+", choices=list(CONDITIONS), default=None)
+    p.add_argument("--families", nargs="+", choices=list(FAMILIES), default=None,
+                   help="scenario families (default: all)")
     p.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
@@ -118,9 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as err:
         p.error(f"--model: {err}")
     t0 = time.perf_counter()
-    rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.conditions, not a.no_progress)
+    rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.families, not a.no_progress)
     print(table(rows))
-    print(f"\n{a.starts} held-out starts per row, model {a.model}, "
+    print(f"\n{a.starts} held-out seeds per row, model {a.model}, "
           f"{time.perf_counter() - t0:.0f} s wall on {a.workers} workers")
     if a.json:
         a.json.write_text(json.dumps({f"{c} | {law}": r for (c, law), r in rows.items()},

@@ -117,6 +117,14 @@ def dls_solve(
     return qd, float(np.sqrt(lam2)), float(S[0] / max(s_min, 1e-300))
 
 
+def dls_inverse(J: np.ndarray, eps: float, lam_max: float) -> np.ndarray:
+    """The matrix of ``dls_solve``: J⁺_λ = V·diag(σ/(σ² + λ²))·Uᵀ (the exact inverse for a
+    well-conditioned square J), λ as in ``dls_solve``."""
+    U, S, Vt = np.linalg.svd(J)
+    lam2 = 0.0 if S[-1] >= eps else (1.0 - (S[-1] / eps) ** 2) * lam_max**2
+    return (Vt.T * (S / (S**2 + lam2))) @ U.T
+
+
 def saturate(qd: np.ndarray, qd_max: np.ndarray) -> np.ndarray:
     """Scale the whole joint-velocity vector so that |q̇_i| ≤ q̇max_i (direction is kept)."""
     ratio = np.max(np.abs(qd) / qd_max)

@@ -8,6 +8,16 @@ kinematics (``ikine_LM``); all poses in ``world`` = robot base, z up, metres and
 axis and a translation of up to ±15 cm per axis from the desired camera pose, with all 8 points
 inside the image (margin ``IMAGE_MARGIN`` px), the arm within its joint limits (margin 0.1 rad)
 and away from singularities (cond(J) < 40).
+
+``sample_scenario(seed, space)`` draws from the workspace distribution (paper Sec. 5.1: "different
+target posture and a desired location in the working space"), ``ScenarioSpace``: the target
+moved and turned about today's pose, the desired camera pose nearer, farther, off-axis, rolled
+and tilted, the start from today's envelope or a wide one. ``FAMILIES`` are its named slices
+(one thing varied at a time, and all at once: ``workspace``), with the episode conditions
+(target motion, pixel noise, focal-length error) that ``episode_conditions`` draws per seed.
+Every sample is feasible: the goal and the start reachable by ``ikine_LM`` inside the joint
+limits (margin 0.1 rad), away from singularities (cond(J) < 40), all points in view with
+``IMAGE_MARGIN`` at the start and at the goal.
 """
 
 from __future__ import annotations
@@ -22,7 +32,7 @@ from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_msgs_py.topics import CAMERA_FRAME
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
-from annvs_vision.target import box_points
+from annvs_vision.target import TargetMotion, box_points
 
 IMAGE_MARGIN = 20.0
 
@@ -114,3 +124,140 @@ def random_scenario(
         if ok:
             return replace(base, q0=q0, seed=seed)
     raise RuntimeError(f"random_scenario: no feasible start found for seed {seed}")
+
+
+@dataclass(frozen=True)
+class ScenarioSpace:
+    """Ranges of the workspace distribution (uniform draws; ± about today's defaults).
+
+    Target: shift along world x (depth, along the default line of sight), y (across), z (up),
+    m; turn about world z (vertical) and about world x and y, rad, applied about its centre.
+    Desired camera pose in the target frame: distance to the target centre (m), off-axis shift
+    of its optical centre (x, y, m), roll about the optical axis and tilt about its x and y
+    axes (rad). Start: the envelope of ``random_scenario`` (angle rad, shift m per axis) with
+    probability 1 - ``wide``, else the wide one.
+    """
+
+    target_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    target_yaw: float = 0.0
+    target_tilt: float = 0.0
+    distance: tuple[float, float] = (0.5, 0.5)
+    off_axis: float = 0.0
+    roll: float = 0.0
+    tilt: float = 0.0
+    wide: float = 0.0
+    start: tuple[float, float] = (np.radians(30), 0.15)
+    wide_start: tuple[float, float] = (np.radians(45), 0.25)
+
+
+@dataclass(frozen=True)
+class Family:
+    """A named slice of the distribution: its ``ScenarioSpace`` and episode conditions (shares
+    of seeds with a moving target and with σ = 0.5 px pixel noise; ± focal-length error)."""
+
+    space: ScenarioSpace = ScenarioSpace()
+    moving: float = 0.0
+    noisy: float = 0.0
+    focal: float = 0.0
+    focal_extremes: bool = False
+
+
+WORKSPACE = ScenarioSpace(target_shift=(0.15, 0.2, 0.2), target_yaw=np.radians(30),
+                          target_tilt=np.radians(15), distance=(0.35, 0.8), off_axis=0.05,
+                          roll=np.radians(45), tilt=np.radians(10), wide=0.5)
+FAMILIES: dict[str, Family] = {
+    "nominal": Family(),
+    "target moved": Family(ScenarioSpace(target_shift=WORKSPACE.target_shift)),
+    "target turned": Family(ScenarioSpace(target_yaw=WORKSPACE.target_yaw,
+                                          target_tilt=WORKSPACE.target_tilt)),
+    "desired nearer": Family(ScenarioSpace(distance=(0.35, 0.45))),
+    "desired farther": Family(ScenarioSpace(distance=(0.65, 0.8))),
+    "desired off-axis": Family(ScenarioSpace(off_axis=WORKSPACE.off_axis, tilt=WORKSPACE.tilt)),
+    "desired rolled": Family(ScenarioSpace(roll=WORKSPACE.roll)),
+    "wide starts": Family(ScenarioSpace(wide=1.0)),
+    "moving target": Family(moving=1.0),
+    "noise": Family(noisy=1.0),
+    "focal ±5 %": Family(focal=0.05, focal_extremes=True),
+    "workspace": Family(WORKSPACE, moving=0.3, noisy=0.25, focal=0.05),
+}
+"""``annvs-bench`` rows: one thing varied at a time, then all of them (the training mix)."""
+
+
+def _rotation(rng: np.random.Generator, roll: float, tilt: float) -> np.ndarray:
+    """Rz(±roll) · Ry(±tilt) · Rx(±tilt), uniform draws."""
+    a, b, c = rng.uniform(-1, 1, 3) * (roll, tilt, tilt)
+    return pin.rpy.rpyToMatrix(c, b, a)
+
+
+def _goal(rng, space: ScenarioSpace, robot: Puma560, camera: CentralCamera, points: np.ndarray):
+    """A target pose and desired camera pose drawn from ``space``, with q* (or None)."""
+    T_target = TARGET_POSE.copy()
+    T_target[:3, 3] += rng.uniform(-1, 1, 3) * space.target_shift
+    T_target[:3, :3] = _rotation(rng, space.target_yaw, space.target_tilt) @ T_target[:3, :3]
+    desired = np.eye(4)
+    desired[:3, :3] = _rotation(rng, space.roll, space.tilt)
+    # the optical centre off-axis and at the distance, whatever the camera's orientation
+    desired[:3, 3] = [*(rng.uniform(-1, 1, 2) * space.off_axis), -rng.uniform(*space.distance)]
+    T_star = T_target @ desired
+    P_world = T_target[:3, :3] @ points + T_target[:3, 3:]
+    if not visible_with_margin(camera, P_world, T_star):
+        return None
+    q_star, ok = ikine_LM(robot, T_star, Q_SEED)
+    inside = np.all(q_star > robot.qlim[0] + 0.1) and np.all(q_star < robot.qlim[1] - 0.1)
+    if not (ok and inside and np.linalg.cond(robot.jacobe(q_star, CAMERA_FRAME)) < 40):
+        return None
+    return T_target, desired, q_star, P_world
+
+
+def sample_scenario(
+    seed: int, space: ScenarioSpace = WORKSPACE, robot: Puma560 | None = None,
+    camera: CentralCamera | None = None,
+) -> Scenario:
+    """A feasible scenario drawn from ``space`` (module docstring), deterministic for ``seed``."""
+    robot, camera = robot or Puma560(), camera or CentralCamera()
+    rng = np.random.default_rng([seed, 11])
+    points = box_points()
+    for _ in range(200):
+        goal = _goal(rng, space, robot, camera, points)
+        if goal is None:
+            continue
+        T_target, desired, q_star, P_world = goal
+        T_star = T_target @ desired
+        max_angle, max_shift = space.wide_start if rng.uniform() < space.wide else space.start
+        for _ in range(200):
+            axis = rng.normal(size=3)
+            offset = np.eye(4)
+            offset[:3, :3] = pin.exp3(axis / np.linalg.norm(axis) * rng.uniform(0, max_angle))
+            offset[:3, 3] = rng.uniform(-max_shift, max_shift, 3)
+            if not visible_with_margin(camera, P_world, T_star @ offset):
+                continue
+            q0, ok = _start(robot, T_star, q_star, offset)
+            if ok:
+                return Scenario(T_target, desired, q0, q_star, points, seed)
+    raise RuntimeError(f"sample_scenario: no feasible scenario found for seed {seed}")
+
+
+@dataclass(frozen=True)
+class Conditions:
+    """One episode's conditions: the target's motion, pixel noise σ (px), true focal length over
+    the assumed one."""
+
+    motion: TargetMotion
+    kind: str  # static | linear | circular
+    noise_px: float
+    focal_scale: float
+
+
+def episode_conditions(seed: int, family: Family, scenario: Scenario) -> Conditions:
+    """Per-seed conditions of ``family``: a linear or circular target motion at 1 to 10 cm/s
+    (paper Fig. 1; circle radius 5 to 15 cm) on a share ``family.moving`` of the seeds, σ = 0.5 px
+    noise on a share ``family.noisy``, the focal length off by up to ± ``family.focal`` (exactly
+    ± with ``family.focal_extremes``)."""
+    rng = np.random.default_rng([seed, 1])
+    moving, noisy = rng.uniform() < family.moving, rng.uniform() < family.noisy
+    u = rng.uniform(-1, 1)
+    kind = str(rng.choice(["linear", "circular"])) if moving else "static"
+    speed, direction, radius = rng.uniform(0.01, 0.1), rng.normal(size=3), rng.uniform(0.05, 0.15)
+    motion = TargetMotion(scenario.target_pose, kind, speed if moving else 0.0, direction, radius)
+    focal = 1.0 + family.focal * (np.sign(u) if family.focal_extremes else u)
+    return Conditions(motion, kind, 0.5 if noisy else 0.0, float(focal))

@@ -18,23 +18,26 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from annvs_controller import dataset
+from annvs_controller import dataset, factors
 from annvs_controller.ann import (
     E_SLICE,
+    FACTOR_SHAPES,
     INPUT_NAMES,
     N_FEATURES,
     N_INPUTS,
     N_OUTPUTS,
+    STRUCTURES,
     augmented_error,
     output_size,
     save_model,
     torch_mlp,
 )
+from annvs_controller.scenarios import FAMILIES
 
 DAGGER_SEED_START = 2_000_000
 VALIDATION_SEED_START = 3_000_000  # closed-loop success before/after DAgger
@@ -56,6 +59,26 @@ class TrainConfig:
     val_frac: float = 0.1
     seed: int = 0
     threads: int = 1
+
+
+@dataclass(frozen=True)
+class FactorConfig:
+    """Hyper-parameters of the ``factored`` network: per factor two tanh layers of ``hidden``,
+    Adam with a one-cycle learning rate over ``epochs`` (``warm_epochs`` from earlier weights,
+    DAgger), on the patterns' states plus ``synthetic`` scenarios × ``per_scenario`` states of
+    ``dataset.synthetic_states``."""
+
+    structure: str = "factored"
+    hidden: tuple[int, int] = (128, 128)
+    epochs: int = 40
+    warm_epochs: int = 15
+    batch: int = 1024
+    lr: float = 3e-3
+    warm_lr: float = 1e-3
+    synthetic: int = 1000
+    per_scenario: int = 200
+    val_frac: float = 0.1
+    seed: int = 0
 
 
 @dataclass
@@ -170,6 +193,21 @@ def fit(patterns: dataset.Patterns, cfg: TrainConfig = TrainConfig(), progress: 
     return TrainResult({**weights, **norm}, hist, best_epoch, time.perf_counter() - t0)
 
 
+def train_model(patterns: dataset.Patterns, cfg: TrainConfig | FactorConfig, progress: bool,
+                init: dict[str, np.ndarray] | None = None,
+                synthetic: tuple | None = None) -> TrainResult:
+    """``fit`` (``direct``, ``gain``) or ``factors.fit_factors`` (``factored``, on the patterns'
+    states and ``synthetic``)."""
+    if cfg.structure != "factored":
+        return fit(patterns, cfg, progress, init)
+    is_val = validation_episodes(patterns.seeds, cfg.val_frac)[patterns.episode]
+    tensors, hist, seconds = factors.fit_factors(patterns, synthetic, cfg, is_val, init)
+    if progress:
+        print(f"factored fit: val loss A {hist['a_val'][-1]:.3e}, B {hist['b_val'][-1]:.3e} "
+              f"({seconds:.0f} s)")
+    return TrainResult(tensors, hist, len(hist["val"]) - 1, seconds)
+
+
 def _state_dict(t: dict[str, np.ndarray]) -> dict:
     import torch
 
@@ -177,20 +215,23 @@ def _state_dict(t: dict[str, np.ndarray]) -> dict:
             for i in (1, 2, 3) for w, k in (("W", "weight"), ("b", "bias"))}
 
 
-def closed_loop(model: Path, seeds, workers: int, progress: bool, max_time: float = 10.0):
-    """The ANN law alone on static envelope starts: success rate (‖e‖ < 0.5 px), median steps
-    and final ‖e‖, and the on-policy imitation error (median over starts of the mean
-    |Δq_ANN - Δq_Jacobian| over the first 60 iterations, rad) that DAgger is meant to reduce."""
-    cfg = dataset.Config(model=str(model), mix=False, converge_px=0.5, max_time=max_time,
-                         record=False)
+def closed_loop(model: Path, seeds, workers: int, progress: bool, max_time: float = 10.0,
+                family: str = "workspace"):
+    """The ANN law alone on ``family``'s scenarios: success rate (static: ‖e‖ < 0.5 px, 3 px
+    with noise; moving: ``dataset.TRACKING_SUCCESS_PX``), median steps and final ‖e‖, and the
+    on-policy imitation error (median over starts of the mean |Δq_ANN - Δq_Jacobian| over the
+    first 60 iterations, rad) that DAgger is meant to reduce."""
+    cfg = dataset.Config(model=str(model), family=family, converge_px=0.5, max_time=max_time,
+                         noisy_converge_px=3.0, record=False)
     res = dataset.collect(seeds, cfg, workers, progress, desc="closed loop")
-    return {"success": float(np.mean([r["converged"] for r in res])), "starts": len(res),
+    return {"success": float(np.mean([r["success"] for r in res])), "starts": len(res),
             "median_steps": float(np.median([r["steps"] for r in res if r["converged"]] or [0])),
             "median_final_px": float(np.median([r["final_error_px"] for r in res])),
             "onpolicy_dq_error": float(np.median([r["dq_diff60_mean"] for r in res]))}
 
 
-def write_card(path: Path, result: TrainResult, cfg: TrainConfig, patterns: dataset.Patterns,
+def write_card(path: Path, result: TrainResult, cfg: TrainConfig | FactorConfig,
+               patterns: dataset.Patterns,
                extra: dict) -> None:
     """The JSON model card beside the weights."""
     t = result.tensors
@@ -201,10 +242,11 @@ def write_card(path: Path, result: TrainResult, cfg: TrainConfig, patterns: data
         "outputs": [f"dq{i}" for i in range(1, 7)],
         "output_meaning": "Jacobian-law joint change over one frame before saturation, rad",
         "structure": cfg.structure,
-        "layers": [N_INPUTS, *cfg.hidden, output_size(cfg.structure)],
+        "layers": {f: [n_in, *cfg.hidden, n_out] for f, (n_in, n_out) in FACTOR_SHAPES.items()}
+        if cfg.structure == "factored" else [N_INPUTS, *cfg.hidden, output_size(cfg.structure)],
         "activation": "tanh, tanh, linear", "frame_dt": dataset.FRAME_DT,
         "normalisation": {k: t[k].tolist() for k in
-                          ("x_mean", "x_std", "x_min", "x_max", "y_mean", "y_std")},
+                          ("x_mean", "x_std", "x_min", "x_max", "y_mean", "y_std") if k in t},
         "training": {**asdict(cfg), "best_epoch": result.best_epoch,
                      "epochs_run": len(result.history["train"]),
                      "train_loss": result.history["train"][result.best_epoch],
@@ -256,42 +298,52 @@ def plot_curve(path: Path, histories: list[dict[str, list[float]]], labels: list
     plt.close(fig)
 
 
-def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult, cfg: TrainConfig,
-           rounds: int, episodes: int, workers: int, progress: bool, val_seeds) -> tuple:
-    """DAgger rounds from ``model`` (already saved): returns (patterns, result, history rows)."""
+def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult,
+           cfg: TrainConfig | FactorConfig, rounds: int, episodes: int, workers: int,
+           progress: bool, val_seeds, family: str = "workspace",
+           synthetic: tuple | None = None) -> tuple:
+    """DAgger rounds from ``model`` (already saved) on ``family``: returns (patterns, result,
+    history rows, histories)."""
     rows = [{"round": 0, "patterns": int(len(patterns.X)),
-             **closed_loop(model, val_seeds, workers, progress)}]
+             **closed_loop(model, val_seeds, workers, progress, family=family)}]
     histories = [result.history]
     for r in range(1, rounds + 1):
         seeds = range(DAGGER_SEED_START + (r - 1) * episodes, DAGGER_SEED_START + r * episodes)
-        new, _ = dataset.build(seeds, dataset.Config(model=str(model)), workers, progress,
-                               desc=f"DAgger {r}")
+        new, _ = dataset.build(seeds, dataset.Config(model=str(model), family=family), workers,
+                               progress, desc=f"DAgger {r}")
         patterns = patterns + new
-        result = fit(patterns, cfg, progress, init=result.tensors)
+        result = train_model(patterns, cfg, progress, result.tensors, synthetic)
         save_model(model, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
         histories.append(result.history)
         rows.append({"round": r, "patterns": int(len(patterns.X)),
-                     **closed_loop(model, val_seeds, workers, progress)})
+                     **closed_loop(model, val_seeds, workers, progress, family=family)})
         if progress:
             print(f"DAgger round {r}: {rows[-1]}")
     return patterns, result, rows, histories
 
 
 def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes: int = 200,
-               val_starts: int = 100, cfg: TrainConfig = TrainConfig(), workers: int = 2,
-               progress: bool = True, patterns_out: Path | None = None) -> dict:
-    """The shipped model from nothing: patterns, training, DAgger; writes ``out/ann.*`` (and
-    the aggregated patterns to ``patterns_out`` if given)."""
+               val_starts: int = 100, cfg: TrainConfig | FactorConfig = FactorConfig(),
+               workers: int = 2, progress: bool = True, patterns_out: Path | None = None,
+               family: str = "workspace") -> dict:
+    """The shipped model from nothing on ``family``'s scenarios: patterns (and, ``factored``,
+    synthetic states), training, DAgger; writes ``out/ann.*`` (and the aggregated patterns to
+    ``patterns_out`` if given)."""
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     model = out / "ann.safetensors"
     seeds = range(dataset.SEED_START, dataset.SEED_START + episodes)
-    patterns, _ = dataset.build(seeds, dataset.Config(), workers, progress)
-    result = fit(patterns, cfg, progress)
+    patterns, _ = dataset.build(seeds, dataset.Config(family=family), workers, progress)
+    synthetic = None
+    if cfg.structure == "factored":
+        synthetic = dataset.synthetic_states(
+            range(dataset.SYNTHETIC_SEED_START, dataset.SYNTHETIC_SEED_START + cfg.synthetic),
+            family, cfg.per_scenario)
+    result = train_model(patterns, cfg, progress, synthetic=synthetic)
     save_model(model, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
     val_seeds = range(VALIDATION_SEED_START, VALIDATION_SEED_START + val_starts)
     patterns, result, rows, hists = dagger(model, patterns, result, cfg, rounds, dagger_episodes,
-                                           workers, progress, val_seeds)
+                                           workers, progress, val_seeds, family, synthetic)
     plot_curve(out / "training_curve.png", hists, ["initial"] + [f"DAgger {r}" for r in
                                                                  range(1, rounds + 1)])
     extra = {"fits": [{"name": name, "val_loss_start": h["val_init"][0],
@@ -300,7 +352,7 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
                                                         range(1, rounds + 1)], hists, strict=True)],
              "dagger": {"rounds": rows, "episodes_per_round": dagger_episodes,
                         "validation_seeds": [val_seeds.start, val_seeds.stop - 1]},
-             "regenerate": {"episodes": episodes, "workers": workers,
+             "regenerate": {"episodes": episodes, "workers": workers, "family": family,
                             "seconds": round(time.perf_counter() - t0, 1)}}
     write_card(model, result, cfg, patterns, extra)
     if patterns_out is not None:
@@ -319,17 +371,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dagger-episodes", type=int, default=200, help="ANN episodes per round")
     p.add_argument("--save-patterns", type=Path, default=None,
                    help="--regenerate: also write the aggregated patterns here (.npz)")
-    p.add_argument("--structure", default=TrainConfig.structure, choices=["direct", "gain"])
-    p.add_argument("--hidden", type=int, nargs=2, default=TrainConfig.hidden)
-    p.add_argument("--epochs", type=int, default=TrainConfig.epochs)
+    p.add_argument("--structure", default="factored", choices=list(STRUCTURES),
+                   help="network structure (ann.py); default factored")
+    p.add_argument("--family", default="workspace", choices=list(FAMILIES),
+                   help="scenario family of the servo runs (scenarios.FAMILIES)")
+    p.add_argument("--hidden", type=int, nargs=2, default=None,
+                   help="hidden layer sizes (default: 128 128 factored, 64 64 otherwise)")
+    p.add_argument("--epochs", type=int, default=None, help="training epochs")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     for name in ("episodes", "dagger_episodes", "epochs", "workers"):
-        if getattr(a, name) < 1:
+        if getattr(a, name) is not None and getattr(a, name) < 1:
             p.error(f"--{name.replace('_', '-')} {getattr(a, name)}: expected >= 1")
-    if a.dagger_rounds < 0 or a.seed < 0 or min(a.hidden) < 1:
+    if a.dagger_rounds < 0 or a.seed < 0 or min(a.hidden or [1]) < 1:
         p.error("--dagger-rounds and --seed must be >= 0, --hidden sizes >= 1")
     if why := dataset.writable(a.out):
         p.error(f"--out {a.out}: {why}")
@@ -341,25 +397,33 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
-    cfg = TrainConfig(structure=a.structure, hidden=tuple(a.hidden), epochs=a.epochs, seed=a.seed)
+    base = FactorConfig() if a.structure == "factored" else TrainConfig(structure=a.structure)
+    cfg = replace(base, hidden=tuple(a.hidden or base.hidden), epochs=a.epochs or base.epochs,
+                  seed=a.seed)
     progress = not a.no_progress
     if a.regenerate:
         extra = regenerate(a.regenerate, a.episodes, a.dagger_rounds, a.dagger_episodes,
                            cfg=cfg, workers=a.workers, progress=progress,
-                           patterns_out=a.save_patterns)
+                           patterns_out=a.save_patterns, family=a.family)
         print(json.dumps(extra, indent=1))
         return 0
     if a.data is None:
         p.error("give --data PATTERNS.npz or --regenerate DIR")
     patterns = dataset.load(a.data)
-    result = fit(patterns, cfg, progress)
+    synthetic = None
+    if cfg.structure == "factored":
+        synthetic = dataset.synthetic_states(
+            range(dataset.SYNTHETIC_SEED_START, dataset.SYNTHETIC_SEED_START + cfg.synthetic),
+            a.family, cfg.per_scenario)
+    result = train_model(patterns, cfg, progress, synthetic=synthetic)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     save_model(a.out, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
     extra = {}
     if a.dagger_rounds > 0:
         val = range(VALIDATION_SEED_START, VALIDATION_SEED_START + 100)
         patterns, result, rows, hists = dagger(a.out, patterns, result, cfg, a.dagger_rounds,
-                                               a.dagger_episodes, a.workers, progress, val)
+                                               a.dagger_episodes, a.workers, progress, val,
+                                               a.family, synthetic)
         extra = {"dagger": {"rounds": rows}}
     else:
         hists = [result.history]
