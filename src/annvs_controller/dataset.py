@@ -334,6 +334,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=mp.cpu_count(), help="processes")
     p.add_argument("--model", type=Path, default=None,
                    help="ANN model: the ANN drives, the Jacobian law labels (DAgger)")
+    p.add_argument("--family", default="workspace", choices=list(FAMILIES),
+                   help="scenario family (scenarios.FAMILIES; default: the whole distribution)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     if args.episodes < 1 or args.workers < 1:
@@ -358,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     seeds = range(args.seed_start, args.seed_start + args.episodes)
-    cfg = Config(model=str(args.model) if args.model else None)
+    cfg = Config(model=str(args.model) if args.model else None, family=args.family)
     t0 = time.perf_counter()
     patterns, summaries = build(seeds, cfg, args.workers, not args.no_progress)
     wall = time.perf_counter() - t0
