@@ -10,7 +10,7 @@ $(PY):
 
 $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test,interfaces]'
+	$(PY) -m pip install --quiet -e '.[test,interfaces,ray]'
 	$(MAKE) interfaces
 	touch $(STAMP)
 
