@@ -12,8 +12,9 @@ target moving on a linear or circular path at 1 to 10 cm/s (paper Fig. 1), and p
 σ = 0.5 px on a quarter of the runs. Static runs go on to ‖e‖ < ``TRAIN_CONVERGE_PX`` (finer
 than the servo's 0.5 px, so the final approach is in the data).
 
-``collect`` runs the episodes on a process pool; with a model file the ANN drives the arm and the
-Jacobian law only labels the visited states (DAgger, ``train.py``).
+``collect`` runs the episodes on a process pool, or as Ray tasks on a cluster (``ray_address``,
+``annvs-dataset --ray-address``; the same patterns bit for bit); with a model file the ANN drives
+the arm and the Jacobian law only labels the visited states (DAgger, ``train.py``).
 
 File format (``.npz``, read with ``load``, no pickle): ``X`` (n, 60) float64 inputs (order
 ``ann.INPUT_NAMES``); ``Y`` (n, 6) float64 targets Δq_k (rad); ``episode`` (n,) int32 index into
@@ -25,15 +26,17 @@ parameters, frame period, seeds, code version, creation time, SHA-256 of X and Y
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import multiprocessing as mp
+import socket
 import subprocess
 import sys
 import tempfile
 import time
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -155,13 +158,20 @@ def _episode(seed: int) -> dict:
 
 
 def collect(seeds, cfg: Config = Config(), workers: int = 2, progress: bool = True,
-            desc: str = "episodes") -> list[dict]:
-    """Run one episode per seed (in seed order, deterministic) on ``workers`` processes."""
+            desc: str = "episodes", ray_address: str | None = None) -> list[dict]:
+    """Run one episode per seed (in seed order, deterministic) on ``workers`` processes, or
+    as Ray tasks with ``ray_address`` (``_collect_ray``: the same results, bit for bit)."""
     from tqdm import tqdm
 
     seeds = [int(s) for s in seeds]
     bar = tqdm(total=len(seeds), desc=desc, disable=not progress, unit="ep", smoothing=0.1)
     out = []
+    if ray_address is not None:
+        try:
+            out = _collect_ray(seeds, cfg, workers, ray_address, bar)
+        finally:
+            bar.close()
+        return out
     if workers <= 1:
         _init_worker(cfg)
         for s in seeds:
@@ -174,6 +184,92 @@ def collect(seeds, cfg: Config = Config(), workers: int = 2, progress: bool = Tr
                 bar.update()
     bar.close()
     return out
+
+
+def ray_address_error(address: str) -> str:
+    """Why ``address`` is not a Ray address ('' if it is): ``local`` (start a Ray instance
+    here), ``auto`` (the cluster ``ray start`` made on this machine), ``HOST:PORT`` or
+    ``ray://HOST:PORT`` (Ray Client)."""
+    if address in ("local", "auto"):
+        return ""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536 or any(
+            c.isspace() or c in "/@" for c in host):
+        return "expected local, auto, HOST:PORT or ray://HOST:PORT"
+    return ""
+
+
+def _ray_chunk(cfg: Config, model: bytes | None, seeds: list[int]) -> list[dict]:
+    """One Ray task: ``_episode`` for each seed, on a worker process set up by ``_init_worker``
+    (once per process and ``cfg``: Ray reuses its worker processes). ``model``: the bytes of
+    ``cfg.model``, written to this node's temp folder (a cluster node may not have the file)."""
+    key = (cfg, hashlib.sha256(model).hexdigest() if model else None)
+    if _W.get("ray_key") != key:
+        if model:
+            path = Path(tempfile.gettempdir()) / f"annvs-model-{key[1][:16]}.safetensors"
+            if not path.is_file() or path.read_bytes() != model:
+                path.write_bytes(model)
+            _init_worker(replace(cfg, model=str(path)))
+        else:
+            _init_worker(cfg)
+        _W["ray_key"] = key
+    return [_episode(s) for s in seeds]
+
+
+@contextlib.contextmanager
+def ray_session(address: str, workers: int = 2):
+    """Ray for ``collect``, as a context yielding the ``ray`` module: the session of this process
+    if there is one, else one started here with ``workers`` CPUs (``local``) or connected to
+    ``address``, shut down on exit. ValueError (one line) for a bad address, no Ray installed,
+    or no cluster there."""
+    if why := ray_address_error(address):
+        raise ValueError(f"--ray-address {address}: {why}")
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("--ray-address needs Ray: pip install '.[ray]'") from None
+    if ray.is_initialized():
+        yield ray
+        return
+    kw = {"num_cpus": workers} if address == "local" else {"address": address}
+    if address not in ("local", "auto"):  # ray.init waits minutes for a head that is not there
+        host, _, port = address.removeprefix("ray://").rpartition(":")
+        try:
+            socket.create_connection((host, int(port)), timeout=10).close()
+        except OSError as err:
+            raise ValueError(f"--ray-address {address}: cannot reach {host}:{port} "
+                             f"({err.strerror or err})") from None
+    try:
+        ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR", **kw)
+    except Exception as err:  # noqa: BLE001 (ConnectionError, RuntimeError, ...: say which)
+        raise ValueError(f"--ray-address {address}: cannot connect to Ray "
+                         f"({type(err).__name__}: {str(err).strip().splitlines()[0]})") from None
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _collect_ray(seeds: list[int], cfg: Config, workers: int, address: str, bar) -> list[dict]:
+    """``collect`` on Ray (``ray_session``): chunks of seeds as tasks (one CPU each), results in
+    seed order, the bar advanced as chunks finish. The workers import this package: on a
+    cluster, every node needs the same code installed (``cfg.model`` travels as bytes)."""
+    with ray_session(address, workers) as ray:
+        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        size = max(1, min(8, len(seeds) // (4 * cpus)))  # ~4 tasks per CPU, at most 8 episodes
+        task = ray.remote(num_cpus=1, max_retries=3)(_ray_chunk)
+        model = ray.put(Path(cfg.model).read_bytes() if cfg.model else None)
+        chunks = [seeds[i:i + size] for i in range(0, len(seeds), size)]
+        refs = [task.remote(cfg, model, c) for c in chunks]
+        index = {ref: i for i, ref in enumerate(refs)}
+        results: list = [None] * len(refs)
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                results[index[ref]] = ray.get(ref)
+                bar.update(len(results[index[ref]]))
+        return [r for chunk in results for r in chunk]
 
 
 @dataclass
@@ -272,9 +368,10 @@ def make_meta(seeds, cfg: Config) -> dict:
 
 
 def build(seeds, cfg: Config = Config(), workers: int = 2, progress: bool = True,
-          desc: str = "patterns") -> tuple[Patterns, list[dict]]:
+          desc: str = "patterns", ray_address: str | None = None
+          ) -> tuple[Patterns, list[dict]]:
     """Collect labelled episodes for ``seeds`` into a ``Patterns`` set (and the summaries)."""
-    results = collect(seeds, cfg, workers, progress, desc)
+    results = collect(seeds, cfg, workers, progress, desc, ray_address)
     summaries = [{k: v for k, v in r.items() if k not in ("X", "Y")} for r in results]
     return Patterns.from_episodes(results, make_meta(seeds, cfg)), summaries
 
@@ -300,10 +397,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=mp.cpu_count(), help="processes")
     p.add_argument("--model", type=Path, default=None,
                    help="ANN model: the ANN drives, the Jacobian law labels (DAgger)")
+    p.add_argument("--ray-address", metavar="ADDR", default=None,
+                   help="run the episodes as Ray tasks: local (a Ray instance here, --workers "
+                        "CPUs), auto, or HOST:PORT of a cluster (`ray start --head`)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     if args.episodes < 1 or args.workers < 1:
         p.error("--episodes and --workers must be >= 1")
+    if args.ray_address is not None and (why := ray_address_error(args.ray_address)):
+        p.error(f"--ray-address {args.ray_address}: {why}")
     if args.seed_start < 0:
         p.error(f"--seed-start {args.seed_start}: expected >= 0")
     if why := writable(args.out):
@@ -326,13 +428,16 @@ def _run(args: argparse.Namespace) -> int:
     seeds = range(args.seed_start, args.seed_start + args.episodes)
     cfg = Config(model=str(args.model) if args.model else None)
     t0 = time.perf_counter()
-    patterns, summaries = build(seeds, cfg, args.workers, not args.no_progress)
+    patterns, summaries = build(seeds, cfg, args.workers, not args.no_progress,
+                                ray_address=args.ray_address)
     wall = time.perf_counter() - t0
     patterns.save(args.out)
     ok = sum(s["converged"] for s in summaries)
+    where = f"{args.workers} workers" if args.ray_address is None else \
+        f"Ray {args.ray_address}"
     print(f"{args.out}: {len(patterns.X)} patterns from {len(seeds)} episodes "
           f"({ok} converged) in {wall:.1f} s = {60 * len(seeds) / wall:.0f} episodes/min "
-          f"on {args.workers} workers; sha256 {patterns.meta['sha256'][:16]}")
+          f"on {where}; sha256 {patterns.meta['sha256'][:16]}")
     return 0
 
 
