@@ -15,6 +15,7 @@ report closed-loop success on a fixed set of validation starts before and after.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -177,13 +178,15 @@ def _state_dict(t: dict[str, np.ndarray]) -> dict:
             for i in (1, 2, 3) for w, k in (("W", "weight"), ("b", "bias"))}
 
 
-def closed_loop(model: Path, seeds, workers: int, progress: bool, max_time: float = 10.0):
+def closed_loop(model: Path, seeds, workers: int, progress: bool, max_time: float = 10.0,
+                ray_address: str | None = None):
     """The ANN law alone on static envelope starts: success rate (‖e‖ < 0.5 px), median steps
     and final ‖e‖, and the on-policy imitation error (median over starts of the mean
     |Δq_ANN - Δq_Jacobian| over the first 60 iterations, rad) that DAgger is meant to reduce."""
     cfg = dataset.Config(model=str(model), mix=False, converge_px=0.5, max_time=max_time,
                          record=False)
-    res = dataset.collect(seeds, cfg, workers, progress, desc="closed loop")
+    res = dataset.collect(seeds, cfg, workers, progress, desc="closed loop",
+                          ray_address=ray_address)
     return {"success": float(np.mean([r["converged"] for r in res])), "starts": len(res),
             "median_steps": float(np.median([r["steps"] for r in res if r["converged"]] or [0])),
             "median_final_px": float(np.median([r["final_error_px"] for r in res])),
@@ -257,21 +260,23 @@ def plot_curve(path: Path, histories: list[dict[str, list[float]]], labels: list
 
 
 def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult, cfg: TrainConfig,
-           rounds: int, episodes: int, workers: int, progress: bool, val_seeds) -> tuple:
+           rounds: int, episodes: int, workers: int, progress: bool, val_seeds,
+           ray_address: str | None = None) -> tuple:
     """DAgger rounds from ``model`` (already saved): returns (patterns, result, history rows)."""
     rows = [{"round": 0, "patterns": int(len(patterns.X)),
-             **closed_loop(model, val_seeds, workers, progress)}]
+             **closed_loop(model, val_seeds, workers, progress, ray_address=ray_address)}]
     histories = [result.history]
     for r in range(1, rounds + 1):
         seeds = range(DAGGER_SEED_START + (r - 1) * episodes, DAGGER_SEED_START + r * episodes)
         new, _ = dataset.build(seeds, dataset.Config(model=str(model)), workers, progress,
-                               desc=f"DAgger {r}")
+                               desc=f"DAgger {r}", ray_address=ray_address)
         patterns = patterns + new
         result = fit(patterns, cfg, progress, init=result.tensors)
         save_model(model, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
         histories.append(result.history)
         rows.append({"round": r, "patterns": int(len(patterns.X)),
-                     **closed_loop(model, val_seeds, workers, progress)})
+                     **closed_loop(model, val_seeds, workers, progress,
+                                   ray_address=ray_address)})
         if progress:
             print(f"DAgger round {r}: {rows[-1]}")
     return patterns, result, rows, histories
@@ -279,19 +284,22 @@ def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult, cfg: Tr
 
 def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes: int = 200,
                val_starts: int = 100, cfg: TrainConfig = TrainConfig(), workers: int = 2,
-               progress: bool = True, patterns_out: Path | None = None) -> dict:
+               progress: bool = True, patterns_out: Path | None = None,
+               ray_address: str | None = None) -> dict:
     """The shipped model from nothing: patterns, training, DAgger; writes ``out/ann.*`` (and
-    the aggregated patterns to ``patterns_out`` if given)."""
+    the aggregated patterns to ``patterns_out`` if given). ``ray_address``: the episodes run as
+    Ray tasks (``dataset.collect``; the same patterns, so the same model)."""
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     model = out / "ann.safetensors"
     seeds = range(dataset.SEED_START, dataset.SEED_START + episodes)
-    patterns, _ = dataset.build(seeds, dataset.Config(), workers, progress)
+    patterns, _ = dataset.build(seeds, dataset.Config(), workers, progress,
+                                ray_address=ray_address)
     result = fit(patterns, cfg, progress)
     save_model(model, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
     val_seeds = range(VALIDATION_SEED_START, VALIDATION_SEED_START + val_starts)
     patterns, result, rows, hists = dagger(model, patterns, result, cfg, rounds, dagger_episodes,
-                                           workers, progress, val_seeds)
+                                           workers, progress, val_seeds, ray_address)
     plot_curve(out / "training_curve.png", hists, ["initial"] + [f"DAgger {r}" for r in
                                                                  range(1, rounds + 1)])
     extra = {"fits": [{"name": name, "val_loss_start": h["val_init"][0],
@@ -324,6 +332,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--epochs", type=int, default=TrainConfig.epochs)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--ray-address", metavar="ADDR", default=None,
+                   help="--regenerate: the episodes as Ray tasks (as annvs-dataset --ray-address)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     for name in ("episodes", "dagger_episodes", "epochs", "workers"):
@@ -333,6 +343,10 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--dagger-rounds and --seed must be >= 0, --hidden sizes >= 1")
     if why := dataset.writable(a.out):
         p.error(f"--out {a.out}: {why}")
+    if a.ray_address is not None and (why := dataset.ray_address_error(a.ray_address)):
+        p.error(f"--ray-address {a.ray_address}: {why}")
+    if a.ray_address is not None and not a.regenerate:
+        p.error("--ray-address: only with --regenerate")
     try:
         return _run(p, a)
     except (OSError, ValueError) as err:  # an unreadable pattern file, say
@@ -344,9 +358,11 @@ def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
     cfg = TrainConfig(structure=a.structure, hidden=tuple(a.hidden), epochs=a.epochs, seed=a.seed)
     progress = not a.no_progress
     if a.regenerate:
-        extra = regenerate(a.regenerate, a.episodes, a.dagger_rounds, a.dagger_episodes,
-                           cfg=cfg, workers=a.workers, progress=progress,
-                           patterns_out=a.save_patterns)
+        with (dataset.ray_session(a.ray_address, a.workers) if a.ray_address
+              else contextlib.nullcontext()):  # one Ray session for all the collect calls
+            extra = regenerate(a.regenerate, a.episodes, a.dagger_rounds, a.dagger_episodes,
+                               cfg=cfg, workers=a.workers, progress=progress,
+                               patterns_out=a.save_patterns, ray_address=a.ray_address)
         print(json.dumps(extra, indent=1))
         return 0
     if a.data is None:
