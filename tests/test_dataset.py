@@ -1,6 +1,10 @@
 """Training patterns are the Jacobian law's inputs and targets; the pattern file round-trips."""
 
 import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +18,9 @@ from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 
 CFG = dataset.Config(mix=False, converge_px=0.5)
+MODEL = str(Path(__file__).resolve().parents[1] / "models" / "ann.safetensors")
+ANN_CFG = dataset.Config(model=MODEL, mix=False, converge_px=0.5, max_time=2.0)
+RAY_SEEDS = [1000, 1001, 1002, 1003]  # 1000, 1002: moving targets
 
 
 @pytest.fixture(scope="module")
@@ -84,3 +91,43 @@ def test_aggregation_keeps_episodes_apart(small):
     both = patterns + patterns
     assert len(both.seeds) == 6 and both.episode.max() == 5
     np.testing.assert_array_equal(both.X[both.episode >= 3], patterns.X)
+
+
+def test_ray_tasks_give_the_local_pools_patterns_bit_for_bit(tmp_path):
+    """``ray.init(num_cpus=2)`` and ``--ray-address local`` in a child process (a Ray session in
+    the test process would leave its threads behind for the fork pools of later tests)."""
+    pytest.importorskip("ray", reason="the ray extra: pip install '.[ray]'")
+    out = tmp_path / "ray.npz"
+    code = f"""
+import json, ray
+from annvs_controller import dataset
+ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+mixed, _ = dataset.build({RAY_SEEDS}, dataset.Config(), 2, False, ray_address="local")
+ann, _ = dataset.build({RAY_SEEDS[:2]}, dataset.{ANN_CFG!r}, 2, False, ray_address="local")
+code = dataset.main(["--episodes", "4", "--ray-address", "local", "--out", {str(out)!r},
+                     "--no-progress"])
+print(json.dumps({{"mixed": mixed.sha256(), "ann": ann.sha256(), "cli": code,
+                   "kinds": mixed.kinds.tolist(), "cpus": ray.cluster_resources()["CPU"]}}))
+"""
+    child = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           timeout=240)
+    assert child.returncode == 0, child.stderr
+    got = json.loads(child.stdout.splitlines()[-1])
+    local, _ = dataset.build(RAY_SEEDS, dataset.Config(), workers=2, progress=False)
+    ann, _ = dataset.build(RAY_SEEDS[:2], ANN_CFG, workers=2, progress=False)
+    assert got["cpus"] == 2 and got["kinds"] == local.kinds.tolist()
+    assert got["mixed"] == local.sha256()
+    assert got["ann"] == ann.sha256()  # the model file travelled to the workers as bytes
+    assert got["cli"] == 0 and dataset.load(out).sha256() == local.sha256()
+    assert "Ray local" in child.stdout
+
+
+def test_ray_address_is_checked_and_ray_missing_is_one_line(monkeypatch):
+    for good in ("local", "auto", "head:6379", "10.0.0.2:6379", "ray://head:10001"):
+        assert dataset.ray_address_error(good) == "", good
+    for bad in ("", "head", "head:", ":6379", "head:0", "head:99999", "head:port", "a b:1",
+                "http://head:6379"):
+        assert dataset.ray_address_error(bad), bad
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray: ImportError
+    with pytest.raises(ValueError, match=r"pip install '\.\[ray\]'"):
+        dataset.collect([1000], CFG, progress=False, ray_address="local")
