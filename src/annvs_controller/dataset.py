@@ -30,6 +30,7 @@ import contextlib
 import hashlib
 import json
 import multiprocessing as mp
+import os
 import socket
 import subprocess
 import sys
@@ -207,8 +208,10 @@ def _ray_chunk(cfg: Config, model: bytes | None, seeds: list[int]) -> list[dict]
     if _W.get("ray_key") != key:
         if model:
             path = Path(tempfile.gettempdir()) / f"annvs-model-{key[1][:16]}.safetensors"
-            if not path.is_file() or path.read_bytes() != model:
-                path.write_bytes(model)
+            if not path.is_file() or path.read_bytes() != model:  # atomic: workers share it
+                tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+                tmp.write_bytes(model)
+                os.replace(tmp, path)
             _init_worker(replace(cfg, model=str(path)))
         else:
             _init_worker(cfg)
