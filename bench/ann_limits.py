@@ -1,0 +1,83 @@
+"""What limits the ANN's accuracy (the paper's metric): each factor's error, float precision.
+
+    .venv/bin/python bench/ann_limits.py [--episodes 40] [--json out/ann_limits.json]
+
+On held-out Jacobian-law runs of the workspace distribution (seeds 0..n-1 of
+``scenarios.FAMILIES["workspace"]``), at the teacher's own states: the largest |Δq - Δq_J|
+(rad, before saturation) over the first 60 iterations of each run (median and p90 over runs),
+and the median relative error ‖Δq - Δq_J‖/‖Δq_J‖ over all states, for
+
+- the shipped ``factored`` network;
+- its A (≈ J_θ⁻¹) with the exact B, and the exact A with its B (which factor limits it);
+- the exact factors rounded to float32 (what float precision alone would cost);
+- the network on the states it was trained on (the first training seeds): capacity vs data.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from annvs_controller import dataset, factors
+from annvs_controller.ann import MLP, SHIPPED_MODEL, joint_features
+
+
+def errors(dq: np.ndarray, p: dataset.Patterns) -> dict:
+    """Paper-style max over the first 60 iterations per run, and the relative error."""
+    d = np.abs(dq - p.Y).max(1)
+    first = [d[(p.episode == e) & (p.step < 60)].max() for e in range(len(p.seeds))]
+    rel = np.linalg.norm(dq - p.Y, axis=1) / np.maximum(np.linalg.norm(p.Y, axis=1), 1e-15)
+    return {"max60_median_rad": float(np.median(first)),
+            "max60_p90_rad": float(np.percentile(first, 90)),
+            "relative_median": float(np.median(rel))}
+
+
+def rows(model: MLP, p: dataset.Patterns) -> dict:
+    A, B = factors.factor_targets(p.X[:, 32:38], p.X[:, :16], p.Z)
+    A, B = A.reshape(-1, 6, 6), B.reshape(-1, 6, 16)
+    An = model.factor("a", joint_features(p.X[:, 32:38])).reshape(-1, 6, 6)
+    Bn = model.factor("b", p.X[:, :16]).reshape(-1, 6, 16)
+    z = p.X[:, 16:32] + p.X[:, 44:60] / model.gain
+
+    def dq(a, b, zz=z):
+        return np.einsum("nij,njk,nk->ni", a, b, zz)
+
+    f32 = dq(A.astype(np.float32).astype(float), B.astype(np.float32).astype(float),
+             z.astype(np.float32).astype(float))
+    return {"network": errors(dq(An, Bn), p), "network A, exact B": errors(dq(An, B), p),
+            "exact A, network B": errors(dq(A, Bn), p), "exact factors in float32": errors(f32, p)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", type=Path, default=SHIPPED_MODEL)
+    ap.add_argument("--episodes", type=int, default=40)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args()
+    model = MLP.load(a.model)
+    if model.structure != "factored":
+        ap.error(f"--model {a.model}: a factored model is needed")
+    cfg = dataset.Config(family="workspace", converge_px=0.5, noisy_converge_px=3.0)
+    held, _ = dataset.build(range(a.episodes), cfg, a.workers, False)
+    seen, _ = dataset.build(range(dataset.SEED_START, dataset.SEED_START + a.episodes), cfg,
+                            a.workers, False)
+    out = {"held-out runs": rows(model, held), "training runs": {"network": errors(
+        model(seen.X), seen)}}
+    print("| states | Δq from | max over first 60 it., median / p90 (rad) | relative error "
+          "(median) |\n|---|---|---:|---:|")
+    for states, r in out.items():
+        for what, e in r.items():
+            print(f"| {states} | {what} | {e['max60_median_rad']:.1e} / {e['max60_p90_rad']:.1e}"
+                  f" | {100 * e['relative_median']:.2f} % |")
+    if a.json:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps({"episodes": a.episodes, "model": str(a.model), **out},
+                                     indent=1))
+
+
+if __name__ == "__main__":
+    main()
