@@ -27,6 +27,8 @@ from pathlib import Path
 from annvs_bag.bagfile import BagReader, header_stamp_ns
 from annvs_msgs_py import launch, topics
 
+COMMAND = topics.resolve(topics.JOINT_COMMAND)  # the recorder matches absolute names
+
 
 def publish(rate: float, seconds: float, start: float) -> None:
     """Flood process: at the common ``start`` (epoch s), ``rate * seconds`` commands."""
@@ -57,7 +59,9 @@ def publish(rate: float, seconds: float, start: float) -> None:
     rclpy.shutdown()
 
 
-def run(rate: float, seconds: float, publishers: int, tmp: Path) -> dict:
+def run(rate: float, seconds: float, publishers: int, tmp: Path, src: Path | None = None) -> dict:
+    """One flood; the sim and the recorder run the code in ``src`` (a ``src`` folder of another
+    checkout, for a before/after comparison in one run) or this environment's."""
     import rclpy
     from sensor_msgs.msg import JointState
 
@@ -65,10 +69,11 @@ def run(rate: float, seconds: float, publishers: int, tmp: Path) -> dict:
 
     env = launch.ros_env(launch.held_domain_id())
     os.environ.update(env)
+    nodes_env = dict(env, PYTHONPATH=str(src)) if src else env
     bag = tmp / "bag"
     rec = launch.start(launch.node_command("annvs-record", {
-        "output": str(bag), "include": f"^{topics.JOINT_COMMAND}$"}), env, tmp / "rec.log")
-    sim = launch.start(launch.node_command("annvs-sim"), env, tmp / "sim.log")
+        "output": str(bag), "include": f"^{re.escape(COMMAND)}$"}), nodes_env, tmp / "rec.log")
+    sim = launch.start(launch.node_command("annvs-sim"), nodes_env, tmp / "sim.log")
     rclpy.init()
     node = rclpy.create_node("bench_flood_observer")
     seen: list[tuple[float, float]] = []  # (wall s, sim s) of each /joint_states
@@ -104,8 +109,9 @@ def run(rate: float, seconds: float, publishers: int, tmp: Path) -> dict:
     sent = sum(int(r[0]) for r in results)
     recorded = sum(1 for _ in BagReader(bag).messages())
     log = (tmp / "rec.log").read_text()
-    dropped = re.search(rf"{topics.JOINT_COMMAND}: \d+ recorded, (\d+) dropped", log)
+    dropped = re.search(rf"{re.escape(COMMAND)}: \d+ recorded, (\d+) dropped", log)
     return {
+        "code": str(src) if src else "this",
         "rate_asked": rate, "rate_sent": sum(int(r[0]) / float(r[1]) for r in results),
         "sim_real_time_factor": 1.0 - lost / (t_end - t_start),
         "max_joint_states_gap_s": max(gaps), "sent": sent, "recorded": recorded,
@@ -129,12 +135,31 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=5.0)
     p.add_argument("--publishers", type=int, default=2)
     p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--baseline", type=Path, default=None,
+                   help="also run the sim and recorder of this src folder (e.g. from "
+                        "`git archive main src | tar -x -C /tmp/base`: /tmp/base/src), "
+                        "alternating with this code")
+    p.add_argument("--repeat", type=int, default=1, help="runs of each code")
+    p.add_argument("--keep", type=Path, default=None, help="keep the logs and bags here")
     a = p.parse_args()
+    rows = []
+    codes = [a.baseline, None] if a.baseline else [None]
     with tempfile.TemporaryDirectory() as tmp:
-        row = run(a.rate, a.seconds, a.publishers, Path(tmp))
-    print(json.dumps(row, indent=1))
+        for i in range(a.repeat):
+            for k, src in enumerate(codes):
+                d = (a.keep or Path(tmp)) / f"run{i}-{k}"
+                d.mkdir(parents=True, exist_ok=True)
+                rows.append(run(a.rate, a.seconds, a.publishers, d, src))
+                print(json.dumps(rows[-1]), flush=True)
+    print("| code | sent msg/s | sim real-time factor | largest /joint_states gap (s) | "
+          "sim CPU share | recorded / sent | recorder reports dropped |")
+    for r in rows:
+        print(f"| {r['code']} | {r['rate_sent']:,.0f} | {r['sim_real_time_factor']:.2f} | "
+              f"{r['max_joint_states_gap_s']:.2f} | {r['sim_cpu_share']:.2f} | "
+              f"{r['recorded'] / r['sent']:.0%} | {r['recorder_reported_dropped']} of "
+              f"{r['sent'] - r['recorded']} missing |")
     if a.json:
-        a.json.write_text(json.dumps(row, indent=1) + "\n")
+        a.json.write_text(json.dumps(rows, indent=1) + "\n")
 
 
 if __name__ == "__main__":
