@@ -1,10 +1,13 @@
-"""Parameter declaration shared by all nodes: descriptions, checks, integers for floats."""
+"""Parameter declaration shared by all nodes: descriptions, checks, integers for floats; the
+rate-limited log."""
+
+import time
 
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
 
-from annvs_msgs_py.runtime import ParameterError, declare
+from annvs_msgs_py.runtime import ParameterError, Throttle, declare
 
 
 @pytest.fixture
@@ -40,3 +43,24 @@ def test_wrong_type_or_failed_check_names_the_parameter(node):
         declare(n, "gain", 1.0, "gain", lambda v: v > 0, "> 0")
     with pytest.raises(ParameterError, match="parameter 'law'"):
         declare(n, "law", "jacobian", "law", lambda v: v in ("jacobian",))
+
+
+def test_throttle_logs_once_a_period_per_kind_and_counts_the_rest():
+    lines = []
+
+    class Logger:
+        def warning(self, text):
+            lines.append(("warning", text))
+
+        def error(self, text):
+            lines.append(("error", text))
+
+    log = Throttle(Logger(), period=0.2)
+    for _ in range(1000):  # a flood: only the first of each kind reaches the logger
+        log.warning("stale", "stale command")
+        log.warning("foreign", "foreign command")
+    assert lines == [("warning", "stale command"), ("warning", "foreign command")]
+    time.sleep(0.25)
+    log.log("stale", "stale again", "error")
+    assert lines[-1] == ("error", "stale again (and 999 more since the last)")
+    assert log.suppressed == {"foreign": 999}

@@ -14,6 +14,8 @@ import array
 import math
 import re
 import sys
+import time
+from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
@@ -31,7 +33,8 @@ from rclpy.parameter import Parameter
 
 from annvs_msgs_py.params import Param, ParameterError
 
-__all__ = ["ParameterError", "declare", "declare_schema", "on_live_change", "spin_node"]
+__all__ = ["ParameterError", "Throttle", "declare", "declare_schema", "on_live_change",
+           "spin_node"]
 INT_MAX = 2**63 - 1
 
 
@@ -180,6 +183,37 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> Non
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+class Throttle:
+    """Log lines rate-limited per ``key``: at most one per ``period`` s (wall), the next one
+    saying how many were left out. rclpy's own ``throttle_duration_sec`` finds its caller with
+    ``inspect`` (reading the source file) on every call, even a suppressed one: ~1 ms each, so a
+    flood of bad input cost the sim its real time in log calls that printed nothing."""
+
+    def __init__(self, logger, period: float = 1.0):
+        self.logger, self.period = logger, period
+        self._last: dict[str, float] = {}
+        self.suppressed: Counter[str] = Counter()
+
+    def due(self, key: str) -> bool:
+        """True (and the line counts as logged) if a line of ``key`` may be logged now."""
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) < self.period:
+            self.suppressed[key] += 1
+            return False
+        self._last[key] = now
+        return True
+
+    def log(self, key: str, text: str, level: str = "warning") -> None:
+        """Log ``text`` at ``level`` unless a line of ``key`` was logged less than ``period``
+        ago."""
+        if self.due(key):
+            n = self.suppressed.pop(key, 0)
+            getattr(self.logger, level)(text + (f" (and {n} more since the last)" if n else ""))
+
+    def warning(self, key: str, text: str) -> None:
+        self.log(key, text, "warning")
 
 
 def publisher_gids(node: Node, topic: str) -> dict[str, str]:
