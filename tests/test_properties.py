@@ -199,3 +199,32 @@ def test_sequence_gaps_count_what_was_never_received(streams, data):
         assert gaps.dropped == missing
     else:  # no publisher id: which stream a number continues is a guess, never an overcount
         assert 0 <= gaps.dropped <= missing
+
+
+@SETTINGS
+@given(sec=st.integers(-2**31, 2**31 - 1), nsec=st.integers(0, 999_999_999),
+       frame=st.text(max_size=80), cut=st.integers(0, 200))
+def test_cdr_header_of_a_serialized_command_and_of_any_truncation(sec, nsec, frame, cut):
+    msg = convert.to_joint_state([0.0] * 6, [0.1] * 6, [0.0] * 6)
+    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = sec, nsec, frame
+    raw = serialize_message(msg)
+    if len(frame.encode()) <= 256:
+        assert convert.cdr_header(raw) == (convert.from_stamp(msg.header.stamp), frame)
+    else:
+        with pytest.raises(ValueError):
+            convert.cdr_header(raw)
+    head = 16 + len(frame.encode()) + 1  # the header ends with the frame_id's NUL
+    if cut < head:  # a truncated header is refused, never misread
+        with pytest.raises(ValueError):
+            convert.cdr_header(raw[:cut])
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.binary(max_size=64))
+def test_cdr_header_of_any_bytes_is_a_header_or_value_error(data):
+    try:
+        stamp, frame = convert.cdr_header(data)
+    except ValueError:
+        return
+    assert isinstance(frame, str) and len(data) >= 16 + len(frame.encode()) + 1
+    assert isinstance(stamp, float)

@@ -12,6 +12,7 @@ image (u, v are still its projection), ``z = 0`` for a point behind the camera (
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Sequence
 
 import numpy as np
@@ -92,6 +93,25 @@ def from_joint_state(
         raise ValueError(f"JointState.name: missing joints {missing}")
     a = np.array([values[index[n]] for n in names], dtype=float)
     return _finite(f"JointState.{field}", a)
+
+
+def cdr_header(raw: bytes, max_frame_id: int = 256) -> tuple[float, str]:
+    """(stamp s, frame_id) of the std_msgs/Header that leads a serialised (CDR) message, read
+    from the bytes without decoding the rest: the sim checks a command's identity and age this
+    way before paying for its decoding. Raises ValueError on bytes that cannot hold a Header, or
+    a frame_id longer than ``max_frame_id`` bytes."""
+    if len(raw) < 16 or raw[0] != 0 or raw[1] not in (0, 1):
+        raise ValueError(f"{len(raw)} bytes: no CDR header")
+    sec, nsec, n = struct.unpack_from("<iII" if raw[1] == 1 else ">iII", raw, 4)
+    if not 0 < n <= max_frame_id + 1 or len(raw) < 16 + n or raw[15 + n] != 0 \
+            or nsec >= 1_000_000_000:
+        raise ValueError(f"{len(raw)} bytes: malformed header (frame_id length {n}, "
+                         f"nanosec {nsec})")
+    try:
+        frame_id = raw[16:15 + n].decode()
+    except UnicodeDecodeError:
+        raise ValueError("header.frame_id is not UTF-8") from None
+    return sec + nsec * 1e-9, frame_id
 
 
 # --- PoseStamped <-> 4x4 -------------------------------------------------------------------------

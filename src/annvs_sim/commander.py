@@ -75,19 +75,31 @@ class Commander:
             raise CommandError("foreign", f"from {live[gid]}: the commander is {self.node}")
         self.gid, self.node = gid, live[gid]
 
-    def check(self, gid: str, stamp: float, now: float, qd: np.ndarray) -> np.ndarray:
-        """The velocity to obey for this command, or CommandError (counted by kind)."""
+    def admit(self, gid: str, stamp: float, now: float) -> None:
+        """Pass a command's identity and age (read from its header, before the body is decoded:
+        a flood of foreign or stale commands is rejected without decoding), or CommandError
+        (counted by kind)."""
         try:
             self.identify(gid)
             if abs(now - stamp) > self.timeout:
                 raise CommandError("stale", f"stamped t={stamp:.3f} s at sim time "
                                    f"{now:.3f} s (command_max_age {self.timeout:g} s)")
-            s = float(np.max(np.abs(qd) / self.qd_max))
-            if s > self.reject_factor:
-                raise CommandError("excessive", f"{s:.3g} times the joint speed limits "
-                                   f"(> {self.reject_factor:g})")
         except CommandError as err:
             self.counts[err.kind] += 1
             raise
+
+    def limit(self, qd: np.ndarray) -> np.ndarray:
+        """The velocity to obey for an admitted command's ``qd``, or CommandError (excessive);
+        counts it as accepted."""
+        s = float(np.max(np.abs(qd) / self.qd_max))
+        if s > self.reject_factor:
+            self.counts["excessive"] += 1
+            raise CommandError("excessive", f"{s:.3g} times the joint speed limits "
+                               f"(> {self.reject_factor:g})")
         self.counts["accepted"] += 1
         return qd / s if s > 1.0 else qd
+
+    def check(self, gid: str, stamp: float, now: float, qd: np.ndarray) -> np.ndarray:
+        """``admit`` and ``limit`` in one: the velocity to obey, or CommandError."""
+        self.admit(gid, stamp, now)
+        return self.limit(qd)
