@@ -1,5 +1,8 @@
 """The annvs-controller node as a real process: commands match the ROS-free law, bad input holds."""
 
+import os
+import re
+import signal
 import time
 
 import numpy as np
@@ -134,6 +137,38 @@ def test_command_equals_the_ros_free_law_and_bad_input_holds(ros):
     # and it still servos after all that
     feeder.send(q, uvz)
     assert feeder.wait_status(lambda s: s["message"] == "servoing"), feeder.status[-3:]
+
+
+def test_a_killed_recorder_does_not_satisfy_the_wait_for_subscribers(ros, tmp_path):
+    feeder = Feeder(ros)  # this test's node subscribes to the commands: one live subscriber
+    command = topics.resolve(topics.JOINT_COMMAND)
+    ros.node.create_publisher(JointState, command, qos.STREAM)  # the recorder subscribes to it
+    record = {"include": f"^{re.escape(command)}$"}
+
+    def subscribed(name):
+        return any(i.node_name == name for i in ros.node.get_subscriptions_info_by_topic(command))
+
+    rec = ros.spawn("annvs-record", {"output": str(tmp_path / "bag1"), **record})
+    assert ros.spin_until(lambda: subscribed("annvs_recorder"), 30), rec.log.read_text()
+    os.killpg(rec.pid, signal.SIGKILL)
+    rec.wait(5)
+    ros.spawn("annvs-controller", {"use_sim_time": False, "wait_for_subscribers": 2})
+    q = feeder.sc.q0
+    uvz = feeder.features(q)[3]
+    assert feeder.send_until(q, uvz, lambda s: s["message"] == (
+        f"holding: waiting for 2 live subscribers on {command}"), timeout=30)
+    end = time.monotonic() + 3.0
+    while time.monotonic() < end:
+        feeder.send(q, uvz)
+    # the killed recorder still counts as matched, its node still in the graph (its DDS lease
+    # runs 20 s), so get_subscription_count() would say 2; it answers nothing: no servoing
+    assert subscribed("annvs_recorder") and "annvs_recorder" in ros.node.get_node_names()
+    assert not any(_status(m)["message"] == "servoing" for m in feeder.status)
+    assert not any(any(m.velocity) for m in feeder.commands)
+    # a live recorder (another name: the dead one's still answers for nobody) ends the wait
+    ros.spawn("annvs-record", {"output": str(tmp_path / "bag2"), **record},
+              ["-r", "__node:=annvs_recorder_live"])
+    assert feeder.send_until(q, uvz, lambda s: s["message"] == "servoing", timeout=30)
 
 
 def test_bad_parameter_fails_at_start_up_naming_it(ros):

@@ -26,6 +26,7 @@ from annvs_controller.params import SCHEMA, servo_params
 from annvs_controller.servo import Command, Servo
 from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.runtime import (
+    LiveSubscribers,
     ParameterError,
     declare_schema,
     default_to_sim_time,
@@ -49,6 +50,10 @@ class ControllerNode(LifecycleNode):
         self.cmd_pub = self.create_publisher(JointState, topics.JOINT_COMMAND, qos.STREAM)
         self.status_pub = self.create_publisher(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
         self.state_pub = self.create_publisher(Float64MultiArray, topics.SERVO_STATE, qos.STREAM)
+        # the start-up wait counts subscribers whose node answers, not stale matches
+        self.waits = [(LiveSubscribers(self, pub.topic_name), n) for pub, n in (
+            (self.cmd_pub, self.values["wait_for_subscribers"]),
+            (self.status_pub, self.values["wait_for_status_subscribers"])) if n > 0]
         self.create_service(SetBool, "~/pause_servo", self.on_pause)
         self.create_service(Trigger, "~/start", self.on_start)
         self.create_service(Trigger, "~/stop", self.on_stop)
@@ -188,12 +193,15 @@ class ControllerNode(LifecycleNode):
             self._rejected("features", err)
             return self.publish(self.servo.hold(StatusCode.MALFORMED_FEATURES, now))
         if self.servo.iteration == 0 and self.servo.halted is None:
-            for pub, n in ((self.cmd_pub, self.values["wait_for_subscribers"]),
-                           (self.status_pub, self.values["wait_for_status_subscribers"])):
-                if pub.get_subscription_count() < n:
+            for live, n in self.waits:  # live ones: a killed recorder's stale match not
+                if live.count() < n:
                     return self.publish(self.servo.hold(
                         StatusCode.WAITING_FOR_SUBSCRIBERS, now,
-                        f"waiting for {n} subscribers on {pub.topic_name}"))
+                        f"waiting for {n} live subscribers on {live.topic}"))
+        elif self.waits:  # servoing: the wait is over
+            for live, _ in self.waits:
+                live.close()
+            self.waits = []
         cmd = self.servo.step(frame, convert.from_stamp(msg.header.stamp), now)
         if cmd is not None:
             self.publish(cmd)
