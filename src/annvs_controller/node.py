@@ -28,6 +28,7 @@ from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.runtime import (
     LiveSubscribers,
     ParameterError,
+    Throttle,
     declare_schema,
     default_to_sim_time,
     on_live_change,
@@ -50,6 +51,7 @@ class ControllerNode(LifecycleNode):
         self.cmd_pub = self.create_publisher(JointState, topics.JOINT_COMMAND, qos.STREAM)
         self.status_pub = self.create_publisher(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
         self.state_pub = self.create_publisher(Float64MultiArray, topics.SERVO_STATE, qos.STREAM)
+        self.throttle = Throttle(self.get_logger())
         # the start-up wait counts subscribers whose node answers, not stale matches
         self.waits = [(LiveSubscribers(self, pub.topic_name), n) for pub, n in (
             (self.cmd_pub, self.values["wait_for_subscribers"]),
@@ -153,10 +155,10 @@ class ControllerNode(LifecycleNode):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _rejected(self, what: str, err: Exception, stream: bool = True) -> None:
-        """Log a rejected message: once a second for a stream, every time for a latched topic
-        (rclpy throttles per call site)."""
+        """Log a rejected message: once a second per input for a stream, every time for a
+        latched topic."""
         if stream:
-            self.get_logger().warning(f"{what} rejected: {err}", throttle_duration_sec=1.0)
+            self.throttle.warning(what, f"{what} rejected: {err}")
         else:
             self.get_logger().error(f"{what} rejected: {err}")
 

@@ -27,6 +27,7 @@ from annvs_msgs_py.features import Features
 from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_msgs_py.runtime import (
     ParameterError,
+    Throttle,
     declare_schema,
     default_to_sim_time,
     on_live_change,
@@ -45,6 +46,7 @@ class CameraNode(Node):
         super().__init__("annvs_camera")
         default_to_sim_time(self)
         v = self.values = declare_schema(self, SCHEMA)
+        self.throttle = Throttle(self.get_logger())
         rate, image_rate = v["rate"], v["image_rate"]
         self.image_period = 1.0 / image_rate if image_rate > 0 else 0.0
         self.pose_timeout = v["pose_timeout"]
@@ -109,7 +111,7 @@ class CameraNode(Node):
             self.pose = (convert.from_stamp(msg.header.stamp), convert.from_pose_stamped(msg))
         except ValueError as err:
             self.pose = None
-            self.get_logger().warning(f"rejected /camera/pose: {err}", throttle_duration_sec=1.0)
+            self.throttle.warning("pose", f"rejected /camera/pose: {err}")
 
     def features_msg(self, f: Features, t: float) -> PolygonStamped:
         return convert.to_features(f, topics.CAMERA_FRAME, t)
@@ -118,15 +120,14 @@ class CameraNode(Node):
         t = self.now()
         if self.pose is None or t - self.pose[0] > self.pose_timeout:
             age = "none received" if self.pose is None else f"{t - self.pose[0]:.3f} s old"
-            self.get_logger().warning(f"no usable camera pose ({age}): no features",
-                                      throttle_duration_sec=1.0)
+            self.throttle.warning("no pose", f"no usable camera pose ({age}): no features")
             self.dropped += 1
             return
         t_pose, T = self.pose  # the frame is taken where and when the camera was: at t_pose
         try:  # build every message first: publish all of the frame or none of it
             out = self.frame_msgs(T, t_pose)
         except ValueError as err:
-            self.get_logger().warning(f"frame dropped: {err}", throttle_duration_sec=1.0)
+            self.throttle.warning("frame", f"frame dropped: {err}")
             self.dropped += 1
             return
         for pub, msg in out:
