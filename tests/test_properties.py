@@ -12,7 +12,8 @@ import pytest
 from geometry_msgs.msg import PoseStamped
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
 
 from annvs_bag.bagfile import BagError, BagReader, BagWriter, header_stamp_ns
 from annvs_msgs_py import convert
@@ -208,6 +209,7 @@ def test_cdr_header_of_a_serialized_command_and_of_any_truncation(sec, nsec, fra
     msg = convert.to_joint_state([0.0] * 6, [0.1] * 6, [0.0] * 6)
     msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = sec, nsec, frame
     raw = serialize_message(msg)
+    frame = deserialize_message(raw, JointState).header.frame_id  # a NUL ends a CDR string
     if len(frame.encode()) <= 256:
         assert convert.cdr_header(raw) == (convert.from_stamp(msg.header.stamp), frame)
     else:
