@@ -66,6 +66,7 @@ class SimNode(Node):
         name = v["commander"] and self.resolve_node_name(v["commander"])
         self.commander = Commander(lambda: runtime.publisher_gids(self, self.sub_cmd.topic_name),
                                    robot.qd_max, v["command_max_age"], name)
+        self.throttle = runtime.Throttle(self.get_logger())  # not rclpy's: ~1 ms per call
         runtime.on_live_change(self, SCHEMA, self.apply)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.pub_urdf.publish(String(data=self.sim.robot.urdf()))
@@ -135,17 +136,16 @@ class SimNode(Node):
         try:
             if len(raw) > MAX_COMMAND_BYTES:
                 raise ValueError(f"{len(raw)} bytes, expected at most {MAX_COMMAND_BYTES}")
+            stamp, gid = convert.cdr_header(raw)  # identity and age before decoding (a flood)
+            self.commander.admit(gid, stamp, self.sim.t)
             msg = deserialize_message(raw, JointState)
-            stamp = convert.from_stamp(msg.header.stamp)
-            qd = self.commander.check(msg.header.frame_id, stamp, self.sim.t,
-                                      convert.from_joint_state(msg, "velocity"))
+            qd = self.commander.limit(convert.from_joint_state(msg, "velocity"))
         except CommandError as err:
-            self.get_logger().warning(f"command rejected ({err.kind}): {err}",
-                                      throttle_duration_sec=1.0)
+            self.throttle.warning(err.kind, f"command rejected ({err.kind}): {err}")
             return False
         except Exception as err:  # noqa: BLE001 (any malformed bytes: drop, log, stay up)
             self.commander.counts["malformed"] += 1
-            self.get_logger().warning(f"command ignored: {err}", throttle_duration_sec=1.0)
+            self.throttle.warning("malformed", f"command ignored: {err}")
             return False
         finally:  # a commander is identified by its first command, even a rejected one
             if self.commander.node != commander:
