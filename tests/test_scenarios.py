@@ -22,7 +22,9 @@ def test_family_samples_are_feasible(family, robot, camera):
         for q in (s.q0, s.q_star):
             assert np.all(q > robot.qlim[0] + 0.1) and np.all(q < robot.qlim[1] - 0.1)
             assert np.linalg.cond(robot.jacobe(q, CAMERA_FRAME)) < 40
-            assert visible_with_margin(camera, P, robot.fkine(q, CAMERA_FRAME))
+            for focal in (0.95, 1.0, 1.05):  # the episodes' focal errors too
+                assert visible_with_margin(camera.miscalibrated(focal), P,
+                                           robot.fkine(q, CAMERA_FRAME))
         np.testing.assert_allclose(robot.fkine(s.q_star, CAMERA_FRAME), s.desired_camera_pose,
                                    atol=1e-8)
 

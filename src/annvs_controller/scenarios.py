@@ -17,7 +17,8 @@ and tilted, the start from today's envelope or a wide one. ``FAMILIES`` are its 
 (target motion, pixel noise, focal-length error) that ``episode_conditions`` draws per seed.
 Every sample is feasible: the goal and the start reachable by ``ikine_LM`` inside the joint
 limits (margin 0.1 rad), away from singularities (cond(J) < 40), all points in view with
-``IMAGE_MARGIN`` at the start and at the goal.
+``IMAGE_MARGIN`` at the start and at the goal, even through a focal length ``MAX_FOCAL_ERROR``
+longer than the nominal one (the episodes' focal errors).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from annvs_vision.camera import CentralCamera
 from annvs_vision.target import TargetMotion, box_points
 
 IMAGE_MARGIN = 20.0
+MAX_FOCAL_ERROR = 0.05  # sample_scenario: the points in view with the focal length 5 % longer
 
 
 def ikine_LM(
@@ -215,6 +217,7 @@ def sample_scenario(
 ) -> Scenario:
     """A feasible scenario drawn from ``space`` (module docstring), deterministic for ``seed``."""
     robot, camera = robot or Puma560(), camera or CentralCamera()
+    camera = camera.miscalibrated(1.0 + MAX_FOCAL_ERROR)  # in view for every focal error too
     rng = np.random.default_rng([seed, 11])
     points = box_points()
     for _ in range(200):
