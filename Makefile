@@ -34,7 +34,8 @@ test: $(STAMP)
 	$(PY) -m ruff check src tests bench launch run_all.py
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
-# Regenerates the shipped ANN model from scratch (patterns, training, DAgger; ~5 min on 2 cores).
+# Regenerates the shipped ANN model from scratch (workspace patterns, synthetic states, the
+# factored fits, two DAgger rounds; 22 min on 2 cores, deterministic).
 model: $(STAMP)
 	$(VENV)/bin/annvs-train --regenerate models/ --workers 2
 

@@ -1,8 +1,8 @@
-"""ANN law vs Jacobian law on >= 200 held-out envelope starts, four conditions (markdown table).
+"""ANN law vs Jacobian law per scenario family on >= 200 held-out seeds each (markdown table).
 
-    .venv/bin/python bench/ann_eval.py [--starts 200] [--model models/ann.safetensors]
+    .venv/bin/python bench/ann_eval.py [--starts 200] [--model models/ann.safetensors] [--json F]
 
-Same as ``annvs-bench``; see ``annvs_controller.evaluate`` for the metrics.
+Same as ``annvs-bench``; see ``annvs_controller.evaluate`` for the families and metrics.
 """
 
 from annvs_controller.evaluate import main

@@ -51,10 +51,11 @@ def cases(noise: list[float]) -> list[dict]:
     return out
 
 
-def _init(compensation: bool, floor: float = np.nan) -> None:
+def _init(compensation: bool, floor: float = np.nan, integral_gain: float = 0.0,
+          model: str = str(SHIPPED_MODEL)) -> None:
     robot, camera = Puma560(), CentralCamera()
-    _W.update(robot=robot, camera=camera, sim=Simulator(robot), floor=floor,
-              params=ServoParams(target_compensation=compensation))
+    _W.update(robot=robot, camera=camera, sim=Simulator(robot), floor=floor, model=model,
+              params=ServoParams(target_compensation=compensation, integral_gain=integral_gain))
 
 
 def _run(job: tuple[str, dict, int]) -> dict:
@@ -66,7 +67,7 @@ def _run(job: tuple[str, dict, int]) -> dict:
     motion = TargetMotion(s.target_pose, "circular" if kind == "circular" else "linear",
                           case["speed"], DIRECTIONS.get(axis, (1.0, 0, 0)), 0.1, t0, t1)
     jac = JacobianLaw(robot, camera)
-    law = jac if law_name == "jacobian" else ANNLaw.load(SHIPPED_MODEL, robot, camera, jac)
+    law = jac if law_name == "jacobian" else ANNLaw.load(_W["model"], robot, camera, jac)
     r = run_episode(s, law, scenario_scene(s, motion=motion, noise_px=case["noise"], seed=seed),
                     max_time=t1 + 2.0 if kind == "start-stop" else t1, sim=_W["sim"],
                     params=_W["params"], until_converged=False)
@@ -151,22 +152,27 @@ def main() -> None:
     p.add_argument("--laws", nargs="+", default=["jacobian", "ann"], choices=["jacobian", "ann"])
     p.add_argument("--noise", nargs="+", type=float, default=[0.0, 0.5])
     p.add_argument("--compensation", choices=["on", "off"], default="on")
+    p.add_argument("--integral-gain", type=float, default=0.0,
+                   help="the servo's integral_gain (1/s; 0: off, the default)")
+    p.add_argument("--model", default=str(SHIPPED_MODEL), help="the ANN's model file")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", default=None, help="also write the rows and goals as JSON")
     a = p.parse_args()
     t0 = time.perf_counter()
     ctx = get_context("fork")
-    with ctx.Pool(a.workers, _init, (a.compensation == "on",)) as pool:
+    with ctx.Pool(a.workers, _init, (a.compensation == "on", np.nan, a.integral_gain,
+                                     a.model)) as pool:
         floor_rows = pool.map(_run, [("jacobian", {"motion": "linear y", "speed": 0.0,
                                                     "noise": 0.5}, s) for s in range(a.starts)])
     floor = float(np.mean([r["mean_px"] for r in floor_rows]))  # static target, noise only
-    with ctx.Pool(a.workers, _init, (a.compensation == "on", floor)) as pool:
+    with ctx.Pool(a.workers, _init, (a.compensation == "on", floor, a.integral_gain,
+                                     a.model)) as pool:
         jobs = [(law, c, s) for law in a.laws for c in cases(a.noise) for s in range(a.starts)]
         rows = pool.map(_run, jobs, chunksize=2)
-        conv = pool.map(_static, range(a.static), chunksize=8)
+        conv = pool.map(_static, range(a.static), chunksize=8) if a.static else []
     table = summarise(rows)
-    static = {"starts": a.static, "converged": float(np.mean([c for c, _ in conv])),
-              "median_time_s": float(np.median([t for c, t in conv if c]))}
+    static = {"starts": a.static, "converged": float(np.mean([c for c, _ in conv] or [np.nan])),
+              "median_time_s": float(np.median([t for c, t in conv if c] or [np.nan]))}
     verdicts = goals(table, static, floor)
     print(markdown(table))
     print(f"\nstatic noise floor (0.5 px, static target, steady mean ‖e‖): {floor:.2f} px")
@@ -174,13 +180,15 @@ def main() -> None:
           f"{static['median_time_s']:.2f} s")
     for text, ok in verdicts:
         print(f"{'PASS' if ok else 'FAIL'}  {text}")
-    print(f"\ncompensation {a.compensation}, {a.starts} starts per case, "
+    print(f"\ncompensation {a.compensation}, integral gain {a.integral_gain:g}, model "
+          f"{a.model}, {a.starts} starts per case, "
           f"{time.perf_counter() - t0:.0f} s wall on {a.workers} workers")
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"rows": table, "static": static, "noise_floor_px": floor,
                        "goals": [{"goal": t, "pass": ok} for t, ok in verdicts],
-                       "compensation": a.compensation}, f, indent=1)
+                       "compensation": a.compensation, "integral_gain": a.integral_gain,
+                       "model": a.model}, f, indent=1)
 
 
 if __name__ == "__main__":
