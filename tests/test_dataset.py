@@ -42,7 +42,6 @@ def test_patterns_are_the_jacobian_law_inputs_and_its_unsaturated_targets(small)
     assert np.abs(patterns.X[rows][:, 44:]).max() < 50  # de/dt: a static target, own motion out
     qd = np.array([saturate(y / dataset.FRAME_DT, np.ones(6)) for y in patterns.Y[rows]])
     np.testing.assert_allclose(qd, res.qd_cmd, atol=1e-12)  # the law drove the arm
-    assert np.abs(patterns.Y[rows]).max() > dataset.FRAME_DT  # targets are kept unsaturated
     np.testing.assert_array_equal(patterns.step[rows], np.arange(res.steps))
     assert patterns.Z.shape == (len(patterns.X), 8) and np.all(patterns.Z[rows] > 0.2)
 
@@ -70,13 +69,15 @@ def test_tampered_or_missing_pattern_file_is_rejected(small, tmp_path):
 def test_parallel_collection_equals_serial_with_moving_targets():
     seeds = list(range(1000, 1009))  # three chunks of 4 over 2 workers, moving targets among
     kinds = [episode_conditions(s, FAMILIES["workspace"], sample_scenario(s)).kind for s in seeds]
-    assert kinds[2] != "static" and kinds.count("static") < 9
+    assert kinds.count("static") < 9
     ser, _ = dataset.build(seeds, dataset.Config(), workers=1, progress=False)
     par, _ = dataset.build(seeds, dataset.Config(), workers=2, progress=False)
     np.testing.assert_array_equal(par.X, ser.X)
     np.testing.assert_array_equal(par.Y, ser.Y)
-    alone, _ = dataset.build([1002], dataset.Config(), workers=1, progress=False)
-    np.testing.assert_array_equal(alone.X, ser.X[ser.episode == 2])
+    assert np.abs(ser.Y).max() > dataset.FRAME_DT  # targets are kept unsaturated
+    moving = next(i for i, k in enumerate(kinds) if k != "static")
+    alone, _ = dataset.build([seeds[moving]], dataset.Config(), workers=1, progress=False)
+    np.testing.assert_array_equal(alone.X, ser.X[ser.episode == moving])
 
 
 def test_training_mix_has_moving_targets_noise_and_focal_errors():

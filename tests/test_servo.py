@@ -192,7 +192,7 @@ def test_the_ann_refusing_its_inputs_holds(robot, camera, world):
     servo.set_robot(robot)
     servo.set_camera(camera.K, camera.imagesize)
     servo.set_desired(world[1].desired_features())
-    servo.set_joints(np.array([2.5, -1.5, 2.0, 4.0, 1.5, 4.0]), 0.0)  # far from training
+    servo.set_joints(np.array([0.0, 1.85, 0.0, 0.0, 0.5, 0.0]), 0.0)  # q2 far from training
     cmd = servo.step(frame_at(robot, world), 0.0, 0.0)
     assert cmd.status.code == StatusCode.LAW_REFUSED
     assert "outside training range" in cmd.status.reason
