@@ -1,6 +1,10 @@
 """Training patterns are the Jacobian law's inputs and targets; the pattern file round-trips."""
 
 import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,11 +13,15 @@ from annvs_controller import dataset
 from annvs_controller.ann import pattern_input
 from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, saturate
-from annvs_controller.scenarios import random_scenario
+from annvs_controller.scenarios import FAMILIES, episode_conditions, sample_scenario
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 
-CFG = dataset.Config(mix=False, converge_px=0.5)
+CFG = dataset.Config(family="nominal", converge_px=0.5)
+NOMINAL = FAMILIES["nominal"].space
+MODEL = str(Path(__file__).resolve().parents[1] / "models" / "ann.safetensors")
+ANN_CFG = dataset.Config(model=MODEL, family="nominal", converge_px=0.5, max_time=2.0)
+RAY_SEEDS = [1000, 1001, 1002, 1003]  # moving targets among them (workspace family)
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +32,8 @@ def small():
 def test_patterns_are_the_jacobian_law_inputs_and_its_unsaturated_targets(small):
     patterns, summaries = small
     robot, camera = Puma560(), CentralCamera()
-    res = run_episode(random_scenario(1001, robot, camera), JacobianLaw(robot, camera, gain=2.0))
+    res = run_episode(sample_scenario(1001, NOMINAL, robot, camera),
+                      JacobianLaw(robot, camera, gain=2.0))
     rows = patterns.episode == 1
     assert summaries[1]["converged"] and rows.sum() == res.steps
     uv_star = patterns.X[rows][0, :16] - patterns.X[rows][0, 16:32]
@@ -33,8 +42,8 @@ def test_patterns_are_the_jacobian_law_inputs_and_its_unsaturated_targets(small)
     assert np.abs(patterns.X[rows][:, 44:]).max() < 50  # de/dt: a static target, own motion out
     qd = np.array([saturate(y / dataset.FRAME_DT, np.ones(6)) for y in patterns.Y[rows]])
     np.testing.assert_allclose(qd, res.qd_cmd, atol=1e-12)  # the law drove the arm
-    assert np.abs(patterns.Y[rows]).max() > dataset.FRAME_DT  # targets are kept unsaturated
     np.testing.assert_array_equal(patterns.step[rows], np.arange(res.steps))
+    assert patterns.Z.shape == (len(patterns.X), 8) and np.all(patterns.Z[rows] > 0.2)
 
 
 def test_pattern_file_round_trips_with_metadata(small, tmp_path):
@@ -58,25 +67,33 @@ def test_tampered_or_missing_pattern_file_is_rejected(small, tmp_path):
 
 
 def test_parallel_collection_equals_serial_with_moving_targets():
-    seeds = list(range(1000, 1009))  # three chunks of 4 over 2 workers; 1000, 1002: moving
-    assert dataset.episode_setup(1000, random_scenario(1000), True)[1] == "linear"
+    seeds = list(range(1000, 1009))  # three chunks of 4 over 2 workers, moving targets among
+    kinds = [episode_conditions(s, FAMILIES["workspace"], sample_scenario(s)).kind for s in seeds]
+    assert kinds.count("static") < 9
     ser, _ = dataset.build(seeds, dataset.Config(), workers=1, progress=False)
     par, _ = dataset.build(seeds, dataset.Config(), workers=2, progress=False)
     np.testing.assert_array_equal(par.X, ser.X)
     np.testing.assert_array_equal(par.Y, ser.Y)
-    alone, _ = dataset.build([1002], dataset.Config(), workers=1, progress=False)
-    np.testing.assert_array_equal(alone.X, ser.X[ser.episode == 2])
+    assert np.abs(ser.Y).max() > dataset.FRAME_DT  # targets are kept unsaturated
+    moving = next(i for i, k in enumerate(kinds) if k != "static")
+    alone, _ = dataset.build([seeds[moving]], dataset.Config(), workers=1, progress=False)
+    np.testing.assert_array_equal(alone.X, ser.X[ser.episode == moving])
 
 
-def test_training_mix_has_moving_targets_and_noise():
-    base = random_scenario(1000)
-    setups = [dataset.episode_setup(s, base, mix=True) for s in range(1000, 1100)]
-    kinds = [k for _, k, _, _ in setups]
-    assert 40 <= kinds.count("static") <= 80 and kinds.count("linear") > 5
+def test_training_mix_has_moving_targets_noise_and_focal_errors():
+    base = sample_scenario(1000)
+    setups = [episode_conditions(s, FAMILIES["workspace"], base) for s in range(1000, 1100)]
+    kinds = [c.kind for c in setups]
+    assert 55 <= kinds.count("static") <= 85 and kinds.count("linear") > 5
     assert kinds.count("circular") > 5
-    assert 10 <= sum(n > 0 for _, _, n, _ in setups) <= 40
-    moving = [m for m, k, _, _ in setups if k != "static"][0]
+    assert 10 <= sum(c.noise_px > 0 for c in setups) <= 40
+    focal = np.array([c.focal_scale for c in setups])
+    assert np.all(np.abs(focal - 1) <= 0.05) and focal.std() > 0.02
+    moving = [c.motion for c in setups if c.kind != "static"][0]
     assert not np.allclose(moving.pose(1.0), moving.pose(0.0))
+    extremes = [episode_conditions(s, FAMILIES["focal ±5 %"], base).focal_scale
+                for s in range(20)]
+    assert set(np.round(extremes, 12)) == {0.95, 1.05}
 
 
 def test_aggregation_keeps_episodes_apart(small):
@@ -84,3 +101,43 @@ def test_aggregation_keeps_episodes_apart(small):
     both = patterns + patterns
     assert len(both.seeds) == 6 and both.episode.max() == 5
     np.testing.assert_array_equal(both.X[both.episode >= 3], patterns.X)
+
+
+def test_ray_tasks_give_the_local_pools_patterns_bit_for_bit(tmp_path):
+    """``ray.init(num_cpus=2)`` and ``--ray-address local`` in a child process (a Ray session in
+    the test process would leave its threads behind for the fork pools of later tests)."""
+    pytest.importorskip("ray", reason="the ray extra: pip install '.[ray]'")
+    out = tmp_path / "ray.npz"
+    code = f"""
+import json, ray
+from annvs_controller import dataset
+ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+mixed, _ = dataset.build({RAY_SEEDS}, dataset.Config(), 2, False, ray_address="local")
+ann, _ = dataset.build({RAY_SEEDS[:2]}, dataset.{ANN_CFG!r}, 2, False, ray_address="local")
+code = dataset.main(["--episodes", "4", "--ray-address", "local", "--out", {str(out)!r},
+                     "--no-progress"])
+print(json.dumps({{"mixed": mixed.sha256(), "ann": ann.sha256(), "cli": code,
+                   "kinds": mixed.kinds.tolist(), "cpus": ray.cluster_resources()["CPU"]}}))
+"""
+    child = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           timeout=240)
+    assert child.returncode == 0, child.stderr
+    got = json.loads(child.stdout.splitlines()[-1])
+    local, _ = dataset.build(RAY_SEEDS, dataset.Config(), workers=2, progress=False)
+    ann, _ = dataset.build(RAY_SEEDS[:2], ANN_CFG, workers=2, progress=False)
+    assert got["cpus"] == 2 and got["kinds"] == local.kinds.tolist()
+    assert got["mixed"] == local.sha256()
+    assert got["ann"] == ann.sha256()  # the model file travelled to the workers as bytes
+    assert got["cli"] == 0 and dataset.load(out).sha256() == local.sha256()
+    assert "Ray local" in child.stdout
+
+
+def test_ray_address_is_checked_and_ray_missing_is_one_line(monkeypatch):
+    for good in ("local", "auto", "head:6379", "10.0.0.2:6379", "ray://head:10001"):
+        assert dataset.ray_address_error(good) == "", good
+    for bad in ("", "head", "head:", ":6379", "head:0", "head:99999", "head:port", "a b:1",
+                "http://head:6379"):
+        assert dataset.ray_address_error(bad), bad
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray: ImportError
+    with pytest.raises(ValueError, match=r"pip install '\.\[ray\]'"):
+        dataset.collect([1000], CFG, progress=False, ray_address="local")

@@ -26,7 +26,9 @@ from annvs_controller.params import SCHEMA, servo_params
 from annvs_controller.servo import Command, Servo
 from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.runtime import (
+    LiveSubscribers,
     ParameterError,
+    Throttle,
     declare_schema,
     default_to_sim_time,
     on_live_change,
@@ -49,6 +51,11 @@ class ControllerNode(LifecycleNode):
         self.cmd_pub = self.create_publisher(JointState, topics.JOINT_COMMAND, qos.STREAM)
         self.status_pub = self.create_publisher(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
         self.state_pub = self.create_publisher(Float64MultiArray, topics.SERVO_STATE, qos.STREAM)
+        self.throttle = Throttle(self.get_logger())
+        # the start-up wait counts subscribers whose node answers, not stale matches
+        self.waits = [(LiveSubscribers(self, pub.topic_name), n) for pub, n in (
+            (self.cmd_pub, self.values["wait_for_subscribers"]),
+            (self.status_pub, self.values["wait_for_status_subscribers"])) if n > 0]
         self.create_service(SetBool, "~/pause_servo", self.on_pause)
         self.create_service(Trigger, "~/start", self.on_start)
         self.create_service(Trigger, "~/stop", self.on_stop)
@@ -148,10 +155,10 @@ class ControllerNode(LifecycleNode):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _rejected(self, what: str, err: Exception, stream: bool = True) -> None:
-        """Log a rejected message: once a second for a stream, every time for a latched topic
-        (rclpy throttles per call site)."""
+        """Log a rejected message: once a second per input for a stream, every time for a
+        latched topic."""
         if stream:
-            self.get_logger().warning(f"{what} rejected: {err}", throttle_duration_sec=1.0)
+            self.throttle.warning(what, f"{what} rejected: {err}")
         else:
             self.get_logger().error(f"{what} rejected: {err}")
 
@@ -188,12 +195,15 @@ class ControllerNode(LifecycleNode):
             self._rejected("features", err)
             return self.publish(self.servo.hold(StatusCode.MALFORMED_FEATURES, now))
         if self.servo.iteration == 0 and self.servo.halted is None:
-            for pub, n in ((self.cmd_pub, self.values["wait_for_subscribers"]),
-                           (self.status_pub, self.values["wait_for_status_subscribers"])):
-                if pub.get_subscription_count() < n:
+            for live, n in self.waits:  # live ones: a killed recorder's stale match not
+                if live.count() < n:
                     return self.publish(self.servo.hold(
                         StatusCode.WAITING_FOR_SUBSCRIBERS, now,
-                        f"waiting for {n} subscribers on {pub.topic_name}"))
+                        f"waiting for {n} live subscribers on {live.topic}"))
+        elif self.waits:  # servoing: the wait is over
+            for live, _ in self.waits:
+                live.close()
+            self.waits = []
         cmd = self.servo.step(frame, convert.from_stamp(msg.header.stamp), now)
         if cmd is not None:
             self.publish(cmd)

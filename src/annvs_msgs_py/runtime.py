@@ -14,6 +14,8 @@ import array
 import math
 import re
 import sys
+import time
+from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
@@ -31,7 +33,8 @@ from rclpy.parameter import Parameter
 
 from annvs_msgs_py.params import Param, ParameterError
 
-__all__ = ["ParameterError", "declare", "declare_schema", "on_live_change", "spin_node"]
+__all__ = ["ParameterError", "Throttle", "declare", "declare_schema", "on_live_change",
+           "spin_node"]
 INT_MAX = 2**63 - 1
 
 
@@ -180,6 +183,95 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> Non
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+class Throttle:
+    """Log lines rate-limited per ``key``: at most one per ``period`` s (wall), the next one
+    saying how many were left out. rclpy's own ``throttle_duration_sec`` finds its caller with
+    ``inspect`` (reading the source file) on every call, even a suppressed one: ~1 ms each, so a
+    flood of bad input cost the sim its real time in log calls that printed nothing."""
+
+    def __init__(self, logger, period: float = 1.0):
+        self.logger, self.period = logger, period
+        self._last: dict[str, float] = {}
+        self.suppressed: Counter[str] = Counter()
+
+    def due(self, key: str) -> bool:
+        """True (and the line counts as logged) if a line of ``key`` may be logged now."""
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) < self.period:
+            self.suppressed[key] += 1
+            return False
+        self._last[key] = now
+        return True
+
+    def log(self, key: str, text: str, level: str = "warning") -> None:
+        """Log ``text`` at ``level`` unless a line of ``key`` was logged less than ``period``
+        ago."""
+        if self.due(key):
+            n = self.suppressed.pop(key, 0)
+            getattr(self.logger, level)(text + (f" (and {n} more since the last)" if n else ""))
+
+    def warning(self, key: str, text: str) -> None:
+        self.log(key, text, "warning")
+
+
+class LiveSubscribers:
+    """The subscriptions on ``topic`` (a resolved name) whose node is alive, not only matched.
+
+    A SIGKILLed process's subscriptions stay matched, and its node in the graph, until its DDS
+    participant's lease runs out (20 s with Fast DDS's default): ``get_subscription_count``
+    counts them. Here a subscription counts only while its node answers: every ``period`` s each
+    subscribed node is asked for its parameter types (the parameter service every rclpy and
+    rclcpp node has), and it counts if a request sent in the last ``fresh`` s was answered. The
+    answers arrive through the node's executor, so ``count`` must be called from a node that
+    spins (it is: the controller asks on every frame while it waits)."""
+
+    def __init__(self, node: Node, topic: str, period: float = 0.5, fresh: float = 2.0):
+        self.node, self.topic, self.period, self.fresh = node, topic, period, fresh
+        self._clients: dict[str, Any] = {}
+        self._asked: dict[str, tuple[float, Any]] = {}  # node -> (sent, pending future)
+        self._answered: dict[str, float] = {}  # node -> when its last answered request was sent
+
+    def count(self) -> int:
+        """Subscriptions on the topic whose node answered lately; asks the others again."""
+        from rcl_interfaces.srv import GetParameterTypes
+
+        now = time.monotonic()
+        subscribed = Counter(i.node_namespace.rstrip("/") + "/" + i.node_name
+                             for i in self.node.get_subscriptions_info_by_topic(self.topic)
+                             if i.node_name != "_NODE_NAME_UNKNOWN_")
+        for name in set(self._clients) - set(subscribed):  # left the graph
+            self.node.destroy_client(self._clients.pop(name))
+            self._asked.pop(name, None)
+            self._answered.pop(name, None)
+        for name in subscribed:
+            sent, future = self._asked.get(name, (-math.inf, None))
+            if now - sent < self.period:
+                continue
+            client = self._clients.get(name)
+            if client is None:
+                client = self._clients[name] = self.node.create_client(
+                    GetParameterTypes, name + "/get_parameter_types")
+            if future is not None and not future.done():
+                client.remove_pending_request(future)  # unanswered: given up
+                self._asked[name] = (sent, None)
+            if client.service_is_ready():
+                future = client.call_async(GetParameterTypes.Request())
+                future.add_done_callback(lambda f, name=name, sent=now: self._answer(name, sent, f))
+                self._asked[name] = (now, future)
+        return sum(n for name, n in subscribed.items()
+                   if now - self._answered.get(name, -math.inf) <= self.fresh)
+
+    def _answer(self, name: str, sent: float, future) -> None:
+        if not future.cancelled() and future.exception() is None:
+            self._answered[name] = max(sent, self._answered.get(name, -math.inf))
+
+    def close(self) -> None:
+        for client in self._clients.values():
+            self.node.destroy_client(client)
+        self._clients.clear()
+        self._asked.clear()
 
 
 def publisher_gids(node: Node, topic: str) -> dict[str, str]:
