@@ -203,6 +203,7 @@ def test_two_namespaced_systems_on_one_domain_servo_independently(ros, tmp_path)
         runs[ns] = subprocess.Popen(
             [sys.executable, str(ROOT / "run_all.py"), "--out", str(tmp_path / ns[1:]),
              "--no-progress", "--namespace", ns, "--domain-id", ros.env["ROS_DOMAIN_ID"],
+             "--real-time-factor", "0.5",  # two systems, 8 processes on 2 cores: half speed
              *seed], env=ros.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     outputs = {ns: p.communicate(timeout=240)[0] for ns, p in runs.items()}
     for ns, p in runs.items():
