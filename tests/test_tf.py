@@ -72,8 +72,22 @@ def test_sim_and_camera_publish_tf_that_a_subscriber_and_the_bag_receive(ros, tm
     ros.spawn("annvs-record", {"output": str(bag), "exclude": "^/camera/image_raw$"})
     ros.spawn("annvs-sim", {"camera_mount": MOUNT})
     ros.spawn("annvs-camera", {"image_rate": 0.0})
-    assert ros.spin_until(lambda: len(targets) > 20 and len(tf) > 100, timeout=40), \
-        ros.procs[1].log.read_text()
+    def stamps() -> dict[float, set]:
+        out: dict[float, set] = {}
+        for msg in tf:
+            for t in msg.transforms:
+                out.setdefault(convert.from_stamp(t.header.stamp), set()).add(t.child_frame_id)
+        return out
+
+    def matched() -> bool:  # a camera pose and a target pose whose TF arrived too (best effort)
+        have = stamps()
+        return any(LINK_FRAMES[-1] in have.get(convert.from_stamp(p.header.stamp), ())
+                   for p in poses) and any(
+            topics.TARGET_FRAME in have.get(convert.from_stamp(p.header.stamp), ())
+            for p in targets)
+
+    assert ros.spin_until(lambda: len(targets) > 20 and len(tf) > 100 and matched(),
+                          timeout=60), ros.procs[1].log.read_text()
     static = ros.collect(TFMessage, topics.TF_STATIC, STATIC)  # a late joiner gets it
     assert ros.spin_until(lambda: static, timeout=10)
 
