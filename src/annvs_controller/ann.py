@@ -156,12 +156,7 @@ class MLP:
                   "b3": (output_size(self.structure),)}
         shapes.update({k: (N_INPUTS,) for k in ("x_mean", "x_std", "x_min", "x_max")})
         shapes.update({k: (N_OUTPUTS,) for k in ("y_mean", "y_std")})
-        for k, shape in shapes.items():
-            if t[k].shape != shape:
-                raise ValueError(f"{self.path}: tensor {k} has shape {t[k].shape}, expected "
-                                 f"{shape} (the ANN law takes {N_INPUTS} inputs, Eq. 15)")
-            if not np.all(np.isfinite(t[k])):
-                raise ValueError(f"{self.path}: tensor {k} is not finite")
+        self._check(t, shapes, "", f" (the ANN law takes {N_INPUTS} inputs, Eq. 15)")
         if np.any(t["x_std"] <= 0) or np.any(t["y_std"] <= 0):
             raise ValueError(f"{self.path}: x_std and y_std must be > 0")
         # Fold the normalisation into the first and last layers: x_n = (x - m)/σ_x.
@@ -177,6 +172,16 @@ class MLP:
             self._W3 = (t["W3"].reshape(N_OUTPUTS, N_FEATURES, H) * scale).reshape(-1, H)
             self._b3 = (t["b3"].reshape(N_OUTPUTS, N_FEATURES) * scale[..., 0]).ravel()
         self._range()
+
+    def _check(self, tensors: dict, shapes: dict, prefix: str, hint: str = "") -> None:
+        """ValueError naming the file and tensor ``prefix + k`` unless every tensor has its shape
+        and is finite."""
+        for k, shape in shapes.items():
+            if tensors[k].shape != shape:
+                raise ValueError(f"{self.path}: tensor {prefix}{k} has shape {tensors[k].shape}, "
+                                 f"expected {shape}{hint}")
+            if not np.all(np.isfinite(tensors[k])):
+                raise ValueError(f"{self.path}: tensor {prefix}{k} is not finite")
 
     def _range(self) -> None:
         t = self.tensors
@@ -196,12 +201,7 @@ class MLP:
             shapes = {"W1": (h1, n_in), "b1": (h1,), "W2": (h2, h1), "b2": (h2,),
                       "W3": (n_out, h2), "b3": (n_out,), "in_mean": (n_in,), "in_std": (n_in,),
                       "out_scale": (n_out,)}
-            for k, shape in shapes.items():
-                if g[k].shape != shape:
-                    raise ValueError(f"{self.path}: tensor {f}.{k} has shape {g[k].shape}, "
-                                     f"expected {shape}")
-                if not np.all(np.isfinite(g[k])):
-                    raise ValueError(f"{self.path}: tensor {f}.{k} is not finite")
+            self._check(g, shapes, f"{f}.")
             if np.any(g["in_std"] <= 0):
                 raise ValueError(f"{self.path}: {f}.in_std must be > 0")
             W1 = g["W1"] / g["in_std"]

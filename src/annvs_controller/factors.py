@@ -118,7 +118,7 @@ def fit_factors(patterns, synthetic: tuple[np.ndarray, np.ndarray, np.ndarray], 
         fits = [_fit_one(j) for j in jobs]
     tensors = {f"{f}.{k}": v for f, (t, _) in zip(FACTOR_SHAPES, fits, strict=True)
                for k, v in t.items()}
-    box = np.vstack([X, np.hstack([synthetic[1], np.zeros((len(q) - (~is_val).sum(),
+    box = np.vstack([X, np.hstack([synthetic[1], np.zeros((len(synthetic[1]),
                                                             N_INPUTS - N_FEATURES))])])
     box[len(X):, 32:38] = synthetic[0]
     tensors["x_min"], tensors["x_max"] = box.min(0), box.max(0)
