@@ -25,11 +25,12 @@ from multiprocessing import get_context
 
 import numpy as np
 
-from annvs_controller.ann import SHIPPED_MODEL, ANNLaw
+from annvs_controller.ann import MAX_REFINE, SHIPPED_MODEL, ANNLaw
 from annvs_controller.episodes import run_episode, scenario_scene
 from annvs_controller.laws import JacobianLaw
 from annvs_controller.scenarios import random_scenario
 from annvs_controller.servo import ServoParams
+from annvs_msgs_py.defaults import ANN_REFINE
 from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera
@@ -52,9 +53,10 @@ def cases(noise: list[float]) -> list[dict]:
 
 
 def _init(compensation: bool, floor: float = np.nan, integral_gain: float = 0.0,
-          model: str = str(SHIPPED_MODEL)) -> None:
+          model: str = str(SHIPPED_MODEL), refine: int = ANN_REFINE) -> None:
     robot, camera = Puma560(), CentralCamera()
     _W.update(robot=robot, camera=camera, sim=Simulator(robot), floor=floor, model=model,
+              refine=refine,
               params=ServoParams(target_compensation=compensation, integral_gain=integral_gain))
 
 
@@ -67,7 +69,8 @@ def _run(job: tuple[str, dict, int]) -> dict:
     motion = TargetMotion(s.target_pose, "circular" if kind == "circular" else "linear",
                           case["speed"], DIRECTIONS.get(axis, (1.0, 0, 0)), 0.1, t0, t1)
     jac = JacobianLaw(robot, camera)
-    law = jac if law_name == "jacobian" else ANNLaw.load(_W["model"], robot, camera, jac)
+    law = jac if law_name == "jacobian" else ANNLaw.load(_W["model"], robot, camera, jac,
+                                                         refine=_W["refine"])
     r = run_episode(s, law, scenario_scene(s, motion=motion, noise_px=case["noise"], seed=seed),
                     max_time=t1 + 2.0 if kind == "start-stop" else t1, sim=_W["sim"],
                     params=_W["params"], until_converged=False)
@@ -155,18 +158,21 @@ def main() -> None:
     p.add_argument("--integral-gain", type=float, default=0.0,
                    help="the servo's integral_gain (1/s; 0: off, the default)")
     p.add_argument("--model", default=str(SHIPPED_MODEL), help="the ANN's model file")
+    p.add_argument("--refine", type=int, default=ANN_REFINE, choices=range(MAX_REFINE + 1),
+                   help="the ANN law's corrections against the forward model (ANNLaw.refine; "
+                        "0: the network alone)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", default=None, help="also write the rows and goals as JSON")
     a = p.parse_args()
     t0 = time.perf_counter()
     ctx = get_context("fork")
     with ctx.Pool(a.workers, _init, (a.compensation == "on", np.nan, a.integral_gain,
-                                     a.model)) as pool:
+                                     a.model, a.refine)) as pool:
         floor_rows = pool.map(_run, [("jacobian", {"motion": "linear y", "speed": 0.0,
                                                     "noise": 0.5}, s) for s in range(a.starts)])
     floor = float(np.mean([r["mean_px"] for r in floor_rows]))  # static target, noise only
     with ctx.Pool(a.workers, _init, (a.compensation == "on", floor, a.integral_gain,
-                                     a.model)) as pool:
+                                     a.model, a.refine)) as pool:
         jobs = [(law, c, s) for law in a.laws for c in cases(a.noise) for s in range(a.starts)]
         rows = pool.map(_run, jobs, chunksize=2)
         conv = pool.map(_static, range(a.static), chunksize=8) if a.static else []
@@ -181,14 +187,14 @@ def main() -> None:
     for text, ok in verdicts:
         print(f"{'PASS' if ok else 'FAIL'}  {text}")
     print(f"\ncompensation {a.compensation}, integral gain {a.integral_gain:g}, model "
-          f"{a.model}, {a.starts} starts per case, "
+          f"{a.model}, ANN refine {a.refine}, {a.starts} starts per case, "
           f"{time.perf_counter() - t0:.0f} s wall on {a.workers} workers")
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"rows": table, "static": static, "noise_floor_px": floor,
                        "goals": [{"goal": t, "pass": ok} for t, ok in verdicts],
                        "compensation": a.compensation, "integral_gain": a.integral_gain,
-                       "model": a.model}, f, indent=1)
+                       "model": a.model, "refine": a.refine}, f, indent=1)
 
 
 if __name__ == "__main__":

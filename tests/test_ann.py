@@ -213,13 +213,59 @@ def test_factored_model_matches_torch_and_is_reproducible(factored, patterns):
         np.testing.assert_array_equal(again.tensors[k], result.tensors[k])
 
 
-@pytest.mark.parametrize("model", ["small", "factored"])
-def test_fused_step_equals_reference_step(model, small_model, factored, patterns, robot, camera):
-    path = (small_model if model == "small" else factored)[0]
-    fast, ref = ANNLaw.load(path, robot, camera), ANNLaw.load(path, robot, camera)
-    for x, z in zip(patterns.X[::97], patterns.Z[::97], strict=True):
+def pattern_obs(patterns, rows) -> list[Observation]:
+    """The observations the patterns' inputs and depths were made of."""
+    out = []
+    for x, z in zip(patterns.X[rows], patterns.Z[rows], strict=True):
         s = x[:16].reshape(8, 2).T
-        obs = Observation(s, s - x[16:32].reshape(8, 2).T, z, z, x[32:38], x[38:44], 0.02,
-                          x[44:60])
-        np.testing.assert_array_equal(fast.step(obs), ref.reference_step(obs))
+        out.append(Observation(s, s - x[16:32].reshape(8, 2).T, z, z, x[32:38], x[38:44], 0.02,
+                               x[44:60]))
+    return out
+
+
+@pytest.mark.parametrize("refine", [0, 1])
+@pytest.mark.parametrize("model", ["small", "factored"])
+def test_fused_step_equals_reference_step(model, refine, small_model, factored, patterns, robot,
+                                          camera):
+    """Bit for bit for the network alone; to rounding with the corrections (the fused step
+    builds L by one matmul of monomials, the reference by ``visjac_p``)."""
+    path = (small_model if model == "small" else factored)[0]
+    fast = ANNLaw.load(path, robot, camera, refine=refine)
+    ref = ANNLaw.load(path, robot, camera, refine=refine)
+    for obs in pattern_obs(patterns, slice(0, None, 97)):
+        a, b = fast.step(obs), ref.reference_step(obs)
+        if refine:
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+        else:
+            np.testing.assert_array_equal(a, b)
         assert fast.info == ref.info
+
+
+def test_each_correction_shrinks_the_error_to_the_jacobian_law(patterns, robot, camera):
+    """The shipped network alone is a few % off the Jacobian law's Δq; each correction against
+    the forward model (``model_residual``) cuts that error (at least 10x for the first: it squares
+    the relative error), so the law follows Eq. 12 closely at any state the network knows."""
+    rows = slice(0, None, 7)
+    teacher = patterns.Y[rows]
+    err = []
+    for r in range(3):
+        law = ANNLaw.load(SHIPPED_MODEL, robot, camera, max_joint_velocity=np.inf,
+                          joint_margin=0.0, refine=r)
+        dq, sources = [], set()
+        for o in pattern_obs(patterns, rows):
+            dq.append(law.step(o) * 0.02)
+            sources.add(law.info["source"])
+        assert sources == {"ann"}
+        err.append(np.median(np.linalg.norm(np.array(dq) - teacher, axis=1)
+                             / np.linalg.norm(teacher, axis=1)))
+    assert 0.005 < err[0] < 0.2, err  # the network alone: a few %
+    assert err[1] < 0.1 * err[0] and err[2] < err[1], err
+
+
+def test_refine_is_checked(robot, camera, small_model):
+    for bad in (-1, 4, 1.5):
+        with pytest.raises(ValueError, match="refine"):
+            ANNLaw.load(SHIPPED_MODEL, robot, camera, refine=bad)
+    with pytest.raises(ValueError, match="needs a camera"):
+        ANNLaw.load(SHIPPED_MODEL, robot, None, refine=1)
+    assert ANNLaw.load(SHIPPED_MODEL, robot, None).refine == 0

@@ -6,6 +6,7 @@ import signal
 import time
 
 import numpy as np
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped
 from rosgraph_msgs.msg import Clock
@@ -14,7 +15,7 @@ from std_msgs.msg import Float64MultiArray, String
 
 from annvs_controller.laws import JacobianLaw, Observation
 from annvs_controller.scenarios import default_scenario
-from annvs_msgs_py import convert, qos, topics
+from annvs_msgs_py import convert, defaults, qos, topics
 from annvs_msgs_py.features import Features
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
@@ -189,16 +190,21 @@ def test_bad_parameter_fails_at_start_up_naming_it(ros):
     assert f"ANN model file {corrupt}: not a readable safetensors file" in proc.log.read_text()
 
 
-def test_ann_law_runs_the_shipped_model_like_the_ros_free_law(ros):
+@pytest.mark.parametrize("refine", [None, 0])
+def test_ann_law_runs_the_shipped_model_like_the_ros_free_law(ros, refine):
+    """With the default ``ann_refine`` and with the network alone."""
     from annvs_controller.ann import SHIPPED_MODEL, ANNLaw
 
     feeder = Feeder(ros)
-    ros.spawn("annvs-controller", {"use_sim_time": False, "law": "ann"})
+    extra = {} if refine is None else {"ann_refine": refine}
+    ros.spawn("annvs-controller", {"use_sim_time": False, "law": "ann", **extra})
     q = feeder.sc.q0
     uv, depth, _, uvz = feeder.features(q)
     status = feeder.send_until(q, uvz, lambda s: s["message"] == "servoing")
     assert status is not None and status["law"] == "ann" and status["source"] == "ann"
-    feeder.check_command(ANNLaw.load(SHIPPED_MODEL, feeder.robot, feeder.camera), q, uv, depth)
+    feeder.check_command(ANNLaw.load(SHIPPED_MODEL, feeder.robot, feeder.camera,
+                                     refine=defaults.ANN_REFINE if refine is None else refine),
+                         q, uv, depth)
 
 
 def test_time_and_input_faults_hold_log_and_recover(ros):

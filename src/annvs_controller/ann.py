@@ -46,10 +46,11 @@ from operator import le, mul
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 
-from annvs_controller.laws import Law, Observation, saturate
+from annvs_controller.laws import JacobianLaw, Law, Observation, saturate
 from annvs_msgs_py.defaults import JOINT_MARGIN, MAX_JOINT_VELOCITY
-from annvs_msgs_py.topics import N_POINTS
+from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
 
 N_FEATURES = 2 * N_POINTS
 N_INPUTS = 3 * N_FEATURES + 12
@@ -71,6 +72,7 @@ FACTOR_SHAPES = {"a": (10, 36), "b": (N_FEATURES, N_OUTPUTS * N_FEATURES)}
 SHIPPED_MODEL = Path(__file__).resolve().parents[2] / "models" / "ann.safetensors"
 """The trained model shipped with the repository (``make model`` regenerates it)."""
 RANGE_MARGIN = 0.25
+MAX_REFINE = 3  # ANNLaw.refine: at most this many corrections
 """An input is far outside the training range when it leaves [min, max] of the training set by
 more than this fraction of the range (max - min) on either side."""
 
@@ -117,6 +119,20 @@ def augmented_error(x: np.ndarray, gain: float) -> np.ndarray:
     """e + ∂ê/∂t / λ (px) of inputs x (60,) or (K, 60): what the compensated Jacobian law
     (Eq. 12 with the target-motion term) and the ``gain`` network multiply."""
     return x[..., E_SLICE] + x[..., EDOT_SLICE] / gain
+
+
+def model_residual(dq: np.ndarray, L: np.ndarray, J: np.ndarray, z: np.ndarray,
+                   lam_dt: float) -> np.ndarray:
+    """Eq. 2 (ṡ = L·J_θ·θ̇) as a check of a joint change: w = z + L·J_θ·Δq / (λ·dt) (16,), px.
+
+    The law asks for the feature change -λ·dt·z over one visual sample (Eq. 12 with Eq. 4,
+    z = e + ∂ê/∂t/λ, px); Δq (6, rad) makes L·J_θ·Δq, with L (16x6) Eq. 14 at the current
+    features and depths (px per unit camera twist) and J_θ (6x6) the camera-frame Jacobian
+    (twist per rad). w is the part left undone, in the units of z, so that the network's own
+    matrix corrects it: Δq + M(x)·w. If M = -λ·dt·(I + E)·(L·J_θ)⁺, the relative error E of
+    Δq becomes -E² (a Newton–Schulz step towards (L·J_θ)⁺; nothing is inverted).
+    """
+    return z + (L @ (J @ dq)) / lam_dt
 
 
 def save_model(path: str | Path, tensors: dict[str, np.ndarray], structure: str,
@@ -251,12 +267,24 @@ class MLP:
                              f"frame_dt {frame_dt} or gain {gain}")
         return cls(tensors, meta["structure"], frame_dt, gain, str(path))
 
+    def apply(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """M(x)·w (6,) of the ``gain`` and ``factored`` networks for one input x (60,) and any
+        16-vector w (px): the network's matrix, which ``__call__`` applies to
+        ``augmented_error(x)``, applied to w (``factored``: A(q)·(B(s)·w))."""
+        if self.structure == "factored":
+            A = self.factor("a", joint_features(x[32:38])).reshape(6, 6)
+            B = self.factor("b", x[:N_FEATURES]).reshape(N_OUTPUTS, N_FEATURES)
+            return A @ (B @ w)
+        if self.structure != "gain":
+            raise ValueError(f"{self.path}: the {self.structure!r} network has no matrix M(x)")
+        h = np.tanh(self._W1 @ x + self._b1)
+        h = np.tanh(self._W2 @ h + self._b2)
+        return (self._W3 @ h + self._b3).reshape(N_OUTPUTS, N_FEATURES) @ w
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Δq (6,) rad for one input x (60,), or (K, 6) for a batch (K, 60)."""
         if self.structure == "factored" and x.ndim == 1:  # Δq = A(q)·B(s)·augmented_error(x)
-            A = self.factor("a", joint_features(x[32:38])).reshape(6, 6)
-            B = self.factor("b", x[:N_FEATURES]).reshape(N_OUTPUTS, N_FEATURES)
-            return A @ (B @ augmented_error(x, self.gain))
+            return self.apply(x, augmented_error(x, self.gain))
         if self.structure == "factored":
             A = self.factor("a", joint_features(x[..., 32:38]))
             B = self.factor("b", x[..., :N_FEATURES])
@@ -296,6 +324,9 @@ class ANNLaw:
     the step to ``fallback`` (``source`` "fallback", its command saturated likewise) or, without
     one, holds. ``info["reason"]`` says why. Joint margins and saturation are
     ``laws.limit_margin`` and ``laws.saturate`` (whole vector scaled), inlined for speed.
+    ``refine`` > 0 (``gain`` and ``factored`` networks, needs ``camera``) corrects the network's
+    Δq that many times against the forward model, Δq += M(x)·``model_residual`` (L from the
+    observed features and depths, J_θ from the robot): each step squares the relative error.
     """
 
     mlp: MLP
@@ -304,6 +335,7 @@ class ANNLaw:
     fallback: Law | None = None
     max_joint_velocity: float | np.ndarray = MAX_JOINT_VELOCITY
     joint_margin: float = JOINT_MARGIN
+    refine: int = 0
     name: str = "ann"
     info: dict[str, float | str] = field(default_factory=dict)
 
@@ -332,9 +364,20 @@ class ANNLaw:
                           for f, W in m.factors.items()}
             self._A = self._fbuf["a"][3].reshape(6, 6)
             self._B = self._fbuf["b"][3].reshape(N_OUTPUTS, N_FEATURES)
-            self._Bz = np.zeros(N_OUTPUTS)
+            self._Bz, self._M = np.zeros(N_OUTPUTS), None
         self._lo_l, self._hi_l = self._lo.tolist(), self._hi.tolist()
         self._inv_qd_max_l = self._inv_qd_max.tolist()
+        if not (isinstance(self.refine, int) and 0 <= self.refine <= MAX_REFINE):
+            raise ValueError(f"refine {self.refine!r}: expected an integer 0..{MAX_REFINE}")
+        if self.refine and (m.structure == "direct" or self.camera is None):
+            raise ValueError(f"refine {self.refine}: needs a camera and a gain or factored "
+                             f"network (this one is {m.structure!r})")
+        if self.refine:
+            model = self.robot.model
+            self._model, self._data = model, self.robot.data
+            self._fid = model.getFrameId(CAMERA_FRAME)
+            self._lam_dt = m.gain * m.frame_dt
+            self._interaction = JacobianLaw(self.robot, self.camera)  # its fused Eq. 14
 
     @classmethod
     def load(cls, path: str | Path, robot, camera=None, fallback: Law | None = None,
@@ -358,7 +401,10 @@ class ANNLaw:
         if np.count_nonzero(np.abs(x - m._mid) <= m._half) != N_INPUTS:  # not MLP.in_range
             return self._outside(x, e_norm, obs)
         # Finite and bounded inputs, finite weights and tanh: the output is finite.
-        qd = self._factored(x) * self._rate if m.structure == "factored" else self._single(x)
+        dq = self._factored(x) if m.structure == "factored" else self._single(x)
+        if self.refine:
+            dq = self._refined(dq, obs)
+        qd = dq * self._rate
         q = obs.q.tolist()
         if not (all(map(le, self._lo_l, q)) and all(map(le, q, self._hi_l))):  # near a limit
             for i, (lo, hi, q_i, d) in enumerate(zip(self._lo_l, self._hi_l, q, qd.tolist(),
@@ -370,7 +416,7 @@ class ANNLaw:
         return qd / ratio if ratio > 1.0 else qd
 
     def _single(self, x: np.ndarray) -> np.ndarray:
-        """q̇ of the ``direct`` and ``gain`` networks: ``MLP.__call__`` on the buffers."""
+        """Δq of the ``direct`` and ``gain`` networks: ``MLP.__call__`` on the buffers."""
         m, h1, h2, y = self.mlp, self._h1, self._h2, self._y
         np.matmul(m._W1, x, out=h1)
         h1 += m._b1
@@ -381,11 +427,11 @@ class ANNLaw:
         np.matmul(m._W3, h2, out=y)
         y += m._b3
         if self._M is None:
-            return y * self._rate
+            return y.copy()
         z = self._z  # Δq = M(x)·augmented_error(x), the same operations
         np.divide(self._edot, m.gain, out=z)
         np.add(self._e, z, out=z)
-        return (self._M @ z) * self._rate
+        return self._M @ z
 
     def _factored(self, x: np.ndarray) -> np.ndarray:
         """Δq = A(q)·B(s)·z of the ``factored`` network: ``MLP.__call__`` on the buffers."""
@@ -410,6 +456,15 @@ class ANNLaw:
         np.matmul(self._B, z, out=self._Bz)
         return self._A @ self._Bz
 
+    def _refined(self, dq: np.ndarray, obs: Observation) -> np.ndarray:
+        """``refine`` corrections of Δq (``model_residual``) with the buffers' M(x) and z."""
+        J = pin.computeFrameJacobian(self._model, self._data, obs.q, self._fid, pin.LOCAL)
+        L = self._interaction.stacked(obs.uv, obs.uv_star, obs.depth)[:, :6]
+        for _ in range(self.refine):
+            w = model_residual(dq, L, J, self._z, self._lam_dt)
+            dq = dq + (self._A @ (self._B @ w) if self._M is None else self._M @ w)
+        return dq
+
     def reference_step(self, obs: Observation) -> np.ndarray:
         """Eq. 15 as ``pattern_input``, ``MLP.__call__``, then the limits (``step`` equals it)."""
         x = pattern_input(obs.uv, obs.uv_star, obs.q, obs.dq_prev, obs.e_dot)
@@ -418,7 +473,14 @@ class ANNLaw:
         if not self.mlp.in_range(x):
             return self._outside(x, e_norm, obs)
         # Finite and bounded inputs, finite weights and tanh: the output is finite.
-        qd = self.mlp(x) * self._rate
+        dq = self.mlp(x)
+        if self.refine:
+            J = self.robot.jacobe(obs.q, frame=CAMERA_FRAME)
+            L = self.camera.visjac_p(obs.uv, obs.depth)
+            z = augmented_error(x, self.mlp.gain)
+            for _ in range(self.refine):
+                dq = dq + self.mlp.apply(x, model_residual(dq, L, J, z, self._lam_dt))
+        qd = dq * self._rate
         q = obs.q
         if ((q < self._lo) | (q > self._hi)).any():  # near a joint limit (laws.limit_margin)
             qd[((q < self._lo) & (qd < 0)) | ((q > self._hi) & (qd > 0))] = 0.0

@@ -107,6 +107,7 @@ class Config:
     max_time: float = MAX_TIME_STATIC
     gain: float = GAIN
     fallback: bool = False  # ANN falls back to the Jacobian law outside its training range
+    refine: int = 0  # ANNLaw.refine: 0 = the network alone (training, DAgger)
     record: bool = True  # return the patterns (else only the per-episode summary)
 
 
@@ -134,7 +135,7 @@ def _episode(seed: int) -> dict:
     actor = None
     if _W["mlp"] is not None:
         fallback = JacobianLaw(robot, camera, gain=cfg.gain) if cfg.fallback else None
-        actor = ANNLaw(_W["mlp"], robot, camera, fallback)
+        actor = ANNLaw(_W["mlp"], robot, camera, fallback, refine=cfg.refine)
     lab = Labeller(teacher, actor)
     scene = scenario_scene(scenario, camera, c.motion, c.noise_px, c.focal_scale, seed=int(seed))
     converge_px = cfg.converge_px if c.noise_px == 0 else cfg.noisy_converge_px

@@ -14,7 +14,9 @@ Per law and family: success rate, median visual samples to converge, median fina
 median final camera pose error (mm, deg), for the ANN the share of steps the fallback (the
 Jacobian law) took, and the paper's own metric (Sec. 5.2): the largest |Δq_ANN - Δq_Jacobian|
 (rad) over the first 60 iterations, both laws' saturated commands at the same states along the
-ANN's closed-loop run (median over starts, and the worst start).
+ANN's closed-loop run (median over starts, and the worst start). The ANN law runs as the
+network alone (``ann r0``) and with the node's default correction against the forward model
+(``ann r1``, ``ANNLaw.refine``), or with the ``--refine`` counts asked.
 """
 
 from __future__ import annotations
@@ -28,8 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from annvs_controller import dataset
-from annvs_controller.ann import MLP, SHIPPED_MODEL
+from annvs_controller.ann import MAX_REFINE, MLP, SHIPPED_MODEL
 from annvs_controller.scenarios import FAMILIES
+from annvs_msgs_py.defaults import ANN_REFINE
 
 NOISY_CONVERGE_PX = 3.0
 
@@ -68,18 +71,21 @@ def summarise(results: list[dict], ann: bool) -> dict:
 
 
 def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0,
-             families: list[str] | None = None, progress: bool = True) -> dict:
+             families: list[str] | None = None, progress: bool = True,
+             refine: tuple[int, ...] = (0, ANN_REFINE)) -> dict:
     """Rows keyed (family, law) for the Jacobian law and the ANN law of ``model`` (with the
-    Jacobian law as its fallback, as the node runs it)."""
+    Jacobian law as its fallback, as the node runs it) with each ``refine`` (``ANNLaw.refine``;
+    law "ann r0" is the network alone)."""
     seeds = held_out(model, n)
     rows = {}
+    laws = [("jacobian", None, 0)] + [(f"ann r{r}", str(model), r) for r in refine]
     for name in families or list(FAMILIES):
-        for law, path in (("jacobian", None), ("ann", str(model))):
+        for law, path, r in laws:
             cfg = dataset.Config(model=path, family=name, converge_px=0.5,
                                  noisy_converge_px=NOISY_CONVERGE_PX, max_time=max_time,
-                                 fallback=True, record=False)
+                                 fallback=True, record=False, refine=r)
             res = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}")
-            rows[(name, law)] = summarise(res, law == "ann")
+            rows[(name, law)] = summarise(res, path is not None)
     return rows
 
 
@@ -108,6 +114,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-time", type=float, default=10.0, help="per episode, sim seconds")
     p.add_argument("--families", nargs="+", choices=list(FAMILIES), default=None,
                    help="scenario families (default: all)")
+    p.add_argument("--refine", type=int, nargs="+", default=[0, ANN_REFINE],
+                   choices=range(MAX_REFINE + 1), metavar="N",
+                   help="ANN law rows with these ANNLaw.refine corrections (0: the network alone; "
+                        f"the node's default ann_refine is {ANN_REFINE})")
     p.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
@@ -123,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as err:
         p.error(f"--model: {err}")
     t0 = time.perf_counter()
-    rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.families, not a.no_progress)
+    rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.families, not a.no_progress,
+                    tuple(dict.fromkeys(a.refine)))
     print(table(rows))
     print(f"\n{a.starts} held-out seeds per row, model {a.model}, "
           f"{time.perf_counter() - t0:.0f} s wall on {a.workers} workers")

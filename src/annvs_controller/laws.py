@@ -202,6 +202,18 @@ class JacobianLaw:
         np.multiply(P[:, :, None], P[:, None, :], out=B[:, 0:9].reshape(-1, 3, 3))
         np.divide(P, depth[:, None], out=B[:, 9:12])
 
+    def stacked(self, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """[L | e] (2N x 7, rows u1, v1, u2, ...): Eq. 14 at the current features uv (2xN, px)
+        and depths (N, m), and Eq. 3, by the fused step's one matmul (a view of its buffer,
+        overwritten by the next call or step)."""
+        if uv.shape[1] != self._n:
+            self._buffers(uv.shape[1])
+        B = self._B
+        np.subtract(uv.T, uv_star.T, out=B[:, 12:14])
+        self._fill(B, uv, depth)
+        np.matmul(B, self._C, out=self._A)
+        return self._Le
+
     def step(self, obs: Observation) -> np.ndarray:
         """Eq. 12 with Eq. 4 and Eq. 14, fused: equal to ``reference_step`` to ~1e-13.
 

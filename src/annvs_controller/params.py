@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from annvs_controller.ann import MAX_REFINE
 from annvs_controller.laws import INTERACTIONS
 from annvs_controller.servo import FALLBACKS, LAWS, ServoParams
 from annvs_msgs_py import defaults
@@ -21,6 +22,9 @@ SCHEMA: list[Param] = [
           "models/ann.safetensors", expect="a readable model file (law ann)"),
     Param("fallback", "jacobian", "law ann, inputs far outside the training range: use the "
           "jacobian law or hold", choices=FALLBACKS, live=True),
+    Param("ann_refine", defaults.ANN_REFINE, "law ann: corrections of the network's joint change "
+          "against the forward model, L(s, Z)·J(q) (Eq. 2); each squares its relative error; "
+          "0 = the network alone", 0, MAX_REFINE, live=True),
     Param("gain", defaults.GAIN, "IBVS gain lambda (1/s)", 0.0, 100.0, lambda v: v > 0,
           "0 < value <= 100", live=True),
     Param("interaction", defaults.INTERACTION, "interaction matrix at the current, desired or "
@@ -64,7 +68,8 @@ def servo_params(values: dict[str, Any]) -> ServoParams:
     """ServoParams from validated parameter values (``annvs_msgs_py.params``)."""
     adaptive = values["adaptive_gain"]
     return ServoParams(
-        law=values["law"], fallback=values["fallback"], gain=values["gain"],
+        law=values["law"], fallback=values["fallback"], ann_refine=values["ann_refine"],
+        gain=values["gain"],
         interaction=values["interaction"], max_joint_velocity=values["max_joint_velocity"],
         converge_threshold=values["converge_threshold"], input_timeout=values["input_timeout"],
         adaptive_gain=tuple(adaptive) if len(adaptive) == 3 else None,

@@ -51,6 +51,7 @@ class ServoParams:
     joint_margin: float = defaults.JOINT_MARGIN
     adaptive_gain: tuple[float, float, float] | None = None
     fallback: str = "jacobian"
+    ann_refine: int = defaults.ANN_REFINE
     converge_threshold: float = defaults.CONVERGE_PX
     input_timeout: float = defaults.INPUT_TIMEOUT
     clock_timeout: float = defaults.CLOCK_TIMEOUT
@@ -78,7 +79,7 @@ def make_law(params: ServoParams, robot, camera: CentralCamera, mlp=None) -> Law
     from annvs_controller.ann import ANNLaw
 
     return ANNLaw(mlp, robot, camera, jacobian if params.fallback == "jacobian" else None,
-                  params.max_joint_velocity, params.joint_margin)
+                  params.max_joint_velocity, params.joint_margin, params.ann_refine)
 
 
 def check_camera(K: np.ndarray, imagesize: tuple[int, int]) -> None:
