@@ -8,7 +8,9 @@ graph, servos the default scenario and keeps servoing at the goal. A bench node 
 /camera/features and /joint_command; a command carries the stamp of the frame it answers, so
 latency = (wall time the command arrived) - (wall time that frame arrived), i.e. the controller's
 receive + law + publish time (the two DDS hops it adds to the bench's own). Also reported: the
-commands per second of sim time (achieved rate) and the controller's own compute_us. With an
+commands per second of sim time (achieved rate) and the controller's own compute_us (its
+``Servo.step``, from servo/status) beside the same ``Servo.step`` ROS-free (``run_episode`` of the
+same scenario at the same frame rate, in this process, right after the node run). With an
 image rate > 0 another process subscribes to /camera/image_raw (1 MB mono8) and counts them.
 """
 
@@ -59,6 +61,19 @@ def stop_image_reader(proc: subprocess.Popen) -> int:
     launch.stop(proc)
     out = proc.stdout.read().strip()
     return int(out) if out.isdigit() else 0
+
+
+def ros_free_compute(rate: float, seconds: float) -> float:
+    """Median ``Servo.step`` time (µs) of the default scenario without ROS, as the node runs it."""
+    from annvs_controller.episodes import run_episode
+    from annvs_controller.laws import JacobianLaw
+    from annvs_sim.puma560 import Puma560
+    from annvs_vision.camera import CentralCamera
+
+    robot = Puma560()
+    r = run_episode(default_scenario(robot), JacobianLaw(robot, CentralCamera()),
+                    max_time=seconds, frame_dt=1.0 / rate, until_converged=False)
+    return float(np.median(r.compute_us))
 
 
 def measure(rate: float, seconds: float, image_rate: float = 0.0) -> dict:
@@ -125,7 +140,8 @@ def measure(rate: float, seconds: float, image_rate: float = 0.0) -> dict:
     return {"rate": rate, "image_rate": image_rate, "images": images / seconds,
             "achieved": (len(stamps) - 1) / span, "n": len(lat),
             "median": np.median(lat), "p99": np.percentile(lat, 99),
-            "compute": np.median(compute) if compute else float("nan")}
+            "compute": np.median(compute) if compute else float("nan"),
+            "ros_free": ros_free_compute(rate, seconds)}
 
 
 def main() -> None:
@@ -142,10 +158,11 @@ def main() -> None:
     rep.table("latency", [("camera rate (Hz)", ".0f"), ("image subscriber: images/s", "s"),
                           ("commands/s achieved (sim)", ".1f"), ("frames", "d"),
                           ("latency median (ms)", ".2f"), ("latency p99 (ms)", ".2f"),
-                          ("law compute median (µs)", ".0f")],
+                          ("Servo.step in the node, median (µs)", ".0f"),
+                          ("Servo.step ROS-free, median (µs)", ".0f"), ("node / ROS-free", ".2f")],
               [(r["rate"], f"{r['images']:.1f} (image_rate {r['image_rate']:.0f})"
                 if r["image_rate"] else "none", r["achieved"], r["n"], r["median"], r["p99"],
-                r["compute"]) for r in rows])
+                r["compute"], r["ros_free"], r["compute"] / r["ros_free"]) for r in rows])
     rep.write(args.json)
 
 

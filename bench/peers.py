@@ -33,6 +33,7 @@ from annvs_controller.ann import SHIPPED_MODEL, ANNLaw
 from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, Observation, ibvs_velocity
 from annvs_controller.scenarios import default_scenario
+from annvs_msgs_py.defaults import ANN_REFINE
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 
@@ -174,7 +175,8 @@ def main() -> None:
     joint_obs = [Observation(uv, uvs, z, zs, qs[k % len(qs)], np.zeros(6), 0.02)
                  for k, ((uv, z, uvs, zs), _) in enumerate(states)]
     jac = JacobianLaw(robot, camera)
-    ann = ANNLaw.load(SHIPPED_MODEL, robot, camera)
+    ann = ANNLaw.load(SHIPPED_MODEL, robot, camera, refine=0)
+    refined = ANNLaw.load(SHIPPED_MODEL, robot, camera, refine=ANN_REFINE)
     for o in rec.obs:
         ann.step(o)
         assert ann.info["source"] == "ann", "default-scenario observation outside training range"
@@ -188,6 +190,7 @@ def main() -> None:
         "jacobian_ref": lambda: per_call_us(jac.reference_step, joint_obs),
         "jacobian_floor": lambda: per_call_us(lambda o: jacobian_floor(jac, o), joint_obs),
         "ann": lambda: per_call_us(ann.step, rec.obs),
+        "ann_refined": lambda: per_call_us(refined.step, rec.obs),
         "ann_ref": lambda: per_call_us(ann.reference_step, rec.obs),
         "ann_floor": lambda: per_call_us(lambda o: ann_floor(ann, o), rec.obs),
     }
@@ -223,8 +226,10 @@ def main() -> None:
          "visp_joint", "jacobian_ref"),
         ("the same vs the numpy/LAPACK/Pinocchio calls of the fused step alone (floor)",
          "visp_joint", "jacobian_floor"),
-        ("ViSP joint step vs `ANNLaw.step` (fused, models/ann.safetensors)",
+        ("ViSP joint step vs `ANNLaw.step` (fused, models/ann.safetensors, the network alone)",
          "visp_joint", "ann"),
+        (f"the same with `ann_refine` {ANN_REFINE} (the node's default: + L, J_θ and the "
+         "correction)", "visp_joint", "ann_refined"),
         ("the same vs `ANNLaw.reference_step` (the step before issue 14)",
          "visp_joint", "ann_ref"),
         ("the same vs the numpy calls of the fused ANN step alone (floor)",

@@ -46,6 +46,7 @@ class EpisodeResult:
     dq_prev: np.ndarray = field(repr=False)  # (K, 6) Δq_{k-1} rad
     times: np.ndarray = field(repr=False)  # (K,) s since the start
     pose_errors_mm: np.ndarray = field(repr=False)  # (K,) camera to the (moving) desired pose
+    compute_us: np.ndarray = field(repr=False)  # (K,) Servo.step's own time (its status), µs
 
 
 def pose_error(T: np.ndarray, T_star: np.ndarray) -> tuple[float, float]:
@@ -114,7 +115,7 @@ def run_episode(
         e_norm = status.value("error_px")
         mm = pose_error(T, scene.desired_camera_pose(t - t_start))[0]
         rows.append((frame.uv, cmd.q, cmd.qd, e_norm, cmd.q - rows[-1][1] if rows else
-                     np.zeros(6), t - t_start, mm))
+                     np.zeros(6), t - t_start, mm, status.value("compute_us")))
         if status.code == StatusCode.CONVERGED and until_converged:
             reason = "converged"
             break
@@ -129,7 +130,7 @@ def run_episode(
 def _stack(rows: list[tuple], n: int) -> tuple[np.ndarray, ...]:
     if not rows:
         z6 = np.zeros((0, 6))
-        return np.zeros((0, 2, n)), z6, z6, np.zeros(0), z6, np.zeros(0), np.zeros(0)
+        return np.zeros((0, 2, n)), z6, z6, np.zeros(0), z6, np.zeros(0), np.zeros(0), np.zeros(0)
     return tuple(np.array(col) for col in zip(*rows, strict=True))
 
 

@@ -10,7 +10,6 @@ is a zero joint velocity. All times are seconds of the node's clock (sim time in
 
 from __future__ import annotations
 
-import bisect
 import math
 import time
 from collections import deque
@@ -98,8 +97,7 @@ def in_image(f: Features, imagesize: tuple[int, int]) -> np.ndarray:
     """Per point: visible, in front and inside the image ``imagesize`` (w, h)."""
     w, h = imagesize
     u, v = f.uv
-    with np.errstate(invalid="ignore"):
-        return f.visible & (f.depth > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    return f.visible & (f.depth > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)  # NaN: False
 
 
 @dataclass
@@ -239,13 +237,15 @@ class Servo:
     def q_at(self, t: float) -> np.ndarray | None:
         """q at time t, linearly interpolated in the joint-state history (held at its ends, for
         ``JOINT_SLACK`` s); None when t lies outside it (too old, or not received yet)."""
-        ts = [s for s, _ in self._joints]
-        if not ts or t < ts[0] - JOINT_SLACK or t > ts[-1] + JOINT_SLACK:
+        js = self._joints
+        if not js or t < js[0][0] - JOINT_SLACK or t > js[-1][0] + JOINT_SLACK:
             return None
-        i = bisect.bisect_right(ts, t)  # the newest sample at or before t is i - 1
-        if i == 0 or i == len(ts):
-            return self._joints[max(i - 1, 0)][1]
-        (t0, q0), (t1, q1) = self._joints[i - 1], self._joints[i]
+        i = len(js)  # the newest sample at or before t is i - 1: from the newest end, where a
+        while i > 0 and js[i - 1][0] > t:  # frame's stamp usually falls
+            i -= 1
+        if i == 0 or i == len(js):
+            return js[max(i - 1, 0)][1]
+        (t0, q0), (t1, q1) = js[i - 1], js[i]
         w = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
         return q0 + w * (q1 - q0)
 
@@ -253,6 +253,7 @@ class Servo:
         if self.robot is not None and self.camera is not None:
             factory = self.law_factory or (lambda r, c: make_law(self.params, r, c, self.mlp))
             self.law = factory(self.robot, self.camera)
+            self._rows = JacobianLaw(self.robot, self.camera)  # its fused Eq. 14 (tracking)
 
     def _tick(self, now: float) -> None:
         """Track the clock: a step back resets the stamps (``clock_jumped``)."""
@@ -305,7 +306,7 @@ class Servo:
         self.iteration += 1
         if self.t_servo is None:
             self.t_servo = stamp
-        e_norm = float(np.linalg.norm(e))
+        e_norm = math.sqrt(e @ e)
         rate = self._moving(dt)
         code = StatusCode.SERVOING
         if e_norm < self.params.converge_threshold:
@@ -333,7 +334,7 @@ class Servo:
                     self.q_frame_prev is not None:  # the camera's own motion since the last frame
                 uv = 0.5 * (frame.uv + self.frame_prev.uv)
                 depth = 0.5 * (frame.depth + self.frame_prev.depth)
-                L = self.camera.visjac_p(uv, depth)
+                L = self._rows.stacked(uv, uv, depth)[:, :6]  # visjac_p, fused
                 de_own = own_motion_change(L, self.robot.jacobe(q, CAMERA_FRAME),
                                            q - self.q_frame_prev)
             out += self.estimator.update(e, de_own, dt)
@@ -357,7 +358,7 @@ class Servo:
             self._rate_avg = self.estimator.rate.copy()
         else:
             self._rate_avg += dt / (TRACKING_WINDOW + dt) * (self.estimator.rate - self._rate_avg)
-        return float(np.linalg.norm(self._rate_avg))
+        return math.sqrt(self._rate_avg @ self._rate_avg)
 
     def _forget(self) -> None:
         """Drop Δq_{k-1}, the target-motion estimate and the integral (a reset)."""
