@@ -13,6 +13,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, String
 
+from annvs_controller.ann import save_model
 from annvs_controller.laws import JacobianLaw, Observation
 from annvs_controller.scenarios import default_scenario
 from annvs_msgs_py import convert, defaults, qos, topics
@@ -188,6 +189,16 @@ def test_bad_parameter_fails_at_start_up_naming_it(ros):
     proc = ros.spawn("annvs-controller", {"law": "ann", "model_path": str(corrupt)})
     assert proc.wait(timeout=20) == 2
     assert f"ANN model file {corrupt}: not a readable safetensors file" in proc.log.read_text()
+    direct = ros.tmp_path / "direct.safetensors"  # the paper's structure: no M(x) to refine with
+    rng = np.random.default_rng(0)
+    shapes = {"W1": (4, 60), "b1": (4,), "W2": (4, 4), "b2": (4,), "W3": (6, 4), "b3": (6,),
+              "x_mean": (60,), "x_min": (60,), "y_mean": (6,)}
+    tensors = {k: rng.normal(size=s) for k, s in shapes.items()}
+    tensors.update(x_std=np.ones(60), x_max=tensors["x_min"] + 1.0, y_std=np.ones(6))
+    save_model(direct, tensors, "direct", 0.02, 2.0)
+    proc = ros.spawn("annvs-controller", {"law": "ann", "model_path": str(direct)})
+    assert proc.wait(timeout=20) == 2
+    assert "parameter 'ann_refine':" in proc.log.read_text()
 
 
 @pytest.mark.parametrize("refine", [None, 0])

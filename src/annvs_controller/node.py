@@ -83,6 +83,11 @@ class ControllerNode(LifecycleNode):
                 self.error = f"parameter 'model_path': {err}"
                 self.get_logger().error(f"configure failed: {self.error}")
                 return TransitionCallbackReturn.FAILURE
+            if mlp.structure == "direct" and self.values["ann_refine"]:
+                self.error = (f"parameter 'ann_refine': {path} is a 'direct' network, without the "
+                              "matrix M(x) the corrections use: set ann_refine:=0")
+                self.get_logger().error(f"configure failed: {self.error}")
+                return TransitionCallbackReturn.FAILURE
         try:
             self.servo = Servo(servo_params(self.values), mlp=mlp,
                                log=self.get_logger().warning)
