@@ -6,8 +6,11 @@ import pytest
 
 from annvs_controller.scenarios import (
     FAMILIES,
+    MOVING_HORIZON,
     TARGET_POSE,
     WORKSPACE,
+    episode_conditions,
+    ikine_LM,
     sample_scenario,
     visible_with_margin,
 )
@@ -51,3 +54,26 @@ def test_samples_are_deterministic_per_seed(robot, camera):
     np.testing.assert_array_equal(a.q0, b.q0)
     np.testing.assert_array_equal(a.target_pose, b.target_pose)
     assert not np.allclose(sample_scenario(4, WORKSPACE, robot, camera).q0, a.q0)
+
+
+def test_a_moving_targets_goal_stays_reachable_for_the_whole_run(robot, camera):
+    """Each moving seed's goal (the desired pose riding on the target) is reachable inside the
+    limits along the run, checked on a coarser grid from the static goal; still seeds do not
+    move."""
+    family = FAMILIES["moving target"]
+    redrawn = 0
+    for seed in range(12):
+        s = sample_scenario(seed, family.space, robot, camera)
+        c = episode_conditions(seed, family, s, robot)
+        assert c.kind in ("linear", "circular") and 0.01 <= c.motion.speed <= 0.1
+        q = s.q_star
+        for t in (1.5, 3.0, 4.5, MOVING_HORIZON):
+            q, ok = ikine_LM(robot, c.motion.pose(t) @ s.desired_pose, q)
+            assert ok and np.all(q > robot.qlim[0] + 0.1) and np.all(q < robot.qlim[1] - 0.1)
+        first = np.random.default_rng([seed, 1])
+        first.uniform(size=3)
+        first.choice(2)
+        redrawn += not np.isclose(first.uniform(0.01, 0.1), c.motion.speed)
+    assert redrawn < 12  # most seeds keep their first draw
+    still = episode_conditions(0, FAMILIES["nominal"], sample_scenario(0, WORKSPACE, robot, camera))
+    assert still.kind == "static" and still.motion.speed == 0.0

@@ -50,14 +50,19 @@ import numpy as np
 from annvs_controller.ann import INPUT_NAMES, MLP, ANNLaw, pattern_input
 from annvs_controller.episodes import run_episode, scenario_scene
 from annvs_controller.laws import JacobianLaw, Law, Observation, saturate
-from annvs_controller.scenarios import FAMILIES, episode_conditions, sample_scenario
+from annvs_controller.scenarios import (
+    FAMILIES,
+    MOVING_HORIZON,
+    episode_conditions,
+    sample_scenario,
+)
 from annvs_msgs_py.defaults import FRAME_DT, GAIN, JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
 from annvs_sim.simulator import Simulator
 
 TRAIN_CONVERGE_PX = 0.1
 MAX_TIME_STATIC = 8.0
-MAX_TIME_MOVING = 6.0
+MAX_TIME_MOVING = MOVING_HORIZON
 TAIL_S = 1.0  # tail_error_px: mean ‖e‖ over the last second of an episode (moving targets)
 TRACKING_SUCCESS_PX = 3.0  # a moving-target episode succeeds if it ends with tail_error_px below
 SEED_START = 1000  # training seeds start here; evaluation uses seeds below (evaluate.py)
@@ -129,7 +134,7 @@ def _episode(seed: int) -> dict:
     cfg, robot, camera = _W["cfg"], _W["robot"], _W["camera"]
     family = FAMILIES[cfg.family]
     scenario = sample_scenario(int(seed), family.space, robot, camera)
-    c = episode_conditions(int(seed), family, scenario)
+    c = episode_conditions(int(seed), family, scenario, robot)
     max_time = cfg.max_time if c.kind == "static" else min(cfg.max_time, MAX_TIME_MOVING)
     teacher = JacobianLaw(robot, camera, gain=cfg.gain, max_joint_velocity=np.inf)
     actor = None

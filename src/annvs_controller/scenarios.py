@@ -18,7 +18,8 @@ and tilted, the start from today's envelope or a wide one. ``FAMILIES`` are its 
 Every sample is feasible: the goal and the start reachable by ``ikine_LM`` inside the joint
 limits (margin 0.1 rad), away from singularities (cond(J) < 40), all points in view with
 ``IMAGE_MARGIN`` at the start and at the goal, even through a focal length ``MAX_FOCAL_ERROR``
-longer than the nominal one (the episodes' focal errors).
+longer than the nominal one (the episodes' focal errors); with a moving target the goal moves
+with it, and stays reachable in the same sense for the whole run (``goal_path_feasible``).
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ from annvs_vision.target import TargetMotion, box_points
 
 IMAGE_MARGIN = 20.0
 MAX_FOCAL_ERROR = 0.05  # sample_scenario: the points in view with the focal length 5 % longer
+MOVING_HORIZON = 6.0  # s: a moving target's episode (dataset.MAX_TIME_MOVING), checked reachable
+PATH_STEP = 0.25  # s between the checked goals along a moving target's path
 
 
 def ikine_LM(
@@ -251,16 +254,40 @@ class Conditions:
     focal_scale: float
 
 
-def episode_conditions(seed: int, family: Family, scenario: Scenario) -> Conditions:
+def goal_path_feasible(motion: TargetMotion, scenario: Scenario, robot: Puma560,
+                       horizon: float = MOVING_HORIZON) -> bool:
+    """Whether the goal (the desired camera pose on the target, moving with it) stays reachable
+    over ``horizon`` s: ``ikine_LM`` every ``PATH_STEP`` s from the previous solution, inside the
+    joint limits (margin 0.1 rad), cond(J) < 40. The view at the goal is the static goal's."""
+    q = scenario.q_star
+    for t in np.arange(PATH_STEP, horizon + 1e-9, PATH_STEP):
+        q, ok = ikine_LM(robot, motion.pose(float(t)) @ scenario.desired_pose, q)
+        if not (ok and np.all(q > robot.qlim[0] + 0.1) and np.all(q < robot.qlim[1] - 0.1)
+                and np.linalg.cond(robot.jacobe(q, CAMERA_FRAME)) < 40):
+            return False
+    return True
+
+
+def episode_conditions(seed: int, family: Family, scenario: Scenario,
+                       robot: Puma560 | None = None) -> Conditions:
     """Per-seed conditions of ``family``: a linear or circular target motion at 1 to 10 cm/s
-    (paper Fig. 1; circle radius 5 to 15 cm) on a share ``family.moving`` of the seeds, σ = 0.5 px
-    noise on a share ``family.noisy``, the focal length off by up to ± ``family.focal`` (exactly
-    ± with ``family.focal_extremes``)."""
+    (paper Fig. 1; circle radius 5 to 15 cm) on a share ``family.moving`` of the seeds, redrawn
+    until its goal path is feasible (``goal_path_feasible``), σ = 0.5 px noise on a share
+    ``family.noisy``, the focal length off by up to ± ``family.focal`` (exactly ± with
+    ``family.focal_extremes``)."""
     rng = np.random.default_rng([seed, 1])
     moving, noisy = rng.uniform() < family.moving, rng.uniform() < family.noisy
     u = rng.uniform(-1, 1)
-    kind = str(rng.choice(["linear", "circular"])) if moving else "static"
-    speed, direction, radius = rng.uniform(0.01, 0.1), rng.normal(size=3), rng.uniform(0.05, 0.15)
-    motion = TargetMotion(scenario.target_pose, kind, speed if moving else 0.0, direction, radius)
     focal = 1.0 + family.focal * (np.sign(u) if family.focal_extremes else u)
-    return Conditions(motion, kind, 0.5 if noisy else 0.0, float(focal))
+    noise = 0.5 if noisy else 0.0
+    if not moving:
+        return Conditions(TargetMotion(scenario.target_pose), "static", noise, float(focal))
+    robot = robot or Puma560()
+    for _ in range(100):
+        kind = str(rng.choice(["linear", "circular"]))
+        speed, direction = rng.uniform(0.01, 0.1), rng.normal(size=3)
+        radius = rng.uniform(0.05, 0.15)
+        motion = TargetMotion(scenario.target_pose, kind, speed, direction, radius)
+        if goal_path_feasible(motion, scenario, robot):
+            return Conditions(motion, kind, noise, float(focal))
+    raise RuntimeError(f"episode_conditions: no feasible target motion for seed {seed}")
