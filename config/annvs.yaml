@@ -41,7 +41,7 @@
     law: "jacobian"
     model_path: ""
     fallback: "jacobian"
-    ann_refine: 1
+    ann_refine: 2
     gain: 2.0
     interaction: "current"
     adaptive_gain: [0.0]

@@ -130,7 +130,8 @@ def model_residual(dq: np.ndarray, L: np.ndarray, J: np.ndarray, z: np.ndarray,
     features and depths (px per unit camera twist) and J_θ (6x6) the camera-frame Jacobian
     (twist per rad). w is the part left undone, in the units of z, so that the network's own
     matrix corrects it: Δq + M(x)·w. If M = -λ·dt·(I + E)·(L·J_θ)⁺, the relative error E of
-    Δq becomes -E² (a Newton–Schulz step towards (L·J_θ)⁺; nothing is inverted).
+    Δq becomes -E² (a Newton–Schulz step towards (L·J_θ)⁺; nothing is inverted), and E^(k+1)
+    after k such corrections.
     """
     return z + (L @ (J @ dq)) / lam_dt
 
@@ -326,7 +327,8 @@ class ANNLaw:
     ``laws.limit_margin`` and ``laws.saturate`` (whole vector scaled), inlined for speed.
     ``refine`` > 0 (``gain`` and ``factored`` networks, needs ``camera``) corrects the network's
     Δq that many times against the forward model, Δq += M(x)·``model_residual`` (L from the
-    observed features and depths, J_θ from the robot): each step squares the relative error.
+    observed features and depths, J_θ from the robot): k steps leave ε^(k+1) of the network's
+    relative error ε (a Richardson iteration preconditioned by the network).
     """
 
     mlp: MLP

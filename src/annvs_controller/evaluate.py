@@ -15,8 +15,8 @@ median final camera pose error (mm, deg), for the ANN the share of steps the fal
 Jacobian law) took, and the paper's own metric (Sec. 5.2): the largest |Δq_ANN - Δq_Jacobian|
 (rad) over the first 60 iterations, both laws' saturated commands at the same states along the
 ANN's closed-loop run (median over starts, and the worst start). The ANN law runs as the
-network alone (``ann r0``) and with the node's default correction against the forward model
-(``ann r1``, ``ANNLaw.refine``), or with the ``--refine`` counts asked.
+network alone (``ann r0``) and with the node's default corrections against the forward model
+(``ann r2``, ``ANNLaw.refine``), or with the ``--refine`` counts asked.
 """
 
 from __future__ import annotations

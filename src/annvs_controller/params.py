@@ -23,8 +23,8 @@ SCHEMA: list[Param] = [
     Param("fallback", "jacobian", "law ann, inputs far outside the training range: use the "
           "jacobian law or hold", choices=FALLBACKS, live=True),
     Param("ann_refine", defaults.ANN_REFINE, "law ann: corrections of the network's joint change "
-          "against the forward model, L(s, Z)·J(q) (Eq. 2); each squares its relative error; "
-          "0 = the network alone", 0, MAX_REFINE, live=True),
+          "against the forward model, L(s, Z)·J(q) (Eq. 2); k of them leave ε^(k+1) of its "
+          "relative error ε; 0 = the network alone", 0, MAX_REFINE, live=True),
     Param("gain", defaults.GAIN, "IBVS gain lambda (1/s)", 0.0, 100.0, lambda v: v > 0,
           "0 < value <= 100", live=True),
     Param("interaction", defaults.INTERACTION, "interaction matrix at the current, desired or "

@@ -50,7 +50,7 @@ TRACKING_ALPHA = 0.657
 TRACKING_BETA = 0.2295
 TRACKING_GAMMA = 0.0135
 INTEGRAL_GAIN = 0.0  # λ_i (1/s) of the optional integral term, 0 = off
-ANN_REFINE = 1  # ANN law: corrections of the network's Δq against the forward model (Eq. 2)
+ANN_REFINE = 2  # ANN law: corrections of the network's Δq against the forward model (Eq. 2)
 TRACKING_RATE = 10.0  # px/s: below the threshold with ‖∂ê/∂t‖ (0.25 s average) above: tracking
 
 # --- simulator -----------------------------------------------------------------------------------
