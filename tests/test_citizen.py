@@ -148,11 +148,12 @@ def test_configure_fails_on_a_bad_model_and_the_node_stays_up(ros):
 
 
 FOREIGN = """
-import sys, time, rclpy
+import signal, sys, time, rclpy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from annvs_msgs_py import convert, qos, runtime
 rclpy.init()
+signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))  # SIGINT or SIGTERM: say how many
 n = rclpy.create_node(sys.argv[1])
 pub = n.create_publisher(JointState, 'joint_command', qos.STREAM)
 now = [None]
@@ -169,7 +170,9 @@ try:
             else ''
         pub.publish(msg)
         sent += 1
-except KeyboardInterrupt:
+except BaseException:  # KeyboardInterrupt, or rclpy's shutdown on SIGINT, or SystemExit
+    pass
+finally:
     print('sent', sent, flush=True)
 """
 
