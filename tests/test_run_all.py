@@ -42,7 +42,9 @@ def children(pid: int) -> dict[str, int]:
 
 
 def test_run_all_converges_and_writes_a_summary(ros, tmp_path):
-    proc = run_all(ros, tmp_path / "run")
+    # half real time: on 2 slow cores the 4 processes at real time can starve (a fresh-clone run
+    # served 149 frames in 6 s); the assertions are in sim time
+    proc = run_all(ros, tmp_path / "run", "--real-time-factor", "0.5")
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, output
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())

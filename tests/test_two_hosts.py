@@ -55,7 +55,8 @@ def test_sim_on_one_host_camera_and_controller_on_another_converge(two_hosts, tm
             runs[nodes] = subprocess.Popen(
                 ["ip", "netns", "exec", ns, sys.executable, str(ROOT / "run_all.py"),
                  "--nodes", nodes, "--discovery-range", "SUBNET", "--domain-id", str(domain),
-                 "--no-record", "--no-progress", "--out", str(tmp_path / ns)],
+                 "--no-record", "--no-progress", "--out", str(tmp_path / ns),
+                 "--real-time-factor", "0.5"],  # sim time: the processes may starve at 1
                 env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         outputs = {nodes: p.communicate(timeout=240)[0] for nodes, p in runs.items()}
     for (nodes, p), ns in zip(runs.items(), two_hosts, strict=True):
