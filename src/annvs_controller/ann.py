@@ -72,9 +72,9 @@ FACTOR_SHAPES = {"a": (10, 36), "b": (N_FEATURES, N_OUTPUTS * N_FEATURES)}
 SHIPPED_MODEL = Path(__file__).resolve().parents[2] / "models" / "ann.safetensors"
 """The trained model shipped with the repository (``make model`` regenerates it)."""
 RANGE_MARGIN = 0.25
-MAX_REFINE = 3  # ANNLaw.refine: at most this many corrections
 """An input is far outside the training range when it leaves [min, max] of the training set by
 more than this fraction of the range (max - min) on either side."""
+MAX_REFINE = 3  # ANNLaw.refine: at most this many corrections
 
 
 def pattern_input(uv: np.ndarray, uv_star: np.ndarray, q: np.ndarray,
@@ -375,11 +375,8 @@ class ANNLaw:
             raise ValueError(f"refine {self.refine}: needs a camera and a gain or factored "
                              f"network (this one is {m.structure!r})")
         if self.refine:
-            model = self.robot.model
-            self._model, self._data = model, self.robot.data
-            self._fid = model.getFrameId(CAMERA_FRAME)
             self._lam_dt = m.gain * m.frame_dt
-            self._interaction = JacobianLaw(self.robot, self.camera)  # its fused Eq. 14
+            self._forward = JacobianLaw(self.robot, self.camera)  # its fused Eq. 14 and J_θ
 
     @classmethod
     def load(cls, path: str | Path, robot, camera=None, fallback: Law | None = None,
@@ -460,8 +457,9 @@ class ANNLaw:
 
     def _refined(self, dq: np.ndarray, obs: Observation) -> np.ndarray:
         """``refine`` corrections of Δq (``model_residual``) with the buffers' M(x) and z."""
-        J = pin.computeFrameJacobian(self._model, self._data, obs.q, self._fid, pin.LOCAL)
-        L = self._interaction.stacked(obs.uv, obs.uv_star, obs.depth)[:, :6]
+        f = self._forward
+        J = pin.computeFrameJacobian(f._model, f._data, obs.q, f._fid, pin.LOCAL)
+        L = f.stacked(obs.uv, obs.uv_star, obs.depth)[:, :6]
         for _ in range(self.refine):
             w = model_residual(dq, L, J, self._z, self._lam_dt)
             dq = dq + (self._A @ (self._B @ w) if self._M is None else self._M @ w)
