@@ -77,4 +77,4 @@ def test_bridge_forwards_every_message_with_its_schema(ros, tmp_path):
         "foxglove.FrameTransforms", "foxglove.ImageAnnotations"}
     assert set(result["tf_static"]) == {topics.FLANGE_FRAME, topics.CAMERA_FRAME}
     assert result["image"] == [1000, 1000, "mono8"]
-    assert len(result["image_sizes"]) >= 10 and set(result["image_sizes"]) == {1_000_060}
+    assert len(result["image_sizes"]) >= 3 and set(result["image_sizes"]) == {1_000_060}

@@ -61,8 +61,9 @@ def test_publishes_the_projection_of_the_pose_it_receives(ros):
         assert msg.header.frame_id == topics.CAMERA_FRAME
     stamps = [convert.from_stamp(m.header.stamp) for m in features]
     assert 0 < stamps[-1] <= state["t"] + 1e-6  # sim time, not the wall clock
-    period = (stamps[-1] - stamps[0]) / (len(stamps) - 1)
-    assert abs(period - 0.02) < 0.002, np.diff(stamps)  # 50 Hz of sim time
+    assert np.all(np.diff(stamps) > 0), np.diff(stamps)  # each frame once
+    # 50 Hz of sim time (the median: a starved process can miss a tick now and then)
+    assert abs(np.median(np.diff(stamps)) - 0.02) < 0.002, np.diff(stamps)
     d = SCENE.desired_features()
     np.testing.assert_allclose(convert.from_polygon(desired[-1], 8), convert.join_features(d),
                                atol=1e-4)

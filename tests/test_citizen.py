@@ -55,8 +55,14 @@ def statuses(ros) -> list:
     return box
 
 
+def gain(status: list) -> float:
+    """The gain of the newest status that reports one (a hold on stale input does not)."""
+    return next(s.value("gain") for _, s in reversed(status) if "gain" in s.values)
+
+
 def start_loop(ros, **controller) -> None:
-    ros.spawn("annvs-sim", {"commander": "annvs_controller"})
+    """Sim (half real time: 4 processes on 2 slow cores), camera and controller."""
+    ros.spawn("annvs-sim", {"commander": "annvs_controller", "real_time_factor": 0.5})
     ros.spawn("annvs-camera")
     ros.spawn("annvs-controller", {"wait_for_status_subscribers": 1, **controller})
 
@@ -69,7 +75,7 @@ def test_live_parameters_apply_within_half_a_second_and_bad_ones_are_refused(ros
     t0 = time.monotonic()
     [ok] = set_params(ros, "/annvs_controller", gain=5.0)
     assert ok.successful, ok.reason
-    assert ros.spin_until(lambda: status[-1][1].value("gain") == 5.0, 5.0)
+    assert ros.spin_until(lambda: gain(status) == 5.0, 5.0)
     latency = next(t for t, s in status if t > t0 and s.value("gain") == 5.0) - t0
     print(f"live gain change seen in /servo/status after {latency * 1000:.0f} ms")
     assert latency < 0.5
@@ -80,9 +86,9 @@ def test_live_parameters_apply_within_half_a_second_and_bad_ones_are_refused(ros
     assert "type" in bad[0].reason and "read-only" in bad[1].reason
     assert "interaction" in bad[2].reason and "0 < value <= 100" in bad[4].reason
     ros.spin_for(0.3)
-    assert status[-1][1].value("gain") == 5.0  # unchanged by the refusals
+    assert gain(status) == 5.0  # unchanged by the refusals
     [ok] = set_params(ros, "/annvs_controller", gain=4)  # an integer for a float: taken
-    assert ok.successful and ros.spin_until(lambda: status[-1][1].value("gain") == 4.0, 5.0)
+    assert ok.successful and ros.spin_until(lambda: gain(status) == 4.0, 5.0)
     camera = set_params(ros, "/annvs_camera", image_rate=500.0, noise_sigma=-1.0,
                         target_motion="zigzag")
     assert [r.successful for r in camera] == [False] * 3
@@ -112,19 +118,19 @@ def test_pause_start_stop_and_the_managed_controller(ros):
     assert ros.spin_until(servoing, 30)
 
     assert call(ros, SetBool, "/annvs_controller/pause_servo", SetBool.Request(data=True)).success
-    assert ros.spin_until(lambda: status[-1][1].code == StatusCode.PAUSED, 5)
+    assert ros.spin_until(lambda: status[-1][1].code == StatusCode.PAUSED, 10)
     ros.spin_for(0.5)
     assert all(s.code == StatusCode.PAUSED for _, s in status[-10:])
     assert not any(commands[-1].velocity)
     assert call(ros, SetBool, "/annvs_controller/pause_servo", SetBool.Request(data=False)).success
-    assert ros.spin_until(servoing, 5)
+    assert ros.spin_until(servoing, 10)
     paused_at = status[-1][1].value("iteration")
     assert paused_at > 1  # resumed, the same run
 
     assert call(ros, Trigger, "/annvs_controller/stop", Trigger.Request()).success
-    assert ros.spin_until(lambda: status[-1][1].code == StatusCode.STOPPED, 5)
+    assert ros.spin_until(lambda: status[-1][1].code == StatusCode.STOPPED, 10)
     assert call(ros, Trigger, "/annvs_controller/start", Trigger.Request()).success
-    assert ros.spin_until(servoing, 5)
+    assert ros.spin_until(servoing, 10)
     assert status[-1][1].value("iteration") < paused_at  # a new run
     assert ros.spin_until(lambda: status[-1][1].code == StatusCode.CONVERGED, 60)
 
@@ -183,8 +189,8 @@ def test_foreign_publishers_are_rejected_while_the_servo_converges(ros, tmp_path
     out = tmp_path / "run"
     run = subprocess.run([sys.executable, str(ROOT / "run_all.py"), "--out", str(out),
                           "--no-progress", "--no-record", "--domain-id",
-                          ros.env["ROS_DOMAIN_ID"]], env=ros.env, capture_output=True,
-                         text=True, timeout=180)
+                          ros.env["ROS_DOMAIN_ID"], "--real-time-factor", "0.5"],
+                         env=ros.env, capture_output=True, text=True, timeout=240)
     for p in foreign:
         launch.stop(p)
     assert run.returncode == 0, run.stdout + run.stderr
@@ -206,9 +212,9 @@ def test_two_namespaced_systems_on_one_domain_servo_independently(ros, tmp_path)
         runs[ns] = subprocess.Popen(
             [sys.executable, str(ROOT / "run_all.py"), "--out", str(tmp_path / ns[1:]),
              "--no-progress", "--namespace", ns, "--domain-id", ros.env["ROS_DOMAIN_ID"],
-             "--real-time-factor", "0.5",  # two systems, 8 processes on 2 cores: half speed
+             "--real-time-factor", "0.25",  # two systems, 8 processes on 2 cores
              *seed], env=ros.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    outputs = {ns: p.communicate(timeout=240)[0] for ns, p in runs.items()}
+    outputs = {ns: p.communicate(timeout=400)[0] for ns, p in runs.items()}
     for ns, p in runs.items():
         assert p.returncode == 0, outputs[ns]
         summary = json.loads((tmp_path / ns[1:] / "summary.json").read_text())

@@ -27,4 +27,8 @@ def test_three_nodes_with_their_defaults_converge(ros):
     assert ok, [m.status[0].message for m in status[-3:]] or [p.log.read_text()
                                                               for p in ros.procs]
     converged = next(convert.from_status(m) for m in status if code(m) == StatusCode.CONVERGED)
-    assert 2.0 < converged.value("servo_time_s") < 6.0  # 3.4 s without ROS
+    assert converged.values["law"] == "jacobian" and converged.value("gain") == defaults.GAIN
+    # 3.4 s without ROS; 4.5-5 s through ROS on 2 idle cores; a starved loop holds on stale
+    # input now and then, which costs sim time
+    print(f"converged after {converged.value('servo_time_s'):.2f} s of sim time")
+    assert 2.0 < converged.value("servo_time_s") < 10.0

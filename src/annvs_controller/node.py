@@ -98,10 +98,10 @@ class ControllerNode(LifecycleNode):
         self.servo.stop()
         sub = self.create_subscription
         self.subs = [
-            sub(PolygonStamped, topics.FEATURES, self.on_features, qos.STREAM),
+            sub(PolygonStamped, topics.FEATURES, self.on_features, qos.LATEST),
             sub(PolygonStamped, topics.FEATURES_DESIRED, self.on_desired, qos.LATCHED),
-            sub(JointState, topics.JOINT_STATES, self.on_joints, qos.STREAM),
-            sub(CameraInfo, topics.CAMERA_INFO, self.on_camera_info, qos.STREAM),
+            sub(JointState, topics.JOINT_STATES, self.on_joints, qos.LATEST),
+            sub(CameraInfo, topics.CAMERA_INFO, self.on_camera_info, qos.LATEST),
             sub(String, topics.ROBOT_DESCRIPTION, self.on_description, qos.LATCHED)]
         return OK
 

@@ -8,6 +8,12 @@ a 1 MB image whose UDP fragments are dropped is not worth retransmitting, and re
 retransmissions of images stall the small reliable topics behind them.
 ``/clock`` uses STREAM too: a reliable publisher serves rclpy's best-effort time source and a
 reliable recorder alike.
+LATEST (reliable, KEEP_LAST 1) is the subscribers' profile where only the newest sample counts:
+the camera's ``/camera/pose``, the controller's ``/camera/features``, ``/joint_states`` and
+``/camera/info``. A subscriber that fell behind for a moment then takes the newest sample
+instead of working through a backlog of up to 100 while its clock (rclpy's time source keeps
+depth 1) runs ahead: on 2 busy cores a 250 Hz backlog had made the camera's poses 0.1-0.2 s
+older than its clock, and it dropped frames as stale.
 """
 
 from rclpy.qos import (
@@ -20,6 +26,12 @@ from rclpy.qos import (
 STREAM = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+LATEST = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

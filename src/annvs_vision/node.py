@@ -62,6 +62,7 @@ class CameraNode(Node):
             raise ParameterError(f"camera/target parameters: {err}") from err
         cv2.setNumThreads(1)  # on cores shared with sim and controller, threads only wait
         self.pose: tuple[float, np.ndarray] | None = None
+        self.t_frame: float | None = None  # the pose stamp of the last frame published
         self.last_image = -math.inf
         self.pub_features = self.create_publisher(PolygonStamped, topics.FEATURES, qos.STREAM)
         self.pub_desired = self.create_publisher(PolygonStamped, topics.FEATURES_DESIRED,
@@ -76,7 +77,7 @@ class CameraNode(Node):
         self.tf = TfPublisher(self)
         self.frames, self.dropped, self.visible = 0, 0, 0  # since the last diagnostics
         Diagnostics(self, "annvs_camera", self.report)
-        self.create_subscription(PoseStamped, topics.CAMERA_POSE, self.on_pose, qos.STREAM)
+        self.create_subscription(PoseStamped, topics.CAMERA_POSE, self.on_pose, qos.LATEST)
         self.create_timer(1.0 / rate, self.tick)
         self.pub_desired.publish(self.features_msg(self.scene.desired_features(), self.now()))
         on_live_change(self, SCHEMA, self.apply)
@@ -124,6 +125,8 @@ class CameraNode(Node):
             self.dropped += 1
             return
         t_pose, T = self.pose  # the frame is taken where and when the camera was: at t_pose
+        if t_pose == self.t_frame:  # no new pose since the last frame (a starved sim): that
+            return  # frame again would be a duplicate with the same stamp
         try:  # build every message first: publish all of the frame or none of it
             out = self.frame_msgs(T, t_pose)
         except ValueError as err:
@@ -132,6 +135,7 @@ class CameraNode(Node):
             return
         for pub, msg in out:
             pub.publish(msg)
+        self.t_frame = t_pose
         self.frames += 1
 
     def frame_msgs(self, T: np.ndarray, t: float) -> list:
