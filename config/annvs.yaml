@@ -5,7 +5,7 @@
   ros__parameters:
     initial_q: [-0.0981329584764995, -1.1405538603424008, 0.29318546921826494, 0.4548791741918121, -0.845652374736007, -1.391065008290295]
     rate: 1000.0
-    publish_rate: 250.0
+    publish_rate: 100.0
     real_time_factor: 1.0
     command_timeout: 0.1
     command_max_age: 0.3

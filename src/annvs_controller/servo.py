@@ -32,7 +32,7 @@ INTEGRAL_LIMIT = 500.0
 """px/s: the integral term λ_i·∫e dt is clamped to this norm (anti-windup)."""
 TRACKING_WINDOW = 0.25  # s: time constant of the average that tells a moving target
 MAX_GAP = 1.0  # s between two frames served beyond which the target-motion estimate restarts
-JOINT_HISTORY = 128  # joint states kept (at 250 Hz: 0.5 s) to interpolate q at a frame stamp
+JOINT_HISTORY = 128  # joint states kept (at 100 Hz: 1.3 s) to interpolate q at a frame stamp
 JOINT_SLACK = 0.005  # s: q at a stamp this far beyond the history's ends is its end value
 LOG_PERIOD = 1.0  # s of wall time between two log lines of one kind
 FOCAL_RANGE = (1.0, 1e6)
