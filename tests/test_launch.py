@@ -36,3 +36,13 @@ def test_graphs_get_distinct_reserved_domain_ids():
         assert env["ROS_DOMAIN_ID"] == str(a)
         assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert launch.ros_env(3, discovery="SUBNET")["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+
+
+def test_a_child_started_nicer_runs_at_that_lower_priority(tmp_path):
+    import os
+
+    log = tmp_path / "nice.log"
+    proc = launch.start([sys.executable, "-c", "import os; print(os.nice(0))"], dict(os.environ),
+                        log, nice=10)
+    assert proc.wait(30) == 0
+    assert int(log.read_text()) == min(os.nice(0) + 10, 19)

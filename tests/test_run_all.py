@@ -75,7 +75,11 @@ def test_killing_the_controller_halts_the_arm_and_fails_the_run(ros, tmp_path):
             convert.from_joint_state(joints[-1], "velocity")).max() > 0.2
 
     assert ros.spin_until(moving_fast, timeout=60), proc.stdout.read() if proc.poll() else ""
-    controller = children(proc.pid)["annvs-controller"]
+    kids = children(proc.pid)
+    controller = kids["annvs-controller"]
+    nice = lambda pid: int(  # noqa: E731 (field 19 of /proc/<pid>/stat)
+        (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[16])
+    assert nice(kids["annvs-record"]) == min(nice(kids["annvs-sim"]) + 10, 19)  # the loop first
 
     os.kill(controller, signal.SIGKILL)
     ros.spin_for(1.5)

@@ -46,6 +46,9 @@ FAILURE_GRACE = 1.0  # sim s the others keep running after a child died: the sim
                      # (command timeout 0.1 s), the recorder records it
 NODES = {"sim": "annvs-sim", "camera": "annvs-camera", "controller": "annvs-controller"}
 MAX_TIME = 3600.0  # s, the largest --max-time
+RECORDER_NICE = 10  # the recorder's CPU priority below the loop's: on 2 saturated cores the
+# control loop goes first (at equal priority it served half the frames of a moving-target run);
+# the recorder buffers, and counts what it drops
 SEED_MAX = 2**32 - 1
 
 
@@ -281,9 +284,10 @@ class Monitor:
                                                                      topics.TARGET_POSE))
         if len(tt) and len(tc):
             t0 = self.servo_start + start  # sim time of the first steady step
-            lags = [pose_error(cams[int(np.clip(np.searchsorted(tc, ts), 0, len(tc) - 1))],
-                               T @ desired_pose)[0] for ts, T in zip(tt, targets, strict=True)
-                    if ts >= t0]
+            i = np.clip(np.searchsorted(tc, tt), 0, len(tc) - 1)  # the camera pose of the
+            lags = [pose_error(cams[k], T @ desired_pose)[0]  # target pose's stamp (a frame's
+                    for ts, T, k in zip(tt, targets, i, strict=True)  # stamp is its pose's):
+                    if ts >= t0 and abs(tc[k] - ts) < 1e-6]  # none where the monitor missed it
             if lags:
                 out |= {"mean_lag_mm": float(np.mean(lags)), "p95_lag_mm":
                         float(np.percentile(lags, 95))}
@@ -341,7 +345,8 @@ def start_node(args: argparse.Namespace, script: str, params: dict, env: dict):
         cmd += ["-r", f"__node:={recorder_name()}"]
     if args.params_file is not None:
         cmd += ["--params-file", str(args.params_file)]
-    proc = launch.start(cmd, env, args.out / f"{script}.log")
+    proc = launch.start(cmd, env, args.out / f"{script}.log",
+                        nice=RECORDER_NICE if script == "annvs-record" else 0)
     proc.log = args.out / f"{script}.log"
     return proc
 

@@ -58,14 +58,15 @@ def ros_env(domain_id: int, base: dict[str, str] | None = None,
 
 
 def start(
-    cmd: Sequence[str], env: dict[str, str], log: Path | None = None
+    cmd: Sequence[str], env: dict[str, str], log: Path | None = None, nice: int = 0
 ) -> subprocess.Popen:
-    """Start ``cmd`` in its own process group, output to ``log`` (or inherited)."""
+    """Start ``cmd`` in its own process group, output to ``log`` (or inherited), ``nice``
+    added to its niceness (> 0: a lower CPU priority)."""
     out = open(log, "wb") if log is not None else None  # noqa: SIM115 (closed with the child)
     try:
         return subprocess.Popen(
             list(cmd), env=env, stdout=out, stderr=subprocess.STDOUT if out else None,
-            start_new_session=True,
+            start_new_session=True, preexec_fn=(lambda: os.nice(nice)) if nice else None,
         )
     finally:
         if out is not None:
