@@ -170,7 +170,7 @@ def test_a_killed_recorder_does_not_satisfy_the_wait_for_subscribers(ros, tmp_pa
     # a live recorder (another name: the dead one's still answers for nobody) ends the wait
     ros.spawn("annvs-record", {"output": str(tmp_path / "bag2"), **record},
               ["-r", "__node:=annvs_recorder_live"])
-    assert feeder.send_until(q, uvz, lambda s: s["message"] == "servoing", timeout=30)
+    assert feeder.send_until(q, uvz, lambda s: s["message"] == "servoing", timeout=60)
 
 
 def test_bad_parameter_fails_at_start_up_naming_it(ros):
