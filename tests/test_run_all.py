@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -126,3 +127,19 @@ def test_run_all_tracks_a_moving_target_and_plots_it(ros, tmp_path):
                             str(tmp_path / "plots")], capture_output=True, text=True, env=ros.env,
                            timeout=120)
     assert plots.returncode == 0 and (tmp_path / "plots" / "tracking.png").is_file(), plots
+
+
+def test_the_target_motion_is_sent_again_until_the_camera_replies(ros):
+    from annvs.run_all import Monitor
+
+    monitor = Monitor(ros.context, count=False)  # no camera node: no reply ever comes
+    try:
+        monitor.start_motion({"target_motion": "linear"})
+        first = monitor._motion
+        monitor.retry_motion(after=0.2)
+        assert monitor._motion is first  # not yet
+        time.sleep(0.3)
+        monitor.retry_motion(after=0.2)
+        assert monitor._motion is not first and not monitor._motion[2].done()  # sent again
+    finally:
+        monitor.node.destroy_node()

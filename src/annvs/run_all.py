@@ -181,13 +181,15 @@ class Monitor:
         self.poses: dict[str, list[bytes]] = {topics.CAMERA_POSE: [], topics.TARGET_POSE: []}
         self.series = series
         self.features = False  # the camera's features flow
+        self._motion_client = None  # the camera's parameter client, for the target motion
+        self._motion: tuple | None = None  # (values, sent, future) until the camera replies
         self.counts: dict[str, int] = {}
         self.node.create_subscription(DiagnosticArray, topics.SERVO_STATUS, self.on_status,
                                       qos.STREAM)
         for name in (topics.CAMERA_POSE, topics.TARGET_POSE):
             self.node.create_subscription(PoseStamped, name, self._keep(name), qos.STREAM, raw=True)
-        self.node.create_subscription(PolygonStamped, topics.FEATURES, self.on_features,
-                                      qos.STREAM, raw=True)
+        self.features_sub = self.node.create_subscription(  # until features flow
+            PolygonStamped, topics.FEATURES, self.on_features, qos.STREAM, raw=True)
         if count:  # without a recorder, whose bag has the counts
             self.node.create_timer(0.5, self.discover)
 
@@ -249,15 +251,29 @@ class Monitor:
         from rclpy.parameter import Parameter
         from rclpy.parameter_client import AsyncParameterClient
 
-        client = AsyncParameterClient(self.node, "annvs_camera")
-        future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+        if self._motion_client is None:
+            self._motion_client = AsyncParameterClient(self.node, "annvs_camera")
+        future = self._motion_client.set_parameters(
+            [Parameter(k, value=v) for k, v in values.items()])
 
         def done(f) -> None:
             bad = [r.reason for r in f.result().results if not r.successful]
             if bad:
                 print(f"annvs: target motion refused by the camera: {bad}", flush=True)
         future.add_done_callback(done)
-        self._motion_client = client  # kept alive until the reply
+        self._motion = (values, time.monotonic(), future)
+
+    def retry_motion(self, after: float = 1.0) -> None:
+        """Send the target motion again while its request has no reply after ``after`` s of
+        wall time (a request sent while the reply path still matches can be lost: the target
+        then never moved)."""
+        if self._motion is None:
+            return
+        values, sent, future = self._motion
+        if future.done():
+            self._motion = None
+        elif time.monotonic() - sent > after:
+            self.start_motion(values)
 
     def tracking(self, desired_pose: np.ndarray) -> dict:
         """Tracking statistics after the transient (from the first tracking status, else the
@@ -405,6 +421,7 @@ def run(args: argparse.Namespace, scenario: Scenario, env: dict, monitor: Monito
                    f"{topics.FEATURES} and /clock")
     if why:
         return why
+    monitor.node.destroy_subscription(monitor.features_sub)  # seen: 50 callbacks/s less
     if "annvs-controller" in params:
         procs["annvs-controller"] = start_node(args, "annvs-controller",
                                                params["annvs-controller"], env)
@@ -449,6 +466,7 @@ def servo(args: argparse.Namespace, monitor: Monitor, procs: dict, executor, clo
             if motion is not None and not monitor.status.holding:
                 monitor.start_motion(motion)
                 motion = None
+            monitor.retry_motion()
             bar.set_postfix_str(f"error {monitor.status.value('error_px'):.2f} px, "
                                 f"{monitor.status.message}", refresh=False)
             bar.update(min(elapsed, args.max_time) - bar.n)
