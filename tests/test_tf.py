@@ -110,8 +110,12 @@ def test_sim_and_camera_publish_tf_that_a_subscriber_and_the_bag_receive(ros, tm
     assert got[0] == topics.WORLD_FRAME
     np.testing.assert_allclose(got[1], convert.from_pose_stamped(target), atol=1e-6)
 
-    # the recorder (and this node) subscribe to /tf_static; then SIGINT finishes the bag
+    # the recorder (and this node) subscribe to /tf_static, and the recorder has discovered the
+    # camera (on a loaded machine its discovery of a new process can lag this node's by seconds;
+    # /tf it subscribed from the sim's publisher); then SIGINT finishes the bag
     assert ros.spin_until(lambda: ros.node.count_subscribers(topics.TF_STATIC) >= 2, timeout=10)
+    line, log = f"recording {topics.resolve(topics.TARGET_POSE)} ", ros.procs[0].log
+    assert ros.spin_until(lambda: line in log.read_text(), 30), log.read_text()
     ros.spin_for(0.5)
     assert launch.stop(ros.procs[0]) == 0
     with AnyReader([bag]) as reader:
