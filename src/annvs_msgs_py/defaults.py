@@ -55,7 +55,7 @@ TRACKING_RATE = 10.0  # px/s: below the threshold with ‖∂ê/∂t‖ (0.25 s 
 
 # --- simulator -----------------------------------------------------------------------------------
 SIM_RATE = 1000.0  # physics steps per second of sim time
-PUBLISH_RATE = 100.0  # /clock, /joint_states, /camera/pose per second of sim time (2 frames each:
-# 250 cost every subscriber 2.5x the callbacks; the default run converged in 3.7-5.3 s vs 3.35)
+PUBLISH_RATE = 100.0  # /clock, /joint_states, /camera/pose per second of sim time (2 per camera
+# frame; 250 cost every subscriber 2.5x the callbacks: the default run took 3.7-5.3 s vs 3.35)
 COMMAND_TIMEOUT = 0.1  # s of sim time without a command after which the arm halts
 COMMAND_MAX_AGE = 0.3  # s: an older command is stale (frames up to INPUT_TIMEOUT old, + latency)

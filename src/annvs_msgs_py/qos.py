@@ -9,8 +9,8 @@ retransmissions of images stall the small reliable topics behind them.
 ``/clock`` uses STREAM too: a reliable publisher serves rclpy's best-effort time source and a
 reliable recorder alike.
 LATEST (reliable, KEEP_LAST 1) is the subscribers' profile where only the newest sample counts:
-the camera's ``/camera/pose``, the controller's ``/camera/features``, ``/joint_states`` and
-``/camera/info``. A subscriber that fell behind for a moment then takes the newest sample
+the camera's ``camera/pose``, the controller's ``camera/features``, ``joint_states`` and
+``camera/camera_info``. A subscriber that fell behind for a moment then takes the newest sample
 instead of working through a backlog of up to 100 while its clock (rclpy's time source keeps
 depth 1) runs ahead: on 2 busy cores a 250 Hz backlog had made the camera's poses 0.1-0.2 s
 older than its clock, and it dropped frames as stale.
