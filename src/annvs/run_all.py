@@ -300,10 +300,10 @@ class Monitor:
                                                                      topics.TARGET_POSE))
         if len(tt) and len(tc):
             t0 = self.servo_start + start  # sim time of the first steady step
-            i = np.clip(np.searchsorted(tc, tt), 0, len(tc) - 1)  # the camera pose of the
-            lags = [pose_error(cams[k], T @ desired_pose)[0]  # target pose's stamp (a frame's
-                    for ts, T, k in zip(tt, targets, i, strict=True)  # stamp is its pose's):
-                    if ts >= t0 and abs(tc[k] - ts) < 1e-6]  # none where the monitor missed it
+            cam_at = dict(zip(tc.tolist(), cams, strict=True))  # a frame's stamp is its pose's:
+            lags = [pose_error(cam_at[ts], T @ desired_pose)[0]  # none where the monitor
+                    for ts, T in zip(tt.tolist(), targets, strict=True)  # missed that pose
+                    if ts >= t0 and ts in cam_at]
             if lags:
                 out |= {"mean_lag_mm": float(np.mean(lags)), "p95_lag_mm":
                         float(np.percentile(lags, 95))}
