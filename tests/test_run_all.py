@@ -83,16 +83,18 @@ def test_killing_the_controller_halts_the_arm_and_fails_the_run(ros, tmp_path):
     assert nice(kids["annvs-record"]) == min(nice(kids["annvs-sim"]) + 10, 19)  # the loop first
 
     os.kill(controller, signal.SIGKILL)
-    ros.spin_for(1.5)
     # from the last command this test saw (the sim may have got one or two more that a killed
     # publisher could not redeliver to us): command timeout 0.1 s + a ramp down at 20 rad/s²
     # from ≤ 1 rad/s, plus a margin for those
-    t_last = max(convert.from_stamp(m.header.stamp) for m in commands)
-    after = [(convert.from_stamp(m.header.stamp) - t_last,
-              np.abs(convert.from_joint_state(m, "velocity")).max()) for m in joints]
-    moving = [(t, v) for t, v in after if t > 0.4 and v >= 1e-2]
+    def after() -> list[tuple[float, float]]:
+        t_last = max(convert.from_stamp(m.header.stamp) for m in commands)
+        return [(convert.from_stamp(m.header.stamp) - t_last,
+                 np.abs(convert.from_joint_state(m, "velocity")).max()) for m in joints]
+
+    # the sim lives on for run_all's grace (1 s of sim time, however slow), holding the arm
+    assert ros.spin_until(lambda: any(t > 0.8 for t, _ in after()), timeout=30)
+    moving = [(t, v) for t, v in after() if t > 0.4 and v >= 1e-2]
     assert not moving, moving[:5]
-    assert any(t > 0.6 for t, _ in after)  # the sim lives on (run_all's grace), holding the arm
     output, _ = proc.communicate(timeout=60)
     assert proc.returncode != 0
     assert "annvs-controller exited" in output

@@ -528,6 +528,17 @@ def print_table(summaries: list[dict]) -> None:
                                                                                 strict=True)))
 
 
+def linger(executor, clock: SimClock, sim_s: float, wall_s: float) -> None:
+    """Spin until the sim's clock has advanced ``sim_s`` (a starved sim takes longer than its
+    real-time factor says), has been silent for 1 s, or ``wall_s`` of wall time have passed."""
+    start, end = clock.now, time.monotonic() + wall_s
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+        if sim_s and (start is None or clock.now - start >= sim_s
+                      or time.monotonic() - clock.received > 1.0):
+            return
+
+
 def servo_once(args: argparse.Namespace, scenario: Scenario) -> dict:
     """One run of the whole system with ``args.law`` into ``args.out``; its summary."""
     domain = launch.held_domain_id() if args.domain_id is None else args.domain_id
@@ -551,13 +562,12 @@ def servo_once(args: argparse.Namespace, scenario: Scenario) -> dict:
           flush=True)
     try:
         outcome = run(args, scenario, env, monitor, executor, procs, clock)
-        grace = LINGER
         if dead(procs):
-            grace = FAILURE_GRACE / args.real_time_factor
-            print(f"annvs: {outcome}; stopping the others in {grace:.1f} s", flush=True)
-        end = time.monotonic() + grace
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+            print(f"annvs: {outcome}; stopping the others after {FAILURE_GRACE:.1f} s of sim "
+                  "time", flush=True)
+            linger(executor, clock, FAILURE_GRACE, FAILURE_GRACE / args.real_time_factor * 10)
+        else:
+            linger(executor, clock, 0.0, LINGER)
     except KeyboardInterrupt:
         outcome = "interrupted"
     finally:
