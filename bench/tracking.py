@@ -30,7 +30,7 @@ from annvs_controller.episodes import run_episode, scenario_scene
 from annvs_controller.laws import JacobianLaw
 from annvs_controller.scenarios import random_scenario
 from annvs_controller.servo import ServoParams
-from annvs_msgs_py.defaults import ANN_REFINE
+from annvs_msgs_py.defaults import ANN_REFINE, TRACKING_GAIN
 from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera
@@ -53,11 +53,13 @@ def cases(noise: list[float]) -> list[dict]:
 
 
 def _init(compensation: bool, floor: float = np.nan, integral_gain: float = 0.0,
-          model: str = str(SHIPPED_MODEL), refine: int = ANN_REFINE) -> None:
+          model: str = str(SHIPPED_MODEL), refine: int = ANN_REFINE,
+          tracking_gain: float = TRACKING_GAIN) -> None:
     robot, camera = Puma560(), CentralCamera()
     _W.update(robot=robot, camera=camera, sim=Simulator(robot), floor=floor, model=model,
               refine=refine,
-              params=ServoParams(target_compensation=compensation, integral_gain=integral_gain))
+              params=ServoParams(target_compensation=compensation, integral_gain=integral_gain,
+                                 tracking_gain=tracking_gain))
 
 
 def _run(job: tuple[str, dict, int]) -> dict:
@@ -157,6 +159,8 @@ def main() -> None:
     p.add_argument("--compensation", choices=["on", "off"], default="on")
     p.add_argument("--integral-gain", type=float, default=0.0,
                    help="the servo's integral_gain (1/s; 0: off, the default)")
+    p.add_argument("--tracking-gain", type=float, default=TRACKING_GAIN,
+                   help="the servo's tracking_gain (1/s; 0: the gain throughout)")
     p.add_argument("--model", default=str(SHIPPED_MODEL), help="the ANN's model file")
     p.add_argument("--refine", type=int, default=ANN_REFINE, choices=range(MAX_REFINE + 1),
                    help="the ANN law's corrections against the forward model (ANNLaw.refine; "
@@ -166,13 +170,12 @@ def main() -> None:
     a = p.parse_args()
     t0 = time.perf_counter()
     ctx = get_context("fork")
-    with ctx.Pool(a.workers, _init, (a.compensation == "on", np.nan, a.integral_gain,
-                                     a.model, a.refine)) as pool:
+    init = (a.compensation == "on", np.nan, a.integral_gain, a.model, a.refine, a.tracking_gain)
+    with ctx.Pool(a.workers, _init, init) as pool:
         floor_rows = pool.map(_run, [("jacobian", {"motion": "linear y", "speed": 0.0,
                                                     "noise": 0.5}, s) for s in range(a.starts)])
     floor = float(np.mean([r["mean_px"] for r in floor_rows]))  # static target, noise only
-    with ctx.Pool(a.workers, _init, (a.compensation == "on", floor, a.integral_gain,
-                                     a.model, a.refine)) as pool:
+    with ctx.Pool(a.workers, _init, (*init[:1], floor, *init[2:])) as pool:
         jobs = [(law, c, s) for law in a.laws for c in cases(a.noise) for s in range(a.starts)]
         rows = pool.map(_run, jobs, chunksize=2)
         conv = pool.map(_static, range(a.static), chunksize=8) if a.static else []
@@ -186,7 +189,8 @@ def main() -> None:
           f"{static['median_time_s']:.2f} s")
     for text, ok in verdicts:
         print(f"{'PASS' if ok else 'FAIL'}  {text}")
-    print(f"\ncompensation {a.compensation}, integral gain {a.integral_gain:g}, model "
+    print(f"\ncompensation {a.compensation}, integral gain {a.integral_gain:g}, tracking gain "
+          f"{a.tracking_gain:g}, model "
           f"{a.model}, ANN refine {a.refine}, {a.starts} starts per case, "
           f"{time.perf_counter() - t0:.0f} s wall on {a.workers} workers")
     if a.json:
@@ -194,6 +198,7 @@ def main() -> None:
             json.dump({"rows": table, "static": static, "noise_floor_px": floor,
                        "goals": [{"goal": t, "pass": ok} for t, ok in verdicts],
                        "compensation": a.compensation, "integral_gain": a.integral_gain,
+                       "tracking_gain": a.tracking_gain,
                        "model": a.model, "refine": a.refine}, f, indent=1)
 
 

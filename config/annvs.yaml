@@ -54,6 +54,7 @@
     tracking_gamma: 0.0135
     integral_gain: 0.0
     tracking_rate: 10.0
+    tracking_gain: 4.0
     wait_for_subscribers: 1
     wait_for_status_subscribers: 0
     lifecycle: false

@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from annvs_controller.ann import (
 from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, Observation
 from annvs_controller.scenarios import default_scenario
+from annvs_controller.servo import ServoParams, make_law
 
 SMALL = train.TrainConfig(hidden=(32, 32), epochs=120, batch=256, patience=20, seed=0)
 
@@ -223,16 +225,19 @@ def pattern_obs(patterns, rows) -> list[Observation]:
     return out
 
 
+@pytest.mark.parametrize("gain", [None, 4.0])
 @pytest.mark.parametrize("refine", [0, 1])
 @pytest.mark.parametrize("model", ["small", "factored"])
-def test_fused_step_equals_reference_step(model, refine, small_model, factored, patterns, robot,
-                                          camera):
+def test_fused_step_equals_reference_step(model, refine, gain, small_model, factored, patterns,
+                                          robot, camera):
     """Bit for bit for the network alone; to rounding with the corrections (the fused step
-    builds L by one matmul of monomials, the reference by ``visjac_p``)."""
+    builds L by one matmul of monomials, the reference by ``visjac_p``); at the trained gain and
+    at another one (``Observation.gain``)."""
     path = (small_model if model == "small" else factored)[0]
     fast = ANNLaw.load(path, robot, camera, refine=refine)
     ref = ANNLaw.load(path, robot, camera, refine=refine)
     for obs in pattern_obs(patterns, slice(0, None, 97)):
+        obs.gain = gain
         a, b = fast.step(obs), ref.reference_step(obs)
         if refine:
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
@@ -260,6 +265,43 @@ def test_each_correction_shrinks_the_error_to_the_jacobian_law(patterns, robot, 
                              / np.linalg.norm(teacher, axis=1)))
     assert 0.005 < err[0] < 0.2, err  # the network alone: a few %
     assert err[1] < 0.1 * err[0] and err[2] < err[1], err
+
+
+def test_at_another_gain_the_network_follows_the_jacobian_law_at_that_gain(patterns, robot,
+                                                                           camera):
+    """M(x) is -λ·dt·J⁻¹L⁺ at the trained λ; at λ' the law scales it (``ANNLaw._gain``): the
+    network alone stays a few % off the Jacobian law at λ', the corrections bring it close."""
+    jac = JacobianLaw(robot, camera, max_joint_velocity=np.inf, joint_margin=0.0)
+    err = []
+    for r in (0, 2):
+        law = ANNLaw.load(SHIPPED_MODEL, robot, camera, max_joint_velocity=np.inf,
+                          joint_margin=0.0, refine=r)
+        rel = []
+        for o in pattern_obs(patterns, slice(0, None, 7)):
+            o.gain = 2.0 * law.mlp.gain
+            qd, qd_j = law.step(o), jac.step(o)
+            assert law.info["source"] == "ann"
+            rel.append(np.linalg.norm(qd - qd_j) / np.linalg.norm(qd_j))
+        err.append(np.median(rel))
+    assert err[0] < 0.2 and err[1] < 0.01 * err[0], err
+    o = pattern_obs(patterns, slice(0, 1))[0]
+    at_own = ANNLaw.load(SHIPPED_MODEL, robot, camera, max_joint_velocity=np.inf)
+    a = at_own.step(o)
+    o.gain = at_own.mlp.gain
+    np.testing.assert_array_equal(at_own.step(o), a)  # its own gain: the same bits
+
+
+def test_a_direct_network_refuses_another_gain(robot, camera, patterns):
+    direct = SimpleNamespace(structure="direct", gain=2.0)
+    with pytest.raises(ValueError, match="tracking_gain 4: a direct network"):
+        make_law(ServoParams(law="ann", tracking_gain=4.0), robot, camera, direct)
+    o = pattern_obs(patterns, slice(0, 1))[0]
+    assert ANNLaw._gain(SimpleNamespace(mlp=direct), o) == 2.0  # no gain asked: its own
+    o.gain = 4.0
+    with pytest.raises(ValueError, match="trained gain 2, not 4"):
+        ANNLaw._gain(SimpleNamespace(mlp=direct), o)
+    factored = make_law(ServoParams(law="ann"), robot, camera, MLP.load(SHIPPED_MODEL))
+    assert factored._gain(o) == 4.0
 
 
 def test_refine_is_checked(robot, camera, small_model):

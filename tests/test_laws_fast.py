@@ -64,3 +64,14 @@ def test_fused_step_returns_a_new_array_each_call():
     a_copy = a.copy()
     law.step(obs[1])
     np.testing.assert_array_equal(a, a_copy)
+
+
+def test_an_observations_gain_is_the_law_at_that_gain():
+    rng = np.random.default_rng(4)
+    fixed = JacobianLaw(ROBOT, CAMERA, gain=4.0)
+    for law in (JacobianLaw(ROBOT, CAMERA), JacobianLaw(ROBOT, CAMERA, adaptive=(4, 0.4, 30))):
+        for obs in (random_observation(rng) for _ in range(20)):
+            obs = replace(obs, e_dot=rng.normal(0, 5, 16), gain=4.0)
+            np.testing.assert_array_equal(law.step(obs), fixed.step(obs))
+            np.testing.assert_array_equal(law.reference_step(obs), fixed.reference_step(obs))
+            assert law.info["gain"] == 4.0

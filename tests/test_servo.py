@@ -269,6 +269,26 @@ def test_below_the_threshold_a_moving_target_is_tracking_a_still_one_converged(r
     assert servo.step(star, 0.0, 0.0).status.code == StatusCode.CONVERGED
 
 
+@pytest.mark.parametrize("tracking_gain", [4.0, 0.0])
+def test_the_gain_is_the_tracking_gain_while_the_target_moves(robot, camera, world,
+                                                              tracking_gain):
+    sc = world[0]
+    servo = ready_servo(robot, camera, world, tracking_gain=tracking_gain)
+    star = world[1].desired_features()
+    gains, rates = [], []
+    for k in range(30):  # as above: the target drifts at 20 px/s in u, the arm stands still
+        t = k * DT
+        uv = star.uv + np.array([[20.0 * (t - 0.5)], [0.0]])
+        servo.set_joints(sc.q_star, t)
+        status = servo.step(Features(uv, star.depth, star.visible), t, t).status
+        gains.append(status.value("gain"))
+        rates.append(status.value("target_rate_px_s"))
+    moving = np.array(rates) > servo.params.tracking_rate
+    assert moving[:3].sum() == 0 and moving[-5:].all()
+    expect = np.where(moving, tracking_gain or servo.params.gain, servo.params.gain)
+    np.testing.assert_array_equal(gains, expect)
+
+
 def test_q_at_a_frame_stamp_is_interpolated_in_the_joint_history():
     servo = Servo()
     for k in range(5):

@@ -399,10 +399,11 @@ class ANNLaw:
         e_norm = math.sqrt(e @ e)
         if np.count_nonzero(np.abs(x - m._mid) <= m._half) != N_INPUTS:  # not MLP.in_range
             return self._outside(x, e_norm, obs)
+        lam = self._gain(obs)
         # Finite and bounded inputs, finite weights and tanh: the output is finite.
-        dq = self._factored(x) if m.structure == "factored" else self._single(x)
+        dq = self._factored(x, lam) if m.structure == "factored" else self._single(x, lam)
         if self.refine:
-            dq = self._refined(dq, obs)
+            dq = self._refined(dq, obs, lam)
         qd = dq * self._rate
         q = obs.q.tolist()
         if not (all(map(le, self._lo_l, q)) and all(map(le, q, self._hi_l))):  # near a limit
@@ -414,8 +415,21 @@ class ANNLaw:
         ratio = max(map(mul, map(abs, qd.tolist()), self._inv_qd_max_l))
         return qd / ratio if ratio > 1.0 else qd
 
-    def _single(self, x: np.ndarray) -> np.ndarray:
-        """Δq of the ``direct`` and ``gain`` networks: ``MLP.__call__`` on the buffers."""
+    def _gain(self, obs: Observation) -> float:
+        """λ of this step: the network's own, or the observation's (``Observation.gain``), which
+        a ``gain`` or ``factored`` network meets exactly: its M(x) is -λ·dt·J_θ⁻¹L⁺ at its own
+        λ, so at λ' the joint change is (λ'/λ)·M(x)·(e + ∂ê/∂t/λ'). A ``direct`` network has no
+        such form: ValueError."""
+        if obs.gain is None or obs.gain == self.mlp.gain:
+            return self.mlp.gain
+        if self.mlp.structure == "direct":
+            raise ValueError(f"a direct network runs at its trained gain {self.mlp.gain:g}, "
+                             f"not {obs.gain:g}")
+        return obs.gain
+
+    def _single(self, x: np.ndarray, lam: float) -> np.ndarray:
+        """Δq of the ``direct`` and ``gain`` networks at gain ``lam`` (``_gain``):
+        ``MLP.__call__`` on the buffers."""
         m, h1, h2, y = self.mlp, self._h1, self._h2, self._y
         np.matmul(m._W1, x, out=h1)
         h1 += m._b1
@@ -428,12 +442,14 @@ class ANNLaw:
         if self._M is None:
             return y.copy()
         z = self._z  # Δq = M(x)·augmented_error(x), the same operations
-        np.divide(self._edot, m.gain, out=z)
+        np.divide(self._edot, lam, out=z)
         np.add(self._e, z, out=z)
-        return self._M @ z
+        dq = self._M @ z
+        return dq if lam == m.gain else dq * (lam / m.gain)
 
-    def _factored(self, x: np.ndarray) -> np.ndarray:
-        """Δq = A(q)·B(s)·z of the ``factored`` network: ``MLP.__call__`` on the buffers."""
+    def _factored(self, x: np.ndarray, lam: float) -> np.ndarray:
+        """Δq = A(q)·B(s)·z of the ``factored`` network at gain ``lam`` (``_gain``):
+        ``MLP.__call__`` on the buffers."""
         m = self.mlp
         f = self._fbuf["a"][0]
         np.sin(x[33:38], out=f[:5])  # joint_features
@@ -450,19 +466,23 @@ class ANNLaw:
             np.matmul(W3, h2, out=y)
             y += b3
         z = self._z
-        np.divide(self._edot, m.gain, out=z)
+        np.divide(self._edot, lam, out=z)
         np.add(self._e, z, out=z)
         np.matmul(self._B, z, out=self._Bz)
-        return self._A @ self._Bz
+        dq = self._A @ self._Bz
+        return dq if lam == m.gain else dq * (lam / m.gain)
 
-    def _refined(self, dq: np.ndarray, obs: Observation) -> np.ndarray:
-        """``refine`` corrections of Δq (``model_residual``) with the buffers' M(x) and z."""
-        f = self._forward
+    def _refined(self, dq: np.ndarray, obs: Observation, lam: float) -> np.ndarray:
+        """``refine`` corrections of Δq (``model_residual``) with the buffers' M(x) and z, at
+        gain ``lam``."""
+        f, g = self._forward, lam / self.mlp.gain
         J = pin.computeFrameJacobian(f._model, f._data, obs.q, f._fid, pin.LOCAL)
         L = f.stacked(obs.uv, obs.uv_star, obs.depth)[:, :6]
+        lam_dt = self._lam_dt if g == 1.0 else lam * self.mlp.frame_dt
         for _ in range(self.refine):
-            w = model_residual(dq, L, J, self._z, self._lam_dt)
-            dq = dq + (self._A @ (self._B @ w) if self._M is None else self._M @ w)
+            w = model_residual(dq, L, J, self._z, lam_dt)
+            step = self._A @ (self._B @ w) if self._M is None else self._M @ w
+            dq = dq + (step if g == 1.0 else g * step)
         return dq
 
     def reference_step(self, obs: Observation) -> np.ndarray:
@@ -472,14 +492,17 @@ class ANNLaw:
         e_norm = math.sqrt(e @ e)
         if not self.mlp.in_range(x):
             return self._outside(x, e_norm, obs)
+        lam = self._gain(obs)
+        g = lam / self.mlp.gain
         # Finite and bounded inputs, finite weights and tanh: the output is finite.
-        dq = self.mlp(x)
+        dq = self.mlp(x) if g == 1.0 else g * self.mlp.apply(x, augmented_error(x, lam))
         if self.refine:
             J = self.robot.jacobe(obs.q, frame=CAMERA_FRAME)
             L = self.camera.visjac_p(obs.uv, obs.depth)
-            z = augmented_error(x, self.mlp.gain)
+            z, lam_dt = augmented_error(x, lam), lam * self.mlp.frame_dt
             for _ in range(self.refine):
-                dq = dq + self.mlp.apply(x, model_residual(dq, L, J, z, self._lam_dt))
+                step = self.mlp.apply(x, model_residual(dq, L, J, z, lam_dt))
+                dq = dq + (step if g == 1.0 else g * step)
         qd = dq * self._rate
         q = obs.q
         if ((q < self._lo) | (q > self._hi)).any():  # near a joint limit (laws.limit_margin)

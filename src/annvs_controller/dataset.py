@@ -56,6 +56,7 @@ from annvs_controller.scenarios import (
     episode_conditions,
     sample_scenario,
 )
+from annvs_controller.servo import ServoParams
 from annvs_msgs_py.defaults import FRAME_DT, GAIN, JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
 from annvs_sim.simulator import Simulator
@@ -144,8 +145,10 @@ def _episode(seed: int) -> dict:
     lab = Labeller(teacher, actor)
     scene = scenario_scene(scenario, camera, c.motion, c.noise_px, c.focal_scale, seed=int(seed))
     converge_px = cfg.converge_px if c.noise_px == 0 else cfg.noisy_converge_px
+    # fresh sim: its clock starts at 0 whichever worker; no tracking gain: the labels and the
+    # network's M(x) are at the teacher's gain (the ANN law scales M to a tracking gain exactly)
     res = run_episode(scenario, lab, scene, max_time, FRAME_DT, converge_px,
-                      sim=Simulator(robot))  # fresh: its clock starts at 0 whichever worker
+                      sim=Simulator(robot), params=ServoParams(tracking_gain=0.0))
     tail = res.errors[res.times >= res.time - TAIL_S] if res.steps else np.array([np.inf])
     out = {"seed": int(seed), "kind": c.kind, "reason": res.reason, "converged": res.converged,
            "tail_error_px": float(tail.mean()), "noise_px": c.noise_px,

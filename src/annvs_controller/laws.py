@@ -35,6 +35,7 @@ class Observation:
     dq_prev: np.ndarray  # (6,) previous joint change Δq_{k-1} = q_k - q_{k-1}, rad
     dt: float  # visual sample period, s
     e_dot: np.ndarray | None = None  # (2N,) target-motion term ∂ê/∂t (+ integral), px/s
+    gain: float | None = None  # λ (1/s) for this step instead of the law's own (tracking_gain)
 
 
 class Law(Protocol):
@@ -154,7 +155,8 @@ class JacobianLaw:
 
     ``robot`` provides ``jacobe(q, frame)``, ``qlim`` and its Pinocchio ``model``/``data``;
     ``camera`` provides ``visjac_p``, ``K`` and ``pp`` (read once, at construction).
-    ``gain`` is λ (1/s); ``adaptive`` = (λ0, λ∞, λ'0) replaces it by ViSP's adaptive gain.
+    ``gain`` is λ (1/s); ``adaptive`` = (λ0, λ∞, λ'0) replaces it by ViSP's adaptive gain;
+    an observation's ``gain`` replaces both for that step.
     The command is saturated as a whole vector to ``max_joint_velocity`` and joints within
     ``joint_margin`` of a limit do not move further towards it.
     """
@@ -242,7 +244,8 @@ class JacobianLaw:
         Le = self._Le
         G = Le.T @ Le  # [LᵀL, Lᵀe; eᵀL, eᵀe]
         e_norm = math.sqrt(G[6, 6])
-        lam = self.gain if self.adaptive is None else adaptive_gain(e_norm, *self.adaptive)
+        lam = obs.gain if obs.gain is not None else self.gain if self.adaptive is None else \
+            adaptive_gain(e_norm, *self.adaptive)
         w = _la.eigvalsh_lo(G[:6, :6])
         if w[0] > 1e-6 * w[-1]:
             if obs.e_dot is None:
@@ -272,7 +275,8 @@ class JacobianLaw:
         """Eq. 12 as the composition of the named functions (Eq. 3, 4, 14, DLS, limits)."""
         e = feature_error(obs.uv, obs.uv_star)
         e_norm = float(np.linalg.norm(e))
-        lam = self.gain if self.adaptive is None else adaptive_gain(e_norm, *self.adaptive)
+        lam = obs.gain if obs.gain is not None else self.gain if self.adaptive is None else \
+            adaptive_gain(e_norm, *self.adaptive)
         v_c = ibvs_velocity(obs.uv, obs.uv_star, obs.depth, self.camera, lam,
                             self.interaction, obs.depth_star, obs.e_dot)
         J_c = self.robot.jacobe(obs.q, frame=self.frame)

@@ -54,6 +54,9 @@ SCHEMA: list[Param] = [
     Param("tracking_rate", defaults.TRACKING_RATE, "px/s: below converge_threshold with the "
           "target-motion estimate above this is 'tracking'", 0.0, 1e4, lambda v: v > 0,
           "0 < value <= 10000", live=True),
+    Param("tracking_gain", defaults.TRACKING_GAIN, "IBVS gain (1/s) while the target moves (the "
+          "target-motion estimate above tracking_rate); 0 = gain throughout", 0.0, 100.0,
+          expect="0 <= value <= 100", live=True),
     Param("wait_for_subscribers", 1, "hold at start-up until this many subscribers listen to "
           "joint_command (the sim; run_all adds its recorder)", 0, 100),
     Param("wait_for_status_subscribers", 0, "and this many to servo/status (run_all: itself "
@@ -74,4 +77,5 @@ def servo_params(values: dict[str, Any]) -> ServoParams:
         converge_threshold=values["converge_threshold"], input_timeout=values["input_timeout"],
         adaptive_gain=tuple(adaptive) if len(adaptive) == 3 else None,
         **{k: values[k] for k in ("target_compensation", "tracking_alpha", "tracking_beta",
-                                  "tracking_gamma", "integral_gain", "tracking_rate")})
+                                  "tracking_gamma", "integral_gain", "tracking_rate",
+                                  "tracking_gain")})

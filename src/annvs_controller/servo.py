@@ -60,6 +60,7 @@ class ServoParams:
     tracking_gamma: float = defaults.TRACKING_GAMMA
     integral_gain: float = defaults.INTEGRAL_GAIN
     tracking_rate: float = defaults.TRACKING_RATE
+    tracking_gain: float = defaults.TRACKING_GAIN
 
     def __post_init__(self):
         if self.law not in LAWS or self.fallback not in FALLBACKS:
@@ -77,6 +78,9 @@ def make_law(params: ServoParams, robot, camera: CentralCamera, mlp=None) -> Law
         return jacobian
     from annvs_controller.ann import ANNLaw
 
+    if params.tracking_gain and getattr(mlp, "structure", "") == "direct":
+        raise ValueError(f"tracking_gain {params.tracking_gain:g}: a direct network runs at its "
+                         "trained gain only (set tracking_gain 0)")
     return ANNLaw(mlp, robot, camera, jacobian if params.fallback == "jacobian" else None,
                   params.max_joint_velocity, params.joint_margin, params.ann_refine)
 
@@ -292,7 +296,11 @@ class Servo:
         e = feature_error(frame.uv, star.uv)
         q_frame = self.q_at(stamp)
         e_dot = self._target_term(frame, e, q_frame, dt)
-        obs = Observation(frame.uv, star.uv, frame.depth, star.depth, q, dq_prev, dt, e_dot)
+        rate = self._moving(dt)
+        p = self.params
+        gain = p.tracking_gain if p.tracking_gain and rate > p.tracking_rate else None
+        obs = Observation(frame.uv, star.uv, frame.depth, star.depth, q, dq_prev, dt, e_dot,
+                          gain)
         try:
             qd = np.asarray(self.law.step(obs), dtype=float)
         except Exception as err:  # noqa: BLE001 (any failure of a law holds the arm, node stays up)
@@ -307,13 +315,13 @@ class Servo:
         if self.t_servo is None:
             self.t_servo = stamp
         e_norm = math.sqrt(e @ e)
-        rate = self._moving(dt)
         code = StatusCode.SERVOING
-        if e_norm < self.params.converge_threshold:
-            code = StatusCode.TRACKING if rate > self.params.tracking_rate else \
-                StatusCode.CONVERGED
+        if e_norm < p.converge_threshold:
+            code = StatusCode.TRACKING if rate > p.tracking_rate else StatusCode.CONVERGED
         values = self._values(e_norm, stamp, (time.perf_counter() - start) * 1e6, self.law.info)
         values["target_rate_px_s"] = rate
+        if gain is not None:
+            values["gain"] = gain
         return Command(qd, q, Status(code, "", values), stamp)
 
     def _target_term(self, frame: Features, e: np.ndarray, q: np.ndarray | None,

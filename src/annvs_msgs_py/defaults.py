@@ -52,6 +52,7 @@ TRACKING_GAMMA = 0.0135
 INTEGRAL_GAIN = 0.0  # λ_i (1/s) of the optional integral term, 0 = off
 ANN_REFINE = 2  # ANN law: corrections of the network's Δq against the forward model (Eq. 2)
 TRACKING_RATE = 10.0  # px/s: below the threshold with ‖∂ê/∂t‖ (0.25 s average) above: tracking
+TRACKING_GAIN = 4.0  # λ (1/s) while ‖∂ê/∂t‖ (0.25 s average) > TRACKING_RATE, 0 = keep GAIN
 
 # --- simulator -----------------------------------------------------------------------------------
 SIM_RATE = 1000.0  # physics steps per second of sim time
