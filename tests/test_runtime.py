@@ -5,9 +5,11 @@ import time
 
 import pytest
 import rclpy
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from std_msgs.msg import String
 
-from annvs_msgs_py.runtime import ParameterError, Throttle, declare
+from annvs_msgs_py.runtime import ParameterError, Polled, Throttle, declare
 
 
 @pytest.fixture
@@ -64,3 +66,25 @@ def test_throttle_logs_once_a_period_per_kind_and_counts_the_rest():
     log.log("stale", "stale again", "error")
     assert lines[-1] == ("error", "stale again (and 999 more since the last)")
     assert log.suppressed == {"foreign": 999}
+
+
+def test_a_polled_subscription_is_never_served_by_the_executor_but_can_be_taken(node):
+    n = node()
+    served, taken = [], []
+    sub = n.create_subscription(String, "polled", served.append, 10, callback_group=Polled(),
+                                raw=True)
+    pub = n.create_publisher(String, "polled", 10)
+    executor = SingleThreadedExecutor(context=n.context)
+    executor.add_node(n)
+    end = time.monotonic() + 10
+    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    for k in range(5):
+        pub.publish(String(data=str(k)))
+    while len(taken) < 5 and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)  # it never waits on the polled subscription
+        with sub.handle:
+            while (m := sub.handle.take_message(String, True)) is not None:
+                taken.append(m[0])
+    assert served == [] and len(taken) == 5
+    executor.shutdown()

@@ -27,6 +27,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -183,6 +184,22 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> Non
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+class Polled(CallbackGroup):
+    """A callback group that no executor serves: its entities stay out of every wait set and
+    their owner takes from them itself. The sim polls its command subscription on its physics
+    tick this way, so a flood of commands wakes nothing and costs at most one QoS depth of takes
+    per tick (DDS keeps only the newest samples)."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
 
 
 class Throttle:

@@ -6,7 +6,8 @@ asks for, then publishes ``/clock``, ``/joint_states``, ``/camera/pose`` and ``/
 ... link6) stamped with sim time; ``/tf_static`` (link6 -> flange -> camera_optical) is latched;
 ``/diagnostics`` once a second (wall clock).
 ``/joint_command`` (JointState, velocity field) sets the velocity target; commands older than
-``command_timeout`` bring the arm to a smooth halt. ``/robot_description`` is latched.
+``command_timeout`` bring the arm to a smooth halt. ``/robot_description`` is latched. Commands
+are taken on the tick (``runtime.Polled``), not by the executor: a flood wakes nothing.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from annvs_sim.simulator import Simulator
 
 MAX_CATCH_UP = 0.1  # s of sim time: a longer stall (a paused process) is skipped, not replayed
 MAX_COMMAND_BYTES = 4096  # a 6-joint JointState is ~300 B of CDR; larger ones are not decoded
-COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # only the latest counts
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # the newest 10 per tick
 
 
 class SimNode(Node):
@@ -61,8 +62,9 @@ class SimNode(Node):
         self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, qos.STREAM)
         self.pub_pose = self.create_publisher(PoseStamped, topics.CAMERA_POSE, qos.STREAM)
         self.pub_urdf = self.create_publisher(String, topics.ROBOT_DESCRIPTION, qos.LATCHED)
-        self.sub_cmd = self.create_subscription(JointState, topics.JOINT_COMMAND,
-                                                self.on_command, COMMAND_QOS, raw=True)
+        self.sub_cmd = self.create_subscription(JointState, topics.JOINT_COMMAND, self.obey,
+                                                COMMAND_QOS, callback_group=runtime.Polled(),
+                                                raw=True)  # taken by take_commands
         name = v["commander"] and self.resolve_node_name(v["commander"])
         self.commander = Commander(lambda: runtime.publisher_gids(self, self.sub_cmd.topic_name),
                                    robot.qd_max, v["command_max_age"], name)
@@ -79,6 +81,7 @@ class SimNode(Node):
         self.publish_state()
 
     def on_tick(self) -> None:
+        self.take_commands()
         due = int((time.monotonic() - self.wall0) * self.rtf / self.sim.dt) - self.steps
         if due * self.sim.dt > MAX_CATCH_UP:  # stalled: skip the lost wall time
             self.steps += due - self.tick_steps
@@ -118,11 +121,13 @@ class SimNode(Node):
         self.sim.command_timeout = changes.get("command_timeout", self.sim.command_timeout)
         self.commander.timeout = changes.get("command_max_age", self.commander.timeout)
 
-    def on_command(self, raw: bytes) -> None:
-        """Take every command waiting (at most the QoS depth), newest first, and obey the
-        newest one the commander accepts: a flood costs one take each, and the physics steps
-        only on the timer, so older commands would be overwritten unread anyway."""
-        waiting = [raw]
+    def take_commands(self) -> None:
+        """On each tick, before the physics steps: take the commands waiting (at most the QoS
+        depth, the newest; DDS drops older ones unread) and obey the newest one the commander
+        accepts. The physics steps only on the tick, so a command is obeyed at the same sim time
+        as if it had been taken on arrival; a flood costs at most ``COMMAND_QOS.depth`` takes a
+        tick and no wake-ups."""
+        waiting = []
         with self.sub_cmd.handle:
             while (taken := self.sub_cmd.handle.take_message(JointState, True)) is not None:
                 waiting.append(taken[0])
