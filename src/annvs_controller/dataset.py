@@ -114,6 +114,7 @@ class Config:
     gain: float = GAIN
     fallback: bool = False  # ANN falls back to the Jacobian law outside its training range
     refine: int = 0  # ANNLaw.refine: 0 = the network alone (training, DAgger)
+    tracking_gain: float = 0.0  # the servo's; 0 for patterns: labels, M(x) at the teacher's gain
     record: bool = True  # return the patterns (else only the per-episode summary)
 
 
@@ -145,10 +146,9 @@ def _episode(seed: int) -> dict:
     lab = Labeller(teacher, actor)
     scene = scenario_scene(scenario, camera, c.motion, c.noise_px, c.focal_scale, seed=int(seed))
     converge_px = cfg.converge_px if c.noise_px == 0 else cfg.noisy_converge_px
-    # fresh sim: its clock starts at 0 whichever worker; no tracking gain: the labels and the
-    # network's M(x) are at the teacher's gain (the ANN law scales M to a tracking gain exactly)
+    # fresh sim: its clock starts at 0 whichever worker
     res = run_episode(scenario, lab, scene, max_time, FRAME_DT, converge_px,
-                      sim=Simulator(robot), params=ServoParams(tracking_gain=0.0))
+                      sim=Simulator(robot), params=ServoParams(tracking_gain=cfg.tracking_gain))
     tail = res.errors[res.times >= res.time - TAIL_S] if res.steps else np.array([np.inf])
     out = {"seed": int(seed), "kind": c.kind, "reason": res.reason, "converged": res.converged,
            "tail_error_px": float(tail.mean()), "noise_px": c.noise_px,

@@ -32,7 +32,7 @@ import numpy as np
 from annvs_controller import dataset
 from annvs_controller.ann import MAX_REFINE, MLP, SHIPPED_MODEL
 from annvs_controller.scenarios import FAMILIES
-from annvs_msgs_py.defaults import ANN_REFINE
+from annvs_msgs_py.defaults import ANN_REFINE, TRACKING_GAIN
 
 NOISY_CONVERGE_PX = 3.0
 
@@ -83,7 +83,8 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
         for law, path, r in laws:
             cfg = dataset.Config(model=path, family=name, converge_px=0.5,
                                  noisy_converge_px=NOISY_CONVERGE_PX, max_time=max_time,
-                                 fallback=True, record=False, refine=r)
+                                 fallback=True, record=False, refine=r,
+                                 tracking_gain=TRACKING_GAIN)  # as the node runs
             res = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}")
             rows[(name, law)] = summarise(res, path is not None)
     return rows
