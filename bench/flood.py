@@ -2,7 +2,8 @@
 
     .venv/bin/python bench/flood.py [--rate 40000] [--seconds 5] [--publishers 2] [--json F]
 
-Starts annvs-sim (real_time_factor 1) and annvs-record in a fresh ROS graph, then
+Starts annvs-sim (real_time_factor 1) and annvs-record (10 nice levels below, as run_all does)
+in a fresh ROS graph, then
 ``--publishers`` processes that together send ``--rate`` valid zero-velocity JointState commands
 per second on /joint_command for ``--seconds``. A bench node follows /joint_states: the sim's
 real-time factor during the flood (1 - the sim time lost, from the last /joint_states before the
@@ -24,6 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from annvs.run_all import RECORDER_NICE
 from annvs_bag.bagfile import BagReader, header_stamp_ns
 from annvs_msgs_py import launch, topics
 
@@ -72,7 +74,8 @@ def run(rate: float, seconds: float, publishers: int, tmp: Path, src: Path | Non
     nodes_env = dict(env, PYTHONPATH=str(src)) if src else env
     bag = tmp / "bag"
     rec = launch.start(launch.node_command("annvs-record", {
-        "output": str(bag), "include": f"^{re.escape(COMMAND)}$"}), nodes_env, tmp / "rec.log")
+        "output": str(bag), "include": f"^{re.escape(COMMAND)}$"}), nodes_env, tmp / "rec.log",
+        nice=RECORDER_NICE)  # below the sim, as run_all starts it
     sim = launch.start(launch.node_command("annvs-sim"), nodes_env, tmp / "sim.log")
     rclpy.init()
     node = rclpy.create_node("bench_flood_observer")
