@@ -375,7 +375,6 @@ class ANNLaw:
             raise ValueError(f"refine {self.refine}: needs a camera and a gain or factored "
                              f"network (this one is {m.structure!r})")
         if self.refine:
-            self._lam_dt = m.gain * m.frame_dt
             self._forward = JacobianLaw(self.robot, self.camera)  # its fused Eq. 14 and J_θ
 
     @classmethod
@@ -400,10 +399,13 @@ class ANNLaw:
         if np.count_nonzero(np.abs(x - m._mid) <= m._half) != N_INPUTS:  # not MLP.in_range
             return self._outside(x, e_norm, obs)
         lam = self._gain(obs)
+        g = lam / m.gain
         # Finite and bounded inputs, finite weights and tanh: the output is finite.
         dq = self._factored(x, lam) if m.structure == "factored" else self._single(x, lam)
+        if g != 1.0:
+            dq = dq * g
         if self.refine:
-            dq = self._refined(dq, obs, lam)
+            dq = self._refined(dq, obs, lam, g)
         qd = dq * self._rate
         q = obs.q.tolist()
         if not (all(map(le, self._lo_l, q)) and all(map(le, q, self._hi_l))):  # near a limit
@@ -428,8 +430,8 @@ class ANNLaw:
         return obs.gain
 
     def _single(self, x: np.ndarray, lam: float) -> np.ndarray:
-        """Δq of the ``direct`` and ``gain`` networks at gain ``lam`` (``_gain``):
-        ``MLP.__call__`` on the buffers."""
+        """Δq of the ``direct`` network, M(x)·(e + ∂ê/∂t/``lam``) of the ``gain`` one:
+        ``MLP.__call__`` on the buffers (``step`` scales M to ``lam``)."""
         m, h1, h2, y = self.mlp, self._h1, self._h2, self._y
         np.matmul(m._W1, x, out=h1)
         h1 += m._b1
@@ -444,12 +446,11 @@ class ANNLaw:
         z = self._z  # Δq = M(x)·augmented_error(x), the same operations
         np.divide(self._edot, lam, out=z)
         np.add(self._e, z, out=z)
-        dq = self._M @ z
-        return dq if lam == m.gain else dq * (lam / m.gain)
+        return self._M @ z
 
     def _factored(self, x: np.ndarray, lam: float) -> np.ndarray:
-        """Δq = A(q)·B(s)·z of the ``factored`` network at gain ``lam`` (``_gain``):
-        ``MLP.__call__`` on the buffers."""
+        """A(q)·B(s)·z of the ``factored`` network, z = e + ∂ê/∂t/``lam``: ``MLP.__call__`` on
+        the buffers (``step`` scales it to ``lam``)."""
         m = self.mlp
         f = self._fbuf["a"][0]
         np.sin(x[33:38], out=f[:5])  # joint_features
@@ -469,16 +470,15 @@ class ANNLaw:
         np.divide(self._edot, lam, out=z)
         np.add(self._e, z, out=z)
         np.matmul(self._B, z, out=self._Bz)
-        dq = self._A @ self._Bz
-        return dq if lam == m.gain else dq * (lam / m.gain)
+        return self._A @ self._Bz
 
-    def _refined(self, dq: np.ndarray, obs: Observation, lam: float) -> np.ndarray:
+    def _refined(self, dq: np.ndarray, obs: Observation, lam: float, g: float) -> np.ndarray:
         """``refine`` corrections of Δq (``model_residual``) with the buffers' M(x) and z, at
-        gain ``lam``."""
-        f, g = self._forward, lam / self.mlp.gain
+        gain ``lam`` (M scaled by g = ``lam`` / the trained gain)."""
+        f = self._forward
         J = pin.computeFrameJacobian(f._model, f._data, obs.q, f._fid, pin.LOCAL)
         L = f.stacked(obs.uv, obs.uv_star, obs.depth)[:, :6]
-        lam_dt = self._lam_dt if g == 1.0 else lam * self.mlp.frame_dt
+        lam_dt = lam * self.mlp.frame_dt
         for _ in range(self.refine):
             w = model_residual(dq, L, J, self._z, lam_dt)
             step = self._A @ (self._B @ w) if self._M is None else self._M @ w

@@ -188,6 +188,12 @@ class JacobianLaw:
         self._eps2 = self.eps**2 * (1.0 + 1e-9)
         self._n = 0
 
+    def _gain(self, obs: Observation, e_norm: float) -> float:
+        """λ of this step (1/s): the observation's, else the constant or the adaptive gain."""
+        if obs.gain is not None:
+            return obs.gain
+        return self.gain if self.adaptive is None else adaptive_gain(e_norm, *self.adaptive)
+
     def _buffers(self, n: int) -> None:
         """Preallocate the fused step's arrays for n points."""
         self._n = n
@@ -244,8 +250,7 @@ class JacobianLaw:
         Le = self._Le
         G = Le.T @ Le  # [LᵀL, Lᵀe; eᵀL, eᵀe]
         e_norm = math.sqrt(G[6, 6])
-        lam = obs.gain if obs.gain is not None else self.gain if self.adaptive is None else \
-            adaptive_gain(e_norm, *self.adaptive)
+        lam = self._gain(obs, e_norm)
         w = _la.eigvalsh_lo(G[:6, :6])
         if w[0] > 1e-6 * w[-1]:
             if obs.e_dot is None:
@@ -275,8 +280,7 @@ class JacobianLaw:
         """Eq. 12 as the composition of the named functions (Eq. 3, 4, 14, DLS, limits)."""
         e = feature_error(obs.uv, obs.uv_star)
         e_norm = float(np.linalg.norm(e))
-        lam = obs.gain if obs.gain is not None else self.gain if self.adaptive is None else \
-            adaptive_gain(e_norm, *self.adaptive)
+        lam = self._gain(obs, e_norm)
         v_c = ibvs_velocity(obs.uv, obs.uv_star, obs.depth, self.camera, lam,
                             self.interaction, obs.depth_star, obs.e_dot)
         J_c = self.robot.jacobe(obs.q, frame=self.frame)
