@@ -199,6 +199,10 @@ def test_bad_parameter_fails_at_start_up_naming_it(ros):
     proc = ros.spawn("annvs-controller", {"law": "ann", "model_path": str(direct)})
     assert proc.wait(timeout=20) == 2
     assert "parameter 'ann_refine':" in proc.log.read_text()
+    proc = ros.spawn("annvs-controller", {"law": "ann", "model_path": str(direct),
+                                          "ann_refine": 0})  # nor a tracking gain to scale it
+    assert proc.wait(timeout=20) == 2
+    assert "parameter 'tracking_gain':" in proc.log.read_text()
 
 
 @pytest.mark.parametrize("refine", [None, 0])

@@ -83,11 +83,13 @@ class ControllerNode(LifecycleNode):
                 self.error = f"parameter 'model_path': {err}"
                 self.get_logger().error(f"configure failed: {self.error}")
                 return TransitionCallbackReturn.FAILURE
-            if mlp.structure == "direct" and self.values["ann_refine"]:
-                self.error = (f"parameter 'ann_refine': {path} is a 'direct' network, without the "
-                              "matrix M(x) the corrections use: set ann_refine:=0")
-                self.get_logger().error(f"configure failed: {self.error}")
-                return TransitionCallbackReturn.FAILURE
+            for name in ("ann_refine", "tracking_gain"):  # both need the network's M(x)
+                if mlp.structure == "direct" and self.values[name]:
+                    self.error = (f"parameter '{name}': {path} is a 'direct' network, without "
+                                  "the matrix M(x) that the corrections use and a tracking gain "
+                                  f"scales: set {name}:=0")
+                    self.get_logger().error(f"configure failed: {self.error}")
+                    return TransitionCallbackReturn.FAILURE
         try:
             self.servo = Servo(servo_params(self.values), mlp=mlp,
                                log=self.get_logger().warning)
