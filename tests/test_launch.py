@@ -40,9 +40,14 @@ def test_graphs_get_distinct_reserved_domain_ids():
 
 def test_a_child_started_nicer_runs_at_that_lower_priority(tmp_path):
     import os
+    from pathlib import Path
 
     log = tmp_path / "nice.log"
-    proc = launch.start([sys.executable, "-c", "import os; print(os.nice(0))"], dict(os.environ),
-                        log, nice=10)
+    code = ("import os, pathlib; g = pathlib.Path('/proc/self/autogroup'); "
+            "print(os.nice(0), g.read_text().split('nice')[1] if g.exists() else 'none')")
+    proc = launch.start([sys.executable, "-c", code], dict(os.environ), log, nice=10)
     assert proc.wait(30) == 0
-    assert int(log.read_text()) == min(os.nice(0) + 10, 19)
+    nice, group = log.read_text().split()
+    assert int(nice) == min(os.nice(0) + 10, 19)
+    if Path("/proc/self/autogroup").exists():  # autogroup: the child's new session's group
+        assert int(group) == 10                   # (which starts at nice 0) is niced too

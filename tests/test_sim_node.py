@@ -1,5 +1,7 @@
 """``annvs-sim`` as a real process: topics, commands, halt on timeout, bad input, reset."""
 
+from pathlib import Path
+
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
@@ -8,6 +10,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from annvs_msgs_py import convert, defaults, qos, runtime, topics
+from annvs_sim.node import DDS_NICE
 from annvs_sim.puma560 import Puma560
 
 TIMEOUT = 0.1
@@ -123,6 +126,20 @@ def test_bad_commands_are_ignored_and_the_node_lives_on(ros):
     _, q, _ = latest(states)
     np.testing.assert_allclose(v, 0.3, atol=0.02)
     assert np.all(q - q0 > 0.03)
+
+
+def test_the_dds_threads_run_below_the_physics(ros):
+    """Under a flood the DDS threads must not take the cores the sim's clock needs: every one
+    of them runs at DDS_NICE, the threads of the node itself (physics, executor) at 0."""
+    proc, _, _ = start_sim(ros)
+    tasks = {}
+    for task in Path(f"/proc/{proc.pid}/task").iterdir():
+        stat = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        tasks[task.name] = ((task / "comm").read_text().strip(), int(stat[16]))  # nice
+    dds = [nice for name, nice in tasks.values() if name.startswith("dds.")]
+    own = [nice for name, nice in tasks.values() if not name.startswith("dds.")]
+    assert len(dds) >= 3 and set(dds) == {DDS_NICE}, tasks
+    assert len(own) >= 2 and 0 in own, tasks
 
 
 def test_reset_service_returns_to_the_initial_pose(ros):

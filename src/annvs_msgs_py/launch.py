@@ -57,16 +57,31 @@ def ros_env(domain_id: int, base: dict[str, str] | None = None,
     return env
 
 
+def lower_priority(nice: int) -> None:
+    """Add ``nice`` to this process's niceness and to its session's scheduling group's.
+
+    With the kernel's autogroup scheduling (``/proc/sys/kernel/sched_autogroup_enabled``, on in
+    most distributions) each session is one group and the groups share the CPUs equally whatever
+    their processes' niceness: a niced process in a session of its own would still take a full
+    group's share. Measured under a command flood on 2 cores: the recorder at nice 10 took
+    0.67 cores, the sim 0.33."""
+    os.nice(nice)
+    with contextlib.suppress(OSError):  # no autogroup (disabled, or not Linux): nice suffices
+        group = Path("/proc/self/autogroup")
+        now = int(group.read_text().split("nice")[1])
+        group.write_text(str(min(19, now + nice)))
+
+
 def start(
     cmd: Sequence[str], env: dict[str, str], log: Path | None = None, nice: int = 0
 ) -> subprocess.Popen:
-    """Start ``cmd`` in its own process group, output to ``log`` (or inherited), ``nice``
-    added to its niceness (> 0: a lower CPU priority)."""
+    """Start ``cmd`` in its own session and process group, output to ``log`` (or inherited),
+    ``nice`` added to its niceness (> 0: a lower CPU priority), see ``lower_priority``."""
     out = open(log, "wb") if log is not None else None  # noqa: SIM115 (closed with the child)
     try:
         return subprocess.Popen(
             list(cmd), env=env, stdout=out, stderr=subprocess.STDOUT if out else None,
-            start_new_session=True, preexec_fn=(lambda: os.nice(nice)) if nice else None,
+            start_new_session=True, preexec_fn=(lambda: lower_priority(nice)) if nice else None,
         )
     finally:
         if out is not None:

@@ -11,12 +11,15 @@ node.
 from __future__ import annotations
 
 import array
+import contextlib
 import math
+import os
 import re
 import sys
 import time
 from collections import Counter
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -200,6 +203,31 @@ class Polled(CallbackGroup):
 
     def ending_execution(self, entity) -> None:
         pass
+
+
+DDS_THREADS = "dds."  # Fast DDS 2.14 names its threads dds.shm.<port>, dds.udp.<port>, dds.ev...
+
+
+def lower_dds_threads(nice: int) -> int:
+    """Raise the niceness of this process's DDS threads to ``nice`` (a lower CPU priority);
+    the number lowered now. Linux only (elsewhere: 0).
+
+    Those threads take in every sample that arrives, wanted or not, and answer its protocol
+    (acknowledgements, heartbeats). Under a command flood on saturated cores they competed with
+    the sim's physics thread, which then waited for a core for up to 0.75 s at a tick
+    (measured: the run-queue delay in /proc/thread-self/schedstat). Unloaded, niceness changes
+    nothing. Idempotent: call it again for threads started later."""
+    lowered = 0
+    with contextlib.suppress(OSError):  # no /proc/self/task: not Linux
+        for task in Path("/proc/self/task").iterdir():
+            with contextlib.suppress(OSError):  # a thread that has just ended
+                if not (task / "comm").read_text().startswith(DDS_THREADS):
+                    continue
+                tid = int(task.name)
+                if os.getpriority(os.PRIO_PROCESS, tid) < nice:
+                    os.setpriority(os.PRIO_PROCESS, tid, nice)
+                    lowered += 1
+    return lowered
 
 
 class Throttle:

@@ -1,17 +1,22 @@
 """``annvs-sim``: the PUMA 560 simulator as a ROS 2 node, and the clock of the system.
 
-A wall timer ticks every ``1 / publish_rate / real_time_factor`` s; each tick advances the
-Simulator by as many ``1 / rate`` physics steps as the wall clock (scaled by real_time_factor)
-asks for, then publishes ``/clock``, ``/joint_states``, ``/camera/pose`` and ``/tf`` (world -> link1
-... link6) stamped with sim time; ``/tf_static`` (link6 -> flange -> camera_optical) is latched;
-``/diagnostics`` once a second (wall clock).
+A physics thread ticks every ``1 / publish_rate / real_time_factor`` s of wall time; each tick
+advances the Simulator by as many ``1 / rate`` physics steps as the wall clock (scaled by
+real_time_factor) asks for, then publishes ``/clock``, ``/joint_states``, ``/camera/pose`` and
+``/tf`` (world -> link1 ... link6) stamped with sim time; ``/tf_static`` (link6 -> flange ->
+camera_optical) is latched; ``/diagnostics`` once a second (wall clock).
 ``/joint_command`` (JointState, velocity field) sets the velocity target; commands older than
 ``command_timeout`` bring the arm to a smooth halt. ``/robot_description`` is latched. Commands
-are taken on the tick (``runtime.Polled``), not by the executor: a flood wakes nothing.
+are taken on the tick (``runtime.Polled``), not by the executor: a flood wakes nothing. The
+executor serves only the services, parameters and diagnostics: a tick costs no wait-set rebuild
+(that was half the node's CPU time), and the two threads share the simulator under one lock. The
+DDS threads run ``DDS_NICE`` below the physics thread, so that input (a flood) cannot take the
+cores the clock needs.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -36,6 +41,7 @@ from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
 
 MAX_CATCH_UP = 0.1  # s of sim time: a longer stall (a paused process) is skipped, not replayed
+DDS_NICE = 10  # the DDS threads' niceness: below the physics thread's (0)
 MAX_COMMAND_BYTES = 4096  # a 6-joint JointState is ~300 B of CDR; larger ones are not decoded
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # the newest 10 per tick
 
@@ -75,10 +81,36 @@ class SimNode(Node):
         self.tf = TfPublisher(self, frames.static_transforms(robot), self.sim.t)
         self.tick_steps = max(1, round(rate / self.publish_rate))
         self.wall0, self.steps = time.monotonic(), 0
-        self.create_timer(1.0 / self.publish_rate / self.rtf, self.on_tick)
         self.last_report = (self.wall0, self.sim.t)
         Diagnostics(self, "annvs_sim", self.report)
         self.publish_state()
+        self.lock, self.stopping = threading.Lock(), threading.Event()
+        self.failure: BaseException | None = None
+        self.failed = self.create_guard_condition(self.raise_failure)
+        self.physics = threading.Thread(target=self.run, name="physics", daemon=True)
+        self.physics.start()
+
+    def run(self) -> None:
+        """The physics thread: a tick every period of wall time (late ticks are not bunched:
+        ``on_tick`` catches up on the steps). An error in a tick ends the node, as it would in
+        an executor callback, through ``raise_failure`` on the executor's thread."""
+        period = 1.0 / self.publish_rate / self.rtf
+        runtime.lower_dds_threads(DDS_NICE)
+        deadline = time.monotonic()
+        try:
+            while True:
+                deadline = max(deadline + period, time.monotonic())
+                if self.stopping.wait(deadline - time.monotonic()):
+                    return
+                with self.lock:
+                    self.on_tick()
+        except Exception as err:  # noqa: BLE001 (handed to the executor's thread)
+            if not self.stopping.is_set() and self.context.ok():  # not a publish racing SIGINT
+                self.failure = err
+                self.failed.trigger()
+
+    def raise_failure(self) -> None:
+        raise RuntimeError(f"physics tick failed: {self.failure!r}") from self.failure
 
     def on_tick(self) -> None:
         self.take_commands()
@@ -102,12 +134,15 @@ class SimNode(Node):
 
     def report(self):
         """Diagnostics of the last second: sim time, achieved real-time factor, command state."""
-        (wall0, t0), wall, t = self.last_report, time.monotonic(), self.sim.t
+        runtime.lower_dds_threads(DDS_NICE)  # any started since
+        with self.lock:
+            t, commanded = self.sim.t, self.sim.commanded
+        (wall0, t0), wall = self.last_report, time.monotonic()
         self.last_report = (wall, t)
         rtf = (t - t0) / (wall - wall0)
         ok = abs(rtf - self.rtf) <= 0.1 * self.rtf
         values = {"sim_time_s": f"{t:.3f}", "real_time_factor": f"{rtf:.3f}",
-                  "commanded": self.sim.commanded}
+                  "commanded": commanded}
         if ok:
             return DiagnosticStatus.OK, "ok", values
         return DiagnosticStatus.WARN, f"real-time factor {rtf:.2f}, asked {self.rtf:.2f}", values
@@ -118,8 +153,9 @@ class SimNode(Node):
 
     def apply(self, changes: dict) -> None:
         """Live parameters: the command timeout and the largest command age."""
-        self.sim.command_timeout = changes.get("command_timeout", self.sim.command_timeout)
-        self.commander.timeout = changes.get("command_max_age", self.commander.timeout)
+        with self.lock:
+            self.sim.command_timeout = changes.get("command_timeout", self.sim.command_timeout)
+            self.commander.timeout = changes.get("command_max_age", self.commander.timeout)
 
     def take_commands(self) -> None:
         """On each tick, before the physics steps: take the commands waiting (at most the QoS
@@ -159,12 +195,15 @@ class SimNode(Node):
         return True
 
     def destroy_node(self) -> None:
+        self.stopping.set()
+        self.physics.join()
         print(f"annvs-sim: commands {dict(self.commander.counts)}", flush=True)
         super().destroy_node()
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self.sim.reset()
-        response.success, response.message = True, f"reset to {self.sim.q.round(4).tolist()}"
+        with self.lock:
+            self.sim.reset()
+            response.success, response.message = True, f"reset to {self.sim.q.round(4).tolist()}"
         return response
 
 
