@@ -5,7 +5,8 @@
 Starts annvs-sim (real_time_factor 1) and annvs-record (10 nice levels below, as run_all does)
 in a fresh ROS graph, then
 ``--publishers`` processes that together send ``--rate`` valid zero-velocity JointState commands
-per second on /joint_command for ``--seconds``. A bench node follows /joint_states: the sim's
+per second on /joint_command for ``--seconds`` (serialized once, published as bytes: the
+fastest a Python process can send). A bench node follows /joint_states: the sim's
 real-time factor during the flood (1 - the sim time lost, from the last /joint_states before the
 flood to the first one a second after it, per wall second of flood) and the largest wall-clock
 gap between two /joint_states as the bench receives them. Then the bag is read back: commands
@@ -35,6 +36,7 @@ COMMAND = topics.resolve(topics.JOINT_COMMAND)  # the recorder matches absolute 
 def publish(rate: float, seconds: float, start: float) -> None:
     """Flood process: at the common ``start`` (epoch s), ``rate * seconds`` commands."""
     import rclpy
+    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
     from annvs_msgs_py import qos
@@ -45,8 +47,8 @@ def publish(rate: float, seconds: float, start: float) -> None:
     end = time.monotonic() + 30
     while pub.get_subscription_count() < 2 and time.monotonic() < end:  # sim and recorder
         time.sleep(0.01)
-    msg = JointState(name=list(topics.JOINT_NAMES), position=[0.0] * 6, velocity=[0.0] * 6,
-                     effort=[0.0] * 6)
+    msg = serialize_message(JointState(name=list(topics.JOINT_NAMES), position=[0.0] * 6,
+                                       velocity=[0.0] * 6, effort=[0.0] * 6))  # sent as CDR
     time.sleep(max(0.0, start - time.time()))
     n, total = 0, int(rate * seconds)
     t0 = time.monotonic()
