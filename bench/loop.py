@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/loop.py                 # camera at 50 and 100 Hz, 10 s each
     .venv/bin/python bench/loop.py --rates 50 --image-rates 0 30   # without, with 30 Hz images
+    .venv/bin/python bench/loop.py --rates 100 --baseline /tmp/base/src --repeat 2  # before/after
 
 Starts annvs-sim, annvs-camera (``rate`` = 50 or 100 Hz) and annvs-controller in an isolated
 graph, servos the default scenario and keeps servoing at the goal. A bench node receives both
@@ -76,7 +77,9 @@ def ros_free_compute(rate: float, seconds: float) -> float:
     return float(np.median(r.compute_us))
 
 
-def measure(rate: float, seconds: float, image_rate: float = 0.0) -> dict:
+def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | None = None) -> dict:
+    """One loop run; the nodes run the code in ``src`` (another checkout's ``src`` folder, for a
+    before/after comparison in one run) or this environment's."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PolygonStamped
@@ -85,14 +88,16 @@ def measure(rate: float, seconds: float, image_rate: float = 0.0) -> dict:
 
     env = launch.ros_env(launch.held_domain_id())
     os.environ.update(env)
+    nodes_env = dict(env, PYTHONPATH=str(src)) if src else env
     sc = default_scenario()
     log = Path(tempfile.gettempdir()) / "annvs-bench-loop.log"
     procs = [
-        launch.start(launch.node_command("annvs-sim", {"initial_q": sc.q0.tolist()}), env, log),
+        launch.start(launch.node_command("annvs-sim", {"initial_q": sc.q0.tolist()}), nodes_env,
+                     log),
         launch.start(launch.node_command("annvs-camera", {
             "rate": rate, "image_rate": image_rate, "target_pose": xyz_rpy(sc.target_pose),
-            "desired_pose": xyz_rpy(sc.desired_pose)}), env, log),
-        launch.start(launch.node_command("annvs-controller", {}), env, log),
+            "desired_pose": xyz_rpy(sc.desired_pose)}), nodes_env, log),
+        launch.start(launch.node_command("annvs-controller", {}), nodes_env, log),
     ]
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -137,7 +142,8 @@ def measure(rate: float, seconds: float, image_rate: float = 0.0) -> dict:
         rclpy.try_shutdown(context=context)
     lat = np.array(latency) * 1e3
     span = stamps[-1] - stamps[0] if len(stamps) > 1 else float("nan")
-    return {"rate": rate, "image_rate": image_rate, "images": images / seconds,
+    return {"code": str(src) if src else "this", "rate": rate, "image_rate": image_rate,
+            "images": images / seconds,
             "achieved": (len(stamps) - 1) / span, "n": len(lat),
             "median": np.median(lat), "p99": np.percentile(lat, 99),
             "compute": np.median(compute) if compute else float("nan"),
@@ -150,17 +156,24 @@ def main() -> None:
     p.add_argument("--image-rates", type=float, nargs="+", default=[0.0],
                    help="camera image rates (Hz); > 0: the bench node subscribes to the image")
     p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--baseline", type=Path, default=None,
+                   help="also run the nodes of this src folder (e.g. from `git archive main src | "
+                        "tar -x -C /tmp/base`: /tmp/base/src), alternating with this code")
+    p.add_argument("--repeat", type=int, default=1, help="runs of each code")
     add_json_argument(p)
     args = p.parse_args()
-    rows = [measure(rate, args.seconds, image) for rate in args.rates for image in args.image_rates]
+    codes = [args.baseline, None] if args.baseline else [None]
+    rows = [measure(rate, args.seconds, image, src) for rate in args.rates
+            for image in args.image_rates for _ in range(args.repeat) for src in codes]
     print()
     rep = Report("loop")
-    rep.table("latency", [("camera rate (Hz)", ".0f"), ("image subscriber: images/s", "s"),
+    rep.table("latency", [("code", "s"), ("camera rate (Hz)", ".0f"),
+                          ("image subscriber: images/s", "s"),
                           ("commands/s achieved (sim)", ".1f"), ("frames", "d"),
                           ("latency median (ms)", ".2f"), ("latency p99 (ms)", ".2f"),
                           ("Servo.step in the node, median (µs)", ".0f"),
                           ("Servo.step ROS-free, median (µs)", ".0f"), ("node / ROS-free", ".2f")],
-              [(r["rate"], f"{r['images']:.1f} (image_rate {r['image_rate']:.0f})"
+              [(r["code"], r["rate"], f"{r['images']:.1f} (image_rate {r['image_rate']:.0f})"
                 if r["image_rate"] else "none", r["achieved"], r["n"], r["median"], r["p99"],
                 r["compute"], r["ros_free"], r["compute"] / r["ros_free"]) for r in rows])
     rep.write(args.json)

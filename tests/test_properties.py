@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PolygonStamped, PoseStamped
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
@@ -230,3 +230,66 @@ def test_cdr_header_of_any_bytes_is_a_header_or_value_error(data):
         return
     assert isinstance(frame, str) and len(data) >= 16 + len(frame.encode()) + 1
     assert isinstance(stamp, float)
+
+
+features_uvz = st.lists(st.tuples(finite, finite, finite), min_size=0, max_size=12)
+
+
+@SETTINGS
+@given(uvz=features_uvz, sec=st.integers(0, 2**31 - 1), nsec=st.integers(0, 999_999_999),
+       frame=st.text(max_size=40).filter(lambda f: "\0" not in f), cut=st.integers(0, 200))
+def test_features_read_from_cdr_as_rclpy_decodes_them_and_any_truncation_refused(
+        uvz, sec, nsec, frame, cut):
+    msg = convert.to_polygon(np.array(uvz, dtype=float).reshape(-1, 3), frame)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+    raw = serialize_message(msg)
+    decoded = deserialize_message(raw, PolygonStamped)
+    got, stamp = convert.features_from_cdr(raw, len(uvz))
+    want = convert.from_features(decoded, len(uvz))
+    for field in ("uv", "depth", "visible"):
+        np.testing.assert_array_equal(getattr(got, field), getattr(want, field))
+    assert stamp == convert.from_stamp(decoded.header.stamp)
+    if cut < len(raw):  # a message cut anywhere is refused, never misread
+        with pytest.raises(ValueError):
+            convert.features_from_cdr(raw[:cut])
+    with pytest.raises(ValueError, match="points"):  # the count is checked
+        convert.features_from_cdr(raw, len(uvz) + 1)
+
+
+@SETTINGS
+@given(uvz=features_uvz.filter(len), i=st.integers(0, 100), value=bad)
+def test_features_from_cdr_refuse_non_finite_points(uvz, i, value):
+    msg = convert.to_polygon(np.array(uvz, dtype=float).reshape(-1, 3), "camera")
+    i %= 3 * len(uvz)
+    setattr(msg.polygon.points[i // 3], "xyz"[i % 3], value)
+    raw = serialize_message(msg)
+    with pytest.raises(ValueError, match="non-finite"):
+        convert.features_from_cdr(raw)
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.binary(max_size=160))
+def test_features_from_cdr_of_any_bytes_are_features_or_value_error(data):
+    try:
+        f, stamp = convert.features_from_cdr(data)
+    except ValueError:
+        return
+    assert f.uv.shape == (2, f.depth.size) and np.all(np.isfinite(f.uv)) and stamp >= -2**31
+
+
+@SETTINGS
+@given(q=six | st.none(), qd=six | st.none(), tau=six | st.none(),
+       t=st.floats(0, 1e6, allow_nan=False),
+       frame=st.text(max_size=60).filter(lambda f: "\0" not in f))
+def test_joint_state_cdr_decodes_to_the_message_of_to_joint_state(q, qd, tau, t, frame):
+    want = convert.to_joint_state(q, qd, tau, t)
+    want.header.frame_id = frame
+    assert deserialize_message(convert.joint_state_cdr(q, qd, tau, t, frame), JointState) == want
+
+
+@SETTINGS
+@given(q=six, i=st.integers(0, 5), value=bad)
+def test_joint_state_cdr_refuses_non_finite_values(q, i, value):
+    q[i] = value
+    with pytest.raises(ValueError, match="non-finite"):
+        convert.joint_state_cdr(q, [0.0] * 6, [0.0] * 6)

@@ -7,9 +7,15 @@ the servo core's; this node reads parameters, converts messages and publishes. A
 (rclpy.lifecycle): configure loads and checks the model and takes the inputs, activate commands;
 ``lifecycle:=false`` (default) goes through both at start-up. Services ``~/pause_servo``
 (SetBool), ``~/start``, ``~/stop`` (Trigger); live parameters (``params.SCHEMA``).
+camera/features is served on a thread of its own (``runtime.ServedApart``): a frame is stepped
+as it is taken, not after whatever the executor is doing (joint states, clock, camera info,
+services) and its wait-set rebuild; the other callbacks share the servo with it under one lock.
 """
 
 from __future__ import annotations
+
+import functools
+import threading
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped
@@ -28,6 +34,7 @@ from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.runtime import (
     LiveSubscribers,
     ParameterError,
+    ServedApart,
     Throttle,
     declare_schema,
     default_to_sim_time,
@@ -39,6 +46,17 @@ from annvs_msgs_py.status import StatusCode
 
 WATCHDOG_PERIOD = 0.05  # s of wall time
 OK = TransitionCallbackReturn.SUCCESS
+ZEROS = (0.0,) * 6
+
+
+def locked(method):
+    """Run a callback of the executor's thread under the node's lock (the servo is shared with
+    the thread that serves camera/features)."""
+    @functools.wraps(method)
+    def run(self, *args):
+        with self.lock:
+            return method(self, *args)
+    return run
 
 
 class ControllerNode(LifecycleNode):
@@ -48,6 +66,7 @@ class ControllerNode(LifecycleNode):
         self.values = declare_schema(self, SCHEMA)
         self.servo: Servo | None = None
         self.active, self.subs, self.error, self.gid = False, [], "", ""
+        self.lock, self.features = threading.RLock(), None
         self.cmd_pub = self.create_publisher(JointState, topics.JOINT_COMMAND, qos.STREAM)
         self.status_pub = self.create_publisher(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
         self.state_pub = self.create_publisher(Float64MultiArray, topics.SERVO_STATE, qos.STREAM)
@@ -62,7 +81,7 @@ class ControllerNode(LifecycleNode):
         on_live_change(self, SCHEMA, self.apply)
         self._jump = self.get_clock().create_jump_callback(
             JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1)),
-            post_callback=lambda _jump: self.servo and self.servo.clock_jumped(self.now()))
+            post_callback=self.on_jump)
         self.create_timer(WATCHDOG_PERIOD, self.watchdog, clock=Clock(
             clock_type=ClockType.STEADY_TIME))
         if not self.values["lifecycle"]:
@@ -72,6 +91,7 @@ class ControllerNode(LifecycleNode):
 
     # --- lifecycle ------------------------------------------------------------------------------
 
+    @locked
     def on_configure(self, _state: LifecycleState) -> TransitionCallbackReturn:
         """Load and check the model, build the servo (stopped) and take its inputs."""
         mlp = None
@@ -99,19 +119,22 @@ class ControllerNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self.servo.stop()
         sub = self.create_subscription
+        self.features = ServedApart(self, PolygonStamped, topics.FEATURES, self.on_features,
+                                    qos.LATEST, self.lock, raw=True)
         self.subs = [
-            sub(PolygonStamped, topics.FEATURES, self.on_features, qos.LATEST),
             sub(PolygonStamped, topics.FEATURES_DESIRED, self.on_desired, qos.LATCHED),
             sub(JointState, topics.JOINT_STATES, self.on_joints, qos.LATEST),
             sub(CameraInfo, topics.CAMERA_INFO, self.on_camera_info, qos.LATEST),
             sub(String, topics.ROBOT_DESCRIPTION, self.on_description, qos.LATCHED)]
         return OK
 
+    @locked
     def on_activate(self, _state: LifecycleState) -> TransitionCallbackReturn:
         self.active = True
         self.servo.start()
         return OK
 
+    @locked
     def on_deactivate(self, _state: LifecycleState) -> TransitionCallbackReturn:
         self.servo.stop()
         self.publish(self.servo.hold(StatusCode.STOPPED, self.now(), "deactivated"))
@@ -119,18 +142,32 @@ class ControllerNode(LifecycleNode):
         return OK
 
     def on_cleanup(self, _state: LifecycleState) -> TransitionCallbackReturn:
-        for s in self.subs:
-            self.destroy_subscription(s)
-        self.subs, self.servo = [], None
+        self.close_features()
+        with self.lock:
+            for s in self.subs:
+                self.destroy_subscription(s)
+            self.subs, self.servo = [], None
         return OK
+
+    def close_features(self) -> None:
+        """Stop the thread that serves camera/features (not under the lock: it may wait on it)."""
+        if self.features is not None:
+            self.features.close()
+            self.features = None
+
+    def destroy_node(self) -> None:
+        self.close_features()
+        super().destroy_node()
 
     # --- services and live parameters -----------------------------------------------------------
 
+    @locked
     def on_pause(self, req: SetBool.Request, res: SetBool.Response) -> SetBool.Response:
         res.success, res.message = self._call(lambda: self.servo.pause(req.data),
                                               "paused" if req.data else "resumed")
         return res
 
+    @locked
     def on_start(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         res.success, res.message = self._call(self.servo and self.servo.start, "servoing")
         return res
@@ -142,12 +179,14 @@ class ControllerNode(LifecycleNode):
         action()
         return True, done
 
+    @locked
     def on_stop(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         if self.servo is not None:
             self.servo.stop()
         res.success, res.message = True, "stopped"
         return res
 
+    @locked
     def apply(self, changes: dict) -> None:
         """Live parameters: the servo gets them at once (ValueError refuses them)."""
         values = {**self.values, **changes}
@@ -157,6 +196,11 @@ class ControllerNode(LifecycleNode):
         self.values = values
 
     # --- inputs and outputs ---------------------------------------------------------------------
+
+    @locked
+    def on_jump(self, _jump) -> None:
+        if self.servo is not None:
+            self.servo.clock_jumped(self.now())
 
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -169,24 +213,28 @@ class ControllerNode(LifecycleNode):
         else:
             self.get_logger().error(f"{what} rejected: {err}")
 
+    @locked
     def on_description(self, msg: String) -> None:
         try:
             self.servo.set_robot(robot_from_description(msg.data))
         except (ValueError, RuntimeError) as err:
             self._rejected("robot_description", err, stream=False)
 
+    @locked
     def on_camera_info(self, msg: CameraInfo) -> None:
         try:
             self.servo.set_camera(*convert.from_camera_info(msg))
         except ValueError as err:
             self._rejected("camera_info", err)
 
+    @locked
     def on_desired(self, msg: PolygonStamped) -> None:
         try:
             self.servo.set_desired(convert.from_features(msg, topics.N_POINTS))
         except ValueError as err:
             self._rejected("desired features", err, stream=False)
 
+    @locked
     def on_joints(self, msg: JointState) -> None:
         try:
             self.servo.set_joints(convert.from_joint_state(msg), self.now(),
@@ -194,10 +242,11 @@ class ControllerNode(LifecycleNode):
         except ValueError as err:
             self._rejected("joint_states", err)
 
-    def on_features(self, msg: PolygonStamped) -> None:
+    def on_features(self, raw: bytes) -> None:
+        """A camera frame, raw (CDR): read with numpy, stepped, the command published first."""
         now = self.now()
         try:
-            frame = convert.from_features(msg, topics.N_POINTS)
+            frame, stamp = convert.features_from_cdr(raw, topics.N_POINTS)
         except ValueError as err:
             self._rejected("features", err)
             return self.publish(self.servo.hold(StatusCode.MALFORMED_FEATURES, now))
@@ -211,10 +260,11 @@ class ControllerNode(LifecycleNode):
             for live, _ in self.waits:
                 live.close()
             self.waits = []
-        cmd = self.servo.step(frame, convert.from_stamp(msg.header.stamp), now)
+        cmd = self.servo.step(frame, stamp, now)
         if cmd is not None:
             self.publish(cmd)
 
+    @locked
     def watchdog(self) -> None:
         cmd = self.servo.watchdog(self.now()) if self.servo is not None else None
         if cmd is not None:
@@ -224,10 +274,9 @@ class ControllerNode(LifecycleNode):
         # position: the q the command was computed at; effort: zeros, unused (a trailing empty
         # float64[] would make the message unreadable by rosbags)
         if self.active:  # frame_id: the publisher's identity, for the sim's one commander
-            msg = convert.to_joint_state(cmd.q, cmd.qd, [0.0] * 6, cmd.stamp)
             self.gid = self.gid or publisher_gid(self, self.cmd_pub.topic_name)
-            msg.header.frame_id = self.gid
-            self.cmd_pub.publish(msg)
+            self.cmd_pub.publish(convert.joint_state_cdr(cmd.q, cmd.qd, ZEROS, cmd.stamp,
+                                                         self.gid))
         self.status_pub.publish(convert.to_status(cmd.status, self.get_name(), "puma560",
                                                   cmd.stamp))
         self.state_pub.publish(convert.to_servo_state(cmd.status))

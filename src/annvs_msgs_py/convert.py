@@ -100,6 +100,12 @@ def cdr_header(raw: bytes, max_frame_id: int = 256) -> tuple[float, str]:
     from the bytes without decoding the rest: the sim checks a command's identity and age this
     way before paying for its decoding. Raises ValueError on bytes that cannot hold a Header, or
     a frame_id longer than ``max_frame_id`` bytes."""
+    stamp, frame_id, _ = _cdr_header(raw, max_frame_id)
+    return stamp, frame_id
+
+
+def _cdr_header(raw: bytes, max_frame_id: int) -> tuple[float, str, int]:
+    """``cdr_header`` and the offset of the byte after the header."""
     if len(raw) < 16 or raw[0] != 0 or raw[1] not in (0, 1):
         raise ValueError(f"{len(raw)} bytes: no CDR header")
     sec, nsec, n = struct.unpack_from("<iII" if raw[1] == 1 else ">iII", raw, 4)
@@ -111,7 +117,61 @@ def cdr_header(raw: bytes, max_frame_id: int = 256) -> tuple[float, str]:
         frame_id = raw[16:15 + n].decode()
     except UnicodeDecodeError:
         raise ValueError("header.frame_id is not UTF-8") from None
-    return sec + nsec * 1e-9, frame_id
+    return sec + nsec * 1e-9, frame_id, 16 + n
+
+
+def features_from_cdr(raw: bytes, n: int | None = None) -> tuple[Features, float]:
+    """(Features, header stamp s) of a serialised (CDR) PolygonStamped of features, read from
+    the bytes with numpy: what ``from_features(deserialize_message(raw))`` returns, with its
+    checks and errors, at a fraction of the cost (no Point32 objects). The controller takes its
+    camera frames raw this way."""
+    stamp, _, end = _cdr_header(raw, 256)
+    end += -(end - 4) % 4  # the point count is 4-aligned from the data's start
+    if len(raw) < end + 4:
+        raise ValueError(f"{len(raw)} bytes: no PolygonStamped.polygon.points")
+    little = raw[1] == 1
+    (count,) = struct.unpack_from("<I" if little else ">I", raw, end)
+    if len(raw) != end + 4 + 12 * count:
+        raise ValueError(f"{len(raw)} bytes: not a PolygonStamped of {count} points")
+    if n is not None and count != n:
+        raise ValueError(f"PolygonStamped.polygon.points: {count} points, expected {n}")
+    a = np.frombuffer(raw, "<f4" if little else ">f4", 3 * count, end + 4).reshape(-1, 3)
+    return split_features(_finite("PolygonStamped.polygon.points", a.astype(float))), stamp
+
+
+def joint_state_cdr(position: Sequence[float] | None, velocity: Sequence[float] | None,
+                    effort: Sequence[float] | None, stamp: float = 0.0, frame_id: str = "",
+                    names: Sequence[str] = JOINT_NAMES) -> bytes:
+    """The serialised (CDR, little endian) JointState of ``to_joint_state`` (omitted fields
+    empty) with that ``header.frame_id``, packed with ``struct``: the controller publishes its
+    commands this way (filling a JointState and rclpy's conversion of it cost ~0.3 ms a command
+    on a slow day)."""
+    buf = bytearray(b"\0\x01\0\0")  # encapsulation: CDR_LE; alignment counts from after it
+
+    def string(text: str) -> None:
+        b = text.encode() + b"\0"
+        buf.extend(bytes(-(len(buf) - 4) % 4))
+        buf.extend(struct.pack("<I", len(b)) + b)
+
+    t = to_stamp(stamp)
+    buf.extend(struct.pack("<iI", t.sec, t.nanosec))
+    string(frame_id)
+    buf.extend(bytes(-(len(buf) - 4) % 4))
+    buf.extend(struct.pack("<I", len(names)))
+    for name in names:
+        string(name)
+    for field, values in (("position", position), ("velocity", velocity), ("effort", effort)):
+        buf.extend(bytes(-(len(buf) - 4) % 4))
+        if values is None:
+            buf.extend(bytes(4))  # an empty sequence: its count only
+            continue
+        a = _finite(f"JointState.{field}", np.asarray(values, dtype=float).ravel())
+        if a.size != len(names):
+            raise ValueError(f"JointState.{field}: {a.size} values for {len(names)} joints")
+        buf.extend(struct.pack("<I", a.size))
+        buf.extend(bytes(-(len(buf) - 4) % 8))
+        buf.extend(a.astype("<f8").tobytes())
+    return bytes(buf)
 
 
 # --- PoseStamped <-> 4x4 -------------------------------------------------------------------------

@@ -16,6 +16,7 @@ import math
 import os
 import re
 import sys
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -32,8 +33,11 @@ from rcl_interfaces.msg import (
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import ExternalShutdownException
+from rclpy.guard_condition import GuardCondition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerGuardCondition
 
 from annvs_msgs_py.params import Param, ParameterError
 
@@ -203,6 +207,68 @@ class Polled(CallbackGroup):
 
     def ending_execution(self, entity) -> None:
         pass
+
+
+class ServedApart:
+    """A subscription served on a thread of its own instead of by the node's executor (the
+    servo loop of MoveIt Servo runs apart from its node's callbacks the same way).
+
+    rclpy's executor rebuilds its wait set from every entity of the node at each wake-up, and a
+    message waits behind whatever callback the executor is in; this thread waits on one
+    subscription only (a wait set of it, a stop and the SIGINT guard condition) and calls
+    ``callback(msg)`` under ``lock`` as soon as a message is taken. The subscription is in a
+    ``Polled`` group, so the executor never serves it. ``raw``: the callback gets the message's
+    CDR bytes. An exception in ``callback`` ends the node as it would in an executor callback:
+    it is raised again on the executor's thread."""
+
+    def __init__(self, node: Node, msg_type, topic: str, callback: Callable[[Any], None], qos,
+                 lock: threading.RLock, raw: bool = False):
+        self.node, self.callback, self.lock = node, callback, lock
+        self.sub = node.create_subscription(msg_type, topic, callback, qos,
+                                            callback_group=Polled(), raw=raw)
+        self._stop = GuardCondition(None, None, context=node.context)
+        self._sigint = SignalHandlerGuardCondition(node.context)
+        self._failure: BaseException | None = None
+        self._failed = node.create_guard_condition(self._raise)
+        self.stopping = False
+        self.thread = threading.Thread(target=self._run, name=f"serve {topic}", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        sub, context = self.sub, self.node.context
+        try:
+            with context.handle, sub.handle, self._stop.handle, self._sigint.handle:
+                wait_set = _rclpy.WaitSet(1, 2, 0, 0, 0, 0, context.handle)
+                while not self.stopping and context.ok():
+                    wait_set.clear_entities()
+                    wait_set.add_subscription(sub.handle)
+                    wait_set.add_guard_condition(self._stop.handle)
+                    wait_set.add_guard_condition(self._sigint.handle)
+                    wait_set.wait(-1)
+                    if self.stopping or not wait_set.get_ready_entities("subscription"):
+                        continue
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                    if taken is not None:
+                        with self.lock:
+                            self.callback(taken[0])
+        except Exception as err:  # noqa: BLE001 (handed to the executor's thread)
+            if not self.stopping and context.ok():  # not a take racing SIGINT
+                self._failure = err
+                self._failed.trigger()
+
+    def _raise(self) -> None:
+        raise RuntimeError(f"{self.sub.topic_name}: callback failed: {self._failure!r}") \
+            from self._failure
+
+    def close(self) -> None:
+        """Stop the thread (call it without holding ``lock``), then destroy the subscription."""
+        self.stopping = True
+        self._stop.trigger()
+        self.thread.join()
+        self.node.destroy_subscription(self.sub)
+        self.node.destroy_guard_condition(self._failed)
+        self._stop.destroy()
+        self._sigint.destroy()
 
 
 DDS_THREADS = "dds."  # Fast DDS 2.14 names its threads dds.shm.<port>, dds.udp.<port>, dds.ev...
