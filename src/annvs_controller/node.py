@@ -8,8 +8,10 @@ the servo core's; this node reads parameters, converts messages and publishes. A
 ``lifecycle:=false`` (default) goes through both at start-up. Services ``~/pause_servo``
 (SetBool), ``~/start``, ``~/stop`` (Trigger); live parameters (``params.SCHEMA``).
 camera/features is served on a thread of its own (``runtime.ServedApart``): a frame is stepped
-as it is taken, not after whatever the executor is doing (joint states, clock, camera info,
-services) and its wait-set rebuild; the other callbacks share the servo with it under one lock.
+as it is taken, not after whatever the executor is doing (clock, services) and its wait-set
+rebuild; joint_states and camera_info are not served at all but taken on each frame and watchdog
+tick (``runtime.Polled``: 200 fewer executor wake-ups a second at 100 Hz); the other callbacks
+share the servo with that thread under one lock.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from geometry_msgs.msg import PolygonStamped
 from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
@@ -34,6 +37,7 @@ from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.runtime import (
     LiveSubscribers,
     ParameterError,
+    Polled,
     ServedApart,
     Throttle,
     declare_schema,
@@ -45,6 +49,7 @@ from annvs_msgs_py.runtime import (
 from annvs_msgs_py.status import StatusCode
 
 WATCHDOG_PERIOD = 0.05  # s of wall time
+JOINTS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # all taken each frame
 OK = TransitionCallbackReturn.SUCCESS
 ZEROS = (0.0,) * 6
 
@@ -66,7 +71,7 @@ class ControllerNode(LifecycleNode):
         self.values = declare_schema(self, SCHEMA)
         self.servo: Servo | None = None
         self.active, self.subs, self.error, self.gid = False, [], "", ""
-        self.lock, self.features = threading.RLock(), None
+        self.lock, self.features, self.polled = threading.RLock(), None, []
         self.cmd_pub = self.create_publisher(JointState, topics.JOINT_COMMAND, qos.STREAM)
         self.status_pub = self.create_publisher(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
         self.state_pub = self.create_publisher(Float64MultiArray, topics.SERVO_STATE, qos.STREAM)
@@ -121,11 +126,15 @@ class ControllerNode(LifecycleNode):
         sub = self.create_subscription
         self.features = ServedApart(self, PolygonStamped, topics.FEATURES, self.on_features,
                                     qos.LATEST, self.lock, raw=True)
+        self.polled = [  # taken by take_inputs, in order
+            (sub(JointState, topics.JOINT_STATES, self.on_joints, JOINTS_QOS,
+                 callback_group=Polled()), self.on_joints),
+            (sub(CameraInfo, topics.CAMERA_INFO, self.on_camera_info, qos.LATEST,
+                 callback_group=Polled()), self.on_camera_info)]
         self.subs = [
             sub(PolygonStamped, topics.FEATURES_DESIRED, self.on_desired, qos.LATCHED),
-            sub(JointState, topics.JOINT_STATES, self.on_joints, qos.LATEST),
-            sub(CameraInfo, topics.CAMERA_INFO, self.on_camera_info, qos.LATEST),
-            sub(String, topics.ROBOT_DESCRIPTION, self.on_description, qos.LATCHED)]
+            sub(String, topics.ROBOT_DESCRIPTION, self.on_description, qos.LATCHED),
+            *(s for s, _ in self.polled)]
         return OK
 
     @locked
@@ -146,7 +155,7 @@ class ControllerNode(LifecycleNode):
         with self.lock:
             for s in self.subs:
                 self.destroy_subscription(s)
-            self.subs, self.servo = [], None
+            self.subs, self.polled, self.servo = [], [], None
         return OK
 
     def close_features(self) -> None:
@@ -242,8 +251,16 @@ class ControllerNode(LifecycleNode):
         except ValueError as err:
             self._rejected("joint_states", err)
 
+    def take_inputs(self) -> None:
+        """The joint states and camera infos that arrived since the last take, in order."""
+        for sub, handle in self.polled:
+            with sub.handle:
+                while (taken := sub.handle.take_message(sub.msg_type, False)) is not None:
+                    handle(taken[0])
+
     def on_features(self, raw: bytes) -> None:
         """A camera frame, raw (CDR): read with numpy, stepped, the command published first."""
+        self.take_inputs()
         now = self.now()
         try:
             frame, stamp = convert.features_from_cdr(raw, topics.N_POINTS)
@@ -266,6 +283,7 @@ class ControllerNode(LifecycleNode):
 
     @locked
     def watchdog(self) -> None:
+        self.take_inputs()
         cmd = self.servo.watchdog(self.now()) if self.servo is not None else None
         if cmd is not None:
             self.publish(cmd)
