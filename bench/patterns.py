@@ -15,6 +15,7 @@ changes the labels by rounding only (the note says by how much).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import subprocess
@@ -34,15 +35,18 @@ REFERENCE_TEACHER = ("import sys; from annvs_controller import dataset, laws; "
 
 
 def run(args: list[str], out: Path, pythonpath: Path | None = None,
-        code: str | None = None) -> tuple[float, dataset.Patterns]:
-    """One ``annvs-dataset`` run in a fresh interpreter: (its own wall time in s, patterns)."""
+        code: str | None = None) -> tuple[float, dict]:
+    """One ``annvs-dataset`` run in a fresh interpreter: (its own wall time in s, its X, Y,
+    episode and meta; read directly, since a baseline may write an older pattern format)."""
     env = dict(os.environ)
     if pythonpath is not None:
         env["PYTHONPATH"] = str(pythonpath)
     cmd = [sys.executable, *(["-c", code] if code else ["-m", "annvs_controller.dataset"])]
     res = subprocess.run([*cmd, *args, "--out", str(out), "--no-progress"], env=env,
                          check=True, capture_output=True, text=True)
-    return float(re.search(r" in ([0-9.]+) s = ", res.stdout).group(1)), dataset.load(out)
+    with np.load(out, allow_pickle=False) as z:
+        pats = {k: z[k] for k in ("X", "Y", "episode")} | {"meta": json.loads(str(z["meta"]))}
+    return float(re.search(r" in ([0-9.]+) s = ", res.stdout).group(1)), pats
 
 
 def main() -> None:
@@ -60,7 +64,7 @@ def main() -> None:
                                  check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", str(tmp)], input=archive, check=True)
         walls: dict[str, list[float]] = {"baseline": [], "fused": [], "reference": []}
-        pats: dict[str, dataset.Patterns] = {}
+        pats: dict[str, dict] = {}
         for _ in range(a.rounds):
             for key, kw in (("baseline", {"pythonpath": tmp / "src"}), ("fused", {}),
                             ("reference", {"code": REFERENCE_TEACHER})):
@@ -72,9 +76,9 @@ def main() -> None:
                       ("fused", "this code (fused `JacobianLaw.step` teacher)"),
                       ("reference", "this code, teacher on `JacobianLaw.reference_step`")):
         w = np.array(walls[key])
-        rows.append((name, len(pats[key].X), float(np.median(w)),
+        rows.append((name, len(pats[key]["X"]), float(np.median(w)),
                      60 * a.episodes / float(np.median(w)), float(np.median(base / w)),
-                     pats[key].meta["sha256"][:16]))
+                     pats[key]["meta"]["sha256"][:16]))
     rep = Report("patterns")
     rep.note(f"{a.episodes} episodes (seeds {dataset.SEED_START}-"
              f"{dataset.SEED_START + a.episodes - 1}) on {a.workers} workers, {a.rounds} rounds, "
@@ -83,12 +87,12 @@ def main() -> None:
                              ("episodes/min", ".0f"), ("speed-up vs baseline", ".2f"),
                              ("sha256 of X, Y", "s")], rows)
     f, r = pats["fused"], pats["reference"]
-    same = f.X.shape == r.X.shape and bool(np.array_equal(f.episode, r.episode))
-    identical = pats["baseline"].meta["sha256"] == r.meta["sha256"]
+    same = f["X"].shape == r["X"].shape and bool(np.array_equal(f["episode"], r["episode"]))
+    identical = pats["baseline"]["meta"]["sha256"] == r["meta"]["sha256"]
     rep.note(f"reference-teacher patterns bit-identical to the baseline's: {identical}; "
              f"fused vs reference teacher: same episodes and lengths {same}"
-             + (f", max |ΔX| {np.abs(f.X - r.X).max():.1e}, max |ΔY| "
-                f"{np.abs(f.Y - r.Y).max():.1e} rad" if same else ""))
+             + (f", max |ΔX| {np.abs(f['X'] - r['X']).max():.1e}, max |ΔY| "
+                f"{np.abs(f['Y'] - r['Y']).max():.1e} rad" if same else ""))
     rep.data["extra"]["walls"] = walls
     rep.write(a.json)
 

@@ -26,6 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from annvs_msgs_py.topics import CAMERA_FRAME
+from annvs_sim import kernels
 from annvs_sim.puma560 import Puma560
 
 Q_HOME = np.array([0.0, 0.0, -2 * np.pi / 3, 0.0, -np.pi / 3, 0.0])
@@ -67,16 +68,15 @@ class Simulator:
         self.kp, self.kd, self.max_lag = float(kp), float(kd), float(max_lag)
         self._dv = halt_decel * dt
         self._lo, self._hi = self.robot.qlim[0].copy(), self.robot.qlim[1].copy()
-        self._bounds = list(zip(self._lo.tolist(), self._hi.tolist(), strict=True))
-        self._tau_max, self._qd_max = self.robot.tau_max, self.robot.qd_max
-        self._tau_max_list, self._neg_qd_max = self._tau_max.tolist(), -self._qd_max
+        self._tau_max, self._qd_max = self.robot.tau_max.copy(), self.robot.qd_max
         self._friction, self._servo = friction, servo
         self.coulomb_velocity = float(coulomb_velocity)
         self._inv_vc = 1.0 / self.coulomb_velocity
-        self._fric = list(zip(self.robot._nBv.tolist(), self.robot._nCm.tolist(),
-                              self.robot._nCd.tolist(), strict=True))
+        self._fric = tuple(np.array(c, dtype=float) for c in (
+            self.robot._nBv, self.robot._nCm, self.robot._nCd))
         self._zero = np.zeros(6)
-        self._a, self._u = np.zeros(6), np.zeros(6)  # RNEA and ABA inputs, reused every step
+        # RNEA and ABA inputs, the friction torque: reused every step
+        self._a, self._u, self._tau_f = np.zeros(6), np.zeros(6), np.zeros(6)
         self._cam = self.model.getFrameId(CAMERA_FRAME)
         self.q0 = self._checked_q(Q_HOME if q0 is None else q0, "q0")
         self.t = 0.0
@@ -125,19 +125,18 @@ class Simulator:
     def step(self, n: int = 1) -> None:
         """Advance n physics steps of dt.
 
-        Written for speed: per step the two Pinocchio calls (RNEA, ABA) on reused arrays, and
-        Python float arithmetic on 6-element lists for the rest (cheaper than numpy calls on
-        6-vectors). Every operation is the elementwise IEEE one of the array form in the module
+        Written for speed: per step the two Pinocchio calls (RNEA, ABA) on reused arrays and,
+        around them, the compiled kernels of ``annvs_sim.kernels`` for the six-joint arithmetic
+        (numba). Every operation is the elementwise IEEE one of the array form in the module
         docstring, in the same order, so trajectories are bit-identical to it.
         """
         model, data, dt, rnea, aba = self.model, self.data, self.dt, pin.rnea, pin.aba
-        q, qd, qd_ref, a_in, u_in = self.q, self.qd, self.qd_ref, self._a, self._u
-        kp, kd, lag, inv_vc = self.kp, self.kd, self.max_lag, self._inv_vc
-        fric, tau_max, bounds = self._fric, self._tau_max_list, self._bounds
-        q_l, qd_l, q_ref, qd_ref_l = q.tolist(), qd.tolist(), self.q_ref.tolist(), qd_ref.tolist()
-        tau, qdd = self.tau, self.qdd
+        q, qd, qdd, q_ref, qd_ref = self.q, self.qd, self.qdd, self.q_ref, self.qd_ref
+        a, u, tau, tau_f, tau_max = self._a, self._u, self.tau, self._tau_f, self._tau_max
+        kp, kd, lag, lo, hi = self.kp, self.kd, self.max_lag, self._lo, self._hi
+        (b, cm, cd), inv_vc = self._fric, self._inv_vc
         friction, servo = self._friction, self._servo
-        tau_f = self._friction_torque(qd_l)  # then updated with qd at the end of each step
+        self._friction_torque()  # then updated with qd at the end of each step
         t, t_cmd, timeout = self.t, self.t_cmd, self.command_timeout
         new, ramping, moving, still = self._new, self._ramping, self._moving, self._still
         for _ in range(n):
@@ -146,106 +145,56 @@ class Simulator:
                 if new:
                     qd_ref[:] = self.qd_cmd
                     new, moving, still = False, bool(qd_ref.all()), not qd_ref.any()
-                    qd_ref_l = qd_ref.tolist()
             elif ramping:
                 qd_ref -= np.minimum(np.maximum(qd_ref, -self._dv), self._dv)
                 ramping, moving = bool(qd_ref.any()), bool(qd_ref.all())
                 still = not ramping
-                qd_ref_l = qd_ref.tolist()
-            # 2. the servo's acceleration demand a
-            if moving:  # every joint moving: velocity loop only
-                q_ref = q_l
-                a = [kd * (r - v) for r, v in zip(qd_ref_l, qd_l, strict=True)]
-            else:
-                if not still:  # stopped joints hold q_ref, moving ones follow q
-                    q_ref = [p if r != 0.0 else h for p, r, h in zip(q_l, qd_ref_l, q_ref,
-                                                                    strict=True)]
-                a = []
-                for p, h, r, v in zip(q_l, q_ref, qd_ref_l, qd_l, strict=True):
-                    e = h - p
-                    e = -lag if e < -lag else lag if e > lag else e
-                    a.append(kp * e - kd * v if still else kp * e + kd * (r - v))
-            # 2. servo: one RNEA, torque saturation
+            # 2. the servo's acceleration demand a, one RNEA, torque saturation
+            kernels.demand(q, qd, q_ref, qd_ref, moving, still, kp, kd, lag, a)
             if servo:
-                a_in[:] = a
-                tau_l, u, over = [], [], False
-                for x, f, m in zip(rnea(model, data, q, qd, a_in).tolist(), tau_f, tau_max,
-                                   strict=True):
-                    x -= f
-                    tau_l.append(x)
-                    u.append(x + f)  # 3. the plant's torque
-                    over = over or abs(x) > m
-                if over:
-                    tau_l = self._saturate(tau_l, tau_f)
-                    u = [x + f for x, f in zip(tau_l, tau_f, strict=True)]
+                if kernels.torques(rnea(model, data, q, qd, a), tau_f, tau_max, tau, u):
+                    self._saturate()
             else:
-                tau_l = [0.0] * 6
-                u = [x + f for x, f in zip(tau_l, tau_f, strict=True)]
-            # 3. plant, 4. semi-implicit Euler, 5. hard stops
-            u_in[:] = u
-            qdd_l = aba(model, data, q, qd, u_in).tolist()
-            qd_n, q_n, out = [], [], False
-            if friction:  # and the next step's friction, in the same pass
-                tau_f = []
-                for v, x, p, (lo, hi), (b, cm, cd) in zip(qd_l, qdd_l, q_l, bounds, fric,
-                                                          strict=True):
-                    v += x * dt
-                    p += v * dt
-                    qd_n.append(v)
-                    q_n.append(p)
-                    out = out or not lo <= p <= hi  # also true for NaN
-                    c = v * inv_vc
-                    c = -1.0 if c < -1.0 else 1.0 if c > 1.0 else c
-                    tau_f.append(b * v + cm * c + cd * abs(c))
-            else:
-                for v, x, p, (lo, hi) in zip(qd_l, qdd_l, q_l, bounds, strict=True):
-                    v += x * dt
-                    p += v * dt
-                    qd_n.append(v)
-                    q_n.append(p)
-                    out = out or not lo <= p <= hi
-            qd[:], q[:], qd_l, q_l = qd_n, q_n, qd_n, q_n
-            if out:
+                tau[:] = 0.0
+                np.add(tau, tau_f, out=u)
+            # 3. plant, 4. semi-implicit Euler, 5. hard stops (and the next step's friction)
+            qdd[:] = aba(model, data, q, qd, u)
+            if kernels.integrate(q, qd, qdd, dt, lo, hi, friction, b, cm, cd, inv_vc, tau_f):
                 self.t = t
                 self._hard_stop()
-                q_l, qd_l = q.tolist(), qd.tolist()
-                tau_f = self._friction_torque(qd_l)
+                self._friction_torque()
             t += dt
         self.t, self._new, self._ramping, self._moving, self._still = t, new, ramping, moving, still
-        if n > 0:
-            tau[:], qdd[:], self.q_ref[:] = tau_l, qdd_l, q_ref
 
-    def _friction_torque(self, qd: list[float]) -> list[float]:
-        """tau_f = nBv qd + nCm c + nCd |c|, c = clip(qd / coulomb_velocity, -1, 1) (or zeros
-        without friction): ``Puma560.friction(qd, coulomb_velocity)`` on a list."""
-        if not self._friction:
-            return [0.0] * 6
-        out = []
-        for v, (b, cm, cd) in zip(qd, self._fric, strict=True):
-            c = v * self._inv_vc
-            c = -1.0 if c < -1.0 else 1.0 if c > 1.0 else c
-            out.append(b * v + cm * c + cd * abs(c))
-        return out
+    def _friction_torque(self) -> None:
+        """``_tau_f`` from qd: nBv qd + nCm c + nCd |c|, c = clip(qd / coulomb_velocity, -1, 1)
+        (or zeros without friction): ``Puma560.friction(qd, coulomb_velocity)``."""
+        if self._friction:
+            kernels.friction_torque(self.qd, *self._fric, self._inv_vc, self._tau_f)
+        else:
+            self._tau_f[:] = 0.0
 
-    def _saturate(self, tau: list[float], tau_f: list[float]) -> list[float]:
+    def _saturate(self) -> None:
         """Scale the servo's acceleration demand so that every torque fits in tau_max.
 
         ``tau = b + M qdd*`` with the bias ``b`` (gravity, Coriolis, friction): the largest
         ``s <= 1`` with ``|b + s M qdd*| <= tau_max`` keeps the direction of the joint motion
         (clipping joints one by one would let the coupling drive the others past their target).
-        Lists of 6 floats, as in ``step``.
+        Updates ``tau`` and the plant's torque in place.
         """
         r = pin.rnea(self.model, self.data, self.q, self.qd, self._zero).tolist()
+        tau_f, tau_max = self._tau_f.tolist(), self._tau_max.tolist()
         b = [x - f for x, f in zip(r, tau_f, strict=True)]
-        Ma = [t - x for t, x in zip(tau, b, strict=True)]
+        Ma = [t - x for t, x in zip(self.tau.tolist(), b, strict=True)]
         s = min([(math.copysign(m, d) - x) / d if d != 0 else math.inf
-                 for m, d, x in zip(self._tau_max_list, Ma, b, strict=True)])
+                 for m, d, x in zip(tau_max, Ma, b, strict=True)])
         s = min(max(s, 0.0), 1.0)  # s < 0: bias alone is past the limit
         out = []
-        for x, d, m in zip(b, Ma, self._tau_max_list, strict=True):
+        for x, d, m in zip(b, Ma, tau_max, strict=True):
             t = x + s * d
             out.append(-m if t < -m else m if t > m else t)
-        return out
+        self.tau[:] = out
+        self._u[:] = [x + f for x, f in zip(out, tau_f, strict=True)]
 
     def _hard_stop(self) -> None:
         q, qd = self.q, self.qd
