@@ -130,16 +130,21 @@ def test_bad_commands_are_ignored_and_the_node_lives_on(ros):
 
 def test_the_dds_threads_run_below_the_physics(ros):
     """Under a flood the DDS threads must not take the cores the sim's clock needs: every one
-    of them runs at DDS_NICE, the threads of the node itself (physics, executor) at 0."""
+    of them runs at DDS_NICE (threads started later within the diagnostics second), the
+    threads of the node itself (physics, executor) at 0."""
     proc, _, _ = start_sim(ros)
-    tasks = {}
-    for task in Path(f"/proc/{proc.pid}/task").iterdir():
-        stat = (task / "stat").read_text().rsplit(")", 1)[1].split()
-        tasks[task.name] = ((task / "comm").read_text().strip(), int(stat[16]))  # nice
-    dds = [nice for name, nice in tasks.values() if name.startswith("dds.")]
-    own = [nice for name, nice in tasks.values() if not name.startswith("dds.")]
-    assert len(dds) >= 3 and set(dds) == {DDS_NICE}, tasks
-    assert len(own) >= 2 and 0 in own, tasks
+
+    def niceness():
+        tasks = {}
+        for task in Path(f"/proc/{proc.pid}/task").iterdir():
+            stat = (task / "stat").read_text().rsplit(")", 1)[1].split()
+            tasks[task.name] = ((task / "comm").read_text().strip(), int(stat[16]))  # nice
+        return ([nice for name, nice in tasks.values() if name.startswith("dds.")],
+                [nice for name, nice in tasks.values() if not name.startswith("dds.")], tasks)
+
+    assert ros.spin_until(lambda: set(niceness()[0]) == {DDS_NICE}, 5), niceness()[2]
+    dds, own, tasks = niceness()
+    assert len(dds) >= 3 and len(own) >= 2 and 0 in own, tasks
 
 
 def test_reset_service_returns_to_the_initial_pose(ros):
