@@ -45,6 +45,7 @@ from annvs_msgs_py.runtime import (
     on_live_change,
     publisher_gid,
     spin_node,
+    take_waiting,
 )
 from annvs_msgs_py.status import StatusCode
 
@@ -254,9 +255,8 @@ class ControllerNode(LifecycleNode):
     def take_inputs(self) -> None:
         """The joint states and camera infos that arrived since the last take, in order."""
         for sub, handle in self.polled:
-            with sub.handle:
-                while (taken := sub.handle.take_message(sub.msg_type, False)) is not None:
-                    handle(taken[0])
+            for msg in take_waiting(sub):
+                handle(msg)
 
     def on_features(self, raw: bytes) -> None:
         """A camera frame, raw (CDR): read with numpy, stepped, the command published first."""

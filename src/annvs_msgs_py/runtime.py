@@ -209,6 +209,16 @@ class Polled(CallbackGroup):
         pass
 
 
+def take_waiting(sub) -> list:
+    """The messages waiting in a subscription (a ``Polled`` one: no executor takes them),
+    oldest first; the CDR bytes if it is raw."""
+    waiting = []
+    with sub.handle:
+        while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+            waiting.append(taken[0])
+    return waiting
+
+
 class ServedApart:
     """A subscription served on a thread of its own instead of by the node's executor (the
     servo loop of MoveIt Servo runs apart from its node's callbacks the same way).

@@ -163,11 +163,7 @@ class SimNode(Node):
         accepts. The physics steps only on the tick, so a command is obeyed at the same sim time
         as if it had been taken on arrival; a flood costs at most ``COMMAND_QOS.depth`` takes a
         tick and no wake-ups."""
-        waiting = []
-        with self.sub_cmd.handle:
-            while (taken := self.sub_cmd.handle.take_message(JointState, True)) is not None:
-                waiting.append(taken[0])
-        for raw in reversed(waiting):
+        for raw in reversed(runtime.take_waiting(self.sub_cmd)):
             if self.obey(raw):
                 return
 
