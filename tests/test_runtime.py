@@ -9,7 +9,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
-from annvs_msgs_py.runtime import ParameterError, Polled, Throttle, declare
+from annvs_msgs_py.runtime import Apart, ParameterError, Polled, Throttle, declare, take_waiting
 
 
 @pytest.fixture
@@ -83,8 +83,31 @@ def test_a_polled_subscription_is_never_served_by_the_executor_but_can_be_taken(
         pub.publish(String(data=str(k)))
     while len(taken) < 5 and time.monotonic() < end:
         executor.spin_once(timeout_sec=0.05)  # it never waits on the polled subscription
-        with sub.handle:
-            while (m := sub.handle.take_message(String, True)) is not None:
-                taken.append(m[0])
+        taken += take_waiting(sub)
     assert served == [] and len(taken) == 5
+    executor.shutdown()
+
+
+def test_work_apart_stops_on_request_and_its_error_ends_the_spin_on_the_executors_thread(node):
+    n = node()
+    ticks = []
+
+    def ticking(stopping):
+        while not stopping.wait(0.01):
+            ticks.append(1)
+
+    apart = Apart(n, "ticking", ticking)
+    time.sleep(0.1)
+    apart.stop()
+    assert ticks and not apart.thread.is_alive()
+
+    def failing(_stopping):
+        raise ValueError("diverged")
+
+    Apart(n, "physics", failing)
+    executor = SingleThreadedExecutor(context=n.context)
+    executor.add_node(n)
+    with pytest.raises(RuntimeError, match="physics failed: ValueError"):
+        for _ in range(100):
+            executor.spin_once(timeout_sec=0.05)
     executor.shutdown()

@@ -24,7 +24,6 @@ from geometry_msgs.msg import PolygonStamped
 from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
@@ -50,7 +49,6 @@ from annvs_msgs_py.runtime import (
 from annvs_msgs_py.status import StatusCode
 
 WATCHDOG_PERIOD = 0.05  # s of wall time
-JOINTS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # all taken each frame
 OK = TransitionCallbackReturn.SUCCESS
 ZEROS = (0.0,) * 6
 
@@ -128,14 +126,14 @@ class ControllerNode(LifecycleNode):
         self.features = ServedApart(self, PolygonStamped, topics.FEATURES, self.on_features,
                                     qos.LATEST, self.lock, raw=True)
         self.polled = [  # taken by take_inputs, in order
-            (sub(JointState, topics.JOINT_STATES, self.on_joints, JOINTS_QOS,
-                 callback_group=Polled()), self.on_joints),
-            (sub(CameraInfo, topics.CAMERA_INFO, self.on_camera_info, qos.LATEST,
-                 callback_group=Polled()), self.on_camera_info)]
+            sub(JointState, topics.JOINT_STATES, self.on_joints, qos.POLLED,
+                callback_group=Polled()),
+            sub(CameraInfo, topics.CAMERA_INFO, self.on_camera_info, qos.LATEST,
+                callback_group=Polled())]
         self.subs = [
             sub(PolygonStamped, topics.FEATURES_DESIRED, self.on_desired, qos.LATCHED),
             sub(String, topics.ROBOT_DESCRIPTION, self.on_description, qos.LATCHED),
-            *(s for s, _ in self.polled)]
+            *self.polled]
         return OK
 
     @locked
@@ -254,9 +252,9 @@ class ControllerNode(LifecycleNode):
 
     def take_inputs(self) -> None:
         """The joint states and camera infos that arrived since the last take, in order."""
-        for sub, handle in self.polled:
+        for sub in self.polled:
             for msg in take_waiting(sub):
-                handle(msg)
+                sub.callback(msg)
 
     def on_features(self, raw: bytes) -> None:
         """A camera frame, raw (CDR): read with numpy, stepped, the command published first."""

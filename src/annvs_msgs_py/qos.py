@@ -9,11 +9,14 @@ retransmissions of images stall the small reliable topics behind them.
 ``/clock`` uses STREAM too: a reliable publisher serves rclpy's best-effort time source and a
 reliable recorder alike.
 LATEST (reliable, KEEP_LAST 1) is the subscribers' profile where only the newest sample counts:
-the camera's ``camera/pose``, the controller's ``camera/features``, ``joint_states`` and
-``camera/camera_info``. A subscriber that fell behind for a moment then takes the newest sample
+the camera's ``camera/pose``, the controller's ``camera/features`` and ``camera/camera_info``. A
+subscriber that fell behind for a moment then takes the newest sample
 instead of working through a backlog of up to 100 while its clock (rclpy's time source keeps
 depth 1) runs ahead: on 2 busy cores a 250 Hz backlog had made the camera's poses 0.1-0.2 s
 older than its clock, and it dropped frames as stale.
+POLLED (reliable, KEEP_LAST 10) is for a subscription that no executor serves and its node takes
+on a tick of its own (``runtime.Polled``): the sim's ``joint_command`` (the newest 10 per physics
+tick) and the controller's ``joint_states`` (every state since the last frame, in order).
 """
 
 from rclpy.qos import (
@@ -45,5 +48,11 @@ IMAGE = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=5,
     reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+POLLED = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

@@ -219,17 +219,55 @@ def take_waiting(sub) -> list:
     return waiting
 
 
+class Apart:
+    """A node's work on a thread of its own, apart from its executor (MoveIt Servo runs its
+    servo loop apart from its node's callbacks the same way).
+
+    ``body(stopping)`` runs on the thread until it returns; ``stop`` sets ``stopping`` (a
+    ``threading.Event``), calls ``wake`` (for a body that waits on something else) and joins.
+    An exception in ``body`` ends the node as it would in an executor callback: it is raised
+    again on the executor's thread (a guard condition); one raised after ``stop`` or once the
+    context is shut down (a publish racing SIGINT) is not an error."""
+
+    def __init__(self, node: Node, name: str, body: Callable[[threading.Event], None],
+                 wake: Callable[[], None] | None = None):
+        self.node, self.name, self._body, self._wake = node, name, body, wake
+        self.stopping = threading.Event()
+        self._failure: BaseException | None = None
+        self._failed = node.create_guard_condition(self._raise)
+        self.thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        try:
+            self._body(self.stopping)
+        except Exception as err:  # noqa: BLE001 (handed to the executor's thread)
+            if not self.stopping.is_set() and self.node.context.ok():
+                self._failure = err
+                self._failed.trigger()
+
+    def _raise(self) -> None:
+        raise RuntimeError(f"{self.name} failed: {self._failure!r}") from self._failure
+
+    def stop(self) -> None:
+        """Stop and join the thread (call it without holding a lock the body takes)."""
+        self.stopping.set()
+        if self._wake is not None:
+            self._wake()
+        self.thread.join()
+        self.node.destroy_guard_condition(self._failed)
+
+
 class ServedApart:
-    """A subscription served on a thread of its own instead of by the node's executor (the
-    servo loop of MoveIt Servo runs apart from its node's callbacks the same way).
+    """A subscription served on a thread of its own (``Apart``) instead of by the node's
+    executor.
 
     rclpy's executor rebuilds its wait set from every entity of the node at each wake-up, and a
     message waits behind whatever callback the executor is in; this thread waits on one
     subscription only (a wait set of it, a stop and the SIGINT guard condition) and calls
     ``callback(msg)`` under ``lock`` as soon as a message is taken. The subscription is in a
     ``Polled`` group, so the executor never serves it. ``raw``: the callback gets the message's
-    CDR bytes. An exception in ``callback`` ends the node as it would in an executor callback:
-    it is raised again on the executor's thread."""
+    CDR bytes."""
 
     def __init__(self, node: Node, msg_type, topic: str, callback: Callable[[Any], None], qos,
                  lock: threading.RLock, raw: bool = False):
@@ -238,45 +276,29 @@ class ServedApart:
                                             callback_group=Polled(), raw=raw)
         self._stop = GuardCondition(None, None, context=node.context)
         self._sigint = SignalHandlerGuardCondition(node.context)
-        self._failure: BaseException | None = None
-        self._failed = node.create_guard_condition(self._raise)
-        self.stopping = False
-        self.thread = threading.Thread(target=self._run, name=f"serve {topic}", daemon=True)
-        self.thread.start()
+        self.apart = Apart(node, f"serving {topic}", self._serve, wake=self._stop.trigger)
 
-    def _run(self) -> None:
+    def _serve(self, stopping: threading.Event) -> None:
         sub, context = self.sub, self.node.context
-        try:
-            with context.handle, sub.handle, self._stop.handle, self._sigint.handle:
-                wait_set = _rclpy.WaitSet(1, 2, 0, 0, 0, 0, context.handle)
-                while not self.stopping and context.ok():
-                    wait_set.clear_entities()
-                    wait_set.add_subscription(sub.handle)
-                    wait_set.add_guard_condition(self._stop.handle)
-                    wait_set.add_guard_condition(self._sigint.handle)
-                    wait_set.wait(-1)
-                    if self.stopping or not wait_set.get_ready_entities("subscription"):
-                        continue
-                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                    if taken is not None:
-                        with self.lock:
-                            self.callback(taken[0])
-        except Exception as err:  # noqa: BLE001 (handed to the executor's thread)
-            if not self.stopping and context.ok():  # not a take racing SIGINT
-                self._failure = err
-                self._failed.trigger()
-
-    def _raise(self) -> None:
-        raise RuntimeError(f"{self.sub.topic_name}: callback failed: {self._failure!r}") \
-            from self._failure
+        with context.handle, sub.handle, self._stop.handle, self._sigint.handle:
+            wait_set = _rclpy.WaitSet(1, 2, 0, 0, 0, 0, context.handle)
+            while not stopping.is_set() and context.ok():
+                wait_set.clear_entities()
+                wait_set.add_subscription(sub.handle)
+                wait_set.add_guard_condition(self._stop.handle)
+                wait_set.add_guard_condition(self._sigint.handle)
+                wait_set.wait(-1)
+                if stopping.is_set() or not wait_set.get_ready_entities("subscription"):
+                    continue
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is not None:
+                    with self.lock:
+                        self.callback(taken[0])
 
     def close(self) -> None:
         """Stop the thread (call it without holding ``lock``), then destroy the subscription."""
-        self.stopping = True
-        self._stop.trigger()
-        self.thread.join()
+        self.apart.stop()
         self.node.destroy_subscription(self.sub)
-        self.node.destroy_guard_condition(self._failed)
         self._stop.destroy()
         self._sigint.destroy()
 
@@ -284,16 +306,15 @@ class ServedApart:
 DDS_THREADS = "dds."  # Fast DDS 2.14 names its threads dds.shm.<port>, dds.udp.<port>, dds.ev...
 
 
-def lower_dds_threads(nice: int) -> int:
-    """Raise the niceness of this process's DDS threads to ``nice`` (a lower CPU priority);
-    the number lowered now. Linux only (elsewhere: 0).
+def lower_dds_threads(nice: int) -> None:
+    """Raise the niceness of this process's DDS threads to ``nice`` (a lower CPU priority).
+    Linux only (elsewhere nothing).
 
     Those threads take in every sample that arrives, wanted or not, and answer its protocol
     (acknowledgements, heartbeats). Under a command flood on saturated cores they competed with
     the sim's physics thread, which then waited for a core for up to 0.75 s at a tick
     (measured: the run-queue delay in /proc/thread-self/schedstat). Unloaded, niceness changes
     nothing. Idempotent: call it again for threads started later."""
-    lowered = 0
     with contextlib.suppress(OSError):  # no /proc/self/task: not Linux
         for task in Path("/proc/self/task").iterdir():
             with contextlib.suppress(OSError):  # a thread that has just ended
@@ -302,8 +323,6 @@ def lower_dds_threads(nice: int) -> int:
                 tid = int(task.name)
                 if os.getpriority(os.PRIO_PROCESS, tid) < nice:
                     os.setpriority(os.PRIO_PROCESS, tid, nice)
-                    lowered += 1
-    return lowered
 
 
 class Throttle:

@@ -24,7 +24,6 @@ import pinocchio as pin
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -43,7 +42,6 @@ from annvs_sim.simulator import Simulator
 MAX_CATCH_UP = 0.1  # s of sim time: a longer stall (a paused process) is skipped, not replayed
 DDS_NICE = 10  # the DDS threads' niceness: below the physics thread's (0)
 MAX_COMMAND_BYTES = 4096  # a 6-joint JointState is ~300 B of CDR; larger ones are not decoded
-COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # the newest 10 per tick
 
 
 class SimNode(Node):
@@ -69,7 +67,7 @@ class SimNode(Node):
         self.pub_pose = self.create_publisher(PoseStamped, topics.CAMERA_POSE, qos.STREAM)
         self.pub_urdf = self.create_publisher(String, topics.ROBOT_DESCRIPTION, qos.LATCHED)
         self.sub_cmd = self.create_subscription(JointState, topics.JOINT_COMMAND, self.obey,
-                                                COMMAND_QOS, callback_group=runtime.Polled(),
+                                                qos.POLLED, callback_group=runtime.Polled(),
                                                 raw=True)  # taken by take_commands
         name = v["commander"] and self.resolve_node_name(v["commander"])
         self.commander = Commander(lambda: runtime.publisher_gids(self, self.sub_cmd.topic_name),
@@ -84,33 +82,21 @@ class SimNode(Node):
         self.last_report = (self.wall0, self.sim.t)
         Diagnostics(self, "annvs_sim", self.report)
         self.publish_state()
-        self.lock, self.stopping = threading.Lock(), threading.Event()
-        self.failure: BaseException | None = None
-        self.failed = self.create_guard_condition(self.raise_failure)
-        self.physics = threading.Thread(target=self.run, name="physics", daemon=True)
-        self.physics.start()
+        self.lock = threading.Lock()
+        self.physics = runtime.Apart(self, "physics", self.run)
 
-    def run(self) -> None:
+    def run(self, stopping: threading.Event) -> None:
         """The physics thread: a tick every period of wall time (late ticks are not bunched:
-        ``on_tick`` catches up on the steps). An error in a tick ends the node, as it would in
-        an executor callback, through ``raise_failure`` on the executor's thread."""
+        ``on_tick`` catches up on the steps); an error in a tick ends the node (``Apart``)."""
         period = 1.0 / self.publish_rate / self.rtf
         runtime.lower_dds_threads(DDS_NICE)
         deadline = time.monotonic()
-        try:
-            while True:
-                deadline = max(deadline + period, time.monotonic())
-                if self.stopping.wait(deadline - time.monotonic()):
-                    return
-                with self.lock:
-                    self.on_tick()
-        except Exception as err:  # noqa: BLE001 (handed to the executor's thread)
-            if not self.stopping.is_set() and self.context.ok():  # not a publish racing SIGINT
-                self.failure = err
-                self.failed.trigger()
-
-    def raise_failure(self) -> None:
-        raise RuntimeError(f"physics tick failed: {self.failure!r}") from self.failure
+        while True:
+            deadline = max(deadline + period, time.monotonic())
+            if stopping.wait(deadline - time.monotonic()):
+                return
+            with self.lock:
+                self.on_tick()
 
     def on_tick(self) -> None:
         self.take_commands()
@@ -161,7 +147,7 @@ class SimNode(Node):
         """On each tick, before the physics steps: take the commands waiting (at most the QoS
         depth, the newest; DDS drops older ones unread) and obey the newest one the commander
         accepts. The physics steps only on the tick, so a command is obeyed at the same sim time
-        as if it had been taken on arrival; a flood costs at most ``COMMAND_QOS.depth`` takes a
+        as if it had been taken on arrival; a flood costs at most ``qos.POLLED.depth`` takes a
         tick and no wake-ups."""
         for raw in reversed(runtime.take_waiting(self.sub_cmd)):
             if self.obey(raw):
@@ -191,8 +177,7 @@ class SimNode(Node):
         return True
 
     def destroy_node(self) -> None:
-        self.stopping.set()
-        self.physics.join()
+        self.physics.stop()
         print(f"annvs-sim: commands {dict(self.commander.counts)}", flush=True)
         super().destroy_node()
 
