@@ -95,7 +95,10 @@ def from_joint_state(
     return _finite(f"JointState.{field}", a)
 
 
-def cdr_header(raw: bytes, max_frame_id: int = 256) -> tuple[float, str]:
+MAX_FRAME_ID = 256  # bytes: a longer header.frame_id is refused unread
+
+
+def cdr_header(raw: bytes, max_frame_id: int = MAX_FRAME_ID) -> tuple[float, str]:
     """(stamp s, frame_id) of the std_msgs/Header that leads a serialised (CDR) message, read
     from the bytes without decoding the rest: the sim checks a command's identity and age this
     way before paying for its decoding. Raises ValueError on bytes that cannot hold a Header, or
@@ -125,7 +128,7 @@ def features_from_cdr(raw: bytes, n: int | None = None) -> tuple[Features, float
     the bytes with numpy: what ``from_features(deserialize_message(raw))`` returns, with its
     checks and errors, at a fraction of the cost (no Point32 objects). The controller takes its
     camera frames raw this way."""
-    stamp, _, end = _cdr_header(raw, 256)
+    stamp, _, end = _cdr_header(raw, MAX_FRAME_ID)
     end += -(end - 4) % 4  # the point count is 4-aligned from the data's start
     if len(raw) < end + 4:
         raise ValueError(f"{len(raw)} bytes: no PolygonStamped.polygon.points")
@@ -139,6 +142,21 @@ def features_from_cdr(raw: bytes, n: int | None = None) -> tuple[Features, float
     return split_features(_finite("PolygonStamped.polygon.points", a.astype(float))), stamp
 
 
+CDR_LE = b"\0\x01\0\0"  # the encapsulation header of little-endian CDR; alignment counts after it
+
+
+def cdr_align(buf: bytearray, n: int) -> None:
+    """Pad a CDR buffer (starting with ``CDR_LE``) with zeros to a multiple of ``n``."""
+    buf.extend(bytes(-(len(buf) - 4) % n))
+
+
+def cdr_string(buf: bytearray, text: str) -> None:
+    """Append a CDR string (4-aligned length with its NUL, the bytes, the NUL)."""
+    b = text.encode() + b"\0"
+    cdr_align(buf, 4)
+    buf.extend(struct.pack("<I", len(b)) + b)
+
+
 def joint_state_cdr(position: Sequence[float] | None, velocity: Sequence[float] | None,
                     effort: Sequence[float] | None, stamp: float = 0.0, frame_id: str = "",
                     names: Sequence[str] = JOINT_NAMES) -> bytes:
@@ -146,22 +164,16 @@ def joint_state_cdr(position: Sequence[float] | None, velocity: Sequence[float] 
     empty) with that ``header.frame_id``, packed with ``struct``: the controller publishes its
     commands this way (filling a JointState and rclpy's conversion of it cost ~0.3 ms a command
     on a slow day)."""
-    buf = bytearray(b"\0\x01\0\0")  # encapsulation: CDR_LE; alignment counts from after it
-
-    def string(text: str) -> None:
-        b = text.encode() + b"\0"
-        buf.extend(bytes(-(len(buf) - 4) % 4))
-        buf.extend(struct.pack("<I", len(b)) + b)
-
+    buf = bytearray(CDR_LE)
     t = to_stamp(stamp)
     buf.extend(struct.pack("<iI", t.sec, t.nanosec))
-    string(frame_id)
-    buf.extend(bytes(-(len(buf) - 4) % 4))
+    cdr_string(buf, frame_id)
+    cdr_align(buf, 4)
     buf.extend(struct.pack("<I", len(names)))
     for name in names:
-        string(name)
+        cdr_string(buf, name)
     for field, values in (("position", position), ("velocity", velocity), ("effort", effort)):
-        buf.extend(bytes(-(len(buf) - 4) % 4))
+        cdr_align(buf, 4)
         if values is None:
             buf.extend(bytes(4))  # an empty sequence: its count only
             continue
@@ -169,7 +181,7 @@ def joint_state_cdr(position: Sequence[float] | None, velocity: Sequence[float] 
         if a.size != len(names):
             raise ValueError(f"JointState.{field}: {a.size} values for {len(names)} joints")
         buf.extend(struct.pack("<I", a.size))
-        buf.extend(bytes(-(len(buf) - 4) % 8))
+        cdr_align(buf, 8)
         buf.extend(a.astype("<f8").tobytes())
     return bytes(buf)
 

@@ -19,7 +19,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from tf2_msgs.msg import TFMessage
 
 from annvs_msgs_py import qos
-from annvs_msgs_py.convert import to_stamp
+from annvs_msgs_py.convert import CDR_LE, cdr_align, cdr_string, to_stamp
 from annvs_msgs_py.topics import TF, TF_STATIC
 
 # tf2_ros's static broadcaster: reliable, transient local, depth 1 (every transform in one message)
@@ -54,24 +54,15 @@ def to_transform_stamped(parent: str, child: str, T: np.ndarray, t: float) -> Tr
 def to_tf_cdr(transforms: Sequence[Transform], t: float) -> bytes:
     """The serialized tf2_msgs/TFMessage of ``to_tf_message`` (CDR, little endian)."""
     stamp = to_stamp(t)
-    buf = bytearray(b"\0\x01\0\0")  # encapsulation: CDR_LE; alignment counts from after it
-
-    def align(n: int) -> None:
-        buf.extend(bytes(-(len(buf) - 4) % n))
-
-    def string(text: str) -> None:
-        b = text.encode() + b"\0"
-        align(4)
-        buf.extend(struct.pack("<I", len(b)) + b)
-
+    buf = bytearray(CDR_LE)
     buf.extend(struct.pack("<I", len(transforms)))
     for parent, child, T in transforms:
         values = _translation_quaternion(parent, child, T)
-        align(4)
+        cdr_align(buf, 4)
         buf.extend(struct.pack("<iI", stamp.sec, stamp.nanosec))
-        string(parent)
-        string(child)
-        align(8)
+        cdr_string(buf, parent)
+        cdr_string(buf, child)
+        cdr_align(buf, 8)
         buf.extend(struct.pack("<7d", *values))
     return bytes(buf)
 
