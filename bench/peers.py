@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 from control_step import Recorder
-from numpy.linalg import _umath_linalg as la
 from report import Report, add_json_argument
 
+from annvs_controller import kernels
 from annvs_controller.ann import SHIPPED_MODEL, ANNLaw
 from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, Observation, ibvs_velocity
@@ -104,20 +104,12 @@ def per_call_us(fn, items: list) -> np.ndarray:
 
 
 def jacobian_floor(law: JacobianLaw, obs: Observation) -> None:
-    """The numpy / LAPACK / Pinocchio calls of the fused ``JacobianLaw.step`` and nothing else."""
-    B, A, Le = law._B, law._A, law._Le
-    np.subtract(obs.uv.T, obs.uv_star.T, out=B[:, 12:14])
-    P = B[:, 0:3]
-    np.copyto(P[:, 1:3], obs.uv.T)
-    np.multiply(P[:, :, None], P[:, None, :], out=B[:, 0:9].reshape(-1, 3, 3))
-    np.divide(P, obs.depth[:, None], out=B[:, 9:12])
-    np.matmul(B, law._C, out=A)
-    G = Le.T @ Le
-    la.eigvalsh_lo(G[:6, :6])
-    v = la.solve1(G[:6, :6], G[:6, 6]) * -2.0
+    """The Pinocchio call and the compiled kernel of ``JacobianLaw.step`` and nothing else."""
+    out = np.empty(15)
     J = pin.computeFrameJacobian(law._model, law._data, obs.q, law._fid, pin.LOCAL)
-    la.eigvalsh_lo(J.T @ J)
-    la.solve1(J, v)
+    kernels.jacobian_step(law._mode, obs.uv, obs.uv_star, obs.depth, obs.depth_star, law._C,
+                          law._none, law.gain, law._adaptive, J, obs.q, law._limits, law._eps2,
+                          out)
 
 
 def ann_floor(law: ANNLaw, obs: Observation) -> None:
@@ -224,7 +216,7 @@ def main() -> None:
          "visp_joint", "jacobian"),
         ("the same vs `JacobianLaw.reference_step` (the step before issue 14)",
          "visp_joint", "jacobian_ref"),
-        ("the same vs the numpy/LAPACK/Pinocchio calls of the fused step alone (floor)",
+        ("the same vs its Pinocchio call and compiled kernel alone (floor)",
          "visp_joint", "jacobian_floor"),
         ("ViSP joint step vs `ANNLaw.step` (fused, models/ann.safetensors, the network alone)",
          "visp_joint", "ann"),

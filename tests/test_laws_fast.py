@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from annvs_controller import kernels
 from annvs_controller.laws import JacobianLaw, Observation
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
@@ -75,3 +76,19 @@ def test_an_observations_gain_is_the_law_at_that_gain():
             np.testing.assert_array_equal(law.step(obs), fixed.step(obs))
             np.testing.assert_array_equal(law.reference_step(obs), fixed.reference_step(obs))
             assert law.info["gain"] == 4.0
+
+
+def test_compiled_linear_algebra_matches_lapack():
+    """``kernels``' 6x6 eigenvalues, Cholesky and LU solves against numpy's LAPACK, on matrices
+    with condition numbers up to 1e12 (the eigenvalues to 1e-13 of the largest)."""
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        A = rng.normal(size=(6, 6)) * 10.0 ** rng.uniform(-3, 3, 6)
+        S, b, x = A.T @ A, rng.normal(size=6), np.zeros(6)
+        w = np.linalg.eigvalsh(S)
+        lo, hi = kernels.eig_extremes(S)
+        assert abs(lo - w[0]) <= 1e-13 * w[-1] and abs(hi - w[-1]) <= 1e-13 * w[-1]
+        kernels.cholesky_solve(S + np.eye(6), b, x)
+        np.testing.assert_allclose(x, np.linalg.solve(S + np.eye(6), b), rtol=1e-9, atol=1e-12)
+        kernels.lu_solve(A, b, x)
+        np.testing.assert_allclose(A @ x, b, rtol=0, atol=1e-9 * np.abs(A).max() * np.abs(x).max())

@@ -8,15 +8,14 @@ of the camera frame expressed in the camera frame (rows [v; ω]), ``lam`` the ga
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
-from operator import le, truediv
 from typing import Protocol
 
 import numpy as np
 import pinocchio as pin
-from numpy.linalg import _umath_linalg as _la  # the LAPACK gufuncs behind np.linalg (pinned)
 
+from annvs_controller import kernels
+from annvs_controller.kernels import adaptive_gain
 from annvs_msgs_py.defaults import GAIN, INTERACTION, JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.topics import CAMERA_FRAME
 
@@ -90,16 +89,6 @@ def ibvs_velocity(
     L = interaction_matrix(camera, uv, depth, uv_star, depth_star, interaction)
     e = gain * feature_error(uv, uv_star)
     return -np.linalg.pinv(L) @ (e if e_dot is None else e + e_dot)
-
-
-def adaptive_gain(e_norm: float, lam0: float, lam_inf: float, slope0: float) -> float:
-    """ViSP's adaptive gain λ(‖e‖) = (λ0 - λ∞)·exp(-λ'0‖e‖/(λ0 - λ∞)) + λ∞ (1/s).
-
-    λ0 is the gain at ‖e‖ = 0, λ∞ the gain far from the goal, λ'0 the slope at 0 (1/(s·px)).
-    """
-    if lam0 == lam_inf:
-        return lam0
-    return (lam0 - lam_inf) * np.exp(-slope0 * e_norm / (lam0 - lam_inf)) + lam_inf
 
 
 def dls_solve(
@@ -182,11 +171,12 @@ class JacobianLaw:
         model = self.robot.model
         self._model, self._data, self._fid = model, self.robot.data, model.getFrameId(self.frame)
         self._C = _monomials_to_rows(self.camera.K[0, 0], self.camera.K[1, 1], *self.camera.pp)
-        self._lo_l, self._hi_l = (self.robot.qlim[0] + self.joint_margin).tolist(), \
-            (self.robot.qlim[1] - self.joint_margin).tolist()
-        self._qd_max_l = self.qd_max.tolist()
+        self._mode = INTERACTIONS.index(self.interaction)
+        self._limits = np.array([self.robot.qlim[0] + self.joint_margin,
+                                 self.robot.qlim[1] - self.joint_margin, self.qd_max])
+        self._adaptive = np.array(self.adaptive if self.adaptive is not None else (), float)
+        self._no_adaptive, self._none = np.zeros(0), np.zeros(0)
         self._eps2 = self.eps**2 * (1.0 + 1e-9)
-        self._n = 0
 
     def _gain(self, obs: Observation, e_norm: float) -> float:
         """λ of this step (1/s): the observation's, else the constant or the adaptive gain."""
@@ -194,87 +184,50 @@ class JacobianLaw:
             return obs.gain
         return self.gain if self.adaptive is None else adaptive_gain(e_norm, *self.adaptive)
 
-    def _buffers(self, n: int) -> None:
-        """Preallocate the fused step's arrays for n points."""
-        self._n = n
-        self._B = np.zeros((n, 14))  # per point: [1,u,v]⊗[1,u,v] (9), [1,u,v]/Z (3), e_u, e_v
-        self._B[:, 0] = 1.0
-        self._B2 = self._B.copy()  # the desired features' monomials ("mean" interaction)
-        self._A = np.zeros((n, 14))  # per point: L_u (6), e_u, L_v (6), e_v
-        self._Le = self._A.reshape(2 * n, 7)  # [L | e], rows u1, v1, u2, ...
-
-    def _fill(self, B: np.ndarray, uv: np.ndarray, depth: np.ndarray) -> None:
-        """Monomials of Eq. 14 for the points uv (2xN, px) at depths Z (N,), into B[:, :12]."""
-        P = B[:, 0:3]
-        np.copyto(P[:, 1:3], uv.T)
-        np.multiply(P[:, :, None], P[:, None, :], out=B[:, 0:9].reshape(-1, 3, 3))
-        np.divide(P, depth[:, None], out=B[:, 9:12])
-
     def stacked(self, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """[L | e] (2N x 7, rows u1, v1, u2, ...): Eq. 14 at the current features uv (2xN, px)
-        and depths (N, m), and Eq. 3, by the fused step's one matmul (a view of its buffer,
-        overwritten by the next call or step)."""
-        if uv.shape[1] != self._n:
-            self._buffers(uv.shape[1])
-        B = self._B
-        np.subtract(uv.T, uv_star.T, out=B[:, 12:14])
-        self._fill(B, uv, depth)
-        np.matmul(B, self._C, out=self._A)
-        return self._Le
+        and depths (N, m), and Eq. 3, compiled (``kernels.rows``)."""
+        Le = np.empty((2 * uv.shape[1], 7))
+        kernels.rows(uv, depth, uv, uv_star, self._C, Le)
+        return Le
 
     def step(self, obs: Observation) -> np.ndarray:
-        """Eq. 12 with Eq. 4 and Eq. 14, fused: equal to ``reference_step`` to ~1e-13.
+        """Eq. 12 with Eq. 4 and Eq. 14, fused and compiled (``kernels.jacobian_step``): equal to
+        ``reference_step`` to ~1e-13.
 
-        One matmul builds [L | e] (Eq. 14, Eq. 3), one more gives LᵀL, Lᵀe and eᵀe;
-        v = -λ (LᵀL)⁻¹Lᵀe is Eq. 4 by a 6x6 solve instead of pinv(L) (an SVD; with the target-motion
-        term -(LᵀL)⁻¹Lᵀ(λe + ∂ê/∂t)), and q̇ = J⁻¹v
-        (Eq. 12) a 6x6 solve with cond(J) from the eigenvalues of JᵀJ instead of an SVD of J.
-        Where L is not well conditioned (cond(L) > 1e3) Eq. 4 falls back to ``ibvs_velocity``,
-        and where σ_min(J) < ε the damped solve is ``dls_solve`` itself. No validation: the
-        inputs must be finite, depths > 0 (the node and the episodes check them).
+        [L | e] (Eq. 14, Eq. 3) from per-point monomials, LᵀL, Lᵀe and eᵀe from it; v = -λ
+        (LᵀL)⁻¹Lᵀe is Eq. 4 by a 6x6 Cholesky solve instead of pinv(L) (an SVD; with the
+        target-motion term -(LᵀL)⁻¹Lᵀ(λe + ∂ê/∂t)), and q̇ = J⁻¹v (Eq. 12) a 6x6 LU solve with
+        cond(J) from the eigenvalues of JᵀJ instead of an SVD of J. Where L is not well
+        conditioned (cond(L) > 1e3) Eq. 4 falls back to ``ibvs_velocity``, and where σ_min(J) < ε
+        the damped solve is ``dls_solve`` itself. No validation: the inputs must be finite,
+        depths > 0 (the node and the episodes check them).
         """
-        uv, uv_star = obs.uv, obs.uv_star
-        if uv.shape[1] != self._n:
-            self._buffers(uv.shape[1])
-        B = self._B
-        np.subtract(uv.T, uv_star.T, out=B[:, 12:14])
-        if self.interaction == "current":
-            self._fill(B, uv, obs.depth)
+        if obs.gain is not None:
+            lam, adaptive = obs.gain, self._no_adaptive
         else:
-            self._fill(B, uv_star, obs.depth_star)
-            if self.interaction == "mean":
-                self._fill(self._B2, uv, obs.depth)
-                B[:, :12] += self._B2[:, :12]
-                B[:, :12] *= 0.5
-        np.matmul(B, self._C, out=self._A)
-        Le = self._Le
-        G = Le.T @ Le  # [LᵀL, Lᵀe; eᵀL, eᵀe]
-        e_norm = math.sqrt(G[6, 6])
-        lam = self._gain(obs, e_norm)
-        w = _la.eigvalsh_lo(G[:6, :6])
-        if w[0] > 1e-6 * w[-1]:
-            if obs.e_dot is None:
-                v_c = _la.solve1(G[:6, :6], G[:6, 6]) * -lam
-            else:  # v = -(LᵀL)⁻¹Lᵀ(λe + ∂ê/∂t), Lᵀ∂ê/∂t from the same [L | e]
-                v_c = -_la.solve1(G[:6, :6], G[:6, 6] * lam + Le[:, :6].T @ obs.e_dot)
-        else:
-            v_c = ibvs_velocity(uv, uv_star, obs.depth, self.camera, lam, self.interaction,
-                                obs.depth_star, obs.e_dot)
+            lam, adaptive = self.gain, self._adaptive
         J = pin.computeFrameJacobian(self._model, self._data, obs.q, self._fid, pin.LOCAL)
-        w = _la.eigvalsh_lo(J.T @ J)
-        if w[0] >= self._eps2:
-            qd, damping, cond = _la.solve1(J, v_c), 0.0, math.sqrt(w[-1] / w[0])
-        else:
-            qd, damping, cond = dls_solve(J, v_c, self.eps, self.lam_max)
-        # limit_margin (only near a limit) and saturate, on Python floats
-        q = obs.q.tolist()
-        if not (all(map(le, self._lo_l, q)) and all(map(le, q, self._hi_l))):
-            qd = limit_margin(obs.q, qd, self.robot.qlim, self.joint_margin)
-        ratio = max(map(truediv, map(abs, qd.tolist()), self._qd_max_l))
-        if ratio > 1.0:
-            qd = qd / ratio
-        self.info = {"error_px": e_norm, "gain": lam, "damping": damping, "cond": cond}
-        return qd
+        out = np.empty(15)
+        e_dot = self._none if obs.e_dot is None else obs.e_dot
+        depth_star = obs.depth if obs.depth_star is None else obs.depth_star
+        code = kernels.jacobian_step(self._mode, obs.uv, obs.uv_star, obs.depth, depth_star,
+                                     self._C, e_dot, lam, adaptive, J, obs.q, self._limits,
+                                     self._eps2, out)
+        damping = 0.0
+        if code != kernels.TWIST_OK:
+            lam = out[13]
+            if code == kernels.TWIST_ILL:
+                out[6:12] = ibvs_velocity(obs.uv, obs.uv_star, obs.depth, self.camera, lam,
+                                          self.interaction, obs.depth_star, obs.e_dot)
+            if code == kernels.JOINT_SINGULAR or not kernels.joint_step(
+                    J, out[6:12], obs.q, self._limits, self._eps2, out):
+                qd, damping, out[14] = dls_solve(J, out[6:12], self.eps, self.lam_max)
+                out[:6] = saturate(limit_margin(obs.q, qd, self.robot.qlim, self.joint_margin),
+                                   self.qd_max)
+        self.info = {"error_px": float(out[12]), "gain": float(out[13]), "damping": damping,
+                     "cond": float(out[14])}
+        return out[:6]
 
     def reference_step(self, obs: Observation) -> np.ndarray:
         """Eq. 12 as the composition of the named functions (Eq. 3, 4, 14, DLS, limits)."""
@@ -292,7 +245,7 @@ class JacobianLaw:
 
 
 def _monomials_to_rows(fu: float, fv: float, u0: float, v0: float) -> np.ndarray:
-    """14x14 map from a point's monomials (``JacobianLaw._fill``) to its rows of [L | e].
+    """14x14 map from a point's monomials (``kernels.rows``) to its rows of [L | e].
 
     Monomials: [1,u,v]⊗[1,u,v] (index 3i+j), then 1/Z, u/Z, v/Z, then e_u, e_v; output: the
     u row of L (6), e_u, the v row of L (6), e_v. L is Eq. 14 (``CentralCamera.visjac_p``) with

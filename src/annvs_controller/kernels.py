@@ -1,0 +1,303 @@
+"""The fused control steps compiled with numba: the Jacobian law's Eq. 14, 4 and 12 in one call.
+
+Why: on 6x6 and 16x7 arrays a numpy or LAPACK call costs 2–12 µs of dispatch for well under a
+microsecond of arithmetic (2026-12-17: ``np.linalg.solve`` of a 6x6 34 µs, the LAPACK gufunc
+behind it 6 µs, a 16x7 Gram matrix 6 µs), so the fused numpy step was its calls' overhead.
+Here the same arithmetic is plain loops (6x6 Cholesky, LU with partial pivoting, tridiagonal QL
+eigenvalues: textbook algorithms, Golub & Van Loan 4.2, 3.4, 8.3), compiled once and cached
+beside this file (``cache=True``, no fast-math). Its results equal the composition of the named
+functions (``laws.JacobianLaw.reference_step``) to rounding (``tests/test_laws_fast.py``: 1e-9,
+measured ~1e-13). The rare ill-conditioned cases (cond(L) > 1e3, σ_min(J) < ε) are returned to
+the caller, which runs the named functions themselves (pinv, damped least squares).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+L_COND2 = 1e-6
+"""λ_min(LᵀL) / λ_max(LᵀL) above which Eq. 4 is solved by the normal equations (cond(L) < 1e3)."""
+TWIST_OK, TWIST_ILL, JOINT_SINGULAR = 0, 1, 2  # codes of ``jacobian_step``
+
+
+@njit(cache=True)
+def rows(pts: np.ndarray, depth: np.ndarray, uv: np.ndarray, uv_star: np.ndarray,
+         C: np.ndarray, Le: np.ndarray) -> None:
+    """[L | e] (2N x 7, rows u1, v1, u2, ...) into ``Le``: Eq. 14 at the points ``pts`` (2xN,
+    px) and depths (N, m), Eq. 3 e = uv - uv_star, from each point's monomials [1,u,v]⊗[1,u,v],
+    [1,u,v]/Z, e_u, e_v times the 14x14 map ``C`` (``laws._monomials_to_rows``)."""
+    m = np.empty(14)
+    for i in range(pts.shape[1]):
+        u, v, z = pts[0, i], pts[1, i], depth[i]
+        m[0], m[1], m[2] = 1.0, u, v
+        m[3], m[4], m[5] = u, u * u, u * v
+        m[6], m[7], m[8] = v, v * u, v * v
+        m[9], m[10], m[11] = 1.0 / z, u / z, v / z
+        m[12], m[13] = uv[0, i] - uv_star[0, i], uv[1, i] - uv_star[1, i]
+        for c in range(7):
+            su = sv = 0.0
+            for r in range(14):
+                su += m[r] * C[r, c]
+                sv += m[r] * C[r, c + 7]
+            Le[2 * i, c], Le[2 * i + 1, c] = su, sv
+
+
+@njit(cache=True)
+def law_rows(mode: int, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray,
+             depth_star: np.ndarray, C: np.ndarray, Le: np.ndarray) -> None:
+    """[L | e] (``rows``) with L where ``interaction`` ``INTERACTIONS[mode]`` puts it: at
+    (s, Z) (``current``), (s*, Z*) (``desired``) or their mean (``mean``)."""
+    if mode == 0:
+        rows(uv, depth, uv, uv_star, C, Le)
+        return
+    rows(uv_star, depth_star, uv, uv_star, C, Le)
+    if mode == 2:
+        tmp = np.empty_like(Le)
+        rows(uv, depth, uv, uv_star, C, tmp)
+        for r in range(Le.shape[0]):
+            for c in range(6):
+                Le[r, c] = 0.5 * (Le[r, c] + tmp[r, c])
+
+
+@njit(cache=True)
+def eig_extremes(S: np.ndarray) -> tuple[float, float]:
+    """(λ_min, λ_max) of a symmetric n x n matrix (on a copy): Householder reduction to
+    tridiagonal form, then the implicit QL algorithm (Numerical Recipes' ``tred2`` and ``tqli``
+    without eigenvectors, the method of LAPACK's dsterf): backward stable, every eigenvalue
+    within a few ε‖S‖."""
+    a = S.copy()
+    n = a.shape[0]
+    d, e = np.empty(n), np.empty(n)
+    for i in range(n - 1, 0, -1):  # tred2
+        h = scale = 0.0
+        if i > 1:
+            for k in range(i):
+                scale += abs(a[i, k])
+        if i == 1 or scale == 0.0:
+            e[i] = a[i, i - 1]
+            continue
+        for k in range(i):
+            a[i, k] /= scale
+            h += a[i, k] * a[i, k]
+        f = a[i, i - 1]
+        g = -math.sqrt(h) if f >= 0.0 else math.sqrt(h)
+        e[i] = scale * g
+        h -= f * g
+        a[i, i - 1] = f - g
+        f = 0.0
+        for j in range(i):
+            g = 0.0
+            for k in range(j + 1):
+                g += a[j, k] * a[i, k]
+            for k in range(j + 1, i):
+                g += a[k, j] * a[i, k]
+            e[j] = g / h
+            f += e[j] * a[i, j]
+        hh = f / (h + h)
+        for j in range(i):
+            f = a[i, j]
+            g = e[j] - hh * f
+            e[j] = g
+            for k in range(j + 1):
+                a[j, k] -= f * e[k] + g * a[i, k]
+    for i in range(n):
+        d[i] = a[i, i]
+    for i in range(1, n):  # tqli
+        e[i - 1] = e[i]
+    e[n - 1] = 0.0
+    eps = np.finfo(np.float64).eps
+    for l in range(n):  # noqa: E741 (the book's name)
+        for _iteration in range(60):
+            m = l
+            while m < n - 1 and abs(e[m]) > eps * (abs(d[m]) + abs(d[m + 1])):
+                m += 1
+            if m == l:
+                break
+            g = (d[l + 1] - d[l]) / (2.0 * e[l])
+            r = math.hypot(g, 1.0)
+            g = d[m] - d[l] + e[l] / (g + (r if g >= 0.0 else -r))
+            s = c = 1.0
+            p = 0.0
+            underflow = False
+            for i in range(m - 1, l - 1, -1):
+                f, b = s * e[i], c * e[i]
+                r = math.hypot(f, g)
+                e[i + 1] = r
+                if r == 0.0:  # recover from underflow
+                    d[i + 1] -= p
+                    e[m] = 0.0
+                    underflow = True
+                    break
+                s, c = f / r, g / r
+                g = d[i + 1] - p
+                r = (d[i] - g) * s + 2.0 * c * b
+                p = s * r
+                d[i + 1] = g + p
+                g = c * r - b
+            if underflow:
+                continue
+            d[l] -= p
+            e[l] = g
+            e[m] = 0.0
+    lo = hi = d[0]
+    for i in range(1, n):
+        lo, hi = min(lo, d[i]), max(hi, d[i])
+    return lo, hi
+
+
+@njit(cache=True)
+def cholesky_solve(S: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
+    """x = S⁻¹b for a symmetric positive definite S (n x n) by Cholesky S = RᵀR."""
+    n = S.shape[0]
+    R = np.zeros((n, n))
+    for j in range(n):
+        d = S[j, j]
+        for k in range(j):
+            d -= R[k, j] * R[k, j]
+        R[j, j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            s = S[j, i]
+            for k in range(j):
+                s -= R[k, j] * R[k, i]
+            R[j, i] = s / R[j, j]
+    for i in range(n):  # Rᵀy = b
+        s = b[i]
+        for k in range(i):
+            s -= R[k, i] * x[k]
+        x[i] = s / R[i, i]
+    for i in range(n - 1, -1, -1):  # Rx = y
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= R[i, k] * x[k]
+        x[i] = s / R[i, i]
+
+
+@njit(cache=True)
+def lu_solve(M: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
+    """x = M⁻¹b (n x n) by Gaussian elimination with partial pivoting (LAPACK's dgesv)."""
+    n = M.shape[0]
+    a = M.copy()
+    for i in range(n):
+        x[i] = b[i]
+    for j in range(n):
+        p = j
+        for i in range(j + 1, n):
+            if abs(a[i, j]) > abs(a[p, j]):
+                p = i
+        if p != j:
+            for k in range(n):
+                a[j, k], a[p, k] = a[p, k], a[j, k]
+            x[j], x[p] = x[p], x[j]
+        for i in range(j + 1, n):
+            f = a[i, j] / a[j, j]
+            for k in range(j + 1, n):
+                a[i, k] -= f * a[j, k]
+            x[i] -= f * x[j]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= a[i, k] * x[k]
+        x[i] = s / a[i, i]
+
+
+@njit(cache=True)
+def adaptive_gain(e_norm: float, lam0: float, lam_inf: float, slope0: float) -> float:
+    """ViSP's adaptive gain λ(‖e‖) = (λ0 - λ∞)·exp(-λ'0‖e‖/(λ0 - λ∞)) + λ∞ (1/s).
+
+    λ0 is the gain at ‖e‖ = 0, λ∞ the gain far from the goal, λ'0 the slope at 0 (1/(s·px)).
+    """
+    if lam0 == lam_inf:
+        return lam0
+    return (lam0 - lam_inf) * math.exp(-slope0 * e_norm / (lam0 - lam_inf)) + lam_inf
+
+
+@njit(cache=True)
+def limit_and_saturate(q: np.ndarray, qd: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                       qd_max: np.ndarray) -> None:
+    """``laws.limit_margin`` then ``laws.saturate`` on qd in place: joints beyond [lo, hi] (the
+    limits less the margin) stop moving outwards, then the vector is scaled to |q̇_i| ≤ q̇max_i."""
+    ratio = 0.0
+    for i in range(qd.shape[0]):
+        if (q[i] < lo[i] and qd[i] < 0.0) or (q[i] > hi[i] and qd[i] > 0.0):
+            qd[i] = 0.0
+        ratio = max(ratio, abs(qd[i]) / qd_max[i])
+    if ratio > 1.0:
+        for i in range(qd.shape[0]):
+            qd[i] = qd[i] / ratio
+
+
+@njit(cache=True)
+def joint_step(J: np.ndarray, v_c: np.ndarray, q: np.ndarray, limits: np.ndarray, eps2: float,
+               out: np.ndarray) -> bool:
+    """Eq. 12's outer part, q̇ = J⁻¹v_c (J the 6x6 camera-frame Jacobian, rows [v; ω]) into
+    ``out[:6]`` with cond(J) in ``out[14]``, then ``limit_and_saturate`` (``limits`` rows: lower,
+    upper, q̇max); False (nothing written) where σ_min(J)² < eps2 (``dls_solve``'s case)."""
+    G = np.empty((6, 6))
+    for i in range(6):  # JᵀJ
+        for j in range(i, 6):
+            s = 0.0
+            for k in range(6):
+                s += J[k, i] * J[k, j]
+            G[i, j] = G[j, i] = s
+    w_lo, w_hi = eig_extremes(G)
+    if not w_lo >= eps2:
+        return False
+    out[14] = math.sqrt(w_hi / w_lo)
+    qd = out[:6]
+    lu_solve(J, v_c, qd)
+    limit_and_saturate(q, qd, limits[0], limits[1], limits[2])
+    return True
+
+
+@njit(cache=True)
+def jacobian_step(mode: int, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray,
+                  depth_star: np.ndarray, C: np.ndarray, e_dot: np.ndarray, lam: float,
+                  adaptive: np.ndarray, J: np.ndarray, q: np.ndarray, limits: np.ndarray,
+                  eps2: float, out: np.ndarray) -> int:
+    """Eq. 12 with Eq. 4 and Eq. 14 (``JacobianLaw.step``): [L | e] (``law_rows``), then
+    v_c = -(LᵀL)⁻¹Lᵀ(λe + ∂ê/∂t) (``e_dot``, px/s, empty for none) by the normal equations
+    and q̇ = J⁻¹v_c (``joint_step``).
+
+    λ is ``lam``, or ViSP's adaptive gain of ‖e‖ when ``adaptive`` = (λ0, λ∞, λ'0) is given.
+    ``out`` (15,) = q̇ (rad/s), v_c (camera frame, m/s and rad/s), ‖e‖ (px), λ, cond(J). Returns
+    ``TWIST_OK`` (all written), ``TWIST_ILL`` (cond(L) > 1e3: only ‖e‖ and λ written; Eq. 4 is
+    the caller's, by ``ibvs_velocity``) or ``JOINT_SINGULAR`` (σ_min(J)² < eps2: q̇ and cond not
+    written; the caller's, by ``dls_solve``).
+    """
+    m = 2 * uv.shape[1]
+    Le = np.empty((m, 7))
+    law_rows(mode, uv, uv_star, depth, depth_star, C, Le)
+    G = np.zeros((6, 6))
+    b = np.zeros(6)
+    ee = 0.0
+    for r in range(m):  # LᵀL, Lᵀe, eᵀe
+        er = Le[r, 6]
+        ee += er * er
+        for i in range(6):
+            b[i] += Le[r, i] * er
+            for j in range(i, 6):
+                G[i, j] += Le[r, i] * Le[r, j]
+    for i in range(6):
+        for j in range(i):
+            G[i, j] = G[j, i]
+    e_norm = math.sqrt(ee)
+    if adaptive.size == 3:
+        lam = adaptive_gain(e_norm, adaptive[0], adaptive[1], adaptive[2])
+    out[12], out[13] = e_norm, lam
+    w_lo, w_hi = eig_extremes(G)
+    if not w_lo > L_COND2 * w_hi:
+        return TWIST_ILL
+    for i in range(6):
+        b[i] *= lam
+    if e_dot.size:
+        for r in range(m):
+            for i in range(6):
+                b[i] += Le[r, i] * e_dot[r]
+    v_c = out[6:12]
+    cholesky_solve(G, b, v_c)
+    for i in range(6):
+        v_c[i] = -v_c[i]
+    return TWIST_OK if joint_step(J, v_c, q, limits, eps2, out) else JOINT_SINGULAR
