@@ -113,32 +113,11 @@ def jacobian_floor(law: JacobianLaw, obs: Observation) -> None:
 
 
 def ann_floor(law: ANNLaw, obs: Observation) -> None:
-    """The numpy calls of the fused ``ANNLaw.step`` (``factored`` network) and nothing else."""
-    m, x = law.mlp, law._x
-    np.copyto(law._s, obs.uv.T)
-    np.subtract(law._s, obs.uv_star.T, out=law._e2)
-    x[32:38], x[38:44] = obs.q, obs.dq_prev
-    law._edot[:] = 0.0 if obs.e_dot is None else obs.e_dot
-    law._e @ law._e
-    np.count_nonzero(np.abs(x - m._mid) <= m._half)
-    f = law._fbuf["a"][0]
-    np.sin(x[33:38], out=f[:5])
-    np.cos(x[33:38], out=f[5:])
-    law._fbuf["b"][0][:] = x[:16]
-    for name, (W1, b1, W2, b2, W3, b3) in m.factors.items():
-        inp, h1, h2, y = law._fbuf[name]
-        np.matmul(W1, inp, out=h1)
-        h1 += b1
-        np.tanh(h1, out=h1)
-        np.matmul(W2, h1, out=h2)
-        h2 += b2
-        np.tanh(h2, out=h2)
-        np.matmul(W3, h2, out=y)
-        y += b3
-    np.divide(law._edot, m.gain, out=law._z)
-    np.add(law._e, law._z, out=law._z)
-    np.matmul(law._B, law._z, out=law._Bz)
-    (law._A @ law._Bz) * law._rate
+    """The compiled kernel of ``ANNLaw.step`` (``factored`` network, no correction) alone."""
+    m = law.mlp
+    kernels.factored_step(obs.uv, obs.uv_star, obs.depth, obs.q, obs.dq_prev, law._none,
+                          law._bounds, law._net, law._shapes, m.gain, 1.0, law._rate, 0, 0.0,
+                          law._C, law._no_J, law._limits, law._x, np.empty(7))
 
 
 def main() -> None:
@@ -224,7 +203,7 @@ def main() -> None:
          "correction)", "visp_joint", "ann_refined"),
         ("the same vs `ANNLaw.reference_step` (the step before issue 14)",
          "visp_joint", "ann_ref"),
-        ("the same vs the numpy calls of the fused ANN step alone (floor)",
+        ("the same vs its compiled kernel alone (floor)",
          "visp_joint", "ann_floor"),
     ]
     rep.table("control_step", [("per control step (median over rounds)", "s"),

@@ -230,20 +230,24 @@ def pattern_obs(patterns, rows) -> list[Observation]:
 @pytest.mark.parametrize("model", ["small", "factored"])
 def test_fused_step_equals_reference_step(model, refine, gain, small_model, factored, patterns,
                                           robot, camera):
-    """Bit for bit for the network alone; to rounding with the corrections (the fused step
-    builds L by one matmul of monomials, the reference by ``visjac_p``); at the trained gain and
-    at another one (``Observation.gain``)."""
+    """Bit for bit for a numpy network alone; to rounding with the corrections (the fused step
+    builds L from monomials, the reference by ``visjac_p``) and for the ``factored`` network,
+    whose step is compiled (``kernels.factored_step``); at the trained gain and at another one
+    (``Observation.gain``)."""
     path = (small_model if model == "small" else factored)[0]
     fast = ANNLaw.load(path, robot, camera, refine=refine)
     ref = ANNLaw.load(path, robot, camera, refine=refine)
     for obs in pattern_obs(patterns, slice(0, None, 97)):
         obs.gain = gain
         a, b = fast.step(obs), ref.reference_step(obs)
-        if refine:
+        if refine or model == "factored":
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+            assert fast.info.keys() == ref.info.keys() and all(
+                v == pytest.approx(ref.info[k], rel=1e-12) if isinstance(v, float) else
+                v == ref.info[k] for k, v in fast.info.items())
         else:
             np.testing.assert_array_equal(a, b)
-        assert fast.info == ref.info
+            assert fast.info == ref.info
 
 
 def test_each_correction_shrinks_the_error_to_the_jacobian_law(patterns, robot, camera):

@@ -1,6 +1,7 @@
-"""The fused ``ANNLaw.step`` is bit-identical to ``reference_step`` (``pattern_input``,
-``MLP.__call__``, joint margins, whole-vector saturation): in range, at joint margins, out of the
-training range (fallback and hold), non-finite input."""
+"""The fused ``ANNLaw.step`` of the shipped (``factored``) network, compiled
+(``kernels.factored_step``), equals ``reference_step`` (``pattern_input``, ``MLP.__call__``,
+joint margins, whole-vector saturation) to rounding, and takes the same branch: in range, at
+joint margins, out of the training range (fallback and hold), non-finite input."""
 
 from __future__ import annotations
 
@@ -45,14 +46,16 @@ def narrow_robot() -> SimpleNamespace:
 
 
 def same_info(a: dict, b: dict) -> bool:
+    """Equal keys and values, floats to 1e-12 (NaN equal to NaN)."""
     return a.keys() == b.keys() and all(
-        a[k] == b[k] or (isinstance(a[k], float) and math.isnan(a[k]) and math.isnan(b[k]))
+        a[k] == b[k] or (isinstance(a[k], float) and (math.isnan(a[k]) and math.isnan(b[k])
+                                                      or a[k] == pytest.approx(b[k], rel=1e-12)))
         for k in a)
 
 
 @pytest.mark.parametrize("fallback", [False, True])
 @pytest.mark.parametrize("max_joint_velocity", [1.0, 0.3])
-def test_fused_step_is_bit_identical_to_reference(fallback, max_joint_velocity):
+def test_fused_step_equals_reference(fallback, max_joint_velocity):
     jac = JacobianLaw(ROBOT, CAMERA) if fallback else None
     robot = narrow_robot()
     fast = ANNLaw.load(SHIPPED_MODEL, robot, CAMERA, jac, max_joint_velocity=max_joint_velocity)
@@ -63,7 +66,8 @@ def test_fused_step_is_bit_identical_to_reference(fallback, max_joint_velocity):
         qd_fast = fast.step(obs)
         info_fast = dict(fast.info)
         qd_ref = ref.reference_step(obs)
-        np.testing.assert_array_equal(qd_fast, qd_ref)
+        np.testing.assert_allclose(qd_fast, qd_ref, rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(qd_fast == 0.0, qd_ref == 0.0)  # the same joints stopped
         assert same_info(info_fast, ref.info)
         sources.add(info_fast["source"])
         limited += bool(info_fast["source"] == "ann" and np.any(qd_fast == 0.0))

@@ -34,8 +34,9 @@ the 60 inputs, ``FACTORED_TENSORS``); the safetensors metadata
 holds ``structure``, ``frame_dt`` and ``gain`` (the teacher's λ). A JSON model card sits beside
 it (``<stem>.json``).
 
-Inference is numpy only (normalisation folded into the first and last layers at load time):
-this module never imports torch except in ``torch_mlp``, the training network.
+Inference is numpy (normalisation folded into the first and last layers at load time), and the
+``factored`` network's whole step is compiled (``kernels.factored_step``, numba): this module
+never imports torch except in ``torch_mlp``, the training network.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from annvs_controller import kernels
 from annvs_controller.laws import JacobianLaw, Law, Observation, saturate
 from annvs_msgs_py.defaults import JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
@@ -315,7 +317,7 @@ class MLP:
 
 @dataclass
 class ANNLaw:
-    """Paper Eq. 15 in the loop: q̇ = sat(limit(MLP(x_k) / dt_train)), numpy only.
+    """Paper Eq. 15 in the loop: q̇ = sat(limit(MLP(x_k) / dt_train)), without torch.
 
     The network's Δq is a joint change over its training frame period ``mlp.frame_dt``, so the
     command is q̇ = Δq / frame_dt whatever the actual frame rate. The command then gets the same
@@ -349,7 +351,8 @@ class ANNLaw:
         self._hi = self.robot.qlim[1] - self.joint_margin
         self._rate = 1.0 / self.mlp.frame_dt
         self._inv_qd_max = 1.0 / self.qd_max
-        # The fused step: MLP.__call__'s chain on preallocated buffers, limits on Python floats.
+        # The fused step: MLP.__call__'s chain on preallocated buffers, limits on Python floats;
+        # the factored network's step compiled (kernels.factored_step).
         m = self.mlp
         self._x = np.zeros(N_INPUTS)
         self._s = self._x[:N_FEATURES].reshape(N_POINTS, 2)
@@ -360,13 +363,12 @@ class ANNLaw:
             self._h1, self._h2 = np.zeros(m._W1.shape[0]), np.zeros(m._W2.shape[0])
             self._y = np.zeros(m._W3.shape[0])
             self._M = self._y.reshape(N_OUTPUTS, N_FEATURES) if m.structure == "gain" else None
-        else:  # per factor: input, two hidden layers, output
-            self._fbuf = {f: (np.zeros(W[0].shape[1]), np.zeros(W[0].shape[0]),
-                              np.zeros(W[2].shape[0]), np.zeros(W[4].shape[0]))
-                          for f, W in m.factors.items()}
-            self._A = self._fbuf["a"][3].reshape(6, 6)
-            self._B = self._fbuf["b"][3].reshape(N_OUTPUTS, N_FEATURES)
-            self._Bz, self._M = np.zeros(N_OUTPUTS), None
+        else:  # the factors' layers (W stored inputs x outputs) for kernels.mlp
+            self._net, self._shapes = kernels.pack([w.T if w.ndim == 2 else w
+                                                    for f in "ab" for w in m.factors[f]])
+            self._bounds = np.array([m._mid, m._half])
+            self._limits = np.array([self._lo, self._hi, self.qd_max])
+            self._none, self._no_J = np.zeros(0), np.zeros((6, 6))
         self._lo_l, self._hi_l = self._lo.tolist(), self._hi.tolist()
         self._inv_qd_max_l = self._inv_qd_max.tolist()
         if not (isinstance(self.refine, int) and 0 <= self.refine <= MAX_REFINE):
@@ -376,6 +378,7 @@ class ANNLaw:
                              f"network (this one is {m.structure!r})")
         if self.refine:
             self._forward = JacobianLaw(self.robot, self.camera)  # its fused Eq. 14 and J_θ
+        self._C = self._forward._C if self.refine else np.zeros((14, 14))
 
     @classmethod
     def load(cls, path: str | Path, robot, camera=None, fallback: Law | None = None,
@@ -384,9 +387,13 @@ class ANNLaw:
         return cls(MLP.load(path), robot, camera, fallback, **kwargs)
 
     def step(self, obs: Observation) -> np.ndarray:
-        """Eq. 15 in the loop, fused: bit-identical to ``pattern_input`` then ``MLP.__call__``
-        and ``laws.limit_margin`` / ``laws.saturate`` (the same operations on reused buffers)."""
+        """Eq. 15 in the loop, fused: ``pattern_input`` then ``MLP.__call__`` and
+        ``laws.limit_margin`` / ``laws.saturate`` as ``reference_step``: for the ``factored``
+        network compiled (``kernels.factored_step``, equal to rounding), for the others the same
+        numpy operations on reused buffers (bit-identical)."""
         m, x = self.mlp, self._x
+        if m.structure == "factored":
+            return self._compiled(obs)
         np.copyto(self._s, obs.uv.T)  # x = [s, s - s*, q, Δq_{k-1}, ∂ê/∂t] (pattern_input)
         np.subtract(self._s, obs.uv_star.T, out=self._e2)
         x[32:38], x[38:44] = obs.q, obs.dq_prev
@@ -401,7 +408,7 @@ class ANNLaw:
         lam = self._gain(obs)
         g = lam / m.gain
         # Finite and bounded inputs, finite weights and tanh: the output is finite.
-        dq = self._factored(x, lam) if m.structure == "factored" else self._single(x, lam)
+        dq = self._single(x, lam)
         if g != 1.0:
             dq = dq * g
         if self.refine:
@@ -448,29 +455,21 @@ class ANNLaw:
         np.add(self._e, z, out=z)
         return self._M @ z
 
-    def _factored(self, x: np.ndarray, lam: float) -> np.ndarray:
-        """A(q)·B(s)·z of the ``factored`` network, z = e + ∂ê/∂t/``lam``: ``MLP.__call__`` on
-        the buffers (``step`` scales it to ``lam``)."""
-        m = self.mlp
-        f = self._fbuf["a"][0]
-        np.sin(x[33:38], out=f[:5])  # joint_features
-        np.cos(x[33:38], out=f[5:])
-        self._fbuf["b"][0][:] = x[:N_FEATURES]
-        for name, (W1, b1, W2, b2, W3, b3) in m.factors.items():
-            inp, h1, h2, y = self._fbuf[name]
-            np.matmul(W1, inp, out=h1)
-            h1 += b1
-            np.tanh(h1, out=h1)
-            np.matmul(W2, h1, out=h2)
-            h2 += b2
-            np.tanh(h2, out=h2)
-            np.matmul(W3, h2, out=y)
-            y += b3
-        z = self._z
-        np.divide(self._edot, lam, out=z)
-        np.add(self._e, z, out=z)
-        np.matmul(self._B, z, out=self._Bz)
-        return self._A @ self._Bz
+    def _compiled(self, obs: Observation) -> np.ndarray:
+        """``step`` of the ``factored`` network: one call of ``kernels.factored_step``."""
+        m, f = self.mlp, self._forward if self.refine else None
+        lam = self._gain(obs)
+        J = pin.computeFrameJacobian(f._model, f._data, obs.q, f._fid, pin.LOCAL) if f else \
+            self._no_J
+        out = np.empty(7)
+        if not kernels.factored_step(obs.uv, obs.uv_star, obs.depth, obs.q, obs.dq_prev,
+                                     self._none if obs.e_dot is None else obs.e_dot,
+                                     self._bounds, self._net, self._shapes, lam, lam / m.gain,
+                                     self._rate, self.refine, lam * m.frame_dt, self._C, J,
+                                     self._limits, self._x, out):
+            return self._outside(self._x, float(out[6]), obs)
+        self.info = {"error_px": float(out[6]), "source": "ann", "reason": ""}
+        return out[:6]
 
     def _refined(self, dq: np.ndarray, obs: Observation, lam: float, g: float) -> np.ndarray:
         """``refine`` corrections of Δq (``model_residual``) with the buffers' M(x) and z, at
@@ -481,7 +480,7 @@ class ANNLaw:
         lam_dt = lam * self.mlp.frame_dt
         for _ in range(self.refine):
             w = model_residual(dq, L, J, self._z, lam_dt)
-            step = self._A @ (self._B @ w) if self._M is None else self._M @ w
+            step = self._M @ w
             dq = dq + (step if g == 1.0 else g * step)
         return dq
 

@@ -301,3 +301,119 @@ def jacobian_step(mode: int, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndar
     for i in range(6):
         v_c[i] = -v_c[i]
     return TWIST_OK if joint_step(J, v_c, q, limits, eps2, out) else JOINT_SINGULAR
+
+
+@njit(cache=True)
+def _layer(W: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
+    """y += Wᵀx, W stored (inputs, outputs): column by column, so the inner loop vectorizes."""
+    for j in range(W.shape[0]):
+        xj = x[j]
+        for i in range(W.shape[1]):
+            y[i] += W[j, i] * xj
+
+
+@njit(cache=True)
+def matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """M·v for a small matrix M (r x c) and vector v (c,)."""
+    y = np.zeros(M.shape[0])
+    for i in range(M.shape[0]):
+        s = 0.0
+        for j in range(M.shape[1]):
+            s += M[i, j] * v[j]
+        y[i] = s
+    return y
+
+
+def pack(layers: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Tensors (2-D weights stored (inputs, outputs), 1-D biases) as one flat array and their
+    shapes (k x 2, 0 columns for a vector), for ``mlp``: one argument instead of many (a
+    kernel's call costs ~0.2 µs per argument)."""
+    shapes = np.array([(w.shape[0], w.shape[1] if w.ndim == 2 else 0) for w in layers])
+    return np.concatenate([w.ravel() for w in layers]), shapes
+
+
+@njit(cache=True)
+def _tensor(flat: np.ndarray, shapes: np.ndarray, k: int) -> np.ndarray:
+    """Tensor k of ``pack``'s flat array (a view)."""
+    start = 0
+    for i in range(k):
+        start += shapes[i, 0] * max(shapes[i, 1], 1)
+    r, c = shapes[k, 0], shapes[k, 1]
+    return flat[start:start + r * max(c, 1)].reshape(r, max(c, 1))
+
+
+@njit(cache=True)
+def mlp(flat: np.ndarray, shapes: np.ndarray, k: int, x: np.ndarray, y: np.ndarray) -> None:
+    """y = W3ᵀ·tanh(W2ᵀ·tanh(W1ᵀ·x + b1) + b2) + b3 with (W1, b1, W2, b2, W3, b3) the tensors
+    k..k+5 of ``pack``: the four layers of Eq. 15 (``ann.MLP.factor``)."""
+    h1 = _tensor(flat, shapes, k + 1)[:, 0].copy()
+    h2 = _tensor(flat, shapes, k + 3)[:, 0].copy()
+    _layer(_tensor(flat, shapes, k), x, h1)
+    for j in range(h1.shape[0]):
+        h1[j] = math.tanh(h1[j])
+    _layer(_tensor(flat, shapes, k + 2), h1, h2)
+    for j in range(h2.shape[0]):
+        h2[j] = math.tanh(h2[j])
+    y[:] = _tensor(flat, shapes, k + 5)[:, 0]
+    _layer(_tensor(flat, shapes, k + 4), h2, y)
+
+
+@njit(cache=True)
+def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.ndarray,
+                  dq_prev: np.ndarray, e_dot: np.ndarray, bounds: np.ndarray, net: np.ndarray,
+                  shapes: np.ndarray, lam: float, g: float, rate: float, refine: int,
+                  lam_dt: float, C: np.ndarray, J: np.ndarray, limits: np.ndarray,
+                  x: np.ndarray, out: np.ndarray) -> bool:
+    """Eq. 15 with the ``factored`` network (``ann.ANNLaw.step``): q̇ (rad/s) into ``out[:6]``,
+    ‖e‖ (px) into ``out[6]``; False (q̇ not written) when an input of x lies outside
+    ``bounds`` = (mid, half): [mid - half, mid + half], or is not finite.
+
+    x (60,) = [s, s - s*, q, Δq_{k-1}, ∂ê/∂t] (``ann.pattern_input``; ``e_dot`` empty for zeros),
+    Δq = g·A(q)·B(s)·z with z = e + ∂ê/∂t/λ (the factors A and B: tensors 0-5 and 6-11
+    of ``net``, ``shapes``, for ``mlp``),
+    then ``refine`` corrections Δq += g·A·B·(z + L·J·Δq/(λ·dt)) (``ann.model_residual``; L from
+    ``rows`` at the features and ``depth``, J the camera-frame Jacobian), q̇ = Δq·``rate``,
+    then ``limit_and_saturate``.
+    """
+    n = uv.shape[1]
+    nf = 2 * n
+    e_norm = 0.0
+    for i in range(n):
+        for k in range(2):
+            x[2 * i + k] = uv[k, i]
+            e = uv[k, i] - uv_star[k, i]
+            x[nf + 2 * i + k] = e
+            e_norm += e * e
+    x[2 * nf:2 * nf + 6] = q
+    x[2 * nf + 6:2 * nf + 12] = dq_prev
+    if e_dot.size:
+        x[2 * nf + 12:] = e_dot
+    else:
+        x[2 * nf + 12:] = 0.0
+    out[6] = math.sqrt(e_norm)
+    for i in range(x.shape[0]):
+        if not abs(x[i] - bounds[0, i]) <= bounds[1, i]:  # NaN: outside
+            return False
+    fa, fb = np.empty(10), x[:nf]
+    for i in range(5):  # ann.joint_features
+        fa[i], fa[5 + i] = math.sin(q[1 + i]), math.cos(q[1 + i])
+    A, B = np.empty(36), np.empty(6 * nf)
+    mlp(net, shapes, 0, fa, A)
+    mlp(net, shapes, 6, fb, B)
+    A, B = A.reshape(6, 6), B.reshape(6, nf)
+    z = x[nf:2 * nf] + x[2 * nf + 12:] / lam
+    dq = matvec(A, matvec(B, z))
+    if g != 1.0:
+        dq *= g
+    if refine:
+        Le = np.empty((nf, 7))
+        rows(uv, depth, uv, uv_star, C, Le)
+        L = Le[:, :6]
+        for _ in range(refine):
+            w = z + matvec(L, matvec(J, dq)) / lam_dt
+            step = matvec(A, matvec(B, w))
+            dq = dq + (step if g == 1.0 else g * step)
+    qd = out[:6]
+    qd[:] = dq * rate
+    limit_and_saturate(q, qd, limits[0], limits[1], limits[2])
+    return True
