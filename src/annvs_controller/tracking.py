@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from annvs_controller import kernels
+
 
 def own_motion_change(L: np.ndarray, J_c: np.ndarray, dq: np.ndarray) -> np.ndarray:
     """Eq. 2, over one frame: the feature change δe = L·J_c·δq (px, 2N) that the camera's own
@@ -59,9 +61,8 @@ class TargetRateEstimator:
         if de_own is None or not dt > 0:
             self.e_hat = e.copy()
             return self.rate
-        e_pred = self.e_hat + de_own + dt * self.rate + 0.5 * dt * dt * self.accel
-        innovation = e - e_pred
-        self.e_hat = e_pred + self.alpha * innovation
-        self.rate = self.rate + dt * self.accel + (self.beta / dt) * innovation
-        self.accel = self.accel + (2 * self.gamma / (dt * dt)) * innovation
+        # e_pred = ê + δe_own + dt·rate + dt²/2·accel; ê, rate, accel += (α, β/dt, 2γ/dt²)·(e -
+        # e_pred), rate also + dt·accel: compiled, element by element (kernels.alpha_beta)
+        self.e_hat, self.rate, self.accel = kernels.alpha_beta(
+            e, de_own, dt, self.e_hat, self.rate, self.accel, self.alpha, self.beta, self.gamma)
         return self.rate
