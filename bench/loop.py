@@ -11,7 +11,8 @@ latency = (wall time the command arrived) - (wall time that frame arrived), i.e.
 receive + law + publish time (the two DDS hops it adds to the bench's own). Also reported: the
 commands per second of sim time (achieved rate) and the controller's own compute_us (its
 ``Servo.step``, from servo/status) beside the same ``Servo.step`` ROS-free (``run_episode`` of the
-same scenario at the same frame rate, in this process, right after the node run). With an
+same scenario at the same frame rate, in this process, right after the node run), and the CPU
+each node used (cores, from /proc). With an
 image rate > 0 another process subscribes to /camera/image_raw (1 MB mono8) and counts them.
 """
 
@@ -77,6 +78,12 @@ def ros_free_compute(rate: float, seconds: float) -> float:
     return float(np.median(r.compute_us))
 
 
+def cpu_seconds(pid: int) -> float:
+    """CPU time (user + system, s) a process has used so far (``/proc/<pid>/stat``)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | None = None) -> dict:
     """One loop run; the nodes run the code in ``src`` (another checkout's ``src`` folder, for a
     before/after comparison in one run) or this environment's."""
@@ -130,9 +137,11 @@ def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | No
             executor.spin_once(timeout_sec=0.05)
         latency.clear(), stamps.clear(), compute.clear()
         reader = start_image_reader(env) if image_rate else None
+        cpu0 = [cpu_seconds(p.pid) for p in procs]
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
+        cpu = [(cpu_seconds(p.pid) - c) / seconds for p, c in zip(procs, cpu0, strict=True)]
         images = stop_image_reader(reader) if reader else 0
     finally:
         for p in reversed(procs):
@@ -147,7 +156,7 @@ def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | No
             "achieved": (len(stamps) - 1) / span, "n": len(lat),
             "median": np.median(lat), "p99": np.percentile(lat, 99),
             "compute": np.median(compute) if compute else float("nan"),
-            "ros_free": ros_free_compute(rate, seconds)}
+            "ros_free": ros_free_compute(rate, seconds), "cpu": cpu}
 
 
 def main() -> None:
@@ -172,10 +181,12 @@ def main() -> None:
                           ("commands/s achieved (sim)", ".1f"), ("frames", "d"),
                           ("latency median (ms)", ".2f"), ("latency p99 (ms)", ".2f"),
                           ("Servo.step in the node, median (µs)", ".0f"),
-                          ("Servo.step ROS-free, median (µs)", ".0f"), ("node / ROS-free", ".2f")],
+                          ("Servo.step ROS-free, median (µs)", ".0f"), ("node / ROS-free", ".2f"),
+                          ("CPU (cores): sim, camera, controller", "s")],
               [(r["code"], r["rate"], f"{r['images']:.1f} (image_rate {r['image_rate']:.0f})"
                 if r["image_rate"] else "none", r["achieved"], r["n"], r["median"], r["p99"],
-                r["compute"], r["ros_free"], r["compute"] / r["ros_free"]) for r in rows])
+                r["compute"], r["ros_free"], r["compute"] / r["ros_free"],
+                ", ".join(f"{c:.2f}" for c in r["cpu"])) for r in rows])
     rep.write(args.json)
 
 

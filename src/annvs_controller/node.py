@@ -16,7 +16,6 @@ share the servo with that thread under one lock.
 
 from __future__ import annotations
 
-import functools
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -41,6 +40,7 @@ from annvs_msgs_py.runtime import (
     Throttle,
     declare_schema,
     default_to_sim_time,
+    locked,
     on_live_change,
     publisher_gid,
     spin_node,
@@ -51,16 +51,6 @@ from annvs_msgs_py.status import StatusCode
 WATCHDOG_PERIOD = 0.05  # s of wall time
 OK = TransitionCallbackReturn.SUCCESS
 ZEROS = (0.0,) * 6
-
-
-def locked(method):
-    """Run a callback of the executor's thread under the node's lock (the servo is shared with
-    the thread that serves camera/features)."""
-    @functools.wraps(method)
-    def run(self, *args):
-        with self.lock:
-            return method(self, *args)
-    return run
 
 
 class ControllerNode(LifecycleNode):

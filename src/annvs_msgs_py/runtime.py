@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import array
 import contextlib
+import functools
 import math
 import os
 import re
@@ -256,6 +257,16 @@ class Apart:
             self._wake()
         self.thread.join()
         self.node.destroy_guard_condition(self._failed)
+
+
+def locked(method):
+    """Run a callback of the executor's thread under its node's ``lock`` (state it shares with
+    the thread of a ``ServedApart``)."""
+    @functools.wraps(method)
+    def run(self, *args):
+        with self.lock:
+            return method(self, *args)
+    return run
 
 
 class ServedApart:

@@ -1,22 +1,27 @@
 """``annvs-camera``: the eye-in-hand camera of the loop, a thin ROS 2 shell over ``scene.Scene``.
 
-Subscribes ``camera/pose``; at ``rate`` Hz (node clock, sim time by default) publishes, for the
-latest pose and stamped with its time (the image is taken where and when the camera was), the
-features, F, the epipoles, CameraInfo, the target pose (also on ``/tf``: world -> target), the
-target points in ``camera_optical`` (metres), the image at ``image_rate`` with the current and
-desired features as image markers, the desired features once (latched), and ``/diagnostics``
-once a second. A missing, stale (older than ``pose_timeout``) or malformed pose gives no output
-for that frame and a rate-limited warning.
+Subscribes ``camera/pose``; at ``rate`` Hz of the poses' stamps (sim time in the loop: the first
+pose of each 1/``rate`` period) publishes, for that pose and stamped with its time (the image is
+taken where and when the camera was), the features, F, the epipoles, CameraInfo, the target pose
+(also on ``/tf``: world -> target), the target points in ``camera_optical`` (metres), the image at
+``image_rate`` with the current and desired features as image markers, the desired features once
+(latched), and ``/diagnostics`` once a second. The poses are served on a thread of their own
+(``runtime.ServedApart``) and a frame is built as its pose arrives: no timer, and the executor
+serves only the clock, parameters and diagnostics. A malformed or stale (older than
+``pose_timeout`` by the node's clock) pose gives no output and a rate-limited warning, and so
+does no pose at all (checked every ``POSE_CHECK`` s of wall time).
 """
 
 from __future__ import annotations
 
 import math
+import threading
 
 import cv2
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PolygonStamped, PoseStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Float64MultiArray
@@ -27,9 +32,11 @@ from annvs_msgs_py.features import Features
 from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_msgs_py.runtime import (
     ParameterError,
+    ServedApart,
     Throttle,
     declare_schema,
     default_to_sim_time,
+    locked,
     on_live_change,
     spin_node,
 )
@@ -40,6 +47,8 @@ from annvs_vision.params import SCHEMA
 from annvs_vision.scene import Scene
 from annvs_vision.target import TargetMotion, box_points
 
+POSE_CHECK = 0.1  # s of wall time between two checks that a usable pose came
+
 
 class CameraNode(Node):
     def __init__(self):
@@ -47,7 +56,8 @@ class CameraNode(Node):
         default_to_sim_time(self)
         v = self.values = declare_schema(self, SCHEMA)
         self.throttle = Throttle(self.get_logger())
-        rate, image_rate = v["rate"], v["image_rate"]
+        image_rate = v["image_rate"]
+        self.rate = v["rate"]
         self.image_period = 1.0 / image_rate if image_rate > 0 else 0.0
         self.pose_timeout = v["pose_timeout"]
         try:
@@ -61,8 +71,9 @@ class CameraNode(Node):
         except ValueError as err:
             raise ParameterError(f"camera/target parameters: {err}") from err
         cv2.setNumThreads(1)  # on cores shared with sim and controller, threads only wait
+        self.lock = threading.RLock()  # shared with the thread serving camera/pose
         self.pose: tuple[float, np.ndarray] | None = None
-        self.t_frame: float | None = None  # the pose stamp of the last frame published
+        self.slot: int | None = None  # the 1/rate period of the last frame published
         self.last_image = -math.inf
         self.pub_features = self.create_publisher(PolygonStamped, topics.FEATURES, qos.STREAM)
         self.pub_desired = self.create_publisher(PolygonStamped, topics.FEATURES_DESIRED,
@@ -77,10 +88,12 @@ class CameraNode(Node):
         self.tf = TfPublisher(self)
         self.frames, self.dropped, self.visible = 0, 0, 0  # since the last diagnostics
         Diagnostics(self, "annvs_camera", self.report)
-        self.create_subscription(PoseStamped, topics.CAMERA_POSE, self.on_pose, qos.LATEST)
-        self.create_timer(1.0 / rate, self.tick)
         self.pub_desired.publish(self.features_msg(self.scene.desired_features(), self.now()))
         on_live_change(self, SCHEMA, self.apply)
+        self.create_timer(POSE_CHECK, self.check_pose, clock=Clock(
+            clock_type=ClockType.STEADY_TIME))
+        self.poses = ServedApart(self, PoseStamped, topics.CAMERA_POSE, self.on_pose,
+                                 qos.LATEST, self.lock)
 
     def motion(self, pose0: np.ndarray, t0: float) -> TargetMotion:
         """The target motion of the parameters, from ``pose0`` at time ``t0``."""
@@ -88,6 +101,7 @@ class CameraNode(Node):
         return TargetMotion(pose0, v["target_motion"], v["target_speed"], v["target_direction"],
                             v["target_radius"], t0)
 
+    @locked
     def apply(self, changes: dict) -> None:
         """Live parameters: noise, pose timeout, and the target motion, which goes on from
         where the target is now (ValueError refuses them)."""
@@ -106,6 +120,8 @@ class CameraNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def on_pose(self, msg: PoseStamped) -> None:
+        """A camera pose (on the thread serving camera/pose): the frame of its stamp when it is
+        the first pose of a new 1/``rate`` period."""
         try:
             if msg.header.frame_id != topics.WORLD_FRAME:
                 raise ValueError(f"frame_id {msg.header.frame_id!r}, expected 'world'")
@@ -113,20 +129,11 @@ class CameraNode(Node):
         except ValueError as err:
             self.pose = None
             self.throttle.warning("pose", f"rejected /camera/pose: {err}")
-
-    def features_msg(self, f: Features, t: float) -> PolygonStamped:
-        return convert.to_features(f, topics.CAMERA_FRAME, t)
-
-    def tick(self) -> None:
-        t = self.now()
-        if self.pose is None or t - self.pose[0] > self.pose_timeout:
-            age = "none received" if self.pose is None else f"{t - self.pose[0]:.3f} s old"
-            self.throttle.warning("no pose", f"no usable camera pose ({age}): no features")
-            self.dropped += 1
             return
         t_pose, T = self.pose  # the frame is taken where and when the camera was: at t_pose
-        if t_pose == self.t_frame:  # no new pose since the last frame (a starved sim): that
-            return  # frame again would be a duplicate with the same stamp
+        slot = math.floor(t_pose * self.rate + 1e-6)
+        if slot == self.slot or not self.usable(self.now()):
+            return
         try:  # build every message first: publish all of the frame or none of it
             out = self.frame_msgs(T, t_pose)
         except ValueError as err:
@@ -135,8 +142,26 @@ class CameraNode(Node):
             return
         for pub, msg in out:
             pub.publish(msg)
-        self.t_frame = t_pose
+        self.slot = slot
         self.frames += 1
+
+    def features_msg(self, f: Features, t: float) -> PolygonStamped:
+        return convert.to_features(f, topics.CAMERA_FRAME, t)
+
+    def usable(self, t: float) -> bool:
+        """Whether the latest pose is no older than ``pose_timeout`` at time t; else a
+        rate-limited warning."""
+        if self.pose is not None and t - self.pose[0] <= self.pose_timeout:
+            return True
+        age = "none received" if self.pose is None else f"{t - self.pose[0]:.3f} s old"
+        self.throttle.warning("no pose", f"no usable camera pose ({age}): no features")
+        return False
+
+    @locked
+    def check_pose(self) -> None:
+        """Every ``POSE_CHECK`` s of wall time: a frame period went by without a usable pose."""
+        if not self.usable(self.now()):
+            self.dropped += 1
 
     def frame_msgs(self, T: np.ndarray, t: float) -> list:
         """(publisher, message) pairs of one frame at camera pose T (4x4 in world), time t."""
@@ -166,6 +191,7 @@ class CameraNode(Node):
             ]
         return out
 
+    @locked
     def report(self):
         """Diagnostics of the last second: frames published and dropped, pose age."""
         age = self.now() - self.pose[0] if self.pose is not None else float("nan")
@@ -176,6 +202,10 @@ class CameraNode(Node):
         message = "ok" if ok else f"{self.dropped} frames dropped, {self.frames} published"
         self.frames = self.dropped = 0
         return DiagnosticStatus.OK if ok else DiagnosticStatus.WARN, message, values
+
+    def destroy_node(self) -> None:
+        self.poses.close()  # the thread serving camera/pose first (not under the lock)
+        super().destroy_node()
 
     def image_msg(self, img: np.ndarray, t: float) -> Image:
         msg = Image(height=img.shape[0], width=img.shape[1], encoding="mono8", step=img.shape[1])

@@ -27,7 +27,7 @@ def _pose(v) -> bool:
 
 
 SCHEMA: list[Param] = [
-    Param("rate", defaults.FRAME_RATE, "feature rate (Hz, node clock)", 1.0, 1000.0),
+    Param("rate", defaults.FRAME_RATE, "feature rate (Hz of the poses' stamps)", 1.0, 1000.0),
     Param("image_rate", 10.0, "image rate (Hz), 0 = off", 0.0, 30.0),
     Param("pose_timeout", 0.1, "a camera pose older than this (s) gives no features", 0.001,
           10.0, live=True),
