@@ -8,10 +8,7 @@ from annvs_controller.episodes import run_episode, scenario_scene
 from annvs_controller.laws import JacobianLaw
 from annvs_controller.scenarios import random_scenario
 from annvs_controller.servo import ServoParams
-from annvs_controller.tracking import TargetRateEstimator, own_motion_change
-from annvs_msgs_py.topics import CAMERA_FRAME
-from annvs_sim.puma560 import Puma560
-from annvs_vision.camera import CentralCamera
+from annvs_controller.tracking import TargetRateEstimator
 from annvs_vision.target import TargetMotion
 
 DT = 0.02
@@ -54,9 +51,8 @@ def test_estimator_rejects_bad_gains_and_resets():
     assert not np.any(f.update(np.ones(16), np.zeros(16), DT))  # first frame again
 
 
-def test_compiled_filter_and_own_motion_equal_the_named_functions():
-    """``kernels.alpha_beta`` is the filter's numpy step bit for bit; ``kernels.own_motion`` is
-    Eq. 2 (``own_motion_change``) with ``visjac_p`` at the two frames' mean, to rounding."""
+def test_compiled_filter_step_is_the_numpy_step_bit_for_bit():
+    """``kernels.alpha_beta`` does the filter's numpy operations in their order."""
     rng = np.random.default_rng(5)
     e_hat, rate, accel, e, own = (rng.normal(0, 10, 16) for _ in range(5))
     a, b, g, dt = 0.3, 0.05, 0.01, 0.013
@@ -66,16 +62,6 @@ def test_compiled_filter_and_own_motion_equal_the_named_functions():
                                rate + dt * accel + (b / dt) * (e - e_pred),
                                accel + (2 * g / (dt * dt)) * (e - e_pred)), strict=True):
         np.testing.assert_array_equal(got, want)
-    robot, camera = Puma560(), CentralCamera()
-    law = JacobianLaw(robot, camera)
-    for _ in range(20):
-        uv, uv0 = (np.array(camera.pp)[:, None] + rng.uniform(-300, 300, (2, 8)) for _ in "ab")
-        z, z0 = rng.uniform(0.3, 2, 8), rng.uniform(0.3, 2, 8)
-        q, q0 = rng.uniform(-1, 1, 6), rng.uniform(-1, 1, 6)
-        J = robot.jacobe(q, CAMERA_FRAME)
-        want = own_motion_change(camera.visjac_p(0.5 * (uv + uv0), 0.5 * (z + z0)), J, q - q0)
-        np.testing.assert_allclose(kernels.own_motion(uv, uv0, z, z0, law._C, J, q, q0), want,
-                                   rtol=1e-12, atol=1e-9)
 
 
 def _run(robot, camera, motion_args, compensation=True, noise=0.0, seed=2, max_time=8.0):

@@ -420,23 +420,6 @@ def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.
 
 
 @njit(cache=True)
-def own_motion(uv: np.ndarray, uv_prev: np.ndarray, depth: np.ndarray, depth_prev: np.ndarray,
-               C: np.ndarray, J: np.ndarray, q: np.ndarray, q_prev: np.ndarray) -> np.ndarray:
-    """Eq. 2 over one frame (``tracking.own_motion_change``): δe = L·J·(q - q_prev) (2N, px),
-    L (Eq. 14, ``rows``) at the mean of the two frames' points (2xN, px) and depths (N, m),
-    J the 6x6 camera-frame Jacobian, q in rad."""
-    n = uv.shape[1]
-    mid, z = np.empty((2, n)), np.empty(n)
-    for i in range(n):
-        mid[0, i] = 0.5 * (uv[0, i] + uv_prev[0, i])
-        mid[1, i] = 0.5 * (uv[1, i] + uv_prev[1, i])
-        z[i] = 0.5 * (depth[i] + depth_prev[i])
-    Le = np.empty((2 * n, 7))
-    rows(mid, z, mid, mid, C, Le)
-    return matvec(Le[:, :6], matvec(J, q - q_prev))
-
-
-@njit(cache=True)
 def alpha_beta(e: np.ndarray, de_own: np.ndarray, dt: float, e_hat: np.ndarray,
                rate: np.ndarray, accel: np.ndarray, alpha: float, beta: float,
                gamma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

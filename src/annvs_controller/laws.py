@@ -177,6 +177,7 @@ class JacobianLaw:
         self._adaptive = np.array(self.adaptive if self.adaptive is not None else (), float)
         self._no_adaptive, self._none = np.zeros(0), np.zeros(0)
         self._eps2 = self.eps**2 * (1.0 + 1e-9)
+        self._n = 0
 
     def _gain(self, obs: Observation, e_norm: float) -> float:
         """λ of this step (1/s): the observation's, else the constant or the adaptive gain."""
@@ -184,12 +185,29 @@ class JacobianLaw:
             return obs.gain
         return self.gain if self.adaptive is None else adaptive_gain(e_norm, *self.adaptive)
 
+    def _buffers(self, n: int) -> None:
+        """Preallocate ``stacked``'s arrays for n points."""
+        self._n = n
+        self._B = np.zeros((n, 14))  # per point: [1,u,v]⊗[1,u,v] (9), [1,u,v]/Z (3), e_u, e_v
+        self._B[:, 0] = 1.0
+        self._A = np.zeros((n, 14))  # per point: L_u (6), e_u, L_v (6), e_v
+        self._Le = self._A.reshape(2 * n, 7)  # [L | e], rows u1, v1, u2, ...
+
     def stacked(self, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """[L | e] (2N x 7, rows u1, v1, u2, ...): Eq. 14 at the current features uv (2xN, px)
-        and depths (N, m), and Eq. 3, compiled (``kernels.rows``)."""
-        Le = np.empty((2 * uv.shape[1], 7))
-        kernels.rows(uv, depth, uv, uv_star, self._C, Le)
-        return Le
+        and depths (N, m), and Eq. 3, by one numpy matmul of the monomials of ``kernels.rows``
+        (a view of its buffer, overwritten by the next call). The servo's target-motion term
+        uses it: its numpy (BLAS) rounding keeps the dataset's patterns bit for bit."""
+        if uv.shape[1] != self._n:
+            self._buffers(uv.shape[1])
+        B = self._B
+        np.subtract(uv.T, uv_star.T, out=B[:, 12:14])
+        P = B[:, 0:3]
+        np.copyto(P[:, 1:3], uv.T)
+        np.multiply(P[:, :, None], P[:, None, :], out=B[:, 0:9].reshape(-1, 3, 3))
+        np.divide(P, depth[:, None], out=B[:, 9:12])
+        np.matmul(B, self._C, out=self._A)
+        return self._Le
 
     def step(self, obs: Observation) -> np.ndarray:
         """Eq. 12 with Eq. 4 and Eq. 14, fused and compiled (``kernels.jacobian_step``): equal to

@@ -18,9 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from annvs_controller import kernels
 from annvs_controller.laws import INTERACTIONS, JacobianLaw, Law, Observation, feature_error
-from annvs_controller.tracking import TargetRateEstimator
+from annvs_controller.tracking import TargetRateEstimator, own_motion_change
 from annvs_msgs_py import defaults
 from annvs_msgs_py.features import Features
 from annvs_msgs_py.status import Status, StatusCode
@@ -258,7 +257,7 @@ class Servo:
         if self.robot is not None and self.camera is not None:
             factory = self.law_factory or (lambda r, c: make_law(self.params, r, c, self.mlp))
             self.law = factory(self.robot, self.camera)
-            self._rows = JacobianLaw(self.robot, self.camera)  # its Eq. 14 map C (tracking)
+            self._rows = JacobianLaw(self.robot, self.camera)  # its Eq. 14 by a matmul (tracking)
 
     def _tick(self, now: float) -> None:
         """Track the clock: a step back resets the stamps (``clock_jumped``)."""
@@ -341,9 +340,11 @@ class Servo:
                 self._rate_avg = None
             elif self.frame_prev is not None and q is not None and \
                     self.q_frame_prev is not None:  # the camera's own motion since the last frame
-                de_own = kernels.own_motion(  # own_motion_change, L at the frames' mean, fused
-                    frame.uv, self.frame_prev.uv, frame.depth, self.frame_prev.depth,
-                    self._rows._C, self.robot.jacobe(q, CAMERA_FRAME), q, self.q_frame_prev)
+                uv = 0.5 * (frame.uv + self.frame_prev.uv)
+                depth = 0.5 * (frame.depth + self.frame_prev.depth)
+                L = self._rows.stacked(uv, uv, depth)[:, :6]  # visjac_p by one matmul
+                de_own = own_motion_change(L, self.robot.jacobe(q, CAMERA_FRAME),
+                                           q - self.q_frame_prev)
             out += self.estimator.update(e, de_own, dt)
         if p.integral_gain > 0:
             self.integral += e * dt
