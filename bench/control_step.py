@@ -2,7 +2,8 @@
 
 Observations are the visual samples of one Jacobian-law run of the default scenario; each law
 steps through all of them, repeated, timed one call at a time with ``time.perf_counter_ns``.
-Also timed: the same network evaluated by one-sample torch eager (what the numpy path avoids).
+Also timed: the same network evaluated by one-sample torch eager (what the compiled and numpy
+paths avoid) and by numpy alone (``MLP.__call__``).
 
     .venv/bin/python bench/control_step.py [--model models/ann.safetensors] [--repeat 20]
 """
@@ -16,10 +17,18 @@ from pathlib import Path
 import numpy as np
 from report import Report, add_json_argument
 
-from annvs_controller.ann import SHIPPED_MODEL, ANNLaw, pattern_input, torch_mlp
+from annvs_controller.ann import (
+    SHIPPED_MODEL,
+    ANNLaw,
+    augmented_error,
+    joint_features,
+    pattern_input,
+    torch_mlp,
+)
 from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, Observation
 from annvs_controller.scenarios import default_scenario
+from annvs_msgs_py.defaults import ANN_REFINE
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 
@@ -50,6 +59,31 @@ def time_calls(fn, items, repeat: int) -> np.ndarray:
     return np.array(out) / 1e3
 
 
+def time_torch(ann: ANNLaw, xs: list[np.ndarray], repeat: int) -> np.ndarray:
+    """``time_calls`` of the ``factored`` network in torch eager (float64, one thread): both
+    factors' layers (normalisation folded, as ``MLP.factors``), then A·(B·z)."""
+    import torch
+
+    torch.set_num_threads(1)
+    nets = {}
+    for f, (W1, b1, W2, b2, W3, b3) in ann.mlp.factors.items():
+        net = torch_mlp(W1.shape[1], (W1.shape[0], W2.shape[0]), W3.shape[0]).double()
+        net.load_state_dict({f"{2 * i}.{k}": torch.from_numpy(v) for i, (w, b) in
+                             enumerate(((W1, b1), (W2, b2), (W3, b3)))
+                             for k, v in (("weight", w), ("bias", b))})
+        nets[f] = net
+    gain = ann.mlp.gain
+    items = [(torch.from_numpy(joint_features(x[32:38])), torch.from_numpy(x[:16]),
+              torch.from_numpy(augmented_error(x, gain))) for x in xs]
+
+    def step(item):
+        fa, fb, z = item
+        return nets["a"](fa).reshape(6, 6) @ (nets["b"](fb).reshape(6, 16) @ z)
+
+    with torch.no_grad():
+        return time_calls(step, items, repeat)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--model", type=Path, default=SHIPPED_MODEL)
@@ -61,26 +95,20 @@ def main() -> None:
     rec = Recorder(jac)
     run_episode(default_scenario(robot), rec)
     ann = ANNLaw.load(a.model, robot, camera, fallback=jac)
-    rows = {"Jacobian law (Eq. 12), `JacobianLaw.step`": time_calls(jac.step, rec.obs, a.repeat),
-            "ANN law (Eq. 15), numpy, `ANNLaw.step`": time_calls(ann.step, rec.obs, a.repeat),
+    refined = ANNLaw.load(a.model, robot, camera, fallback=jac, refine=ANN_REFINE)
+    rows = {"Jacobian law (Eq. 12), compiled, `JacobianLaw.step`":
+            time_calls(jac.step, rec.obs, a.repeat),
+            "ANN law (Eq. 15), compiled, `ANNLaw.step`": time_calls(ann.step, rec.obs, a.repeat),
+            f"the same with `ann_refine` {ANN_REFINE} (the node's default)":
+            time_calls(refined.step, rec.obs, a.repeat),
             "Jacobian law before issue 14, `JacobianLaw.reference_step`":
             time_calls(jac.reference_step, rec.obs, a.repeat),
             "ANN law before issue 14, `ANNLaw.reference_step`":
             time_calls(ann.reference_step, rec.obs, a.repeat)}
-    import torch
-
-    torch.set_num_threads(1)
-    t = ann.mlp.tensors
-    net = torch_mlp(t["W1"].shape[1], (t["W1"].shape[0], t["W2"].shape[0]), t["W3"].shape[0])
-    net.load_state_dict({f"{2 * (i - 1)}.{k}": torch.tensor(t[f"{w}{i}"], dtype=torch.float32)
-                         for i in (1, 2, 3) for w, k in (("W", "weight"), ("b", "bias"))})
-    xs = [torch.tensor((pattern_input(o.uv, o.uv_star, o.q, o.dq_prev) - t["x_mean"])
-                       / t["x_std"], dtype=torch.float32) for o in rec.obs]
-    with torch.no_grad():
-        rows["network only, one-sample torch eager (reference)"] = time_calls(net, xs, a.repeat)
-    rows["network only, numpy (`MLP.__call__`)"] = time_calls(
-        ann.mlp, [pattern_input(o.uv, o.uv_star, o.q, o.dq_prev) for o in rec.obs], a.repeat)
-    base = np.median(rows["Jacobian law (Eq. 12), `JacobianLaw.step`"])
+    xs = [pattern_input(o.uv, o.uv_star, o.q, o.dq_prev) for o in rec.obs]
+    rows["network only, torch eager, one sample (reference)"] = time_torch(ann, xs, a.repeat)
+    rows["network only, numpy (`MLP.__call__`)"] = time_calls(ann.mlp, xs, a.repeat)
+    base = np.median(rows["Jacobian law (Eq. 12), compiled, `JacobianLaw.step`"])
     rep = Report("control_step")
     rep.note(f"{len(rec.obs)} observations x {a.repeat} repeats per row, model {a.model.name}\n")
     rep.table("laws", [("per control step", "s"), ("median µs", ".1f"), ("p99 µs", ".1f"),
