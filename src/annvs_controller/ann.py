@@ -50,6 +50,7 @@ import numpy as np
 import pinocchio as pin
 
 from annvs_controller import kernels
+from annvs_controller.kernels import contiguous
 from annvs_controller.laws import JacobianLaw, Law, Observation, saturate
 from annvs_msgs_py.defaults import JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
@@ -462,7 +463,8 @@ class ANNLaw:
         J = pin.computeFrameJacobian(f._model, f._data, obs.q, f._fid, pin.LOCAL) if f else \
             self._no_J
         out = np.empty(7)
-        if not kernels.factored_step(obs.uv, obs.uv_star, obs.depth, obs.q, obs.dq_prev,
+        if not kernels.factored_step(contiguous(obs.uv), contiguous(obs.uv_star), obs.depth, obs.q,
+                                     obs.dq_prev,
                                      self._none if obs.e_dot is None else obs.e_dot,
                                      self._bounds, self._net, self._shapes, lam, lam / m.gain,
                                      self._rate, self.refine, lam * m.frame_dt, self._C, J,

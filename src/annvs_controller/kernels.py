@@ -23,6 +23,12 @@ L_COND2 = 1e-6
 TWIST_OK, TWIST_ILL, JOINT_SINGULAR = 0, 1, 2  # codes of ``jacobian_step``
 
 
+def contiguous(a: np.ndarray) -> np.ndarray:
+    """``a`` C-contiguous (copied only if it is not), for a kernel's argument: a kernel compiles
+    once per argument layout (~15 s each), and some callers pass transposed feature arrays."""
+    return np.ascontiguousarray(a)
+
+
 @njit(cache=True)
 def rows(pts: np.ndarray, depth: np.ndarray, uv: np.ndarray, uv_star: np.ndarray,
          C: np.ndarray, Le: np.ndarray) -> None:

@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 
 from annvs_controller import kernels
-from annvs_controller.kernels import adaptive_gain
+from annvs_controller.kernels import adaptive_gain, contiguous
 from annvs_msgs_py.defaults import GAIN, INTERACTION, JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.topics import CAMERA_FRAME
 
@@ -229,7 +229,8 @@ class JacobianLaw:
         out = np.empty(15)
         e_dot = self._none if obs.e_dot is None else obs.e_dot
         depth_star = obs.depth if obs.depth_star is None else obs.depth_star
-        code = kernels.jacobian_step(self._mode, obs.uv, obs.uv_star, obs.depth, depth_star,
+        uv, uv_star = contiguous(obs.uv), contiguous(obs.uv_star)
+        code = kernels.jacobian_step(self._mode, uv, uv_star, obs.depth, depth_star,
                                      self._C, e_dot, lam, adaptive, J, obs.q, self._limits,
                                      self._eps2, out)
         damping = 0.0
