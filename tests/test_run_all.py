@@ -116,7 +116,7 @@ def test_run_all_with_the_shipped_ann_converges(ros, tmp_path):
 def test_run_all_tracks_a_moving_target_and_plots_it(ros, tmp_path):
     proc = run_all(ros, tmp_path / "run", "--target-motion", "linear", "--target-speed", "0.05",
                    "--max-time", "12", "--image-rate", "0",  # (images: the image tests)
-                   "--real-time-factor", "0.25")  # quarter speed: 3 processes on 2 slow cores
+                   "--real-time-factor", "0.5")  # half speed: 3 processes on 2 slow cores
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, output
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
