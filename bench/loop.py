@@ -52,6 +52,36 @@ print(n)
 """
 
 
+ECHO = """
+import threading
+
+from geometry_msgs.msg import PolygonStamped
+from sensor_msgs.msg import JointState
+from annvs_msgs_py import convert, qos, topics
+from rclpy.node import Node
+from annvs_msgs_py.runtime import ServedApart, spin_node
+
+class Echo(Node):
+    def __init__(self):
+        super().__init__("annvs_bench_echo")
+        self.lock = threading.RLock()
+        self.pub = self.create_publisher(JointState, topics.JOINT_COMMAND, qos.STREAM)
+        self.frames = ServedApart(self, PolygonStamped, topics.FEATURES, self.echo, qos.LATEST,
+                                  self.lock, raw=True)
+
+    def echo(self, raw):
+        stamp = convert.features_from_cdr(raw, topics.N_POINTS)[1]
+        self.pub.publish(convert.joint_state_cdr(None, ZEROS, None, stamp))
+
+    def destroy_node(self):
+        self.frames.close()
+        super().destroy_node()
+
+ZEROS = (0.0,) * 6
+spin_node(Echo)
+"""
+
+
 def start_image_reader(env: dict) -> subprocess.Popen:
     """A process subscribing to /camera/image_raw; it prints its count when stopped."""
     return subprocess.Popen([sys.executable, "-c", IMAGE_READER], env=env,
@@ -84,9 +114,12 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | None = None) -> dict:
+def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | None = None,
+            echo: bool = False) -> dict:
     """One loop run; the nodes run the code in ``src`` (another checkout's ``src`` folder, for a
-    before/after comparison in one run) or this environment's."""
+    before/after comparison in one run) or this environment's. ``echo``: the controller is
+    replaced by ``ECHO``, which answers each frame with a zero command at once (the controller's
+    frame path without its servo: the floor of the two DDS hops and rclpy)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PolygonStamped
@@ -104,7 +137,8 @@ def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | No
         launch.start(launch.node_command("annvs-camera", {
             "rate": rate, "image_rate": image_rate, "target_pose": xyz_rpy(sc.target_pose),
             "desired_pose": xyz_rpy(sc.desired_pose)}), nodes_env, log),
-        launch.start(launch.node_command("annvs-controller", {}), nodes_env, log),
+        launch.start([sys.executable, "-c", ECHO] if echo else
+                     launch.node_command("annvs-controller", {}), nodes_env, log),
     ]
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -151,7 +185,8 @@ def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | No
         rclpy.try_shutdown(context=context)
     lat = np.array(latency) * 1e3
     span = stamps[-1] - stamps[0] if len(stamps) > 1 else float("nan")
-    return {"code": str(src) if src else "this", "rate": rate, "image_rate": image_rate,
+    return {"code": (str(src) if src else "this") + (" (echo)" if echo else ""), "rate": rate,
+            "image_rate": image_rate,
             "images": images / seconds,
             "achieved": (len(stamps) - 1) / span, "n": len(lat),
             "median": np.median(lat), "p99": np.percentile(lat, 99),
@@ -169,11 +204,14 @@ def main() -> None:
                    help="also run the nodes of this src folder (e.g. from `git archive main src | "
                         "tar -x -C /tmp/base`: /tmp/base/src), alternating with this code")
     p.add_argument("--repeat", type=int, default=1, help="runs of each code")
+    p.add_argument("--echo", action="store_true",
+                   help="also run with the controller replaced by a bare echo of each frame")
     add_json_argument(p)
     args = p.parse_args()
     codes = [args.baseline, None] if args.baseline else [None]
-    rows = [measure(rate, args.seconds, image, src) for rate in args.rates
-            for image in args.image_rates for _ in range(args.repeat) for src in codes]
+    rows = [measure(rate, args.seconds, image, src, echo) for rate in args.rates
+            for image in args.image_rates for _ in range(args.repeat) for src in codes
+            for echo in ((False, True) if args.echo else (False,))]
     print()
     rep = Report("loop")
     rep.table("latency", [("code", "s"), ("camera rate (Hz)", ".0f"),
