@@ -16,6 +16,7 @@ share the servo with that thread under one lock.
 
 from __future__ import annotations
 
+import functools
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -61,9 +62,10 @@ class ControllerNode(LifecycleNode):
         self.servo: Servo | None = None
         self.active, self.subs, self.error, self.gid = False, [], "", ""
         self.lock, self.features, self.polled = threading.RLock(), None, []
-        self.cmd_pub = self.create_publisher(JointState, topics.JOINT_COMMAND, qos.STREAM)
-        self.status_pub = self.create_publisher(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
-        self.state_pub = self.create_publisher(Float64MultiArray, topics.SERVO_STATE, qos.STREAM)
+        pub = functools.partial(self.create_publisher, event_callbacks=qos.NO_PUB_EVENTS)
+        self.cmd_pub = pub(JointState, topics.JOINT_COMMAND, qos.STREAM)
+        self.status_pub = pub(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
+        self.state_pub = pub(Float64MultiArray, topics.SERVO_STATE, qos.STREAM)
         self.throttle = Throttle(self.get_logger())
         # the start-up wait counts subscribers whose node answers, not stale matches
         self.waits = [(LiveSubscribers(self, pub.topic_name), n) for pub, n in (
@@ -121,8 +123,10 @@ class ControllerNode(LifecycleNode):
             sub(CameraInfo, topics.CAMERA_INFO, self.on_camera_info, qos.LATEST,
                 callback_group=Polled())]
         self.subs = [
-            sub(PolygonStamped, topics.FEATURES_DESIRED, self.on_desired, qos.LATCHED),
-            sub(String, topics.ROBOT_DESCRIPTION, self.on_description, qos.LATCHED),
+            sub(PolygonStamped, topics.FEATURES_DESIRED, self.on_desired, qos.LATCHED,
+                event_callbacks=qos.NO_SUB_EVENTS),
+            sub(String, topics.ROBOT_DESCRIPTION, self.on_description, qos.LATCHED,
+                event_callbacks=qos.NO_SUB_EVENTS),
             *self.polled]
         return OK
 

@@ -17,8 +17,14 @@ older than its clock, and it dropped frames as stale.
 POLLED (reliable, KEEP_LAST 10) is for a subscription that no executor serves and its node takes
 on a tick of its own (``runtime.Polled``): the sim's ``joint_command`` (the newest 10 per physics
 tick) and the controller's ``joint_states`` (every state since the last frame, in order).
+NO_PUB_EVENTS / NO_SUB_EVENTS: no QoS event handlers (rclpy's default logs an incompatible QoS
+offer or request) for the camera's and the controller's own publishers and executor-served
+subscriptions: each handler is two more entities in every wait set their executor rebuilds, in
+Python, at each of its ~120 wake-ups a second; the peer on the other side of a mismatch still
+logs it.
 """
 
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -56,3 +62,6 @@ POLLED = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+
+NO_PUB_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+NO_SUB_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)

@@ -14,6 +14,7 @@ does no pose at all (checked every ``POSE_CHECK`` s of wall time).
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 
@@ -75,16 +76,16 @@ class CameraNode(Node):
         self.pose: tuple[float, np.ndarray] | None = None
         self.slot: int | None = None  # the 1/rate period of the last frame published
         self.last_image = -math.inf
-        self.pub_features = self.create_publisher(PolygonStamped, topics.FEATURES, qos.STREAM)
-        self.pub_desired = self.create_publisher(PolygonStamped, topics.FEATURES_DESIRED,
-                                                 qos.LATCHED)
-        self.pub_epipoles = self.create_publisher(PolygonStamped, topics.EPIPOLES, qos.STREAM)
-        self.pub_f = self.create_publisher(Float64MultiArray, topics.FUNDAMENTAL, qos.STREAM)
-        self.pub_info = self.create_publisher(CameraInfo, topics.CAMERA_INFO, qos.STREAM)
-        self.pub_target = self.create_publisher(PoseStamped, topics.TARGET_POSE, qos.STREAM)
-        self.pub_image = self.create_publisher(Image, topics.IMAGE_RAW, qos.IMAGE)
-        self.pub_markers = self.create_publisher(ImageMarker, topics.IMAGE_MARKERS, qos.STREAM)
-        self.pub_points = self.create_publisher(PointCloud2, topics.POINTS, qos.STREAM)
+        pub = functools.partial(self.create_publisher, event_callbacks=qos.NO_PUB_EVENTS)
+        self.pub_features = pub(PolygonStamped, topics.FEATURES, qos.STREAM)
+        self.pub_desired = pub(PolygonStamped, topics.FEATURES_DESIRED, qos.LATCHED)
+        self.pub_epipoles = pub(PolygonStamped, topics.EPIPOLES, qos.STREAM)
+        self.pub_f = pub(Float64MultiArray, topics.FUNDAMENTAL, qos.STREAM)
+        self.pub_info = pub(CameraInfo, topics.CAMERA_INFO, qos.STREAM)
+        self.pub_target = pub(PoseStamped, topics.TARGET_POSE, qos.STREAM)
+        self.pub_image = pub(Image, topics.IMAGE_RAW, qos.IMAGE)
+        self.pub_markers = pub(ImageMarker, topics.IMAGE_MARKERS, qos.STREAM)
+        self.pub_points = pub(PointCloud2, topics.POINTS, qos.STREAM)
         self.tf = TfPublisher(self)
         self.frames, self.dropped, self.visible = 0, 0, 0  # since the last diagnostics
         Diagnostics(self, "annvs_camera", self.report)
