@@ -175,7 +175,7 @@ class JacobianLaw:
         self._limits = np.array([self.robot.qlim[0] + self.joint_margin,
                                  self.robot.qlim[1] - self.joint_margin, self.qd_max])
         self._adaptive = np.array(self.adaptive if self.adaptive is not None else (), float)
-        self._no_adaptive, self._none = np.zeros(0), np.zeros(0)
+        self._none = np.zeros(0)  # an absent e_dot or adaptive gain, for the kernel
         self._eps2 = self.eps**2 * (1.0 + 1e-9)
         self._n = 0
 
@@ -222,7 +222,7 @@ class JacobianLaw:
         depths > 0 (the node and the episodes check them).
         """
         if obs.gain is not None:
-            lam, adaptive = obs.gain, self._no_adaptive
+            lam, adaptive = obs.gain, self._none
         else:
             lam, adaptive = self.gain, self._adaptive
         J = pin.computeFrameJacobian(self._model, self._data, obs.q, self._fid, pin.LOCAL)
