@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test,interfaces,ray]'
 	$(MAKE) interfaces
+	$(PY) -m annvs_controller.warm
 	touch $(STAMP)
 
 # Interface packages PyPI has no wheel for (tf2_msgs), built with the rosidl wheels into .venv

@@ -1,0 +1,40 @@
+"""Compile and cache the numba kernels (``annvs_sim.kernels``, ``annvs_controller.kernels``)
+for the argument types the nodes use, by servoing the default scenario briefly with each law
+as the nodes run them: ``python -m annvs_controller.warm`` (``make`` runs it after installing).
+
+Why: a kernel compiles on its first call (~15 s for the Jacobian law's and the ANN's steps),
+which in a fresh install would be a controller's first camera frame; compiled here once, every
+process loads them from numba's cache beside the modules.
+"""
+
+from __future__ import annotations
+
+import time
+
+from annvs_controller.episodes import run_episode
+from annvs_controller.scenarios import default_scenario
+from annvs_controller.servo import ServoParams, make_law
+from annvs_sim.puma560 import Puma560
+from annvs_vision.camera import CentralCamera
+
+
+def warm() -> float:
+    """Servo 0.2 s of the default scenario with the Jacobian law and the shipped ANN (with the
+    node's default corrections); the wall time it took (s)."""
+    from annvs_controller.ann import MLP, SHIPPED_MODEL
+
+    start = time.perf_counter()
+    robot, camera = Puma560(), CentralCamera()
+    for law, mlp in (("jacobian", None), ("ann", MLP.load(SHIPPED_MODEL))):
+        params = ServoParams(law=law)
+        run_episode(default_scenario(robot), make_law(params, robot, camera, mlp),
+                    max_time=0.2, params=params, until_converged=False)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    print(f"annvs: numba kernels compiled and cached in {warm():.1f} s")
+
+
+if __name__ == "__main__":
+    main()
