@@ -12,8 +12,9 @@ receive + law + publish time (the two DDS hops it adds to the bench's own). Also
 commands per second of sim time (achieved rate) and the controller's own compute_us (its
 ``Servo.step``, from servo/status) beside the same ``Servo.step`` ROS-free (``run_episode`` of the
 same scenario at the same frame rate, in this process, right after the node run), and the CPU
-each node used (cores, from /proc). With an
-image rate > 0 another process subscribes to /camera/image_raw (1 MB mono8) and counts them.
+each node used (cores, from /proc). With an image rate > 0 another process subscribes to
+/camera/image_raw (1 MB mono8) and counts them. ``--echo`` also runs each case with the
+controller replaced by a bare echo of each frame (the floor of the frame path).
 """
 
 from __future__ import annotations
@@ -191,7 +192,7 @@ def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | No
             "achieved": (len(stamps) - 1) / span, "n": len(lat),
             "median": np.median(lat), "p99": np.percentile(lat, 99),
             "compute": np.median(compute) if compute else float("nan"),
-            "ros_free": ros_free_compute(rate, seconds), "cpu": cpu}
+            "ros_free": float("nan") if echo else ros_free_compute(rate, seconds), "cpu": cpu}
 
 
 def main() -> None:

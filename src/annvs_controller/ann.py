@@ -463,12 +463,11 @@ class ANNLaw:
         J = pin.computeFrameJacobian(f._model, f._data, obs.q, f._fid, pin.LOCAL) if f else \
             self._no_J
         out = np.empty(7)
-        if not kernels.factored_step(contiguous(obs.uv), contiguous(obs.uv_star), obs.depth, obs.q,
-                                     obs.dq_prev,
-                                     self._none if obs.e_dot is None else obs.e_dot,
-                                     self._bounds, self._net, self._shapes, lam, lam / m.gain,
-                                     self._rate, self.refine, lam * m.frame_dt, self._C, J,
-                                     self._limits, self._x, out):
+        e_dot = self._none if obs.e_dot is None else obs.e_dot
+        if not kernels.factored_step(contiguous(obs.uv), contiguous(obs.uv_star), obs.depth,
+                                     obs.q, obs.dq_prev, e_dot, self._bounds, self._net,
+                                     self._shapes, lam, lam / m.gain, self._rate, self.refine,
+                                     lam * m.frame_dt, self._C, J, self._limits, self._x, out):
             return self._outside(self._x, float(out[6]), obs)
         self.info = {"error_px": float(out[6]), "source": "ann", "reason": ""}
         return out[:6]

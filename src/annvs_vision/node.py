@@ -75,6 +75,7 @@ class CameraNode(Node):
         self.lock = threading.RLock()  # shared with the thread serving camera/pose
         self.pose: tuple[float, np.ndarray] | None = None
         self.slot: int | None = None  # the 1/rate period of the last frame published
+        self.checked: int | None = None  # the 1/rate period of the node's clock at the last check
         self.last_image = -math.inf
         pub = functools.partial(self.create_publisher, event_callbacks=qos.NO_PUB_EVENTS)
         self.pub_features = pub(PolygonStamped, topics.FEATURES, qos.STREAM)
@@ -132,7 +133,7 @@ class CameraNode(Node):
             self.throttle.warning("pose", f"rejected /camera/pose: {err}")
             return
         t_pose, T = self.pose  # the frame is taken where and when the camera was: at t_pose
-        slot = math.floor(t_pose * self.rate + 1e-6)
+        slot = self.period(t_pose)
         if slot == self.slot or not self.usable(self.now()):
             return
         try:  # build every message first: publish all of the frame or none of it
@@ -149,6 +150,10 @@ class CameraNode(Node):
     def features_msg(self, f: Features, t: float) -> PolygonStamped:
         return convert.to_features(f, topics.CAMERA_FRAME, t)
 
+    def period(self, t: float) -> int:
+        """The 1/``rate`` period that time t (s) falls in."""
+        return math.floor(t * self.rate + 1e-6)
+
     def usable(self, t: float) -> bool:
         """Whether the latest pose is no older than ``pose_timeout`` at time t; else a
         rate-limited warning."""
@@ -160,9 +165,12 @@ class CameraNode(Node):
 
     @locked
     def check_pose(self) -> None:
-        """Every ``POSE_CHECK`` s of wall time: a frame period went by without a usable pose."""
-        if not self.usable(self.now()):
-            self.dropped += 1
+        """Every ``POSE_CHECK`` s of wall time: the frame periods of the node's clock since the
+        last check count as dropped when no usable pose is there (none while the clock stands)."""
+        now = self.now()
+        checked, self.checked = self.checked, self.period(now)
+        if not self.usable(now) and checked is not None:
+            self.dropped += max(self.checked - checked, 0)
 
     def frame_msgs(self, T: np.ndarray, t: float) -> list:
         """(publisher, message) pairs of one frame at camera pose T (4x4 in world), time t."""
