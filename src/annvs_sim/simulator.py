@@ -20,8 +20,6 @@ Units: rad, rad/s, rad/s^2, N m, s. Time ``t`` is simulation time.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pinocchio as pin
 
@@ -71,17 +69,21 @@ class Simulator:
         self._tau_max, self._qd_max = self.robot.tau_max.copy(), self.robot.qd_max
         self._friction, self._servo = friction, servo
         self.coulomb_velocity = float(coulomb_velocity)
-        self._inv_vc = 1.0 / self.coulomb_velocity
-        self._fric = tuple(np.array(c, dtype=float) for c in (
-            self.robot._nBv, self.robot._nCm, self.robot._nCd))
+        # the kernels' arguments (annvs_sim.kernels): constants, gains, and the state, of which
+        # q, qd, ... are rows (views, updated in place)
+        self._c = np.array([self._lo, self._hi, self._tau_max, self.robot._nBv,
+                            self.robot._nCm, self.robot._nCd], dtype=float)
+        self._par = np.array([self.kp, self.kd, self.max_lag, self.dt,
+                              1.0 / self.coulomb_velocity])
+        self._s = np.zeros((9, 6))
+        (self.q, self.qd, self.qdd, self.tau, self.q_ref, self.qd_ref, self._a, self._u,
+         self._tau_f) = self._s
         self._zero = np.zeros(6)
-        # RNEA and ABA inputs, the friction torque: reused every step
-        self._a, self._u, self._tau_f = np.zeros(6), np.zeros(6), np.zeros(6)
         self._cam = self.model.getFrameId(CAMERA_FRAME)
         self.q0 = self._checked_q(Q_HOME if q0 is None else q0, "q0")
         self.t = 0.0
-        self.q, self.qd, self.qdd, self.tau = self.q0.copy(), np.zeros(6), np.zeros(6), np.zeros(6)
-        self.q_ref, self.qd_ref, self.qd_cmd = self.q0.copy(), np.zeros(6), np.zeros(6)
+        self.q[:] = self.q0
+        self.qd_cmd = np.zeros(6)
         self.reset()
 
     def _checked_q(self, q: np.ndarray, name: str) -> np.ndarray:
@@ -126,75 +128,66 @@ class Simulator:
         """Advance n physics steps of dt.
 
         Written for speed: per step the two Pinocchio calls (RNEA, ABA) on reused arrays and,
-        around them, the compiled kernels of ``annvs_sim.kernels`` for the six-joint arithmetic
-        (numba). Every operation is the elementwise IEEE one of the array form in the module
-        docstring, in the same order, so trajectories are bit-identical to it.
+        after each, one compiled kernel of ``annvs_sim.kernels`` for the six-joint arithmetic
+        (numba): the torques after RNEA; after ABA the Euler step, hard-stop test, friction
+        and the next step's demand (its reference, which does not depend on q, done first).
+        Every operation is the elementwise IEEE one of the array form in the module docstring,
+        in the same order, so trajectories are bit-identical to it.
         """
+        if n < 1:
+            return
         model, data, dt, rnea, aba = self.model, self.data, self.dt, pin.rnea, pin.aba
-        q, qd, qdd, q_ref, qd_ref = self.q, self.qd, self.qdd, self.q_ref, self.qd_ref
-        a, u, tau, tau_f, tau_max = self._a, self._u, self.tau, self._tau_f, self._tau_max
-        kp, kd, lag, lo, hi = self.kp, self.kd, self.max_lag, self._lo, self._hi
-        (b, cm, cd), inv_vc = self._fric, self._inv_vc
-        friction, servo = self._friction, self._servo
+        q, qd, a, u, zero = self.q, self.qd, self._a, self._u, self._zero
+        s, c, par, friction, servo = self._s, self._c, self._par, self._friction, self._servo
+        torques, integrate = kernels.torques, kernels.integrate
         self._friction_torque()  # then updated with qd at the end of each step
-        t, t_cmd, timeout = self.t, self.t_cmd, self.command_timeout
-        new, ramping, moving, still = self._new, self._ramping, self._moving, self._still
-        for _ in range(n):
-            # 1. reference
-            if t - t_cmd <= timeout:
-                if new:
-                    qd_ref[:] = self.qd_cmd
-                    new, moving, still = False, bool(qd_ref.all()), not qd_ref.any()
-            elif ramping:
-                qd_ref -= np.minimum(np.maximum(qd_ref, -self._dv), self._dv)
-                ramping, moving = bool(qd_ref.any()), bool(qd_ref.all())
-                still = not ramping
-            # 2. the servo's acceleration demand a, one RNEA, torque saturation
-            kernels.demand(q, qd, q_ref, qd_ref, moving, still, kp, kd, lag, a)
+        t = self.t
+        self._reference(t)
+        kernels.demand(s, self._moving, self._still, par)
+        for k in range(1, n + 1):
+            # 2. the servo's torque from one RNEA (its demand done), torque saturation
             if servo:
-                if kernels.torques(rnea(model, data, q, qd, a), tau_f, tau_max, tau, u):
-                    self._saturate()
+                if torques(s, rnea(model, data, q, qd, a), c):
+                    kernels.saturate(s, rnea(model, data, q, qd, zero), c)
             else:
-                tau[:] = 0.0
-                np.add(tau, tau_f, out=u)
-            # 3. plant, 4. semi-implicit Euler, 5. hard stops (and the next step's friction)
-            qdd[:] = aba(model, data, q, qd, u)
-            if kernels.integrate(q, qd, qdd, dt, lo, hi, friction, b, cm, cd, inv_vc, tau_f):
+                self.tau[:] = 0.0
+                np.add(self.tau, self._tau_f, out=u)
+            # 3. plant; the next step's reference; 4. semi-implicit Euler, 5. hard stops (and
+            # the next step's friction and demand)
+            qdd = aba(model, data, q, qd, u)
+            t_next = t + dt
+            more = k < n
+            if more and (self._new or self._ramping):
+                self._reference(t_next)
+            if integrate(s, qdd, c, par, friction, self._moving, self._still, more):
                 self.t = t
                 self._hard_stop()
                 self._friction_torque()
-            t += dt
-        self.t, self._new, self._ramping, self._moving, self._still = t, new, ramping, moving, still
+                if more:
+                    kernels.demand(s, self._moving, self._still, par)
+            t = t_next
+        self.t = t
+
+    def _reference(self, t: float) -> None:
+        """Step 1 at sim time t: a new fresh command becomes ``qd_ref``; after the timeout
+        ``qd_ref`` ramps to zero. Sets the demand's flags (every joint moving; all still)."""
+        if t - self.t_cmd <= self.command_timeout:
+            if self._new:
+                self.qd_ref[:] = self.qd_cmd
+                self._new = False
+                self._moving, self._still = bool(self.qd_ref.all()), not self.qd_ref.any()
+        elif self._ramping:
+            self.qd_ref -= np.minimum(np.maximum(self.qd_ref, -self._dv), self._dv)
+            self._ramping, self._moving = bool(self.qd_ref.any()), bool(self.qd_ref.all())
+            self._still = not self._ramping
 
     def _friction_torque(self) -> None:
         """``_tau_f`` from qd: nBv qd + nCm c + nCd |c|, c = clip(qd / coulomb_velocity, -1, 1)
         (or zeros without friction): ``Puma560.friction(qd, coulomb_velocity)``."""
         if self._friction:
-            kernels.friction_torque(self.qd, *self._fric, self._inv_vc, self._tau_f)
+            kernels.friction_torque(self._s, self._c, self._par)
         else:
             self._tau_f[:] = 0.0
-
-    def _saturate(self) -> None:
-        """Scale the servo's acceleration demand so that every torque fits in tau_max.
-
-        ``tau = b + M qdd*`` with the bias ``b`` (gravity, Coriolis, friction): the largest
-        ``s <= 1`` with ``|b + s M qdd*| <= tau_max`` keeps the direction of the joint motion
-        (clipping joints one by one would let the coupling drive the others past their target).
-        Updates ``tau`` and the plant's torque in place.
-        """
-        r = pin.rnea(self.model, self.data, self.q, self.qd, self._zero).tolist()
-        tau_f, tau_max = self._tau_f.tolist(), self._tau_max.tolist()
-        b = [x - f for x, f in zip(r, tau_f, strict=True)]
-        Ma = [t - x for t, x in zip(self.tau.tolist(), b, strict=True)]
-        s = min([(math.copysign(m, d) - x) / d if d != 0 else math.inf
-                 for m, d, x in zip(tau_max, Ma, b, strict=True)])
-        s = min(max(s, 0.0), 1.0)  # s < 0: bias alone is past the limit
-        out = []
-        for x, d, m in zip(b, Ma, tau_max, strict=True):
-            t = x + s * d
-            out.append(-m if t < -m else m if t > m else t)
-        self.tau[:] = out
-        self._u[:] = [x + f for x, f in zip(out, tau_f, strict=True)]
 
     def _hard_stop(self) -> None:
         q, qd = self.q, self.qd
