@@ -11,6 +11,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from annvs_controller import kernels
 from annvs_controller.ann import MLP, SHIPPED_MODEL, ANNLaw
 from annvs_controller.laws import JacobianLaw, Observation
 from annvs_sim.puma560 import Puma560
@@ -66,7 +67,9 @@ def test_fused_step_equals_reference(fallback, max_joint_velocity):
         qd_fast = fast.step(obs)
         info_fast = dict(fast.info)
         qd_ref = ref.reference_step(obs)
-        np.testing.assert_allclose(qd_fast, qd_ref, rtol=1e-12, atol=1e-15)
+        # to rounding: 1e-12 of the vector's largest joint rate (kernels.tanh is within 3 ULP
+        # of numpy's, not bit for bit)
+        np.testing.assert_allclose(qd_fast, qd_ref, rtol=0, atol=1e-12 * np.abs(qd_ref).max())
         np.testing.assert_array_equal(qd_fast == 0.0, qd_ref == 0.0)  # the same joints stopped
         assert same_info(info_fast, ref.info)
         sources.add(info_fast["source"])
@@ -82,3 +85,17 @@ def test_fused_step_returns_a_new_array_each_call():
     a_copy = a.copy()
     law.step(obs[1])
     np.testing.assert_array_equal(a, a_copy)
+
+
+def test_compiled_tanh_is_within_3_ulp_of_numpys():
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.normal(size=20000) * s for s in (1e-8, 1e-3, 0.3, 1, 3, 10, 30)])
+    x = np.concatenate([x, [0.0, -0.0, np.inf, -np.inf, 19.0, 19.2, 40.0, -40.0, 1e-300]])
+    y = x.copy()
+    kernels.tanh(y)
+    ref = np.tanh(x)
+    assert (np.abs(y - ref) <= 3 * np.spacing(np.abs(ref))).all()
+    np.testing.assert_array_equal(np.signbit(y), np.signbit(ref))  # -0.0 stays -0.0
+    nan = np.array([np.nan, 1.0])
+    kernels.tanh(nan)
+    assert math.isnan(nan[0]) and nan[1] == pytest.approx(math.tanh(1.0), rel=1e-15)

@@ -313,11 +313,61 @@ def jacobian_step(mode: int, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndar
 
 @njit(cache=True)
 def _layer(W: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
-    """y += Wᵀx, W stored (inputs, outputs): column by column, so the inner loop vectorizes."""
-    for j in range(W.shape[0]):
-        xj = x[j]
-        for i in range(W.shape[1]):
-            y[i] += W[j, i] * xj
+    """y += Wᵀx, W stored (inputs, outputs): column by column, so the inner loop vectorizes;
+    four columns a pass (y read and written once for four; the additions in the same order)."""
+    n, m = W.shape
+    j = 0
+    while j + 4 <= n:
+        x0, x1, x2, x3 = x[j], x[j + 1], x[j + 2], x[j + 3]
+        for i in range(m):
+            y[i] = (((y[i] + W[j, i] * x0) + W[j + 1, i] * x1)
+                    + W[j + 2, i] * x2) + W[j + 3, i] * x3
+        j += 4
+    for k in range(j, n):
+        xk = x[k]
+        for i in range(m):
+            y[i] += W[k, i] * xk
+
+
+LN2_HI, LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
+"""ln 2 in two parts (fdlibm's): n·LN2_HI is exact for the n of ``tanh``."""
+INV_LN2 = 1.44269504088896338700e+00
+ROUND = 6755399441055744.0
+"""1.5·2⁵²: ``(z + ROUND) - ROUND`` is z rounded to an integer (0 <= z < 2⁵¹), in floats."""
+TANH_ONE = 19.1
+"""tanh(x) rounds to 1 for x >= 19.1."""
+EXPM1 = tuple(1.0 / math.factorial(k) for k in range(13, 0, -1))
+"""Taylor coefficients of expm1, highest first: degree 13 is exact to 1e-17 on |r| <= ln2/2."""
+
+
+@njit(cache=True, error_model="numpy")
+def tanh(h: np.ndarray) -> None:
+    """h = tanh(h) in place, within 3 ULP of ``np.tanh`` (measured, ``tests/test_ann_fast``);
+    NaN, ±inf and ±0 kept. Why not ``math.tanh``: that is a libm call per element (~20 ns),
+    512 of them a ``factored_step``, 40 % of it; this is arithmetic only and vectorizes.
+
+    With a = min(|x|, 19.1), m = expm1(-2a) (n = round(2a/ln2), r = -2a + n ln2, expm1(r) by
+    its Taylor polynomial, m = 2⁻ⁿ expm1(r) + (2⁻ⁿ - 1)), tanh(a) = -m / (2 + m), no
+    cancellation for small a; 2⁻ⁿ (n <= 56) from six exact halvings, no integer conversion.
+    """
+    c13, c12, c11, c10, c9, c8, c7, c6, c5, c4, c3, c2, c1 = EXPM1
+    for i in range(h.shape[0]):
+        x = h[i]
+        a = abs(x)
+        a = TANH_ONE if a > TANH_ONE else a
+        n = (2.0 * a * INV_LN2 + ROUND) - ROUND
+        r = (-2.0 * a + n * LN2_HI) + n * LN2_LO
+        p = c13
+        for c in (c12, c11, c10, c9, c8, c7, c6, c5, c4, c3, c2, c1):
+            p = c + r * p
+        p = r * p
+        f = 1.0  # 2⁻ⁿ
+        for b in (32.0, 16.0, 8.0, 4.0, 2.0, 1.0):
+            big = n >= b
+            f = f * (1.0 / 2.0 ** b) if big else f
+            n = n - b if big else n
+        m = f * p + (f - 1.0)
+        h[i] = math.copysign(abs(m) / (2.0 + m), x)
 
 
 @njit(cache=True)
@@ -357,11 +407,9 @@ def mlp(flat: np.ndarray, shapes: np.ndarray, k: int, x: np.ndarray, y: np.ndarr
     h1 = _tensor(flat, shapes, k + 1)[:, 0].copy()
     h2 = _tensor(flat, shapes, k + 3)[:, 0].copy()
     _layer(_tensor(flat, shapes, k), x, h1)
-    for j in range(h1.shape[0]):
-        h1[j] = math.tanh(h1[j])
+    tanh(h1)
     _layer(_tensor(flat, shapes, k + 2), h1, h2)
-    for j in range(h2.shape[0]):
-        h2[j] = math.tanh(h2[j])
+    tanh(h2)
     y[:] = _tensor(flat, shapes, k + 5)[:, 0]
     _layer(_tensor(flat, shapes, k + 4), h2, y)
 
