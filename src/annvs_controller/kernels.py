@@ -32,25 +32,48 @@ def contiguous(a: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def monomials(pts: np.ndarray, depth: np.ndarray, uv: np.ndarray, uv_star: np.ndarray,
+              B: np.ndarray) -> None:
+    """Per point i, row i of ``B`` (N x 14): [1,u,v]⊗[1,u,v], [1,u,v]/Z, e_u, e_v at the points
+    ``pts`` (2xN, px), depths (N, m), e = uv - uv_star (Eq. 3): times the 14x14 map
+    ``laws._monomials_to_rows`` they give [L | e] (Eq. 14)."""
+    for i in range(pts.shape[1]):
+        u, v, z = pts[0, i], pts[1, i], depth[i]
+        B[i, 0], B[i, 1], B[i, 2] = 1.0, u, v
+        B[i, 3], B[i, 4], B[i, 5] = u, u * u, u * v
+        B[i, 6], B[i, 7], B[i, 8] = v, v * u, v * v
+        B[i, 9], B[i, 10], B[i, 11] = 1.0 / z, u / z, v / z
+        B[i, 12], B[i, 13] = uv[0, i] - uv_star[0, i], uv[1, i] - uv_star[1, i]
+
+
+@njit(cache=True)
 def rows(pts: np.ndarray, depth: np.ndarray, uv: np.ndarray, uv_star: np.ndarray,
          C: np.ndarray, Le: np.ndarray) -> None:
     """[L | e] (2N x 7, rows u1, v1, u2, ...) into ``Le``: Eq. 14 at the points ``pts`` (2xN,
-    px) and depths (N, m), Eq. 3 e = uv - uv_star, from each point's monomials [1,u,v]⊗[1,u,v],
-    [1,u,v]/Z, e_u, e_v times the 14x14 map ``C`` (``laws._monomials_to_rows``)."""
-    m = np.empty(14)
+    px) and depths (N, m), Eq. 3 e = uv - uv_star, from each point's ``monomials`` times the
+    14x14 map ``C`` (``laws._monomials_to_rows``)."""
+    B = np.empty((pts.shape[1], 14))
+    monomials(pts, depth, uv, uv_star, B)
     for i in range(pts.shape[1]):
-        u, v, z = pts[0, i], pts[1, i], depth[i]
-        m[0], m[1], m[2] = 1.0, u, v
-        m[3], m[4], m[5] = u, u * u, u * v
-        m[6], m[7], m[8] = v, v * u, v * v
-        m[9], m[10], m[11] = 1.0 / z, u / z, v / z
-        m[12], m[13] = uv[0, i] - uv_star[0, i], uv[1, i] - uv_star[1, i]
+        m = B[i]
         for c in range(7):
             su = sv = 0.0
             for r in range(14):
                 su += m[r] * C[r, c]
                 sv += m[r] * C[r, c + 7]
             Le[2 * i, c], Le[2 * i + 1, c] = su, sv
+
+
+@njit(cache=True)
+def all_in_image(uv: np.ndarray, depth: np.ndarray, visible: np.ndarray, w: float,
+                 h: float) -> bool:
+    """Every point visible, in front (depth > 0) and inside the image w x h (px); NaN: False
+    (``servo.in_image`` for all points at once)."""
+    for i in range(uv.shape[1]):
+        u, v = uv[0, i], uv[1, i]
+        if not (visible[i] and depth[i] > 0 and 0 <= u < w and 0 <= v < h):
+            return False
+    return True
 
 
 @njit(cache=True)

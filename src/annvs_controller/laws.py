@@ -189,24 +189,19 @@ class JacobianLaw:
         """Preallocate ``stacked``'s arrays for n points."""
         self._n = n
         self._B = np.zeros((n, 14))  # per point: [1,u,v]⊗[1,u,v] (9), [1,u,v]/Z (3), e_u, e_v
-        self._B[:, 0] = 1.0
         self._A = np.zeros((n, 14))  # per point: L_u (6), e_u, L_v (6), e_v
         self._Le = self._A.reshape(2 * n, 7)  # [L | e], rows u1, v1, u2, ...
 
     def stacked(self, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """[L | e] (2N x 7, rows u1, v1, u2, ...): Eq. 14 at the current features uv (2xN, px)
-        and depths (N, m), and Eq. 3, by one numpy matmul of the monomials of ``kernels.rows``
-        (a view of its buffer, overwritten by the next call). The servo's target-motion term
-        uses it: its numpy (BLAS) rounding keeps the dataset's patterns bit for bit."""
+        and depths (N, m), and Eq. 3, by one numpy matmul of the ``kernels.monomials`` (a view of
+        its buffer, overwritten by the next call). The servo's target-motion term uses it: the
+        matmul's numpy (BLAS) rounding keeps the dataset's patterns bit for bit."""
         if uv.shape[1] != self._n:
             self._buffers(uv.shape[1])
-        B = self._B
-        np.subtract(uv.T, uv_star.T, out=B[:, 12:14])
-        P = B[:, 0:3]
-        np.copyto(P[:, 1:3], uv.T)
-        np.multiply(P[:, :, None], P[:, None, :], out=B[:, 0:9].reshape(-1, 3, 3))
-        np.divide(P, depth[:, None], out=B[:, 9:12])
-        np.matmul(B, self._C, out=self._A)
+        uv = contiguous(uv)
+        kernels.monomials(uv, depth, uv, contiguous(uv_star), self._B)
+        np.matmul(self._B, self._C, out=self._A)
         return self._Le
 
     def step(self, obs: Observation) -> np.ndarray:

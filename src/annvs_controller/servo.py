@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from annvs_controller import kernels
 from annvs_controller.laws import INTERACTIONS, JacobianLaw, Law, Observation, feature_error
 from annvs_controller.tracking import TargetRateEstimator, own_motion_change
 from annvs_msgs_py import defaults
@@ -409,8 +410,9 @@ class Servo:
             return StatusCode.OLD_FEATURES, f"old features ({now - stamp:.2f} s)"
         if now - self.t_q > self.params.input_timeout:
             return StatusCode.STALE_JOINT_STATES, ""
-        seen = in_image(f, self.camera.imagesize)
-        if not seen.all():
+        w, h = self.camera.imagesize
+        if not kernels.all_in_image(f.uv, f.depth, f.visible, w, h):
+            seen = in_image(f, self.camera.imagesize)
             return StatusCode.NOT_VISIBLE, f"points {np.flatnonzero(~seen).tolist()} not visible"
         return None, ""
 
