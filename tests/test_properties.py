@@ -293,3 +293,76 @@ def test_joint_state_cdr_refuses_non_finite_values(q, i, value):
     q[i] = value
     with pytest.raises(ValueError, match="non-finite"):
         convert.joint_state_cdr(q, [0.0] * 6, [0.0] * 6)
+
+
+def _read_both(raw: bytes, field: str) -> tuple:
+    """(joint_state_from_cdr, from_joint_state of rclpy's decoding): each a result or the
+    ValueError's type."""
+    out = []
+    for read in (lambda: convert.joint_state_from_cdr(raw, field),
+                 lambda: (convert.from_joint_state(deserialize_message(raw, JointState), field),
+                          convert.from_stamp(deserialize_message(raw, JointState).header.stamp))):
+        try:
+            out.append(read())
+        except ValueError as err:
+            out.append(str(err))
+    return tuple(out)
+
+
+names_st = st.lists(st.sampled_from([*JOINT_NAMES, "wrist", "jöint7"]), min_size=0, max_size=8)
+values_st = st.lists(finite | bad, min_size=0, max_size=8)
+
+
+@settings(max_examples=200, deadline=None)
+@given(names=names_st | st.permutations(JOINT_NAMES).map(list), q=values_st, qd=values_st,
+       tau=values_st, field=st.sampled_from(["position", "velocity", "effort"]),
+       sec=st.integers(0, 2**31 - 1), nsec=st.integers(0, 999_999_999),
+       frame=st.text(max_size=40).filter(lambda f: "\0" not in f), cut=st.integers(0, 400))
+def test_joint_state_read_from_cdr_as_rclpy_decodes_it_and_any_truncation_refused(
+        names, q, qd, tau, field, sec, nsec, frame, cut):
+    msg = JointState(name=names, position=q, velocity=qd, effort=tau)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+    msg.header.frame_id = frame
+    raw = serialize_message(msg)
+    got, want = _read_both(raw, field)
+    if isinstance(want, str):  # the same checks, the same message
+        assert got == want
+    else:
+        np.testing.assert_array_equal(got[0], want[0])
+        assert got[1] == want[1]
+    end = _joint_state_size(frame, names, q, qd, tau)  # rclpy may leave bytes after it
+    exact, _ = _read_both(raw[:end], field)
+    if isinstance(got, str):
+        assert exact == got
+    else:
+        np.testing.assert_array_equal(exact[0], got[0])
+    if cut < end:  # cut inside the message: refused, never misread
+        with pytest.raises(ValueError):
+            convert.joint_state_from_cdr(raw[:cut], field)
+
+
+def _joint_state_size(frame: str, names: list, *fields: list) -> int:
+    """The bytes of a serialised JointState up to its last field's end (CDR, as rclpy)."""
+    buf = bytearray(convert.CDR_LE + bytes(8))
+    convert.cdr_string(buf, frame)
+    convert.cdr_align(buf, 4)
+    buf.extend(bytes(4))
+    for name in names:
+        convert.cdr_string(buf, name)
+    for values in fields:
+        convert.cdr_align(buf, 4)
+        buf.extend(bytes(4))
+        if values:
+            convert.cdr_align(buf, 8)
+            buf.extend(bytes(8 * len(values)))
+    return len(buf)
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.binary(max_size=240))
+def test_joint_state_from_cdr_of_any_bytes_is_an_array_or_value_error(data):
+    try:
+        q, stamp = convert.joint_state_from_cdr(data)
+    except ValueError:
+        return
+    assert q.shape == (6,) and np.isfinite(q).all() and stamp >= -2**31

@@ -9,9 +9,9 @@ the servo core's; this node reads parameters, converts messages and publishes. A
 (SetBool), ``~/start``, ``~/stop`` (Trigger); live parameters (``params.SCHEMA``).
 camera/features is served on a thread of its own (``runtime.ServedApart``): a frame is stepped
 as it is taken, not after whatever the executor is doing (clock, services) and its wait-set
-rebuild; joint_states and camera_info are not served at all but taken on each frame and watchdog
-tick (``runtime.Polled``: 200 fewer executor wake-ups a second at 100 Hz); the other callbacks
-share the servo with that thread under one lock.
+rebuild; joint_states (raw, read with numpy) and camera_info are not served at all but taken on
+each frame and watchdog tick (``runtime.Polled``: 200 fewer executor wake-ups a second at
+100 Hz); the other callbacks share the servo with that thread under one lock.
 """
 
 from __future__ import annotations
@@ -119,7 +119,7 @@ class ControllerNode(LifecycleNode):
                                     qos.LATEST, self.lock, raw=True)
         self.polled = [  # taken by take_inputs, in order
             sub(JointState, topics.JOINT_STATES, self.on_joints, qos.POLLED,
-                callback_group=Polled()),
+                callback_group=Polled(), raw=True),
             sub(CameraInfo, topics.CAMERA_INFO, self.on_camera_info, qos.LATEST,
                 callback_group=Polled())]
         self.subs = [
@@ -237,10 +237,11 @@ class ControllerNode(LifecycleNode):
             self._rejected("desired features", err, stream=False)
 
     @locked
-    def on_joints(self, msg: JointState) -> None:
+    def on_joints(self, raw: bytes) -> None:
+        """A joint state, raw (CDR): read with numpy (``convert.joint_state_from_cdr``)."""
         try:
-            self.servo.set_joints(convert.from_joint_state(msg), self.now(),
-                                  convert.from_stamp(msg.header.stamp))
+            q, stamp = convert.joint_state_from_cdr(raw)
+            self.servo.set_joints(q, self.now(), stamp)
         except ValueError as err:
             self._rejected("joint_states", err)
 
