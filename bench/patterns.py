@@ -3,13 +3,11 @@
     .venv/bin/python bench/patterns.py [--episodes 200] [--rounds 3] [--baseline c57552e]
                                        [--json out/patterns.json]
 
-Each round runs ``annvs-dataset --episodes N`` (2 workers) three times on the same seeds: the code
-of ``--baseline`` (``git archive`` of its ``src/`` on PYTHONPATH; c57552e is the code before
-issue 14), this code, and this code with the Jacobian-law teacher on
-``JacobianLaw.reference_step`` (the composition of the named functions). Speed-ups are per
-round, medians over rounds. The simulator and the ANN law are bit-identical to the baseline, so
-the reference-teacher patterns have the baseline's SHA-256; the fused ``JacobianLaw.step``
-changes the labels by rounding only (the note says by how much).
+Each round runs ``annvs-dataset --episodes N`` (2 workers) twice on the same seeds, alternating:
+the code of ``--baseline`` (``git archive`` of its ``src/`` on PYTHONPATH; c57552e is the code
+before issue 14) and this code. Speed-ups are per round, medians over rounds. The teacher labels
+with ``JacobianLaw.reference_step`` (the composition of the named functions) and the simulator
+is bit-identical to the baseline's, so the patterns must have the baseline's SHA-256 (checked).
 """
 
 from __future__ import annotations
@@ -29,19 +27,15 @@ from report import Report, add_json_argument
 from annvs_controller import dataset
 
 ROOT = Path(__file__).resolve().parents[1]
-REFERENCE_TEACHER = ("import sys; from annvs_controller import dataset, laws; "
-                     "laws.JacobianLaw.step = laws.JacobianLaw.reference_step; "
-                     "raise SystemExit(dataset.main(sys.argv[1:]))")
 
 
-def run(args: list[str], out: Path, pythonpath: Path | None = None,
-        code: str | None = None) -> tuple[float, dict]:
+def run(args: list[str], out: Path, pythonpath: Path | None = None) -> tuple[float, dict]:
     """One ``annvs-dataset`` run in a fresh interpreter: (its own wall time in s, its X, Y,
     episode and meta; read directly, since a baseline may write an older pattern format)."""
     env = dict(os.environ)
     if pythonpath is not None:
         env["PYTHONPATH"] = str(pythonpath)
-    cmd = [sys.executable, *(["-c", code] if code else ["-m", "annvs_controller.dataset"])]
+    cmd = [sys.executable, "-m", "annvs_controller.dataset"]
     res = subprocess.run([*cmd, *args, "--out", str(out), "--no-progress"], env=env,
                          check=True, capture_output=True, text=True)
     with np.load(out, allow_pickle=False) as z:
@@ -63,18 +57,15 @@ def main() -> None:
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", a.baseline, "src"],
                                  check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", str(tmp)], input=archive, check=True)
-        walls: dict[str, list[float]] = {"baseline": [], "fused": [], "reference": []}
+        walls: dict[str, list[float]] = {"baseline": [], "this": []}
         pats: dict[str, dict] = {}
         for _ in range(a.rounds):
-            for key, kw in (("baseline", {"pythonpath": tmp / "src"}), ("fused", {}),
-                            ("reference", {"code": REFERENCE_TEACHER})):
-                wall, pats[key] = run(args, tmp / f"{key}.npz", **kw)
+            for key, path in (("baseline", tmp / "src"), ("this", None)):
+                wall, pats[key] = run(args, tmp / f"{key}.npz", path)
                 walls[key].append(wall)
     base = np.array(walls["baseline"])
     rows = []
-    for key, name in (("baseline", f"baseline {a.baseline} (before issue 14)"),
-                      ("fused", "this code (fused `JacobianLaw.step` teacher)"),
-                      ("reference", "this code, teacher on `JacobianLaw.reference_step`")):
+    for key, name in (("baseline", f"baseline {a.baseline}"), ("this", "this code")):
         w = np.array(walls[key])
         rows.append((name, len(pats[key]["X"]), float(np.median(w)),
                      60 * a.episodes / float(np.median(w)), float(np.median(base / w)),
@@ -86,13 +77,9 @@ def main() -> None:
     rep.table("throughput", [("annvs-dataset", "s"), ("patterns", "d"), ("wall (s)", ".1f"),
                              ("episodes/min", ".0f"), ("speed-up vs baseline", ".2f"),
                              ("sha256 of X, Y", "s")], rows)
-    f, r = pats["fused"], pats["reference"]
-    same = f["X"].shape == r["X"].shape and bool(np.array_equal(f["episode"], r["episode"]))
-    identical = pats["baseline"]["meta"]["sha256"] == r["meta"]["sha256"]
-    rep.note(f"reference-teacher patterns bit-identical to the baseline's: {identical}; "
-             f"fused vs reference teacher: same episodes and lengths {same}"
-             + (f", max |ΔX| {np.abs(f['X'] - r['X']).max():.1e}, max |ΔY| "
-                f"{np.abs(f['Y'] - r['Y']).max():.1e} rad" if same else ""))
+    sha = {k: pat["meta"]["sha256"] for k, pat in pats.items()}
+    rep.note(f"patterns bit-identical to the baseline's: {sha['baseline'] == sha['this']} "
+             f"({len(pats['this']['X'])} patterns, SHA-256 of X, Y {sha['this'][:16]})")
     rep.data["extra"]["walls"] = walls
     rep.write(a.json)
 
