@@ -2,8 +2,15 @@
 
 import numpy as np
 import pinocchio as pin
+import pytest
 
-from annvs_controller.episodes import pose_error, run_episode, run_free_camera, scenario_scene
+from annvs_controller.episodes import (
+    pose_error,
+    position_error_mm,
+    run_episode,
+    run_free_camera,
+    scenario_scene,
+)
 from annvs_controller.laws import JacobianLaw
 from annvs_controller.scenarios import default_scenario, random_scenario
 from annvs_sim.simulator import Simulator
@@ -68,3 +75,10 @@ def test_error_falls_monotonically_for_a_small_gain():
     camera, P, T0, T_star = _book_example()
     _, _, errors, _ = run_free_camera(camera, P, T0, T_star, gain=0.02, max_steps=60)
     assert np.all(np.diff(errors) < 0)
+
+
+def test_position_error_is_pose_errors_position_part():
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        T, T_star = (pin.exp6(pin.Motion(rng.normal(size=6))).homogeneous for _ in range(2))
+        assert position_error_mm(T, T_star) == pytest.approx(pose_error(T, T_star)[0], rel=1e-12)

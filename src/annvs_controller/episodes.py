@@ -11,6 +11,7 @@ law with Corke's toolbox on the book's examples.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -54,6 +55,13 @@ def pose_error(T: np.ndarray, T_star: np.ndarray) -> tuple[float, float]:
     dT = np.linalg.inv(T_star) @ T
     return (float(np.linalg.norm(dT[:3, 3]) * 1e3),
             float(np.degrees(np.linalg.norm(pin.log3(dT[:3, :3])))))
+
+
+def position_error_mm(T: np.ndarray, T_star: np.ndarray) -> float:
+    """``pose_error``'s position part, ‖p - p*‖ (mm; the same distance in either frame), without
+    the inverse and the rotation's log: run_episode takes it every frame."""
+    d = T[:3, 3] - T_star[:3, 3]
+    return math.sqrt(d @ d) * 1e3
 
 
 def scenario_scene(
@@ -113,7 +121,7 @@ def run_episode(
             reason = "lost_features" if status.code == StatusCode.NOT_VISIBLE else "hold"
             break
         e_norm = status.value("error_px")
-        mm = pose_error(T, scene.desired_camera_pose(t - t_start))[0]
+        mm = position_error_mm(T, scene.desired_camera_pose(t - t_start))
         rows.append((frame.uv, cmd.q, cmd.qd, e_norm, cmd.q - rows[-1][1] if rows else
                      np.zeros(6), t - t_start, mm, status.value("compute_us")))
         if status.code == StatusCode.CONVERGED and until_converged:
