@@ -360,7 +360,8 @@ class ANNLaw:
         self._e2 = self._x[N_FEATURES:2 * N_FEATURES].reshape(N_POINTS, 2)
         self._e = self._x[E_SLICE]
         self._edot, self._z = self._x[EDOT_SLICE], np.zeros(N_FEATURES)
-        if m.structure != "factored":
+        self._factored = m.structure == "factored"
+        if not self._factored:
             self._h1, self._h2 = np.zeros(m._W1.shape[0]), np.zeros(m._W2.shape[0])
             self._y = np.zeros(m._W3.shape[0])
             self._M = self._y.reshape(N_OUTPUTS, N_FEATURES) if m.structure == "gain" else None
@@ -392,9 +393,9 @@ class ANNLaw:
         ``laws.limit_margin`` / ``laws.saturate`` as ``reference_step``: for the ``factored``
         network compiled (``kernels.factored_step``, equal to rounding), for the others the same
         numpy operations on reused buffers (bit-identical)."""
-        m, x = self.mlp, self._x
-        if m.structure == "factored":
+        if self._factored:
             return self._compiled(obs)
+        m, x = self.mlp, self._x
         np.copyto(self._s, obs.uv.T)  # x = [s, s - s*, q, Δq_{k-1}, ∂ê/∂t] (pattern_input)
         np.subtract(self._s, obs.uv_star.T, out=self._e2)
         x[32:38], x[38:44] = obs.q, obs.dq_prev
@@ -458,18 +459,23 @@ class ANNLaw:
 
     def _compiled(self, obs: Observation) -> np.ndarray:
         """``step`` of the ``factored`` network: one call of ``kernels.factored_step``."""
-        m, f = self.mlp, self._forward if self.refine else None
-        lam = self._gain(obs)
-        J = pin.computeFrameJacobian(f._model, f._data, obs.q, f._fid, pin.LOCAL) if f else \
-            self._no_J
+        m = self.mlp
+        lam = m.gain if obs.gain is None else self._gain(obs)
+        if self.refine:
+            f = self._forward
+            J = pin.computeFrameJacobian(f._model, f._data, obs.q, f._fid, pin.LOCAL)
+        else:
+            J = self._no_J
         out = np.empty(7)
-        e_dot = self._none if obs.e_dot is None else obs.e_dot
-        if not kernels.factored_step(contiguous(obs.uv), contiguous(obs.uv_star), obs.depth,
-                                     obs.q, obs.dq_prev, e_dot, self._bounds, self._net,
-                                     self._shapes, lam, lam / m.gain, self._rate, self.refine,
-                                     lam * m.frame_dt, self._C, J, self._limits, self._x, out):
-            return self._outside(self._x, float(out[6]), obs)
-        self.info = {"error_px": float(out[6]), "source": "ann", "reason": ""}
+        ok = kernels.factored_step(
+            contiguous(obs.uv), contiguous(obs.uv_star), obs.depth, obs.q, obs.dq_prev,
+            self._none if obs.e_dot is None else obs.e_dot, self._bounds, self._net,
+            self._shapes, lam, lam / m.gain, self._rate, self.refine, lam * m.frame_dt, self._C,
+            J, self._limits, self._x, out)
+        e_norm = out.item(6)
+        if not ok:
+            return self._outside(self._x, e_norm, obs)
+        self.info = {"error_px": e_norm, "source": "ann", "reason": ""}
         return out[:6]
 
     def _refined(self, dq: np.ndarray, obs: Observation, lam: float, g: float) -> np.ndarray:
