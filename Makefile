@@ -50,7 +50,7 @@ bench: $(STAMP)
 	$(PY) bench/peers.py --json out/peers.json
 	$(PY) bench/control_step.py --json out/control_step.json
 	$(PY) bench/sim_rtf.py --no-node --json out/sim_rtf.json
-	$(PY) bench/patterns.py --json out/patterns.json
+	$(PY) bench/patterns.py --episodes 100 --baseline 7679d9f --json out/patterns.json
 	$(PY) bench/readme.py out/peers.json out/control_step.json out/sim_rtf.json out/patterns.json
 
 lint: $(STAMP)
