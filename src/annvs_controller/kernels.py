@@ -1,6 +1,7 @@
 """The control steps compiled with numba: the Jacobian law's Eq. 14, 4 and 12 in one call
-(``jacobian_step``), the factored ANN's Eq. 15 in one (``factored_step``), the target-motion
-filter's step (``alpha_beta``).
+(``jacobian_step``), the factored ANN's Eq. 15 in one (``factored_step``, with a vectorizing
+``tanh``), the target-motion filter's step (``alpha_beta``), and the servo's elementwise helpers
+(``monomials`` for ``JacobianLaw.stacked``, ``all_in_image``).
 
 Why: on 6x6 and 16x7 arrays a numpy or LAPACK call costs 2–12 µs of dispatch for well under a
 microsecond of arithmetic (2026-12-17: ``np.linalg.solve`` of a 6x6 34 µs, the LAPACK gufunc

@@ -15,12 +15,14 @@ from annvs_controller.episodes import run_episode
 from annvs_controller.scenarios import default_scenario
 from annvs_controller.servo import ServoParams, make_law
 from annvs_sim.puma560 import Puma560
+from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera
 
 
 def warm() -> float:
     """Servo 0.2 s of the default scenario with the Jacobian law and the shipped ANN (with the
-    node's default corrections); the wall time it took (s)."""
+    node's default corrections), and drive the simulator at full speed (its torque saturation);
+    the wall time it took (s)."""
     from annvs_controller.ann import MLP, SHIPPED_MODEL
 
     start = time.perf_counter()
@@ -29,6 +31,9 @@ def warm() -> float:
         params = ServoParams(law=law)
         run_episode(default_scenario(robot), make_law(params, robot, camera, mlp),
                     max_time=0.2, params=params, until_converged=False)
+    sim = Simulator(robot)
+    sim.command(robot.qd_max)
+    sim.step(20)
     return time.perf_counter() - start
 
 
