@@ -73,8 +73,7 @@ class Simulator:
         # q, qd, ... are rows (views, updated in place)
         self._c = np.array([self._lo, self._hi, self._tau_max, self.robot._nBv,
                             self.robot._nCm, self.robot._nCd], dtype=float)
-        self._par = np.array([self.kp, self.kd, self.max_lag, self.dt,
-                              1.0 / self.coulomb_velocity])
+        self._par = np.zeros(5)  # kp, kd, max_lag, dt, 1 / coulomb_velocity: set by step
         self._s = np.zeros((9, 6))
         (self.q, self.qd, self.qdd, self.tau, self.q_ref, self.qd_ref, self._a, self._u,
          self._tau_f) = self._s
@@ -139,6 +138,7 @@ class Simulator:
         model, data, dt, rnea, aba = self.model, self.data, self.dt, pin.rnea, pin.aba
         q, qd, a, u, zero = self.q, self.qd, self._a, self._u, self._zero
         s, c, par, friction, servo = self._s, self._c, self._par, self._friction, self._servo
+        par[:] = self.kp, self.kd, self.max_lag, self.dt, 1.0 / self.coulomb_velocity
         torques, integrate = kernels.torques, kernels.integrate
         self._friction_torque()  # then updated with qd at the end of each step
         t = self.t
