@@ -93,7 +93,7 @@ def integrate(s: np.ndarray, qdd: np.ndarray, c: np.ndarray, par: np.ndarray, fr
     """Steps 4 and 5: ``s[QDD] = qdd``, semi-implicit Euler on q, qd (in place) and, with
     friction, the next step's ``tau_f`` from the new qd; True if some joint is past its limit
     (or NaN). Else, with ``then_demand``, the next step's ``demand`` (its reference done)."""
-    dt, inv_vc = par[DT], par[INV_VC]
+    dt = par[DT]
     out = False
     for i in range(6):
         s[QDD, i] = qdd[i]
@@ -101,10 +101,8 @@ def integrate(s: np.ndarray, qdd: np.ndarray, c: np.ndarray, par: np.ndarray, fr
         p = s[Q, i] + v * dt
         s[QD, i], s[Q, i] = v, p
         out = out or not c[LO, i] <= p <= c[HI, i]
-        if friction:
-            x = v * inv_vc
-            x = -1.0 if x < -1.0 else 1.0 if x > 1.0 else x
-            s[TAU_F, i] = c[B, i] * v + c[CM, i] * x + c[CD, i] * abs(x)
+    if friction:
+        friction_torque(s, c, par)
     if then_demand and not out:
         demand(s, moving, still, par)
     return out
