@@ -1,7 +1,7 @@
 """The control steps compiled with numba: the Jacobian law's Eq. 14, 4 and 12 in one call
 (``jacobian_step``), the factored ANN's Eq. 15 in one (``factored_step``, with a vectorizing
 ``tanh``), the target-motion filter's step (``alpha_beta``), and the servo's elementwise helpers
-(``monomials`` for ``JacobianLaw.stacked``, ``all_in_image``).
+(``monomials`` for ``JacobianLaw.stacked``, ``in_image``).
 
 Why: on 6x6 and 16x7 arrays a numpy or LAPACK call costs 2–12 µs of dispatch for well under a
 microsecond of arithmetic (2026-12-17: ``np.linalg.solve`` of a 6x6 34 µs, the LAPACK gufunc
@@ -66,15 +66,16 @@ def rows(pts: np.ndarray, depth: np.ndarray, uv: np.ndarray, uv_star: np.ndarray
 
 
 @njit(cache=True)
-def all_in_image(uv: np.ndarray, depth: np.ndarray, visible: np.ndarray, w: float,
-                 h: float) -> bool:
-    """Every point visible, in front (depth > 0) and inside the image w x h (px); NaN: False
-    (``servo.in_image`` for all points at once)."""
+def in_image(uv: np.ndarray, depth: np.ndarray, visible: np.ndarray, w: float, h: float,
+             seen: np.ndarray) -> bool:
+    """Per point into ``seen``: visible, in front (depth > 0) and inside the image w x h (px),
+    NaN: False; True if every point is (``servo.in_image``)."""
+    every = True
     for i in range(uv.shape[1]):
         u, v = uv[0, i], uv[1, i]
-        if not (visible[i] and depth[i] > 0 and 0 <= u < w and 0 <= v < h):
-            return False
-    return True
+        seen[i] = visible[i] and depth[i] > 0 and 0 <= u < w and 0 <= v < h
+        every = every and seen[i]
+    return every
 
 
 @njit(cache=True)

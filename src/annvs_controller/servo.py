@@ -99,10 +99,11 @@ def check_camera(K: np.ndarray, imagesize: tuple[int, int]) -> None:
 
 
 def in_image(f: Features, imagesize: tuple[int, int]) -> np.ndarray:
-    """Per point: visible, in front and inside the image ``imagesize`` (w, h)."""
-    w, h = imagesize
-    u, v = f.uv
-    return f.visible & (f.depth > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)  # NaN: False
+    """Per point: visible, in front and inside the image ``imagesize`` (w, h); NaN: False
+    (``kernels.in_image``)."""
+    seen = np.empty(f.depth.shape[0], dtype=bool)
+    kernels.in_image(f.uv, f.depth, f.visible, *imagesize, seen)
+    return seen
 
 
 @dataclass
@@ -410,9 +411,8 @@ class Servo:
             return StatusCode.OLD_FEATURES, f"old features ({now - stamp:.2f} s)"
         if now - self.t_q > self.params.input_timeout:
             return StatusCode.STALE_JOINT_STATES, ""
-        w, h = self.camera.imagesize
-        if not kernels.all_in_image(f.uv, f.depth, f.visible, w, h):
-            seen = in_image(f, self.camera.imagesize)
+        seen = np.empty(f.depth.shape[0], dtype=bool)
+        if not kernels.in_image(f.uv, f.depth, f.visible, *self.camera.imagesize, seen):
             return StatusCode.NOT_VISIBLE, f"points {np.flatnonzero(~seen).tolist()} not visible"
         return None, ""
 
