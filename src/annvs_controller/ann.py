@@ -460,7 +460,7 @@ class ANNLaw:
     def _compiled(self, obs: Observation) -> np.ndarray:
         """``step`` of the ``factored`` network: one call of ``kernels.factored_step``."""
         m = self.mlp
-        lam = m.gain if obs.gain is None else self._gain(obs)
+        lam = self._gain(obs)
         if self.refine:
             f = self._forward
             J = pin.computeFrameJacobian(f._model, f._data, obs.q, f._fid, pin.LOCAL)

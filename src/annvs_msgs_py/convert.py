@@ -169,8 +169,9 @@ def joint_state_from_cdr(raw: bytes, field: str = "position",
         return struct.unpack_from(order + "I", raw, at)[0], at + 4
 
     at += -(at - 4) % 4
-    if raw.startswith(_names_cdr(tuple(names)), at):  # the names as expected: values in order
-        at += len(_names_cdr(tuple(names)))
+    expected = _names_cdr(tuple(names))
+    if raw.startswith(expected, at):  # the names as expected: values in order
+        at += len(expected)
         msg_names = names
     else:
         msg_names, at = _read_names(raw, at, count)
