@@ -251,6 +251,14 @@ def test_time_and_input_faults_hold_log_and_recover(ros):
     assert feeder.wait_status(servoing, 2.0), [m.status[0].message for m in feeder.status[-5:]]
     assert "clock jumped back" in log()
 
+    nan_q = convert.to_joint_state(q, np.zeros(6), np.zeros(6), feeder.now())
+    nan_q.position[3] = float("nan")  # taken raw: refused with its reason, nothing stored
+    feeder.joints.publish(nan_q)
+    feeder.send(q, uvz)
+    assert ros.spin_until(lambda: "joint_states rejected: JointState.position: non-finite"
+                          in log(), timeout=5)
+    assert feeder.wait_status(servoing, 2.0)
+
     bad = convert.to_camera_info(np.diag([1e-300, 800.0, 1.0]), (1000, 1000), "camera_optical")
     feeder.info.publish(bad)
     assert ros.spin_until(lambda: "camera_info rejected: fx=1e-300" in log(), timeout=5)
