@@ -157,7 +157,7 @@ FOREIGN = """
 import signal, sys, time, rclpy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from annvs_msgs_py import convert, qos, runtime
+from annvs_msgs_py import convert, graph, qos
 rclpy.init()
 signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))  # SIGINT or SIGTERM: say how many
 n = rclpy.create_node(sys.argv[1])
@@ -172,7 +172,7 @@ try:
             continue
         msg = convert.to_joint_state([0.0] * 6, [1.5] * 6, [0.0] * 6)
         msg.header.stamp = now[0]  # a fresh stamp and a real identity: only not the commander
-        msg.header.frame_id = runtime.publisher_gid(n, pub.topic_name) if sys.argv[2] == 'gid' \\
+        msg.header.frame_id = graph.publisher_gid(n, pub.topic_name) if sys.argv[2] == 'gid' \\
             else ''
         pub.publish(msg)
         sent += 1

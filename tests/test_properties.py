@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from annvs_bag.bagfile import BagError, BagReader, BagWriter, header_stamp_ns
-from annvs_msgs_py import convert
+from annvs_bag.bagfile import BagError, BagReader, BagWriter
+from annvs_msgs_py import cdr, convert
 from annvs_msgs_py.topics import JOINT_NAMES
 
 SETTINGS = settings(max_examples=60, deadline=None,
@@ -128,15 +128,15 @@ def test_multiarray_round_trip_and_malformed_layouts(shape, data):
 def test_header_stamp_of_a_serialized_message(sec, nsec, frame):
     msg = PoseStamped()
     msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = sec, nsec, frame
-    assert header_stamp_ns(serialize_message(msg)) == sec * 1_000_000_000 + nsec
+    assert cdr.header_stamp_ns(serialize_message(msg)) == sec * 1_000_000_000 + nsec
     big = b"\x00\x00\x00\x00" + struct.pack(">iI", sec, nsec) + b"\x00" * 4  # big-endian CDR
-    assert header_stamp_ns(big) == sec * 1_000_000_000 + nsec
+    assert cdr.header_stamp_ns(big) == sec * 1_000_000_000 + nsec
 
 
 @settings(max_examples=200, deadline=None)
 @given(data=st.binary(max_size=64))
 def test_header_stamp_of_any_bytes_is_none_or_a_time(data):
-    ns = header_stamp_ns(data)
+    ns = cdr.header_stamp_ns(data)
     assert ns is None or (isinstance(ns, int) and ns >= 0)
     if len(data) < 12:
         assert ns is None
@@ -211,24 +211,24 @@ def test_cdr_header_of_a_serialized_command_and_of_any_truncation(sec, nsec, fra
     raw = serialize_message(msg)
     frame = deserialize_message(raw, JointState).header.frame_id  # a NUL ends a CDR string
     if len(frame.encode()) <= 256:
-        assert convert.cdr_header(raw) == (convert.from_stamp(msg.header.stamp), frame)
+        assert cdr.read_header(raw)[:2] == (convert.from_stamp(msg.header.stamp), frame)
     else:
         with pytest.raises(ValueError):
-            convert.cdr_header(raw)
+            cdr.read_header(raw)
     head = 16 + len(frame.encode()) + 1  # the header ends with the frame_id's NUL
     if cut < head:  # a truncated header is refused, never misread
         with pytest.raises(ValueError):
-            convert.cdr_header(raw[:cut])
+            cdr.read_header(raw[:cut])
 
 
 @settings(max_examples=300, deadline=None)
 @given(data=st.binary(max_size=64))
 def test_cdr_header_of_any_bytes_is_a_header_or_value_error(data):
     try:
-        stamp, frame = convert.cdr_header(data)
+        stamp, frame, end = cdr.read_header(data)
     except ValueError:
         return
-    assert isinstance(frame, str) and len(data) >= 16 + len(frame.encode()) + 1
+    assert isinstance(frame, str) and len(data) >= end == 16 + len(frame.encode()) + 1
     assert isinstance(stamp, float)
 
 
@@ -343,17 +343,17 @@ def test_joint_state_read_from_cdr_as_rclpy_decodes_it_and_any_truncation_refuse
 
 def _joint_state_size(frame: str, names: list, *fields: list) -> int:
     """The bytes of a serialised JointState up to its last field's end (CDR, as rclpy)."""
-    buf = bytearray(convert.CDR_LE + bytes(8))
-    convert.cdr_string(buf, frame)
-    convert.cdr_align(buf, 4)
+    buf = bytearray(cdr.CDR_LE + bytes(8))
+    cdr.write_string(buf, frame)
+    cdr.pad(buf, 4)
     buf.extend(bytes(4))
     for name in names:
-        convert.cdr_string(buf, name)
+        cdr.write_string(buf, name)
     for values in fields:
-        convert.cdr_align(buf, 4)
+        cdr.pad(buf, 4)
         buf.extend(bytes(4))
         if values:
-            convert.cdr_align(buf, 8)
+            cdr.pad(buf, 8)
             buf.extend(bytes(8 * len(values)))
     return len(buf)
 

@@ -9,7 +9,10 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
-from annvs_msgs_py.runtime import Apart, ParameterError, Polled, Throttle, declare, take_waiting
+from annvs_msgs_py.params import ParameterError
+from annvs_msgs_py.rosparams import declare
+from annvs_msgs_py.threads import Apart, Polled, take_waiting
+from annvs_msgs_py.throttle import Throttle
 
 
 @pytest.fixture

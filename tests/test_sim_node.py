@@ -9,7 +9,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from annvs_msgs_py import convert, defaults, qos, runtime, topics
+from annvs_msgs_py import convert, defaults, graph, qos, topics
 from annvs_sim.node import DDS_NICE
 from annvs_sim.puma560 import Puma560
 
@@ -41,7 +41,7 @@ def command(ros, pub, qd, seconds, rate=50.0, names=topics.JOINT_NAMES, states=N
         msg = JointState(name=list(names), velocity=list(qd))
         # stamped with the sim time, identified by this publisher's GID (the sim's commander)
         msg.header.stamp = ros.last_stamp
-        gid = gid or runtime.publisher_gid(ros.node, pub.topic_name)
+        gid = gid or graph.publisher_gid(ros.node, pub.topic_name)
         msg.header.frame_id = gid
         pub.publish(msg)
         ros.spin_for(1.0 / rate)

@@ -22,7 +22,7 @@ from pathlib import Path
 import yaml
 from mcap import __version__ as mcap_version
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, McapRecord, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -58,14 +58,6 @@ class BagMessage:
     log_time: int
     publish_time: int
     data: bytes
-
-
-def header_stamp_ns(data: bytes) -> int | None:
-    """The ``header.stamp`` (ns) leading a CDR message whose first field is a std_msgs/Header."""
-    if len(data) < 12 or data[1] not in (0, 1):
-        return None
-    sec, nsec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)
-    return max(0, sec * 1_000_000_000 + nsec)
 
 
 class BagWriter:
@@ -278,6 +270,30 @@ class BagReader:
         wanted = None if topics is None else set(topics)
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
+        for record in self._records():
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+                self.definitions[record.name] = record.data.decode(errors="replace")
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+                if record.topic not in self.topics:
+                    self.topics[record.topic] = _topic_info(record, schemas)
+            elif isinstance(record, Message):
+                channel = channels.get(record.channel_id)
+                if channel is None:
+                    raise BagError(f"{self.file}: message on unknown channel")
+                if wanted is not None and channel.topic not in wanted:
+                    continue
+                if start is not None and record.log_time < start:
+                    continue
+                yield BagMessage(
+                    channel.topic, self.topics[channel.topic].type,
+                    record.log_time, record.publish_time, record.data,
+                )
+
+    def _records(self) -> Iterator[McapRecord]:
+        """The file's MCAP records in order, CRCs checked: a record cut short by the end of the
+        file ends them and sets ``truncated``; any other unreadable record is a BagError."""
         self.truncated = False
         size = self.file.stat().st_size
         with open(self.file, "rb") as f:
@@ -295,25 +311,7 @@ class BagReader:
                         f"{self.file}: corrupted at byte {f.tell()} of {size}: "
                         f"{type(err).__name__} {err}"
                     ) from None
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                    self.definitions[record.name] = record.data.decode(errors="replace")
-                elif isinstance(record, Channel):
-                    channels[record.id] = record
-                    if record.topic not in self.topics:
-                        self.topics[record.topic] = _topic_info(record, schemas)
-                elif isinstance(record, Message):
-                    channel = channels.get(record.channel_id)
-                    if channel is None:
-                        raise BagError(f"{self.file}: message on unknown channel")
-                    if wanted is not None and channel.topic not in wanted:
-                        continue
-                    if start is not None and record.log_time < start:
-                        continue
-                    yield BagMessage(
-                        channel.topic, self.topics[channel.topic].type,
-                        record.log_time, record.publish_time, record.data,
-                    )
+                yield record
 
     def scan(self) -> dict[str, TopicInfo]:
         """Read every message once; topics with counts, first and last log times."""

@@ -37,8 +37,10 @@ from rclpy.serialization import deserialize_message
 from annvs_bag.bagfile import is_regex
 from annvs_bag.record import DRAIN, drain, match_qos
 from annvs_msgs_py import topics
-from annvs_msgs_py.runtime import ParameterError, declare, spin_node
+from annvs_msgs_py.params import ParameterError
+from annvs_msgs_py.rosparams import declare
 from annvs_msgs_py.schemas import SchemaError, message_class, message_definition
+from annvs_msgs_py.spin import spin_node
 
 TRANSFORMS = "/foxglove/transforms"
 ANNOTATIONS = "/camera/image_annotations"

@@ -24,9 +24,11 @@ from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
 from annvs_bag.bagfile import BagError, BagReader, is_regex
+from annvs_msgs_py.params import ParameterError
 from annvs_msgs_py.qos import STREAM
-from annvs_msgs_py.runtime import ParameterError, between, declare, spin_node
+from annvs_msgs_py.rosparams import between, declare
 from annvs_msgs_py.schemas import SchemaError, message_class
+from annvs_msgs_py.spin import spin_node
 from annvs_msgs_py.topics import CLOCK
 
 

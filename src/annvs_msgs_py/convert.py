@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import functools
 import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
+from typing import TypeVar
 
 import numpy as np
 import pinocchio as pin
@@ -24,6 +25,7 @@ from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from annvs_msgs_py import cdr
 from annvs_msgs_py.features import Features
 from annvs_msgs_py.status import Status, StatusCode
 from annvs_msgs_py.topics import JOINT_NAMES
@@ -44,6 +46,16 @@ def to_stamp(t: float) -> Time:
 def from_stamp(stamp: Time) -> float:
     """builtin_interfaces/Time -> seconds (float)."""
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+Stamped = TypeVar("Stamped", PoseStamped, PolygonStamped, CameraInfo)
+
+
+def _stamped(msg: Stamped, frame_id: str, stamp: float) -> Stamped:
+    """``msg`` with its header's frame_id and stamp (s) set."""
+    msg.header.frame_id = frame_id
+    msg.header.stamp = to_stamp(stamp)
+    return msg
 
 
 # --- JointState -------------------------------------------------------------------------------
@@ -102,51 +114,23 @@ def _ordered(field: str, values: Sequence[float], msg_names: Sequence[str],
     return _finite(f"JointState.{field}", a)
 
 
-MAX_FRAME_ID = 256  # bytes: a longer header.frame_id is refused unread
-
-
-def cdr_header(raw: bytes, max_frame_id: int = MAX_FRAME_ID) -> tuple[float, str]:
-    """(stamp s, frame_id) of the std_msgs/Header that leads a serialised (CDR) message, read
-    from the bytes without decoding the rest: the sim checks a command's identity and age this
-    way before paying for its decoding. Raises ValueError on bytes that cannot hold a Header, or
-    a frame_id longer than ``max_frame_id`` bytes."""
-    stamp, frame_id, _ = _cdr_header(raw, max_frame_id)
-    return stamp, frame_id
-
-
-def _cdr_header(raw: bytes, max_frame_id: int) -> tuple[float, str, int]:
-    """``cdr_header`` and the offset of the byte after the header."""
-    if len(raw) < 16 or raw[0] != 0 or raw[1] not in (0, 1):
-        raise ValueError(f"{len(raw)} bytes: no CDR header")
-    sec, nsec, n = struct.unpack_from("<iII" if raw[1] == 1 else ">iII", raw, 4)
-    if not 0 < n <= max_frame_id + 1 or len(raw) < 16 + n or raw[15 + n] != 0 \
-            or nsec >= 1_000_000_000:
-        raise ValueError(f"{len(raw)} bytes: malformed header (frame_id length {n}, "
-                         f"nanosec {nsec})")
-    try:
-        frame_id = raw[16:15 + n].decode()
-    except UnicodeDecodeError:
-        raise ValueError("header.frame_id is not UTF-8") from None
-    return sec + nsec * 1e-9, frame_id, 16 + n
-
-
 def features_from_cdr(raw: bytes, n: int | None = None) -> tuple[Features, float]:
     """(Features, header stamp s) of a serialised (CDR) PolygonStamped of features, read from
     the bytes with numpy: what ``from_features(deserialize_message(raw))`` returns, with its
     checks and errors, at a fraction of the cost (no Point32 objects). The controller takes its
     camera frames raw this way."""
-    stamp, _, end = _cdr_header(raw, MAX_FRAME_ID)
-    end += -(end - 4) % 4  # the point count is 4-aligned from the data's start
-    if len(raw) < end + 4:
-        raise ValueError(f"{len(raw)} bytes: no PolygonStamped.polygon.points")
-    little = raw[1] == 1
-    (count,) = struct.unpack_from("<I" if little else ">I", raw, end)
-    if len(raw) != end + 4 + 12 * count:
+    stamp, _, at = cdr.read_header(raw)
+    order = cdr.byte_order(raw)
+    count, at = cdr.read_count(raw, at, order, "no PolygonStamped.polygon.points")
+    if len(raw) != at + 12 * count:
         raise ValueError(f"{len(raw)} bytes: not a PolygonStamped of {count} points")
     if n is not None and count != n:
         raise ValueError(f"PolygonStamped.polygon.points: {count} points, expected {n}")
-    a = np.frombuffer(raw, "<f4" if little else ">f4", 3 * count, end + 4).reshape(-1, 3)
+    a = np.frombuffer(raw, order + "f4", 3 * count, at).reshape(-1, 3)
     return split_features(_finite("PolygonStamped.polygon.points", a.astype(float))), stamp
+
+
+_CUT_SHORT = "JointState cut short"
 
 
 def joint_state_from_cdr(raw: bytes, field: str = "position",
@@ -159,27 +143,20 @@ def joint_state_from_cdr(raw: bytes, field: str = "position",
     states raw this way."""
     if field not in ("position", "velocity", "effort"):
         raise ValueError(f"JointState: no field {field!r}")
-    stamp, _, at = _cdr_header(raw, MAX_FRAME_ID)
-    order = "<" if raw[1] == 1 else ">"
-
-    def count(at: int) -> tuple[int, int]:  # a sequence's length, 4-aligned from the data
-        at += -(at - 4) % 4
-        if len(raw) < at + 4:
-            raise ValueError(f"{len(raw)} bytes: JointState cut short")
-        return struct.unpack_from(order + "I", raw, at)[0], at + 4
-
-    at += -(at - 4) % 4
+    stamp, _, at = cdr.read_header(raw)
+    order = cdr.byte_order(raw)
+    at = cdr.align(at, 4)
     expected = _names_cdr(tuple(names))
     if raw.startswith(expected, at):  # the names as expected: values in order
         at += len(expected)
         msg_names = names
     else:
-        msg_names, at = _read_names(raw, at, count)
+        msg_names, at = _read_names(raw, at, order)
     spans = {}  # field: (count, offset)
     for f in ("position", "velocity", "effort"):
-        n, at = count(at)
+        n, at = cdr.read_count(raw, at, order, _CUT_SHORT)
         if n:
-            at += -(at - 4) % 8
+            at = cdr.align(at, 8)
             if len(raw) < at + 8 * n:
                 raise ValueError(f"{len(raw)} bytes: JointState.{f} cut short ({n} values)")
         spans[f] = n, at
@@ -194,23 +171,22 @@ def joint_state_from_cdr(raw: bytes, field: str = "position",
 @functools.cache
 def _names_cdr(names: tuple[str, ...]) -> bytes:
     """The CDR of a JointState's ``name`` (count and strings, from a 4-aligned offset)."""
-    buf = bytearray(CDR_LE)
+    buf = bytearray(cdr.CDR_LE)
     buf.extend(struct.pack("<I", len(names)))
     for name in names:
-        cdr_string(buf, name)
+        cdr.write_string(buf, name)
     return bytes(buf[4:])
 
 
-def _read_names(raw: bytes, at: int, count: Callable[[int], tuple[int, int]]
-                ) -> tuple[list[str], int]:
-    """A JointState's ``name`` from ``at`` in ``raw`` (``count`` reads a sequence's length)
-    and the offset after it."""
-    n_names, at = count(at)
+def _read_names(raw: bytes, at: int, order: str) -> tuple[list[str], int]:
+    """A JointState's ``name`` from ``at`` in ``raw`` (CDR of byte ``order``) and the offset
+    after it."""
+    n_names, at = cdr.read_count(raw, at, order, _CUT_SHORT)
     if 5 * n_names > len(raw) - at:  # each name: a length and at least its NUL
         raise ValueError(f"{len(raw)} bytes: no room for {n_names} joint names")
     msg_names = []
     for _ in range(n_names):
-        n, at = count(at)
+        n, at = cdr.read_count(raw, at, order, _CUT_SHORT)
         if not 0 < n <= len(raw) - at or raw[at + n - 1] != 0:
             raise ValueError(f"{len(raw)} bytes: malformed joint name (length {n})")
         try:
@@ -221,21 +197,6 @@ def _read_names(raw: bytes, at: int, count: Callable[[int], tuple[int, int]]
     return msg_names, at
 
 
-CDR_LE = b"\0\x01\0\0"  # the encapsulation header of little-endian CDR; alignment counts after it
-
-
-def cdr_align(buf: bytearray, n: int) -> None:
-    """Pad a CDR buffer (starting with ``CDR_LE``) with zeros to a multiple of ``n``."""
-    buf.extend(bytes(-(len(buf) - 4) % n))
-
-
-def cdr_string(buf: bytearray, text: str) -> None:
-    """Append a CDR string (4-aligned length with its NUL, the bytes, the NUL)."""
-    b = text.encode() + b"\0"
-    cdr_align(buf, 4)
-    buf.extend(struct.pack("<I", len(b)) + b)
-
-
 def joint_state_cdr(position: Sequence[float] | None, velocity: Sequence[float] | None,
                     effort: Sequence[float] | None, stamp: float = 0.0, frame_id: str = "",
                     names: Sequence[str] = JOINT_NAMES) -> bytes:
@@ -243,16 +204,16 @@ def joint_state_cdr(position: Sequence[float] | None, velocity: Sequence[float] 
     empty) with that ``header.frame_id``, packed with ``struct``: the controller publishes its
     commands this way (filling a JointState and rclpy's conversion of it cost ~0.3 ms a command
     on a slow day)."""
-    buf = bytearray(CDR_LE)
+    buf = bytearray(cdr.CDR_LE)
     t = to_stamp(stamp)
     buf.extend(struct.pack("<iI", t.sec, t.nanosec))
-    cdr_string(buf, frame_id)
-    cdr_align(buf, 4)
+    cdr.write_string(buf, frame_id)
+    cdr.pad(buf, 4)
     buf.extend(struct.pack("<I", len(names)))
     for name in names:
-        cdr_string(buf, name)
+        cdr.write_string(buf, name)
     for field, values in (("position", position), ("velocity", velocity), ("effort", effort)):
-        cdr_align(buf, 4)
+        cdr.pad(buf, 4)
         if values is None:
             buf.extend(bytes(4))  # an empty sequence: its count only
             continue
@@ -260,7 +221,7 @@ def joint_state_cdr(position: Sequence[float] | None, velocity: Sequence[float] 
         if a.size != len(names):
             raise ValueError(f"JointState.{field}: {a.size} values for {len(names)} joints")
         buf.extend(struct.pack("<I", a.size))
-        cdr_align(buf, 8)
+        cdr.pad(buf, 8)
         buf.extend(a.astype("<f8").tobytes())
     return bytes(buf)
 
@@ -272,9 +233,7 @@ def to_pose_stamped(T: np.ndarray, frame_id: str, stamp: float = 0.0) -> PoseSta
     T = _finite("pose", np.asarray(T, dtype=float))
     if T.shape != (4, 4):
         raise ValueError(f"pose: expected a 4x4 matrix, got shape {T.shape}")
-    msg = PoseStamped()
-    msg.header.frame_id = frame_id
-    msg.header.stamp = to_stamp(stamp)
+    msg = _stamped(PoseStamped(), frame_id, stamp)
     p, q = msg.pose.position, msg.pose.orientation
     p.x, p.y, p.z = (float(v) for v in T[:3, 3])
     # not pin.Quaternion(R): that constructor leaks 80 B per call (pin 4.1.0; the sim's memory
@@ -307,9 +266,7 @@ def to_polygon(points: np.ndarray, frame_id: str, stamp: float = 0.0) -> Polygon
     points = _finite("polygon", np.asarray(points, dtype=float))
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"polygon: expected an Nx3 array, got shape {points.shape}")
-    msg = PolygonStamped()
-    msg.header.frame_id = frame_id
-    msg.header.stamp = to_stamp(stamp)
+    msg = _stamped(PolygonStamped(), frame_id, stamp)
     msg.polygon.points = [Point32(x=float(x), y=float(y), z=float(z)) for x, y, z in points]
     return msg
 
@@ -392,9 +349,7 @@ def to_camera_info(
     K = _finite("K", np.asarray(K, dtype=float))
     if K.shape != (3, 3):
         raise ValueError(f"K: expected 3x3, got shape {K.shape}")
-    msg = CameraInfo()
-    msg.header.frame_id = frame_id
-    msg.header.stamp = to_stamp(stamp)
+    msg = _stamped(CameraInfo(), frame_id, stamp)
     msg.width, msg.height = int(imagesize[0]), int(imagesize[1])
     msg.distortion_model = "plumb_bob"
     msg.d = [0.0] * 5

@@ -32,36 +32,19 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
-STREAM = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-LATEST = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-LATCHED = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-IMAGE = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=5,
-    reliability=ReliabilityPolicy.BEST_EFFORT,
-    durability=DurabilityPolicy.VOLATILE,
-)
-POLLED = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
+
+def keep_last(depth: int, reliability: ReliabilityPolicy = ReliabilityPolicy.RELIABLE,
+              durability: DurabilityPolicy = DurabilityPolicy.VOLATILE) -> QoSProfile:
+    """A KEEP_LAST profile of ``depth`` (reliable and volatile unless told)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                      durability=durability)
+
+
+STREAM = keep_last(100)
+LATEST = keep_last(1)
+LATCHED = keep_last(1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+IMAGE = keep_last(5, reliability=ReliabilityPolicy.BEST_EFFORT)
+POLLED = keep_last(10)
 
 NO_PUB_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 NO_SUB_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)

@@ -19,7 +19,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from tf2_msgs.msg import TFMessage
 
 from annvs_msgs_py import qos
-from annvs_msgs_py.convert import CDR_LE, cdr_align, cdr_string, to_stamp
+from annvs_msgs_py.cdr import CDR_LE, pad, write_string
+from annvs_msgs_py.convert import to_stamp
 from annvs_msgs_py.topics import TF, TF_STATIC
 
 # tf2_ros's static broadcaster: reliable, transient local, depth 1 (every transform in one message)
@@ -58,11 +59,11 @@ def to_tf_cdr(transforms: Sequence[Transform], t: float) -> bytes:
     buf.extend(struct.pack("<I", len(transforms)))
     for parent, child, T in transforms:
         values = _translation_quaternion(parent, child, T)
-        cdr_align(buf, 4)
+        pad(buf, 4)
         buf.extend(struct.pack("<iI", stamp.sec, stamp.nanosec))
-        cdr_string(buf, parent)
-        cdr_string(buf, child)
-        cdr_align(buf, 8)
+        write_string(buf, parent)
+        write_string(buf, child)
+        pad(buf, 8)
         buf.extend(struct.pack("<7d", *values))
     return bytes(buf)
 

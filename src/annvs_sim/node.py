@@ -7,7 +7,7 @@ real_time_factor) asks for, then publishes ``/clock``, ``/joint_states``, ``/cam
 camera_optical) is latched; ``/diagnostics`` once a second (wall clock).
 ``/joint_command`` (JointState, velocity field) sets the velocity target; commands older than
 ``command_timeout`` bring the arm to a smooth halt. ``/robot_description`` is latched. Commands
-are taken on the tick (``runtime.Polled``), not by the executor: a flood wakes nothing. The
+are taken on the tick (``threads.Polled``), not by the executor: a flood wakes nothing. The
 executor serves only the services, parameters and diagnostics: a tick costs no wait-set rebuild
 (that was half the node's CPU time), and the two threads share the simulator under one lock. The
 DDS threads run ``DDS_NICE`` below the physics thread, so that input (a flood) cannot take the
@@ -30,8 +30,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from annvs_msgs_py import convert, qos, runtime, topics
+from annvs_msgs_py import cdr, convert, graph, qos, rosparams, spin, threads, topics
+from annvs_msgs_py.params import ParameterError
 from annvs_msgs_py.tf import TfPublisher
+from annvs_msgs_py.throttle import Throttle
 from annvs_msgs_py.viz import Diagnostics
 from annvs_sim import frames
 from annvs_sim.commander import Commander, CommandError
@@ -47,7 +49,7 @@ MAX_COMMAND_BYTES = 4096  # a 6-joint JointState is ~300 B of CDR; larger ones a
 class SimNode(Node):
     def __init__(self):
         super().__init__("annvs_sim")
-        v = runtime.declare_schema(self, SCHEMA)
+        v = rosparams.declare_schema(self, SCHEMA)
         mount = v["camera_mount"]
         M = pin.SE3(pin.rpy.rpyToMatrix(*mount[3:]), np.array(mount[:3])).homogeneous
         robot = Puma560(camera_mount=M)
@@ -60,20 +62,20 @@ class SimNode(Node):
                  f"6 joint angles inside qlim {np.round(robot.qlim, 3).tolist()}"),
                 ("publish_rate", self.publish_rate <= rate, f"<= rate ({rate:g})")):
             if not ok:
-                raise runtime.ParameterError(f"parameter '{name}' = {v[name]!r}: expected {expect}")
+                raise ParameterError(f"parameter '{name}' = {v[name]!r}: expected {expect}")
         self.sim = Simulator(robot, q0=q0, dt=1.0 / rate, command_timeout=timeout)
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.STREAM)
         self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, qos.STREAM)
         self.pub_pose = self.create_publisher(PoseStamped, topics.CAMERA_POSE, qos.STREAM)
         self.pub_urdf = self.create_publisher(String, topics.ROBOT_DESCRIPTION, qos.LATCHED)
         self.sub_cmd = self.create_subscription(JointState, topics.JOINT_COMMAND, self.obey,
-                                                qos.POLLED, callback_group=runtime.Polled(),
+                                                qos.POLLED, callback_group=threads.Polled(),
                                                 raw=True)  # taken by take_commands
         name = v["commander"] and self.resolve_node_name(v["commander"])
-        self.commander = Commander(lambda: runtime.publisher_gids(self, self.sub_cmd.topic_name),
+        self.commander = Commander(lambda: graph.publisher_gids(self, self.sub_cmd.topic_name),
                                    robot.qd_max, v["command_max_age"], name)
-        self.throttle = runtime.Throttle(self.get_logger())  # not rclpy's: ~1 ms per call
-        runtime.on_live_change(self, SCHEMA, self.apply)
+        self.throttle = Throttle(self.get_logger())  # not rclpy's: ~1 ms per call
+        rosparams.on_live_change(self, SCHEMA, self.apply)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.pub_urdf.publish(String(data=self.sim.robot.urdf()))
         self.tf = TfPublisher(self, frames.static_transforms(robot), self.sim.t)
@@ -83,13 +85,13 @@ class SimNode(Node):
         Diagnostics(self, "annvs_sim", self.report)
         self.publish_state()
         self.lock = threading.Lock()
-        self.physics = runtime.Apart(self, "physics", self.run)
+        self.physics = threads.Apart(self, "physics", self.run)
 
     def run(self, stopping: threading.Event) -> None:
         """The physics thread: a tick every period of wall time (late ticks are not bunched:
         ``on_tick`` catches up on the steps); an error in a tick ends the node (``Apart``)."""
         period = 1.0 / self.publish_rate / self.rtf
-        runtime.lower_dds_threads(DDS_NICE)
+        threads.lower_dds_threads(DDS_NICE)
         deadline = time.monotonic()
         while True:
             deadline = max(deadline + period, time.monotonic())
@@ -120,7 +122,7 @@ class SimNode(Node):
 
     def report(self):
         """Diagnostics of the last second: sim time, achieved real-time factor, command state."""
-        runtime.lower_dds_threads(DDS_NICE)  # any started since
+        threads.lower_dds_threads(DDS_NICE)  # any started since
         with self.lock:
             t, commanded = self.sim.t, self.sim.commanded
         (wall0, t0), wall = self.last_report, time.monotonic()
@@ -149,7 +151,7 @@ class SimNode(Node):
         accepts. The physics steps only on the tick, so a command is obeyed at the same sim time
         as if it had been taken on arrival; a flood costs at most ``qos.POLLED.depth`` takes a
         tick and no wake-ups."""
-        for raw in reversed(runtime.take_waiting(self.sub_cmd)):
+        for raw in reversed(threads.take_waiting(self.sub_cmd)):
             if self.obey(raw):
                 return
 
@@ -159,7 +161,7 @@ class SimNode(Node):
         try:
             if len(raw) > MAX_COMMAND_BYTES:
                 raise ValueError(f"{len(raw)} bytes, expected at most {MAX_COMMAND_BYTES}")
-            stamp, gid = convert.cdr_header(raw)  # identity and age before decoding (a flood)
+            stamp, gid, _ = cdr.read_header(raw)  # identity and age before decoding (a flood)
             self.commander.admit(gid, stamp, self.sim.t)
             msg = deserialize_message(raw, JointState)
             qd = self.commander.limit(convert.from_joint_state(msg, "velocity"))
@@ -189,4 +191,4 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    runtime.spin_node(SimNode, args)
+    spin.spin_node(SimNode, args)

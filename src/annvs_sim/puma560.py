@@ -135,7 +135,7 @@ class Puma560:
         self.qlim = np.array([L.qlim for L in LINKS]).T  # 2x6: [min; max]
         # friction = nBv qd + nCm s + nCd |s| (s = sign(qd)) is -(G^2 B qd + |G| Tc[0 or 1])
         Cp, Cn = np.abs(self.G) * self.Tc[:, 0], -np.abs(self.G) * self.Tc[:, 1]
-        self._nBv, self._nCm, self._nCd = -self.G**2 * self.B, -(Cp + Cn) / 2, -(Cp - Cn) / 2
+        self.nBv, self.nCm, self.nCd = -self.G**2 * self.B, -(Cp + Cn) / 2, -(Cp - Cn) / 2
         self.tau_max = TAU_MAX.copy()
         self.qd_max = QD_MAX.copy()
         self.qz = np.zeros(6)  # zero angles, 'L' shaped pose
@@ -201,7 +201,7 @@ class Puma560:
             s = np.minimum(np.maximum(s, -1.0), 1.0)
         else:
             s = np.sign(qd)
-        return self._nBv * qd + self._nCm * s + self._nCd * np.abs(s)
+        return self.nBv * qd + self.nCm * s + self.nCd * np.abs(s)
 
     def rne(
         self,

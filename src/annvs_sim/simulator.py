@@ -71,8 +71,8 @@ class Simulator:
         self.coulomb_velocity = float(coulomb_velocity)
         # the kernels' arguments (annvs_sim.kernels): constants, gains, and the state, of which
         # q, qd, ... are rows (views, updated in place)
-        self._c = np.array([self._lo, self._hi, self._tau_max, self.robot._nBv,
-                            self.robot._nCm, self.robot._nCd], dtype=float)
+        self._c = np.array([self._lo, self._hi, self._tau_max, self.robot.nBv,
+                            self.robot.nCm, self.robot.nCd], dtype=float)
         self._par = np.zeros(5)  # kp, kd, max_lag, dt, 1 / coulomb_velocity: set by step
         self._s = np.zeros((9, 6))
         (self.q, self.qd, self.qdd, self.tau, self.q_ref, self.qd_ref, self._a, self._u,

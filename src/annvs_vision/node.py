@@ -6,7 +6,7 @@ taken where and when the camera was), the features, F, the epipoles, CameraInfo,
 (also on ``/tf``: world -> target), the target points in ``camera_optical`` (metres), the image at
 ``image_rate`` with the current and desired features as image markers, the desired features once
 (latched), and ``/diagnostics`` once a second. The poses are served on a thread of their own
-(``runtime.ServedApart``) and a frame is built as its pose arrives: no timer, and the executor
+(``threads.ServedApart``) and a frame is built as its pose arrives: no timer, and the executor
 serves only the clock, parameters and diagnostics. A malformed or stale (older than
 ``pose_timeout`` by the node's clock) pose gives no output and a rate-limited warning, and so
 does no pose at all (checked every ``POSE_CHECK`` s of wall time).
@@ -30,18 +30,13 @@ from visualization_msgs.msg import ImageMarker
 
 from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.features import Features
+from annvs_msgs_py.params import ParameterError
 from annvs_msgs_py.poses import pose_from_xyz_rpy
-from annvs_msgs_py.runtime import (
-    ParameterError,
-    ServedApart,
-    Throttle,
-    declare_schema,
-    default_to_sim_time,
-    locked,
-    on_live_change,
-    spin_node,
-)
+from annvs_msgs_py.rosparams import declare_schema, default_to_sim_time, on_live_change
+from annvs_msgs_py.spin import spin_node
 from annvs_msgs_py.tf import TfPublisher, to_tf_cdr
+from annvs_msgs_py.threads import ServedApart, locked
+from annvs_msgs_py.throttle import Throttle
 from annvs_msgs_py.viz import CURRENT, DESIRED, Diagnostics, to_image_marker, to_point_cloud
 from annvs_vision.camera import CentralCamera
 from annvs_vision.params import SCHEMA

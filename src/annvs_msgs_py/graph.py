@@ -1,0 +1,84 @@
+"""What a node reads of the ROS graph: live subscribers of a topic, its publishers' GIDs."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from typing import Any
+
+from rclpy.node import Node
+
+
+class LiveSubscribers:
+    """The subscriptions on ``topic`` (a resolved name) whose node is alive, not only matched.
+
+    A SIGKILLed process's subscriptions stay matched, and its node in the graph, until its DDS
+    participant's lease runs out (20 s with Fast DDS's default): ``get_subscription_count``
+    counts them. Here a subscription counts only while its node answers: every ``period`` s each
+    subscribed node is asked for its parameter types (the parameter service every rclpy and
+    rclcpp node has), and it counts if a request sent in the last ``fresh`` s was answered. The
+    answers arrive through the node's executor, so ``count`` must be called from a node that
+    spins (it is: the controller asks on every frame while it waits)."""
+
+    def __init__(self, node: Node, topic: str, period: float = 0.5, fresh: float = 2.0):
+        self.node, self.topic, self.period, self.fresh = node, topic, period, fresh
+        self._clients: dict[str, Any] = {}
+        self._asked: dict[str, tuple[float, Any]] = {}  # node -> (sent, pending future)
+        self._answered: dict[str, float] = {}  # node -> when its last answered request was sent
+
+    def count(self) -> int:
+        """Subscriptions on the topic whose node answered lately; asks the others again."""
+        from rcl_interfaces.srv import GetParameterTypes
+
+        now = time.monotonic()
+        subscribed = Counter(i.node_namespace.rstrip("/") + "/" + i.node_name
+                             for i in self.node.get_subscriptions_info_by_topic(self.topic)
+                             if i.node_name != "_NODE_NAME_UNKNOWN_")
+        for name in set(self._clients) - set(subscribed):  # left the graph
+            self.node.destroy_client(self._clients.pop(name))
+            self._asked.pop(name, None)
+            self._answered.pop(name, None)
+        for name in subscribed:
+            sent, future = self._asked.get(name, (-math.inf, None))
+            if now - sent < self.period:
+                continue
+            client = self._clients.get(name)
+            if client is None:
+                client = self._clients[name] = self.node.create_client(
+                    GetParameterTypes, name + "/get_parameter_types")
+            if future is not None and not future.done():
+                client.remove_pending_request(future)  # unanswered: given up
+                self._asked[name] = (sent, None)
+            if client.service_is_ready():
+                future = client.call_async(GetParameterTypes.Request())
+                future.add_done_callback(lambda f, name=name, sent=now: self._answer(name, sent, f))
+                self._asked[name] = (now, future)
+        return sum(n for name, n in subscribed.items()
+                   if now - self._answered.get(name, -math.inf) <= self.fresh)
+
+    def _answer(self, name: str, sent: float, future) -> None:
+        if not future.cancelled() and future.exception() is None:
+            self._answered[name] = max(sent, self._answered.get(name, -math.inf))
+
+    def close(self) -> None:
+        for client in self._clients.values():
+            self.node.destroy_client(client)
+        self._clients.clear()
+        self._asked.clear()
+
+
+def publisher_gids(node: Node, topic: str) -> dict[str, str]:
+    """The live publishers on ``topic`` (a resolved name) in the node's graph: {GID hex: the
+    publishing node's fully qualified name}; not those whose node the graph does not know yet."""
+    return {bytes(i.endpoint_gid).hex(): (i.node_namespace.rstrip("/") + "/" + i.node_name)
+            for i in node.get_publishers_info_by_topic(topic)
+            if i.node_name != "_NODE_NAME_UNKNOWN_"}
+
+
+def publisher_gid(node: Node, topic: str) -> str:
+    """The GID (hex) of this node's publisher on ``topic`` (a resolved name), '' until the graph
+    shows it (a node with two publishers on the topic, or two nodes of the same name, make it
+    ambiguous: the first is taken)."""
+    me = node.get_fully_qualified_name()
+    return next((gid for gid, name in publisher_gids(node, topic).items() if name == me), "")

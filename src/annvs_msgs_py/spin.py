@@ -1,0 +1,53 @@
+"""A node's process: ``spin_node`` inits rclpy, builds the node, spins it until SIGINT or
+SIGTERM and shuts down.
+
+A bad parameter raises ``ParameterError`` naming it while the node is built; ``spin_node``
+prints that and exits 2, so ``annvs-sim --ros-args -p rate:=-5`` fails at start-up with a
+message naming ``rate``. Bad ROS arguments (``-p rate`` without a value, a missing or
+unparsable ``--params-file``) also exit 2 with one line.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from collections.abc import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from annvs_msgs_py.params import ParameterError
+from annvs_msgs_py.rclpy_internals import RCLError
+
+
+def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> None:
+    """Init, build the node, spin until SIGINT/SIGTERM, shut down; exit 2 on a bad parameter or
+    bad ROS arguments, with one line naming it."""
+    try:
+        rclpy.init(args=args)
+    except RCLError as err:
+        print(f"error: bad ROS arguments: {ros_error(err)}", file=sys.stderr, flush=True)
+        sys.exit(2)
+    try:
+        node = factory()
+    except (ParameterError, rclpy.exceptions.ParameterException) as err:
+        print(f"error: {err}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        sys.exit(2)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RuntimeError:  # rclpy can fail a take that races the SIGINT/SIGTERM shutdown
+        if rclpy.ok():
+            raise
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def ros_error(err: Exception) -> str:
+    """An rcl error message without its C source locations (``, at file.c:123``)."""
+    text = re.sub(r",? at /?\S+\.c:\d+", "", str(err))
+    return text.removeprefix("failed to initialize rcl: ").strip()
