@@ -26,7 +26,7 @@ from annvs_controller.ann import (
     torch_mlp,
 )
 from annvs_controller.episodes import run_episode
-from annvs_controller.laws import JacobianLaw, Observation
+from annvs_controller.laws import JacobianLaw, LawStep, Observation
 from annvs_controller.scenarios import default_scenario
 from annvs_msgs_py.defaults import ANN_REFINE
 from annvs_sim.puma560 import Puma560
@@ -39,9 +39,9 @@ class Recorder:
     name = "recorder"
 
     def __init__(self, law):
-        self.law, self.obs, self.info = law, [], {}
+        self.law, self.obs = law, []
 
-    def step(self, obs: Observation) -> np.ndarray:
+    def step(self, obs: Observation) -> LawStep:
         self.obs.append(obs)
         return self.law.step(obs)
 

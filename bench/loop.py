@@ -60,7 +60,8 @@ from geometry_msgs.msg import PolygonStamped
 from sensor_msgs.msg import JointState
 from annvs_msgs_py import convert, qos, topics
 from rclpy.node import Node
-from annvs_msgs_py.runtime import ServedApart, spin_node
+from annvs_msgs_py.spin import spin_node
+from annvs_msgs_py.threads import ServedApart
 
 class Echo(Node):
     def __init__(self):

@@ -28,7 +28,6 @@ import pinocchio as pin
 from control_step import Recorder
 from report import Report, add_json_argument
 
-from annvs_controller import kernels
 from annvs_controller.ann import SHIPPED_MODEL, ANNLaw
 from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, Observation, ibvs_velocity
@@ -103,23 +102,6 @@ def per_call_us(fn, items: list) -> np.ndarray:
     return out / 1e3
 
 
-def jacobian_floor(law: JacobianLaw, obs: Observation) -> None:
-    """The Pinocchio call and the compiled kernel of ``JacobianLaw.step`` and nothing else."""
-    out = np.empty(15)
-    J = pin.computeFrameJacobian(law._model, law._data, obs.q, law._fid, pin.LOCAL)
-    kernels.jacobian_step(law._mode, obs.uv, obs.uv_star, obs.depth, obs.depth_star, law._C,
-                          law._none, law.gain, law._adaptive, J, obs.q, law._limits, law._eps2,
-                          out)
-
-
-def ann_floor(law: ANNLaw, obs: Observation) -> None:
-    """The compiled kernel of ``ANNLaw.step`` (``factored`` network, no correction) alone."""
-    m = law.mlp
-    kernels.factored_step(obs.uv, obs.uv_star, obs.depth, obs.q, obs.dq_prev, law._none,
-                          law._bounds, law._net, law._shapes, m.gain, 1.0, law._rate, 0, 0.0,
-                          law._C, law._no_J, law._limits, law._x, np.empty(7))
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--rounds", type=int, default=5, help="peer run + annvs timing, repeated")
@@ -148,9 +130,8 @@ def main() -> None:
     jac = JacobianLaw(robot, camera)
     ann = ANNLaw.load(SHIPPED_MODEL, robot, camera, refine=0)
     refined = ANNLaw.load(SHIPPED_MODEL, robot, camera, refine=ANN_REFINE)
-    for o in rec.obs:
-        ann.step(o)
-        assert ann.info["source"] == "ann", "default-scenario observation outside training range"
+    assert all(ann.step(o).source == "ann" for o in rec.obs), \
+        "default-scenario observation outside training range"
     rows_annvs = {
         "ibvs_velocity": lambda: per_call_us(
             lambda x: ibvs_velocity(x[0][0], x[0][2], x[0][1], camera, x[1]), states),
@@ -159,11 +140,9 @@ def main() -> None:
             @ (x[0][0] - x[0][2]).T.ravel(), states),
         "jacobian": lambda: per_call_us(jac.step, joint_obs),
         "jacobian_ref": lambda: per_call_us(jac.reference_step, joint_obs),
-        "jacobian_floor": lambda: per_call_us(lambda o: jacobian_floor(jac, o), joint_obs),
         "ann": lambda: per_call_us(ann.step, rec.obs),
         "ann_refined": lambda: per_call_us(refined.step, rec.obs),
         "ann_ref": lambda: per_call_us(ann.reference_step, rec.obs),
-        "ann_floor": lambda: per_call_us(lambda o: ann_floor(ann, o), rec.obs),
     }
     rounds = []
     for _ in range(a.rounds):
@@ -195,22 +174,16 @@ def main() -> None:
          "visp_joint", "jacobian"),
         ("the same vs `JacobianLaw.reference_step` (the step before issue 14)",
          "visp_joint", "jacobian_ref"),
-        ("the same vs its Pinocchio call and compiled kernel alone (floor)",
-         "visp_joint", "jacobian_floor"),
         ("ViSP joint step vs `ANNLaw.step` (compiled, models/ann.safetensors, the network alone)",
          "visp_joint", "ann"),
         (f"the same with `ann_refine` {ANN_REFINE} (the node's default: + L, J_θ and the "
          "correction)", "visp_joint", "ann_refined"),
         ("the same vs `ANNLaw.reference_step` (the step before issue 14)",
          "visp_joint", "ann_ref"),
-        ("the same vs its compiled kernel alone (floor)",
-         "visp_joint", "ann_floor"),
     ]
     rep.table("control_step", [("per control step (median over rounds)", "s"),
                                ("ViSP µs", ".1f"), ("annvs µs", ".1f"), ("annvs / ViSP", ".2f")],
               [(name, med[v], med[k], ratio(k, v)) for name, v, k in spec])
-    rep.note(f"JacobianLaw.step is {ratio('jacobian', 'jacobian_floor'):.2f}x its floor, "
-             f"ANNLaw.step {ratio('ann', 'ann_floor'):.2f}x its floor.")
     rep.data["extra"] = {"rounds": rounds, "visp_microbench": visp0[
         "microbench_planar8_initial_state"]}
     rep.write(a.json)

@@ -20,8 +20,10 @@ from annvs_controller.ann import (
 )
 from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, Observation
+from annvs_controller.params import ServoParams
 from annvs_controller.scenarios import default_scenario
-from annvs_controller.servo import ServoParams, make_law
+from annvs_controller.servo import make_law
+from annvs_msgs_py.status import StatusCode
 
 SMALL = train.TrainConfig(hidden=(32, 32), epochs=120, batch=256, patience=20, seed=0)
 
@@ -63,11 +65,23 @@ def test_small_model_converges_on_default_scenario(small_model, robot, camera):
     assert np.all(np.abs(res.qd_cmd) <= 1.0 + 1e-12)
 
 
+class Sources:
+    """A law that notes the ``source`` of every step of the law it wraps."""
+
+    def __init__(self, law):
+        self.law, self.name, self.seen = law, law.name, set()
+
+    def step(self, obs: Observation):
+        out = self.law.step(obs)
+        self.seen.add(out.source)
+        return out
+
+
 def test_shipped_model_converges_on_default_scenario(robot, camera):
-    law = ANNLaw.load(SHIPPED_MODEL, robot, camera)
+    law = Sources(ANNLaw.load(SHIPPED_MODEL, robot, camera))
     res = run_episode(default_scenario(robot), law)
     assert res.converged and res.final_error_px < 0.5, res
-    assert res.pose_error_mm < 2.0 and law.info["source"] == "ann"
+    assert res.pose_error_mm < 2.0 and law.seen == {"ann"}
 
 
 def test_training_is_reproducible(patterns):
@@ -120,13 +134,15 @@ def test_far_outside_training_range_falls_back_or_holds(small_model, robot, came
     far = Observation(default_obs.uv, default_obs.uv_star, default_obs.depth,
                       default_obs.depth_star, default_obs.q, np.full(6, 0.5), 0.02)
     with_fb = ANNLaw.load(small_model[0], robot, camera, fallback=jac)
-    np.testing.assert_array_equal(with_fb.step(far), jac.step(far))
-    assert with_fb.info["source"] == "fallback" and "dq_prev1" in with_fb.info["reason"]
+    fb = with_fb.step(far)
+    np.testing.assert_array_equal(fb.qd, jac.step(far).qd)
+    assert (fb.source, fb.code) == ("fallback", StatusCode.SERVOING) and "dq_prev1" in fb.reason
     alone = ANNLaw.load(small_model[0], robot, camera)
-    np.testing.assert_array_equal(alone.step(far), np.zeros(6))
-    assert alone.info["source"] == "hold"
-    alone.step(default_obs)
-    assert alone.info["source"] == "ann" and alone.info["error_px"] > 100
+    held = alone.step(far)
+    np.testing.assert_array_equal(held.qd, np.zeros(6))
+    assert held.code == StatusCode.LAW_REFUSED and "dq_prev1" in held.reason
+    ok = alone.step(default_obs)
+    assert (ok.source, ok.code) == ("ann", StatusCode.SERVOING) and ok.values["error_px"] > 100
 
 
 def test_non_finite_input_holds(small_model, robot, camera, default_obs):
@@ -135,9 +151,10 @@ def test_non_finite_input_holds(small_model, robot, camera, default_obs):
     uv[0, 3] = np.nan
     obs = Observation(uv, default_obs.uv_star, default_obs.depth, default_obs.depth_star,
                       default_obs.q, default_obs.dq_prev, 0.02)
-    np.testing.assert_array_equal(law.step(obs), np.zeros(6))
-    assert law.info == {"error_px": pytest.approx(np.nan, nan_ok=True), "source": "hold",
-                        "reason": "non-finite input"}
+    out = law.step(obs)
+    np.testing.assert_array_equal(out.qd, np.zeros(6))
+    assert (out.code, out.reason) == (StatusCode.LAW_REFUSED, "non-finite input")
+    assert out.values == {"error_px": pytest.approx(np.nan, nan_ok=True)}
 
 
 def test_command_never_exceeds_saturation(small_model, robot, camera, patterns):
@@ -145,7 +162,7 @@ def test_command_never_exceeds_saturation(small_model, robot, camera, patterns):
     for x in patterns.X[::50]:
         obs = Observation(x[:16].reshape(8, 2).T, (x[:16] - x[16:32]).reshape(8, 2).T,
                           np.ones(8), np.ones(8), x[32:38], x[38:44], 0.02, x[44:])
-        qd = law.step(obs)
+        qd = law.step(obs).qd
         assert np.all(np.isfinite(qd)) and np.all(np.abs(qd) <= 0.05 + 1e-12)
 
 
@@ -240,14 +257,14 @@ def test_fused_step_equals_reference_step(model, refine, gain, small_model, fact
     for obs in pattern_obs(patterns, slice(0, None, 97)):
         obs.gain = gain
         a, b = fast.step(obs), ref.reference_step(obs)
+        assert (a.source, a.code, a.reason) == (b.source, b.code, b.reason)
         if refine or model == "factored":
-            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
-            assert fast.info.keys() == ref.info.keys() and all(
-                v == pytest.approx(ref.info[k], rel=1e-12) if isinstance(v, float) else
-                v == ref.info[k] for k, v in fast.info.items())
+            np.testing.assert_allclose(a.qd, b.qd, rtol=1e-12, atol=1e-15)
+            assert a.values.keys() == b.values.keys() and all(
+                v == pytest.approx(b.values[k], rel=1e-12) for k, v in a.values.items())
         else:
-            np.testing.assert_array_equal(a, b)
-            assert fast.info == ref.info
+            np.testing.assert_array_equal(a.qd, b.qd)
+            assert a.values == b.values
 
 
 def test_each_correction_shrinks_the_error_to_the_jacobian_law(patterns, robot, camera):
@@ -262,8 +279,9 @@ def test_each_correction_shrinks_the_error_to_the_jacobian_law(patterns, robot, 
                           joint_margin=0.0, refine=r)
         dq, sources = [], set()
         for o in pattern_obs(patterns, rows):
-            dq.append(law.step(o) * 0.02)
-            sources.add(law.info["source"])
+            out = law.step(o)
+            dq.append(out.qd * 0.02)
+            sources.add(out.source)
         assert sources == {"ann"}
         err.append(np.median(np.linalg.norm(np.array(dq) - teacher, axis=1)
                              / np.linalg.norm(teacher, axis=1)))
@@ -283,16 +301,17 @@ def test_at_another_gain_the_network_follows_the_jacobian_law_at_that_gain(patte
         rel = []
         for o in pattern_obs(patterns, slice(0, None, 7)):
             o.gain = 2.0 * law.mlp.gain
-            qd, qd_j = law.step(o), jac.step(o)
-            assert law.info["source"] == "ann"
+            out, qd_j = law.step(o), jac.step(o).qd
+            assert out.source == "ann"
+            qd = out.qd
             rel.append(np.linalg.norm(qd - qd_j) / np.linalg.norm(qd_j))
         err.append(np.median(rel))
     assert err[0] < 0.2 and err[1] < 0.01 * err[0], err
     o = pattern_obs(patterns, slice(0, 1))[0]
     at_own = ANNLaw.load(SHIPPED_MODEL, robot, camera, max_joint_velocity=np.inf)
-    a = at_own.step(o)
+    a = at_own.step(o).qd
     o.gain = at_own.mlp.gain
-    np.testing.assert_array_equal(at_own.step(o), a)  # its own gain: the same bits
+    np.testing.assert_array_equal(at_own.step(o).qd, a)  # its own gain: the same bits
 
 
 def test_a_direct_network_refuses_another_gain(robot, camera, patterns):

@@ -14,6 +14,7 @@ import pytest
 from annvs_controller import kernels
 from annvs_controller.ann import MLP, SHIPPED_MODEL, ANNLaw
 from annvs_controller.laws import JacobianLaw, Observation
+from annvs_msgs_py.status import StatusCode
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 
@@ -46,7 +47,7 @@ def narrow_robot() -> SimpleNamespace:
     return SimpleNamespace(qlim=np.array([mid - 0.2, mid + 0.2]))
 
 
-def same_info(a: dict, b: dict) -> bool:
+def same_values(a: dict, b: dict) -> bool:
     """Equal keys and values, floats to 1e-12 (NaN equal to NaN)."""
     return a.keys() == b.keys() and all(
         a[k] == b[k] or (isinstance(a[k], float) and (math.isnan(a[k]) and math.isnan(b[k])
@@ -61,27 +62,28 @@ def test_fused_step_equals_reference(fallback, max_joint_velocity):
     robot = narrow_robot()
     fast = ANNLaw.load(SHIPPED_MODEL, robot, CAMERA, jac, max_joint_velocity=max_joint_velocity)
     ref = ANNLaw.load(SHIPPED_MODEL, robot, CAMERA, jac, max_joint_velocity=max_joint_velocity)
-    sources = set()
+    outcomes = set()
     limited = 0
     for obs in observations():
-        qd_fast = fast.step(obs)
-        info_fast = dict(fast.info)
-        qd_ref = ref.reference_step(obs)
+        a, b = fast.step(obs), ref.reference_step(obs)
         # to rounding: 1e-12 of the vector's largest joint rate (kernels.tanh is within 3 ULP
         # of numpy's, not bit for bit)
-        np.testing.assert_allclose(qd_fast, qd_ref, rtol=0, atol=1e-12 * np.abs(qd_ref).max())
-        np.testing.assert_array_equal(qd_fast == 0.0, qd_ref == 0.0)  # the same joints stopped
-        assert same_info(info_fast, ref.info)
-        sources.add(info_fast["source"])
-        limited += bool(info_fast["source"] == "ann" and np.any(qd_fast == 0.0))
-    assert sources == {"ann", "hold", "fallback" if fallback else "hold"}
+        np.testing.assert_allclose(a.qd, b.qd, rtol=0, atol=1e-12 * np.abs(b.qd).max())
+        np.testing.assert_array_equal(a.qd == 0.0, b.qd == 0.0)  # the same joints stopped
+        assert (a.source, a.code, a.reason) == (b.source, b.code, b.reason)
+        assert same_values(a.values, b.values)
+        outcomes.add((a.source, a.code))
+        limited += bool(a.source == "ann" and np.any(a.qd == 0.0))
+    refused = ("ann", StatusCode.LAW_REFUSED)
+    assert outcomes == {("ann", StatusCode.SERVOING), refused,
+                        ("fallback", StatusCode.SERVOING) if fallback else refused}
     assert limited >= 30  # the joint margins really acted
 
 
 def test_fused_step_returns_a_new_array_each_call():
     law = ANNLaw.load(SHIPPED_MODEL, ROBOT, CAMERA)
     obs = observations()
-    a = law.step(obs[0])
+    a = law.step(obs[0]).qd
     a_copy = a.copy()
     law.step(obs[1])
     np.testing.assert_array_equal(a, a_copy)

@@ -75,7 +75,7 @@ class Feeder:
         f32 = lambda a: a.astype(np.float32).astype(float)  # noqa: E731
         uv_s, d_s = self.star
         expected = law.step(Observation(f32(uv), f32(uv_s), f32(depth), f32(d_s), q,
-                                        np.zeros(6), 0.02))
+                                        np.zeros(6), 0.02)).qd
         cmd = next(m for m in reversed(self.commands) if any(m.velocity))
         np.testing.assert_allclose(convert.from_joint_state(cmd, "velocity"), expected, atol=1e-9)
 

@@ -12,7 +12,8 @@ import pytest
 from annvs_controller import dataset
 from annvs_controller.ann import pattern_input
 from annvs_controller.episodes import run_episode
-from annvs_controller.laws import JacobianLaw, saturate
+from annvs_controller.laws import JacobianLaw
+from annvs_controller.limits import saturate
 from annvs_controller.scenarios import FAMILIES, episode_conditions, sample_scenario
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from annvs_controller import laws
+from annvs_controller import kernels, laws, limits
 
 
 def test_feature_error_is_stacked_u_v_per_point():
@@ -14,19 +14,36 @@ def test_feature_error_is_stacked_u_v_per_point():
 
 def test_saturate_scales_the_whole_vector():
     qd = np.array([2.0, -0.5, 0.1, 0.0, 4.0, -1.0])
-    out = laws.saturate(qd, np.full(6, 1.0))
+    out = limits.saturate(qd, np.full(6, 1.0))
     assert np.max(np.abs(out)) == pytest.approx(1.0)
     np.testing.assert_allclose(out / np.linalg.norm(out), qd / np.linalg.norm(qd))
     small = np.full(6, 0.1)
-    assert laws.saturate(small, np.full(6, 1.0)) is small
+    assert limits.saturate(small, np.full(6, 1.0)) is small
 
 
 def test_limit_margin_stops_only_motion_towards_the_limit():
     qlim = np.array([[-1.0] * 6, [1.0] * 6])
     q = np.array([-0.99, -0.99, 0.99, 0.99, 0.0, 0.0])
     qd = np.array([-1.0, 1.0, 1.0, -1.0, 1.0, -1.0])
-    out = laws.limit_margin(q, qd, qlim, margin=0.05)
+    out = limits.JointLimits.of(qlim, 0.05, np.inf).apply(q, qd)
     assert out.tolist() == [0.0, 1.0, 0.0, -1.0, 1.0, -1.0]
+
+
+def test_compiled_joint_rules_are_the_readable_ones_bit_for_bit():
+    """``kernels.limit_and_saturate`` is ``JointLimits.apply``: the same operations."""
+    rng = np.random.default_rng(7)
+    qlim = np.array([[-2.0] * 6, [2.0] * 6])
+    for _ in range(500):
+        rule = limits.JointLimits.of(qlim, rng.uniform(0, 0.2), rng.uniform(0.1, 2.0, 6))
+        q, qd = rng.uniform(-2.1, 2.1, 6), rng.normal(0, 2.0, 6)
+        fast = qd.copy()
+        kernels.limit_and_saturate(q, fast, rule.packed)
+        np.testing.assert_array_equal(fast, rule.apply(q, qd))
+
+
+def test_joint_limits_refuse_a_non_positive_velocity_limit():
+    with pytest.raises(ValueError, match="max_joint_velocity"):
+        limits.JointLimits.of(np.zeros((2, 6)), 0.05, 0.0)
 
 
 def test_adaptive_gain_matches_visp_end_points():

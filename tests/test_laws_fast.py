@@ -11,6 +11,7 @@ import pytest
 
 from annvs_controller import kernels
 from annvs_controller.laws import JacobianLaw, Observation
+from annvs_msgs_py.status import StatusCode
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 
@@ -48,20 +49,22 @@ def test_fused_step_equals_reference_composition(kwargs):
     fast, ref = JacobianLaw(ROBOT, CAMERA, **kwargs), JacobianLaw(ROBOT, CAMERA, **kwargs)
     damped = 0
     for obs in observations():
-        qd_fast, qd_ref = fast.step(obs), ref.reference_step(obs)
-        scale = max(1.0, float(np.abs(qd_ref).max()))
-        np.testing.assert_allclose(qd_fast, qd_ref, rtol=0, atol=1e-9 * scale)
-        assert fast.info.keys() == ref.info.keys() == {"error_px", "gain", "damping", "cond"}
-        for k, v in ref.info.items():
-            assert fast.info[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
-        damped += ref.info["damping"] > 0
+        a, b = fast.step(obs), ref.reference_step(obs)
+        scale = max(1.0, float(np.abs(b.qd).max()))
+        np.testing.assert_allclose(a.qd, b.qd, rtol=0, atol=1e-9 * scale)
+        assert (a.code, a.reason, a.source) == (b.code, b.reason, b.source) == \
+            (StatusCode.SERVOING, "", "jacobian")
+        assert a.values.keys() == b.values.keys() == {"error_px", "gain", "damping", "cond"}
+        for k, v in b.values.items():
+            assert a.values[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
+        damped += b.values["damping"] > 0
     assert damped >= 30  # the near-singular states really were damped
 
 
 def test_fused_step_returns_a_new_array_each_call():
     law = JacobianLaw(ROBOT, CAMERA)
     obs = observations()[:2]
-    a = law.step(obs[0])
+    a = law.step(obs[0]).qd
     a_copy = a.copy()
     law.step(obs[1])
     np.testing.assert_array_equal(a, a_copy)
@@ -73,9 +76,10 @@ def test_an_observations_gain_is_the_law_at_that_gain():
     for law in (JacobianLaw(ROBOT, CAMERA), JacobianLaw(ROBOT, CAMERA, adaptive=(4, 0.4, 30))):
         for obs in (random_observation(rng) for _ in range(20)):
             obs = replace(obs, e_dot=rng.normal(0, 5, 16), gain=4.0)
-            np.testing.assert_array_equal(law.step(obs), fixed.step(obs))
-            np.testing.assert_array_equal(law.reference_step(obs), fixed.reference_step(obs))
-            assert law.info["gain"] == 4.0
+            np.testing.assert_array_equal(law.step(obs).qd, fixed.step(obs).qd)
+            ref = law.reference_step(obs)
+            np.testing.assert_array_equal(ref.qd, fixed.reference_step(obs).qd)
+            assert law.step(obs).values["gain"] == ref.values["gain"] == 4.0
 
 
 def test_compiled_linear_algebra_matches_lapack():

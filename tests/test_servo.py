@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from annvs_controller.laws import JacobianLaw, Observation
+from annvs_controller.laws import JacobianLaw, LawStep, Observation
+from annvs_controller.params import ServoParams
 from annvs_controller.scenarios import default_scenario
-from annvs_controller.servo import Servo, ServoParams
+from annvs_controller.servo import Servo
 from annvs_msgs_py.features import Features
 from annvs_msgs_py.status import StatusCode
 from annvs_sim.puma560 import Puma560
@@ -42,7 +43,7 @@ def test_command_equals_the_law_on_the_same_observation(robot, camera, world):
     f, star = frame_at(robot, world), world[1].desired_features()
     cmd = servo.step(f, 0.0, 0.0)
     expected = JacobianLaw(robot, camera).step(Observation(f.uv, star.uv, f.depth, star.depth,
-                                                           world[0].q0, np.zeros(6), 0.0))
+                                                           world[0].q0, np.zeros(6), 0.0)).qd
     np.testing.assert_allclose(cmd.qd, expected, atol=1e-12)
     assert cmd.status.code == StatusCode.SERVOING and cmd.stamp == 0.0
     assert cmd.status.value("iteration") == 1 and cmd.status.value("error_px") > 10
@@ -54,11 +55,11 @@ def test_previous_joint_change_is_tracked_and_reset_by_a_hold(robot, camera, wor
 
     def law(_r, _c):
         class Spy:
-            name, info = "spy", {}
+            name = "spy"
 
             def step(self, obs):
                 seen.append((obs.dq_prev.copy(), obs.dt))
-                return np.zeros(6)
+                return LawStep(np.zeros(6), "spy", {})
         return Spy()
 
     sc = world[0]
@@ -158,7 +159,7 @@ def test_watchdog_holds_without_frames_and_without_clock(robot, camera, world, m
 
 
 class Failing:
-    name, info = "failing", {}
+    name = "failing"
 
     def __init__(self, result):
         self.result = result
@@ -166,7 +167,7 @@ class Failing:
     def step(self, obs):
         if isinstance(self.result, Exception):
             raise self.result
-        return self.result
+        return LawStep(self.result, "failing", {})
 
 
 @pytest.mark.parametrize("result, reason", [

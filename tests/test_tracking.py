@@ -6,8 +6,8 @@ import pytest
 from annvs_controller import kernels
 from annvs_controller.episodes import run_episode, scenario_scene
 from annvs_controller.laws import JacobianLaw
+from annvs_controller.params import ServoParams
 from annvs_controller.scenarios import random_scenario
-from annvs_controller.servo import ServoParams
 from annvs_controller.tracking import TargetRateEstimator
 from annvs_vision.target import TargetMotion
 

@@ -42,17 +42,17 @@ never imports torch except in ``torch_mlp``, the training network.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from operator import le, mul
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 
 from annvs_controller import kernels
-from annvs_controller.kernels import contiguous
-from annvs_controller.laws import JacobianLaw, Law, Observation, saturate
+from annvs_controller.kernels import NONE, contiguous
+from annvs_controller.laws import Law, LawStep, Observation, rows_map
+from annvs_controller.limits import JointLimits, saturate
 from annvs_msgs_py.defaults import JOINT_MARGIN, MAX_JOINT_VELOCITY
+from annvs_msgs_py.status import StatusCode
 from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
 
 N_FEATURES = 2 * N_POINTS
@@ -78,6 +78,7 @@ RANGE_MARGIN = 0.25
 """An input is far outside the training range when it leaves [min, max] of the training set by
 more than this fraction of the range (max - min) on either side."""
 MAX_REFINE = 3  # ANNLaw.refine: at most this many corrections
+NO_J = np.zeros((6, 6))  # the compiled step's J without corrections (unused)
 
 
 def pattern_input(uv: np.ndarray, uv_star: np.ndarray, q: np.ndarray,
@@ -155,9 +156,23 @@ def save_model(path: str | Path, tensors: dict[str, np.ndarray], structure: str,
                                    "format": "annvs-mlp-2"})
 
 
+def forward(layers: tuple[np.ndarray, ...], x: np.ndarray) -> np.ndarray:
+    """The four layers of Eq. 15, y = W3·tanh(W2·tanh(W1·x + b1) + b2) + b3, for one input x
+    (n,) or a batch (K, n); ``layers`` = (W1, b1, W2, b2, W3, b3), W of shape (out, in)."""
+    W1, b1, W2, b2, W3, b3 = layers
+    if x.ndim == 1:
+        return W3 @ np.tanh(W2 @ np.tanh(W1 @ x + b1) + b2) + b3
+    h = np.tanh(x @ W1.T + b1)
+    return np.tanh(h @ W2.T + b2) @ W3.T + b3
+
+
 @dataclass
 class MLP:
-    """Numpy inference of the saved network: ``MLP.load(path)``, ``mlp(x)`` -> Δq (rad)."""
+    """Numpy inference of the saved network: ``MLP.load(path)``, ``mlp(x)`` -> Δq (rad).
+
+    ``factors`` ("a", "b": the ``factored`` network's) or ``layers`` (the others) hold the
+    layers for ``forward`` with the normalisation folded in; ``mid`` ± ``half`` is the training
+    range of the inputs (``RANGE_MARGIN``), ``outside`` its test."""
 
     tensors: dict[str, np.ndarray]
     structure: str
@@ -180,17 +195,17 @@ class MLP:
         if np.any(t["x_std"] <= 0) or np.any(t["y_std"] <= 0):
             raise ValueError(f"{self.path}: x_std and y_std must be > 0")
         # Fold the normalisation into the first and last layers: x_n = (x - m)/σ_x.
-        self._W1 = t["W1"] / t["x_std"]
-        self._b1 = t["b1"] - self._W1 @ t["x_mean"]
-        self._W2, self._b2 = t["W2"], t["b2"]
+        W1 = t["W1"] / t["x_std"]
+        b1 = t["b1"] - W1 @ t["x_mean"]
         if self.structure == "direct":  # Δq = μ_y + σ_y ⊙ N(x_n)
-            self._W3 = t["W3"] * t["y_std"][:, None]
-            self._b3 = t["b3"] * t["y_std"] + t["y_mean"]
+            W3 = t["W3"] * t["y_std"][:, None]
+            b3 = t["b3"] * t["y_std"] + t["y_mean"]
         else:  # Δq = diag(σ_y) M(x_n) diag(1/σ_e) z, z = augmented_error(x)
-            H = self._W2.shape[0]
+            H = t["W2"].shape[0]
             scale = (t["y_std"][:, None] / t["x_std"][E_SLICE])[..., None]
-            self._W3 = (t["W3"].reshape(N_OUTPUTS, N_FEATURES, H) * scale).reshape(-1, H)
-            self._b3 = (t["b3"].reshape(N_OUTPUTS, N_FEATURES) * scale[..., 0]).ravel()
+            W3 = (t["W3"].reshape(N_OUTPUTS, N_FEATURES, H) * scale).reshape(-1, H)
+            b3 = (t["b3"].reshape(N_OUTPUTS, N_FEATURES) * scale[..., 0]).ravel()
+        self.layers = (W1, b1, t["W2"], t["b2"], W3, b3)
         self._range()
 
     def _check(self, tensors: dict, shapes: dict, prefix: str, hint: str = "") -> None:
@@ -206,9 +221,8 @@ class MLP:
     def _range(self) -> None:
         t = self.tensors
         span = t["x_max"] - t["x_min"]
-        self.lo = t["x_min"] - RANGE_MARGIN * span
-        self.hi = t["x_max"] + RANGE_MARGIN * span
-        self._mid, self._half = (self.lo + self.hi) / 2, (self.hi - self.lo) / 2
+        lo, hi = t["x_min"] - RANGE_MARGIN * span, t["x_max"] + RANGE_MARGIN * span
+        self.mid, self.half = (lo + hi) / 2, (hi - lo) / 2
 
     def _fold_factors(self) -> None:
         """Check the ``factored`` tensors and fold each factor's normalisation into its first and
@@ -235,11 +249,7 @@ class MLP:
     def factor(self, name: str, inputs: np.ndarray) -> np.ndarray:
         """Output of factor ``name`` ("a": A (6x6) of ``joint_features``; "b": B (6x16) of s) for
         one input (flat) or a batch (K, n)."""
-        W1, b1, W2, b2, W3, b3 = self.factors[name]
-        if inputs.ndim == 1:
-            return W3 @ np.tanh(W2 @ np.tanh(W1 @ inputs + b1) + b2) + b3
-        h = np.tanh(inputs @ W1.T + b1)
-        return np.tanh(h @ W2.T + b2) @ W3.T + b3
+        return forward(self.factors[name], inputs)
 
     @classmethod
     def load(cls, path: str | Path) -> MLP:
@@ -281,13 +291,11 @@ class MLP:
             return A @ (B @ w)
         if self.structure != "gain":
             raise ValueError(f"{self.path}: the {self.structure!r} network has no matrix M(x)")
-        h = np.tanh(self._W1 @ x + self._b1)
-        h = np.tanh(self._W2 @ h + self._b2)
-        return (self._W3 @ h + self._b3).reshape(N_OUTPUTS, N_FEATURES) @ w
+        return forward(self.layers, x).reshape(N_OUTPUTS, N_FEATURES) @ w
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Δq (6,) rad for one input x (60,), or (K, 6) for a batch (K, 60)."""
-        if self.structure == "factored" and x.ndim == 1:  # Δq = A(q)·B(s)·augmented_error(x)
+        if x.ndim == 1 and self.structure != "direct":  # Δq = M(x)·augmented_error(x)
             return self.apply(x, augmented_error(x, self.gain))
         if self.structure == "factored":
             A = self.factor("a", joint_features(x[..., 32:38]))
@@ -295,39 +303,28 @@ class MLP:
             Bz = np.einsum("...ij,...j->...i", B.reshape(*B.shape[:-1], N_OUTPUTS, N_FEATURES),
                            augmented_error(x, self.gain))
             return np.einsum("...ij,...j->...i", A.reshape(*A.shape[:-1], 6, 6), Bz)
-        h = np.tanh(self._W1 @ x.T + (self._b1 if x.ndim == 1 else self._b1[:, None]))
-        h = np.tanh(self._W2 @ h + (self._b2 if x.ndim == 1 else self._b2[:, None]))
-        y = self._W3 @ h + (self._b3 if x.ndim == 1 else self._b3[:, None])
+        y = forward(self.layers, x)
         if self.structure == "direct":
-            return y.T
-        z = augmented_error(x, self.gain)
-        if x.ndim == 1:
-            return y.reshape(N_OUTPUTS, N_FEATURES) @ z
-        return np.einsum("ijk,kj->ki", y.reshape(N_OUTPUTS, N_FEATURES, -1), z)
+            return y
+        return np.einsum("kij,kj->ki", y.reshape(-1, N_OUTPUTS, N_FEATURES),
+                         augmented_error(x, self.gain))
 
-    def in_range(self, x: np.ndarray) -> bool:
-        """True if every input is finite and within the training range (``RANGE_MARGIN``)."""
-        # NaN compares False; count_nonzero is ~1 µs cheaper than .all() on 44 values
-        return bool(np.count_nonzero(np.abs(x - self._mid) <= self._half) == x.size)
-
-    def out_of_range(self, x: np.ndarray) -> int:
-        """Index of the first input far outside the training range (``RANGE_MARGIN``), or -1."""
-        bad = (x < self.lo) | (x > self.hi)
-        return int(bad.argmax()) if bad.any() else -1
+    def outside(self, x: np.ndarray) -> np.ndarray:
+        """Per input of x (60,): not finite, or far outside the training range
+        (``RANGE_MARGIN``): not |x - mid| <= half (``kernels.factored_step`` tests the same)."""
+        return ~(np.abs(x - self.mid) <= self.half)
 
 
 @dataclass
 class ANNLaw:
-    """Paper Eq. 15 in the loop: q̇ = sat(limit(MLP(x_k) / dt_train)), without torch.
+    """Paper Eq. 15 in the loop: q̇ = Δq / dt_train with Δq = MLP(x_k), without torch.
 
     The network's Δq is a joint change over its training frame period ``mlp.frame_dt``, so the
-    command is q̇ = Δq / frame_dt whatever the actual frame rate. The command then gets the same
-    joint margins and whole-vector saturation as the Jacobian law (never beyond
-    ``max_joint_velocity``). Bad input: a non-finite input makes the arm hold
-    (q̇ = 0, ``source`` "hold"); an input far outside the training range (``RANGE_MARGIN``) hands
-    the step to ``fallback`` (``source`` "fallback", its command saturated likewise) or, without
-    one, holds. ``info["reason"]`` says why. Joint margins and saturation are
-    ``laws.limit_margin`` and ``laws.saturate`` (whole vector scaled), inlined for speed.
+    command is q̇ = Δq / frame_dt whatever the actual frame rate, then the same joint rules as
+    the Jacobian law (``limits.JointLimits``: never beyond ``max_joint_velocity``). Inputs not
+    finite, or outside the training range (``MLP.outside``), hand the step to ``fallback`` (its
+    command saturated likewise; ``source`` "fallback", ``reason`` why) or, without one (and
+    always for non-finite ones), refuse it (``LAW_REFUSED``: the servo holds).
     ``refine`` > 0 (``gain`` and ``factored`` networks, needs ``camera``) corrects the network's
     Δq that many times against the forward model, Δq += M(x)·``model_residual`` (L from the
     observed features and depths, J_θ from the robot): k steps leave ε^(k+1) of the network's
@@ -342,45 +339,23 @@ class ANNLaw:
     joint_margin: float = JOINT_MARGIN
     refine: int = 0
     name: str = "ann"
-    info: dict[str, float | str] = field(default_factory=dict)
 
     def __post_init__(self):
-        self.qd_max = np.broadcast_to(np.asarray(self.max_joint_velocity, dtype=float), (6,))
-        if not np.all(self.qd_max > 0):
-            raise ValueError(f"max_joint_velocity {self.max_joint_velocity}: must be > 0")
-        self._lo = self.robot.qlim[0] + self.joint_margin
-        self._hi = self.robot.qlim[1] - self.joint_margin
+        self.limits = JointLimits.of(self.robot.qlim, self.joint_margin, self.max_joint_velocity)
         self._rate = 1.0 / self.mlp.frame_dt
-        self._inv_qd_max = 1.0 / self.qd_max
-        # The fused step: MLP.__call__'s chain on preallocated buffers, limits on Python floats;
-        # the factored network's step compiled (kernels.factored_step).
         m = self.mlp
-        self._x = np.zeros(N_INPUTS)
-        self._s = self._x[:N_FEATURES].reshape(N_POINTS, 2)
-        self._e2 = self._x[N_FEATURES:2 * N_FEATURES].reshape(N_POINTS, 2)
-        self._e = self._x[E_SLICE]
-        self._edot, self._z = self._x[EDOT_SLICE], np.zeros(N_FEATURES)
-        self._factored = m.structure == "factored"
-        if not self._factored:
-            self._h1, self._h2 = np.zeros(m._W1.shape[0]), np.zeros(m._W2.shape[0])
-            self._y = np.zeros(m._W3.shape[0])
-            self._M = self._y.reshape(N_OUTPUTS, N_FEATURES) if m.structure == "gain" else None
-        else:  # the factors' layers (W stored inputs x outputs) for kernels.mlp
-            self._net, self._shapes = kernels.pack([w.T if w.ndim == 2 else w
-                                                    for f in "ab" for w in m.factors[f]])
-            self._bounds = np.array([m._mid, m._half])
-            self._limits = np.array([self._lo, self._hi, self.qd_max])
-            self._none, self._no_J = np.zeros(0), np.zeros((6, 6))
-        self._lo_l, self._hi_l = self._lo.tolist(), self._hi.tolist()
-        self._inv_qd_max_l = self._inv_qd_max.tolist()
         if not (isinstance(self.refine, int) and 0 <= self.refine <= MAX_REFINE):
             raise ValueError(f"refine {self.refine!r}: expected an integer 0..{MAX_REFINE}")
         if self.refine and (m.structure == "direct" or self.camera is None):
             raise ValueError(f"refine {self.refine}: needs a camera and a gain or factored "
                              f"network (this one is {m.structure!r})")
-        if self.refine:
-            self._forward = JacobianLaw(self.robot, self.camera)  # its fused Eq. 14 and J_θ
-        self._C = self._forward._C if self.refine else np.zeros((14, 14))
+        if m.structure == "factored":  # the constants of the compiled step
+            self._net, self._shapes = kernels.pack([w.T if w.ndim == 2 else w
+                                                    for f in "ab" for w in m.factors[f]])
+            self._bounds = np.array([m.mid, m.half])
+            self._limits = self.limits.packed
+            self._C = rows_map(self.camera) if self.refine else np.zeros((14, 14))
+            self._x = np.zeros(N_INPUTS)
 
     @classmethod
     def load(cls, path: str | Path, robot, camera=None, fallback: Law | None = None,
@@ -388,43 +363,23 @@ class ANNLaw:
         """The law from a model file (FileNotFoundError / ValueError naming the path)."""
         return cls(MLP.load(path), robot, camera, fallback, **kwargs)
 
-    def step(self, obs: Observation) -> np.ndarray:
-        """Eq. 15 in the loop, fused: ``pattern_input`` then ``MLP.__call__`` and
-        ``laws.limit_margin`` / ``laws.saturate`` as ``reference_step``: for the ``factored``
-        network compiled (``kernels.factored_step``, equal to rounding), for the others the same
-        numpy operations on reused buffers (bit-identical)."""
-        if self._factored:
-            return self._compiled(obs)
-        m, x = self.mlp, self._x
-        np.copyto(self._s, obs.uv.T)  # x = [s, s - s*, q, Δq_{k-1}, ∂ê/∂t] (pattern_input)
-        np.subtract(self._s, obs.uv_star.T, out=self._e2)
-        x[32:38], x[38:44] = obs.q, obs.dq_prev
-        if obs.e_dot is None:
-            self._edot[:] = 0.0
-        else:
-            self._edot[:] = obs.e_dot
-        e = self._e
-        e_norm = math.sqrt(e @ e)
-        if np.count_nonzero(np.abs(x - m._mid) <= m._half) != N_INPUTS:  # not MLP.in_range
-            return self._outside(x, e_norm, obs)
+    def step(self, obs: Observation) -> LawStep:
+        """``reference_step``; for the ``factored`` network compiled in one call
+        (``kernels.factored_step``, equal to it to rounding)."""
+        m = self.mlp
+        if m.structure != "factored":
+            return self.reference_step(obs)
         lam = self._gain(obs)
-        g = lam / m.gain
-        # Finite and bounded inputs, finite weights and tanh: the output is finite.
-        dq = self._single(x, lam)
-        if g != 1.0:
-            dq = dq * g
-        if self.refine:
-            dq = self._refined(dq, obs, lam, g)
-        qd = dq * self._rate
-        q = obs.q.tolist()
-        if not (all(map(le, self._lo_l, q)) and all(map(le, q, self._hi_l))):  # near a limit
-            for i, (lo, hi, q_i, d) in enumerate(zip(self._lo_l, self._hi_l, q, qd.tolist(),
-                                                     strict=True)):
-                if (q_i < lo and d < 0) or (q_i > hi and d > 0):  # laws.limit_margin
-                    qd[i] = 0.0
-        self.info = {"error_px": e_norm, "source": "ann", "reason": ""}
-        ratio = max(map(mul, map(abs, qd.tolist()), self._inv_qd_max_l))
-        return qd / ratio if ratio > 1.0 else qd
+        J = self.robot.jacobe(obs.q, CAMERA_FRAME) if self.refine else NO_J
+        qd = np.empty(6)
+        ok, e_norm = kernels.factored_step(
+            contiguous(obs.uv), contiguous(obs.uv_star), obs.depth, obs.q, obs.dq_prev,
+            NONE if obs.e_dot is None else obs.e_dot, self._bounds, self._net, self._shapes,
+            lam, lam / m.gain, self._rate, self.refine, lam * m.frame_dt, self._C, J,
+            self._limits, self._x, qd)
+        if not ok:
+            return self._outside(self._x, e_norm, obs)
+        return LawStep(qd, self.name, {"error_px": e_norm})
 
     def _gain(self, obs: Observation) -> float:
         """λ of this step: the network's own, or the observation's (``Observation.gain``), which
@@ -438,65 +393,13 @@ class ANNLaw:
                              f"not {obs.gain:g}")
         return obs.gain
 
-    def _single(self, x: np.ndarray, lam: float) -> np.ndarray:
-        """Δq of the ``direct`` network, M(x)·(e + ∂ê/∂t/``lam``) of the ``gain`` one:
-        ``MLP.__call__`` on the buffers (``step`` scales M to ``lam``)."""
-        m, h1, h2, y = self.mlp, self._h1, self._h2, self._y
-        np.matmul(m._W1, x, out=h1)
-        h1 += m._b1
-        np.tanh(h1, out=h1)
-        np.matmul(m._W2, h1, out=h2)
-        h2 += m._b2
-        np.tanh(h2, out=h2)
-        np.matmul(m._W3, h2, out=y)
-        y += m._b3
-        if self._M is None:
-            return y.copy()
-        z = self._z  # Δq = M(x)·augmented_error(x), the same operations
-        np.divide(self._edot, lam, out=z)
-        np.add(self._e, z, out=z)
-        return self._M @ z
-
-    def _compiled(self, obs: Observation) -> np.ndarray:
-        """``step`` of the ``factored`` network: one call of ``kernels.factored_step``."""
-        m = self.mlp
-        lam = self._gain(obs)
-        if self.refine:
-            f = self._forward
-            J = pin.computeFrameJacobian(f._model, f._data, obs.q, f._fid, pin.LOCAL)
-        else:
-            J = self._no_J
-        out = np.empty(7)
-        ok = kernels.factored_step(
-            contiguous(obs.uv), contiguous(obs.uv_star), obs.depth, obs.q, obs.dq_prev,
-            self._none if obs.e_dot is None else obs.e_dot, self._bounds, self._net,
-            self._shapes, lam, lam / m.gain, self._rate, self.refine, lam * m.frame_dt, self._C,
-            J, self._limits, self._x, out)
-        e_norm = out.item(6)
-        if not ok:
-            return self._outside(self._x, e_norm, obs)
-        self.info = {"error_px": e_norm, "source": "ann", "reason": ""}
-        return out[:6]
-
-    def _refined(self, dq: np.ndarray, obs: Observation, lam: float, g: float) -> np.ndarray:
-        """``refine`` corrections of Δq (``model_residual``) with the buffers' M(x) and z, at
-        gain ``lam`` (M scaled by g = ``lam`` / the trained gain)."""
-        f = self._forward
-        J = pin.computeFrameJacobian(f._model, f._data, obs.q, f._fid, pin.LOCAL)
-        L = f.stacked(obs.uv, obs.uv_star, obs.depth)[:, :6]
-        lam_dt = lam * self.mlp.frame_dt
-        for _ in range(self.refine):
-            w = model_residual(dq, L, J, self._z, lam_dt)
-            step = self._M @ w
-            dq = dq + (step if g == 1.0 else g * step)
-        return dq
-
-    def reference_step(self, obs: Observation) -> np.ndarray:
-        """Eq. 15 as ``pattern_input``, ``MLP.__call__``, then the limits (``step`` equals it)."""
+    def reference_step(self, obs: Observation) -> LawStep:
+        """Eq. 15 as ``pattern_input``, ``MLP.__call__`` (M(x) at this step's gain), the
+        ``refine`` corrections (``model_residual``), then ``JointLimits.apply``."""
         x = pattern_input(obs.uv, obs.uv_star, obs.q, obs.dq_prev, obs.e_dot)
-        e = x[N_FEATURES:2 * N_FEATURES]
+        e = x[E_SLICE]
         e_norm = math.sqrt(e @ e)
-        if not self.mlp.in_range(x):
+        if self.mlp.outside(x).any():
             return self._outside(x, e_norm, obs)
         lam = self._gain(obs)
         g = lam / self.mlp.gain
@@ -509,28 +412,19 @@ class ANNLaw:
             for _ in range(self.refine):
                 step = self.mlp.apply(x, model_residual(dq, L, J, z, lam_dt))
                 dq = dq + (step if g == 1.0 else g * step)
-        qd = dq * self._rate
-        q = obs.q
-        if ((q < self._lo) | (q > self._hi)).any():  # near a joint limit (laws.limit_margin)
-            qd[((q < self._lo) & (qd < 0)) | ((q > self._hi) & (qd > 0))] = 0.0
-        self.info = {"error_px": e_norm, "source": "ann", "reason": ""}
-        ratio = (np.abs(qd) * self._inv_qd_max).max()
-        return qd / ratio if ratio > 1.0 else qd
+        return LawStep(self.limits.apply(obs.q, dq * self._rate), self.name,
+                       {"error_px": e_norm})
 
-    def _outside(self, x: np.ndarray, e_norm: float, obs: Observation) -> np.ndarray:
-        """Inputs outside the training range (or not finite): hold, or the fallback law."""
+    def _outside(self, x: np.ndarray, e_norm: float, obs: Observation) -> LawStep:
+        """Inputs outside the training range (or not finite): the fallback law, or a refusal."""
+        values = {"error_px": e_norm}
         if not np.isfinite(x).all():
-            return self._hold(e_norm, "non-finite input")
-        k = self.mlp.out_of_range(x)
+            return LawStep(np.zeros(6), self.name, values, StatusCode.LAW_REFUSED,
+                           "non-finite input")
+        k = int(self.mlp.outside(x).argmax())
         reason = f"input {INPUT_NAMES[k]} = {x[k]:.4g} outside training range"
         if self.fallback is None:
-            return self._hold(e_norm, reason)
-        qd = saturate(self.fallback.step(obs), self.qd_max)
-        self.info = {**self.fallback.info, "error_px": e_norm, "source": "fallback",
-                     "reason": reason}
-        return qd
-
-    def _hold(self, e_norm: float, reason: str) -> np.ndarray:
-        self.info = {"error_px": e_norm, "source": "hold", "reason": reason}
-        return np.zeros(6)
-
+            return LawStep(np.zeros(6), self.name, values, StatusCode.LAW_REFUSED, reason)
+        fb = self.fallback.step(obs)
+        return LawStep(saturate(fb.qd, self.limits.qd_max), "fallback", {**fb.values, **values},
+                       fb.code, reason)

@@ -49,14 +49,15 @@ import numpy as np
 
 from annvs_controller.ann import INPUT_NAMES, MLP, ANNLaw, pattern_input
 from annvs_controller.episodes import run_episode, scenario_scene
-from annvs_controller.laws import JacobianLaw, Law, Observation, saturate
+from annvs_controller.laws import JacobianLaw, Law, LawStep, Observation
+from annvs_controller.limits import saturate
+from annvs_controller.params import ServoParams
 from annvs_controller.scenarios import (
     FAMILIES,
     MOVING_HORIZON,
     episode_conditions,
     sample_scenario,
 )
-from annvs_controller.servo import ServoParams
 from annvs_msgs_py.defaults import FRAME_DT, GAIN, JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
 from annvs_sim.simulator import Simulator
@@ -80,7 +81,6 @@ class Labeller:
     actor: Law | None = None
     qd_max: float = MAX_JOINT_VELOCITY
     name: str = "labeller"
-    info: dict = field(default_factory=dict)
     X: list = field(default_factory=list)
     Y: list = field(default_factory=list)
     Z: list = field(default_factory=list)  # point depths, m
@@ -88,18 +88,18 @@ class Labeller:
     T: list = field(default_factory=list)  # teacher's saturated command, rad/s
     sources: list = field(default_factory=list)
 
-    def step(self, obs: Observation) -> np.ndarray:
-        qd_t = self.teacher.reference_step(obs)  # the composed Eq. 12: labels reproduce bit for bit
+    def step(self, obs: Observation) -> LawStep:
+        taught = self.teacher.reference_step(obs)  # the composed Eq. 12: labels bit for bit
+        qd_t = taught.qd
         qd_sat = saturate(qd_t, np.full(6, self.qd_max))
-        qd = qd_sat if self.actor is None else self.actor.step(obs)
-        self.info = self.teacher.info if self.actor is None else self.actor.info
+        out = taught._replace(qd=qd_sat) if self.actor is None else self.actor.step(obs)
         self.X.append(pattern_input(obs.uv, obs.uv_star, obs.q, obs.dq_prev, obs.e_dot))
         self.Y.append(qd_t * FRAME_DT)  # Δq over the frame period the network is trained for
         self.Z.append(obs.depth)
-        self.A.append(qd)
+        self.A.append(out.qd)
         self.T.append(qd_sat)
-        self.sources.append(self.info.get("source", "jacobian"))
-        return qd
+        self.sources.append(out.source)
+        return out
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,9 @@ import numpy as np
 import pinocchio as pin
 
 from annvs_controller.laws import Law, feature_error, ibvs_velocity
+from annvs_controller.params import ServoParams
 from annvs_controller.scenarios import Scenario
-from annvs_controller.servo import Servo, ServoParams
+from annvs_controller.servo import Servo
 from annvs_msgs_py.defaults import CONVERGE_PX, FRAME_DT
 from annvs_msgs_py.status import StatusCode
 from annvs_sim.simulator import Simulator
@@ -90,8 +91,8 @@ def run_episode(
 ) -> EpisodeResult:
     """Servo the arm from ``scenario.q0`` until converged (‖e‖ < ``converge_px``) or
     ``max_time`` (sim s), through ``Servo`` as the node does (``params``: its parameters; a
-    moving target is tracked to ``max_time``; ``until_converged=False`` runs to ``max_time``
-    whatever the error).
+    moving target is tracked to ``max_time``; ``until_converged=False`` or ``converge_px`` 0
+    runs to ``max_time`` whatever the error).
 
     ``scene`` makes the features (default: ``scenario_scene(scenario)``, noise-free, projected);
     ``law`` is the law the servo runs. The episode fails as ``lost_features`` as soon as the
@@ -103,7 +104,11 @@ def run_episode(
     else:
         sim.reset(scenario.q0)
     t_start = sim.t
-    params = replace(params or ServoParams(), converge_threshold=converge_px)
+    params = params or ServoParams()
+    if converge_px > 0:
+        params = replace(params, converge_threshold=converge_px)
+    else:  # no threshold: run to max_time
+        until_converged = False
     servo = Servo(params, lambda _robot, _camera: law)
     servo.set_robot(sim.robot)
     servo.set_camera(scene.camera.K, scene.camera.imagesize)

@@ -1,17 +1,21 @@
 """The control steps compiled with numba: the Jacobian law's Eq. 14, 4 and 12 in one call
 (``jacobian_step``), the factored ANN's Eq. 15 in one (``factored_step``, with a vectorizing
-``tanh``), the target-motion filter's step (``alpha_beta``), and the servo's elementwise helpers
-(``monomials`` for ``JacobianLaw.stacked``, ``in_image``).
+``tanh``), the joint rules (``limit_and_saturate``), the target-motion filter's step
+(``alpha_beta``), and the servo's elementwise helpers (``monomials`` for
+``laws.InteractionRows``, ``in_image``).
 
-Why: on 6x6 and 16x7 arrays a numpy or LAPACK call costs 2–12 µs of dispatch for well under a
-microsecond of arithmetic (2026-12-17: ``np.linalg.solve`` of a 6x6 34 µs, the LAPACK gufunc
-behind it 6 µs, a 16x7 Gram matrix 6 µs), so the fused numpy step was its calls' overhead.
-Here the same arithmetic is plain loops (6x6 Cholesky, LU with partial pivoting, tridiagonal QL
-eigenvalues: textbook algorithms, Golub & Van Loan 4.2, 3.4, 8.3), compiled once and cached
-beside this file (``cache=True``, no fast-math). Its results equal the composition of the named
-functions (``laws.JacobianLaw.reference_step``) to rounding (``tests/test_laws_fast.py``: 1e-9,
-measured ~1e-13). The rare ill-conditioned cases (cond(L) > 1e3, σ_min(J) < ε) are returned to
-the caller, which runs the named functions themselves (pinv, damped least squares).
+Why: on 6x6 and 16x7 arrays a numpy or LAPACK call costs microseconds of dispatch for well
+under a microsecond of arithmetic, so a numpy step is its calls' overhead (bench/peers.py,
+docs/benchmarks.md). Here the same arithmetic is plain loops (6x6 Cholesky, LU with partial
+pivoting, tridiagonal QL eigenvalues: textbook algorithms, Golub & Van Loan 4.2, 3.4, 8.3),
+compiled once and cached beside this file (``cache=True``, no fast-math). Each kernel is the
+compiled twin of one readable function, tested equal to it: ``jacobian_step`` of
+``laws.JacobianLaw.reference_step`` (``tests/test_laws_fast.py``: 1e-9, measured ~1e-13),
+``factored_step`` of ``ann.ANNLaw.reference_step``, ``limit_and_saturate`` of
+``limits.JointLimits.apply``, ``alpha_beta`` of the numpy filter (bit for bit). The rare
+ill-conditioned cases (cond(L) > 1e3, σ_min(J) < ε) are returned to the caller, which runs the
+named functions themselves (pinv, damped least squares). Results come back as returned values
+(codes, norms) and in the output arrays the caller passes.
 """
 
 from __future__ import annotations
@@ -24,6 +28,8 @@ from numba import njit
 L_COND2 = 1e-6
 """λ_min(LᵀL) / λ_max(LᵀL) above which Eq. 4 is solved by the normal equations (cond(L) < 1e3)."""
 TWIST_OK, TWIST_ILL, JOINT_SINGULAR = 0, 1, 2  # codes of ``jacobian_step``
+NONE = np.zeros(0)
+"""An absent ``e_dot`` or adaptive gain: a kernel's array argument cannot be None."""
 
 
 def contiguous(a: np.ndarray) -> np.ndarray:
@@ -96,6 +102,71 @@ def law_rows(mode: int, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray,
 
 
 @njit(cache=True)
+def _householder(a: np.ndarray, e: np.ndarray, i: int) -> None:
+    """Row i of ``tred2``: the Householder reflection that zeroes a[i, :i-1], accumulated into
+    a, its off-diagonal element into e[i]."""
+    h = scale = 0.0
+    if i > 1:
+        for k in range(i):
+            scale += abs(a[i, k])
+    if i == 1 or scale == 0.0:
+        e[i] = a[i, i - 1]
+        return
+    for k in range(i):
+        a[i, k] /= scale
+        h += a[i, k] * a[i, k]
+    f = a[i, i - 1]
+    g = -math.sqrt(h) if f >= 0.0 else math.sqrt(h)
+    e[i] = scale * g
+    h -= f * g
+    a[i, i - 1] = f - g
+    f = 0.0
+    for j in range(i):
+        g = 0.0
+        for k in range(j + 1):
+            g += a[j, k] * a[i, k]
+        for k in range(j + 1, i):
+            g += a[k, j] * a[i, k]
+        e[j] = g / h
+        f += e[j] * a[i, j]
+    hh = f / (h + h)
+    for j in range(i):
+        f = a[i, j]
+        g = e[j] - hh * f
+        e[j] = g
+        for k in range(j + 1):
+            a[j, k] -= f * e[k] + g * a[i, k]
+
+
+@njit(cache=True)
+def _ql_step(d: np.ndarray, e: np.ndarray, l: int, m: int) -> None:  # noqa: E741 (the book's)
+    """One implicit QL step with a Wilkinson shift on the block l..m of the tridiagonal
+    matrix (diagonal d, off-diagonal e; ``tqli``'s inner sweep)."""
+    g = (d[l + 1] - d[l]) / (2.0 * e[l])
+    r = math.hypot(g, 1.0)
+    g = d[m] - d[l] + e[l] / (g + (r if g >= 0.0 else -r))
+    s = c = 1.0
+    p = 0.0
+    for i in range(m - 1, l - 1, -1):
+        f, b = s * e[i], c * e[i]
+        r = math.hypot(f, g)
+        e[i + 1] = r
+        if r == 0.0:  # recover from underflow
+            d[i + 1] -= p
+            e[m] = 0.0
+            return
+        s, c = f / r, g / r
+        g = d[i + 1] - p
+        r = (d[i] - g) * s + 2.0 * c * b
+        p = s * r
+        d[i + 1] = g + p
+        g = c * r - b
+    d[l] -= p
+    e[l] = g
+    e[m] = 0.0
+
+
+@njit(cache=True)
 def eig_extremes(S: np.ndarray) -> tuple[float, float]:
     """(λ_min, λ_max) of a symmetric n x n matrix (on a copy): Householder reduction to
     tridiagonal form, then the implicit QL algorithm (Numerical Recipes' ``tred2`` and ``tqli``
@@ -105,37 +176,7 @@ def eig_extremes(S: np.ndarray) -> tuple[float, float]:
     n = a.shape[0]
     d, e = np.empty(n), np.empty(n)
     for i in range(n - 1, 0, -1):  # tred2
-        h = scale = 0.0
-        if i > 1:
-            for k in range(i):
-                scale += abs(a[i, k])
-        if i == 1 or scale == 0.0:
-            e[i] = a[i, i - 1]
-            continue
-        for k in range(i):
-            a[i, k] /= scale
-            h += a[i, k] * a[i, k]
-        f = a[i, i - 1]
-        g = -math.sqrt(h) if f >= 0.0 else math.sqrt(h)
-        e[i] = scale * g
-        h -= f * g
-        a[i, i - 1] = f - g
-        f = 0.0
-        for j in range(i):
-            g = 0.0
-            for k in range(j + 1):
-                g += a[j, k] * a[i, k]
-            for k in range(j + 1, i):
-                g += a[k, j] * a[i, k]
-            e[j] = g / h
-            f += e[j] * a[i, j]
-        hh = f / (h + h)
-        for j in range(i):
-            f = a[i, j]
-            g = e[j] - hh * f
-            e[j] = g
-            for k in range(j + 1):
-                a[j, k] -= f * e[k] + g * a[i, k]
+        _householder(a, e, i)
     for i in range(n):
         d[i] = a[i, i]
     for i in range(1, n):  # tqli
@@ -149,32 +190,7 @@ def eig_extremes(S: np.ndarray) -> tuple[float, float]:
                 m += 1
             if m == l:
                 break
-            g = (d[l + 1] - d[l]) / (2.0 * e[l])
-            r = math.hypot(g, 1.0)
-            g = d[m] - d[l] + e[l] / (g + (r if g >= 0.0 else -r))
-            s = c = 1.0
-            p = 0.0
-            underflow = False
-            for i in range(m - 1, l - 1, -1):
-                f, b = s * e[i], c * e[i]
-                r = math.hypot(f, g)
-                e[i + 1] = r
-                if r == 0.0:  # recover from underflow
-                    d[i + 1] -= p
-                    e[m] = 0.0
-                    underflow = True
-                    break
-                s, c = f / r, g / r
-                g = d[i + 1] - p
-                r = (d[i] - g) * s + 2.0 * c * b
-                p = s * r
-                d[i + 1] = g + p
-                g = c * r - b
-            if underflow:
-                continue
-            d[l] -= p
-            e[l] = g
-            e[m] = 0.0
+            _ql_step(d, e, l, m)
     lo = hi = d[0]
     for i in range(1, n):
         lo, hi = min(lo, d[i]), max(hi, d[i])
@@ -209,6 +225,20 @@ def cholesky_solve(S: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def _pivot(a: np.ndarray, x: np.ndarray, j: int) -> None:
+    """Partial pivoting at column j: the row of the largest |a[i, j]|, i >= j, swapped into
+    row j of a and x."""
+    p = j
+    for i in range(j + 1, a.shape[0]):
+        if abs(a[i, j]) > abs(a[p, j]):
+            p = i
+    if p != j:
+        for k in range(a.shape[0]):
+            a[j, k], a[p, k] = a[p, k], a[j, k]
+        x[j], x[p] = x[p], x[j]
+
+
+@njit(cache=True)
 def lu_solve(M: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
     """x = M⁻¹b (n x n) by Gaussian elimination with partial pivoting (LAPACK's dgesv)."""
     n = M.shape[0]
@@ -216,14 +246,7 @@ def lu_solve(M: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
     for i in range(n):
         x[i] = b[i]
     for j in range(n):
-        p = j
-        for i in range(j + 1, n):
-            if abs(a[i, j]) > abs(a[p, j]):
-                p = i
-        if p != j:
-            for k in range(n):
-                a[j, k], a[p, k] = a[p, k], a[j, k]
-            x[j], x[p] = x[p], x[j]
+        _pivot(a, x, j)
         for i in range(j + 1, n):
             f = a[i, j] / a[j, j]
             for k in range(j + 1, n):
@@ -248,10 +271,11 @@ def adaptive_gain(e_norm: float, lam0: float, lam_inf: float, slope0: float) -> 
 
 
 @njit(cache=True)
-def limit_and_saturate(q: np.ndarray, qd: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                       qd_max: np.ndarray) -> None:
-    """``laws.limit_margin`` then ``laws.saturate`` on qd in place: joints beyond [lo, hi] (the
-    limits less the margin) stop moving outwards, then the vector is scaled to |q̇_i| ≤ q̇max_i."""
+def limit_and_saturate(q: np.ndarray, qd: np.ndarray, limits: np.ndarray) -> None:
+    """``limits.JointLimits.apply`` on qd in place, ``limits`` its ``packed`` rows (lo, hi,
+    q̇max): joints below lo moving down or above hi moving up stop, then the vector is scaled
+    to |q̇_i| ≤ q̇max_i."""
+    lo, hi, qd_max = limits[0], limits[1], limits[2]
     ratio = 0.0
     for i in range(qd.shape[0]):
         if (q[i] < lo[i] and qd[i] < 0.0) or (q[i] > hi[i] and qd[i] > 0.0):
@@ -264,10 +288,10 @@ def limit_and_saturate(q: np.ndarray, qd: np.ndarray, lo: np.ndarray, hi: np.nda
 
 @njit(cache=True)
 def joint_step(J: np.ndarray, v_c: np.ndarray, q: np.ndarray, limits: np.ndarray, eps2: float,
-               out: np.ndarray) -> bool:
+               qd: np.ndarray) -> float:
     """Eq. 12's outer part, q̇ = J⁻¹v_c (J the 6x6 camera-frame Jacobian, rows [v; ω]) into
-    ``out[:6]`` with cond(J) in ``out[14]``, then ``limit_and_saturate`` (``limits`` rows: lower,
-    upper, q̇max); False (nothing written) where σ_min(J)² < eps2 (``dls_solve``'s case)."""
+    ``qd``, then ``limit_and_saturate``; returns cond(J), or 0.0 (nothing written) where
+    σ_min(J)² < eps2 (``laws.dls_solve``'s case)."""
     G = np.empty((6, 6))
     for i in range(6):  # JᵀJ
         for j in range(i, 6):
@@ -277,36 +301,17 @@ def joint_step(J: np.ndarray, v_c: np.ndarray, q: np.ndarray, limits: np.ndarray
             G[i, j] = G[j, i] = s
     w_lo, w_hi = eig_extremes(G)
     if not w_lo >= eps2:
-        return False
-    out[14] = math.sqrt(w_hi / w_lo)
-    qd = out[:6]
+        return 0.0
     lu_solve(J, v_c, qd)
-    limit_and_saturate(q, qd, limits[0], limits[1], limits[2])
-    return True
+    limit_and_saturate(q, qd, limits)
+    return math.sqrt(w_hi / w_lo)
 
 
 @njit(cache=True)
-def jacobian_step(mode: int, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray,
-                  depth_star: np.ndarray, C: np.ndarray, e_dot: np.ndarray, lam: float,
-                  adaptive: np.ndarray, J: np.ndarray, q: np.ndarray, limits: np.ndarray,
-                  eps2: float, out: np.ndarray) -> int:
-    """Eq. 12 with Eq. 4 and Eq. 14 (``JacobianLaw.step``): [L | e] (``law_rows``), then
-    v_c = -(LᵀL)⁻¹Lᵀ(λe + ∂ê/∂t) (``e_dot``, px/s, empty for none) by the normal equations
-    and q̇ = J⁻¹v_c (``joint_step``).
-
-    λ is ``lam``, or ViSP's adaptive gain of ‖e‖ when ``adaptive`` = (λ0, λ∞, λ'0) is given.
-    ``out`` (15,) = q̇ (rad/s), v_c (camera frame, m/s and rad/s), ‖e‖ (px), λ, cond(J). Returns
-    ``TWIST_OK`` (all written), ``TWIST_ILL`` (cond(L) > 1e3: only ‖e‖ and λ written; Eq. 4 is
-    the caller's, by ``ibvs_velocity``) or ``JOINT_SINGULAR`` (σ_min(J)² < eps2: q̇ and cond not
-    written; the caller's, by ``dls_solve``).
-    """
-    m = 2 * uv.shape[1]
-    Le = np.empty((m, 7))
-    law_rows(mode, uv, uv_star, depth, depth_star, C, Le)
-    G = np.zeros((6, 6))
-    b = np.zeros(6)
+def normal_equations(Le: np.ndarray, G: np.ndarray, b: np.ndarray) -> float:
+    """LᵀL into G (6x6) and Lᵀe into b (6,) from [L | e] (2N x 7, ``rows``); returns ‖e‖."""
     ee = 0.0
-    for r in range(m):  # LᵀL, Lᵀe, eᵀe
+    for r in range(Le.shape[0]):
         er = Le[r, 6]
         ee += er * er
         for i in range(6):
@@ -316,24 +321,44 @@ def jacobian_step(mode: int, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndar
     for i in range(6):
         for j in range(i):
             G[i, j] = G[j, i]
-    e_norm = math.sqrt(ee)
+    return math.sqrt(ee)
+
+
+@njit(cache=True)
+def jacobian_step(mode: int, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray,
+                  depth_star: np.ndarray, C: np.ndarray, e_dot: np.ndarray, lam: float,
+                  adaptive: np.ndarray, J: np.ndarray, q: np.ndarray, limits: np.ndarray,
+                  eps2: float, qd: np.ndarray, v_c: np.ndarray) -> tuple[int, float, float, float]:
+    """Eq. 12 with Eq. 4 and Eq. 14 (``laws.JacobianLaw.step``): [L | e] (``law_rows``), then
+    v_c = -(LᵀL)⁻¹Lᵀ(λe + ∂ê/∂t) (``e_dot``, px/s, empty for none) by the normal equations
+    into ``v_c`` (camera frame, m/s and rad/s) and q̇ = J⁻¹v_c (``joint_step``) into ``qd``
+    (rad/s).
+
+    λ is ``lam``, or ViSP's adaptive gain of ‖e‖ when ``adaptive`` = (λ0, λ∞, λ'0) is given.
+    Returns (code, ‖e‖ px, λ, cond(J)): ``TWIST_OK`` (all written), ``TWIST_ILL`` (cond(L) >
+    1e3: nothing written; Eq. 4 is the caller's, by ``ibvs_velocity``) or ``JOINT_SINGULAR``
+    (σ_min(J)² < eps2: q̇ not written, cond 0; the caller's, by ``dls_solve``).
+    """
+    Le = np.empty((2 * uv.shape[1], 7))
+    law_rows(mode, uv, uv_star, depth, depth_star, C, Le)
+    G, b = np.zeros((6, 6)), np.zeros(6)
+    e_norm = normal_equations(Le, G, b)
     if adaptive.size == 3:
         lam = adaptive_gain(e_norm, adaptive[0], adaptive[1], adaptive[2])
-    out[12], out[13] = e_norm, lam
     w_lo, w_hi = eig_extremes(G)
     if not w_lo > L_COND2 * w_hi:
-        return TWIST_ILL
+        return TWIST_ILL, e_norm, lam, 0.0
     for i in range(6):
         b[i] *= lam
     if e_dot.size:
-        for r in range(m):
+        for r in range(Le.shape[0]):
             for i in range(6):
                 b[i] += Le[r, i] * e_dot[r]
-    v_c = out[6:12]
     cholesky_solve(G, b, v_c)
     for i in range(6):
         v_c[i] = -v_c[i]
-    return TWIST_OK if joint_step(J, v_c, q, limits, eps2, out) else JOINT_SINGULAR
+    cond = joint_step(J, v_c, q, limits, eps2, qd)
+    return (TWIST_OK if cond > 0 else JOINT_SINGULAR), e_norm, lam, cond
 
 
 @njit(cache=True)
@@ -444,17 +469,17 @@ def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.
                   dq_prev: np.ndarray, e_dot: np.ndarray, bounds: np.ndarray, net: np.ndarray,
                   shapes: np.ndarray, lam: float, g: float, rate: float, refine: int,
                   lam_dt: float, C: np.ndarray, J: np.ndarray, limits: np.ndarray,
-                  x: np.ndarray, out: np.ndarray) -> bool:
-    """Eq. 15 with the ``factored`` network (``ann.ANNLaw.step``): q̇ (rad/s) into ``out[:6]``,
-    ‖e‖ (px) into ``out[6]``; False (q̇ not written) when an input of x lies outside
-    ``bounds`` = (mid, half): [mid - half, mid + half], or is not finite.
+                  x: np.ndarray, qd: np.ndarray) -> tuple[bool, float]:
+    """Eq. 15 with the ``factored`` network (``ann.ANNLaw.step``): q̇ (rad/s) into ``qd``;
+    returns (whether every input lies in ``bounds``, ‖e‖ px). An input is out of bounds
+    (``ann.MLP.outside``, q̇ not written) unless |x - mid| <= half, ``bounds`` = (mid, half).
 
     x (60,) = [s, s - s*, q, Δq_{k-1}, ∂ê/∂t] (``ann.pattern_input``; ``e_dot`` empty for zeros),
     Δq = g·A(q)·B(s)·z with z = e + ∂ê/∂t/λ (the factors A and B: tensors 0-5 and 6-11
     of ``net``, ``shapes``, for ``mlp``),
     then ``refine`` corrections Δq += g·A·B·(z + L·J·Δq/(λ·dt)) (``ann.model_residual``; L from
     ``rows`` at the features and ``depth``, J the camera-frame Jacobian), q̇ = Δq·``rate``,
-    then ``limit_and_saturate``.
+    then ``limit_and_saturate`` (``limits``: ``limits.JointLimits.packed``).
     """
     n = uv.shape[1]
     nf = 2 * n
@@ -471,10 +496,10 @@ def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.
         x[2 * nf + 12:] = e_dot
     else:
         x[2 * nf + 12:] = 0.0
-    out[6] = math.sqrt(e_norm)
+    e_norm = math.sqrt(e_norm)
     for i in range(x.shape[0]):
         if not abs(x[i] - bounds[0, i]) <= bounds[1, i]:  # NaN: outside
-            return False
+            return False, e_norm
     fa, fb = np.empty(10), x[:nf]
     for i in range(5):  # ann.joint_features
         fa[i], fa[5 + i] = math.sin(q[1 + i]), math.cos(q[1 + i])
@@ -494,10 +519,9 @@ def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.
             w = z + matvec(L, matvec(J, dq)) / lam_dt
             step = matvec(A, matvec(B, w))
             dq = dq + (step if g == 1.0 else g * step)
-    qd = out[:6]
     qd[:] = dq * rate
-    limit_and_saturate(q, qd, limits[0], limits[1], limits[2])
-    return True
+    limit_and_saturate(q, qd, limits)
+    return True, e_norm
 
 
 @njit(cache=True)

@@ -1,4 +1,4 @@
-"""Image-based visual servoing laws behind one interface: ``law.step(obs) -> joint velocity``.
+"""Image-based visual servoing laws behind one interface: ``law.step(obs) -> LawStep``.
 
 Symbols follow the paper (Al-Junaid 2015) and Corke's book: ``s``/``s_star`` stacked point
 features ``[u1, v1, ..., u8, v8]`` (pixels), ``e = s - s*`` (Eq. 3), ``L`` the stacked point
@@ -8,15 +8,16 @@ of the camera frame expressed in the camera frame (rows [v; ω]), ``lam`` the ga
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Protocol
+from dataclasses import dataclass
+from typing import NamedTuple, Protocol
 
 import numpy as np
-import pinocchio as pin
 
 from annvs_controller import kernels
-from annvs_controller.kernels import adaptive_gain, contiguous
+from annvs_controller.kernels import NONE, adaptive_gain, contiguous
+from annvs_controller.limits import JointLimits
 from annvs_msgs_py.defaults import GAIN, INTERACTION, JOINT_MARGIN, MAX_JOINT_VELOCITY
+from annvs_msgs_py.status import StatusCode
 from annvs_msgs_py.topics import CAMERA_FRAME
 
 INTERACTIONS = ("current", "desired", "mean")
@@ -37,14 +38,28 @@ class Observation:
     gain: float | None = None  # λ (1/s) for this step instead of the law's own (tracking_gain)
 
 
+class LawStep(NamedTuple):
+    """What a law returns for one observation: the joint velocity ``qd`` (6,) rad/s, ``code``
+    (``SERVOING``, or ``LAW_REFUSED`` with ``reason`` when it refuses its inputs: the servo then
+    holds), ``source`` (the law that computed ``qd``: its own name, or "fallback") and the
+    numbers it reports on the status (``values``: error_px, and e.g. gain, cond, damping).
+    A NamedTuple: immutable, and made in a quarter of a frozen dataclass's 0.6 µs (a step is
+    ~10 µs)."""
+
+    qd: np.ndarray
+    source: str
+    values: dict[str, float]
+    code: StatusCode = StatusCode.SERVOING
+    reason: str = ""
+
+
 class Law(Protocol):
     """A visual servoing law: the controller node does not know which one it runs."""
 
     name: str
-    info: dict[str, float | str]
 
-    def step(self, obs: Observation) -> np.ndarray:
-        """Joint velocity command (6,) in rad/s for this observation."""
+    def step(self, obs: Observation) -> LawStep:
+        """The joint velocity command for this observation, and why it holds if it does."""
         ...
 
 
@@ -115,18 +130,6 @@ def dls_inverse(J: np.ndarray, eps: float, lam_max: float) -> np.ndarray:
     return (Vt.T * (S / (S**2 + lam2))) @ U.T
 
 
-def saturate(qd: np.ndarray, qd_max: np.ndarray) -> np.ndarray:
-    """Scale the whole joint-velocity vector so that |q̇_i| ≤ q̇max_i (direction is kept)."""
-    ratio = np.max(np.abs(qd) / qd_max)
-    return qd / ratio if ratio > 1.0 else qd
-
-
-def limit_margin(q: np.ndarray, qd: np.ndarray, qlim: np.ndarray, margin: float) -> np.ndarray:
-    """Zero the velocity of joints within ``margin`` rad of a limit that move towards it."""
-    towards = ((q < qlim[0] + margin) & (qd < 0)) | ((q > qlim[1] - margin) & (qd > 0))
-    return np.where(towards, 0.0, qd)
-
-
 def joint_velocity(
     J_c: np.ndarray, v_c: np.ndarray, eps: float = 0.05, lam_max: float = 0.1
 ) -> tuple[np.ndarray, float, float]:
@@ -142,12 +145,11 @@ def joint_velocity(
 class JacobianLaw:
     """Eq. 12: θ̇ = K_p · J_θ(θ)⁻¹ · L⁺ · (f_d - f_c), the classical joint-space IBVS law.
 
-    ``robot`` provides ``jacobe(q, frame)``, ``qlim`` and its Pinocchio ``model``/``data``;
-    ``camera`` provides ``visjac_p``, ``K`` and ``pp`` (read once, at construction).
-    ``gain`` is λ (1/s); ``adaptive`` = (λ0, λ∞, λ'0) replaces it by ViSP's adaptive gain;
-    an observation's ``gain`` replaces both for that step.
-    The command is saturated as a whole vector to ``max_joint_velocity`` and joints within
-    ``joint_margin`` of a limit do not move further towards it.
+    ``robot`` provides ``jacobe(q, frame)`` and ``qlim``; ``camera`` provides ``visjac_p``,
+    ``K`` and ``pp`` (read once, at construction). ``gain`` is λ (1/s); ``adaptive`` =
+    (λ0, λ∞, λ'0) replaces it by ViSP's adaptive gain; an observation's ``gain`` replaces both
+    for that step. The command gets the joint rules of ``limits.JointLimits``
+    (``joint_margin``, ``max_joint_velocity``).
     """
 
     robot: object
@@ -161,23 +163,17 @@ class JacobianLaw:
     lam_max: float = 0.1
     frame: str = CAMERA_FRAME
     name: str = "jacobian"
-    info: dict[str, float | str] = field(default_factory=dict)
 
     def __post_init__(self):
         if self.interaction not in INTERACTIONS:
             raise ValueError(f"interaction {self.interaction!r}: expected one of {INTERACTIONS}")
-        self.qd_max = np.broadcast_to(np.asarray(self.max_joint_velocity, dtype=float), (6,))
-        # Constants of the fused step (robot and camera are read here, once).
-        model = self.robot.model
-        self._model, self._data, self._fid = model, self.robot.data, model.getFrameId(self.frame)
-        self._C = _monomials_to_rows(self.camera.K[0, 0], self.camera.K[1, 1], *self.camera.pp)
+        self.limits = JointLimits.of(self.robot.qlim, self.joint_margin, self.max_joint_velocity)
+        # Constants of the compiled step (the camera is read here, once).
+        self._C = rows_map(self.camera)
         self._mode = INTERACTIONS.index(self.interaction)
-        self._limits = np.array([self.robot.qlim[0] + self.joint_margin,
-                                 self.robot.qlim[1] - self.joint_margin, self.qd_max])
+        self._limits = self.limits.packed
         self._adaptive = np.array(self.adaptive if self.adaptive is not None else (), float)
-        self._none = np.zeros(0)  # an absent e_dot or adaptive gain, for the kernel
         self._eps2 = self.eps**2 * (1.0 + 1e-9)
-        self._n = 0
 
     def _gain(self, obs: Observation, e_norm: float) -> float:
         """λ of this step (1/s): the observation's, else the constant or the adaptive gain."""
@@ -185,65 +181,34 @@ class JacobianLaw:
             return obs.gain
         return self.gain if self.adaptive is None else adaptive_gain(e_norm, *self.adaptive)
 
-    def _buffers(self, n: int) -> None:
-        """Preallocate ``stacked``'s arrays for n points."""
-        self._n = n
-        self._B = np.zeros((n, 14))  # per point: [1,u,v]⊗[1,u,v] (9), [1,u,v]/Z (3), e_u, e_v
-        self._A = np.zeros((n, 14))  # per point: L_u (6), e_u, L_v (6), e_v
-        self._Le = self._A.reshape(2 * n, 7)  # [L | e], rows u1, v1, u2, ...
-
-    def stacked(self, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        """[L | e] (2N x 7, rows u1, v1, u2, ...): Eq. 14 at the current features uv (2xN, px)
-        and depths (N, m), and Eq. 3, by one numpy matmul of the ``kernels.monomials`` (a view of
-        its buffer, overwritten by the next call). The servo's target-motion term uses it: the
-        matmul's numpy (BLAS) rounding keeps the dataset's patterns bit for bit."""
-        if uv.shape[1] != self._n:
-            self._buffers(uv.shape[1])
-        uv = contiguous(uv)
-        kernels.monomials(uv, depth, uv, contiguous(uv_star), self._B)
-        np.matmul(self._B, self._C, out=self._A)
-        return self._Le
-
-    def step(self, obs: Observation) -> np.ndarray:
-        """Eq. 12 with Eq. 4 and Eq. 14, fused and compiled (``kernels.jacobian_step``): equal to
-        ``reference_step`` to ~1e-13.
-
-        [L | e] (Eq. 14, Eq. 3) from per-point monomials, LᵀL, Lᵀe and eᵀe from it; v = -λ
-        (LᵀL)⁻¹Lᵀe is Eq. 4 by a 6x6 Cholesky solve instead of pinv(L) (an SVD; with the
-        target-motion term -(LᵀL)⁻¹Lᵀ(λe + ∂ê/∂t)), and q̇ = J⁻¹v (Eq. 12) a 6x6 LU solve with
-        cond(J) from the eigenvalues of JᵀJ instead of an SVD of J. Where L is not well
-        conditioned (cond(L) > 1e3) Eq. 4 falls back to ``ibvs_velocity``, and where σ_min(J) < ε
-        the damped solve is ``dls_solve`` itself. No validation: the inputs must be finite,
-        depths > 0 (the node and the episodes check them).
-        """
-        if obs.gain is not None:
-            lam, adaptive = obs.gain, self._none
-        else:
-            lam, adaptive = self.gain, self._adaptive
-        J = pin.computeFrameJacobian(self._model, self._data, obs.q, self._fid, pin.LOCAL)
-        out = np.empty(15)
-        e_dot = self._none if obs.e_dot is None else obs.e_dot
+    def step(self, obs: Observation) -> LawStep:
+        """``reference_step`` fused and compiled (``kernels.jacobian_step``), equal to it to
+        ~1e-13: [L | e] (Eq. 14, Eq. 3) from per-point monomials; Eq. 4 by a 6x6 Cholesky solve
+        of the normal equations instead of pinv(L); Eq. 12 by a 6x6 LU solve with cond(J) from
+        the eigenvalues of JᵀJ. Where L is ill-conditioned (cond(L) > 1e3) Eq. 4 is
+        ``ibvs_velocity`` itself, where σ_min(J) < ε Eq. 12 is ``joint_velocity`` (damped), both
+        followed by the same ``JointLimits``. No validation: the inputs must be finite, depths
+        > 0 (the servo checks them)."""
+        lam, adaptive = (obs.gain, NONE) if obs.gain is not None else (self.gain, self._adaptive)
+        J = self.robot.jacobe(obs.q, self.frame)
+        qd, v_c = np.empty(6), np.empty(6)
         depth_star = obs.depth if obs.depth_star is None else obs.depth_star
-        uv, uv_star = contiguous(obs.uv), contiguous(obs.uv_star)
-        code = kernels.jacobian_step(self._mode, uv, uv_star, obs.depth, depth_star,
-                                     self._C, e_dot, lam, adaptive, J, obs.q, self._limits,
-                                     self._eps2, out)
+        code, e_norm, lam, cond = kernels.jacobian_step(
+            self._mode, contiguous(obs.uv), contiguous(obs.uv_star), obs.depth, depth_star,
+            self._C, NONE if obs.e_dot is None else obs.e_dot, lam, adaptive, J, obs.q,
+            self._limits, self._eps2, qd, v_c)
         damping = 0.0
-        if code != kernels.TWIST_OK:
-            lam = out[13]
-            if code == kernels.TWIST_ILL:
-                out[6:12] = ibvs_velocity(obs.uv, obs.uv_star, obs.depth, self.camera, lam,
-                                          self.interaction, obs.depth_star, obs.e_dot)
-            if code == kernels.JOINT_SINGULAR or not kernels.joint_step(
-                    J, out[6:12], obs.q, self._limits, self._eps2, out):
-                qd, damping, out[14] = dls_solve(J, out[6:12], self.eps, self.lam_max)
-                out[:6] = saturate(limit_margin(obs.q, qd, self.robot.qlim, self.joint_margin),
-                                   self.qd_max)
-        self.info = {"error_px": float(out[12]), "gain": float(out[13]), "damping": damping,
-                     "cond": float(out[14])}
-        return out[:6]
+        if code == kernels.TWIST_ILL:
+            v_c = ibvs_velocity(obs.uv, obs.uv_star, obs.depth, self.camera, lam,
+                                self.interaction, obs.depth_star, obs.e_dot)
+            cond = kernels.joint_step(J, v_c, obs.q, self._limits, self._eps2, qd)
+        if not cond > 0:  # σ_min(J) < ε
+            qd, damping, cond = joint_velocity(J, v_c, self.eps, self.lam_max)
+            qd = self.limits.apply(obs.q, qd)
+        return LawStep(qd, self.name, {"error_px": e_norm, "gain": lam, "damping": damping,
+                                       "cond": cond})
 
-    def reference_step(self, obs: Observation) -> np.ndarray:
+    def reference_step(self, obs: Observation) -> LawStep:
         """Eq. 12 as the composition of the named functions (Eq. 3, 4, 14, DLS, limits)."""
         e = feature_error(obs.uv, obs.uv_star)
         e_norm = float(np.linalg.norm(e))
@@ -252,10 +217,38 @@ class JacobianLaw:
                             self.interaction, obs.depth_star, obs.e_dot)
         J_c = self.robot.jacobe(obs.q, frame=self.frame)
         qd, damping, cond = joint_velocity(J_c, v_c, self.eps, self.lam_max)
-        qd = saturate(limit_margin(obs.q, qd, self.robot.qlim, self.joint_margin), self.qd_max)
-        self.info = {"error_px": e_norm, "gain": lam, "damping": damping,
-                     "cond": cond}
-        return qd
+        return LawStep(self.limits.apply(obs.q, qd), self.name,
+                       {"error_px": e_norm, "gain": lam, "damping": damping, "cond": cond})
+
+
+class InteractionRows:
+    """[L | e] (2N x 7, rows u1, v1, u2, ...) for one camera: Eq. 14 at features uv (2xN, px)
+    and depths (N, m), and Eq. 3, by one numpy matmul of the compiled ``kernels.monomials``
+    with ``rows_map``. Why a numpy matmul beside ``interaction_matrix`` and the compiled
+    ``kernels.rows``: the servo's target-motion term uses it, and its BLAS rounding keeps the
+    dataset's patterns bit for bit (the compiled sum moved them by up to 1e-11 px)."""
+
+    def __init__(self, camera):
+        self._C = rows_map(camera)
+        self._n = 0
+
+    def __call__(self, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """[L | e], a view of a buffer that the next call overwrites."""
+        if uv.shape[1] != self._n:
+            self._n = n = uv.shape[1]
+            self._B = np.zeros((n, 14))  # per point: [1,u,v]⊗[1,u,v], [1,u,v]/Z, e_u, e_v
+            self._A = np.zeros((n, 14))  # per point: L_u (6), e_u, L_v (6), e_v
+            self._Le = self._A.reshape(2 * n, 7)
+        uv = contiguous(uv)
+        kernels.monomials(uv, depth, uv, contiguous(uv_star), self._B)
+        np.matmul(self._B, self._C, out=self._A)
+        return self._Le
+
+
+def rows_map(camera) -> np.ndarray:
+    """The 14x14 map from a point's monomials to its rows of [L | e] for ``camera``'s
+    intrinsics (``_monomials_to_rows``)."""
+    return _monomials_to_rows(camera.K[0, 0], camera.K[1, 1], *camera.pp)
 
 
 def _monomials_to_rows(fu: float, fv: float, u0: float, v0: float) -> np.ndarray:

@@ -7,10 +7,10 @@ the servo core's; this node reads parameters, converts messages and publishes. A
 (rclpy.lifecycle): configure loads and checks the model and takes the inputs, activate commands;
 ``lifecycle:=false`` (default) goes through both at start-up. Services ``~/pause_servo``
 (SetBool), ``~/start``, ``~/stop`` (Trigger); live parameters (``params.SCHEMA``).
-camera/features is served on a thread of its own (``runtime.ServedApart``): a frame is stepped
+camera/features is served on a thread of its own (``threads.ServedApart``): a frame is stepped
 as it is taken, not after whatever the executor is doing (clock, services) and its wait-set
 rebuild; joint_states (raw, read with numpy) and camera_info are not served at all but taken on
-each frame and watchdog tick (``runtime.Polled``: 200 fewer executor wake-ups a second at
+each frame and watchdog tick (``threads.Polled``: 200 fewer executor wake-ups a second at
 100 Hz); the other callbacks share the servo with that thread under one lock.
 """
 
@@ -30,24 +30,16 @@ from std_srvs.srv import SetBool, Trigger
 
 from annvs_controller.ann import MLP, SHIPPED_MODEL
 from annvs_controller.description import robot_from_description
-from annvs_controller.params import SCHEMA, servo_params
+from annvs_controller.params import SCHEMA, ServoParams
 from annvs_controller.servo import Command, Servo
 from annvs_msgs_py import convert, qos, topics
-from annvs_msgs_py.runtime import (
-    LiveSubscribers,
-    ParameterError,
-    Polled,
-    ServedApart,
-    Throttle,
-    declare_schema,
-    default_to_sim_time,
-    locked,
-    on_live_change,
-    publisher_gid,
-    spin_node,
-    take_waiting,
-)
+from annvs_msgs_py.graph import LiveSubscribers, publisher_gid
+from annvs_msgs_py.params import ParameterError
+from annvs_msgs_py.rosparams import declare_schema, default_to_sim_time, on_live_change
+from annvs_msgs_py.spin import spin_node
 from annvs_msgs_py.status import StatusCode
+from annvs_msgs_py.threads import Polled, ServedApart, locked, take_waiting
+from annvs_msgs_py.throttle import Throttle
 
 WATCHDOG_PERIOD = 0.05  # s of wall time
 OK = TransitionCallbackReturn.SUCCESS
@@ -107,7 +99,7 @@ class ControllerNode(LifecycleNode):
                     self.get_logger().error(f"configure failed: {self.error}")
                     return TransitionCallbackReturn.FAILURE
         try:
-            self.servo = Servo(servo_params(self.values), mlp=mlp,
+            self.servo = Servo(ServoParams(**self.values), mlp=mlp,
                                log=self.get_logger().warning)
         except ValueError as err:  # parameters valid one by one, not together
             self.error = f"parameters tracking_alpha/beta/gamma: {err}"
@@ -192,7 +184,7 @@ class ControllerNode(LifecycleNode):
     def apply(self, changes: dict) -> None:
         """Live parameters: the servo gets them at once (ValueError refuses them)."""
         values = {**self.values, **changes}
-        params = servo_params(values)
+        params = ServoParams(**values)
         if self.servo is not None:
             self.servo.set_params(params)
         self.values = values

@@ -1,15 +1,20 @@
-"""The ``annvs-controller`` node's parameters (ROS-free schema, ``annvs_msgs_py.params``)."""
+"""The ``annvs-controller`` node's parameters: one schema (``annvs_msgs_py.params.Param``) is
+the source of the node's declarations, its checks, the README table, ``config/annvs.yaml`` and
+``ServoParams``, the typed parameters of the servo core, generated from it (as MoveIt's
+generate_parameter_library makes its struct from its YAML)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from typing import Any
 
 from annvs_controller.ann import MAX_REFINE
 from annvs_controller.laws import INTERACTIONS
-from annvs_controller.servo import FALLBACKS, LAWS, ServoParams
 from annvs_msgs_py import defaults
 from annvs_msgs_py.params import Param
+
+LAWS = ("jacobian", "ann")
+FALLBACKS = ("jacobian", "hold")
 
 
 def _adaptive(v: list[float]) -> bool:
@@ -38,9 +43,14 @@ SCHEMA: list[Param] = [
     Param("converge_threshold", defaults.CONVERGE_PX, "converged when the feature error norm "
           "(16-vector, px) is below", 0.0, 1000.0, lambda v: v > 0, "0 < value <= 1000",
           live=True),
+    Param("joint_margin", defaults.JOINT_MARGIN, "rad: a joint closer than this to a limit "
+          "does not move further towards it (both laws)", 0.0, 0.5, live=True),
     Param("input_timeout", defaults.INPUT_TIMEOUT, "hold when features or joint states are "
           "older than this (s), or a frame arrives older", 0.0, 10.0, lambda v: v > 0,
           "0 < value <= 10", live=True),
+    Param("clock_timeout", defaults.CLOCK_TIMEOUT, "hold (no clock) when the clock stands "
+          "still for this long (s of wall time)", 0.0, 60.0, lambda v: v > 0, "0 < value <= 60",
+          live=True),
     Param("target_compensation", defaults.TARGET_COMPENSATION, "estimate the target's motion "
           "and feed it forward (moving targets)", live=True),
     Param("tracking_alpha", defaults.TRACKING_ALPHA, "alpha of the target-motion filter "
@@ -67,15 +77,19 @@ SCHEMA: list[Param] = [
 LIVE = frozenset(p.name for p in SCHEMA if p.live)
 
 
-def servo_params(values: dict[str, Any]) -> ServoParams:
-    """ServoParams from validated parameter values (``annvs_msgs_py.params``)."""
-    adaptive = values["adaptive_gain"]
-    return ServoParams(
-        law=values["law"], fallback=values["fallback"], ann_refine=values["ann_refine"],
-        gain=values["gain"],
-        interaction=values["interaction"], max_joint_velocity=values["max_joint_velocity"],
-        converge_threshold=values["converge_threshold"], input_timeout=values["input_timeout"],
-        adaptive_gain=tuple(adaptive) if len(adaptive) == 3 else None,
-        **{k: values[k] for k in ("target_compensation", "tracking_alpha", "tracking_beta",
-                                  "tracking_gamma", "integral_gain", "tracking_rate",
-                                  "tracking_gain")})
+def _post_init(self) -> None:
+    """Each value checked and coerced by its Param (ParameterError naming it); lists as
+    tuples."""
+    for p in SCHEMA:
+        value = p.validate(getattr(self, p.name))
+        object.__setattr__(self, p.name, tuple(value) if p.is_list else value)
+
+
+ServoParams = dataclasses.make_dataclass(
+    "ServoParams",
+    [(p.name, tuple[p.kind, ...] if p.is_list else p.kind,
+      dataclasses.field(default=tuple(p.default) if p.is_list else p.default)) for p in SCHEMA],
+    namespace={"__post_init__": _post_init, "__module__": __name__, "__doc__":
+               "The controller's parameters, one field per ``SCHEMA`` entry (its default and "
+               "checks); the servo core reads them, the node declares them."},
+    frozen=True)

@@ -19,16 +19,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from annvs_controller import kernels
-from annvs_controller.laws import INTERACTIONS, JacobianLaw, Law, Observation, feature_error
+from annvs_controller.laws import (
+    InteractionRows,
+    JacobianLaw,
+    Law,
+    LawStep,
+    Observation,
+    feature_error,
+)
+from annvs_controller.params import ServoParams
 from annvs_controller.tracking import TargetRateEstimator, own_motion_change
-from annvs_msgs_py import defaults
 from annvs_msgs_py.features import Features
 from annvs_msgs_py.status import Status, StatusCode
 from annvs_msgs_py.topics import CAMERA_FRAME
 from annvs_vision.camera import CentralCamera
 
-LAWS = ("jacobian", "ann")
-FALLBACKS = ("jacobian", "hold")
 INTEGRAL_LIMIT = 500.0
 """px/s: the integral term λ_i·∫e dt is clamped to this norm (anti-windup)."""
 TRACKING_WINDOW = 0.25  # s: time constant of the average that tells a moving target
@@ -40,41 +45,11 @@ FOCAL_RANGE = (1.0, 1e6)
 """Plausible focal lengths fx, fy in pixels (CameraInfo is rejected outside)."""
 
 
-@dataclass(frozen=True)
-class ServoParams:
-    """The controller's parameters (the ``annvs-controller`` node declares one per field)."""
-
-    law: str = "jacobian"
-    gain: float = defaults.GAIN
-    interaction: str = defaults.INTERACTION
-    max_joint_velocity: float = defaults.MAX_JOINT_VELOCITY
-    joint_margin: float = defaults.JOINT_MARGIN
-    adaptive_gain: tuple[float, float, float] | None = None
-    fallback: str = "jacobian"
-    ann_refine: int = defaults.ANN_REFINE
-    converge_threshold: float = defaults.CONVERGE_PX
-    input_timeout: float = defaults.INPUT_TIMEOUT
-    clock_timeout: float = defaults.CLOCK_TIMEOUT
-    target_compensation: bool = defaults.TARGET_COMPENSATION
-    tracking_alpha: float = defaults.TRACKING_ALPHA
-    tracking_beta: float = defaults.TRACKING_BETA
-    tracking_gamma: float = defaults.TRACKING_GAMMA
-    integral_gain: float = defaults.INTEGRAL_GAIN
-    tracking_rate: float = defaults.TRACKING_RATE
-    tracking_gain: float = defaults.TRACKING_GAIN
-
-    def __post_init__(self):
-        if self.law not in LAWS or self.fallback not in FALLBACKS:
-            raise ValueError(f"law {self.law!r} / fallback {self.fallback!r}: expected one of "
-                             f"{LAWS} / {FALLBACKS}")
-        if self.interaction not in INTERACTIONS:
-            raise ValueError(f"interaction {self.interaction!r}: expected one of {INTERACTIONS}")
-
-
 def make_law(params: ServoParams, robot, camera: CentralCamera, mlp=None) -> Law:
     """The law ``params.law`` for this robot and assumed camera (``mlp`` for the ANN law)."""
+    adaptive = params.adaptive_gain if len(params.adaptive_gain) == 3 else None
     jacobian = JacobianLaw(robot, camera, params.gain, params.interaction,
-                           params.max_joint_velocity, params.adaptive_gain, params.joint_margin)
+                           params.max_joint_velocity, adaptive, params.joint_margin)
     if params.law == "jacobian":
         return jacobian
     from annvs_controller.ann import ANNLaw
@@ -259,7 +234,7 @@ class Servo:
         if self.robot is not None and self.camera is not None:
             factory = self.law_factory or (lambda r, c: make_law(self.params, r, c, self.mlp))
             self.law = factory(self.robot, self.camera)
-            self._rows = JacobianLaw(self.robot, self.camera)  # its Eq. 14 by a matmul (tracking)
+            self._rows = InteractionRows(self.camera)  # Eq. 14 for the target-motion term
 
     def _tick(self, now: float) -> None:
         """Track the clock: a step back resets the stamps (``clock_jumped``)."""
@@ -278,14 +253,7 @@ class Servo:
         if self.halted is not None:
             self.t_frame = now
             return self.hold(self.halted, now)
-        if stamp > now + self.params.input_timeout:
-            self.rejected += 1
-            self._warn("future", f"features stamped t={stamp:.3f} s, {stamp - now:.3f} s ahead "
-                       "of the clock: rejected")
-            return None
-        if stamp <= self.t_prev:
-            self.rejected += 1
-            self._warn("order", f"features at t={stamp:.3f} s not newer than the last, ignored")
+        if self._rejected(stamp, now):
             return None
         self.t_frame = now
         code, reason = self._not_ready(frame, stamp, now)
@@ -303,15 +271,9 @@ class Servo:
         gain = p.tracking_gain if p.tracking_gain and rate > p.tracking_rate else None
         obs = Observation(frame.uv, star.uv, frame.depth, star.depth, q, dq_prev, dt, e_dot,
                           gain)
-        try:
-            qd = np.asarray(self.law.step(obs), dtype=float)
-        except Exception as err:  # noqa: BLE001 (any failure of a law holds the arm, node stays up)
-            self._warn("law", f"law {self.params.law} failed: {type(err).__name__}: {err}")
-            return self.hold(StatusCode.LAW_ERROR, now, f"law error: {type(err).__name__}: {err}")
-        if qd.shape != (6,) or not np.isfinite(qd).all():
-            return self.hold(StatusCode.LAW_ERROR, now, "law error: non-finite command")
-        if self.law.info.get("source") == "hold":  # the ANN law refused these inputs
-            return self.hold(StatusCode.LAW_REFUSED, now, str(self.law.info.get("reason", "")))
+        result = self._law_step(obs, now)
+        if isinstance(result, Command):
+            return result
         self.t_prev, self.q_prev, self.frame_prev, self.q_frame_prev = stamp, q, frame, q_frame
         self.iteration += 1
         if self.t_servo is None:
@@ -320,11 +282,43 @@ class Servo:
         code = StatusCode.SERVOING
         if e_norm < p.converge_threshold:
             code = StatusCode.TRACKING if rate > p.tracking_rate else StatusCode.CONVERGED
-        values = self._values(e_norm, stamp, (time.perf_counter() - start) * 1e6, self.law.info)
+        values = self._values(e_norm, stamp, (time.perf_counter() - start) * 1e6,
+                              {**result.values, "source": result.source})
+        if result.reason:
+            values["reason"] = result.reason
         values["target_rate_px_s"] = rate
         if gain is not None:
             values["gain"] = gain
-        return Command(qd, q, Status(code, "", values), stamp)
+        return Command(result.qd, q, Status(code, "", values), stamp)
+
+    def _rejected(self, stamp: float, now: float) -> bool:
+        """Whether a frame's stamp is refused (counted and logged): more than ``input_timeout``
+        ahead of the clock, or not newer than the last frame served."""
+        if stamp > now + self.params.input_timeout:
+            self.rejected += 1
+            self._warn("future", f"features stamped t={stamp:.3f} s, {stamp - now:.3f} s ahead "
+                       "of the clock: rejected")
+            return True
+        if stamp <= self.t_prev:
+            self.rejected += 1
+            self._warn("order", f"features at t={stamp:.3f} s not newer than the last, ignored")
+            return True
+        return False
+
+    def _law_step(self, obs: Observation, now: float) -> LawStep | Command:
+        """The law's step, or the hold it comes to: the law refused its inputs (LAW_REFUSED),
+        raised or returned a non-finite command (LAW_ERROR)."""
+        try:
+            result = self.law.step(obs)
+            qd = np.asarray(result.qd, dtype=float)
+        except Exception as err:  # noqa: BLE001 (any failure of a law holds the arm, node stays up)
+            self._warn("law", f"law {self.params.law} failed: {type(err).__name__}: {err}")
+            return self.hold(StatusCode.LAW_ERROR, now, f"law error: {type(err).__name__}: {err}")
+        if result.code != StatusCode.SERVOING:
+            return self.hold(result.code, now, result.reason)
+        if qd.shape != (6,) or not np.isfinite(qd).all():
+            return self.hold(StatusCode.LAW_ERROR, now, "law error: non-finite command")
+        return result if qd is result.qd else result._replace(qd=qd)
 
     def _target_term(self, frame: Features, e: np.ndarray, q: np.ndarray | None,
                      dt: float) -> np.ndarray | None:
@@ -344,7 +338,7 @@ class Servo:
                     self.q_frame_prev is not None:  # the camera's own motion since the last frame
                 uv = 0.5 * (frame.uv + self.frame_prev.uv)
                 depth = 0.5 * (frame.depth + self.frame_prev.depth)
-                L = self._rows.stacked(uv, uv, depth)[:, :6]  # visjac_p by one matmul
+                L = self._rows(uv, uv, depth)[:, :6]
                 de_own = own_motion_change(L, self.robot.jacobe(q, CAMERA_FRAME),
                                            q - self.q_frame_prev)
             out += self.estimator.update(e, de_own, dt)

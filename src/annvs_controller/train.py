@@ -135,11 +135,7 @@ def fit(patterns: dataset.Patterns, cfg: TrainConfig = TrainConfig(), progress: 
     torch.use_deterministic_algorithms(True)
     is_val = validation_episodes(patterns.seeds, cfg.val_frac)[patterns.episode]
     X, Y = patterns.X, patterns.Y
-    norm = normalisation(X[~is_val], Y[~is_val], cfg.structure)
-    if init is not None:
-        norm = {k: init[k] for k in norm}
-    norm["x_min"], norm["x_max"] = np.minimum(norm["x_min"], X.min(0)), np.maximum(
-        norm["x_max"], X.max(0))
+    norm = _fit_normalisation(X, Y, is_val, cfg.structure, init)
 
     def tensors(rows):
         xn = (X[rows] - norm["x_mean"]) / norm["x_std"]
@@ -163,21 +159,12 @@ def fit(patterns: dataset.Patterns, cfg: TrainConfig = TrainConfig(), progress: 
     epochs = cfg.epochs if init is None else cfg.warm_epochs
     bar = tqdm(range(epochs), desc="training", disable=not progress, unit="epoch")
     for epoch in bar:
-        net.train()
-        perm = torch.randperm(len(xt), generator=gen)
-        total = 0.0
-        for i in range(0, len(xt), cfg.batch):
-            idx = perm[i:i + cfg.batch]
-            loss = torch.mean((_predict(net, xt[idx], et[idx], cfg.structure) - yt[idx]) ** 2)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * len(idx)
-        net.eval()
+        train_loss = _epoch(net, opt, (xt, et, yt), torch.randperm(len(xt), generator=gen),
+                            cfg.batch, cfg.structure)
         with torch.no_grad():
             val = float(torch.mean((_predict(net, xv, ev, cfg.structure) - yv) ** 2))
         sched.step(val)
-        hist["train"].append(total / len(xt))
+        hist["train"].append(train_loss)
         hist["val"].append(val)
         hist["lr"].append(opt.param_groups[0]["lr"])
         bar.set_postfix(train=f"{hist['train'][-1]:.2e}", val=f"{val:.2e}")
@@ -192,6 +179,37 @@ def fit(patterns: dataset.Patterns, cfg: TrainConfig = TrainConfig(), progress: 
     weights = {f"{w}{i}": sd[f"{2 * (i - 1)}.{k}"].double().numpy()
                for i in (1, 2, 3) for w, k in (("W", "weight"), ("b", "bias"))}
     return TrainResult({**weights, **norm}, hist, best_epoch, time.perf_counter() - t0)
+
+
+def _fit_normalisation(X: np.ndarray, Y: np.ndarray, is_val: np.ndarray, structure: str,
+                       init: dict[str, np.ndarray] | None) -> dict[str, np.ndarray]:
+    """The training rows' normalisation, or ``init``'s (a warm start keeps it); the input range
+    widened to all of ``X``."""
+    norm = normalisation(X[~is_val], Y[~is_val], structure)
+    if init is not None:
+        norm = {k: init[k] for k in norm}
+    norm["x_min"], norm["x_max"] = np.minimum(norm["x_min"], X.min(0)), np.maximum(
+        norm["x_max"], X.max(0))
+    return norm
+
+
+def _epoch(net, opt, tensors: tuple, perm, batch: int, structure: str) -> float:
+    """One pass over the training rows in the order ``perm``, minibatches of ``batch``: the
+    mean Eq. 16 loss; the net left in eval mode."""
+    import torch
+
+    xt, et, yt = tensors
+    net.train()
+    total = 0.0
+    for i in range(0, len(xt), batch):
+        idx = perm[i:i + batch]
+        loss = torch.mean((_predict(net, xt[idx], et[idx], structure) - yt[idx]) ** 2)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        total += float(loss.detach()) * len(idx)
+    net.eval()
+    return total / len(xt)
 
 
 def train_model(patterns: dataset.Patterns, cfg: TrainConfig | FactorConfig, progress: bool,

@@ -12,8 +12,9 @@ from __future__ import annotations
 import time
 
 from annvs_controller.episodes import run_episode
+from annvs_controller.params import ServoParams
 from annvs_controller.scenarios import default_scenario
-from annvs_controller.servo import ServoParams, make_law
+from annvs_controller.servo import make_law
 from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera
