@@ -1,4 +1,5 @@
-"""Packaging: the installed annvs-run, the ament index entry, package.xml, the launch file."""
+"""Packaging: the installed annvs-run, the ament index entry, package.xml, the launch file, the
+packages' import order."""
 
 import ast
 import os
@@ -9,7 +10,7 @@ import tomllib
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from annvs_msgs_py.params import all_schemas
+from annvs.paramdocs import all_schemas
 
 ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
@@ -53,6 +54,20 @@ def test_pip_install_puts_annvs_in_the_ament_index(tmp_path):
     assert package.findtext("name") == "annvs"
     assert package.findtext("version") == PYPROJECT["project"]["version"]
     assert package.find("export/build_type").text == "ament_python"
+
+
+def test_the_bottom_package_imports_none_above_it():
+    """annvs_msgs_py is imported by every other package and imports none of them."""
+    above = {"annvs", "annvs_sim", "annvs_vision", "annvs_controller", "annvs_bag"}
+    for path in (ROOT / "src" / "annvs_msgs_py").glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                names = [node.module or ""]
+            else:
+                continue
+            assert not {n.split(".")[0] for n in names} & above, (path.name, names)
 
 
 def test_launch_file_names_the_right_executables_and_parameters():

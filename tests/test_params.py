@@ -5,16 +5,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from annvs_msgs_py.params import (
-    Param,
-    ParameterError,
-    all_schemas,
-    defaults,
-    markdown_table,
-    params_yaml,
-    readme_with_tables,
-    validate_all,
-)
+from annvs.paramdocs import all_schemas, markdown_table, params_yaml, readme_with_tables
+from annvs_msgs_py.params import Param, ParameterError, defaults, validate_all
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -53,11 +45,11 @@ def test_every_default_is_valid_and_structural_ones_are_read_only():
 def test_shipped_params_file_and_readme_tables_are_the_schemas():
     schemas = all_schemas()
     text = (ROOT / "config" / "annvs.yaml").read_text()
-    assert text == params_yaml(schemas), "run python -m annvs_msgs_py.params"
+    assert text == params_yaml(schemas), "run python -m annvs.paramdocs"
     loaded = yaml.safe_load(text)
     for node, schema in schemas.items():
         assert loaded[f"/**/{node}"]["ros__parameters"] == defaults(schema)
     readme = (ROOT / "README.md").read_text()
-    assert readme_with_tables(readme, schemas) == readme, "run python -m annvs_msgs_py.params"
+    assert readme_with_tables(readme, schemas) == readme, "run python -m annvs.paramdocs"
     for schema in schemas.values():
         assert markdown_table(schema) in readme

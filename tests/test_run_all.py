@@ -42,6 +42,18 @@ def children(pid: int) -> dict[str, int]:
     return out
 
 
+def test_importing_the_wrapper_runs_nothing_and_the_script_runs_main():
+    # an option main would refuse: were the import to run it, it would exit 2, not start a run
+    imported = subprocess.run([sys.executable, "-c", (
+        f"import sys; sys.path.insert(0, {str(ROOT)!r}); sys.argv = ['run_all.py', '--bad']\n"
+        "import annvs.run_all, run_all\nassert run_all.main is annvs.run_all.main")],
+        capture_output=True, text=True, timeout=60)
+    assert (imported.returncode, imported.stdout, imported.stderr) == (0, "", "")
+    script = subprocess.run([sys.executable, str(ROOT / "run_all.py"), "--bad"],
+                            capture_output=True, text=True, timeout=60)
+    assert script.returncode == 2 and "unrecognized arguments: --bad" in script.stderr
+
+
 def test_run_all_converges_and_writes_a_summary(ros, tmp_path):
     # half real time: on 2 slow cores the 4 processes at real time can starve (a fresh-clone run
     # served 149 frames in 6 s); the assertions are in sim time

@@ -35,7 +35,7 @@ import yaml
 from annvs_bag import bagfile
 from annvs_controller.episodes import pose_error
 from annvs_controller.scenarios import Scenario, default_scenario, random_scenario
-from annvs_msgs_py import convert, launch, schemas, topics
+from annvs_msgs_py import cdr, convert, launch, schemas, topics
 from annvs_msgs_py.poses import xyz_rpy
 from annvs_msgs_py.status import Status, StatusCode
 from annvs_vision.target import MOTIONS
@@ -74,7 +74,24 @@ def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line, checked (a bad option exits 2 naming it), with ``scripts`` (the nodes
+    to start) and ``out`` (made if it is not there)."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    for add in (_run_options, _graph_options, _output_options, _target_options):
+        add(p)
+    args = p.parse_args(argv)
+    args.scripts = [NODES[n] for n in NODES if n in _node_list(args.nodes)]
+    args.out = args.out or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
+    if why := _value_problem(args) or _file_problem(args):
+        p.error(why)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        p.error(f"--out {args.out}: {err.strerror or err}")
+    return args
+
+
+def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--law", default="jacobian", choices=["jacobian", "ann"], help="control law")
     p.add_argument("--compare", action="store_true",
                    help="run the jacobian and the ann law on the same start, side by side")
@@ -87,6 +104,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--real-time-factor", type=float, default=1.0,
                    help="sim speed vs wall clock, 0.01..100")
     p.add_argument("--params-file", type=Path, default=None, help="ROS 2 params YAML for all nodes")
+
+
+def _graph_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--domain-id", type=int, default=None,
                    help="ROS_DOMAIN_ID of the run (default: one reserved in 1..100)")
     p.add_argument("--namespace", default="",
@@ -95,55 +115,68 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="start only these of sim,camera,controller (the others run elsewhere)")
     p.add_argument("--discovery-range", default="LOCALHOST", choices=["LOCALHOST", "SUBNET"],
                    help="ROS_AUTOMATIC_DISCOVERY_RANGE: SUBNET for nodes on several hosts")
+
+
+def _output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-record", action="store_true", help="do not record a bag")
     p.add_argument("--no-record-images", action="store_true",
                    help="leave /camera/image_raw (1 MB each) out of the bag")
     p.add_argument("--image-rate", type=float, default=10.0,
                    help="camera image rate, Hz (0..30, 0 = no image)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _target_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--target-motion", default="static", choices=list(MOTIONS),
                    help="target motion (a moving target is tracked until --max-time)")
     p.add_argument("--target-speed", type=float, default=0.05, help="m/s, linear or circular")
     p.add_argument("--target-direction", type=float, nargs=3, default=(0.0, 1.0, 0.0),
                    metavar=("X", "Y", "Z"), help="linear motion direction in world")
     p.add_argument("--target-radius", type=float, default=0.1, help="circular motion radius, m")
-    args = p.parse_args(argv)
-    if not (np.isfinite(args.target_speed) and 0 <= args.target_speed <= 1.0):
-        p.error("--target-speed must be in 0..1 m/s")
-    if not (np.all(np.isfinite(args.target_direction)) and any(args.target_direction)):
-        p.error("--target-direction must be a finite non-zero vector")
-    if not (np.isfinite(args.target_radius) and args.target_radius > 0):
-        p.error("--target-radius must be > 0")
-    if not (math.isfinite(args.max_time) and 0 < args.max_time <= MAX_TIME):
-        p.error(f"--max-time {args.max_time}: expected 0 < value <= {MAX_TIME:g} (sim seconds)")
-    if not (math.isfinite(args.real_time_factor) and 0.01 <= args.real_time_factor <= 100):
-        p.error(f"--real-time-factor {args.real_time_factor}: expected 0.01..100")
-    if args.seed is not None and not 0 <= args.seed <= SEED_MAX:
-        p.error(f"--seed {args.seed}: expected 0..{SEED_MAX}")
-    if not 0 <= args.image_rate <= 30:
-        p.error("--image-rate must be in 0..30")
-    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
-        p.error("--domain-id must be in 0..232")
-    if args.namespace and not re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", args.namespace):
-        p.error(f"--namespace {args.namespace!r}: expected e.g. /robot1")
-    nodes = [n.strip() for n in args.nodes.split(",") if n.strip()]
-    if not nodes or any(n not in NODES for n in nodes):
-        p.error(f"--nodes {args.nodes!r}: expected some of {','.join(NODES)}")
-    args.scripts = [NODES[n] for n in NODES if n in nodes]
+
+
+def _node_list(nodes: str) -> list[str]:
+    """The node names of ``--nodes`` (comma-separated)."""
+    return [n.strip() for n in nodes.split(",") if n.strip()]
+
+
+def _value_problem(args: argparse.Namespace) -> str:
+    """The first option with a value out of its range, as an error line ('' if none)."""
+    nodes = _node_list(args.nodes)
+    checks = (
+        (np.isfinite(args.target_speed) and 0 <= args.target_speed <= 1.0,
+         "--target-speed must be in 0..1 m/s"),
+        (np.all(np.isfinite(args.target_direction)) and any(args.target_direction),
+         "--target-direction must be a finite non-zero vector"),
+        (np.isfinite(args.target_radius) and args.target_radius > 0,
+         "--target-radius must be > 0"),
+        (math.isfinite(args.max_time) and 0 < args.max_time <= MAX_TIME,
+         f"--max-time {args.max_time}: expected 0 < value <= {MAX_TIME:g} (sim seconds)"),
+        (math.isfinite(args.real_time_factor) and 0.01 <= args.real_time_factor <= 100,
+         f"--real-time-factor {args.real_time_factor}: expected 0.01..100"),
+        (args.seed is None or 0 <= args.seed <= SEED_MAX,
+         f"--seed {args.seed}: expected 0..{SEED_MAX}"),
+        (0 <= args.image_rate <= 30, "--image-rate must be in 0..30"),
+        (args.domain_id is None or 0 <= args.domain_id <= 232, "--domain-id must be in 0..232"),
+        (not args.namespace or re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", args.namespace),
+         f"--namespace {args.namespace!r}: expected e.g. /robot1"),
+        (nodes and all(n in NODES for n in nodes),
+         f"--nodes {args.nodes!r}: expected some of {','.join(NODES)}"),
+    )
+    return next((why for ok, why in checks if not ok), "")
+
+
+def _file_problem(args: argparse.Namespace) -> str:
+    """What is wrong with ``--params-file`` or ``--out`` ('' if nothing)."""
     if args.params_file is not None and (why := params_file_problem(args.params_file)):
-        p.error(f"--params-file {args.params_file}: {why}")
-    args.out = args.out or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
+        return f"--params-file {args.params_file}: {why}"
     if args.out.exists() and not args.out.is_dir():
-        p.error(f"--out {args.out} is a file, not a directory")
+        return f"--out {args.out} is a file, not a directory"
     bags = [args.out / law / "bag" for law in ("jacobian", "ann")] if args.compare else [
         args.out / "bag"]
     if not args.no_record and any(b.exists() for b in bags):
-        p.error(f"{args.out} already holds a bag: choose another --out")
-    try:
-        args.out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        p.error(f"--out {args.out}: {err.strerror or err}")
-    return args
+        return f"{args.out} already holds a bag: choose another --out"
+    return ""
 
 
 def params_file_problem(path: Path) -> str:
@@ -335,7 +368,7 @@ class SimClock:
         node.create_subscription(Clock, name, self.on_clock, qos.STREAM, raw=True)
 
     def on_clock(self, raw: bytes) -> None:
-        ns = bagfile.header_stamp_ns(raw)  # Clock is a bare stamp: the same layout as a Header's
+        ns = cdr.header_stamp_ns(raw)  # Clock is a bare stamp: the same layout as a Header's
         if ns is not None:
             self.now, self.received = ns * 1e-9, time.monotonic()
 
