@@ -34,6 +34,7 @@ import yaml
 
 from annvs_bag import bagfile
 from annvs_controller.episodes import pose_error
+from annvs_controller.params import LAWS
 from annvs_controller.scenarios import Scenario, default_scenario, random_scenario
 from annvs_msgs_py import cdr, convert, launch, schemas, topics
 from annvs_msgs_py.poses import xyz_rpy
@@ -92,9 +93,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def _run_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--law", default="jacobian", choices=["jacobian", "ann"], help="control law")
+    p.add_argument("--law", default="jacobian", choices=list(LAWS), help="control law")
     p.add_argument("--compare", action="store_true",
-                   help="run the jacobian and the ann law on the same start, side by side")
+                   help="run every law (jacobian, ann, epipolar) on the same start, side by side")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<time>)")
     p.add_argument("--max-time", type=float, default=30.0,
                    help=f"time limit of the run from the controller's start, sim seconds, "
@@ -172,7 +173,7 @@ def _file_problem(args: argparse.Namespace) -> str:
         return f"--params-file {args.params_file}: {why}"
     if args.out.exists() and not args.out.is_dir():
         return f"--out {args.out} is a file, not a directory"
-    bags = [args.out / law / "bag" for law in ("jacobian", "ann")] if args.compare else [
+    bags = [args.out / law / "bag" for law in LAWS] if args.compare else [
         args.out / "bag"]
     if not args.no_record and any(b.exists() for b in bags):
         return f"{args.out} already holds a bag: choose another --out"
@@ -620,7 +621,7 @@ def main(argv: list[str] | None = None) -> int:
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
     signal.signal(signal.SIGTERM, interrupted)
-    laws = ["jacobian", "ann"] if args.compare else [args.law]
+    laws = list(LAWS) if args.compare else [args.law]
     summaries = []
     for law in laws:
         run_args = argparse.Namespace(**{**vars(args), "law": law,

@@ -48,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from annvs_controller.ann import INPUT_NAMES, MLP, ANNLaw, pattern_input
+from annvs_controller.epipolar_law import EpipolarLaw
 from annvs_controller.episodes import run_episode, scenario_scene
 from annvs_controller.laws import JacobianLaw, Law, LawStep, Observation
 from annvs_controller.limits import saturate
@@ -75,9 +76,10 @@ FORMAT = "annvs-patterns-3"
 @dataclass
 class Labeller:
     """A law wrapper: ``actor`` drives the arm (None: the saturated teacher itself) while the
-    teacher (the Jacobian law, unsaturated) labels every observation with its Δq_k."""
+    teacher (the Jacobian law or the epipolar law, unsaturated) labels every observation with
+    its Δq_k."""
 
-    teacher: JacobianLaw
+    teacher: Law
     actor: Law | None = None
     qd_max: float = MAX_JOINT_VELOCITY
     name: str = "labeller"
@@ -107,6 +109,7 @@ class Config:
     """What every episode of one ``collect`` call shares."""
 
     model: str | None = None  # ANN model file: the ANN drives (DAgger / evaluation)
+    teacher: str = "jacobian"  # TEACHERS: the law that labels (and drives without a model)
     family: str = "workspace"  # scenarios.FAMILIES: the scenarios and episode conditions
     converge_px: float = TRAIN_CONVERGE_PX
     noisy_converge_px: float = 0.0  # with pixel noise (0: run to max_time)
@@ -117,6 +120,8 @@ class Config:
     tracking_gain: float = 0.0  # the servo's; 0 for patterns: labels, M(x) at the teacher's gain
     record: bool = True  # return the patterns (else only the per-episode summary)
 
+
+TEACHERS = {"jacobian": JacobianLaw, "epipolar": EpipolarLaw}
 
 _W: dict = {}
 
@@ -138,7 +143,7 @@ def _episode(seed: int) -> dict:
     scenario = sample_scenario(int(seed), family.space, robot, camera)
     c = episode_conditions(int(seed), family, scenario, robot)
     max_time = cfg.max_time if c.kind == "static" else min(cfg.max_time, MAX_TIME_MOVING)
-    teacher = JacobianLaw(robot, camera, gain=cfg.gain, max_joint_velocity=np.inf)
+    teacher = TEACHERS[cfg.teacher](robot, camera, gain=cfg.gain, max_joint_velocity=np.inf)
     actor = None
     if _W["mlp"] is not None:
         fallback = JacobianLaw(robot, camera, gain=cfg.gain) if cfg.fallback else None
@@ -156,6 +161,7 @@ def _episode(seed: int) -> dict:
            res.reason == "timeout" and float(tail.mean()) < TRACKING_SUCCESS_PX,
            "steps": res.steps, "time": res.time, "final_error_px": res.final_error_px,
            "pose_error_mm": res.pose_error_mm, "pose_error_deg": res.pose_error_deg,
+           "path_ratio": path_ratio(robot, res.q),
            "not_ann_steps": sum(s != "ann" for s in lab.sources) if actor else 0}
     d = np.abs(np.array(lab.A[:60]) - np.array(lab.T[:60])).reshape(-1, 6) * FRAME_DT
     out["dq_diff60_max"] = float(d.max()) if d.size else float("nan")
@@ -165,6 +171,18 @@ def _episode(seed: int) -> dict:
         out["Y"] = np.array(lab.Y).reshape(-1, 6)
         out["Z"] = np.array(lab.Z).reshape(-1, N_POINTS)
     return out
+
+
+def path_ratio(robot, q: np.ndarray) -> float:
+    """The camera centre's path length over the straight line from its first to its last
+    position (1 = straight), from the joint positions q (K x 6) of an episode's law steps; NaN
+    for a path shorter than 1 mm."""
+    if len(q) < 2:
+        return float("nan")
+    p = np.array([robot.fkine(qk, CAMERA_FRAME)[:3, 3] for qk in q])
+    chord = float(np.linalg.norm(p[-1] - p[0]))
+    return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)) / chord) \
+        if chord > 1e-3 else float("nan")
 
 
 def collect(seeds, cfg: Config = Config(), workers: int = 2, progress: bool = True,
@@ -404,10 +422,10 @@ def code_version() -> str:
 def make_meta(seeds, cfg: Config) -> dict:
     """File metadata: law parameters, frame period, seeds, code version, time."""
     return {"format": FORMAT, "inputs": list(INPUT_NAMES),
-            "target": "Jacobian-law joint change over one frame, before saturation (rad)",
-            "law": {"name": "jacobian", "gain": cfg.gain, "interaction": "current",
+            "target": f"{cfg.teacher} law's joint change over one frame, before saturation (rad)",
+            "law": {"name": cfg.teacher, "gain": cfg.gain, "interaction": "current",
                     "max_joint_velocity": MAX_JOINT_VELOCITY, "joint_margin": JOINT_MARGIN},
-            "actor": "jacobian" if cfg.model is None else f"ann:{Path(cfg.model).name}",
+            "actor": cfg.teacher if cfg.model is None else f"ann:{Path(cfg.model).name}",
             "frame_dt": FRAME_DT, "converge_px": cfg.converge_px, "family": cfg.family,
             "seeds": [int(s) for s in seeds],
             "code_version": code_version(), "created": datetime.now(UTC).isoformat()}
@@ -445,6 +463,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="ANN model: the ANN drives, the Jacobian law labels (DAgger)")
     p.add_argument("--family", default="workspace", choices=list(FAMILIES),
                    help="scenario family (scenarios.FAMILIES; default: the whole distribution)")
+    p.add_argument("--teacher", default="jacobian", choices=list(TEACHERS),
+                   help="the law that labels the patterns (and drives without --model): the "
+                        "Jacobian law (Eq. 12) or the paper's epipolar law (Eq. 13)")
     p.add_argument("--ray-address", metavar="ADDR", default=None,
                    help="run the episodes as Ray tasks: local (a Ray instance here, --workers "
                         "CPUs), auto, or HOST:PORT of a cluster (`ray start --head`)")
@@ -474,7 +495,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     seeds = range(args.seed_start, args.seed_start + args.episodes)
-    cfg = Config(model=str(args.model) if args.model else None, family=args.family)
+    cfg = Config(model=str(args.model) if args.model else None, family=args.family,
+                 teacher=args.teacher)
     t0 = time.perf_counter()
     patterns, summaries = build(seeds, cfg, args.workers, not args.no_progress,
                                 ray_address=args.ray_address)

@@ -1,4 +1,5 @@
-"""ANN law vs Jacobian law per scenario family on held-out seeds (``annvs-bench``).
+"""The analytic laws (Jacobian, epipolar) and the ANN law per scenario family on held-out
+seeds (``annvs-bench``).
 
 Families are ``scenarios.FAMILIES``: nominal; target moved; target turned; desired nearer,
 farther, off-axis, rolled; wide starts; moving target; noise; focal ±5 %; and all of them at
@@ -60,6 +61,7 @@ def summarise(results: list[dict], ann: bool) -> dict:
            "steps": med("steps", [r for r in ok if r["converged"]]),
            "final_px": med("final_error_px", results),
            "pose_mm": med("pose_error_mm", results), "pose_deg": med("pose_error_deg", results),
+           "path_ratio": med("path_ratio", ok),
            "reasons": {k: sum(r["reason"] == k for r in results)
                        for k in ("converged", "timeout", "lost_features", "hold")}}
     if ann:
@@ -72,16 +74,18 @@ def summarise(results: list[dict], ann: bool) -> dict:
 
 def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0,
              families: list[str] | None = None, progress: bool = True,
-             refine: tuple[int, ...] = (0, ANN_REFINE)) -> dict:
-    """Rows keyed (family, law) for the Jacobian law and the ANN law of ``model`` (with the
-    Jacobian law as its fallback, as the node runs it) with each ``refine`` (``ANNLaw.refine``;
-    law "ann r0" is the network alone)."""
+             refine: tuple[int, ...] = (0, ANN_REFINE),
+             teachers: tuple[str, ...] = ("jacobian", "epipolar")) -> dict:
+    """Rows keyed (family, law) for the analytic laws ``teachers`` (``dataset.TEACHERS``) and
+    the ANN law of ``model`` (with the Jacobian law as its fallback, as the node runs it) with
+    each ``refine`` (``ANNLaw.refine``; law "ann r0" is the network alone)."""
     seeds = held_out(model, n)
     rows = {}
-    laws = [("jacobian", None, 0)] + [(f"ann r{r}", str(model), r) for r in refine]
+    laws = [(t, None, 0, t) for t in teachers] + [(f"ann r{r}", str(model), r, "jacobian")
+                                                  for r in refine]
     for name in families or list(FAMILIES):
-        for law, path, r in laws:
-            cfg = dataset.Config(model=path, family=name, converge_px=0.5,
+        for law, path, r, teacher in laws:
+            cfg = dataset.Config(model=path, teacher=teacher, family=name, converge_px=0.5,
                                  noisy_converge_px=NOISY_CONVERGE_PX, max_time=max_time,
                                  fallback=True, record=False, refine=r,
                                  tracking_gain=TRACKING_GAIN)  # as the node runs
@@ -93,16 +97,17 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
 def table(rows: dict) -> str:
     """Markdown table of ``evaluate`` rows."""
     lines = ["| family | law | success | steps (median) | final ‖e‖ px (median) | "
-             "pose error mm / deg (median) | fallback steps | max\\|Δq_ANN−Δq_J\\| first 60 "
-             "it., rad (median / worst) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "pose error mm / deg (median) | camera path / straight line (median) | "
+             "fallback steps | max\\|Δq_ANN−Δq_J\\| first 60 it., rad (median / worst) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for (fam, law), r in rows.items():
         ann = "dq60_median" in r
         dq = f"{r['dq60_median']:.1e} / {r['dq60_worst']:.1e}" if ann else "—"
         fb = f"{100 * r['fallback_share']:.2f} %" if ann else "—"
         lines.append(f"| {fam} | {law} | {100 * r['success']:.1f} % "
                      f"({round(r['success'] * r['starts'])}/{r['starts']}) | {r['steps']:.0f} | "
-                     f"{r['final_px']:.3f} | {r['pose_mm']:.2f} / {r['pose_deg']:.3f} | {fb} | "
+                     f"{r['final_px']:.3f} | {r['pose_mm']:.2f} / {r['pose_deg']:.3f} | "
+                     f"{r['path_ratio']:.3f} | {fb} | "
                      f"{dq} |")
     return "\n".join(lines)
 
@@ -119,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
                    choices=range(MAX_REFINE + 1), metavar="N",
                    help="ANN law rows with these ANNLaw.refine corrections (0: the network alone; "
                         f"the node's default ann_refine is {ANN_REFINE})")
+    p.add_argument("--laws", nargs="+", choices=list(dataset.TEACHERS),
+                   default=list(dataset.TEACHERS), help="the analytic laws' rows")
     p.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
@@ -135,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--model: {err}")
     t0 = time.perf_counter()
     rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.families, not a.no_progress,
-                    tuple(dict.fromkeys(a.refine)))
+                    tuple(dict.fromkeys(a.refine)), tuple(dict.fromkeys(a.laws)))
     print(table(rows))
     print(f"\n{a.starts} held-out seeds per row, model {a.model}, "
           f"{time.perf_counter() - t0:.0f} s wall on {a.workers} workers")

@@ -13,7 +13,7 @@ from annvs_controller.laws import INTERACTIONS
 from annvs_msgs_py import defaults
 from annvs_msgs_py.params import Param
 
-LAWS = ("jacobian", "ann")
+LAWS = ("jacobian", "ann", "epipolar")
 FALLBACKS = ("jacobian", "hold")
 
 
@@ -22,7 +22,8 @@ def _adaptive(v: list[float]) -> bool:
 
 
 SCHEMA: list[Param] = [
-    Param("law", "jacobian", "control law: jacobian (Eq. 12) or ann (Eq. 15)", choices=LAWS),
+    Param("law", "jacobian", "control law: jacobian (Eq. 12), ann (Eq. 15) or epipolar (the "
+          "paper's hybrid task, Eq. 13: rotation first)", choices=LAWS),
     Param("model_path", "", "law ann: the model file (safetensors); \"\" = the shipped "
           "models/ann.safetensors", expect="a readable model file (law ann)"),
     Param("fallback", "jacobian", "law ann, inputs far outside the training range: use the "

@@ -140,7 +140,8 @@ class ScenarioSpace:
     Desired camera pose in the target frame: distance to the target centre (m), off-axis shift
     of its optical centre (x, y, m), roll about the optical axis and tilt about its x and y
     axes (rad). Start: the envelope of ``random_scenario`` (angle rad, shift m per axis) with
-    probability 1 - ``wide``, else the wide one.
+    probability 1 - ``wide``, else the wide one; with ``start_roll`` (lo, hi, rad) it is also
+    rolled about the desired camera's optical axis by ±lo..hi (the "large roll" family).
     """
 
     target_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -153,6 +154,7 @@ class ScenarioSpace:
     wide: float = 0.0
     start: tuple[float, float] = (np.radians(30), 0.15)
     wide_start: tuple[float, float] = (np.radians(45), 0.25)
+    start_roll: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -184,6 +186,7 @@ FAMILIES: dict[str, Family] = {
     "noise": Family(noisy=1.0),
     "focal ±5 %": Family(focal=0.05, focal_extremes=True),
     "workspace": Family(WORKSPACE, moving=0.3, noisy=0.25, focal=0.05),
+    "large roll": Family(ScenarioSpace(start_roll=(np.radians(60), np.radians(170)))),
 }
 """``annvs-bench`` rows: one thing varied at a time, then all of them (the training mix)."""
 
@@ -234,6 +237,9 @@ def sample_scenario(
             axis = rng.normal(size=3)
             offset = np.eye(4)
             offset[:3, :3] = pin.exp3(axis / np.linalg.norm(axis) * rng.uniform(0, max_angle))
+            if space.start_roll[1] > 0:  # drawn only here: the other families' draws unchanged
+                roll = rng.uniform(*space.start_roll) * rng.choice([-1.0, 1.0])
+                offset[:3, :3] = pin.exp3(np.array([0.0, 0.0, roll])) @ offset[:3, :3]
             offset[:3, 3] = rng.uniform(-max_shift, max_shift, 3)
             if not visible_with_margin(camera, P_world, T_star @ offset):
                 continue

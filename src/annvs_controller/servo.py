@@ -52,6 +52,11 @@ def make_law(params: ServoParams, robot, camera: CentralCamera, mlp=None) -> Law
                            params.max_joint_velocity, adaptive, params.joint_margin)
     if params.law == "jacobian":
         return jacobian
+    if params.law == "epipolar":
+        from annvs_controller.epipolar_law import EpipolarLaw
+
+        return EpipolarLaw(robot, camera, params.gain, params.max_joint_velocity,
+                           params.joint_margin)
     from annvs_controller.ann import ANNLaw
 
     if params.tracking_gain and getattr(mlp, "structure", "") == "direct":

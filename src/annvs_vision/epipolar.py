@@ -121,7 +121,7 @@ def quadric_family_dim(P: np.ndarray, tol: float = 1e-9) -> int:
     points and any two camera centres exists: the 8-point estimate of F is then undetermined."""
     x, y, z = np.asarray(P, dtype=float).reshape(3, -1)
     M = np.column_stack([x * x, y * y, z * z, x * y, y * z, z * x, x, y, z, np.ones_like(x)])
-    s = np.linalg.svd(M, compute_uv=False)
+    s = np.linalg.svd(M / np.linalg.norm(M, axis=0), compute_uv=False)
     return 10 - int(np.sum(s > tol * s[0]))
 
 
@@ -137,3 +137,107 @@ def _underdetermined(p1: np.ndarray, p2: np.ndarray, rank_tol: float) -> bool:
     s = np.linalg.svd(A, compute_uv=False)
     s = np.concatenate([s, np.zeros(9 - len(s))]) if len(s) < 9 else s
     return bool(s[7] < rank_tol * s[0])
+
+
+def normalised_points(uv: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """3xN normalised image coordinates K⁻¹·(u, v, 1) of 2xN pixels (the rays of the points in
+    the camera frame, at depth 1)."""
+    uv = np.asarray(uv, dtype=float).reshape(2, -1)
+    return np.linalg.solve(K, np.vstack([uv, np.ones(uv.shape[1])]))
+
+
+def _project_essential(E: np.ndarray) -> np.ndarray:
+    """The nearest essential matrix (singular values 1, 1, 0) to E (Frobenius)."""
+    U, _, Vt = np.linalg.svd(E)
+    return U @ np.diag([1.0, 1.0, 0.0]) @ Vt
+
+
+def _sampson(E: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> float:
+    """Sum of the squared Sampson distances of the pairs (x1, x2) to x2ᵀ E x1 = 0."""
+    Ex1, Etx2 = E @ x1, E.T @ x2
+    r = np.einsum("in,in->n", x2, Ex1)
+    d = Ex1[0] ** 2 + Ex1[1] ** 2 + Etx2[0] ** 2 + Etx2[1] ** 2
+    return float(np.sum(r * r / np.maximum(d, 1e-300)))
+
+
+def essential_matrix(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """Paper Sec. 2.2 with the camera calibrated: E = K2ᵀ·H·K1 = [t]x R, from N >= 8 pairs of
+    normalised points x1 (view 1), x2 (view 2), 3xN, with x2ᵀ E x1 = 0 (X2 = R X1 + t).
+
+    The 8-point system A·vec(E) = 0 (Eq. 17's U1, U2 in normalised coordinates). For points in
+    general position its null space is one vector; for the vertices of a box (our default target)
+    it is two (a critical configuration of the uncalibrated 8-point method, see
+    ``quadric_family_dim``), and the calibration picks the one member of that pencil that is an
+    essential matrix. So: over the pencil of the two smallest singular vectors E(a) =
+    cos a·E1 + sin a·E2, the real roots of det E(a) = 0 (a cubic in tan a), each projected onto
+    the essential matrices (singular values 1, 1, 0), the one with the least Sampson error on all
+    pairs. Returns E with unit singular values (its sign and t's scale are not observable).
+    """
+    A = np.einsum("in,jn->nij", x2, x1).reshape(x1.shape[1], 9)
+    _, _, Vt = np.linalg.svd(A)
+    E1, E2 = Vt[-1].reshape(3, 3), Vt[-2].reshape(3, 3)
+    # det(c·E1 + s·E2) = s³·det(E2)·p(c/s) for the cubic p; sampled at four points, fitted exactly
+    ts = np.array([-1.0, 0.0, 1.0, 2.0])
+    dets = [np.linalg.det(E1 * t + E2) for t in ts]
+    roots = np.roots(np.polyfit(ts, dets, 3))
+    candidates = [E1] + [E1 * r.real + E2 for r in roots if abs(r.imag) < 1e-9 * (1 + abs(r))]
+    projected = [_project_essential(E) for E in candidates]
+    return min(projected, key=lambda E: _sampson(E, x1, x2))
+
+
+def decompose_essential(E: np.ndarray, x1: np.ndarray, x2: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """(R, t) with X2 = R X1 + t, |t| = 1, from the essential matrix E = [t]x R and the pairs
+    (x1, x2) (3xN normalised): of the four decompositions (R = U W Vᵀ or U Wᵀ Vᵀ, t = ±u3; Hartley
+    & Zisserman, Result 9.19) the one that puts the most points in front of both cameras
+    (cheirality; OpenCV's ``recoverPose`` does the same)."""
+    U, _, Vt = np.linalg.svd(E)
+    U = U * np.sign(np.linalg.det(U))
+    Vt = Vt * np.sign(np.linalg.det(Vt))
+    W = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    best, best_n = None, -1
+    for R in (U @ W @ Vt, U @ W.T @ Vt):
+        for t in (U[:, 2], -U[:, 2]):
+            n = int(np.sum(_in_front(R, t, x1, x2)))
+            if n > best_n:
+                best, best_n = (R, t), n
+    return best
+
+
+def _in_front(R: np.ndarray, t: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """Per pair: the point triangulated (midpoint of the two rays) lies in front of both cameras."""
+    # depths z1, z2 minimising |z1·R·x1 + t - z2·x2| per point (2x2 normal equations)
+    a, b = R @ x1, x2
+    aa, bb, ab = (a * a).sum(0), (b * b).sum(0), (a * b).sum(0)
+    at, bt = t @ a, t @ b
+    det = aa * bb - ab * ab
+    z = np.array([(ab * bt - bb * at), (aa * bt - ab * at)]) / np.where(det > 0, det, np.inf)
+    return (z[0] > 0) & (z[1] > 0)
+
+
+def _kabsch(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """The rotation R minimising Σ|R·a_k − b_k|² over the columns of A, B (3xN; Wahba's
+    problem, by the SVD of B·Aᵀ)."""
+    U, _, Vt = np.linalg.svd(B @ A.T)
+    return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+
+
+def rotation_from_points(X1: np.ndarray, X2: np.ndarray) -> np.ndarray:
+    """R of X2 = R·X1 + t from the same 3xN points in two camera frames (m), about their
+    centroids (Kabsch)."""
+    return _kabsch(X1 - X1.mean(axis=1, keepdims=True), X2 - X2.mean(axis=1, keepdims=True))
+
+
+def rotation_from_rays(x1: np.ndarray, x2: np.ndarray) -> tuple[np.ndarray, float]:
+    """The rotation R that best maps the rays of view 1 onto those of view 2 (both 3xN
+    normalised points, made unit), as if the two views shared their centre (t = 0: the
+    infinite homography K2·R·K1⁻¹ relates the images), by the Kabsch/Wahba SVD; and the RMS
+    angle (rad) between R·x1 and x2, which is the parallax that a baseline adds. Exact at the
+    goal, where the baseline vanishes and E is undefined."""
+    b1 = x1 / np.linalg.norm(x1, axis=0)
+    b2 = x2 / np.linalg.norm(x2, axis=0)
+    R = _kabsch(b1, b2)
+    Rb1 = R @ b1
+    angles = np.arctan2(np.linalg.norm(np.cross(Rb1, b2, axis=0), axis=0),
+                        np.einsum("in,in->n", Rb1, b2))
+    return R, float(np.sqrt(np.mean(angles**2)))
