@@ -125,6 +125,28 @@ def test_run_all_with_the_shipped_ann_converges(ros, tmp_path):
 
 
 
+def test_run_all_with_the_epipolar_law_converges_wrist_first(ros, tmp_path):
+    """The paper's two phases through ROS: the wrist's joint rates lead in the first 0.25 s of
+    motion, the arm's later (paper Fig. 6), and annvs-plot draws them (phases.png)."""
+    from annvs_bag.plot import joint_rates, load
+
+    proc = run_all(ros, tmp_path / "run", "--law", "epipolar", "--image-rate", "0",
+                   "--real-time-factor", "0.5")
+    output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, output
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["law"] == "epipolar" and summary["final_error_px"] < 0.5
+    t, Q = joint_rates(load(summary["bag"]))
+    t = t - t[np.flatnonzero(np.abs(Q).sum(axis=1) > 0)[0]]
+    first, later = (t >= 0) & (t < 0.25), (t >= 0.5) & (t < 2.0)
+    assert np.abs(Q[first, 3:]).sum() > 2 * np.abs(Q[first, :3]).sum()
+    assert np.abs(Q[later, :3]).sum() > np.abs(Q[later, 3:]).sum()
+    plots = subprocess.run([sys.executable, "-m", "annvs_bag.plot", summary["bag"], "--out",
+                            str(tmp_path / "plots")], capture_output=True, text=True, env=ros.env,
+                           timeout=120)
+    assert plots.returncode == 0 and (tmp_path / "plots" / "phases.png").is_file(), plots
+
+
 def test_run_all_tracks_a_moving_target_and_plots_it(ros, tmp_path):
     proc = run_all(ros, tmp_path / "run", "--target-motion", "linear", "--target-speed", "0.05",
                    "--max-time", "12", "--image-rate", "0",  # (images: the image tests)

@@ -4,10 +4,12 @@
 ``features.png`` (feature trajectories in the image plane, desired positions marked; paper
 Fig. 5), ``joint_velocity.png`` (joint velocity commands, waist/shoulder/elbow and the three
 wrist joints; paper Fig. 6), ``error.png`` (feature error norm, log scale), ``epipoles.png``
-(both epipoles over time), ``scene3d.png`` (the arm at start and end, the camera's path, the
-target points; ``annvs_bag.scene3d``) and, when the target moved, ``tracking.png`` (the tracking
-error on a linear scale over the target's speed and the servo's estimate of the target-induced
-feature rate). Times are header stamps (sim time), from the first message.
+(both epipoles over time), ``phases.png`` (the arm's and the wrist's joint-rate norms and the
+camera's rotation and translation errors: the two phases of the paper's Fig. 6),
+``scene3d.png`` (the arm at start and end, the camera's path, the target points;
+``annvs_bag.scene3d``) and, when the target moved, ``tracking.png`` (the tracking error on a
+linear scale over the target's speed and the servo's estimate of the target-induced feature
+rate). Times are header stamps (sim time), from the first message.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from annvs_msgs_py.schemas import SchemaError, message_class  # noqa: E402
 
 WANTED = (
     topics.FEATURES, topics.FEATURES_DESIRED, topics.JOINT_COMMAND, topics.SERVO_STATUS,
-    topics.EPIPOLES, topics.TARGET_POSE,
+    topics.EPIPOLES, topics.TARGET_POSE, topics.CAMERA_POSE,
 )
 MOVED_M = 1e-3  # the target "moved" when it went further than this (m)
 
@@ -93,13 +95,8 @@ def plot_features(data: dict, out: Path) -> Path:
 
 def plot_joint_velocity(data: dict, out: Path, t0: float) -> Path:
     """Paper Fig. 6: commanded joint velocities, joints 1-3 and wrist joints 4-6."""
-    msgs = data[topics.JOINT_COMMAND]
-    t = np.array([s for s, _ in msgs]) - t0
-    Q = np.full((len(msgs), len(topics.JOINT_NAMES)), np.nan)
-    for k, (_, m) in enumerate(msgs):
-        for name, v in zip(m.name, m.velocity, strict=False):
-            if name in topics.JOINT_NAMES:
-                Q[k, topics.JOINT_NAMES.index(name)] = v
+    t, Q = joint_rates(data)
+    t = t - t0
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 6))
     for ax, idx, title in (
         (axes[0], range(0, 3), "waist, shoulder, elbow"), (axes[1], range(3, 6), "wrist"),
@@ -109,6 +106,49 @@ def plot_joint_velocity(data: dict, out: Path, t0: float) -> Path:
         _label(ax, "q̇ [rad/s]", f"Joint velocity commands: {title}")
     axes[1].set_xlabel("t [s]")
     return _save(fig, out / "joint_velocity.png")
+
+
+def joint_rates(data: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(t, commanded joint velocities K x 6, rad/s, NaN where a joint is missing)."""
+    msgs = data.get(topics.JOINT_COMMAND, [])
+    Q = np.full((len(msgs), len(topics.JOINT_NAMES)), np.nan)
+    for k, (_, m) in enumerate(msgs):
+        for name, v in zip(m.name, m.velocity, strict=False):
+            if name in topics.JOINT_NAMES:
+                Q[k, topics.JOINT_NAMES.index(name)] = v
+    return np.array([s for s, _ in msgs]), Q
+
+
+def pose_errors(data: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, rotation error deg, translation error mm) of /camera/pose to the last camera pose of
+    the bag (the goal, when the run converged); from the bag alone, whatever the law."""
+    msgs = data.get(topics.CAMERA_POSE, [])
+    if not msgs:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    p = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in msgs])
+    q = np.array([[m.pose.orientation.w, m.pose.orientation.x, m.pose.orientation.y,
+                   m.pose.orientation.z] for _, m in msgs])
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    cos_half = np.clip(np.abs(q @ q[-1]), 0.0, 1.0)  # the angle between unit quaternions
+    return (np.array([s for s, _ in msgs]), np.degrees(2 * np.arccos(cos_half)),
+            1e3 * np.linalg.norm(p - p[-1], axis=1))
+
+
+def plot_phases(data: dict, out: Path, t0: float) -> Path:
+    """The servo's two phases (paper Fig. 6): the joint-rate norms of joints 1-3 and of the
+    wrist (4-6), and the camera's rotation and translation errors to its final pose."""
+    t, Q = joint_rates(data)
+    tp, rot, trans = pose_errors(data)
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 6))
+    axes[0].plot(t - t0, np.linalg.norm(np.nan_to_num(Q[:, :3]), axis=1),
+                 label="waist, shoulder, elbow")
+    axes[0].plot(t - t0, np.linalg.norm(np.nan_to_num(Q[:, 3:]), axis=1), label="wrist")
+    _label(axes[0], "|q̇| [rad/s]", "Joint rates: the arm and the wrist")
+    axes[1].plot(tp - t0, rot, label="rotation [deg]")
+    axes[1].plot(tp - t0, trans, label="translation [mm]")
+    _label(axes[1], "error", "Camera pose to its final pose")
+    axes[1].set_xlabel("t [s]")
+    return _save(fig, out / "phases.png")
 
 
 def error_series(data: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -227,6 +267,7 @@ def plot_bag(path: str | Path, out: str | Path) -> list[Path]:
         written.append(plot_features(data, out))
     if data.get(topics.JOINT_COMMAND):
         written.append(plot_joint_velocity(data, out, t0))
+        written.append(plot_phases(data, out, t0))
     t, e = error_series(data)
     if e.size:
         written.append(plot_error(t, e, out, t0))
