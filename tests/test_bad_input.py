@@ -84,6 +84,7 @@ ROWS = [  # (id, main, argv, what the message must name)
     ("sim-rtf-zero", SIM, [ROS, "-p", "real_time_factor:=0.0"], r"'real_time_factor'"),
     ("sim-rtf-text", SIM, [ROS, "-p", "real_time_factor:=fast"], r"'real_time_factor'"),
     ("sim-initial-q", SIM, [ROS, "-p", "initial_q:=[9.0,0.0,0.0,0.0,0.0,0.0]"], r"'initial_q'"),
+    ("sim-initial-q-two", SIM, [ROS, "-p", "initial_q:=[1.0,2.0]"], r"'initial_q'.*6 finite"),
     ("sim-camera-mount", SIM, [ROS, "-p", "camera_mount:=[5.0,0.0,0.0,0.0,0.0,0.0]"],
      r"'camera_mount'"),
     ("camera-rate-1e-300", CAMERA, [ROS, "-p", "rate:=1e-300"], r"parameter 'rate'"),

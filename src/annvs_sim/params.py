@@ -10,6 +10,7 @@ from annvs_msgs_py.params import Param
 SCHEMA: list[Param] = [
     Param("initial_q", list(defaults.INITIAL_Q), "start joint angles (rad, 6); default: the "
           "default scenario's start (run_all passes its scenario's)",
+          check=lambda v: len(v) == 6 and all(math.isfinite(x) for x in v),
           expect="6 finite joint angles inside qlim"),
     Param("rate", defaults.SIM_RATE, "physics rate, Hz of sim time", 500.0, 100_000.0),
     Param("publish_rate", defaults.PUBLISH_RATE, "clock, joint_states, camera/pose rate, Hz of "
