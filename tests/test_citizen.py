@@ -243,3 +243,33 @@ def test_the_shipped_params_file_loads_in_a_namespace_and_integers_are_floats(ro
     rate, publish_rate, commander = (v for v in future.result().values)
     assert (rate.double_value, publish_rate.double_value, commander.string_value) == (
         1000.0, 500.0, "")
+
+
+CLOCK_PROBE = """
+import time, rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+rclpy.init()
+node = Node("clock_probe", parameter_overrides=[Parameter("use_sim_time", value=True)])
+t0 = time.monotonic()
+while node.get_clock().now().nanoseconds == 0 and time.monotonic() - t0 < 10:
+    rclpy.spin_once(node, timeout_sec=0.01)
+print(time.monotonic() - t0)
+"""
+
+
+def test_a_node_started_beside_running_ones_gets_the_clock_within_a_second(ros):
+    """Localhost-only discovery is unicast: a running participant learns of a new one only when
+    it next announces itself, every 3 s by Fast DDS's default; the new node then had no /clock
+    (the controller's "no clock" hold of the second `make run`) for up to 3 s. annvs's profile
+    announces every 0.2 s."""
+    from rosgraph_msgs.msg import Clock
+
+    clock = ros.collect(Clock, topics.CLOCK)
+    ros.spawn("annvs-sim")
+    assert ros.spin_until(lambda: clock, 15.0)
+    time.sleep(4.0)  # past the sim's initial announcements
+    waits = [float(subprocess.run([sys.executable, "-c", CLOCK_PROBE], env=ros.env,
+                                  capture_output=True, text=True, timeout=30).stdout)
+             for _ in range(5)]
+    assert max(waits) < 1.0, waits
