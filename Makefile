@@ -27,7 +27,7 @@ interfaces: | $(PY)
 	  cd $(CURDIR); \
 	done
 
-# Without ARGS: both laws (Jacobian, shipped ANN) on the default scenario, side by side.
+# Without ARGS: the three laws (Jacobian, shipped ANN, epipolar) on the default scenario, side by side.
 run: $(STAMP)
 	$(PY) run_all.py $(or $(ARGS),--compare)
 

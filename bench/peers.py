@@ -29,6 +29,7 @@ from control_step import Recorder
 from report import Report, add_json_argument
 
 from annvs_controller.ann import SHIPPED_MODEL, ANNLaw
+from annvs_controller.epipolar_law import EpipolarLaw
 from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, Observation, ibvs_velocity
 from annvs_controller.scenarios import default_scenario
@@ -130,6 +131,7 @@ def main() -> None:
     jac = JacobianLaw(robot, camera)
     ann = ANNLaw.load(SHIPPED_MODEL, robot, camera, refine=0)
     refined = ANNLaw.load(SHIPPED_MODEL, robot, camera, refine=ANN_REFINE)
+    epi = EpipolarLaw(robot, camera)
     assert all(ann.step(o).source == "ann" for o in rec.obs), \
         "default-scenario observation outside training range"
     rows_annvs = {
@@ -143,6 +145,7 @@ def main() -> None:
         "ann": lambda: per_call_us(ann.step, rec.obs),
         "ann_refined": lambda: per_call_us(refined.step, rec.obs),
         "ann_ref": lambda: per_call_us(ann.reference_step, rec.obs),
+        "epipolar": lambda: per_call_us(epi.step, rec.obs),
     }
     rounds = []
     for _ in range(a.rounds):
@@ -180,6 +183,8 @@ def main() -> None:
          "correction)", "visp_joint", "ann_refined"),
         ("the same vs `ANNLaw.reference_step` (the step before issue 14)",
          "visp_joint", "ann_ref"),
+        ("ViSP joint step vs `EpipolarLaw.step` (Eq. 13, numpy; the default scenario's states)",
+         "visp_joint", "epipolar"),
     ]
     rep.table("control_step", [("per control step (median over rounds)", "s"),
                                ("ViSP µs", ".1f"), ("annvs µs", ".1f"), ("annvs / ViSP", ".2f")],

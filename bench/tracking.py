@@ -26,6 +26,7 @@ from multiprocessing import get_context
 import numpy as np
 
 from annvs_controller.ann import MAX_REFINE, SHIPPED_MODEL, ANNLaw
+from annvs_controller.epipolar_law import EpipolarLaw
 from annvs_controller.episodes import run_episode, scenario_scene
 from annvs_controller.laws import JacobianLaw
 from annvs_controller.params import ServoParams
@@ -71,8 +72,9 @@ def _run(job: tuple[str, dict, int]) -> dict:
     motion = TargetMotion(s.target_pose, "circular" if kind == "circular" else "linear",
                           case["speed"], DIRECTIONS.get(axis, (1.0, 0, 0)), 0.1, t0, t1)
     jac = JacobianLaw(robot, camera)
-    law = jac if law_name == "jacobian" else ANNLaw.load(_W["model"], robot, camera, jac,
-                                                         refine=_W["refine"])
+    law = {"jacobian": lambda: jac, "epipolar": lambda: EpipolarLaw(robot, camera),
+           "ann": lambda: ANNLaw.load(_W["model"], robot, camera, jac, refine=_W["refine"])
+           }[law_name]()
     r = run_episode(s, law, scenario_scene(s, motion=motion, noise_px=case["noise"], seed=seed),
                     max_time=t1 + 2.0 if kind == "start-stop" else t1, sim=_W["sim"],
                     params=_W["params"], until_converged=False)
@@ -154,7 +156,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--starts", type=int, default=10, help="envelope starts per case")
     p.add_argument("--static", type=int, default=200, help="starts of the static check")
-    p.add_argument("--laws", nargs="+", default=["jacobian", "ann"], choices=["jacobian", "ann"])
+    p.add_argument("--laws", nargs="+", default=["jacobian", "ann"],
+                   choices=["jacobian", "ann", "epipolar"])
     p.add_argument("--noise", nargs="+", type=float, default=[0.0, 0.5])
     p.add_argument("--compensation", choices=["on", "off"], default="on")
     p.add_argument("--integral-gain", type=float, default=0.0,

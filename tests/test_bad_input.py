@@ -137,6 +137,8 @@ ROWS = [  # (id, main, argv, what the message must name)
      r"--ray-address x:y"),
     ("train-ray-without-regenerate", TRAIN, ["--ray-address", "local", "--out",
                                               "{out}/m.safetensors"], r"--regenerate"),
+    ("train-teacher-factored", TRAIN, ["--regenerate", "{out}/m", "--teacher", "epipolar"],
+     r"--teacher epipolar: .*--structure gain"),
     ("bench-starts", BENCH, ["--starts", "0"], r"--starts"),
     ("bench-max-time", BENCH, ["--max-time", "nan"], r"--max-time"),
     ("bench-model", BENCH, ["--model", "{missing}"], r"--model.*missing"),

@@ -235,13 +235,14 @@ def _state_dict(t: dict[str, np.ndarray]) -> dict:
 
 
 def closed_loop(model: Path, seeds, workers: int, progress: bool, max_time: float = 10.0,
-                family: str = "workspace", ray_address: str | None = None):
+                family: str = "workspace", ray_address: str | None = None,
+                teacher: str = "jacobian"):
     """The ANN law alone on ``family``'s scenarios: success rate (static: ‖e‖ < 0.5 px, 3 px
     with noise; moving: ``dataset.TRACKING_SUCCESS_PX``), median steps and final ‖e‖, and the
-    on-policy imitation error (median over starts of the mean |Δq_ANN - Δq_Jacobian| over the
+    on-policy imitation error (median over starts of the mean |Δq_ANN - Δq_teacher| over the
     first 60 iterations, rad) that DAgger is meant to reduce."""
-    cfg = dataset.Config(model=str(model), family=family, converge_px=0.5, max_time=max_time,
-                         noisy_converge_px=3.0, record=False)
+    cfg = dataset.Config(model=str(model), teacher=teacher, family=family, converge_px=0.5,
+                         max_time=max_time, noisy_converge_px=3.0, record=False)
     res = dataset.collect(seeds, cfg, workers, progress, desc="closed loop",
                           ray_address=ray_address)
     return {"success": float(np.mean([r["success"] for r in res])), "starts": len(res),
@@ -260,7 +261,8 @@ def write_card(path: Path, result: TrainResult, cfg: TrainConfig | FactorConfig,
         "paper": "Al-Junaid 2015, Eq. 15 (inputs/outputs), Eq. 16 (loss)",
         "inputs": list(INPUT_NAMES), "input_units": "px (s, s - s*), rad (q, dq_prev), px/s (edot)",
         "outputs": [f"dq{i}" for i in range(1, 7)],
-        "output_meaning": "Jacobian-law joint change over one frame before saturation, rad",
+        "output_meaning": f"{patterns.meta.get('law', {}).get('name', 'jacobian').capitalize()}"
+                          "-law joint change over one frame before saturation, rad",
         "structure": cfg.structure,
         "layers": {f: [n_in, *cfg.hidden, n_out] for f, (n_in, n_out) in FACTOR_SHAPES.items()}
         if cfg.structure == "factored" else [N_INPUTS, *cfg.hidden, output_size(cfg.structure)],
@@ -322,23 +324,26 @@ def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult,
            cfg: TrainConfig | FactorConfig, rounds: int, episodes: int, workers: int,
            progress: bool, val_seeds, family: str = "workspace",
            synthetic: tuple | None = None, ray_address: str | None = None) -> tuple:
-    """DAgger rounds from ``model`` (already saved) on ``family``: returns (patterns, result,
-    history rows, histories)."""
+    """DAgger rounds from ``model`` (already saved) on ``family``, labelled by the patterns'
+    teacher (their ``meta['law']['name']``): returns (patterns, result, history rows,
+    histories)."""
+    teacher = patterns.meta.get("law", {}).get("name", "jacobian")
     rows = [{"round": 0, "patterns": int(len(patterns.X)),
              **closed_loop(model, val_seeds, workers, progress, family=family,
-                           ray_address=ray_address)}]
+                           ray_address=ray_address, teacher=teacher)}]
     histories = [result.history]
     for r in range(1, rounds + 1):
         seeds = range(DAGGER_SEED_START + (r - 1) * episodes, DAGGER_SEED_START + r * episodes)
-        new, _ = dataset.build(seeds, dataset.Config(model=str(model), family=family), workers,
-                               progress, desc=f"DAgger {r}", ray_address=ray_address)
+        new, _ = dataset.build(seeds, dataset.Config(model=str(model), teacher=teacher,
+                                                     family=family),
+                               workers, progress, desc=f"DAgger {r}", ray_address=ray_address)
         patterns = patterns + new
         result = train_model(patterns, cfg, progress, result.tensors, synthetic)
         save_model(model, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
         histories.append(result.history)
         rows.append({"round": r, "patterns": int(len(patterns.X)),
                      **closed_loop(model, val_seeds, workers, progress, family=family,
-                                   ray_address=ray_address)})
+                                   ray_address=ray_address, teacher=teacher)})
         if progress:
             print(f"DAgger round {r}: {rows[-1]}")
     return patterns, result, rows, histories
@@ -347,17 +352,23 @@ def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult,
 def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes: int = 200,
                val_starts: int = 100, cfg: TrainConfig | FactorConfig = FactorConfig(),
                workers: int = 2, progress: bool = True, patterns_out: Path | None = None,
-               family: str = "workspace", ray_address: str | None = None) -> dict:
-    """The shipped model from nothing on ``family``'s scenarios: patterns (and, ``factored``,
+               family: str = "workspace", ray_address: str | None = None,
+               teacher: str = "jacobian") -> dict:
+    """The shipped model from nothing on ``family``'s scenarios, taught by ``teacher``
+    (``dataset.TEACHERS``): patterns (and, ``factored``,
     synthetic states), training, DAgger; writes ``out/ann.*`` (and the aggregated patterns to
     ``patterns_out`` if given). ``ray_address``: the episodes run as Ray tasks
     (``dataset.collect``; the same patterns, so the same model)."""
+    if teacher != "jacobian" and cfg.structure == "factored":
+        raise ValueError(f"teacher {teacher!r}: the factored network's factors are the Jacobian "
+                         "law's (A = J_θ⁻¹, B = −λ·dt·L⁺, factors.py); use --structure gain or "
+                         "direct")
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     model = out / "ann.safetensors"
     seeds = range(dataset.SEED_START, dataset.SEED_START + episodes)
-    patterns, _ = dataset.build(seeds, dataset.Config(family=family), workers, progress,
-                                ray_address=ray_address)
+    patterns, _ = dataset.build(seeds, dataset.Config(family=family, teacher=teacher), workers,
+                                progress, ray_address=ray_address)
     synthetic = None
     if cfg.structure == "factored":
         synthetic = dataset.synthetic_states(
@@ -378,6 +389,7 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
              "dagger": {"rounds": rows, "episodes_per_round": dagger_episodes,
                         "validation_seeds": [val_seeds.start, val_seeds.stop - 1]},
              "regenerate": {"episodes": episodes, "workers": workers, "family": family,
+                            "teacher": teacher,
                             "seconds": round(time.perf_counter() - t0, 1)}}
     write_card(model, result, cfg, patterns, extra)
     if patterns_out is not None:
@@ -400,6 +412,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="network structure (ann.py); default factored")
     p.add_argument("--family", default="workspace", choices=list(FAMILIES),
                    help="scenario family of the servo runs (scenarios.FAMILIES)")
+    p.add_argument("--teacher", default="jacobian", choices=list(dataset.TEACHERS),
+                   help="--regenerate: the law that labels the patterns (annvs-dataset "
+                        "--teacher); with --data the patterns' own")
     p.add_argument("--hidden", type=int, nargs=2, default=None,
                    help="hidden layer sizes (default: 128 128 factored, 64 64 otherwise)")
     p.add_argument("--epochs", type=int, default=None, help="training epochs")
@@ -420,6 +435,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--ray-address {a.ray_address}: {why}")
     if a.ray_address is not None and not a.regenerate:
         p.error("--ray-address: only with --regenerate")
+    if a.teacher != "jacobian" and a.regenerate and a.structure == "factored":
+        p.error(f"--teacher {a.teacher}: the factored network's factors are the Jacobian law's "
+                "(factors.py); give --structure gain or direct")
     try:
         return _run(p, a)
     except (OSError, ValueError) as err:  # an unreadable pattern file, say
@@ -438,7 +456,7 @@ def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
             extra = regenerate(a.regenerate, a.episodes, a.dagger_rounds, a.dagger_episodes,
                                cfg=cfg, workers=a.workers, progress=progress,
                                patterns_out=a.save_patterns, family=a.family,
-                               ray_address=a.ray_address)
+                               ray_address=a.ray_address, teacher=a.teacher)
         print(json.dumps(extra, indent=1))
         return 0
     if a.data is None:
