@@ -150,24 +150,33 @@ def test_a_killed_recorder_does_not_satisfy_the_wait_for_subscribers(ros, tmp_pa
     def subscribed(name):
         return any(i.node_name == name for i in ros.node.get_subscriptions_info_by_topic(command))
 
-    rec = ros.spawn("annvs-record", {"output": str(tmp_path / "bag1"), **record})
-    assert ros.spin_until(lambda: subscribed("annvs_recorder"), 30), rec.log.read_text()
-    os.killpg(rec.pid, signal.SIGKILL)
-    rec.wait(5)
+    # the controller runs before the recorder dies: a participant started later never hears of
+    # a dead one, this one keeps its subscription matched for its DDS lease (20 s)
     ros.spawn("annvs-controller", {"use_sim_time": False, "wait_for_subscribers": 2})
     q = feeder.sc.q0
     uvz = feeder.features(q)[3]
-    assert feeder.send_until(q, uvz, lambda s: s["message"] == (
-        f"holding: waiting for 2 live subscribers on {command}"), timeout=30)
+    assert feeder.send_until(q, None, lambda s: s["message"] == "holding: no features", 30)
+    rec = ros.spawn("annvs-record", {"output": str(tmp_path / "bag1"), **record})
+    assert ros.spin_until(lambda: subscribed("annvs_recorder"), 30), rec.log.read_text()
+    ros.spin_for(1.0)  # the controller's participant learns of it too
+    os.killpg(rec.pid, signal.SIGKILL)
+    rec.wait(5)
+    # restarted under its name, recording another topic: it answers for the dead one's
+    # subscription, which must still not count
+    again = ros.spawn("annvs-record", {"output": str(tmp_path / "bag0"), "include": "^/clock$"})
+    assert ros.spin_until(lambda: ros.node.get_node_names().count("annvs_recorder") == 2, 30), \
+        again.log.read_text()
+    assert feeder.send_until(q, uvz, lambda s: s["message"].startswith(
+        f"holding: waiting for 2 live subscribers on {command} (/annvs_recorder: a name "
+        "shared"), timeout=30), sorted({_status(m)["message"] for m in feeder.status})
     end = time.monotonic() + 3.0
     while time.monotonic() < end:
         feeder.send(q, uvz)
-    # the killed recorder still counts as matched, its node still in the graph (its DDS lease
-    # runs 20 s), so get_subscription_count() would say 2; it answers nothing: no servoing
+    # get_subscription_count() would say 2, and the old rule (its node answers) too
     assert subscribed("annvs_recorder") and "annvs_recorder" in ros.node.get_node_names()
     assert not any(_status(m)["message"] == "servoing" for m in feeder.status)
     assert not any(any(m.velocity) for m in feeder.commands)
-    # a live recorder (another name: the dead one's still answers for nobody) ends the wait
+    # a live recorder (another name) ends the wait
     ros.spawn("annvs-record", {"output": str(tmp_path / "bag2"), **record},
               ["-r", "__node:=annvs_recorder_live"])
     assert feeder.send_until(q, uvz, lambda s: s["message"] == "servoing", timeout=60)

@@ -257,7 +257,10 @@ class ControllerNode(LifecycleNode):
                 if live.count() < n:
                     return self.publish(self.servo.hold(
                         StatusCode.WAITING_FOR_SUBSCRIBERS, now,
-                        f"waiting for {n} live subscribers on {live.topic}"))
+                        f"waiting for {n} live subscribers on {live.topic}"
+                        + (f" ({', '.join(live.shared)}: a name shared by several DDS "
+                           "participants, a killed process's among them until its lease ends)"
+                           if live.shared else "")))
         elif self.waits:  # servoing: the wait is over
             for live, _ in self.waits:
                 live.close()

@@ -9,6 +9,8 @@ from typing import Any
 
 from rclpy.node import Node
 
+GUID_PREFIX = 12  # bytes of an endpoint's GID naming its DDS participant (RTPS GUID prefix)
+
 
 class LiveSubscribers:
     """The subscriptions on ``topic`` (a resolved name) whose node is alive, not only matched.
@@ -19,23 +21,32 @@ class LiveSubscribers:
     subscribed node is asked for its parameter types (the parameter service every rclpy and
     rclcpp node has), and it counts if a request sent in the last ``fresh`` s was answered. The
     answers arrive through the node's executor, so ``count`` must be called from a node that
-    spins (it is: the controller asks on every frame while it waits)."""
+    spins (it is: the controller asks on every frame while it waits).
+
+    An answer names no participant: a node restarted under the killed one's name answers for
+    the dead one's subscriptions too. So a subscription counts only if its participant (the
+    first 12 bytes of its GID, the DDS GUID prefix) is the one participant that serves the
+    node's parameter service; while two share the name (a killed one still in the graph), the
+    name's subscriptions do not count."""
 
     def __init__(self, node: Node, topic: str, period: float = 0.5, fresh: float = 2.0):
         self.node, self.topic, self.period, self.fresh = node, topic, period, fresh
         self._clients: dict[str, Any] = {}
         self._asked: dict[str, tuple[float, Any]] = {}  # node -> (sent, pending future)
         self._answered: dict[str, float] = {}  # node -> when its last answered request was sent
+        self.shared: list[str] = []  # subscribed nodes whose name several participants serve
 
     def count(self) -> int:
         """Subscriptions on the topic whose node answered lately; asks the others again."""
         from rcl_interfaces.srv import GetParameterTypes
 
         now = time.monotonic()
-        subscribed = Counter(i.node_namespace.rstrip("/") + "/" + i.node_name
-                             for i in self.node.get_subscriptions_info_by_topic(self.topic)
-                             if i.node_name != "_NODE_NAME_UNKNOWN_")
-        for name in set(self._clients) - set(subscribed):  # left the graph
+        subscriptions = Counter((i.node_namespace.rstrip("/") + "/" + i.node_name,
+                                 bytes(i.endpoint_gid)[:GUID_PREFIX])
+                                for i in self.node.get_subscriptions_info_by_topic(self.topic)
+                                if i.node_name != "_NODE_NAME_UNKNOWN_")
+        subscribed = {name for name, _ in subscriptions}
+        for name in set(self._clients) - subscribed:  # left the graph
             self.node.destroy_client(self._clients.pop(name))
             self._asked.pop(name, None)
             self._answered.pop(name, None)
@@ -54,8 +65,18 @@ class LiveSubscribers:
                 future = client.call_async(GetParameterTypes.Request())
                 future.add_done_callback(lambda f, name=name, sent=now: self._answer(name, sent, f))
                 self._asked[name] = (now, future)
-        return sum(n for name, n in subscribed.items()
-                   if now - self._answered.get(name, -math.inf) <= self.fresh)
+        servers = {name: self._servers(name) for name in subscribed}
+        self.shared = sorted(name for name, s in servers.items() if len(s) > 1)
+        return sum(n for (name, prefix), n in subscriptions.items()
+                   if now - self._answered.get(name, -math.inf) <= self.fresh
+                   and servers[name] == {prefix})
+
+    def _servers(self, name: str) -> set[bytes]:
+        """The participants (GUID prefixes) serving ``name``'s parameter-types service: the
+        readers of its request topic, by its DDS name (rmw's ``rq/<node>/<service>Request``)."""
+        topic = f"rq{name}/get_parameter_typesRequest"
+        return {bytes(i.endpoint_gid)[:GUID_PREFIX]
+                for i in self.node.get_subscriptions_info_by_topic(topic, no_mangle=True)}
 
     def _answer(self, name: str, sent: float, future) -> None:
         if not future.cancelled() and future.exception() is None:
