@@ -3,7 +3,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint model peers bench clean interfaces
+.PHONY: run test lint model model-epipolar peers bench clean interfaces
 
 $(PY):
 	python3.11 -m venv $(VENV) || python3 -m venv $(VENV)
@@ -39,6 +39,10 @@ test: $(STAMP)
 # factored fits, two DAgger rounds; 22 min on 2 cores, deterministic).
 model: $(STAMP)
 	$(VENV)/bin/annvs-train --regenerate models/ --workers 2
+
+# An ANN taught by the epipolar law (issue 23; not shipped, see README "The epipolar law").
+model-epipolar: $(STAMP)
+	$(VENV)/bin/annvs-train --regenerate models/epipolar/ --teacher epipolar --structure gain --workers 2
 
 # The control step vs ViSP 3.5 (C++): builds shared/peers/visp into build/visp-peer; needs
 # `apt-get install -y libvisp-dev g++ pkg-config` (bench/peers.py says so when they are missing).

@@ -52,9 +52,6 @@ HEADLINES = (
     Headline("Control step: ANN law (the network alone) ÷ ViSP's", "peers/control_step",
              "ViSP joint step vs `ANNLaw.step` (compiled, models/ann.safetensors, the network "
              "alone)", "annvs / ViSP", "≤ 1.0"),
-    Headline("Control step: ANN law (`ann_refine` 2, the default) ÷ ViSP's", "peers/control_step",
-             "the same with `ann_refine` 2 (the node's default: + L, J_θ and the correction)",
-             "annvs / ViSP", "—"),
     Headline("Simulator real-time factor, smooth servoing", "sim_rtf/simulator",
              "smooth 50 Hz commands (0.5 Hz sines)", "real-time factor", "≥ 100x"),
     Headline("ROS loop at 100 Hz: frame → command latency, median (ms)", "loop/latency",

@@ -142,3 +142,16 @@ def test_ray_address_is_checked_and_ray_missing_is_one_line(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray: ImportError
     with pytest.raises(ValueError, match=r"pip install '\.\[ray\]'"):
         dataset.collect([1000], CFG, progress=False, ray_address="local")
+
+
+def test_the_paired_path_ratio_takes_only_the_starts_every_law_solved():
+    from annvs_controller.evaluate import common_path_ratios
+
+    runs = {"a": [{"seed": 0, "success": True, "path_ratio": 1.0},
+                  {"seed": 1, "success": True, "path_ratio": 9.0}],
+            "b": [{"seed": 0, "success": True, "path_ratio": 2.0},
+                  {"seed": 1, "success": False, "path_ratio": 5.0}]}
+    assert common_path_ratios(runs) == {"a": {"common_starts": 1, "path_ratio_common": 1.0},
+                                        "b": {"common_starts": 1, "path_ratio_common": 2.0}}
+    runs["b"][0]["success"] = False
+    assert common_path_ratios(runs)["a"]["common_starts"] == 0

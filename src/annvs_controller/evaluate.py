@@ -12,12 +12,14 @@ target's when it is still in view at ``max_time`` with a mean ‖e‖ over the l
 ``dataset.TRACKING_SUCCESS_PX``.
 
 Per law and family: success rate, median visual samples to converge, median final ‖e‖ (px),
-median final camera pose error (mm, deg), for the ANN the share of steps the fallback (the
-Jacobian law) took, and the paper's own metric (Sec. 5.2): the largest |Δq_ANN - Δq_Jacobian|
-(rad) over the first 60 iterations, both laws' saturated commands at the same states along the
-ANN's closed-loop run (median over starts, and the worst start). The ANN law runs as the
-network alone (``ann r0``) and with the node's default corrections against the forward model
-(``ann r2``, ``ANNLaw.refine``), or with the ``--refine`` counts asked.
+median final camera pose error (mm, deg), the camera path over the straight line (median over
+the law's successes, and paired: over the starts every row of the family solved), for the ANN
+the share of steps the fallback (the Jacobian law) took, and the paper's own metric (Sec. 5.2):
+the largest |Δq_ANN - Δq_Jacobian| (rad) over the first 60 iterations, both laws' saturated
+commands at the same states along the ANN's closed-loop run (median over starts, and the worst
+start). The ANN law runs as the network alone (``ann r0``) and with the node's default
+corrections against the forward model (``ann r2``, ``ANNLaw.refine``), or with the
+``--refine`` counts asked.
 """
 
 from __future__ import annotations
@@ -84,22 +86,37 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
     laws = [(t, None, 0, t) for t in teachers] + [(f"ann r{r}", str(model), r, "jacobian")
                                                   for r in refine]
     for name in families or list(FAMILIES):
+        results = {}
         for law, path, r, teacher in laws:
             cfg = dataset.Config(model=path, teacher=teacher, family=name, converge_px=0.5,
                                  noisy_converge_px=NOISY_CONVERGE_PX, max_time=max_time,
                                  fallback=True, record=False, refine=r,
                                  tracking_gain=TRACKING_GAIN)  # as the node runs
-            res = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}")
-            rows[(name, law)] = summarise(res, path is not None)
+            results[law] = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}")
+            rows[(name, law)] = summarise(results[law], path is not None)
+        for law, row in common_path_ratios(results).items():
+            rows[(name, law)].update(row)
     return rows
+
+
+def common_path_ratios(results: dict[str, list[dict]]) -> dict[str, dict]:
+    """Per law, the median camera path ratio over the starts that every law solved (a paired
+    comparison: each law's own successes differ in difficulty), and how many they are."""
+    solved = set.intersection(*({r["seed"] for r in res if r["success"]}
+                                for res in results.values()))
+    return {law: {"common_starts": len(solved),
+                  "path_ratio_common": float(np.median([r["path_ratio"] for r in res
+                                                        if r["seed"] in solved]))
+                  if solved else float("nan")} for law, res in results.items()}
 
 
 def table(rows: dict) -> str:
     """Markdown table of ``evaluate`` rows."""
     lines = ["| family | law | success | steps (median) | final ‖e‖ px (median) | "
              "pose error mm / deg (median) | camera path / straight line (median) | "
+             "the same, starts all rows solve (median, starts) | "
              "fallback steps | max\\|Δq_ANN−Δq_J\\| first 60 it., rad (median / worst) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for (fam, law), r in rows.items():
         ann = "dq60_median" in r
         dq = f"{r['dq60_median']:.1e} / {r['dq60_worst']:.1e}" if ann else "—"
@@ -107,7 +124,8 @@ def table(rows: dict) -> str:
         lines.append(f"| {fam} | {law} | {100 * r['success']:.1f} % "
                      f"({round(r['success'] * r['starts'])}/{r['starts']}) | {r['steps']:.0f} | "
                      f"{r['final_px']:.3f} | {r['pose_mm']:.2f} / {r['pose_deg']:.3f} | "
-                     f"{r['path_ratio']:.3f} | {fb} | "
+                     f"{r['path_ratio']:.3f} | "
+                     f"{r['path_ratio_common']:.3f} ({r['common_starts']}) | {fb} | "
                      f"{dq} |")
     return "\n".join(lines)
 
