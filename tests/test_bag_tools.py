@@ -117,7 +117,7 @@ def test_plot_draws_the_paper_figures_from_a_recorded_run(ros, tmp_path):
     assert np.allclose(t, 0.02 * np.arange(STEPS), atol=1e-6)
     cli = run(script("annvs-plot"), str(tmp_path / "bag"), "--out", str(tmp_path / "figs"))
     assert cli.returncode == 0, cli.stderr
-    names = {"features.png", "joint_velocity.png", "error.png", "epipoles.png"}
+    names = {"features.png", "joint_velocity.png", "error.png", "epipoles.png", "phases.png"}
     assert {Path(p).name for p in cli.stdout.split()} == names
     for name in names:
         image = matplotlib.image.imread(tmp_path / "figs" / name)

@@ -21,13 +21,15 @@ class LiveSubscribers:
     subscribed node is asked for its parameter types (the parameter service every rclpy and
     rclcpp node has), and it counts if a request sent in the last ``fresh`` s was answered. The
     answers arrive through the node's executor, so ``count`` must be called from a node that
-    spins (it is: the controller asks on every frame while it waits).
+    spins (it is: the controller asks on every frame and watchdog tick while it waits).
 
     An answer names no participant: a node restarted under the killed one's name answers for
     the dead one's subscriptions too. So a subscription counts only if its participant (the
-    first 12 bytes of its GID, the DDS GUID prefix) is the one participant that serves the
-    node's parameter service; while two share the name (a killed one still in the graph), the
-    name's subscriptions do not count."""
+    first 12 bytes of its GID, the DDS GUID prefix) serves the node's parameter service and,
+    where several participants serve one name, is among those this counter saw last: a name is
+    meant to be unique, and the older one is a killed process until its lease ends. (A new
+    participant never learns of a dead one, so the participants of a name seen together at the
+    first count are all alive: two hosts' run_all, say; the owner counts from its start.)"""
 
     def __init__(self, node: Node, topic: str, period: float = 0.5, fresh: float = 2.0):
         self.node, self.topic, self.period, self.fresh = node, topic, period, fresh
@@ -35,6 +37,8 @@ class LiveSubscribers:
         self._asked: dict[str, tuple[float, Any]] = {}  # node -> (sent, pending future)
         self._answered: dict[str, float] = {}  # node -> when its last answered request was sent
         self.shared: list[str] = []  # subscribed nodes whose name several participants serve
+        self._seen: dict[tuple[str, bytes], int] = {}  # (node, participant) -> count() call
+        self._calls = 0
 
     def count(self) -> int:
         """Subscriptions on the topic whose node answered lately; asks the others again."""
@@ -65,11 +69,19 @@ class LiveSubscribers:
                 future = client.call_async(GetParameterTypes.Request())
                 future.add_done_callback(lambda f, name=name, sent=now: self._answer(name, sent, f))
                 self._asked[name] = (now, future)
-        servers = {name: self._servers(name) for name in subscribed}
-        self.shared = sorted(name for name, s in servers.items() if len(s) > 1)
+        self._calls += 1
+        newest = {name: self._newest(name) for name in subscribed}
+        self.shared = sorted(name for name in subscribed if len(self._servers(name)) > 1)
         return sum(n for (name, prefix), n in subscriptions.items()
                    if now - self._answered.get(name, -math.inf) <= self.fresh
-                   and servers[name] == {prefix})
+                   and prefix in newest[name])
+
+    def _newest(self, name: str) -> set[bytes]:
+        """The participants serving ``name`` that this counter saw last (the first call sees
+        them all at once)."""
+        seen = {prefix: self._seen.setdefault((name, prefix), self._calls)
+                for prefix in self._servers(name)}
+        return {prefix for prefix, call in seen.items() if call == max(seen.values())}
 
     def _servers(self, name: str) -> set[bytes]:
         """The participants (GUID prefixes) serving ``name``'s parameter-types service: the
