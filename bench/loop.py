@@ -3,6 +3,7 @@
     .venv/bin/python bench/loop.py                 # camera at 50 and 100 Hz, 10 s each
     .venv/bin/python bench/loop.py --rates 50 --image-rates 0 30   # without, with 30 Hz images
     .venv/bin/python bench/loop.py --rates 100 --baseline /tmp/base/src --repeat 2  # before/after
+    .venv/bin/python bench/loop.py --rates 50 --hogs 2           # beside two busy processes
 
 Starts annvs-sim, annvs-camera (``rate`` = 50 or 100 Hz) and annvs-controller in an isolated
 graph, servos the default scenario and keeps servoing at the goal. A bench node receives both
@@ -14,7 +15,9 @@ commands per second of sim time (achieved rate) and the controller's own compute
 same scenario at the same frame rate, in this process, right after the node run), and the CPU
 each node used (cores, from /proc). With an image rate > 0 another process subscribes to
 /camera/image_raw (1 MB mono8) and counts them. ``--echo`` also runs each case with the
-controller replaced by a bare echo of each frame (the floor of the frame path).
+controller replaced by a bare echo of each frame (the floor of the frame path). ``--hogs N``
+runs N busy processes (a Python loop each) beside the nodes while they are measured; "frames
+answered" is the share of the frames the bench received whose command it received too.
 """
 
 from __future__ import annotations
@@ -84,6 +87,9 @@ spin_node(Echo)
 """
 
 
+HOG = "while True:\n    pass\n"
+
+
 def start_image_reader(env: dict) -> subprocess.Popen:
     """A process subscribing to /camera/image_raw; it prints its count when stopped."""
     return subprocess.Popen([sys.executable, "-c", IMAGE_READER], env=env,
@@ -117,7 +123,7 @@ def cpu_seconds(pid: int) -> float:
 
 
 def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | None = None,
-            echo: bool = False) -> dict:
+            echo: bool = False, hogs: int = 0) -> dict:
     """One loop run; the nodes run the code in ``src`` (another checkout's ``src`` folder, for a
     before/after comparison in one run) or this environment's. ``echo``: the controller is
     replaced by ``ECHO``, which answers each frame with a zero command at once (the controller's
@@ -149,9 +155,12 @@ def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | No
     executor.add_node(node)
     frames: dict[float, float] = {}
     latency, stamps, compute = [], [], []
+    seen = [0]  # frames received
+    hog_procs: list[subprocess.Popen] = []
 
     def on_features(msg: PolygonStamped) -> None:
         frames[convert.from_stamp(msg.header.stamp)] = time.perf_counter()
+        seen[0] += 1
 
     def on_command(msg: JointState) -> None:
         t = convert.from_stamp(msg.header.stamp)
@@ -171,15 +180,22 @@ def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | No
         end = time.monotonic() + 60
         while not latency and time.monotonic() < end:  # start-up, discovery
             executor.spin_once(timeout_sec=0.05)
+        hog_procs += [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(hogs)]
         latency.clear(), stamps.clear(), compute.clear()
+        frames.clear()
+        seen[0] = 0
         reader = start_image_reader(env) if image_rate else None
         cpu0 = [cpu_seconds(p.pid) for p in procs]
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         cpu = [(cpu_seconds(p.pid) - c) / seconds for p, c in zip(procs, cpu0, strict=True)]
+        answered = len(latency) / max(1, seen[0])
         images = stop_image_reader(reader) if reader else 0
     finally:
+        for h in hog_procs:
+            h.kill()
+            h.wait()
         for p in reversed(procs):
             launch.stop(p)
         executor.shutdown()
@@ -188,7 +204,7 @@ def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | No
     lat = np.array(latency) * 1e3
     span = stamps[-1] - stamps[0] if len(stamps) > 1 else float("nan")
     return {"code": (str(src) if src else "this") + (" (echo)" if echo else ""), "rate": rate,
-            "image_rate": image_rate,
+            "image_rate": image_rate, "hogs": hogs, "answered": answered,
             "images": images / seconds,
             "achieved": (len(stamps) - 1) / span, "n": len(lat),
             "median": np.median(lat), "p99": np.percentile(lat, 99),
@@ -206,25 +222,30 @@ def main() -> None:
                    help="also run the nodes of this src folder (e.g. from `git archive main src | "
                         "tar -x -C /tmp/base`: /tmp/base/src), alternating with this code")
     p.add_argument("--repeat", type=int, default=1, help="runs of each code")
+    p.add_argument("--hogs", type=int, default=0,
+                   help="busy processes running beside the nodes while they are measured")
     p.add_argument("--echo", action="store_true",
                    help="also run with the controller replaced by a bare echo of each frame")
     add_json_argument(p)
     args = p.parse_args()
     codes = [args.baseline, None] if args.baseline else [None]
-    rows = [measure(rate, args.seconds, image, src, echo) for rate in args.rates
+    rows = [measure(rate, args.seconds, image, src, echo, args.hogs) for rate in args.rates
             for image in args.image_rates for _ in range(args.repeat) for src in codes
             for echo in ((False, True) if args.echo else (False,))]
     print()
     rep = Report("loop")
     rep.table("latency", [("code", "s"), ("camera rate (Hz)", ".0f"),
                           ("image subscriber: images/s", "s"),
+                          ("busy processes beside", "d"),
                           ("commands/s achieved (sim)", ".1f"), ("frames", "d"),
+                          ("frames answered", ".1%"),
                           ("latency median (ms)", ".2f"), ("latency p99 (ms)", ".2f"),
                           ("Servo.step in the node, median (µs)", ".0f"),
                           ("Servo.step ROS-free, median (µs)", ".0f"), ("node / ROS-free", ".2f"),
                           ("CPU (cores): sim, camera, controller", "s")],
               [(r["code"], r["rate"], f"{r['images']:.1f} (image_rate {r['image_rate']:.0f})"
-                if r["image_rate"] else "none", r["achieved"], r["n"], r["median"], r["p99"],
+                if r["image_rate"] else "none", r["hogs"], r["achieved"], r["n"], r["answered"],
+                r["median"], r["p99"],
                 r["compute"], r["ros_free"], r["compute"] / r["ros_free"],
                 ", ".join(f"{c:.2f}" for c in r["cpu"])) for r in rows])
     rep.write(args.json)

@@ -259,7 +259,8 @@ class ControllerNode(LifecycleNode):
                         StatusCode.WAITING_FOR_SUBSCRIBERS, now,
                         f"waiting for {n} live subscribers on {live.topic}"
                         + (f" ({', '.join(live.shared)}: a name shared by several DDS "
-                           "participants, a killed process's among them until its lease ends)"
+                           "participants; the newest counts, an older one may be a killed "
+                           "process until its lease ends)"
                            if live.shared else "")))
         elif self.waits:  # servoing: the wait is over
             for live, _ in self.waits:
@@ -272,6 +273,8 @@ class ControllerNode(LifecycleNode):
     @locked
     def watchdog(self) -> None:
         self.take_inputs()
+        for live, _ in self.waits:  # keeps the counters' view of the graph current
+            live.count()
         cmd = self.servo.watchdog(self.now()) if self.servo is not None else None
         if cmd is not None:
             self.publish(cmd)
