@@ -19,7 +19,8 @@ class LiveSubscribers:
     participant's lease runs out (20 s with Fast DDS's default): ``get_subscription_count``
     counts them. Here a subscription counts only while its node answers: every ``period`` s each
     subscribed node is asked for its parameter types (the parameter service every rclpy and
-    rclcpp node has), and it counts if a request sent in the last ``fresh`` s was answered. The
+    rclcpp node has; a request unanswered is given ``fresh`` s before another is sent), and it
+    counts if a request sent in the last ``fresh`` s was answered. The
     answers arrive through the node's executor, so ``count`` must be called from a node that
     spins (it is: the controller asks on every frame and watchdog tick while it waits).
 
@@ -56,14 +57,15 @@ class LiveSubscribers:
             self._answered.pop(name, None)
         for name in subscribed:
             sent, future = self._asked.get(name, (-math.inf, None))
-            if now - sent < self.period:
-                continue
+            pending = future is not None and not future.done()
+            if now - sent < (self.fresh if pending else self.period):
+                continue  # an answer may take up to ``fresh`` s (a loaded machine)
             client = self._clients.get(name)
             if client is None:
                 client = self._clients[name] = self.node.create_client(
                     GetParameterTypes, name + "/get_parameter_types")
-            if future is not None and not future.done():
-                client.remove_pending_request(future)  # unanswered: given up
+            if pending:
+                client.remove_pending_request(future)  # unanswered for ``fresh`` s: given up
                 self._asked[name] = (sent, None)
             if client.service_is_ready():
                 future = client.call_async(GetParameterTypes.Request())
