@@ -299,6 +299,9 @@ def ray_session(address: str, workers: int = 2):
         except OSError as err:
             raise ValueError(f"--ray-address {address}: cannot reach {host}:{port} "
                              f"({err.strerror or err})") from None
+    if address not in ("local", "auto") and not address.startswith("ray://") and (
+            why := ray_token_error(address)):
+        raise ValueError(f"--ray-address {address}: {why}")
     try:
         ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR", **kw)
     except Exception as err:  # noqa: BLE001 (ConnectionError, RuntimeError, ...: say which)
@@ -308,6 +311,36 @@ def ray_session(address: str, workers: int = 2):
         yield ray
     finally:
         ray.shutdown()
+
+
+def ray_token_error(address: str) -> str:
+    """Why the Ray cluster at ``address`` (HOST:PORT of its head) refuses this process ('' if
+    it does not), asked of its GCS in about a second (``ray.init`` retries for 20 s).
+
+    Ray 2.60's ``ray start --head`` turns token authentication on and keeps its token in
+    ``~/.ray/auth_token`` (``ray get-auth-token`` prints it), but a driver given an address
+    sends it only with ``RAY_AUTH_MODE=token``. So, as Ray itself does for a local cluster,
+    token mode is turned on here when this machine has a token (``RAY_AUTH_TOKEN``,
+    ``RAY_AUTH_TOKEN_PATH`` or ``~/.ray/auth_token``) and ``RAY_AUTH_MODE`` is unset. Ray has
+    no public API for either step: the two calls below are its own (ray._private, ray._raylet)."""
+    from ray._private.authentication.authentication_token_setup import (
+        maybe_enable_token_auth_if_token_available,
+    )
+    from ray._raylet import AuthenticationTokenLoader, GcsClient
+    from ray.exceptions import AuthenticationError
+
+    maybe_enable_token_auth_if_token_available(warn_if_disabled=False)
+    try:
+        GcsClient(address=address)
+    except AuthenticationError:
+        if AuthenticationTokenLoader.instance().has_token(ignore_auth_mode=True):
+            return ("the cluster refused this machine's Ray token (RAY_AUTH_TOKEN, "
+                    "RAY_AUTH_TOKEN_PATH or ~/.ray/auth_token; RAY_AUTH_MODE="
+                    f"{os.environ.get('RAY_AUTH_MODE', 'unset')}): use the head's, "
+                    "printed there by `ray get-auth-token`")
+        return ("the cluster wants its Ray token and this machine has none: put the head's "
+                "(`ray get-auth-token` there) in ~/.ray/auth_token or RAY_AUTH_TOKEN")
+    return ""
 
 
 def _collect_ray(seeds: list[int], cfg: Config, workers: int, address: str, bar) -> list[dict]:

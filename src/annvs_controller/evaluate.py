@@ -25,8 +25,10 @@ corrections against the forward model (``ann r2``, ``ANNLaw.refine``), or with t
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -77,10 +79,12 @@ def summarise(results: list[dict], ann: bool) -> dict:
 def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0,
              families: list[str] | None = None, progress: bool = True,
              refine: tuple[int, ...] = (0, ANN_REFINE),
-             teachers: tuple[str, ...] = ("jacobian", "epipolar")) -> dict:
+             teachers: tuple[str, ...] = ("jacobian", "epipolar"),
+             ray_address: str | None = None) -> dict:
     """Rows keyed (family, law) for the analytic laws ``teachers`` (``dataset.TEACHERS``) and
     the ANN law of ``model`` (with the Jacobian law as its fallback, as the node runs it) with
-    each ``refine`` (``ANNLaw.refine``; law "ann r0" is the network alone)."""
+    each ``refine`` (``ANNLaw.refine``; law "ann r0" is the network alone). ``ray_address``:
+    the episodes run as Ray tasks (``dataset.collect``: the same results, so the same rows)."""
     seeds = held_out(model, n)
     rows = {}
     laws = [(t, None, 0, t) for t in teachers] + [(f"ann r{r}", str(model), r, "jacobian")
@@ -92,7 +96,8 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
                                  noisy_converge_px=NOISY_CONVERGE_PX, max_time=max_time,
                                  fallback=True, record=False, refine=r,
                                  tracking_gain=TRACKING_GAIN)  # as the node runs
-            results[law] = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}")
+            results[law] = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}",
+                                           ray_address=ray_address)
             rows[(name, law)] = summarise(results[law], path is not None)
         for law, row in common_path_ratios(results).items():
             rows[(name, law)].update(row)
@@ -145,8 +150,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--laws", nargs="+", choices=list(dataset.TEACHERS),
                    default=list(dataset.TEACHERS), help="the analytic laws' rows")
     p.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
+    p.add_argument("--ray-address", metavar="ADDR", default=None,
+                   help="run the episodes as Ray tasks: local, auto or HOST:PORT of a cluster "
+                        "(as annvs-dataset --ray-address)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
+    if a.ray_address is not None and (why := dataset.ray_address_error(a.ray_address)):
+        p.error(f"--ray-address {a.ray_address}: {why}")
     if not 1 <= a.starts <= 1000 or a.workers < 1:
         p.error("--starts must be in 1..1000 (seeds 1000+ are training) and --workers >= 1")
     if not (math.isfinite(a.max_time) and 0 < a.max_time <= 600):
@@ -159,11 +169,19 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as err:
         p.error(f"--model: {err}")
     t0 = time.perf_counter()
-    rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.families, not a.no_progress,
-                    tuple(dict.fromkeys(a.refine)), tuple(dict.fromkeys(a.laws)))
+    try:
+        with (dataset.ray_session(a.ray_address, a.workers) if a.ray_address
+              else contextlib.nullcontext()):  # one Ray session for all the collect calls
+            rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.families,
+                            not a.no_progress, tuple(dict.fromkeys(a.refine)),
+                            tuple(dict.fromkeys(a.laws)), a.ray_address)
+    except ValueError as err:  # Ray: a bad token, no cluster there
+        print(f"error: {err}", file=sys.stderr)
+        return 1
     print(table(rows))
+    where = f"{a.workers} workers" if a.ray_address is None else f"Ray {a.ray_address}"
     print(f"\n{a.starts} held-out seeds per row, model {a.model}, "
-          f"{time.perf_counter() - t0:.0f} s wall on {a.workers} workers")
+          f"{time.perf_counter() - t0:.0f} s wall on {where}")
     if a.json:
         a.json.write_text(json.dumps({f"{c} | {law}": r for (c, law), r in rows.items()},
                                      indent=1))
