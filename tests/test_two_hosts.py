@@ -1,6 +1,10 @@
 """Past one machine: the sim in one network namespace, camera and controller in another, joined
 by a veth pair, discovery over the subnet (``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``): two hosts
-as far as DDS can tell. Needs root (CAP_NET_ADMIN) and iproute2; skipped, saying why, without."""
+as far as DDS can tell. Shared memory is off for these processes (a Fast DDS profile with UDPv4
+alone): both namespaces share /dev/shm, and annvs's own profile puts shared memory first; the
+veth's byte counters show the data crossed it (with annvs's profile it did too, 1.70 MB from the
+sim's side in one run: Fast DDS takes shared memory only to participants it sees on its own
+host). Needs root (CAP_NET_ADMIN) and iproute2; skipped, saying why, without."""
 
 import json
 import os
@@ -14,6 +18,25 @@ import pytest
 from annvs_msgs_py import launch
 
 ROOT = Path(__file__).resolve().parents[1]
+UDP_ONLY = """<?xml version="1.0" encoding="UTF-8"?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor><transport_id>udp</transport_id><type>UDPv4</type></transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="udp_only" is_default_profile="true">
+    <rtps>
+      <userTransports><transport_id>udp</transport_id></userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
+</profiles>
+"""
+
+
+def tx_bytes(ns: str, dev: str) -> int:
+    out = subprocess.run(["ip", "-n", ns, "-j", "-s", "link", "show", "dev", dev], check=True,
+                         capture_output=True, text=True).stdout
+    return int(json.loads(out)[0]["stats64"]["tx"]["bytes"])
 
 
 def ip(*args: str) -> None:
@@ -41,17 +64,20 @@ def two_hosts():
             ip("-n", ns, "link", "set", "lo", "up")
             ip("-n", ns, "link", "set", dev, "up", "multicast", "on")
             ip("-n", ns, "route", "add", "224.0.0.0/4", "dev", dev)  # DDS discovery
-        yield a, b
+        yield (a, f"va{tag}"), (b, f"vb{tag}")
     finally:
         for ns in (a, b):
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)
 
 
 def test_sim_on_one_host_camera_and_controller_on_another_converge(two_hosts, tmp_path):
+    profile = tmp_path / "udp_only.xml"
+    profile.write_text(UDP_ONLY)
+    sent0 = {ns: tx_bytes(ns, dev) for ns, dev in two_hosts}
     with launch.reserved_domain_id() as domain:
-        env = launch.ros_env(domain)
+        env = dict(launch.ros_env(domain), FASTRTPS_DEFAULT_PROFILES_FILE=str(profile))
         runs = {}
-        for ns, nodes in zip(two_hosts, ("sim", "camera,controller"), strict=True):
+        for (ns, _), nodes in zip(two_hosts, ("sim", "camera,controller"), strict=True):
             runs[nodes] = subprocess.Popen(
                 ["ip", "netns", "exec", ns, sys.executable, str(ROOT / "run_all.py"),
                  "--nodes", nodes, "--discovery-range", "SUBNET", "--domain-id", str(domain),
@@ -59,10 +85,16 @@ def test_sim_on_one_host_camera_and_controller_on_another_converge(two_hosts, tm
                  "--real-time-factor", "0.5"],  # sim time: the processes may starve at 1
                 env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         outputs = {nodes: p.communicate(timeout=240)[0] for nodes, p in runs.items()}
-    for (nodes, p), ns in zip(runs.items(), two_hosts, strict=True):
+    sent = {ns: tx_bytes(ns, dev) - sent0[ns] for ns, dev in two_hosts}
+    for (nodes, p), (ns, _) in zip(runs.items(), two_hosts, strict=True):
         assert p.returncode == 0, outputs[nodes]
         summary = json.loads((tmp_path / ns / "summary.json").read_text())
         assert summary["converged"] and summary["final_pose_error_mm"] < 2.0
-        print(f"{nodes}: converged in {summary['time_to_converge_s']:.2f} s")
-    assert set(json.loads((tmp_path / two_hosts[0] / "summary.json").read_text())["logs"]) == {
+        print(f"{nodes}: converged in {summary['time_to_converge_s']:.2f} s, "
+              f"{sent[ns] / 1e6:.2f} MB sent over the veth")
+    sim_ns, loop_ns = two_hosts[0][0], two_hosts[1][0]
+    assert set(json.loads((tmp_path / sim_ns / "summary.json").read_text())["logs"]) == {
         "annvs-sim"}  # each host ran only its own nodes
+    # the data crossed the veth: the sim's 100 Hz clock, joint states, camera pose and TF one
+    # way (~100 kB/s of sim time), the commands the other (discovery alone is a few kB/s)
+    assert sent[sim_ns] > 1e6 and sent[loop_ns] > 2e5, sent
