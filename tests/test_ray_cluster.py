@@ -108,11 +108,13 @@ def test_a_wrong_or_missing_token_and_a_stopped_head_say_so_in_one_line(cluster)
              (dict(env, HOME=str(empty)), "wants its Ray token and this machine has none")]
     for case_env, cause in cases:
         p, seconds = run(cmd, case_env)
-        last = p.stderr.strip().splitlines()[-1]
-        assert p.returncode == 1 and cause in last and "ray get-auth-token" in last, p.stderr
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 1 and len(lines) == 1, p.stderr
+        assert cause in lines[0] and "ray get-auth-token" in lines[0], p.stderr
         assert seconds < 15
     host, port = address.rsplit(":", 1)
     down = f"{host}:{free_port()}"  # nothing listens there
     p, seconds = run([*cmd[:-1], down], env)
-    assert p.returncode == 1 and f"--ray-address {down}: cannot reach" in p.stderr, p.stderr
+    assert p.returncode == 1 and p.stderr.strip().splitlines() == [
+        f"error: --ray-address {down}: cannot reach {down} (Connection refused)"], p.stderr
     assert seconds < 15

@@ -313,6 +313,21 @@ def ray_session(address: str, workers: int = 2):
         ray.shutdown()
 
 
+@contextlib.contextmanager
+def _quiet_stderr():
+    """File descriptor 2 to /dev/null meanwhile (what C++ code writes there too)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+        yield
+    finally:
+        sys.stderr.flush()
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def ray_token_error(address: str) -> str:
     """Why the Ray cluster at ``address`` (HOST:PORT of its head) refuses this process ('' if
     it does not), asked of its GCS in about a second (``ray.init`` retries for 20 s).
@@ -329,9 +344,10 @@ def ray_token_error(address: str) -> str:
     from ray._raylet import AuthenticationTokenLoader, GcsClient
     from ray.exceptions import AuthenticationError
 
-    maybe_enable_token_auth_if_token_available(warn_if_disabled=False)
     try:
-        GcsClient(address=address)
+        with _quiet_stderr():  # Ray logs each attempt itself, to fd 2, from C++ and Python
+            maybe_enable_token_auth_if_token_available(warn_if_disabled=False)
+            GcsClient(address=address)
     except AuthenticationError:
         if AuthenticationTokenLoader.instance().has_token(ignore_auth_mode=True):
             return ("the cluster refused this machine's Ray token (RAY_AUTH_TOKEN, "
