@@ -207,7 +207,7 @@ def factored(patterns, tmp_path_factory):
     return path, result, cfg, synthetic
 
 
-def test_factored_model_matches_torch_and_is_reproducible(factored, patterns):
+def test_factored_model_matches_torch_and_is_reproducible(factored, patterns, capsys):
     import torch
 
     path, result, cfg, synthetic = factored
@@ -227,9 +227,11 @@ def test_factored_model_matches_torch_and_is_reproducible(factored, patterns):
     mlp = MLP.load(path)
     np.testing.assert_allclose(mlp(x), ref, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(mlp(x[2]), ref[2], rtol=1e-9, atol=1e-15)
-    again = train.train_model(patterns, cfg, False, synthetic=synthetic)
+    again = train.train_model(patterns, cfg, True, synthetic=synthetic)  # with the progress bar
     for k in result.tensors:
         np.testing.assert_array_equal(again.tensors[k], result.tensors[k])
+    bar = capsys.readouterr().err
+    assert "factored fit (A, B)" in bar and f"{2 * cfg.epochs}/{2 * cfg.epochs}" in bar, bar
 
 
 def pattern_obs(patterns, rows) -> list[Observation]:

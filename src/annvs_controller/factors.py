@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import time
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -40,8 +41,12 @@ def factor_targets(q: np.ndarray, s: np.ndarray, Z: np.ndarray, gain: float = GA
     return A.reshape(len(q), -1), B.reshape(len(s), -1)
 
 
+_EPOCHS = None  # where _fit_one reports each epoch done: a queue (a fork of fit_factors) or None
+
+
 def _fit_one(args: tuple) -> tuple[dict[str, np.ndarray], dict[str, list[float]]]:
-    """One factor: (inputs, targets, validation inputs, targets, cfg, init tensors or None)."""
+    """One factor: (inputs, targets, validation inputs, targets, cfg, init tensors or None);
+    each epoch done is put on ``_EPOCHS`` if set (``fit_factors``'s progress bar)."""
     import torch
 
     from annvs_controller.ann import torch_mlp
@@ -87,18 +92,46 @@ def _fit_one(args: tuple) -> tuple[dict[str, np.ndarray], dict[str, list[float]]
         with torch.no_grad():
             hist["val"].append(float(torch.mean((net(xv) - tv) ** 2)))
         hist["train"].append(total / len(xt))
+        if _EPOCHS is not None:
+            _EPOCHS.put(1)
     sd = net.state_dict()
     out = {f"{w}{i}": sd[f"{2 * (i - 1)}.{k}"].double().numpy() for i in (1, 2, 3)
            for w, k in (("W", "weight"), ("b", "bias"))}
     return {**out, "in_mean": mean, "in_std": std, "out_scale": scale}, hist
 
 
+def _run_fits(jobs: list, workers: int, progress: bool, epochs: int) -> list:
+    """``_fit_one`` of each job, on two forked processes if ``workers`` > 1, with a bar of the
+    epochs they report (the fits' arithmetic is the same with or without it)."""
+    global _EPOCHS
+    from tqdm import tqdm
+
+    ctx = mp.get_context("fork")
+    with tqdm(total=epochs, desc="factored fit (A, B)", unit="epoch", disable=not progress) as bar:
+        _EPOCHS = ctx.SimpleQueue() if progress else None
+        try:
+            if workers <= 1:
+                _EPOCHS = SimpleNamespace(put=bar.update) if progress else None
+                return [_fit_one(j) for j in jobs]
+            with ctx.Pool(2) as pool:  # the workers inherit _EPOCHS
+                result = pool.map_async(_fit_one, jobs)
+                while not result.ready() or (_EPOCHS is not None and not _EPOCHS.empty()):
+                    while _EPOCHS is not None and not _EPOCHS.empty():
+                        bar.update(_EPOCHS.get())
+                    result.wait(0.2)
+                return result.get()
+        finally:
+            _EPOCHS = None
+
+
 def fit_factors(patterns, synthetic: tuple[np.ndarray, np.ndarray, np.ndarray], cfg,
                 is_val: np.ndarray, init: dict[str, np.ndarray] | None = None,
-                workers: int = 2) -> tuple[dict[str, np.ndarray], dict[str, list[float]], float]:
+                workers: int = 2, progress: bool = False,
+                ) -> tuple[dict[str, np.ndarray], dict[str, list[float]], float]:
     """Fit both factors on the patterns' training states plus ``synthetic`` (q, s, Z), validated
     on the patterns' states where ``is_val``; returns (model tensors ``ann.FACTORED_TENSORS``,
-    history: per epoch the mean of the two factors' normalised losses and each one, seconds)."""
+    history: per epoch the mean of the two factors' normalised losses and each one, seconds).
+    ``progress``: a bar of both fits' epochs."""
     t0 = time.perf_counter()
     X = patterns.X
     q = np.vstack([X[~is_val, 32:38], synthetic[0]])
@@ -111,11 +144,8 @@ def fit_factors(patterns, synthetic: tuple[np.ndarray, np.ndarray, np.ndarray], 
                                                  ("W1", "b1", "W2", "b2", "W3", "b3", "in_mean",
                                                   "in_std", "out_scale")})
             for f, j in zip(FACTOR_SHAPES, jobs, strict=True)]
-    if workers > 1:
-        with mp.get_context("fork").Pool(2) as pool:
-            fits = pool.map(_fit_one, jobs)
-    else:
-        fits = [_fit_one(j) for j in jobs]
+    fits = _run_fits(jobs, workers, progress,
+                     2 * (cfg.epochs if init is None else cfg.warm_epochs))
     tensors = {f"{f}.{k}": v for f, (t, _) in zip(FACTOR_SHAPES, fits, strict=True)
                for k, v in t.items()}
     box = np.vstack([X, np.hstack([synthetic[1], np.zeros((len(synthetic[1]),

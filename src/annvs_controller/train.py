@@ -220,7 +220,8 @@ def train_model(patterns: dataset.Patterns, cfg: TrainConfig | FactorConfig, pro
     if cfg.structure != "factored":
         return fit(patterns, cfg, progress, init)
     is_val = validation_episodes(patterns.seeds, cfg.val_frac)[patterns.episode]
-    tensors, hist, seconds = factors.fit_factors(patterns, synthetic, cfg, is_val, init)
+    tensors, hist, seconds = factors.fit_factors(patterns, synthetic, cfg, is_val, init,
+                                                 progress=progress)
     if progress:
         print(f"factored fit: val loss A {hist['a_val'][-1]:.3e}, B {hist['b_val'][-1]:.3e} "
               f"({seconds:.0f} s)")
