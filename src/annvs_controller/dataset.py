@@ -395,6 +395,12 @@ class Patterns:
     meta: dict
     Z: np.ndarray  # (n, 8) point depths at each pattern, m (the teacher's, not a network input)
 
+    @property
+    def teacher(self) -> str:
+        """The law that labelled the patterns (``TEACHERS``; files before it was recorded:
+        the Jacobian law)."""
+        return self.meta.get("law", {}).get("name", "jacobian")
+
     @classmethod
     def from_episodes(cls, results: list[dict], meta: dict) -> Patterns:
         lens = [len(r["X"]) for r in results]

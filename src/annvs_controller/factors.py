@@ -108,17 +108,17 @@ def _run_fits(jobs: list, workers: int, progress: bool, epochs: int) -> list:
 
     ctx = mp.get_context("fork")
     with tqdm(total=epochs, desc="factored fit (A, B)", unit="epoch", disable=not progress) as bar:
-        _EPOCHS = ctx.SimpleQueue() if progress else None
         try:
             if workers <= 1:
                 _EPOCHS = SimpleNamespace(put=bar.update) if progress else None
                 return [_fit_one(j) for j in jobs]
+            _EPOCHS = ctx.SimpleQueue() if progress else None
             with ctx.Pool(2) as pool:  # the workers inherit _EPOCHS
                 result = pool.map_async(_fit_one, jobs)
-                while not result.ready() or (_EPOCHS is not None and not _EPOCHS.empty()):
+                while not result.ready():
+                    result.wait(0.2)  # a worker puts its epochs before it returns: all are in
                     while _EPOCHS is not None and not _EPOCHS.empty():
                         bar.update(_EPOCHS.get())
-                    result.wait(0.2)
                 return result.get()
         finally:
             _EPOCHS = None

@@ -262,8 +262,8 @@ def write_card(path: Path, result: TrainResult, cfg: TrainConfig | FactorConfig,
         "paper": "Al-Junaid 2015, Eq. 15 (inputs/outputs), Eq. 16 (loss)",
         "inputs": list(INPUT_NAMES), "input_units": "px (s, s - s*), rad (q, dq_prev), px/s (edot)",
         "outputs": [f"dq{i}" for i in range(1, 7)],
-        "output_meaning": f"{patterns.meta.get('law', {}).get('name', 'jacobian').capitalize()}"
-                          "-law joint change over one frame before saturation, rad",
+        "output_meaning": f"{patterns.teacher.capitalize()}-law joint change over one frame "
+                          "before saturation, rad",
         "structure": cfg.structure,
         "layers": {f: [n_in, *cfg.hidden, n_out] for f, (n_in, n_out) in FACTOR_SHAPES.items()}
         if cfg.structure == "factored" else [N_INPUTS, *cfg.hidden, output_size(cfg.structure)],
@@ -326,9 +326,9 @@ def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult,
            progress: bool, val_seeds, family: str = "workspace",
            synthetic: tuple | None = None, ray_address: str | None = None) -> tuple:
     """DAgger rounds from ``model`` (already saved) on ``family``, labelled by the patterns'
-    teacher (their ``meta['law']['name']``): returns (patterns, result, history rows,
+    teacher (``Patterns.teacher``): returns (patterns, result, history rows,
     histories)."""
-    teacher = patterns.meta.get("law", {}).get("name", "jacobian")
+    teacher = patterns.teacher
     rows = [{"round": 0, "patterns": int(len(patterns.X)),
              **closed_loop(model, val_seeds, workers, progress, family=family,
                            ray_address=ray_address, teacher=teacher)}]
@@ -361,8 +361,8 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
     ``patterns_out`` if given). ``ray_address``: the episodes run as Ray tasks
     (``dataset.collect``; the same patterns, so the same model)."""
     if teacher != "jacobian" and cfg.structure == "factored":
-        raise ValueError(f"teacher {teacher!r}: the factored network's factors are the Jacobian "
-                         "law's (A = J_θ⁻¹, B = −λ·dt·L⁺, factors.py); use --structure gain or "
+        raise ValueError(f"--teacher {teacher}: the factored network's factors are the Jacobian "
+                         "law's (A = J_θ⁻¹, B = −λ·dt·L⁺, factors.py); give --structure gain or "
                          "direct")
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -436,9 +436,6 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--ray-address {a.ray_address}: {why}")
     if a.ray_address is not None and not a.regenerate:
         p.error("--ray-address: only with --regenerate")
-    if a.teacher != "jacobian" and a.regenerate and a.structure == "factored":
-        p.error(f"--teacher {a.teacher}: the factored network's factors are the Jacobian law's "
-                "(factors.py); give --structure gain or direct")
     try:
         return _run(p, a)
     except (OSError, ValueError) as err:  # an unreadable pattern file, say

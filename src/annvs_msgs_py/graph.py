@@ -72,17 +72,17 @@ class LiveSubscribers:
                 future.add_done_callback(lambda f, name=name, sent=now: self._answer(name, sent, f))
                 self._asked[name] = (now, future)
         self._calls += 1
-        newest = {name: self._newest(name) for name in subscribed}
-        self.shared = sorted(name for name in subscribed if len(self._servers(name)) > 1)
+        servers = {name: self._servers(name) for name in subscribed}
+        self.shared = sorted(name for name, s in servers.items() if len(s) > 1)
+        newest = {name: self._newest(name, s) for name, s in servers.items()}
         return sum(n for (name, prefix), n in subscriptions.items()
                    if now - self._answered.get(name, -math.inf) <= self.fresh
                    and prefix in newest[name])
 
-    def _newest(self, name: str) -> set[bytes]:
-        """The participants serving ``name`` that this counter saw last (the first call sees
-        them all at once)."""
-        seen = {prefix: self._seen.setdefault((name, prefix), self._calls)
-                for prefix in self._servers(name)}
+    def _newest(self, name: str, servers: set[bytes]) -> set[bytes]:
+        """Of the participants ``servers`` serving ``name``, those this counter saw last (the
+        first call sees them all at once)."""
+        seen = {prefix: self._seen.setdefault((name, prefix), self._calls) for prefix in servers}
         return {prefix for prefix, call in seen.items() if call == max(seen.values())}
 
     def _servers(self, name: str) -> set[bytes]:
