@@ -75,9 +75,10 @@ def test_record_replay_record_gives_the_same_messages_at_the_rate_factor(ros, tm
 def test_replay_filters_topics_starts_at_offset_loops_and_makes_clock(ros, tmp_path):
     """Offset skips the stream's first half but not the latched state; loop wraps around."""
     record_live(ros, tmp_path / "a")
-    a = by_topic(tmp_path / "a")["/joint_states"]
-    start = a[0].log_time
-    offset = (a[N // 2].log_time - start) / 1e9
+    bag = by_topic(tmp_path / "a")
+    a = bag["/joint_states"]
+    start = min(bag[t][0].log_time for t in ("/joint_states", "/robot_description"))
+    offset = (a[N // 2].log_time - start) / 1e9  # into the bag: from its first replayed message
     expected = [m.data for m in a if m.log_time >= start + int(offset * 1e9)]
     got = ros.collect(JointState, "/joint_states")
     features = ros.collect(PolygonStamped, "/camera/features")
