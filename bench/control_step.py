@@ -40,6 +40,7 @@ class Recorder:
 
     def __init__(self, law):
         self.law, self.obs = law, []
+        self.feature_motion = law.feature_motion
 
     def step(self, obs: Observation) -> LawStep:
         self.obs.append(obs)

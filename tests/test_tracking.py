@@ -4,11 +4,14 @@ import numpy as np
 import pytest
 
 from annvs_controller import kernels
+from annvs_controller.ann import SHIPPED_MODEL, ANNLaw, NetworkFeatureMotion
 from annvs_controller.episodes import run_episode, scenario_scene
-from annvs_controller.laws import JacobianLaw
+from annvs_controller.laws import JacobianLaw, ModelFeatureMotion
 from annvs_controller.params import ServoParams
 from annvs_controller.scenarios import random_scenario
+from annvs_controller.servo import Servo
 from annvs_controller.tracking import TargetRateEstimator
+from annvs_sim.simulator import Simulator
 from annvs_vision.target import TargetMotion
 
 DT = 0.02
@@ -90,3 +93,87 @@ def test_after_the_target_stops_the_error_is_below_half_a_pixel_within_1_s(robot
     r = _run(robot, camera, ("linear", 0.05, (0, 1, 0), 0.1, 0.0, 4.0), max_time=6.0)
     assert np.max(r.errors[(r.times > 3.0) & (r.times < 4.0)]) < 1.0  # tracked while moving
     assert r.converged and 4.0 < r.time <= 5.0  # converged (still, < 0.5 px) within 1 s
+
+
+def _moving(robot, camera, seed=2):
+    s = random_scenario(seed, robot, camera)
+    return s, scenario_scene(s, motion=TargetMotion(s.target_pose, "linear", 0.05, (0, 1, 0)),
+                             seed=seed)
+
+
+def test_the_networks_feature_motion_is_its_numpy_twin_and_near_the_models(robot, camera):
+    """Eq. 2 by the network, -λ·dt·(A·B)⁺·δq: compiled = numpy; within the network's error of
+    L·J_θ·δq (the models, with the true depths)."""
+    law = ANNLaw.load(SHIPPED_MODEL, robot, camera)
+    net, model = law.feature_motion, ModelFeatureMotion(robot, camera)
+    assert isinstance(net, NetworkFeatureMotion)
+    rng, rel = np.random.default_rng(4), []
+    for seed in range(12):
+        s = random_scenario(seed, robot, camera)
+        f = scenario_scene(s).observe(robot.fkine(s.q0, "camera_optical"), 0.0)
+        dq = rng.normal(0, 0.01, 6)
+        got = net(f.uv, f.depth * np.nan, s.q0, dq)
+        np.testing.assert_allclose(got, net.reference(f.uv, None, s.q0, dq), rtol=1e-9,
+                                   atol=1e-9 * np.abs(got).max())
+        want = model(f.uv, f.depth, s.q0, dq)
+        rel.append(np.linalg.norm(got - want) / np.linalg.norm(want))
+    assert np.median(rel) < 0.1, rel
+
+
+def test_the_network_alone_tracks_with_its_own_motion_model(robot, camera):
+    """ann_refine 0 at 5 cm/s: its own Eq. 2 in the target-motion estimate leaves no steady
+    error from the network's error (with the exact L·J_θ the network's ~3 % made ~1.5 px)."""
+    s, scene = _moving(robot, camera)
+    r = run_episode(s, ANNLaw.load(SHIPPED_MODEL, robot, camera), scene, max_time=6.0,
+                    until_converged=False)
+    jac = run_episode(s, JacobianLaw(robot, camera), scene, max_time=6.0,
+                      until_converged=False)
+    steady = r.times >= 3.0
+    assert np.mean(r.errors[steady]) < 1.5 * np.mean(jac.errors[steady]) + 0.02
+
+
+class _NoModel:
+    """A robot without Pinocchio: joint limits and the camera mount, no Jacobian."""
+
+    def __init__(self, robot):
+        self.qlim, self.camera_mount = robot.qlim, robot.camera_mount
+
+    def jacobe(self, *_args, **_kw):
+        raise AssertionError("the network alone asked for the robot's Jacobian")
+
+
+def test_the_network_alone_needs_neither_depths_nor_the_robot_model(robot, camera):
+    """The same commands, frame by frame on a moving target, from a servo that sees NaN depths
+    and has no robot model; the Jacobian law, given NaN depths, holds (never a NaN command)."""
+    s, scene = _moving(robot, camera)
+    mlp = ANNLaw.load(SHIPPED_MODEL, robot, camera).mlp
+    servos = []
+    for r in (robot, _NoModel(robot)):
+        servo = Servo(ServoParams(), lambda r_, c_: ANNLaw(mlp, r_, c_))
+        servo.set_robot(r)
+        servo.set_camera(camera.K, camera.imagesize)
+        servos.append(servo)
+    star = scene.desired_features()
+    servos[0].set_desired(star)
+    servos[1].set_desired(star._replace(depth=star.depth * np.nan))
+    sim = Simulator(robot, q0=s.q0)
+    for _ in range(150):
+        t = sim.t
+        f = scene.observe(sim.camera_pose(), t)
+        cmds = []
+        for servo, frame in zip(servos, (f, f._replace(depth=f.depth * np.nan)), strict=True):
+            servo.set_joints(sim.q.copy(), t)
+            cmds.append(servo.step(frame, t, t))
+        assert not cmds[0].status.holding
+        np.testing.assert_array_equal(cmds[1].qd, cmds[0].qd)
+        sim.command(cmds[0].qd)
+        sim.advance(DT)
+    assert cmds[0].status.value("target_rate_px_s") > 10  # it was tracking a moving target
+    jac = Servo(ServoParams())
+    jac.set_robot(robot)
+    jac.set_camera(camera.K, camera.imagesize)
+    jac.set_desired(star)
+    jac.set_joints(sim.q.copy(), sim.t)
+    f = scene.observe(sim.camera_pose(), sim.t)
+    held = jac.step(f._replace(depth=f.depth * np.nan), sim.t, sim.t)
+    assert held.status.holding and not held.qd.any()

@@ -49,7 +49,7 @@ import numpy as np
 
 from annvs_controller import kernels
 from annvs_controller.kernels import NONE, contiguous
-from annvs_controller.laws import Law, LawStep, Observation, rows_map
+from annvs_controller.laws import Law, LawStep, ModelFeatureMotion, Observation, rows_map
 from annvs_controller.limits import JointLimits, saturate
 from annvs_msgs_py.defaults import JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.status import StatusCode
@@ -246,6 +246,11 @@ class MLP:
                 raise ValueError(f"{self.path}: tensor {k} must be {N_INPUTS} finite values")
         self._range()
 
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """Both factors' layers (transposed, for ``kernels.mlp``) as ``kernels.pack``'s flat
+        array and shapes: "a" tensors 0-5, "b" 6-11."""
+        return kernels.pack([w.T if w.ndim == 2 else w for f in "ab" for w in self.factors[f]])
+
     def factor(self, name: str, inputs: np.ndarray) -> np.ndarray:
         """Output of factor ``name`` ("a": A (6x6) of ``joint_features``; "b": B (6x16) of s) for
         one input (flat) or a batch (K, n)."""
@@ -315,6 +320,44 @@ class MLP:
         return ~(np.abs(x - self.mid) <= self.half)
 
 
+class NetworkFeatureMotion:
+    """Eq. 2 over one frame as the ``factored`` network models it, with neither depths nor the
+    robot's Jacobian: the network's matrix M(x) = A(q)·B(s) stands in for -λ·dt·(L·J_θ)⁺ of
+    Eq. 12, so L·J_θ = -λ·dt·M⁺ (the pseudo-inverse of a pseudo-inverse) and a joint change δq
+    (6, rad) moves the features by δe = -λ·dt·M⁺·δq (2N, px; λ, dt the network's). The law's
+    ``feature_motion``: with it the servo's target-motion estimate (``tracking``) explains the
+    camera's motion by the same model that commands it, so a tracked target leaves no steady
+    error from the network's own error (M's row space is where the loop closes). A call is
+    ``kernels.factored_motion``; ``reference`` its readable twin."""
+
+    MIN_RATIO = 1e-10  # of MMᵀ's eigenvalues (cond(M) <= 1e5): below, no estimate (None)
+
+    def __init__(self, mlp: MLP):
+        if mlp.structure != "factored":
+            raise ValueError(f"NetworkFeatureMotion: needs a factored network, not "
+                             f"{mlp.structure!r}")
+        self.mlp, self.lam_dt = mlp, mlp.gain * mlp.frame_dt
+        self._net, self._shapes = mlp.packed()
+        self._out = np.empty(N_FEATURES)
+
+    def __call__(self, uv: np.ndarray, depth: np.ndarray, q: np.ndarray,
+                 dq: np.ndarray) -> np.ndarray | None:
+        """δe (2N,) px of ``dq`` at features uv (2xN px) and q (rad); ``depth`` unused."""
+        ok = kernels.factored_motion(contiguous(uv), q, dq, self._net, self._shapes,
+                                     self.lam_dt, self.MIN_RATIO, self._out)
+        return self._out.copy() if ok else None
+
+    def reference(self, uv: np.ndarray, depth: np.ndarray, q: np.ndarray,
+                  dq: np.ndarray) -> np.ndarray | None:
+        """``__call__`` in numpy: -λ·dt·pinv(A(q)·B(s))·δq, None where MMᵀ is near singular."""
+        A = self.mlp.factor("a", joint_features(q)).reshape(6, 6)
+        M = A @ self.mlp.factor("b", np.asarray(uv, float).T.ravel()).reshape(6, -1)
+        w = np.linalg.eigvalsh(M @ M.T)
+        if not w[0] > self.MIN_RATIO * w[-1]:
+            return None
+        return -self.lam_dt * np.linalg.pinv(M) @ dq
+
+
 @dataclass
 class ANNLaw:
     """Paper Eq. 15 in the loop: q̇ = Δq / dt_train with Δq = MLP(x_k), without torch.
@@ -349,9 +392,13 @@ class ANNLaw:
         if self.refine and (m.structure == "direct" or self.camera is None):
             raise ValueError(f"refine {self.refine}: needs a camera and a gain or factored "
                              f"network (this one is {m.structure!r})")
+        if m.structure == "factored" and not self.refine:
+            self.feature_motion = NetworkFeatureMotion(m)
+        else:
+            self.feature_motion = None if self.camera is None else \
+                ModelFeatureMotion(self.robot, self.camera)
         if m.structure == "factored":  # the constants of the compiled step
-            self._net, self._shapes = kernels.pack([w.T if w.ndim == 2 else w
-                                                    for f in "ab" for w in m.factors[f]])
+            self._net, self._shapes = m.packed()
             self._bounds = np.array([m.mid, m.half])
             self._limits = self.limits.packed
             self._C = rows_map(self.camera) if self.refine else np.zeros((14, 14))

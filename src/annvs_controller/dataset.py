@@ -103,6 +103,12 @@ class Labeller:
         self.sources.append(out.source)
         return out
 
+    @property
+    def feature_motion(self):
+        """The driving law's model of Eq. 2 (``laws.Law``): the servo's target-motion estimate
+        is the one that law sees when it runs alone."""
+        return (self.actor or self.teacher).feature_motion
+
 
 @dataclass(frozen=True)
 class Config:

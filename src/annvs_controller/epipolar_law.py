@@ -138,6 +138,7 @@ class EpipolarLaw:
         self.ibvs = JacobianLaw(self.robot, self.camera, self.gain, "current",
                                 self.max_joint_velocity, None, self.joint_margin, self.eps,
                                 self.lam_max)
+        self.feature_motion = self.ibvs.feature_motion  # the model's Eq. 2 (laws.Law)
 
     def step(self, obs: Observation) -> LawStep:
         """The epipolar law's step (there is no compiled form: it runs at the frame rate)."""

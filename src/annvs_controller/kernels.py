@@ -74,12 +74,13 @@ def rows(pts: np.ndarray, depth: np.ndarray, uv: np.ndarray, uv_star: np.ndarray
 @njit(cache=True)
 def in_image(uv: np.ndarray, depth: np.ndarray, visible: np.ndarray, w: float, h: float,
              seen: np.ndarray) -> bool:
-    """Per point into ``seen``: visible, in front (depth > 0) and inside the image w x h (px),
-    NaN: False; True if every point is (``servo.in_image``)."""
+    """Per point into ``seen``: visible, not behind (depth > 0, or NaN: unknown, a camera
+    without depth) and inside the image w x h (px; NaN: False); True if every point is
+    (``servo.in_image``)."""
     every = True
     for i in range(uv.shape[1]):
         u, v = uv[0, i], uv[1, i]
-        seen[i] = visible[i] and depth[i] > 0 and 0 <= u < w and 0 <= v < h
+        seen[i] = visible[i] and not depth[i] <= 0 and 0 <= u < w and 0 <= v < h
         every = every and seen[i]
     return every
 
@@ -522,6 +523,50 @@ def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.
     qd[:] = dq * rate
     limit_and_saturate(q, qd, limits)
     return True, e_norm
+
+
+@njit(cache=True)
+def factored_motion(uv: np.ndarray, q: np.ndarray, dq: np.ndarray, net: np.ndarray,
+                    shapes: np.ndarray, lam_dt: float, min_ratio: float,
+                    out: np.ndarray) -> bool:
+    """Eq. 2 as the ``factored`` network models it (``ann.NetworkFeatureMotion.reference``):
+    δe = -λ·dt·M⁺·δq into ``out`` (2N, px) for the joint change ``dq`` (6, rad), M = A(q)·B(s)
+    (6 x 2N, the factors of ``net``, ``shapes`` as in ``factored_step``) and M⁺ = Mᵀ(MMᵀ)⁻¹
+    by a Cholesky solve; False (``out`` not written) where MMᵀ's eigenvalues lie further apart
+    than 1/``min_ratio``, or are not finite."""
+    nf = 2 * uv.shape[1]
+    fa, fb = np.empty(10), np.empty(nf)
+    for i in range(uv.shape[1]):
+        fb[2 * i], fb[2 * i + 1] = uv[0, i], uv[1, i]
+    for i in range(5):  # ann.joint_features
+        fa[i], fa[5 + i] = math.sin(q[1 + i]), math.cos(q[1 + i])
+    A, B = np.empty(36), np.empty(6 * nf)
+    mlp(net, shapes, 0, fa, A)
+    mlp(net, shapes, 6, fb, B)
+    A, B = A.reshape(6, 6), B.reshape(6, nf)
+    M = np.zeros((6, nf))
+    for i in range(6):
+        for k in range(6):
+            for j in range(nf):
+                M[i, j] += A[i, k] * B[k, j]
+    S = np.zeros((6, 6))
+    for i in range(6):
+        for k in range(i + 1):
+            s = 0.0
+            for j in range(nf):
+                s += M[i, j] * M[k, j]
+            S[i, k] = S[k, i] = s
+    lo, hi = eig_extremes(S)
+    if not lo > min_ratio * hi:  # NaN: False
+        return False
+    y = np.empty(6)
+    cholesky_solve(S, dq, y)
+    for j in range(nf):
+        s = 0.0
+        for i in range(6):
+            s += M[i, j] * y[i]
+        out[j] = -lam_dt * s
+    return True
 
 
 @njit(cache=True)

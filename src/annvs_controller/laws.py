@@ -8,6 +8,7 @@ of the camera frame expressed in the camera frame (rows [v; ω]), ``lam`` the ga
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
@@ -16,6 +17,7 @@ import numpy as np
 from annvs_controller import kernels
 from annvs_controller.kernels import NONE, adaptive_gain, contiguous
 from annvs_controller.limits import JointLimits
+from annvs_controller.tracking import own_motion_change
 from annvs_msgs_py.defaults import GAIN, INTERACTION, JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.status import StatusCode
 from annvs_msgs_py.topics import CAMERA_FRAME
@@ -54,9 +56,15 @@ class LawStep(NamedTuple):
 
 
 class Law(Protocol):
-    """A visual servoing law: the controller node does not know which one it runs."""
+    """A visual servoing law: the controller node does not know which one it runs.
+    ``feature_motion(uv, depth, q, dq)`` is the law's own model of Eq. 2 over one frame, the
+    feature change δe (2N, px) that a joint change dq (6, rad) makes at that state, or None
+    where it has none: the servo's target-motion estimate (``tracking``) subtracts it. A law
+    without it (or None) has no such model: the servo's estimate of ∂e/∂t then stays zero."""
 
     name: str
+    feature_motion: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                             np.ndarray | None]
 
     def step(self, obs: Observation) -> LawStep:
         """The joint velocity command for this observation, and why it holds if it does."""
@@ -174,6 +182,7 @@ class JacobianLaw:
         self._limits = self.limits.packed
         self._adaptive = np.array(self.adaptive if self.adaptive is not None else (), float)
         self._eps2 = self.eps**2 * (1.0 + 1e-9)
+        self.feature_motion = ModelFeatureMotion(self.robot, self.camera)
 
     def _gain(self, obs: Observation, e_norm: float) -> float:
         """λ of this step (1/s): the observation's, else the constant or the adaptive gain."""
@@ -243,6 +252,22 @@ class InteractionRows:
         kernels.monomials(uv, depth, uv, contiguous(uv_star), self._B)
         np.matmul(self._B, self._C, out=self._A)
         return self._Le
+
+
+class ModelFeatureMotion:
+    """A model-based law's ``feature_motion``: ``tracking.own_motion_change`` with L (Eq. 14)
+    at features uv (2xN, px) and depths (N, m) by ``InteractionRows`` and J_c(q) from
+    ``robot.jacobe`` (Pinocchio), camera frame. ``ann.NetworkFeatureMotion`` is the network's,
+    with neither."""
+
+    def __init__(self, robot, camera):
+        self.robot, self._rows = robot, InteractionRows(camera)
+
+    def __call__(self, uv: np.ndarray, depth: np.ndarray, q: np.ndarray,
+                 dq: np.ndarray) -> np.ndarray:
+        """δe (2N,) px of the joint change ``dq`` (6,) rad at the state (uv, depth, q)."""
+        L = self._rows(uv, uv, depth)[:, :6]
+        return own_motion_change(L, self.robot.jacobe(q, CAMERA_FRAME), dq)
 
 
 def rows_map(camera) -> np.ndarray:

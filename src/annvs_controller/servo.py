@@ -20,7 +20,6 @@ import numpy as np
 
 from annvs_controller import kernels
 from annvs_controller.laws import (
-    InteractionRows,
     JacobianLaw,
     Law,
     LawStep,
@@ -28,10 +27,9 @@ from annvs_controller.laws import (
     feature_error,
 )
 from annvs_controller.params import ServoParams
-from annvs_controller.tracking import TargetRateEstimator, own_motion_change
+from annvs_controller.tracking import TargetRateEstimator
 from annvs_msgs_py.features import Features
 from annvs_msgs_py.status import Status, StatusCode
-from annvs_msgs_py.topics import CAMERA_FRAME
 from annvs_vision.camera import CentralCamera
 
 INTEGRAL_LIMIT = 500.0
@@ -79,8 +77,8 @@ def check_camera(K: np.ndarray, imagesize: tuple[int, int]) -> None:
 
 
 def in_image(f: Features, imagesize: tuple[int, int]) -> np.ndarray:
-    """Per point: visible, in front and inside the image ``imagesize`` (w, h); NaN: False
-    (``kernels.in_image``)."""
+    """Per point: visible, not behind (a NaN depth is unknown, not behind) and inside the image
+    ``imagesize`` (w, h), NaN pixels: False (``kernels.in_image``)."""
     seen = np.empty(f.depth.shape[0], dtype=bool)
     kernels.in_image(f.uv, f.depth, f.visible, *imagesize, seen)
     return seen
@@ -204,8 +202,8 @@ class Servo:
 
     def set_desired(self, f: Features) -> None:
         """The desired features s*; ValueError unless every point is in front of the camera
-        (z > 0) and, once the camera is known, inside its image."""
-        if not np.all(f.visible & (f.depth > 0)):
+        (z > 0, or NaN: depth unknown) and, once the camera is known, inside its image."""
+        if not np.all(f.visible & ~(f.depth <= 0)):
             raise ValueError(f"desired points {np.flatnonzero(~f.visible).tolist()} not visible "
                              "(z <= 0)")
         if self.camera is not None and not (seen := in_image(f, self.camera.imagesize)).all():
@@ -239,7 +237,6 @@ class Servo:
         if self.robot is not None and self.camera is not None:
             factory = self.law_factory or (lambda r, c: make_law(self.params, r, c, self.mlp))
             self.law = factory(self.robot, self.camera)
-            self._rows = InteractionRows(self.camera)  # Eq. 14 for the target-motion term
 
     def _tick(self, now: float) -> None:
         """Track the clock: a step back resets the stamps (``clock_jumped``)."""
@@ -341,11 +338,11 @@ class Servo:
                 self._rate_avg = None
             elif self.frame_prev is not None and q is not None and \
                     self.q_frame_prev is not None:  # the camera's own motion since the last frame
-                uv = 0.5 * (frame.uv + self.frame_prev.uv)
-                depth = 0.5 * (frame.depth + self.frame_prev.depth)
-                L = self._rows(uv, uv, depth)[:, :6]
-                de_own = own_motion_change(L, self.robot.jacobe(q, CAMERA_FRAME),
-                                           q - self.q_frame_prev)
+                motion = getattr(self.law, "feature_motion", None)  # its model of Eq. 2
+                if motion is not None:
+                    de_own = motion(0.5 * (frame.uv + self.frame_prev.uv),
+                                    0.5 * (frame.depth + self.frame_prev.depth), q,
+                                    q - self.q_frame_prev)
             out += self.estimator.update(e, de_own, dt)
         if p.integral_gain > 0:
             self.integral += e * dt

@@ -22,14 +22,15 @@ from annvs_vision.camera import CentralCamera
 
 def warm() -> float:
     """Servo 0.2 s of the default scenario with the Jacobian law and the shipped ANN (with the
-    node's default corrections), and drive the simulator at full speed (its torque saturation);
-    the wall time it took (s)."""
+    node's default corrections, and alone), and drive the simulator at full speed (its torque
+    saturation); the wall time it took (s)."""
     from annvs_controller.ann import MLP, SHIPPED_MODEL
 
     start = time.perf_counter()
     robot, camera = Puma560(), CentralCamera()
-    for law, mlp in (("jacobian", None), ("ann", MLP.load(SHIPPED_MODEL))):
-        params = ServoParams(law=law)
+    mlp = MLP.load(SHIPPED_MODEL)
+    for params in (ServoParams(law="jacobian"), ServoParams(law="ann"),
+                   ServoParams(law="ann", ann_refine=0)):  # the network alone: its own Eq. 2
         run_episode(default_scenario(robot), make_law(params, robot, camera, mlp),
                     max_time=0.2, params=params, until_converged=False)
     sim = Simulator(robot)
