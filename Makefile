@@ -3,7 +3,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint model model-epipolar peers bench clean interfaces
+.PHONY: run test lint model model-check model-epipolar peers bench clean interfaces
 
 $(PY):
 	python3.11 -m venv $(VENV) || python3 -m venv $(VENV)
@@ -39,6 +39,14 @@ test: $(STAMP)
 # factored fits, two DAgger rounds; 22 min on 2 cores, deterministic).
 model: $(STAMP)
 	$(VENV)/bin/annvs-train --regenerate models/ --workers 2
+
+# Regenerates the model into runs/model-check and compares it with the shipped one, byte for
+# byte (the card differs: its code_version, date and timings).
+model-check: $(STAMP)
+	rm -rf runs/model-check
+	$(VENV)/bin/annvs-train --regenerate runs/model-check/ --workers 2
+	cmp models/ann.safetensors runs/model-check/ann.safetensors && \
+	  echo "model-check: identical, sha256 $$(sha256sum < models/ann.safetensors | cut -c1-64)"
 
 # An ANN taught by the epipolar law (issue 23; not shipped, see README "The epipolar law").
 model-epipolar: $(STAMP)

@@ -155,3 +155,16 @@ def test_the_paired_path_ratio_takes_only_the_starts_every_law_solved():
                                         "b": {"common_starts": 1, "path_ratio_common": 2.0}}
     runs["b"][0]["success"] = False
     assert common_path_ratios(runs)["a"]["common_starts"] == 0
+
+
+def test_the_bench_without_a_fallback_holds_where_the_network_leaves_its_range():
+    """annvs-bench --fallback none: no step by the Jacobian law; where the network's inputs
+    leave its range (large rolls) the servo holds instead."""
+    from annvs_controller.ann import SHIPPED_MODEL
+    from annvs_controller.evaluate import evaluate
+
+    rows = {fb: evaluate(SHIPPED_MODEL, 4, 2, families=["large roll"], progress=False,
+                         refine=(0,), teachers=(), fallback=fb)[("large roll", "ann r0")]
+            for fb in (True, False)}
+    assert rows[True]["fallback_share"] > 0 and rows[False]["fallback_share"] == 0
+    assert rows[False]["reasons"]["hold"] > 0 == rows[True]["reasons"]["hold"]

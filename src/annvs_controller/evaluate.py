@@ -80,11 +80,13 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
              families: list[str] | None = None, progress: bool = True,
              refine: tuple[int, ...] = (0, ANN_REFINE),
              teachers: tuple[str, ...] = ("jacobian", "epipolar"),
-             ray_address: str | None = None) -> dict:
+             ray_address: str | None = None, fallback: bool = True) -> dict:
     """Rows keyed (family, law) for the analytic laws ``teachers`` (``dataset.TEACHERS``) and
-    the ANN law of ``model`` (with the Jacobian law as its fallback, as the node runs it) with
-    each ``refine`` (``ANNLaw.refine``; law "ann r0" is the network alone). ``ray_address``:
-    the episodes run as Ray tasks (``dataset.collect``: the same results, so the same rows)."""
+    the ANN law of ``model`` (with the Jacobian law as its fallback, as the node runs it by
+    default; ``fallback`` False: none, the servo holds where the network's inputs leave its
+    range) with each ``refine`` (``ANNLaw.refine``; law "ann r0" is the network alone).
+    ``ray_address``: the episodes run as Ray tasks (``dataset.collect``: the same results, so
+    the same rows)."""
     seeds = held_out(model, n)
     rows = {}
     laws = [(t, None, 0, t) for t in teachers] + [(f"ann r{r}", str(model), r, "jacobian")
@@ -94,7 +96,7 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
         for law, path, r, teacher in laws:
             cfg = dataset.Config(model=path, teacher=teacher, family=name, converge_px=0.5,
                                  noisy_converge_px=NOISY_CONVERGE_PX, max_time=max_time,
-                                 fallback=True, record=False, refine=r,
+                                 fallback=fallback, record=False, refine=r,
                                  tracking_gain=TRACKING_GAIN)  # as the node runs
             results[law] = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}",
                                            ray_address=ray_address)
@@ -149,6 +151,9 @@ def main(argv: list[str] | None = None) -> int:
                         f"the node's default ann_refine is {ANN_REFINE})")
     p.add_argument("--laws", nargs="+", choices=list(dataset.TEACHERS),
                    default=list(dataset.TEACHERS), help="the analytic laws' rows")
+    p.add_argument("--fallback", choices=["jacobian", "none"], default="jacobian",
+                   help="the ANN law's fallback outside its training range (the controller's "
+                        "fallback parameter; none: the servo holds there)")
     p.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
     p.add_argument("--ray-address", metavar="ADDR", default=None,
                    help="run the episodes as Ray tasks: local, auto or HOST:PORT of a cluster "
@@ -174,13 +179,14 @@ def main(argv: list[str] | None = None) -> int:
               else contextlib.nullcontext()):  # one Ray session for all the collect calls
             rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.families,
                             not a.no_progress, tuple(dict.fromkeys(a.refine)),
-                            tuple(dict.fromkeys(a.laws)), a.ray_address)
+                            tuple(dict.fromkeys(a.laws)), a.ray_address,
+                            a.fallback == "jacobian")
     except ValueError as err:  # Ray: a bad token, no cluster there
         print(f"error: {err}", file=sys.stderr)
         return 1
     print(table(rows))
     where = f"{a.workers} workers" if a.ray_address is None else f"Ray {a.ray_address}"
-    print(f"\n{a.starts} held-out seeds per row, model {a.model}, "
+    print(f"\n{a.starts} held-out seeds per row, model {a.model} (fallback {a.fallback}), "
           f"{time.perf_counter() - t0:.0f} s wall on {where}")
     if a.json:
         a.json.write_text(json.dumps({f"{c} | {law}": r for (c, law), r in rows.items()},
