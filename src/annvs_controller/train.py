@@ -253,9 +253,10 @@ def closed_loop(model: Path, seeds, workers: int, progress: bool, max_time: floa
 
 
 def write_card(path: Path, result: TrainResult, cfg: TrainConfig | FactorConfig,
-               patterns: dataset.Patterns,
-               extra: dict) -> None:
-    """The JSON model card beside the weights."""
+               patterns: dataset.Patterns, extra: dict, code_version: str) -> None:
+    """The JSON model card beside the weights; ``code_version``: ``dataset.code_version()``
+    taken before the run wrote anything (a model written into the repository's ``models/``
+    would make the tree dirty)."""
     t = result.tensors
     card = {
         "model": path.with_suffix(".safetensors").name, "format": "annvs-mlp-1 (safetensors)",
@@ -279,7 +280,7 @@ def write_card(path: Path, result: TrainResult, cfg: TrainConfig | FactorConfig,
         "dataset": {"sha256": patterns.meta["sha256"], "patterns": int(len(patterns.X)),
                     "episodes": int(len(patterns.seeds)),
                     "seed_ranges": _ranges(patterns.seeds.tolist()),
-                    "law": patterns.meta.get("law"), "code_version": dataset.code_version()},
+                    "law": patterns.meta.get("law"), "code_version": code_version},
         **extra,
     }
     path.with_suffix(".json").write_text(json.dumps(card, indent=1) + "\n")
@@ -364,7 +365,7 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
         raise ValueError(f"--teacher {teacher}: the factored network's factors are the Jacobian "
                          "law's (A = J_θ⁻¹, B = −λ·dt·L⁺, factors.py); give --structure gain or "
                          "direct")
-    t0 = time.perf_counter()
+    t0, version = time.perf_counter(), dataset.code_version()
     out.mkdir(parents=True, exist_ok=True)
     model = out / "ann.safetensors"
     seeds = range(dataset.SEED_START, dataset.SEED_START + episodes)
@@ -392,7 +393,7 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
              "regenerate": {"episodes": episodes, "workers": workers, "family": family,
                             "teacher": teacher,
                             "seconds": round(time.perf_counter() - t0, 1)}}
-    write_card(model, result, cfg, patterns, extra)
+    write_card(model, result, cfg, patterns, extra, version)
     if patterns_out is not None:
         patterns.save(patterns_out)
     return extra
@@ -459,7 +460,7 @@ def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
         return 0
     if a.data is None:
         p.error("give --data PATTERNS.npz or --regenerate DIR")
-    patterns = dataset.load(a.data)
+    patterns, version = dataset.load(a.data), dataset.code_version()
     synthetic = None
     if cfg.structure == "factored":
         synthetic = dataset.synthetic_states(
@@ -479,7 +480,7 @@ def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
         hists = [result.history]
     plot_curve(a.out.with_name(a.out.stem + "_curve.png"), hists,
                ["initial"] + [f"DAgger {r}" for r in range(1, len(hists))])
-    write_card(a.out, result, cfg, patterns, extra)
+    write_card(a.out, result, cfg, patterns, extra, version)
     print(f"{a.out}: val loss {result.history['val'][result.best_epoch]:.3e} "
           f"(epoch {result.best_epoch}), {result.seconds:.1f} s")
     return 0
