@@ -232,6 +232,11 @@ def test_factored_model_matches_torch_and_is_reproducible(factored, patterns, ca
         np.testing.assert_array_equal(again.tensors[k], result.tensors[k])
     bar = capsys.readouterr().err
     assert "factored fit (A, B)" in bar and f"{2 * cfg.epochs}/{2 * cfg.epochs}" in bar, bar
+    copies = {path.with_name(f"again{i}.safetensors") for i in range(4)}
+    for c in copies:  # the same tensors: the same bytes (safetensors orders metadata randomly)
+        save_model(c, again.tensors, "factored", dataset.FRAME_DT, dataset.GAIN)
+    assert {c.read_bytes() for c in copies} == {path.read_bytes()}
+    assert path.read_bytes()[8:].startswith(b'{"__metadata__":{"format":"annvs-mlp-2","frame_dt"')
 
 
 def pattern_obs(patterns, rows) -> list[Observation]:

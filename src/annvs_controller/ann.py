@@ -142,18 +142,35 @@ def model_residual(dq: np.ndarray, L: np.ndarray, J: np.ndarray, z: np.ndarray,
 
 def save_model(path: str | Path, tensors: dict[str, np.ndarray], structure: str,
                frame_dt: float, gain: float) -> None:
-    """Write the weights and normalisation (``TENSORS``) as safetensors."""
-    from safetensors.numpy import save_file
+    """Write the weights and normalisation (``TENSORS``) as safetensors, byte for byte the same
+    for the same tensors (``canonical_header``)."""
+    from safetensors.numpy import save
 
     missing = set(FACTORED_TENSORS if structure == "factored" else TENSORS) - set(tensors)
     if missing:
         raise ValueError(f"save_model: missing tensors {sorted(missing)}")
     output_size(structure)
     names = FACTORED_TENSORS if structure == "factored" else TENSORS
-    save_file({k: np.ascontiguousarray(tensors[k], dtype=np.float64) for k in names},
-              str(path), metadata={"structure": structure, "frame_dt": repr(float(frame_dt)),
-                                   "gain": repr(float(gain)),
-                                   "format": "annvs-mlp-2"})
+    data = save({k: np.ascontiguousarray(tensors[k], dtype=np.float64) for k in names},
+                metadata={"structure": structure, "frame_dt": repr(float(frame_dt)),
+                          "gain": repr(float(gain)), "format": "annvs-mlp-2"})
+    Path(path).write_bytes(canonical_header(data))
+
+
+def canonical_header(data: bytes) -> bytes:
+    """A safetensors file with its ``__metadata__`` keys sorted: safetensors writes them in a
+    random order (a Rust HashMap; safetensors issue #584, open), so two saves of the same model
+    differed in their header. The header keeps its length (the same keys and values), the
+    tensors' entries their order, the data its bytes."""
+    import json
+
+    n = int.from_bytes(data[:8], "little")
+    header = json.loads(data[8:8 + n])
+    header["__metadata__"] = dict(sorted(header["__metadata__"].items()))
+    text = json.dumps(header, separators=(",", ":")).encode()
+    if len(text) > n:
+        raise ValueError("canonical_header: the sorted header is longer than the original")
+    return data[:8] + text.ljust(n) + data[8 + n:]
 
 
 def forward(layers: tuple[np.ndarray, ...], x: np.ndarray) -> np.ndarray:
