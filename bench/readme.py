@@ -44,7 +44,7 @@ class Headline:
     command: str = ""
 
 
-ANN_BENCH = ".venv/bin/annvs-bench --starts 200 --families workspace --refine 0 2"
+ANN_BENCH = ".venv/bin/annvs-bench --starts 200 --laws jacobian --refine 0 2"
 HEADLINES = (
     Headline("Control step: Jacobian law ÷ ViSP 3.5's joint step", "peers/control_step",
              "joint-space law: ViSP `EYEINHAND_L_cVe_eJe` vs `JacobianLaw.step` (compiled)",
@@ -66,6 +66,10 @@ HEADLINES = (
              "workspace | ann r2", "success", "Jacobian's − 1 point", ANN_BENCH),
     Headline("Workspace mix: ANN law success (the network alone)", "## ANN vs Jacobian law",
              "workspace | ann r0", "success", "Jacobian's − 1 point", ANN_BENCH),
+    Headline("Moving target: ANN law success (the network alone)", "## ANN vs Jacobian law",
+             "moving target | ann r0", "success", "Jacobian's − 1 point", ANN_BENCH),
+    Headline("Wide starts: ANN law success (the network alone)", "## ANN vs Jacobian law",
+             "wide starts | ann r0", "success", "Jacobian's − 1 point", ANN_BENCH),
     Headline("Training patterns (`annvs-dataset`, 2 workers): episodes/min", "patterns/throughput",
              "this code", "episodes/min", "≥ 1500"),
 )
