@@ -158,7 +158,7 @@ def test_the_paired_path_ratio_takes_only_the_starts_every_law_solved():
 
 
 def test_the_bench_without_a_fallback_holds_where_the_network_leaves_its_range():
-    """annvs-bench --fallback none: no step by the Jacobian law; where the network's inputs
+    """annvs-bench --fallback hold: no step by the Jacobian law; where the network's inputs
     leave its range (large rolls) the servo holds instead."""
     from annvs_controller.ann import SHIPPED_MODEL
     from annvs_controller.evaluate import evaluate

@@ -83,7 +83,7 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
              ray_address: str | None = None, fallback: bool = True) -> dict:
     """Rows keyed (family, law) for the analytic laws ``teachers`` (``dataset.TEACHERS``) and
     the ANN law of ``model`` (with the Jacobian law as its fallback, as the node runs it by
-    default; ``fallback`` False: none, the servo holds where the network's inputs leave its
+    default; ``fallback`` False: hold, the servo holds where the network's inputs leave its
     range) with each ``refine`` (``ANNLaw.refine``; law "ann r0" is the network alone).
     ``ray_address``: the episodes run as Ray tasks (``dataset.collect``: the same results, so
     the same rows)."""
@@ -151,9 +151,9 @@ def main(argv: list[str] | None = None) -> int:
                         f"the node's default ann_refine is {ANN_REFINE})")
     p.add_argument("--laws", nargs="+", choices=list(dataset.TEACHERS),
                    default=list(dataset.TEACHERS), help="the analytic laws' rows")
-    p.add_argument("--fallback", choices=["jacobian", "none"], default="jacobian",
+    p.add_argument("--fallback", choices=["jacobian", "hold"], default="jacobian",
                    help="the ANN law's fallback outside its training range (the controller's "
-                        "fallback parameter; none: the servo holds there)")
+                        "fallback parameter: hold, the servo holds there)")
     p.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
     p.add_argument("--ray-address", metavar="ADDR", default=None,
                    help="run the episodes as Ray tasks: local, auto or HOST:PORT of a cluster "
