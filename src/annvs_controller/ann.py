@@ -389,6 +389,9 @@ class ANNLaw:
     Δq that many times against the forward model, Δq += M(x)·``model_residual`` (L from the
     observed features and depths, J_θ from the robot): k steps leave ε^(k+1) of the network's
     relative error ε (a Richardson iteration preconditioned by the network).
+    ``feature_motion`` (``laws.Law``): the network's own Eq. 2 (``NetworkFeatureMotion``) for a
+    ``factored`` network alone, else the models' (``laws.ModelFeatureMotion``; None without a
+    camera).
     """
 
     mlp: MLP
