@@ -273,6 +273,12 @@ class MLP:
         one input (flat) or a batch (K, n)."""
         return forward(self.factors[name], inputs)
 
+    def factors_at(self, q: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The ``factored`` network's A(q) (6x6) and B(s) (6 x 2N) at joint angles q (6, rad)
+        and stacked features s (2N, px): ``kernels.factors``'s readable twin."""
+        A = self.factor("a", joint_features(q)).reshape(6, 6)
+        return A, self.factor("b", s).reshape(N_OUTPUTS, -1)
+
     @classmethod
     def load(cls, path: str | Path) -> MLP:
         """Read a model file; FileNotFoundError / ValueError naming ``path`` when it is unusable."""
@@ -308,8 +314,7 @@ class MLP:
         16-vector w (px): the network's matrix, which ``__call__`` applies to
         ``augmented_error(x)``, applied to w (``factored``: A(q)·(B(s)·w))."""
         if self.structure == "factored":
-            A = self.factor("a", joint_features(x[32:38])).reshape(6, 6)
-            B = self.factor("b", x[:N_FEATURES]).reshape(N_OUTPUTS, N_FEATURES)
+            A, B = self.factors_at(x[32:38], x[:N_FEATURES])
             return A @ (B @ w)
         if self.structure != "gain":
             raise ValueError(f"{self.path}: the {self.structure!r} network has no matrix M(x)")
@@ -367,8 +372,8 @@ class NetworkFeatureMotion:
     def reference(self, uv: np.ndarray, depth: np.ndarray, q: np.ndarray,
                   dq: np.ndarray) -> np.ndarray | None:
         """``__call__`` in numpy: -λ·dt·pinv(A(q)·B(s))·δq, None where MMᵀ is near singular."""
-        A = self.mlp.factor("a", joint_features(q)).reshape(6, 6)
-        M = A @ self.mlp.factor("b", np.asarray(uv, float).T.ravel()).reshape(6, -1)
+        A, B = self.mlp.factors_at(q, np.asarray(uv, float).T.ravel())
+        M = A @ B
         w = np.linalg.eigvalsh(M @ M.T)
         if not w[0] > self.MIN_RATIO * w[-1]:
             return None

@@ -466,6 +466,20 @@ def mlp(flat: np.ndarray, shapes: np.ndarray, k: int, x: np.ndarray, y: np.ndarr
 
 
 @njit(cache=True)
+def factors(q: np.ndarray, s: np.ndarray, net: np.ndarray,
+            shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ``factored`` network's A(q) (6x6, from ``ann.joint_features``) and B(s) (6 x 2N, from
+    the stacked features s, px): tensors 0-5 and 6-11 of ``net``, ``shapes`` (``mlp``)."""
+    fa = np.empty(10)
+    for i in range(5):  # ann.joint_features
+        fa[i], fa[5 + i] = math.sin(q[1 + i]), math.cos(q[1 + i])
+    A, B = np.empty(36), np.empty(6 * s.shape[0])
+    mlp(net, shapes, 0, fa, A)
+    mlp(net, shapes, 6, s, B)
+    return A.reshape(6, 6), B.reshape(6, s.shape[0])
+
+
+@njit(cache=True)
 def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.ndarray,
                   dq_prev: np.ndarray, e_dot: np.ndarray, bounds: np.ndarray, net: np.ndarray,
                   shapes: np.ndarray, lam: float, g: float, rate: float, refine: int,
@@ -501,13 +515,7 @@ def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.
     for i in range(x.shape[0]):
         if not abs(x[i] - bounds[0, i]) <= bounds[1, i]:  # NaN: outside
             return False, e_norm
-    fa, fb = np.empty(10), x[:nf]
-    for i in range(5):  # ann.joint_features
-        fa[i], fa[5 + i] = math.sin(q[1 + i]), math.cos(q[1 + i])
-    A, B = np.empty(36), np.empty(6 * nf)
-    mlp(net, shapes, 0, fa, A)
-    mlp(net, shapes, 6, fb, B)
-    A, B = A.reshape(6, 6), B.reshape(6, nf)
+    A, B = factors(q, x[:nf], net, shapes)
     z = x[nf:2 * nf] + x[2 * nf + 12:] / lam
     dq = matvec(A, matvec(B, z))
     if g != 1.0:
@@ -535,15 +543,10 @@ def factored_motion(uv: np.ndarray, q: np.ndarray, dq: np.ndarray, net: np.ndarr
     by a Cholesky solve; False (``out`` not written) where MMᵀ's eigenvalues lie further apart
     than 1/``min_ratio``, or are not finite."""
     nf = 2 * uv.shape[1]
-    fa, fb = np.empty(10), np.empty(nf)
+    s = np.empty(nf)
     for i in range(uv.shape[1]):
-        fb[2 * i], fb[2 * i + 1] = uv[0, i], uv[1, i]
-    for i in range(5):  # ann.joint_features
-        fa[i], fa[5 + i] = math.sin(q[1 + i]), math.cos(q[1 + i])
-    A, B = np.empty(36), np.empty(6 * nf)
-    mlp(net, shapes, 0, fa, A)
-    mlp(net, shapes, 6, fb, B)
-    A, B = A.reshape(6, 6), B.reshape(6, nf)
+        s[2 * i], s[2 * i + 1] = uv[0, i], uv[1, i]
+    A, B = factors(q, s, net, shapes)
     M = np.zeros((6, nf))
     for i in range(6):
         for k in range(6):
@@ -552,20 +555,20 @@ def factored_motion(uv: np.ndarray, q: np.ndarray, dq: np.ndarray, net: np.ndarr
     S = np.zeros((6, 6))
     for i in range(6):
         for k in range(i + 1):
-            s = 0.0
+            acc = 0.0
             for j in range(nf):
-                s += M[i, j] * M[k, j]
-            S[i, k] = S[k, i] = s
+                acc += M[i, j] * M[k, j]
+            S[i, k] = S[k, i] = acc
     lo, hi = eig_extremes(S)
     if not lo > min_ratio * hi:  # NaN: False
         return False
     y = np.empty(6)
     cholesky_solve(S, dq, y)
     for j in range(nf):
-        s = 0.0
+        acc = 0.0
         for i in range(6):
-            s += M[i, j] * y[i]
-        out[j] = -lam_dt * s
+            acc += M[i, j] * y[i]
+        out[j] = -lam_dt * acc
     return True
 
 
