@@ -8,7 +8,8 @@ On held-out Jacobian-law runs of the workspace distribution (seeds 0..n-1 of
 and the median relative error ‖Δq - Δq_J‖/‖Δq_J‖ over all states, for
 
 - the shipped ``factored`` network;
-- its A (≈ J_θ⁻¹) with the exact B, and the exact A with its B (which factor limits it);
+- its A (the inverse of its learned Jacobian) with the exact B, and the exact A with its B
+  (which factor limits it);
 - the exact factors rounded to float32 (what float precision alone would cost);
 - the network on the states it was trained on (the first training seeds): capacity vs data.
 """
@@ -22,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from annvs_controller import dataset, factors
-from annvs_controller.ann import MLP, SHIPPED_MODEL, joint_features
+from annvs_controller.ann import MLP, SHIPPED_MODEL
+from annvs_controller.laws import dls_inverse
 
 
 def errors(dq: np.ndarray, p: dataset.Patterns) -> dict:
@@ -36,9 +38,9 @@ def errors(dq: np.ndarray, p: dataset.Patterns) -> dict:
 
 
 def rows(model: MLP, p: dataset.Patterns) -> dict:
-    A, B = factors.factor_targets(p.X[:, 32:38], p.X[:, :16], p.Z)
-    A, B = A.reshape(-1, 6, 6), B.reshape(-1, 6, 16)
-    An = model.factor("a", joint_features(p.X[:, 32:38])).reshape(-1, 6, 6)
+    J, B = factors.factor_targets(p.X[:, 32:38], p.X[:, :16], p.Z)
+    A, B = dls_inverse(J.reshape(-1, 6, 6), *model.dls), B.reshape(-1, 6, 16)
+    An = dls_inverse(model.jacobe(p.X[:, 32:38]), *model.dls)
     Bn = model.factor("b", p.X[:, :16]).reshape(-1, 6, 16)
     z = p.X[:, 16:32] + p.X[:, 44:60] / model.gain
 

@@ -21,7 +21,7 @@ from annvs_controller.ann import (
     SHIPPED_MODEL,
     ANNLaw,
     augmented_error,
-    joint_features,
+    jacobe_features,
     pattern_input,
     torch_mlp,
 )
@@ -61,8 +61,9 @@ def time_calls(fn, items, repeat: int) -> np.ndarray:
 
 
 def time_torch(ann: ANNLaw, xs: list[np.ndarray], repeat: int) -> np.ndarray:
-    """``time_calls`` of the ``factored`` network in torch eager (float64, one thread): both
-    factors' layers (normalisation folded, as ``MLP.factors``), then A·(B·z)."""
+    """``time_calls`` of the ``factored`` network in torch eager (float64, one thread): B's
+    layers (normalisation folded, as ``MLP.factors``) and the learned Jacobian Ĵ_θ (``a.W``
+    over ``jacobe_features``), then Ĵ_θ⁻¹·(B·z) by ``torch.linalg.solve``."""
     import torch
 
     torch.set_num_threads(1)
@@ -74,12 +75,13 @@ def time_torch(ann: ANNLaw, xs: list[np.ndarray], repeat: int) -> np.ndarray:
                              for k, v in (("weight", w), ("bias", b))})
         nets[f] = net
     gain = ann.mlp.gain
-    items = [(torch.from_numpy(joint_features(x[32:38])), torch.from_numpy(x[:16]),
+    W = torch.from_numpy(ann.mlp.tensors["a.W"])
+    items = [(torch.from_numpy(jacobe_features(x[32:38])), torch.from_numpy(x[:16]),
               torch.from_numpy(augmented_error(x, gain))) for x in xs]
 
     def step(item):
         fa, fb, z = item
-        return nets["a"](fa).reshape(6, 6) @ (nets["b"](fb).reshape(6, 16) @ z)
+        return torch.linalg.solve((W @ fa).reshape(6, 6), nets["b"](fb).reshape(6, 16) @ z)
 
     with torch.no_grad():
         return time_calls(step, items, repeat)

@@ -24,6 +24,7 @@ from annvs_controller.params import ServoParams
 from annvs_controller.scenarios import default_scenario
 from annvs_controller.servo import make_law
 from annvs_msgs_py.status import StatusCode
+from annvs_msgs_py.topics import CAMERA_FRAME
 
 SMALL = train.TrainConfig(hidden=(32, 32), epochs=120, batch=256, patience=20, seed=0)
 
@@ -207,23 +208,22 @@ def factored(patterns, tmp_path_factory):
     return path, result, cfg, synthetic
 
 
-def test_factored_model_matches_torch_and_is_reproducible(factored, patterns, capsys):
+def test_factored_model_matches_torch_and_is_reproducible(factored, patterns, robot, capsys):
     import torch
 
     path, result, cfg, synthetic = factored
     t = result.tensors
     x = patterns.X[::211]
-    out = {}
-    for f, inputs in (("a", np.hstack([np.sin(x[:, 33:38]), np.cos(x[:, 33:38])])),
-                      ("b", x[:, :16])):
-        net = torch_mlp(inputs.shape[1], cfg.hidden, t[f"{f}.W3"].shape[0]).double()
-        net.load_state_dict({f"{2 * (i - 1)}.{k}": torch.tensor(t[f"{f}.{w}{i}"])
-                             for i in (1, 2, 3) for w, k in (("W", "weight"), ("b", "bias"))})
-        with torch.no_grad():
-            out[f] = net(torch.tensor((inputs - t[f"{f}.in_mean"]) / t[f"{f}.in_std"])).numpy()
-        out[f] *= t[f"{f}.out_scale"]
+    net = torch_mlp(16, cfg.hidden, t["b.W3"].shape[0]).double()
+    net.load_state_dict({f"{2 * (i - 1)}.{k}": torch.tensor(t[f"b.{w}{i}"])
+                         for i in (1, 2, 3) for w, k in (("W", "weight"), ("b", "bias"))})
+    with torch.no_grad():
+        B = net(torch.tensor((x[:, :16] - t["b.in_mean"]) / t["b.in_std"])).numpy()
+    B *= t["b.out_scale"]
+    J = np.array([robot.jacobe(qi, CAMERA_FRAME) for qi in x[:, 32:38]])
+    assert np.linalg.svd(J, compute_uv=False).min() > t["a.dls"][0]  # the undamped inverse
     z = x[:, 16:32] + x[:, 44:60] / dataset.GAIN
-    ref = np.einsum("nij,njk,nk->ni", out["a"].reshape(-1, 6, 6), out["b"].reshape(-1, 6, 16), z)
+    ref = np.linalg.solve(J, np.einsum("njk,nk->nj", B.reshape(-1, 6, 16), z)[..., None])[..., 0]
     mlp = MLP.load(path)
     np.testing.assert_allclose(mlp(x), ref, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(mlp(x[2]), ref[2], rtol=1e-9, atol=1e-15)
@@ -231,12 +231,12 @@ def test_factored_model_matches_torch_and_is_reproducible(factored, patterns, ca
     for k in result.tensors:
         np.testing.assert_array_equal(again.tensors[k], result.tensors[k])
     bar = capsys.readouterr().err
-    assert "factored fit (A, B)" in bar and f"{2 * cfg.epochs}/{2 * cfg.epochs}" in bar, bar
+    assert "factored fit (B)" in bar and f"{cfg.epochs}/{cfg.epochs}" in bar, bar
     copies = {path.with_name(f"again{i}.safetensors") for i in range(4)}
     for c in copies:  # the same tensors: the same bytes (safetensors orders metadata randomly)
         save_model(c, again.tensors, "factored", dataset.FRAME_DT, dataset.GAIN)
     assert {c.read_bytes() for c in copies} == {path.read_bytes()}
-    assert path.read_bytes()[8:].startswith(b'{"__metadata__":{"format":"annvs-mlp-2","frame_dt"')
+    assert path.read_bytes()[8:].startswith(b'{"__metadata__":{"format":"annvs-mlp-3","frame_dt"')
 
 
 def pattern_obs(patterns, rows) -> list[Observation]:

@@ -18,21 +18,27 @@ Layers: input, two tanh hidden layers, linear output (four layers). Three output
   compensated law applies to exactly that vector, so that Δq is exactly zero at e = 0 for a
   static target, the loop has its equilibrium exactly at the goal, and the feed-forward is as
   accurate as the gain;
-- ``factored`` (beyond the paper, the shipped one): two such networks, one per inverse of
-  Eq. 12, ``Δq = A(q)·B(s)·(e + ∂ê/∂t / λ)``: ``A`` (6x6) stands in for the robot's
-  ``J_θ(θ)⁻¹`` (damped as the Jacobian law's DLS) from ``joint_features(q)`` = sin, cos of
-  q2..q6 (the camera-frame Jacobian does not depend on q1), ``B`` (6x16) for ``-λ·dt·L⁺`` of
-  Eq. 4 from the features s alone (the depths are implicit in s: the target's shape is known).
+- ``factored`` (beyond the paper, the shipped one): one factor per inverse of Eq. 12,
+  ``Δq = A(q)·B(s)·(e + ∂ê/∂t / λ)``. ``B`` (6x16), an MLP as above, stands in for
+  ``-λ·dt·L⁺`` of Eq. 4 from the features s alone (the depths are implicit in s: the target's
+  shape is known): the costly inverse of the feature Jacobian that the paper's ANN replaces.
+  ``A`` (6x6) = the DLS inverse (the Jacobian law's damping, ``laws.dls_inverse``) of a learned
+  camera-frame arm Jacobian ``Ĵ_θ(q) = W·jacobe_features(q)``: a functional-link network, one
+  linear layer over the 3⁵ products of (1, sin q_i, cos q_i) of q2..q6, in which the Jacobian of
+  any revolute arm is exactly linear (each joint's rotation is linear in its cosine and sine;
+  the camera-frame Jacobian does not depend on q1), fitted by least squares
+  (``factors.fit_jacobe``). So A is exact to rounding (an MLP of J_θ⁻¹ was 3-5 % off, the larger
+  part of the network's error), and the step solves a 6x6 system, no 16x6 pseudo-inverse.
   Each factor is a function of 5 or 6 degrees of freedom instead of their product's 11, and
-  has an exact target that needs no servo run (``train.factor_targets``), so that it can be
+  has an exact target that needs no servo run (``factors.factor_targets``), so that it can be
   trained on the states of every scenario in the workspace distribution.
 
 Model file: safetensors (no pickle), tensors ``W1 b1 W2 b2 W3 b3`` (torch ``nn.Linear`` layout,
-W of shape (out, in)) and ``x_mean x_std x_min x_max y_mean y_std`` (``factored``: per factor
-``a.*`` and ``b.*``, the weights, ``in_mean in_std`` and ``out_scale``, then ``x_min x_max`` of
-the 60 inputs, ``FACTORED_TENSORS``); the safetensors metadata
-holds ``structure``, ``frame_dt`` and ``gain`` (the teacher's λ). A JSON model card sits beside
-it (``<stem>.json``).
+W of shape (out, in)) and ``x_mean x_std x_min x_max y_mean y_std`` (``factored``: ``a.W``
+(36 x 243) and ``a.dls`` (ε, λ_max of the damping), ``b.*`` the weights, ``in_mean in_std`` and
+``out_scale``, then ``x_min x_max`` of the 60 inputs, ``FACTORED_TENSORS``); the safetensors
+metadata holds ``structure``, ``frame_dt``, ``gain`` (the teacher's λ) and ``format``
+(``FORMAT``). A JSON model card sits beside it (``<stem>.json``).
 
 Inference is numpy (normalisation folded into the first and last layers at load time), and the
 ``factored`` network's whole step is compiled (``kernels.factored_step``, numba): this module
@@ -49,7 +55,14 @@ import numpy as np
 
 from annvs_controller import kernels
 from annvs_controller.kernels import NONE, contiguous
-from annvs_controller.laws import Law, LawStep, ModelFeatureMotion, Observation, rows_map
+from annvs_controller.laws import (
+    Law,
+    LawStep,
+    ModelFeatureMotion,
+    Observation,
+    dls_inverse,
+    rows_map,
+)
 from annvs_controller.limits import JointLimits, saturate
 from annvs_msgs_py.defaults import JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.status import StatusCode
@@ -69,9 +82,13 @@ EDOT_SLICE = slice(2 * N_FEATURES + 12, N_INPUTS)
 TENSORS = ("W1", "b1", "W2", "b2", "W3", "b3", "x_mean", "x_std", "x_min", "x_max",
            "y_mean", "y_std")
 FACTOR_TENSORS = ("W1", "b1", "W2", "b2", "W3", "b3", "in_mean", "in_std", "out_scale")
-FACTORED_TENSORS = tuple(f"{f}.{k}" for f in "ab" for k in FACTOR_TENSORS) + ("x_min", "x_max")
-FACTOR_SHAPES = {"a": (10, 36), "b": (N_FEATURES, N_OUTPUTS * N_FEATURES)}
-"""Inputs and outputs of the factors: A from ``joint_features`` (10) to 6x6, B from s to 6x16."""
+N_JACOBE_FEATURES = 3**5
+FACTORED_TENSORS = ("a.W", "a.dls", *(f"b.{k}" for k in FACTOR_TENSORS), "x_min", "x_max")
+FACTOR_SHAPES = {"a": (N_JACOBE_FEATURES, 36), "b": (N_FEATURES, N_OUTPUTS * N_FEATURES)}
+"""Inputs and outputs of the factors: Ĵ_θ from ``jacobe_features`` (243) to 6x6, B from s to
+6x16."""
+FORMAT = "annvs-mlp-3"
+"""The model files' format (metadata ``format``): 3 since the learned Jacobian (``a.W``)."""
 SHIPPED_MODEL = Path(__file__).resolve().parents[2] / "models" / "ann.safetensors"
 """The trained model shipped with the repository (``make model`` regenerates it)."""
 RANGE_MARGIN = 0.25
@@ -97,11 +114,16 @@ def pattern_input(uv: np.ndarray, uv_star: np.ndarray, q: np.ndarray,
                       np.zeros((len(uv), N_FEATURES)) if e_dot is None else e_dot))
 
 
-def joint_features(q: np.ndarray) -> np.ndarray:
-    """Input of the ``factored`` A network: [sin q2..q6, cos q2..q6] (10,) or (K, 10) of joint
-    angles q (6,) or (K, 6), rad."""
-    q = np.asarray(q, float)[..., 1:]
-    return np.concatenate((np.sin(q), np.cos(q)), axis=-1)
+def jacobe_features(q: np.ndarray) -> np.ndarray:
+    """Input of the ``factored`` network's learned Jacobian: the products
+    (1, sin q2, cos q2) ⊗ ... ⊗ (1, sin q6, cos q6), (243,) or (K, 243), of joint angles q (6,)
+    or (K, 6), rad; q6's factor varies fastest (``kernels.jacobe_features``)."""
+    q = np.asarray(q, float)
+    f = np.ones((*q.shape[:-1], 1))
+    for i in range(1, 6):
+        g = np.stack((np.ones_like(q[..., i]), np.sin(q[..., i]), np.cos(q[..., i])), axis=-1)
+        f = (f[..., :, None] * g[..., None, :]).reshape(*q.shape[:-1], -1)
+    return f
 
 
 def torch_mlp(n_in: int, hidden: tuple[int, int], n_out: int):
@@ -153,7 +175,7 @@ def save_model(path: str | Path, tensors: dict[str, np.ndarray], structure: str,
     names = FACTORED_TENSORS if structure == "factored" else TENSORS
     data = save({k: np.ascontiguousarray(tensors[k], dtype=np.float64) for k in names},
                 metadata={"structure": structure, "frame_dt": repr(float(frame_dt)),
-                          "gain": repr(float(gain)), "format": "annvs-mlp-2"})
+                          "gain": repr(float(gain)), "format": FORMAT})
     Path(path).write_bytes(canonical_header(data))
 
 
@@ -187,9 +209,9 @@ def forward(layers: tuple[np.ndarray, ...], x: np.ndarray) -> np.ndarray:
 class MLP:
     """Numpy inference of the saved network: ``MLP.load(path)``, ``mlp(x)`` -> Δq (rad).
 
-    ``factors`` ("a", "b": the ``factored`` network's) or ``layers`` (the others) hold the
-    layers for ``forward`` with the normalisation folded in; ``mid`` ± ``half`` is the training
-    range of the inputs (``RANGE_MARGIN``), ``outside`` its test."""
+    ``factors`` ("b": the ``factored`` network's B; its Ĵ_θ is ``jacobe``) or ``layers`` (the
+    others) hold the layers for ``forward`` with the normalisation folded in; ``mid`` ± ``half``
+    is the training range of the inputs (``RANGE_MARGIN``), ``outside`` its test."""
 
     tensors: dict[str, np.ndarray]
     structure: str
@@ -242,11 +264,17 @@ class MLP:
         self.mid, self.half = (lo + hi) / 2, (hi - lo) / 2
 
     def _fold_factors(self) -> None:
-        """Check the ``factored`` tensors and fold each factor's normalisation into its first and
-        last layers: ``self.factors`` = {"a": (W1, b1, W2, b2, W3, b3), "b": (...)}."""
+        """Check the ``factored`` tensors and fold B's normalisation into its first and last
+        layers: ``self.factors`` = {"b": (W1, b1, W2, b2, W3, b3)}; Ĵ_θ's ``a.W`` and ``a.dls``
+        as they are (ε > 0, λ_max >= 0)."""
         t = self.tensors
+        self._check(t, {"a.W": FACTOR_SHAPES["a"][::-1], "a.dls": (2,)}, "")
+        if not (t["a.dls"][0] > 0 and t["a.dls"][1] >= 0):
+            raise ValueError(f"{self.path}: tensor a.dls must be (eps > 0, lam_max >= 0)")
+        self.dls = (float(t["a.dls"][0]), float(t["a.dls"][1]))
         self.factors = {}
-        for f, (n_in, n_out) in FACTOR_SHAPES.items():
+        for f in "b":
+            n_in, n_out = FACTOR_SHAPES[f]
             g = {k: t[f"{f}.{k}"] for k in FACTOR_TENSORS}
             h1, h2 = g["W1"].shape[0], g["W2"].shape[0]
             shapes = {"W1": (h1, n_in), "b1": (h1,), "W2": (h2, h1), "b2": (h2,),
@@ -264,19 +292,28 @@ class MLP:
         self._range()
 
     def packed(self) -> tuple[np.ndarray, np.ndarray]:
-        """Both factors' layers (transposed, for ``kernels.mlp``) as ``kernels.pack``'s flat
-        array and shapes: "a" tensors 0-5, "b" 6-11."""
-        return kernels.pack([w.T if w.ndim == 2 else w for f in "ab" for w in self.factors[f]])
+        """The factors as ``kernels.pack``'s flat array and shapes (weights transposed, for
+        ``kernels._layer``): tensor 0 Ĵ_θ's ``a.W``, 1 ``a.dls``, 2-7 B's layers."""
+        t = self.tensors
+        return kernels.pack([t["a.W"].T, t["a.dls"],
+                             *(w.T if w.ndim == 2 else w for w in self.factors["b"])])
 
     def factor(self, name: str, inputs: np.ndarray) -> np.ndarray:
-        """Output of factor ``name`` ("a": A (6x6) of ``joint_features``; "b": B (6x16) of s) for
-        one input (flat) or a batch (K, n)."""
+        """Output of factor ``name`` ("b": B (6x16) flattened, of s) for one input (flat) or a
+        batch (K, n)."""
         return forward(self.factors[name], inputs)
 
+    def jacobe(self, q: np.ndarray) -> np.ndarray:
+        """The learned camera-frame arm Jacobian Ĵ_θ(q) (6x6 or (K, 6, 6), rows [v; ω], m and
+        rad per rad) at joint angles q (6,) or (K, 6), rad."""
+        J = jacobe_features(q) @ self.tensors["a.W"].T
+        return J.reshape(*J.shape[:-1], 6, 6)
+
     def factors_at(self, q: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The ``factored`` network's A(q) (6x6) and B(s) (6 x 2N) at joint angles q (6, rad)
-        and stacked features s (2N, px): ``kernels.factors``'s readable twin."""
-        A = self.factor("a", joint_features(q)).reshape(6, 6)
+        """The ``factored`` network's A(q) = Ĵ_θ(q)⁻¹ (6x6, damped as ``laws.dls_inverse``) and
+        B(s) (6 x 2N) at joint angles q (6, rad) and stacked features s (2N, px):
+        ``kernels.factors``'s readable twin."""
+        A = dls_inverse(self.jacobe(q), *self.dls)
         return A, self.factor("b", s).reshape(N_OUTPUTS, -1)
 
     @classmethod
@@ -298,7 +335,9 @@ class MLP:
         names = FACTORED_TENSORS if meta.get("structure") == "factored" else TENSORS
         missing = [k for k in names if k not in tensors]
         if missing or not {"structure", "frame_dt", "gain"} <= set(meta):
-            raise ValueError(f"ANN model file {path}: missing {missing or 'metadata'}")
+            old = " (a factored model of an older format, whose A was an MLP: make it again, " \
+                  "`make model`)" if "a.W1" in tensors else ""
+            raise ValueError(f"ANN model file {path}: missing {missing or 'metadata'}{old}")
         try:
             frame_dt, gain = float(meta["frame_dt"]), float(meta["gain"])
         except ValueError as exc:
@@ -325,11 +364,11 @@ class MLP:
         if x.ndim == 1 and self.structure != "direct":  # Δq = M(x)·augmented_error(x)
             return self.apply(x, augmented_error(x, self.gain))
         if self.structure == "factored":
-            A = self.factor("a", joint_features(x[..., 32:38]))
+            A = dls_inverse(self.jacobe(x[..., 32:38]), *self.dls)
             B = self.factor("b", x[..., :N_FEATURES])
             Bz = np.einsum("...ij,...j->...i", B.reshape(*B.shape[:-1], N_OUTPUTS, N_FEATURES),
                            augmented_error(x, self.gain))
-            return np.einsum("...ij,...j->...i", A.reshape(*A.shape[:-1], 6, 6), Bz)
+            return np.einsum("...ij,...j->...i", A, Bz)
         y = forward(self.layers, x)
         if self.structure == "direct":
             return y

@@ -466,17 +466,65 @@ def mlp(flat: np.ndarray, shapes: np.ndarray, k: int, x: np.ndarray, y: np.ndarr
 
 
 @njit(cache=True)
+def jacobe_features(q: np.ndarray) -> np.ndarray:
+    """``ann.jacobe_features`` of one q (6,), rad: (1, sin q2, cos q2) ⊗ ... ⊗ (1, sin q6, cos q6)
+    (243,), q6's factor fastest."""
+    f = np.empty(243)
+    f[0] = 1.0
+    n = 1
+    for j in range(1, 6):
+        sj, cj = math.sin(q[j]), math.cos(q[j])
+        for i in range(n - 1, -1, -1):  # in place, from the end: f[3i + k] = f[i]·(1, s, c)[k]
+            fi = f[i]
+            f[3 * i], f[3 * i + 1], f[3 * i + 2] = fi, fi * sj, fi * cj
+        n *= 3
+    return f
+
+
+@njit(cache=True)
+def dls_inverse(J: np.ndarray, eps: float, lam_max: float) -> np.ndarray:
+    """``laws.dls_inverse`` of a 6x6 J, λ from σ_min² = JᵀJ's smallest ``eig_extremes``: J⁻¹ by
+    ``lu_solve`` of the unit vectors where σ_min >= ε, else (JᵀJ + λ²I)⁻¹Jᵀ by
+    ``cholesky_solve`` (= V·diag(σ/(σ² + λ²))·Uᵀ)."""
+    G = np.empty((6, 6))
+    for i in range(6):  # JᵀJ
+        for j in range(i, 6):
+            acc = 0.0
+            for k in range(6):
+                acc += J[k, i] * J[k, j]
+            G[i, j] = G[j, i] = acc
+    w_lo, _ = eig_extremes(G)
+    A, e, x = np.empty((6, 6)), np.zeros(6), np.empty(6)
+    damped = not w_lo >= eps * eps
+    if damped:
+        lam2 = (1.0 - max(w_lo, 0.0) / (eps * eps)) * lam_max * lam_max
+        for i in range(6):
+            G[i, i] += lam2
+    for k in range(6):
+        if damped:
+            for i in range(6):  # Jᵀ's column k
+                e[i] = J[k, i]
+            cholesky_solve(G, e, x)
+        else:
+            e[k] = 1.0
+            lu_solve(J, e, x)
+            e[k] = 0.0
+        A[:, k] = x
+    return A
+
+
+@njit(cache=True)
 def factors(q: np.ndarray, s: np.ndarray, net: np.ndarray,
             shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The ``factored`` network's A(q) (6x6, from ``ann.joint_features``) and B(s) (6 x 2N, from
-    the stacked features s, px): tensors 0-5 and 6-11 of ``net``, ``shapes`` (``mlp``)."""
-    fa = np.empty(10)
-    for i in range(5):  # ann.joint_features
-        fa[i], fa[5 + i] = math.sin(q[1 + i]), math.cos(q[1 + i])
-    A, B = np.empty(36), np.empty(6 * s.shape[0])
-    mlp(net, shapes, 0, fa, A)
-    mlp(net, shapes, 6, s, B)
-    return A.reshape(6, 6), B.reshape(6, s.shape[0])
+    """The ``factored`` network's A(q) = Ĵ_θ(q)⁻¹ (6x6: ``dls_inverse`` of the learned Jacobian,
+    tensor 0 of ``net`` over ``jacobe_features``, damping (ε, λ_max) tensor 1) and B(s)
+    (6 x 2N, of the stacked features s, px: the MLP of tensors 2-7), ``shapes`` (``mlp``):
+    ``ann.MLP.factors_at``."""
+    J, B = np.zeros(36), np.empty(6 * s.shape[0])
+    _layer(_tensor(net, shapes, 0), jacobe_features(q), J)
+    dls = _tensor(net, shapes, 1)
+    mlp(net, shapes, 2, s, B)
+    return dls_inverse(J.reshape(6, 6), dls[0, 0], dls[1, 0]), B.reshape(6, s.shape[0])
 
 
 @njit(cache=True)
@@ -490,8 +538,8 @@ def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.
     (``ann.MLP.outside``, q̇ not written) unless |x - mid| <= half, ``bounds`` = (mid, half).
 
     x (60,) = [s, s - s*, q, Δq_{k-1}, ∂ê/∂t] (``ann.pattern_input``; ``e_dot`` empty for zeros),
-    Δq = g·A(q)·B(s)·z with z = e + ∂ê/∂t/λ (the factors A and B: tensors 0-5 and 6-11
-    of ``net``, ``shapes``, for ``mlp``),
+    Δq = g·A(q)·B(s)·z with z = e + ∂ê/∂t/λ (the factors A and B of ``net``, ``shapes``:
+    ``factors``),
     then ``refine`` corrections Δq += g·A·B·(z + L·J·Δq/(λ·dt)) (``ann.model_residual``; L from
     ``rows`` at the features and ``depth``, J the camera-frame Jacobian), q̇ = Δq·``rate``,
     then ``limit_and_saturate`` (``limits``: ``limits.JointLimits.packed``).

@@ -132,10 +132,11 @@ def dls_solve(
 
 def dls_inverse(J: np.ndarray, eps: float, lam_max: float) -> np.ndarray:
     """The matrix of ``dls_solve``: J⁺_λ = V·diag(σ/(σ² + λ²))·Uᵀ (the exact inverse for a
-    well-conditioned square J), λ as in ``dls_solve``."""
+    well-conditioned square J), λ as in ``dls_solve``; J (n, n) or a stack (K, n, n)."""
     U, S, Vt = np.linalg.svd(J)
-    lam2 = 0.0 if S[-1] >= eps else (1.0 - (S[-1] / eps) ** 2) * lam_max**2
-    return (Vt.T * (S / (S**2 + lam2))) @ U.T
+    s_min = S[..., -1:]
+    lam2 = np.where(s_min >= eps, 0.0, (1.0 - (s_min / eps) ** 2) * lam_max**2)
+    return (np.swapaxes(Vt, -1, -2) * (S / (S**2 + lam2))[..., None, :]) @ np.swapaxes(U, -1, -2)
 
 
 def joint_velocity(

@@ -28,6 +28,7 @@ from annvs_controller import dataset, factors
 from annvs_controller.ann import (
     E_SLICE,
     FACTOR_SHAPES,
+    FORMAT,
     INPUT_NAMES,
     N_FEATURES,
     N_INPUTS,
@@ -64,15 +65,15 @@ class TrainConfig:
 
 @dataclass(frozen=True)
 class FactorConfig:
-    """Hyper-parameters of the ``factored`` network: per factor two tanh layers of ``hidden``,
-    Adam with a one-cycle learning rate over ``epochs`` (``warm_epochs`` from earlier weights,
+    """Hyper-parameters of the ``factored`` network: B's two tanh layers of ``hidden``, Adam
+    with a one-cycle learning rate over ``epochs`` (``warm_epochs`` from earlier weights,
     DAgger), on the patterns' states plus ``synthetic`` scenarios × ``per_scenario`` states of
-    ``dataset.synthetic_states``."""
+    ``dataset.synthetic_states`` (Ĵ_θ is a least-squares fit, no epochs)."""
 
     structure: str = "factored"
     hidden: tuple[int, int] = (128, 128)
-    epochs: int = 40
-    warm_epochs: int = 15
+    epochs: int = 120
+    warm_epochs: int = 40
     batch: int = 1024
     lr: float = 3e-3
     warm_lr: float = 1e-3
@@ -223,7 +224,7 @@ def train_model(patterns: dataset.Patterns, cfg: TrainConfig | FactorConfig, pro
     tensors, hist, seconds = factors.fit_factors(patterns, synthetic, cfg, is_val, init,
                                                  progress=progress)
     if progress:
-        print(f"factored fit: val loss A {hist['a_val'][-1]:.3e}, B {hist['b_val'][-1]:.3e} "
+        print(f"factored fit: val loss Ĵ_θ {hist['a_val'][-1]:.3e}, B {hist['val'][-1]:.3e} "
               f"({seconds:.0f} s)")
     return TrainResult(tensors, hist, len(hist["val"]) - 1, seconds)
 
@@ -259,16 +260,19 @@ def write_card(path: Path, result: TrainResult, cfg: TrainConfig | FactorConfig,
     would make the tree dirty)."""
     t = result.tensors
     card = {
-        "model": path.with_suffix(".safetensors").name, "format": "annvs-mlp-1 (safetensors)",
+        "model": path.with_suffix(".safetensors").name, "format": f"{FORMAT} (safetensors)",
         "paper": "Al-Junaid 2015, Eq. 15 (inputs/outputs), Eq. 16 (loss)",
         "inputs": list(INPUT_NAMES), "input_units": "px (s, s - s*), rad (q, dq_prev), px/s (edot)",
         "outputs": [f"dq{i}" for i in range(1, 7)],
         "output_meaning": f"{patterns.teacher.capitalize()}-law joint change over one frame "
                           "before saturation, rad",
         "structure": cfg.structure,
-        "layers": {f: [n_in, *cfg.hidden, n_out] for f, (n_in, n_out) in FACTOR_SHAPES.items()}
+        "layers": {"a": list(FACTOR_SHAPES["a"]), "b": [FACTOR_SHAPES["b"][0], *cfg.hidden,
+                                                          FACTOR_SHAPES["b"][1]]}
         if cfg.structure == "factored" else [N_INPUTS, *cfg.hidden, output_size(cfg.structure)],
-        "activation": "tanh, tanh, linear", "frame_dt": dataset.FRAME_DT,
+        "activation": "a: linear over ann.jacobe_features (the learned Jacobian, inverted); "
+                      "b: tanh, tanh, linear" if cfg.structure == "factored"
+        else "tanh, tanh, linear", "frame_dt": dataset.FRAME_DT,
         "normalisation": {k: t[k].tolist() for k in
                           ("x_mean", "x_std", "x_min", "x_max", "y_mean", "y_std") if k in t},
         "training": {**asdict(cfg), "best_epoch": result.best_epoch,
