@@ -101,3 +101,36 @@ def test_compiled_tanh_is_within_3_ulp_of_numpys():
     nan = np.array([np.nan, 1.0])
     kernels.tanh(nan)
     assert math.isnan(nan[0]) and nan[1] == pytest.approx(math.tanh(1.0), rel=1e-15)
+
+
+def test_learned_jacobian_is_the_arms_and_its_kernels_equal_their_twins():
+    """Ĵ_θ (``factors.fit_jacobe``) fitted on 400 random arm states is the arm's camera-frame
+    Jacobian at 200 others, beyond the fitted range too (it is exactly linear in
+    ``jacobe_features``); the compiled features and DLS inverse equal their numpy twins, the
+    damped branch (σ_min < ε) included."""
+    from annvs_controller.ann import jacobe_features
+    from annvs_controller.factors import fit_jacobe
+    from annvs_controller.laws import dls_inverse
+    from annvs_msgs_py.topics import CAMERA_FRAME
+
+    rng = np.random.default_rng(24)
+    q, q_far = rng.uniform(-1.0, 1.0, (400, 6)), rng.uniform(-np.pi, np.pi, (200, 6))
+    J = np.array([ROBOT.jacobe(x, CAMERA_FRAME) for x in q]).reshape(len(q), -1)
+    W, loss = fit_jacobe(q, J)
+    assert loss < 1e-20
+    for x in q_far:
+        Jx = ROBOT.jacobe(x, CAMERA_FRAME)
+        assert np.abs(jacobe_features(x) @ W.T - Jx.ravel()).max() < 1e-9 * np.abs(Jx).max()
+        np.testing.assert_allclose(kernels.jacobe_features(x), jacobe_features(x), rtol=1e-14,
+                                   atol=1e-15)
+    eps, lam_max = JacobianLaw.eps, JacobianLaw.lam_max
+    damped = 0
+    for x in q_far:
+        Jx = ROBOT.jacobe(x, CAMERA_FRAME)
+        U, S, Vt = np.linalg.svd(Jx)
+        for Jy in (Jx, (U * np.r_[S[:5], S[5] * rng.uniform(0.0, 0.9 * eps / S[5])]) @ Vt):
+            damped += np.linalg.svd(Jy, compute_uv=False)[-1] < eps
+            np.testing.assert_allclose(kernels.dls_inverse(Jy, eps, lam_max),
+                                       dls_inverse(Jy, eps, lam_max), rtol=1e-9,
+                                       atol=1e-9 * np.abs(dls_inverse(Jy, eps, lam_max)).max())
+    assert damped >= 200

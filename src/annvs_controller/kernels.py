@@ -482,33 +482,78 @@ def jacobe_features(q: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def above(G: np.ndarray, floor: float) -> bool:
+    """Whether the symmetric G (n x n) has every eigenvalue above ``floor``: G - floor·I has a
+    Cholesky factor (every pivot > 0; NaN: False). A tenth of ``eig_extremes``'s cost."""
+    n = G.shape[0]
+    R = np.zeros((n, n))
+    for j in range(n):
+        d = G[j, j] - floor
+        for k in range(j):
+            d -= R[k, j] * R[k, j]
+        if not d > 0.0:
+            return False
+        R[j, j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            acc = G[j, i]
+            for k in range(j):
+                acc -= R[k, j] * R[k, i]
+            R[j, i] = acc / R[j, j]
+    return True
+
+
+@njit(cache=True)
+def lu_inverse(M: np.ndarray) -> np.ndarray:
+    """M⁻¹ (n x n) by one Gaussian elimination with partial pivoting of [M | I] (``lu_solve``'s,
+    all columns at once)."""
+    n = M.shape[0]
+    a, X = M.copy(), np.eye(n)
+    for j in range(n):
+        p = j
+        for i in range(j + 1, n):
+            if abs(a[i, j]) > abs(a[p, j]):
+                p = i
+        if p != j:
+            for k in range(n):
+                a[j, k], a[p, k] = a[p, k], a[j, k]
+                X[j, k], X[p, k] = X[p, k], X[j, k]
+        for i in range(j + 1, n):
+            f = a[i, j] / a[j, j]
+            for k in range(j + 1, n):
+                a[i, k] -= f * a[j, k]
+            for k in range(n):
+                X[i, k] -= f * X[j, k]
+    for i in range(n - 1, -1, -1):
+        for c in range(n):
+            acc = X[i, c]
+            for k in range(i + 1, n):
+                acc -= a[i, k] * X[k, c]
+            X[i, c] = acc / a[i, i]
+    return X
+
+
+@njit(cache=True)
 def dls_inverse(J: np.ndarray, eps: float, lam_max: float) -> np.ndarray:
-    """``laws.dls_inverse`` of a 6x6 J, λ from σ_min² = JᵀJ's smallest ``eig_extremes``: J⁻¹ by
-    ``lu_solve`` of the unit vectors where σ_min >= ε, else (JᵀJ + λ²I)⁻¹Jᵀ by
-    ``cholesky_solve`` (= V·diag(σ/(σ² + λ²))·Uᵀ)."""
-    G = np.empty((6, 6))
-    for i in range(6):  # JᵀJ
-        for j in range(i, 6):
+    """``laws.dls_inverse`` of a square J: ``lu_inverse`` where σ_min(J) > ε (JᵀJ ``above`` ε²),
+    else (JᵀJ + λ²I)⁻¹Jᵀ (= V·diag(σ/(σ² + λ²))·Uᵀ), λ from σ_min² = JᵀJ's smallest
+    ``eig_extremes``, by ``cholesky_solve``."""
+    n = J.shape[0]
+    G = np.empty((n, n))
+    for i in range(n):  # JᵀJ
+        for j in range(i, n):
             acc = 0.0
-            for k in range(6):
+            for k in range(n):
                 acc += J[k, i] * J[k, j]
             G[i, j] = G[j, i] = acc
+    if above(G, eps * eps):
+        return lu_inverse(J)
     w_lo, _ = eig_extremes(G)
-    A, e, x = np.empty((6, 6)), np.zeros(6), np.empty(6)
-    damped = not w_lo >= eps * eps
-    if damped:
-        lam2 = (1.0 - max(w_lo, 0.0) / (eps * eps)) * lam_max * lam_max
-        for i in range(6):
-            G[i, i] += lam2
-    for k in range(6):
-        if damped:
-            for i in range(6):  # Jᵀ's column k
-                e[i] = J[k, i]
-            cholesky_solve(G, e, x)
-        else:
-            e[k] = 1.0
-            lu_solve(J, e, x)
-            e[k] = 0.0
+    lam2 = (1.0 - max(w_lo, 0.0) / (eps * eps)) * lam_max * lam_max
+    for i in range(n):
+        G[i, i] += lam2
+    A, x = np.empty((n, n)), np.empty(n)
+    for k in range(n):
+        cholesky_solve(G, J[k].copy(), x)  # Jᵀ's column k
         A[:, k] = x
     return A
 
