@@ -117,7 +117,7 @@ def test_learned_jacobian_is_the_arms_and_its_kernels_equal_their_twins():
     q, q_far = rng.uniform(-1.0, 1.0, (400, 6)), rng.uniform(-np.pi, np.pi, (200, 6))
     J = np.array([ROBOT.jacobe(x, CAMERA_FRAME) for x in q]).reshape(len(q), -1)
     W, loss = fit_jacobe(q, J)
-    assert loss < 1e-20
+    assert loss < 1e-20 and np.any(W != 0, axis=0).sum() == 81  # the PUMA's products, 0 elsewhere
     for x in q_far:
         Jx = ROBOT.jacobe(x, CAMERA_FRAME)
         assert np.abs(jacobe_features(x) @ W.T - Jx.ravel()).max() < 1e-9 * np.abs(Jx).max()

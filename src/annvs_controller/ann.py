@@ -272,6 +272,7 @@ class MLP:
         if not (t["a.dls"][0] > 0 and t["a.dls"][1] >= 0):
             raise ValueError(f"{self.path}: tensor a.dls must be (eps > 0, lam_max >= 0)")
         self.dls = (float(t["a.dls"][0]), float(t["a.dls"][1]))
+        self.kept = np.flatnonzero(np.any(t["a.W"] != 0, axis=0))  # the products Ĵ_θ uses
         self.factors = {}
         for f in "b":
             n_in, n_out = FACTOR_SHAPES[f]
@@ -293,9 +294,10 @@ class MLP:
 
     def packed(self) -> tuple[np.ndarray, np.ndarray]:
         """The factors as ``kernels.pack``'s flat array and shapes (weights transposed, for
-        ``kernels._layer``): tensor 0 Ĵ_θ's ``a.W``, 1 ``a.dls``, 2-7 B's layers."""
+        ``kernels._layer``): tensor 0 Ĵ_θ's ``a.W`` on the products it uses, 1 their indices
+        in ``jacobe_features``, 2 ``a.dls``, 3-8 B's layers."""
         t = self.tensors
-        return kernels.pack([t["a.W"].T, t["a.dls"],
+        return kernels.pack([t["a.W"][:, self.kept].T, self.kept.astype(float), t["a.dls"],
                              *(w.T if w.ndim == 2 else w for w in self.factors["b"])])
 
     def factor(self, name: str, inputs: np.ndarray) -> np.ndarray:
@@ -306,7 +308,7 @@ class MLP:
     def jacobe(self, q: np.ndarray) -> np.ndarray:
         """The learned camera-frame arm Jacobian Ĵ_θ(q) (6x6 or (K, 6, 6), rows [v; ω], m and
         rad per rad) at joint angles q (6,) or (K, 6), rad."""
-        J = jacobe_features(q) @ self.tensors["a.W"].T
+        J = jacobe_features(q)[..., self.kept] @ self.tensors["a.W"][:, self.kept].T
         return J.reshape(*J.shape[:-1], 6, 6)
 
     def factors_at(self, q: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

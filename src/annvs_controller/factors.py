@@ -39,14 +39,20 @@ def factor_targets(q: np.ndarray, s: np.ndarray, Z: np.ndarray, gain: float = GA
 
 
 JACOBE_ROWS = 20_000  # at most this many evenly spaced states for the least squares
+JACOBE_TOL = 1e-9  # products whose weights stay below this fraction of the largest are left out
 
 
 def fit_jacobe(q: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, float]:
     """Ĵ_θ's weights W (36 x 243) by least squares of J (n, 36) on ``ann.jacobe_features(q)``
-    at up to ``JACOBE_ROWS`` evenly spaced states of q (n, 6) rad, and the normalised MSE of the
-    fit on all n (the loss of ``_fit_one``'s)."""
-    rows = slice(None, None, max(1, len(q) // JACOBE_ROWS))
-    W = np.linalg.lstsq(jacobe_features(q[rows]), J[rows], rcond=None)[0].T
+    at up to ``JACOBE_ROWS`` evenly spaced states of q (n, 6) rad, refitted on the products
+    whose weights reach ``JACOBE_TOL`` of the largest (the others, rounding: exactly 0; 81 of 243
+    for the PUMA 560), and the normalised MSE of the fit on all n (``fit_mlp``'s loss)."""
+    F = jacobe_features(q[::max(1, len(q) // JACOBE_ROWS)])
+    T = J[::max(1, len(q) // JACOBE_ROWS)]
+    W = np.linalg.lstsq(F, T, rcond=None)[0].T
+    keep = np.abs(W).max(0) >= JACOBE_TOL * np.abs(W).max()
+    W = np.zeros_like(W)
+    W[:, keep] = np.linalg.lstsq(F[:, keep], T, rcond=None)[0].T
     return W, normalised_mse(jacobe_features(q) @ W.T, J)
 
 

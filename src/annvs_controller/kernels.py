@@ -562,13 +562,17 @@ def dls_inverse(J: np.ndarray, eps: float, lam_max: float) -> np.ndarray:
 def factors(q: np.ndarray, s: np.ndarray, net: np.ndarray,
             shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The ``factored`` network's A(q) = Ĵ_θ(q)⁻¹ (6x6: ``dls_inverse`` of the learned Jacobian,
-    tensor 0 of ``net`` over ``jacobe_features``, damping (ε, λ_max) tensor 1) and B(s)
-    (6 x 2N, of the stacked features s, px: the MLP of tensors 2-7), ``shapes`` (``mlp``):
-    ``ann.MLP.factors_at``."""
+    tensor 0 of ``net`` over the ``jacobe_features`` indexed by tensor 1, damping (ε, λ_max)
+    tensor 2) and B(s) (6 x 2N, of the stacked features s, px: the MLP of tensors 3-8),
+    ``shapes`` (``mlp``): ``ann.MLP.factors_at``."""
+    f, kept = jacobe_features(q), _tensor(net, shapes, 1)
+    g = np.empty(kept.shape[0])
+    for i in range(g.shape[0]):
+        g[i] = f[int(kept[i, 0])]
     J, B = np.zeros(36), np.empty(6 * s.shape[0])
-    _layer(_tensor(net, shapes, 0), jacobe_features(q), J)
-    dls = _tensor(net, shapes, 1)
-    mlp(net, shapes, 2, s, B)
+    _layer(_tensor(net, shapes, 0), g, J)
+    dls = _tensor(net, shapes, 2)
+    mlp(net, shapes, 3, s, B)
     return dls_inverse(J.reshape(6, 6), dls[0, 0], dls[1, 0]), B.reshape(6, s.shape[0])
 
 
