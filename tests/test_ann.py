@@ -19,7 +19,7 @@ from annvs_controller.ann import (
     torch_mlp,
 )
 from annvs_controller.episodes import run_episode
-from annvs_controller.laws import JacobianLaw, Observation
+from annvs_controller.laws import JacobianLaw, Observation, dls_inverse
 from annvs_controller.params import ServoParams
 from annvs_controller.scenarios import default_scenario
 from annvs_controller.servo import make_law
@@ -188,12 +188,14 @@ def test_pattern_input_is_eq15_order(default_obs):
 
 
 def test_jacobian_law_factors_exactly_into_the_two_targets(patterns):
-    """Δq_J = J_θ⁻¹ · (-λ·dt·L⁺) · (e + ∂ê/∂t/λ) at every state where no joint margin acted."""
+    """Δq_J = J_θ⁻¹ · (-λ·dt·L⁺) · (e + ∂ê/∂t/λ) at every state where no joint margin acted
+    (J_θ⁻¹ damped as the law's DLS)."""
     rows = slice(0, None, 13)
     X, Z = patterns.X[rows], patterns.Z[rows]
-    A, B = factors.factor_targets(X[:, 32:38], X[:, :16], Z)
+    J, B = factors.factor_targets(X[:, 32:38], X[:, :16], Z)
+    A = dls_inverse(J.reshape(-1, 6, 6), JacobianLaw.eps, JacobianLaw.lam_max)
     z = X[:, 16:32] + X[:, 44:60] / dataset.GAIN
-    dq = np.einsum("nij,njk,nk->ni", A.reshape(-1, 6, 6), B.reshape(-1, 6, 16), z)
+    dq = np.einsum("nij,njk,nk->ni", A, B.reshape(-1, 6, 16), z)
     np.testing.assert_allclose(dq, patterns.Y[rows], rtol=1e-9, atol=1e-13)
 
 
