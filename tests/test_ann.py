@@ -130,6 +130,22 @@ def test_model_with_wrong_input_size_is_rejected(small_model, tmp_path, robot, c
         ANNLaw.load(path, robot, camera)
 
 
+def test_factored_model_of_the_older_format_says_so(factored, tmp_path, robot, camera):
+    """A factored file whose A is an MLP (format annvs-mlp-2, before the learned Jacobian) is
+    refused with what to do; a bad damping too."""
+    t = load_file(str(factored[0]))
+    meta = {"structure": "factored", "frame_dt": "0.02", "gain": "2.0"}
+    old = {k: v for k, v in t.items() if not k.startswith("a.")}
+    old.update({f"a.{k}": t["b.W1"] for k in ("W1", "b1", "W2", "b2", "W3", "b3")})
+    save_file(old, str(tmp_path / "old.safetensors"), metadata=meta)
+    with pytest.raises(ValueError, match=r"old.safetensors: missing .*'a.W'.*make model"):
+        ANNLaw.load(tmp_path / "old.safetensors", robot, camera)
+    t["a.dls"] = np.array([0.0, 0.1])
+    save_file(t, str(tmp_path / "dls.safetensors"), metadata=meta)
+    with pytest.raises(ValueError, match="a.dls must be"):
+        ANNLaw.load(tmp_path / "dls.safetensors", robot, camera)
+
+
 def test_far_outside_training_range_falls_back_or_holds(small_model, robot, camera, default_obs):
     jac = JacobianLaw(robot, camera, gain=2.0)
     far = Observation(default_obs.uv, default_obs.uv_star, default_obs.depth,

@@ -273,20 +273,17 @@ class MLP:
             raise ValueError(f"{self.path}: tensor a.dls must be (eps > 0, lam_max >= 0)")
         self.dls = (float(t["a.dls"][0]), float(t["a.dls"][1]))
         self.kept = np.flatnonzero(np.any(t["a.W"] != 0, axis=0))  # the products Ĵ_θ uses
-        self.factors = {}
-        for f in "b":
-            n_in, n_out = FACTOR_SHAPES[f]
-            g = {k: t[f"{f}.{k}"] for k in FACTOR_TENSORS}
-            h1, h2 = g["W1"].shape[0], g["W2"].shape[0]
-            shapes = {"W1": (h1, n_in), "b1": (h1,), "W2": (h2, h1), "b2": (h2,),
-                      "W3": (n_out, h2), "b3": (n_out,), "in_mean": (n_in,), "in_std": (n_in,),
-                      "out_scale": (n_out,)}
-            self._check(g, shapes, f"{f}.")
-            if np.any(g["in_std"] <= 0):
-                raise ValueError(f"{self.path}: {f}.in_std must be > 0")
-            W1 = g["W1"] / g["in_std"]
-            self.factors[f] = (W1, g["b1"] - W1 @ g["in_mean"], g["W2"], g["b2"],
-                               g["W3"] * g["out_scale"][:, None], g["b3"] * g["out_scale"])
+        n_in, n_out = FACTOR_SHAPES["b"]
+        g = {k: t[f"b.{k}"] for k in FACTOR_TENSORS}
+        h1, h2 = g["W1"].shape[0], g["W2"].shape[0]
+        self._check(g, {"W1": (h1, n_in), "b1": (h1,), "W2": (h2, h1), "b2": (h2,),
+                        "W3": (n_out, h2), "b3": (n_out,), "in_mean": (n_in,),
+                        "in_std": (n_in,), "out_scale": (n_out,)}, "b.")
+        if np.any(g["in_std"] <= 0):
+            raise ValueError(f"{self.path}: b.in_std must be > 0")
+        W1 = g["W1"] / g["in_std"]
+        self.factors = {"b": (W1, g["b1"] - W1 @ g["in_mean"], g["W2"], g["b2"],
+                              g["W3"] * g["out_scale"][:, None], g["b3"] * g["out_scale"])}
         for k in ("x_min", "x_max"):
             if t[k].shape != (N_INPUTS,) or not np.all(np.isfinite(t[k])):
                 raise ValueError(f"{self.path}: tensor {k} must be {N_INPUTS} finite values")

@@ -56,11 +56,16 @@ def fit_jacobe(q: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, float]:
     return W, normalised_mse(jacobe_features(q) @ W.T, J)
 
 
-def normalised_mse(Y: np.ndarray, T: np.ndarray) -> float:
-    """Mean squared error of Y against targets T (n, m), each column scaled by T's RMS."""
+def rms_scale(T: np.ndarray) -> np.ndarray:
+    """Each column's RMS of targets T (n, m), 1 where it is below 1e-12: the loss's scale."""
     scale = np.sqrt((T**2).mean(0))
     scale[scale < 1e-12] = 1.0
-    return float(np.mean(((Y - T) / scale) ** 2))
+    return scale
+
+
+def normalised_mse(Y: np.ndarray, T: np.ndarray) -> float:
+    """Mean squared error of Y against targets T (n, m), each column scaled by ``rms_scale``."""
+    return float(np.mean(((Y - T) / rms_scale(T)) ** 2))
 
 
 def fit_mlp(X: np.ndarray, T: np.ndarray, Xv: np.ndarray, Tv: np.ndarray, cfg,
@@ -80,8 +85,7 @@ def fit_mlp(X: np.ndarray, T: np.ndarray, Xv: np.ndarray, Tv: np.ndarray, cfg,
     if init is None:
         mean, std = X.mean(0), X.std(0)
         std[std < 1e-9] = 1.0
-        scale = np.sqrt((T**2).mean(0))
-        scale[scale < 1e-12] = 1.0
+        scale = rms_scale(T)
     else:
         mean, std, scale = init["in_mean"], init["in_std"], init["out_scale"]
 
