@@ -395,7 +395,8 @@ EXPM1 = tuple(1.0 / math.factorial(k) for k in range(13, 0, -1))
 def tanh(h: np.ndarray) -> None:
     """h = tanh(h) in place, within 3 ULP of ``np.tanh`` (measured, ``tests/test_ann_fast``);
     NaN, ±inf and ±0 kept. Why not ``math.tanh``: that is a libm call per element (~20 ns),
-    512 of them a ``factored_step``, 40 % of it; this is arithmetic only and vectorizes.
+    512 of them a ``factored_step`` while A was an MLP too, 40 % of it (256 now); this is
+    arithmetic only and vectorizes.
 
     With a = min(|x|, 19.1), m = expm1(-2a) (n = round(2a/ln2), r = -2a + n ln2, expm1(r) by
     its Taylor polynomial, m = 2⁻ⁿ expm1(r) + (2⁻ⁿ - 1)), tanh(a) = -m / (2 + m), no
