@@ -41,7 +41,7 @@ def rows(model: MLP, p: dataset.Patterns) -> dict:
     J, B = factors.factor_targets(p.X[:, 32:38], p.X[:, :16], p.Z)
     A, B = dls_inverse(J.reshape(-1, 6, 6), *model.dls), B.reshape(-1, 6, 16)
     An = dls_inverse(model.jacobe(p.X[:, 32:38]), *model.dls)
-    Bn = model.factor("b", p.X[:, :16]).reshape(-1, 6, 16)
+    Bn = model.b(p.X[:, :16])
     z = p.X[:, 16:32] + p.X[:, 44:60] / model.gain
 
     def dq(a, b, zz=z):

@@ -62,18 +62,16 @@ def time_calls(fn, items, repeat: int) -> np.ndarray:
 
 def time_torch(ann: ANNLaw, xs: list[np.ndarray], repeat: int) -> np.ndarray:
     """``time_calls`` of the ``factored`` network in torch eager (float64, one thread): B's
-    layers (normalisation folded, as ``MLP.factors``) and the learned Jacobian Ĵ_θ (``a.W``
+    layers (normalisation folded, as ``MLP.b_layers``) and the learned Jacobian Ĵ_θ (``a.W``
     over ``jacobe_features``), then Ĵ_θ⁻¹·(B·z) by ``torch.linalg.solve``."""
     import torch
 
     torch.set_num_threads(1)
-    nets = {}
-    for f, (W1, b1, W2, b2, W3, b3) in ann.mlp.factors.items():
-        net = torch_mlp(W1.shape[1], (W1.shape[0], W2.shape[0]), W3.shape[0]).double()
-        net.load_state_dict({f"{2 * i}.{k}": torch.from_numpy(v) for i, (w, b) in
-                             enumerate(((W1, b1), (W2, b2), (W3, b3)))
-                             for k, v in (("weight", w), ("bias", b))})
-        nets[f] = net
+    W1, b1, W2, b2, W3, b3 = ann.mlp.b_layers
+    net = torch_mlp(W1.shape[1], (W1.shape[0], W2.shape[0]), W3.shape[0]).double()
+    net.load_state_dict({f"{2 * i}.{k}": torch.from_numpy(v) for i, (w, b) in
+                         enumerate(((W1, b1), (W2, b2), (W3, b3)))
+                         for k, v in (("weight", w), ("bias", b))})
     gain = ann.mlp.gain
     W = torch.from_numpy(ann.mlp.tensors["a.W"])
     items = [(torch.from_numpy(jacobe_features(x[32:38])), torch.from_numpy(x[:16]),
@@ -81,7 +79,7 @@ def time_torch(ann: ANNLaw, xs: list[np.ndarray], repeat: int) -> np.ndarray:
 
     def step(item):
         fa, fb, z = item
-        return torch.linalg.solve((W @ fa).reshape(6, 6), nets["b"](fb).reshape(6, 16) @ z)
+        return torch.linalg.solve((W @ fa).reshape(6, 6), net(fb).reshape(6, 16) @ z)
 
     with torch.no_grad():
         return time_calls(step, items, repeat)

@@ -209,7 +209,7 @@ def forward(layers: tuple[np.ndarray, ...], x: np.ndarray) -> np.ndarray:
 class MLP:
     """Numpy inference of the saved network: ``MLP.load(path)``, ``mlp(x)`` -> Δq (rad).
 
-    ``factors`` ("b": the ``factored`` network's B; its Ĵ_θ is ``jacobe``) or ``layers`` (the
+    ``b_layers`` (the ``factored`` network's B; its Ĵ_θ is ``jacobe``) or ``layers`` (the
     others) hold the layers for ``forward`` with the normalisation folded in; ``mid`` ± ``half``
     is the training range of the inputs (``RANGE_MARGIN``), ``outside`` its test."""
 
@@ -265,7 +265,7 @@ class MLP:
 
     def _fold_factors(self) -> None:
         """Check the ``factored`` tensors and fold B's normalisation into its first and last
-        layers: ``self.factors`` = {"b": (W1, b1, W2, b2, W3, b3)}; Ĵ_θ's ``a.W`` and ``a.dls``
+        layers: ``self.b_layers`` = (W1, b1, W2, b2, W3, b3); Ĵ_θ's ``a.W`` and ``a.dls``
         as they are (ε > 0, λ_max >= 0)."""
         t = self.tensors
         self._check(t, {"a.W": FACTOR_SHAPES["a"][::-1], "a.dls": (2,)}, "")
@@ -282,8 +282,8 @@ class MLP:
         if np.any(g["in_std"] <= 0):
             raise ValueError(f"{self.path}: b.in_std must be > 0")
         W1 = g["W1"] / g["in_std"]
-        self.factors = {"b": (W1, g["b1"] - W1 @ g["in_mean"], g["W2"], g["b2"],
-                              g["W3"] * g["out_scale"][:, None], g["b3"] * g["out_scale"])}
+        self.b_layers = (W1, g["b1"] - W1 @ g["in_mean"], g["W2"], g["b2"],
+                         g["W3"] * g["out_scale"][:, None], g["b3"] * g["out_scale"])
         for k in ("x_min", "x_max"):
             if t[k].shape != (N_INPUTS,) or not np.all(np.isfinite(t[k])):
                 raise ValueError(f"{self.path}: tensor {k} must be {N_INPUTS} finite values")
@@ -295,12 +295,12 @@ class MLP:
         in ``jacobe_features``, 2 ``a.dls``, 3-8 B's layers."""
         t = self.tensors
         return kernels.pack([t["a.W"][:, self.kept].T, self.kept.astype(float), t["a.dls"],
-                             *(w.T if w.ndim == 2 else w for w in self.factors["b"])])
+                             *(w.T if w.ndim == 2 else w for w in self.b_layers)])
 
-    def factor(self, name: str, inputs: np.ndarray) -> np.ndarray:
-        """Output of factor ``name`` ("b": B (6x16) flattened, of s) for one input (flat) or a
-        batch (K, n)."""
-        return forward(self.factors[name], inputs)
+    def b(self, s: np.ndarray) -> np.ndarray:
+        """B(s) (6 x 2N, or (K, 6, 2N)) of stacked features s (2N,) or (K, 2N), px."""
+        B = forward(self.b_layers, s)
+        return B.reshape(*B.shape[:-1], N_OUTPUTS, -1)
 
     def jacobe(self, q: np.ndarray) -> np.ndarray:
         """The learned camera-frame arm Jacobian Ĵ_θ(q) (6x6 or (K, 6, 6), rows [v; ω], m and
@@ -310,10 +310,9 @@ class MLP:
 
     def factors_at(self, q: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The ``factored`` network's A(q) = Ĵ_θ(q)⁻¹ (6x6, damped as ``laws.dls_inverse``) and
-        B(s) (6 x 2N) at joint angles q (6, rad) and stacked features s (2N, px):
-        ``kernels.factors``'s readable twin."""
-        A = dls_inverse(self.jacobe(q), *self.dls)
-        return A, self.factor("b", s).reshape(N_OUTPUTS, -1)
+        B(s) (6 x 2N) at joint angles q (6, rad) and stacked features s (2N, px), or stacks of
+        them for (K, 6) and (K, 2N): ``kernels.factors``'s readable twin."""
+        return dls_inverse(self.jacobe(q), *self.dls), self.b(s)
 
     @classmethod
     def load(cls, path: str | Path) -> MLP:
@@ -363,10 +362,8 @@ class MLP:
         if x.ndim == 1 and self.structure != "direct":  # Δq = M(x)·augmented_error(x)
             return self.apply(x, augmented_error(x, self.gain))
         if self.structure == "factored":
-            A = dls_inverse(self.jacobe(x[..., 32:38]), *self.dls)
-            B = self.factor("b", x[..., :N_FEATURES])
-            Bz = np.einsum("...ij,...j->...i", B.reshape(*B.shape[:-1], N_OUTPUTS, N_FEATURES),
-                           augmented_error(x, self.gain))
+            A, B = self.factors_at(x[..., 32:38], x[..., :N_FEATURES])
+            Bz = np.einsum("...ij,...j->...i", B, augmented_error(x, self.gain))
             return np.einsum("...ij,...j->...i", A, Bz)
         y = forward(self.layers, x)
         if self.structure == "direct":

@@ -199,20 +199,46 @@ def eig_extremes(S: np.ndarray) -> tuple[float, float]:
 
 
 @njit(cache=True)
-def cholesky_solve(S: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
-    """x = S⁻¹b for a symmetric positive definite S (n x n) by Cholesky S = RᵀR."""
+def gram(J: np.ndarray) -> np.ndarray:
+    """JᵀJ (n x n) of J (m x n)."""
+    n = J.shape[1]
+    G = np.empty((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            s = 0.0
+            for k in range(J.shape[0]):
+                s += J[k, i] * J[k, j]
+            G[i, j] = G[j, i] = s
+    return G
+
+
+@njit(cache=True, error_model="numpy")
+def cholesky(S: np.ndarray, shift: float, R: np.ndarray) -> bool:
+    """The Cholesky factor R (upper, n x n, zeros below) of S - shift·I, S symmetric: RᵀR;
+    returns whether every pivot was > 0 (S - shift·I positive definite; NaN: False). A pivot
+    <= 0 leaves NaN or inf in R (numpy's error model: no exception)."""
     n = S.shape[0]
-    R = np.zeros((n, n))
+    definite = True
     for j in range(n):
-        d = S[j, j]
+        d = S[j, j] - shift
         for k in range(j):
             d -= R[k, j] * R[k, j]
+        definite = definite and d > 0.0
         R[j, j] = math.sqrt(d)
         for i in range(j + 1, n):
             s = S[j, i]
             for k in range(j):
                 s -= R[k, j] * R[k, i]
             R[j, i] = s / R[j, j]
+    return definite
+
+
+@njit(cache=True)
+def cholesky_solve(S: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
+    """x = S⁻¹b for a symmetric positive definite S (n x n) by Cholesky S = RᵀR."""
+    n = S.shape[0]
+    R = np.zeros((n, n))
+    cholesky(S, 0.0, R)
     for i in range(n):  # Rᵀy = b
         s = b[i]
         for k in range(i):
@@ -293,14 +319,7 @@ def joint_step(J: np.ndarray, v_c: np.ndarray, q: np.ndarray, limits: np.ndarray
     """Eq. 12's outer part, q̇ = J⁻¹v_c (J the 6x6 camera-frame Jacobian, rows [v; ω]) into
     ``qd``, then ``limit_and_saturate``; returns cond(J), or 0.0 (nothing written) where
     σ_min(J)² < eps2 (``laws.dls_solve``'s case)."""
-    G = np.empty((6, 6))
-    for i in range(6):  # JᵀJ
-        for j in range(i, 6):
-            s = 0.0
-            for k in range(6):
-                s += J[k, i] * J[k, j]
-            G[i, j] = G[j, i] = s
-    w_lo, w_hi = eig_extremes(G)
+    w_lo, w_hi = eig_extremes(gram(J))
     if not w_lo >= eps2:
         return 0.0
     lu_solve(J, v_c, qd)
@@ -483,27 +502,6 @@ def jacobe_features(q: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def above(G: np.ndarray, floor: float) -> bool:
-    """Whether the symmetric G (n x n) has every eigenvalue above ``floor``: G - floor·I has a
-    Cholesky factor (every pivot > 0; NaN: False). A tenth of ``eig_extremes``'s cost."""
-    n = G.shape[0]
-    R = np.zeros((n, n))
-    for j in range(n):
-        d = G[j, j] - floor
-        for k in range(j):
-            d -= R[k, j] * R[k, j]
-        if not d > 0.0:
-            return False
-        R[j, j] = math.sqrt(d)
-        for i in range(j + 1, n):
-            acc = G[j, i]
-            for k in range(j):
-                acc -= R[k, j] * R[k, i]
-            R[j, i] = acc / R[j, j]
-    return True
-
-
-@njit(cache=True)
 def lu_inverse(M: np.ndarray) -> np.ndarray:
     """M⁻¹ (n x n) by one Gaussian elimination with partial pivoting of [M | I] (``lu_solve``'s,
     all columns at once)."""
@@ -535,18 +533,13 @@ def lu_inverse(M: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def dls_inverse(J: np.ndarray, eps: float, lam_max: float) -> np.ndarray:
-    """``laws.dls_inverse`` of a square J: ``lu_inverse`` where σ_min(J) > ε (JᵀJ ``above`` ε²),
-    else (JᵀJ + λ²I)⁻¹Jᵀ (= V·diag(σ/(σ² + λ²))·Uᵀ), λ from σ_min² = JᵀJ's smallest
-    ``eig_extremes``, by ``cholesky_solve``."""
+    """``laws.dls_inverse`` of a square J: ``lu_inverse`` where σ_min(J) > ε (JᵀJ - ε²I has a
+    ``cholesky`` factor: a tenth of ``eig_extremes``'s cost), else (JᵀJ + λ²I)⁻¹Jᵀ
+    (= V·diag(σ/(σ² + λ²))·Uᵀ), λ from σ_min² = JᵀJ's smallest ``eig_extremes``, by
+    ``cholesky_solve``."""
     n = J.shape[0]
-    G = np.empty((n, n))
-    for i in range(n):  # JᵀJ
-        for j in range(i, n):
-            acc = 0.0
-            for k in range(n):
-                acc += J[k, i] * J[k, j]
-            G[i, j] = G[j, i] = acc
-    if above(G, eps * eps):
+    G = gram(J)
+    if cholesky(G, eps * eps, np.zeros((n, n))):
         return lu_inverse(J)
     w_lo, _ = eig_extremes(G)
     lam2 = (1.0 - max(w_lo, 0.0) / (eps * eps)) * lam_max * lam_max
