@@ -61,7 +61,9 @@ from annvs_controller.scenarios import (
 )
 from annvs_msgs_py.defaults import FRAME_DT, GAIN, JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
+from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
+from annvs_vision.camera import CentralCamera
 
 TRAIN_CONVERGE_PX = 0.1
 MAX_TIME_STATIC = 8.0
@@ -125,6 +127,7 @@ class Config:
     refine: int = 0  # ANNLaw.refine: 0 = the network alone (training, DAgger)
     tracking_gain: float = 0.0  # the servo's; 0 for patterns: labels, M(x) at the teacher's gain
     record: bool = True  # return the patterns (else only the per-episode summary)
+    true_model: bool = False  # the laws get the family's true camera and mount (``law_models``)
 
 
 TEACHERS = {"jacobian": JacobianLaw, "epipolar": EpipolarLaw}
@@ -132,22 +135,29 @@ TEACHERS = {"jacobian": JacobianLaw, "epipolar": EpipolarLaw}
 _W: dict = {}
 
 
-def _init_worker(cfg: Config) -> None:
-    from annvs_sim.puma560 import Puma560
-    from annvs_vision.camera import CentralCamera
+def law_models(family: str, true_model: bool = False) -> tuple[tuple, tuple]:
+    """The (arm, camera) the laws assume in ``family``'s world (``scenarios.CameraError``): the
+    nominal ones, or with ``true_model`` the true ones, as the labels of a network trained on
+    data of the true camera; and the true (arm, camera): the simulated arm, the image."""
+    robot, camera = Puma560(), CentralCamera()
+    world = FAMILIES[family].camera_error.world(robot, camera)
+    return (world if true_model else (robot, camera)), world
 
-    robot = Puma560()
-    camera = CentralCamera()
-    _W.update(cfg=cfg, robot=robot, camera=camera,
+
+def _init_worker(cfg: Config) -> None:
+    (robot, camera), world = law_models(cfg.family, cfg.true_model)
+    _W.update(cfg=cfg, robot=robot, camera=camera, world=world,
               mlp=MLP.load(cfg.model) if cfg.model else None)
 
 
 def _episode(seed: int) -> dict:
-    """One labelled episode in this worker: summary, and the patterns if ``cfg.record``."""
-    cfg, robot, camera = _W["cfg"], _W["robot"], _W["camera"]
+    """One labelled episode in this worker: summary, and the patterns if ``cfg.record``. The
+    scenario, the simulated arm and the image are the family's true world; the laws get
+    ``law_models``'s."""
+    cfg, robot, camera, (world, world_camera) = _W["cfg"], _W["robot"], _W["camera"], _W["world"]
     family = FAMILIES[cfg.family]
-    scenario = sample_scenario(int(seed), family.space, robot, camera)
-    c = episode_conditions(int(seed), family, scenario, robot)
+    scenario = sample_scenario(int(seed), family.space, world, world_camera)
+    c = episode_conditions(int(seed), family, scenario, world)
     max_time = cfg.max_time if c.kind == "static" else min(cfg.max_time, MAX_TIME_MOVING)
     teacher = TEACHERS[cfg.teacher](robot, camera, gain=cfg.gain, max_joint_velocity=np.inf)
     actor = None
@@ -155,11 +165,12 @@ def _episode(seed: int) -> dict:
         fallback = JacobianLaw(robot, camera, gain=cfg.gain) if cfg.fallback else None
         actor = ANNLaw(_W["mlp"], robot, camera, fallback, refine=cfg.refine)
     lab = Labeller(teacher, actor)
-    scene = scenario_scene(scenario, camera, c.motion, c.noise_px, c.focal_scale, seed=int(seed))
+    scene = scenario_scene(scenario, CentralCamera(), c.motion, c.noise_px, c.focal_scale,
+                           c.pp_offset, seed=int(seed))
     converge_px = cfg.converge_px if c.noise_px == 0 else cfg.noisy_converge_px
     # fresh sim: its clock starts at 0 whichever worker
     res = run_episode(scenario, lab, scene, max_time, FRAME_DT, converge_px,
-                      sim=Simulator(robot), params=ServoParams(tracking_gain=cfg.tracking_gain))
+                      sim=Simulator(world), params=ServoParams(tracking_gain=cfg.tracking_gain))
     tail = res.errors[res.times >= res.time - TAIL_S] if res.steps else np.array([np.inf])
     out = {"seed": int(seed), "kind": c.kind, "reason": res.reason, "converged": res.converged,
            "tail_error_px": float(tail.mean()), "noise_px": c.noise_px,
@@ -167,7 +178,7 @@ def _episode(seed: int) -> dict:
            res.reason == "timeout" and float(tail.mean()) < TRACKING_SUCCESS_PX,
            "steps": res.steps, "time": res.time, "final_error_px": res.final_error_px,
            "pose_error_mm": res.pose_error_mm, "pose_error_deg": res.pose_error_deg,
-           "path_ratio": path_ratio(robot, res.q),
+           "path_ratio": path_ratio(world, res.q),
            "not_ann_steps": sum(s != "ann" for s in lab.sources) if actor else 0}
     d = np.abs(np.array(lab.A[:60]) - np.array(lab.T[:60])).reshape(-1, 6) * FRAME_DT
     out["dq_diff60_max"] = float(d.max()) if d.size else float("nan")
@@ -225,12 +236,10 @@ def synthetic_states(seeds, family: str = "workspace", per_scenario: int = 200,
     """Arm states around the servo paths of ``family``'s scenarios, without a servo run (what the
     ``factored`` network's exact targets need, ``factors.factor_targets``): per seed, joint angles
     on the segment from q0 to q* plus N(0, ``jitter``²) rad per joint, and the features (px) and
-    depths (m) the camera sees there; states with a point outside the image are redrawn.
+    depths (m) the camera sees there (the family's true camera and arm, ``law_models``); states
+    with a point outside the image are redrawn.
     Returns q (n, 6), s (n, 16, ``ann.pattern_input`` order), Z (n, 8)."""
-    from annvs_sim.puma560 import Puma560
-    from annvs_vision.camera import CentralCamera
-
-    robot, camera = Puma560(), CentralCamera()
+    _, (robot, camera) = law_models(family)
     w, h = camera.imagesize
     Q, S, Z = [], [], []
     for seed in seeds:
@@ -488,6 +497,7 @@ def make_meta(seeds, cfg: Config) -> dict:
                     "max_joint_velocity": MAX_JOINT_VELOCITY, "joint_margin": JOINT_MARGIN},
             "actor": cfg.teacher if cfg.model is None else f"ann:{Path(cfg.model).name}",
             "frame_dt": FRAME_DT, "converge_px": cfg.converge_px, "family": cfg.family,
+            "true_model": cfg.true_model,
             "seeds": [int(s) for s in seeds],
             "code_version": code_version(), "created": datetime.now(UTC).isoformat()}
 

@@ -23,15 +23,17 @@ from annvs_msgs_py.topics import CAMERA_FRAME
 
 
 def factor_targets(q: np.ndarray, s: np.ndarray, Z: np.ndarray, gain: float = GAIN,
-                   frame_dt: float = FRAME_DT) -> tuple[np.ndarray, np.ndarray]:
+                   frame_dt: float = FRAME_DT, models: tuple | None = None,
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """Exact factors of the Jacobian law at states (q (n, 6) rad, s (n, 16) px, Z (n, 8) m):
     J_θ(q), whose DLS inverse is A (Eq. 12: the 6x6 camera-frame Jacobian, rows [v; ω],
     flattened (n, 36)), and B = -λ·dt·L⁺(s, Z) (Eq. 4 with Eq. 14 at the current features and
-    depths: camera twist × frame period per px, flattened (n, 96))."""
+    depths: camera twist × frame period per px, flattened (n, 96)), of the arm and camera
+    ``models`` (default: the nominal ones; ``dataset.law_models``)."""
     from annvs_sim.puma560 import Puma560
     from annvs_vision.camera import CentralCamera
 
-    robot, camera = Puma560(), CentralCamera()
+    robot, camera = models or (Puma560(), CentralCamera())
     J = np.array([robot.jacobe(qi, CAMERA_FRAME) for qi in q])
     L = np.array([camera.visjac_p(si.reshape(-1, 2).T, zi) for si, zi in zip(s, Z, strict=True)])
     B = -gain * frame_dt * np.linalg.pinv(L)
@@ -136,12 +138,17 @@ def fit_factors(patterns, synthetic: tuple[np.ndarray, np.ndarray, np.ndarray], 
     "a_train", "a_val" (one value each), seconds). ``progress``: a bar of B's epochs."""
     from tqdm import tqdm
 
+    from annvs_controller.dataset import law_models
+
     t0 = time.perf_counter()
     X = patterns.X
     q = np.vstack([X[~is_val, 32:38], synthetic[0]])
     s = np.vstack([X[~is_val, :N_FEATURES], synthetic[1]])
-    J, B = factor_targets(q, s, np.vstack([patterns.Z[~is_val], synthetic[2]]))
-    Jv, Bv = factor_targets(X[is_val, 32:38], X[is_val, :N_FEATURES], patterns.Z[is_val])
+    models, _ = law_models(patterns.meta.get("family", "workspace"),
+                           patterns.meta.get("true_model", False))  # the patterns' teacher's
+    J, B = factor_targets(q, s, np.vstack([patterns.Z[~is_val], synthetic[2]]), models=models)
+    Jv, Bv = factor_targets(X[is_val, 32:38], X[is_val, :N_FEATURES], patterns.Z[is_val],
+                            models=models)
     W, a_train = fit_jacobe(q, J)
     b_init = None if init is None else {k: init[f"b.{k}"] for k in
                                         ("W1", "b1", "W2", "b2", "W3", "b3", "in_mean",

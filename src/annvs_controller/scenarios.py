@@ -158,15 +158,38 @@ class ScenarioSpace:
 
 
 @dataclass(frozen=True)
+class CameraError:
+    """How the true camera differs from the one the laws assume: its focal length times
+    ``focal_scale``, its principal point moved by ``pp_offset`` (px), and the hand-eye
+    calibration off by a rotation of ``mount_deg`` (degrees) about the camera's x axis (the
+    mount turned in ``flange``)."""
+
+    focal_scale: float = 1.0
+    pp_offset: tuple[float, float] = (0.0, 0.0)
+    mount_deg: float = 0.0
+
+    def world(self, robot: Puma560, camera: CentralCamera) -> tuple[Puma560, CentralCamera]:
+        """The true arm (its camera mount turned) and camera for the assumed ``robot`` and
+        ``camera``; the same objects when there is no error."""
+        if self == CameraError():
+            return robot, camera
+        mount = robot.camera_mount.copy()
+        mount[:3, :3] = mount[:3, :3] @ pin.exp3(np.array([np.radians(self.mount_deg), 0, 0]))
+        return Puma560(mount), camera.miscalibrated(self.focal_scale, self.pp_offset)
+
+
+@dataclass(frozen=True)
 class Family:
     """A named slice of the distribution: its ``ScenarioSpace`` and episode conditions (shares
-    of seeds with a moving target and with σ = 0.5 px pixel noise; ± focal-length error)."""
+    of seeds with a moving target and with σ = 0.5 px pixel noise; ± focal-length error) in a
+    world whose camera may differ from the laws' (``camera_error``)."""
 
     space: ScenarioSpace = ScenarioSpace()
     moving: float = 0.0
     noisy: float = 0.0
     focal: float = 0.0
     focal_extremes: bool = False
+    camera_error: CameraError = CameraError()
 
 
 WORKSPACE = ScenarioSpace(target_shift=(0.15, 0.2, 0.2), target_yaw=np.radians(30),
@@ -187,8 +210,12 @@ FAMILIES: dict[str, Family] = {
     "focal ±5 %": Family(focal=0.05, focal_extremes=True),
     "workspace": Family(WORKSPACE, moving=0.3, noisy=0.25, focal=0.05),
     "large roll": Family(ScenarioSpace(start_roll=(np.radians(60), np.radians(170)))),
+    "miscalibrated": Family(WORKSPACE, moving=0.3, noisy=0.25,
+                            camera_error=CameraError(0.9, (20.0, 20.0), 3.0)),
 }
-"""``annvs-bench`` rows: one thing varied at a time, then all of them (the training mix)."""
+"""``annvs-bench`` rows: one thing varied at a time, then all of them (the training mix), and
+that mix seen by a miscalibrated camera (focal length -10 %, principal point +20 px in u and v,
+hand-eye rotation 3°; the laws keep the nominal camera and mount)."""
 
 
 def _rotation(rng: np.random.Generator, roll: float, tilt: float) -> np.ndarray:
@@ -258,6 +285,7 @@ class Conditions:
     kind: str  # static | linear | circular
     noise_px: float
     focal_scale: float
+    pp_offset: tuple[float, float] = (0.0, 0.0)  # true principal point minus the assumed, px
 
 
 def goal_path_feasible(motion: TargetMotion, scenario: Scenario, robot: Puma560,
@@ -280,14 +308,16 @@ def episode_conditions(seed: int, family: Family, scenario: Scenario,
     (paper Fig. 1; circle radius 5 to 15 cm) on a share ``family.moving`` of the seeds, redrawn
     until its goal path is feasible (``goal_path_feasible``), σ = 0.5 px noise on a share
     ``family.noisy``, the focal length off by up to ± ``family.focal`` (exactly ± with
-    ``family.focal_extremes``)."""
+    ``family.focal_extremes``), times the ``family.camera_error``'s, whose principal point
+    offset they take too (``robot``: the true arm, ``CameraError.world``)."""
     rng = np.random.default_rng([seed, 1])
     moving, noisy = rng.uniform() < family.moving, rng.uniform() < family.noisy
     u = rng.uniform(-1, 1)
-    focal = 1.0 + family.focal * (np.sign(u) if family.focal_extremes else u)
-    noise = 0.5 if noisy else 0.0
+    focal = family.camera_error.focal_scale * (
+        1.0 + family.focal * (np.sign(u) if family.focal_extremes else u))
+    noise, pp = 0.5 if noisy else 0.0, family.camera_error.pp_offset
     if not moving:
-        return Conditions(TargetMotion(scenario.target_pose), "static", noise, float(focal))
+        return Conditions(TargetMotion(scenario.target_pose), "static", noise, float(focal), pp)
     robot = robot or Puma560()
     for _ in range(100):
         kind = str(rng.choice(["linear", "circular"]))
@@ -295,5 +325,5 @@ def episode_conditions(seed: int, family: Family, scenario: Scenario,
         radius = rng.uniform(0.05, 0.15)
         motion = TargetMotion(scenario.target_pose, kind, speed, direction, radius)
         if goal_path_feasible(motion, scenario, robot):
-            return Conditions(motion, kind, noise, float(focal))
+            return Conditions(motion, kind, noise, float(focal), pp)
     raise RuntimeError(f"episode_conditions: no feasible target motion for seed {seed}")

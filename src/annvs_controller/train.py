@@ -39,7 +39,7 @@ from annvs_controller.ann import (
     save_model,
     torch_mlp,
 )
-from annvs_controller.scenarios import FAMILIES
+from annvs_controller.scenarios import FAMILIES, CameraError
 
 DAGGER_SEED_START = 2_000_000
 VALIDATION_SEED_START = 3_000_000  # closed-loop success before/after DAgger
@@ -238,13 +238,15 @@ def _state_dict(t: dict[str, np.ndarray]) -> dict:
 
 def closed_loop(model: Path, seeds, workers: int, progress: bool, max_time: float = 10.0,
                 family: str = "workspace", ray_address: str | None = None,
-                teacher: str = "jacobian"):
+                teacher: str = "jacobian", true_model: bool = False):
     """The ANN law alone on ``family``'s scenarios: success rate (static: ‖e‖ < 0.5 px, 3 px
     with noise; moving: ``dataset.TRACKING_SUCCESS_PX``), median steps and final ‖e‖, and the
     on-policy imitation error (median over starts of the mean |Δq_ANN - Δq_teacher| over the
-    first 60 iterations, rad) that DAgger is meant to reduce."""
+    first 60 iterations, rad) that DAgger is meant to reduce (``true_model``: the teacher's
+    models, ``dataset.law_models``)."""
     cfg = dataset.Config(model=str(model), teacher=teacher, family=family, converge_px=0.5,
-                         max_time=max_time, noisy_converge_px=3.0, record=False)
+                         max_time=max_time, noisy_converge_px=3.0, record=False,
+                         true_model=true_model)
     res = dataset.collect(seeds, cfg, workers, progress, desc="closed loop",
                           ray_address=ray_address)
     return {"success": float(np.mean([r["success"] for r in res])), "starts": len(res),
@@ -331,17 +333,17 @@ def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult,
            progress: bool, val_seeds, family: str = "workspace",
            synthetic: tuple | None = None, ray_address: str | None = None) -> tuple:
     """DAgger rounds from ``model`` (already saved) on ``family``, labelled by the patterns'
-    teacher (``Patterns.teacher``): returns (patterns, result, history rows,
-    histories)."""
-    teacher = patterns.teacher
+    teacher (``Patterns.teacher``, with the patterns' ``true_model``): returns (patterns,
+    result, history rows, histories)."""
+    teacher, true_model = patterns.teacher, patterns.meta.get("true_model", False)
     rows = [{"round": 0, "patterns": int(len(patterns.X)),
              **closed_loop(model, val_seeds, workers, progress, family=family,
-                           ray_address=ray_address, teacher=teacher)}]
+                           ray_address=ray_address, teacher=teacher, true_model=true_model)}]
     histories = [result.history]
     for r in range(1, rounds + 1):
         seeds = range(DAGGER_SEED_START + (r - 1) * episodes, DAGGER_SEED_START + r * episodes)
         new, _ = dataset.build(seeds, dataset.Config(model=str(model), teacher=teacher,
-                                                     family=family),
+                                                     family=family, true_model=true_model),
                                workers, progress, desc=f"DAgger {r}", ray_address=ray_address)
         patterns = patterns + new
         result = train_model(patterns, cfg, progress, result.tensors, synthetic)
@@ -349,7 +351,8 @@ def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult,
         histories.append(result.history)
         rows.append({"round": r, "patterns": int(len(patterns.X)),
                      **closed_loop(model, val_seeds, workers, progress, family=family,
-                                   ray_address=ray_address, teacher=teacher)})
+                                   ray_address=ray_address, teacher=teacher,
+                                   true_model=true_model)})
         if progress:
             print(f"DAgger round {r}: {rows[-1]}")
     return patterns, result, rows, histories
@@ -359,9 +362,10 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
                val_starts: int = 100, cfg: TrainConfig | FactorConfig = FactorConfig(),
                workers: int = 2, progress: bool = True, patterns_out: Path | None = None,
                family: str = "workspace", ray_address: str | None = None,
-               teacher: str = "jacobian") -> dict:
+               teacher: str = "jacobian", true_model: bool = False) -> dict:
     """The shipped model from nothing on ``family``'s scenarios, taught by ``teacher``
-    (``dataset.TEACHERS``): patterns (and, ``factored``,
+    (``dataset.TEACHERS``; with ``true_model`` as it knows the family's true camera and mount,
+    ``dataset.law_models``): patterns (and, ``factored``,
     synthetic states), training, DAgger; writes ``out/ann.*`` (and the aggregated patterns to
     ``patterns_out`` if given). ``ray_address``: the episodes run as Ray tasks
     (``dataset.collect``; the same patterns, so the same model)."""
@@ -373,8 +377,9 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
     out.mkdir(parents=True, exist_ok=True)
     model = out / "ann.safetensors"
     seeds = range(dataset.SEED_START, dataset.SEED_START + episodes)
-    patterns, _ = dataset.build(seeds, dataset.Config(family=family, teacher=teacher), workers,
-                                progress, ray_address=ray_address)
+    patterns, _ = dataset.build(seeds, dataset.Config(family=family, teacher=teacher,
+                                                      true_model=true_model),
+                                workers, progress, ray_address=ray_address)
     synthetic = None
     if cfg.structure == "factored":
         synthetic = dataset.synthetic_states(
@@ -395,7 +400,7 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
              "dagger": {"rounds": rows, "episodes_per_round": dagger_episodes,
                         "validation_seeds": [val_seeds.start, val_seeds.stop - 1]},
              "regenerate": {"episodes": episodes, "workers": workers, "family": family,
-                            "teacher": teacher,
+                            "teacher": teacher, "true_model": true_model,
                             "seconds": round(time.perf_counter() - t0, 1)}}
     write_card(model, result, cfg, patterns, extra, version)
     if patterns_out is not None:
@@ -421,6 +426,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--teacher", default="jacobian", choices=list(dataset.TEACHERS),
                    help="--regenerate: the law that labels the patterns (annvs-dataset "
                         "--teacher); with --data the patterns' own")
+    p.add_argument("--true-camera", action="store_true",
+                   help="--regenerate: the teacher labels with the family's true camera and "
+                        "mount (scenarios.CameraError), as data of that camera would")
     p.add_argument("--hidden", type=int, nargs=2, default=None,
                    help="hidden layer sizes (default: 128 128 factored, 64 64 otherwise)")
     p.add_argument("--epochs", type=int, default=None, help="training epochs")
@@ -439,6 +447,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--out {a.out}: {why}")
     if a.ray_address is not None and (why := dataset.ray_address_error(a.ray_address)):
         p.error(f"--ray-address {a.ray_address}: {why}")
+    if a.true_camera and not (a.regenerate and FAMILIES[a.family].camera_error != CameraError()):
+        p.error(f"--true-camera: only with --regenerate and a family whose camera differs from "
+                f"the nominal one (miscalibrated), not {a.family!r}")
     if a.ray_address is not None and not a.regenerate:
         p.error("--ray-address: only with --regenerate")
     try:
@@ -459,7 +470,8 @@ def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
             extra = regenerate(a.regenerate, a.episodes, a.dagger_rounds, a.dagger_episodes,
                                cfg=cfg, workers=a.workers, progress=progress,
                                patterns_out=a.save_patterns, family=a.family,
-                               ray_address=a.ray_address, teacher=a.teacher)
+                               ray_address=a.ray_address, teacher=a.teacher,
+                               true_model=a.true_camera)
         print(json.dumps(extra, indent=1))
         return 0
     if a.data is None:
