@@ -226,6 +226,25 @@ def factored(patterns, tmp_path_factory):
     return path, result, cfg, synthetic
 
 
+def test_a_network_taught_with_the_true_camera_learns_the_true_arm(tmp_path):
+    """Patterns labelled with the miscalibrated family's true camera and mount
+    (``Config.true_model``): the factored fit takes its targets from the same models, so its
+    Ĵ_θ is the camera-frame Jacobian of the arm with the turned mount, not of the nominal."""
+    cfg = dataset.Config(family="miscalibrated", true_model=True, max_time=0.5)
+    p, _ = dataset.build([1000, 1001], cfg, workers=1, progress=False)
+    synthetic = dataset.synthetic_states(range(5_000_000, 5_000_010), "miscalibrated", 50)
+    fit = train.train_model(p, train.FactorConfig(hidden=(8, 8), epochs=1), False,
+                            synthetic=synthetic)
+    path = tmp_path / "true.safetensors"
+    save_model(path, fit.tensors, "factored", dataset.FRAME_DT, dataset.GAIN)
+    (nominal, _), (true_robot, _) = dataset.law_models("miscalibrated")
+    q = synthetic[0][::37]
+    J = np.array([true_robot.jacobe(qi, CAMERA_FRAME) for qi in q])
+    J0 = np.array([nominal.jacobe(qi, CAMERA_FRAME) for qi in q])
+    np.testing.assert_allclose(MLP.load(path).jacobe(q), J, atol=1e-9 * np.abs(J).max())
+    assert np.abs(J - J0).max() > 1e-3 * np.abs(J).max()
+
+
 def test_factored_model_matches_torch_and_is_reproducible(factored, patterns, robot, capsys):
     import torch
 

@@ -139,6 +139,8 @@ ROWS = [  # (id, main, argv, what the message must name)
                                               "{out}/m.safetensors"], r"--regenerate"),
     ("train-teacher-factored", TRAIN, ["--regenerate", "{out}/m", "--teacher", "epipolar"],
      r"--teacher epipolar: .*--structure gain"),
+    ("train-true-camera-nominal", TRAIN, ["--regenerate", "{out}/m", "--true-camera"],
+     r"--true-camera: .*not 'workspace'"),
     ("bench-starts", BENCH, ["--starts", "0"], r"--starts"),
     ("bench-max-time", BENCH, ["--max-time", "nan"], r"--max-time"),
     ("bench-model", BENCH, ["--model", "{missing}"], r"--model.*missing"),

@@ -7,14 +7,16 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from annvs_controller import dataset
 from annvs_controller.ann import pattern_input
 from annvs_controller.episodes import run_episode
-from annvs_controller.laws import JacobianLaw
+from annvs_controller.laws import JacobianLaw, Observation
 from annvs_controller.limits import saturate
 from annvs_controller.scenarios import FAMILIES, episode_conditions, sample_scenario
+from annvs_msgs_py.topics import CAMERA_FRAME
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 
@@ -95,6 +97,47 @@ def test_training_mix_has_moving_targets_noise_and_focal_errors():
     extremes = [episode_conditions(s, FAMILIES["focal ±5 %"], base).focal_scale
                 for s in range(20)]
     assert set(np.round(extremes, 12)) == {0.95, 1.05}
+
+
+def test_the_miscalibrated_family_is_seen_by_the_true_camera_and_the_laws_keep_the_nominal():
+    (robot, camera), (true_robot, true_camera) = dataset.law_models("miscalibrated")
+    models, world = dataset.law_models("miscalibrated", true_model=True)
+    assert models == world
+    _, (same_robot, same_camera) = dataset.law_models("workspace")
+    assert same_robot.camera_mount.tolist() == np.eye(4).tolist()
+    assert same_camera.K.tolist() == CentralCamera().K.tolist() == camera.K.tolist()
+    np.testing.assert_allclose(true_camera.K[[0, 1], [0, 1]], 0.9 * camera.K[[0, 1], [0, 1]])
+    np.testing.assert_allclose(true_camera.K[:2, 2], camera.K[:2, 2] + 20.0)
+    q = sample_scenario(0).q0
+    # the mount turned 3° about the camera's x axis
+    dR = robot.fkine(q, CAMERA_FRAME)[:3, :3].T @ true_robot.fkine(q, CAMERA_FRAME)[:3, :3]
+    np.testing.assert_allclose(pin.log3(dR), [np.radians(3.0), 0, 0], atol=1e-12)
+    family = FAMILIES["miscalibrated"]
+    seed = next(s for s in range(20) if (c := episode_conditions(
+        s, family, sample_scenario(s, family.space, true_robot, true_camera), true_robot)
+    ).kind == "static" and c.noise_px == 0)
+    p, _ = dataset.build([seed], dataset.Config(family="miscalibrated", max_time=0.1), 1, False)
+    assert p.meta["family"] == "miscalibrated" and p.meta["true_model"] is False
+    s = sample_scenario(seed, family.space, true_robot, true_camera)
+    P = s.target_pose[:3, :3] @ s.points + s.target_pose[:3, 3:]
+    uv, depth, _ = true_camera.project_point(P, true_robot.fkine(s.q0, CAMERA_FRAME))
+    np.testing.assert_allclose(p.X[0, :16], uv.T.ravel(), atol=1e-6)  # the true camera's image
+    np.testing.assert_allclose(p.Z[0], depth, atol=1e-9)
+    nominal_uv, _, _ = camera.project_point(P, robot.fkine(s.q0, CAMERA_FRAME))
+    assert np.abs(p.X[0, :16] - nominal_uv.T.ravel()).max() > 10.0
+    # labelled by the nominal law, and by the true one with true_model
+    s_star = (p.X[0, :16] - p.X[0, 16:32]).reshape(8, 2).T
+    obs = Observation(p.X[0, :16].reshape(8, 2).T, s_star, p.Z[0], p.Z[0], p.X[0, 32:38],
+                      np.zeros(6), dataset.FRAME_DT)
+    taught = JacobianLaw(robot, camera, max_joint_velocity=np.inf)
+    truth = JacobianLaw(true_robot, true_camera, max_joint_velocity=np.inf)
+    np.testing.assert_allclose(p.Y[0], taught.reference_step(obs).qd * dataset.FRAME_DT,
+                               atol=1e-12)
+    q_true, _ = dataset.build([seed], dataset.Config(family="miscalibrated", max_time=0.1,
+                                                     true_model=True), 1, False)
+    np.testing.assert_allclose(q_true.Y[0], truth.reference_step(obs).qd * dataset.FRAME_DT,
+                               atol=1e-12)
+    assert np.abs(q_true.Y[0] - p.Y[0]).max() > 1e-3 * np.abs(p.Y[0]).max()
 
 
 def test_aggregation_keeps_episodes_apart(small):

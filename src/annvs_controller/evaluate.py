@@ -3,7 +3,9 @@ seeds (``annvs-bench``).
 
 Families are ``scenarios.FAMILIES``: nominal; target moved; target turned; desired nearer,
 farther, off-axis, rolled; wide starts; moving target; noise; focal ±5 %; and all of them at
-once (``workspace``, the training distribution). Seeds 0 .. n-1 of each family: training uses
+once (``workspace``, the training distribution); and that mix through a miscalibrated camera
+(``miscalibrated``, ``scenarios.CameraError``: the laws keep the nominal camera and mount unless
+``--true-camera``). Seeds 0 .. n-1 of each family: training uses
 seeds from ``dataset.SEED_START`` (1000) up, DAgger and its validation from 2 000 000 and
 3 000 000 up, synthetic states from 5 000 000 up, and the model card's seed ranges are checked
 to be disjoint from them. A static episode succeeds when ‖e‖ < 0.5 px (with σ = 0.5 px noise, whose
@@ -80,13 +82,15 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
              families: list[str] | None = None, progress: bool = True,
              refine: tuple[int, ...] = (0, ANN_REFINE),
              teachers: tuple[str, ...] = ("jacobian", "epipolar"),
-             ray_address: str | None = None, fallback: bool = True) -> dict:
+             ray_address: str | None = None, fallback: bool = True,
+             true_model: bool = False) -> dict:
     """Rows keyed (family, law) for the analytic laws ``teachers`` (``dataset.TEACHERS``) and
     the ANN law of ``model`` (with the Jacobian law as its fallback, as the node runs it by
     default; ``fallback`` False: hold, the servo holds where the network's inputs leave its
     range) with each ``refine`` (``ANNLaw.refine``; law "ann r0" is the network alone).
     ``ray_address``: the episodes run as Ray tasks (``dataset.collect``: the same results, so
-    the same rows)."""
+    the same rows). ``true_model``: the laws get the families' true cameras and mounts
+    (``dataset.law_models``)."""
     seeds = held_out(model, n)
     rows = {}
     laws = [(t, None, 0, t) for t in teachers] + [(f"ann r{r}", str(model), r, "jacobian")
@@ -97,7 +101,8 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
             cfg = dataset.Config(model=path, teacher=teacher, family=name, converge_px=0.5,
                                  noisy_converge_px=NOISY_CONVERGE_PX, max_time=max_time,
                                  fallback=fallback, record=False, refine=r,
-                                 tracking_gain=TRACKING_GAIN)  # as the node runs
+                                 tracking_gain=TRACKING_GAIN,  # as the node runs
+                                 true_model=true_model)
             results[law] = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}",
                                            ray_address=ray_address)
             rows[(name, law)] = summarise(results[law], path is not None)
@@ -154,6 +159,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fallback", choices=["jacobian", "hold"], default="jacobian",
                    help="the ANN law's fallback outside its training range (the controller's "
                         "fallback parameter: hold, the servo holds there)")
+    p.add_argument("--true-camera", action="store_true",
+                   help="the laws get the true camera and mount of a miscalibrated family "
+                        "(default: the nominal ones, as the node has)")
     p.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
     p.add_argument("--ray-address", metavar="ADDR", default=None,
                    help="run the episodes as Ray tasks: local, auto or HOST:PORT of a cluster "
@@ -180,13 +188,14 @@ def main(argv: list[str] | None = None) -> int:
             rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.families,
                             not a.no_progress, tuple(dict.fromkeys(a.refine)),
                             tuple(dict.fromkeys(a.laws)), a.ray_address,
-                            a.fallback == "jacobian")
+                            a.fallback == "jacobian", a.true_camera)
     except ValueError as err:  # Ray: a bad token, no cluster there
         print(f"error: {err}", file=sys.stderr)
         return 1
     print(table(rows))
     where = f"{a.workers} workers" if a.ray_address is None else f"Ray {a.ray_address}"
-    print(f"\n{a.starts} held-out seeds per row, model {a.model} (fallback {a.fallback}), "
+    print(f"\n{a.starts} held-out seeds per row, model {a.model} (fallback {a.fallback}"
+          f"{', the true cameras' if a.true_camera else ''}), "
           f"{time.perf_counter() - t0:.0f} s wall on {where}")
     if a.json:
         a.json.write_text(json.dumps({f"{c} | {law}": r for (c, law), r in rows.items()},
