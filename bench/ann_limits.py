@@ -38,8 +38,8 @@ def errors(dq: np.ndarray, p: dataset.Patterns) -> dict:
 
 
 def rows(model: MLP, p: dataset.Patterns) -> dict:
-    J, B = factors.factor_targets(p.X[:, 32:38], p.X[:, :16], p.Z)
-    A, B = dls_inverse(J.reshape(-1, 6, 6), *model.dls), B.reshape(-1, 6, 16)
+    J, L = factors.factor_targets(p.X[:, 32:38], p.X[:, :16], p.Z)
+    A, B = dls_inverse(J.reshape(-1, 6, 6), *model.dls), factors.depth_free_b(L)
     An = dls_inverse(model.jacobe(p.X[:, 32:38]), *model.dls)
     Bn = model.b(p.X[:, :16])
     z = p.X[:, 16:32] + p.X[:, 44:60] / model.gain

@@ -18,6 +18,7 @@ import numpy as np
 from report import Report, add_json_argument
 
 from annvs_controller.ann import (
+    B_DAMPING,
     SHIPPED_MODEL,
     ANNLaw,
     augmented_error,
@@ -61,9 +62,11 @@ def time_calls(fn, items, repeat: int) -> np.ndarray:
 
 
 def time_torch(ann: ANNLaw, xs: list[np.ndarray], repeat: int) -> np.ndarray:
-    """``time_calls`` of the ``factored`` network in torch eager (float64, one thread): B's
-    layers (normalisation folded, as ``MLP.b_layers``) and the learned Jacobian Ĵ_θ (``a.W``
-    over ``jacobe_features``), then Ĵ_θ⁻¹·(B·z) by ``torch.linalg.solve``."""
+    """``time_calls`` of the ``factored`` network in torch eager (float64, one thread): the
+    depths' layers (normalisation folded, as ``MLP.b_layers``), the interaction layer
+    (``b.L`` over ``ann.interaction_features``), B = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ and the learned
+    Jacobian Ĵ_θ (``a.W`` over ``jacobe_features``), then Ĵ_θ⁻¹·(B·z), by
+    ``torch.linalg.solve``."""
     import torch
 
     torch.set_num_threads(1)
@@ -72,14 +75,20 @@ def time_torch(ann: ANNLaw, xs: list[np.ndarray], repeat: int) -> np.ndarray:
     net.load_state_dict({f"{2 * i}.{k}": torch.from_numpy(v) for i, (w, b) in
                          enumerate(((W1, b1), (W2, b2), (W3, b3)))
                          for k, v in (("weight", w), ("bias", b))})
-    gain = ann.mlp.gain
-    W = torch.from_numpy(ann.mlp.tensors["a.W"])
+    gain, lam_dt = ann.mlp.gain, ann.mlp.lam_dt
+    W, W_L = (torch.from_numpy(ann.mlp.tensors[k]) for k in ("a.W", "b.L"))
+    damping = B_DAMPING * torch.eye(6, dtype=torch.float64)
     items = [(torch.from_numpy(jacobe_features(x[32:38])), torch.from_numpy(x[:16]),
               torch.from_numpy(augmented_error(x, gain))) for x in xs]
 
     def step(item):
         fa, fb, z = item
-        return torch.linalg.solve((W @ fa).reshape(6, 6), net(fb).reshape(6, 16) @ z)
+        u, v, rho = fb[0::2], fb[1::2], net(fb)
+        phi = torch.stack((torch.ones_like(u), u, v, u * u, u * v, v * v, rho, rho * u,
+                           rho * v), 1)
+        L = (phi @ W_L.T).reshape(16, 6)
+        B = -lam_dt * torch.linalg.solve(L.T @ L + damping, L.T)
+        return torch.linalg.solve((W @ fa).reshape(6, 6), B @ z)
 
     with torch.no_grad():
         return time_calls(step, items, repeat)

@@ -10,10 +10,12 @@ from safetensors.numpy import load_file, save_file
 
 from annvs_controller import dataset, factors, train
 from annvs_controller.ann import (
+    B_DAMPING,
     MLP,
     N_INPUTS,
     SHIPPED_MODEL,
     ANNLaw,
+    interaction_features,
     pattern_input,
     save_model,
     torch_mlp,
@@ -131,8 +133,9 @@ def test_model_with_wrong_input_size_is_rejected(small_model, tmp_path, robot, c
 
 
 def test_factored_model_of_the_older_format_says_so(factored, tmp_path, robot, camera):
-    """A factored file whose A is an MLP (format annvs-mlp-2, before the learned Jacobian) is
-    refused with what to do; a bad damping too."""
+    """A factored file whose A is an MLP (format annvs-mlp-2, before the learned Jacobian) or
+    whose B is (annvs-mlp-3, before the learned depths) is refused with what to do; a bad
+    damping too."""
     t = load_file(str(factored[0]))
     meta = {"structure": "factored", "frame_dt": "0.02", "gain": "2.0"}
     old = {k: v for k, v in t.items() if not k.startswith("a.")}
@@ -140,6 +143,10 @@ def test_factored_model_of_the_older_format_says_so(factored, tmp_path, robot, c
     save_file(old, str(tmp_path / "old.safetensors"), metadata=meta)
     with pytest.raises(ValueError, match=r"old.safetensors: missing .*'a.W'.*make model"):
         ANNLaw.load(tmp_path / "old.safetensors", robot, camera)
+    three = {k: v for k, v in t.items() if k not in ("b.L", "b.out_mean")}  # B an MLP of L⁺
+    save_file(three, str(tmp_path / "three.safetensors"), metadata=meta)
+    with pytest.raises(ValueError, match=r"three.safetensors: missing .*'b.L'.*make model"):
+        ANNLaw.load(tmp_path / "three.safetensors", robot, camera)
     t["a.dls"] = np.array([0.0, 0.1])
     save_file(t, str(tmp_path / "dls.safetensors"), metadata=meta)
     with pytest.raises(ValueError, match="a.dls must be"):
@@ -208,10 +215,10 @@ def test_jacobian_law_factors_exactly_into_the_two_targets(patterns):
     (J_θ⁻¹ damped as the law's DLS)."""
     rows = slice(0, None, 13)
     X, Z = patterns.X[rows], patterns.Z[rows]
-    J, B = factors.factor_targets(X[:, 32:38], X[:, :16], Z)
+    J, L = factors.factor_targets(X[:, 32:38], X[:, :16], Z)
     A = dls_inverse(J.reshape(-1, 6, 6), JacobianLaw.eps, JacobianLaw.lam_max)
     z = X[:, 16:32] + X[:, 44:60] / dataset.GAIN
-    dq = np.einsum("nij,njk,nk->ni", A, B.reshape(-1, 6, 16), z)
+    dq = np.einsum("nij,njk,nk->ni", A, factors.depth_free_b(L), z)
     np.testing.assert_allclose(dq, patterns.Y[rows], rtol=1e-9, atol=1e-13)
 
 
@@ -255,12 +262,15 @@ def test_factored_model_matches_torch_and_is_reproducible(factored, patterns, ro
     net.load_state_dict({f"{2 * (i - 1)}.{k}": torch.tensor(t[f"b.{w}{i}"])
                          for i in (1, 2, 3) for w, k in (("W", "weight"), ("b", "bias"))})
     with torch.no_grad():
-        B = net(torch.tensor((x[:, :16] - t["b.in_mean"]) / t["b.in_std"])).numpy()
-    B *= t["b.out_scale"]
+        rho = net(torch.tensor((x[:, :16] - t["b.in_mean"]) / t["b.in_std"])).numpy()
+    rho = rho * t["b.out_scale"] + t["b.out_mean"]  # the inverse depths, then Eq. 14's L̂
+    L = (interaction_features(x[:, :16], rho) @ t["b.L"].T).reshape(-1, 16, 6)
+    Lt = np.swapaxes(L, 1, 2)
+    B = -dataset.GAIN * dataset.FRAME_DT * np.linalg.solve(Lt @ L + B_DAMPING * np.eye(6), Lt)
     J = np.array([robot.jacobe(qi, CAMERA_FRAME) for qi in x[:, 32:38]])
     assert np.linalg.svd(J, compute_uv=False).min() > t["a.dls"][0]  # the undamped inverse
     z = x[:, 16:32] + x[:, 44:60] / dataset.GAIN
-    ref = np.linalg.solve(J, np.einsum("njk,nk->nj", B.reshape(-1, 6, 16), z)[..., None])[..., 0]
+    ref = np.linalg.solve(J, np.einsum("njk,nk->nj", B, z)[..., None])[..., 0]
     mlp = MLP.load(path)
     np.testing.assert_allclose(mlp(x), ref, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(mlp(x[2]), ref[2], rtol=1e-9, atol=1e-15)
@@ -268,12 +278,12 @@ def test_factored_model_matches_torch_and_is_reproducible(factored, patterns, ro
     for k in result.tensors:
         np.testing.assert_array_equal(again.tensors[k], result.tensors[k])
     bar = capsys.readouterr().err
-    assert "factored fit (B)" in bar and f"{cfg.epochs}/{cfg.epochs}" in bar, bar
+    assert "factored fit (depths)" in bar and f"{cfg.epochs}/{cfg.epochs}" in bar, bar
     copies = {path.with_name(f"again{i}.safetensors") for i in range(4)}
     for c in copies:  # the same tensors: the same bytes (safetensors orders metadata randomly)
         save_model(c, again.tensors, "factored", dataset.FRAME_DT, dataset.GAIN)
     assert {c.read_bytes() for c in copies} == {path.read_bytes()}
-    assert path.read_bytes()[8:].startswith(b'{"__metadata__":{"format":"annvs-mlp-3","frame_dt"')
+    assert path.read_bytes()[8:].startswith(b'{"__metadata__":{"format":"annvs-mlp-4","frame_dt"')
 
 
 def pattern_obs(patterns, rows) -> list[Observation]:
@@ -303,7 +313,10 @@ def test_fused_step_equals_reference_step(model, refine, gain, small_model, fact
         a, b = fast.step(obs), ref.reference_step(obs)
         assert (a.source, a.code, a.reason) == (b.source, b.code, b.reason)
         if refine or model == "factored":
-            np.testing.assert_allclose(a.qd, b.qd, rtol=1e-12, atol=1e-15)
+            if model == "factored":  # B's normal equations: rounding ~cond(L̂)²·eps of |q̇|
+                np.testing.assert_allclose(a.qd, b.qd, rtol=0, atol=1e-10 * np.abs(b.qd).max())
+            else:
+                np.testing.assert_allclose(a.qd, b.qd, rtol=1e-12, atol=1e-15)
             assert a.values.keys() == b.values.keys() and all(
                 v == pytest.approx(b.values[k], rel=1e-12) for k, v in a.values.items())
         else:
@@ -312,9 +325,10 @@ def test_fused_step_equals_reference_step(model, refine, gain, small_model, fact
 
 
 def test_each_correction_shrinks_the_error_to_the_jacobian_law(patterns, robot, camera):
-    """The shipped network alone is a few % off the Jacobian law's Δq; each correction against
-    the forward model (``model_residual``) cuts that error (at least 10x for the first: it squares
-    the relative error), so the law follows Eq. 12 closely at any state the network knows."""
+    """The shipped network alone is a few tenths of a % off the Jacobian law's Δq; each
+    correction against the forward model (``model_residual``) cuts that error (at least 10x for
+    the first: it squares the relative error), so the law follows Eq. 12 closely at any state
+    the network knows."""
     rows = slice(0, None, 7)
     teacher = patterns.Y[rows]
     err = []
@@ -329,7 +343,7 @@ def test_each_correction_shrinks_the_error_to_the_jacobian_law(patterns, robot, 
         assert sources == {"ann"}
         err.append(np.median(np.linalg.norm(np.array(dq) - teacher, axis=1)
                              / np.linalg.norm(teacher, axis=1)))
-    assert 0.005 < err[0] < 0.2, err  # the network alone: a few %
+    assert 1e-4 < err[0] < 0.05, err  # the network alone: a few tenths of a %
     assert err[1] < 0.1 * err[0] and err[2] < err[1], err
 
 

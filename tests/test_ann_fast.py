@@ -66,9 +66,10 @@ def test_fused_step_equals_reference(fallback, max_joint_velocity):
     limited = 0
     for obs in observations():
         a, b = fast.step(obs), ref.reference_step(obs)
-        # to rounding: 1e-12 of the vector's largest joint rate (kernels.tanh is within 3 ULP
-        # of numpy's, not bit for bit)
-        np.testing.assert_allclose(a.qd, b.qd, rtol=0, atol=1e-12 * np.abs(b.qd).max())
+        # to rounding: 1e-10 of the vector's largest joint rate (kernels.tanh is within 3 ULP
+        # of numpy's, not bit for bit; B's normal equations and A amplify rounding by
+        # cond(L̂)²·cond(Ĵ_θ): measured up to 1.3e-11)
+        np.testing.assert_allclose(a.qd, b.qd, rtol=0, atol=1e-10 * np.abs(b.qd).max())
         np.testing.assert_array_equal(a.qd == 0.0, b.qd == 0.0)  # the same joints stopped
         assert (a.source, a.code, a.reason) == (b.source, b.code, b.reason)
         assert same_values(a.values, b.values)
@@ -134,3 +135,43 @@ def test_learned_jacobian_is_the_arms_and_its_kernels_equal_their_twins():
                                        dls_inverse(Jy, eps, lam_max), rtol=1e-9,
                                        atol=1e-9 * np.abs(dls_inverse(Jy, eps, lam_max)).max())
     assert damped >= 200
+
+
+def test_learned_interaction_is_eq14_for_any_pinhole_camera_and_its_kernel_equals_its_twin():
+    """W_L (``factors.fit_interaction``) fitted at 300 states of one camera gives Eq. 14 from
+    the true inverse depths at 200 others, for a camera with another focal length and
+    principal point too (each point's block is exactly linear in its 9 features); the compiled
+    ``interaction`` and ``factors`` equal ``MLP.interaction`` and ``MLP.factors_at``, and B from
+    the exact depths is -λ·dt·L⁺."""
+    from annvs_controller import dataset, factors
+    from annvs_controller.ann import MLP, interaction_features
+
+    q, s, Z = dataset.synthetic_states(range(5_000_000, 5_000_005), "workspace", 100)
+    for camera in (CAMERA, CAMERA.miscalibrated(0.9, (20.0, -35.0))):
+        J, L = factors.factor_targets(q, s, Z, (ROBOT, camera))
+        W_L, loss = factors.fit_interaction(s[:300], Z[:300], L[:300])
+        assert loss < 1e-20
+        Lx = (interaction_features(s[300:], 1 / Z[300:]) @ W_L.T).reshape(-1, 16, 6)
+        assert np.abs(Lx - L[300:]).max() < 1e-9 * np.abs(L).max()
+    rng = np.random.default_rng(4)
+    W, _ = factors.fit_jacobe(q, J)
+    t = {"a.W": W, "a.dls": np.array([JacobianLaw.eps, JacobianLaw.lam_max]), "b.L": W_L,
+         "b.W1": rng.normal(0, 0.3, (12, 16)), "b.b1": rng.normal(size=12),
+         "b.W2": rng.normal(0, 0.3, (12, 12)), "b.b2": rng.normal(size=12),
+         "b.W3": np.zeros((8, 12)), "b.b3": np.zeros(8), "b.in_mean": s.mean(0),
+         "b.in_std": s.std(0), "b.out_mean": np.zeros(8), "b.out_scale": np.ones(8),
+         "x_min": np.zeros(60), "x_max": np.ones(60)}
+    exact = MLP({**t, "b.b3": 1 / Z[0]}, "factored", 0.02, 2.0)  # ρ̂ = the true 1/Z at s[0]
+    np.testing.assert_allclose(exact.b(s[0]), factors.depth_free_b(L[None, 0])[0],
+                               rtol=1e-9, atol=1e-9 * np.abs(exact.b(s[0])).max())
+    t["b.W3"] = rng.normal(0, 0.1, (8, 12))
+    mlp = MLP({**t, "b.out_mean": 1 / Z.mean(0)}, "factored", 0.02, 2.0)
+    net, shapes = mlp.packed()
+    rho = mlp.depths(s[7])
+    np.testing.assert_allclose(kernels.interaction(s[7], rho, mlp.tensors["b.L"].T.copy()),
+                               mlp.interaction(s[7]), rtol=1e-13, atol=1e-10)
+    for k in range(0, len(q), 9):
+        A, B = kernels.factors(q[k], s[k], net, shapes)
+        A2, B2 = mlp.factors_at(q[k], s[k])
+        np.testing.assert_allclose(B, B2, rtol=1e-9, atol=1e-12 * np.abs(B2).max())
+        np.testing.assert_allclose(A, A2, rtol=1e-9, atol=1e-12 * np.abs(A2).max())

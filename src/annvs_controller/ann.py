@@ -19,9 +19,14 @@ Layers: input, two tanh hidden layers, linear output (four layers). Three output
   static target, the loop has its equilibrium exactly at the goal, and the feed-forward is as
   accurate as the gain;
 - ``factored`` (beyond the paper, the shipped one): one factor per inverse of Eq. 12,
-  ``Δq = A(q)·B(s)·(e + ∂ê/∂t / λ)``. ``B`` (6x16), an MLP as above, stands in for
-  ``-λ·dt·L⁺`` of Eq. 4 from the features s alone (the depths are implicit in s: the target's
-  shape is known): the costly inverse of the feature Jacobian that the paper's ANN replaces.
+  ``Δq = A(q)·B(s)·(e + ∂ê/∂t / λ)``. ``B`` (6x16) stands in for ``-λ·dt·L⁺`` of Eq. 4 from
+  the features s alone: an MLP as above infers the points' inverse depths ρ̂(s) (8; the depths
+  are implicit in s: the target's shape is known), a learned interaction layer makes
+  ``L̂(s) = W_L·interaction_features(s, ρ̂)`` (each point's 2x6 block is exactly linear in
+  (1, u, v, u², uv, v², ρ, ρu, ρv) for any pinhole camera, Eq. 14; W_L by least squares,
+  ``factors.fit_interaction``), and ``B = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ`` (``B_DAMPING`` μ keeps it
+  defined; against L̂'s σ_min² it is rounding). An MLP of L⁺ itself was 0.66 % off; ρ̂ is a
+  smoother map with 8 outputs, and B from it 0.18 % (docs/benchmarks.md).
   ``A`` (6x6) = the DLS inverse (the Jacobian law's damping, ``laws.dls_inverse``) of a learned
   camera-frame arm Jacobian ``Ĵ_θ(q) = W·jacobe_features(q)``: a functional-link network, one
   linear layer over the 3⁵ products of (1, sin q_i, cos q_i) of q2..q6, in which the Jacobian of
@@ -35,8 +40,9 @@ Layers: input, two tanh hidden layers, linear output (four layers). Three output
 
 Model file: safetensors (no pickle), tensors ``W1 b1 W2 b2 W3 b3`` (torch ``nn.Linear`` layout,
 W of shape (out, in)) and ``x_mean x_std x_min x_max y_mean y_std`` (``factored``: ``a.W``
-(36 x 243) and ``a.dls`` (ε, λ_max of the damping), ``b.*`` the weights, ``in_mean in_std`` and
-``out_scale``, then ``x_min x_max`` of the 60 inputs, ``FACTORED_TENSORS``); the safetensors
+(36 x 243) and ``a.dls`` (ε, λ_max of the damping), ``b.L`` (12 x 9, W_L), ``b.*`` ρ̂'s
+weights, ``in_mean in_std out_mean out_scale``, then ``x_min x_max`` of the 60 inputs,
+``FACTORED_TENSORS``); the safetensors
 metadata holds ``structure``, ``frame_dt``, ``gain`` (the teacher's λ) and ``format``
 (``FORMAT``). A JSON model card sits beside it (``<stem>.json``).
 
@@ -81,14 +87,21 @@ E_SLICE = slice(N_FEATURES, 2 * N_FEATURES)
 EDOT_SLICE = slice(2 * N_FEATURES + 12, N_INPUTS)
 TENSORS = ("W1", "b1", "W2", "b2", "W3", "b3", "x_mean", "x_std", "x_min", "x_max",
            "y_mean", "y_std")
-FACTOR_TENSORS = ("W1", "b1", "W2", "b2", "W3", "b3", "in_mean", "in_std", "out_scale")
+FACTOR_TENSORS = ("W1", "b1", "W2", "b2", "W3", "b3", "in_mean", "in_std", "out_mean",
+                  "out_scale")
 N_JACOBE_FEATURES = 3**5
-FACTORED_TENSORS = ("a.W", "a.dls", *(f"b.{k}" for k in FACTOR_TENSORS), "x_min", "x_max")
-FACTOR_SHAPES = {"a": (N_JACOBE_FEATURES, 36), "b": (N_FEATURES, N_OUTPUTS * N_FEATURES)}
-"""Inputs and outputs of the factors: Ĵ_θ from ``jacobe_features`` (243) to 6x6, B from s to
-6x16."""
-FORMAT = "annvs-mlp-3"
-"""The model files' format (metadata ``format``): 3 since the learned Jacobian (``a.W``)."""
+N_INTERACTION_FEATURES = 9
+FACTORED_TENSORS = ("a.W", "a.dls", "b.L", *(f"b.{k}" for k in FACTOR_TENSORS), "x_min",
+                    "x_max")
+FACTOR_SHAPES = {"a": (N_JACOBE_FEATURES, 36), "b": (N_FEATURES, N_POINTS),
+                 "L": (N_INTERACTION_FEATURES, 12)}
+"""Inputs and outputs of the learned parts: Ĵ_θ from ``jacobe_features`` (243) to 6x6, ρ̂
+from s to the 8 inverse depths, L̂'s blocks from ``interaction_features`` (9) to 2x6."""
+B_DAMPING = 1e-6
+"""μ of B = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ, (px per unit twist)²: L̂ᵀL̂'s eigenvalues are ~1e3 to 1e7."""
+FORMAT = "annvs-mlp-4"
+"""The model files' format (metadata ``format``): 3 since the learned Jacobian (``a.W``), 4
+since B from the learned depths and interaction layer (``b.L``)."""
 SHIPPED_MODEL = Path(__file__).resolve().parents[2] / "models" / "ann.safetensors"
 """The trained model shipped with the repository (``make model`` regenerates it)."""
 RANGE_MARGIN = 0.25
@@ -124,6 +137,15 @@ def jacobe_features(q: np.ndarray) -> np.ndarray:
         g = np.stack((np.ones_like(q[..., i]), np.sin(q[..., i]), np.cos(q[..., i])), axis=-1)
         f = (f[..., :, None] * g[..., None, :]).reshape(*q.shape[:-1], -1)
     return f
+
+
+def interaction_features(s: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """Input of the ``factored`` network's interaction layer: per point (1, u, v, u², uv, v², ρ,
+    ρu, ρv), (N, 9) or (K, N, 9), of stacked features s (2N,) or (K, 2N), px, and inverse
+    depths ρ (N,) or (K, N), 1/m (``kernels.interaction``)."""
+    u, v = s[..., 0::2], s[..., 1::2]
+    one = np.ones_like(u)
+    return np.stack((one, u, v, u * u, u * v, v * v, rho, rho * u, rho * v), axis=-1)
 
 
 def torch_mlp(n_in: int, hidden: tuple[int, int], n_out: int):
@@ -264,11 +286,12 @@ class MLP:
         self.mid, self.half = (lo + hi) / 2, (hi - lo) / 2
 
     def _fold_factors(self) -> None:
-        """Check the ``factored`` tensors and fold B's normalisation into its first and last
+        """Check the ``factored`` tensors and fold ρ̂'s normalisation into its first and last
         layers: ``self.b_layers`` = (W1, b1, W2, b2, W3, b3); Ĵ_θ's ``a.W`` and ``a.dls``
-        as they are (ε > 0, λ_max >= 0)."""
+        (ε > 0, λ_max >= 0), and ``b.L``, as they are."""
         t = self.tensors
-        self._check(t, {"a.W": FACTOR_SHAPES["a"][::-1], "a.dls": (2,)}, "")
+        self._check(t, {"a.W": FACTOR_SHAPES["a"][::-1], "a.dls": (2,),
+                        "b.L": FACTOR_SHAPES["L"][::-1]}, "")
         if not (t["a.dls"][0] > 0 and t["a.dls"][1] >= 0):
             raise ValueError(f"{self.path}: tensor a.dls must be (eps > 0, lam_max >= 0)")
         self.dls = (float(t["a.dls"][0]), float(t["a.dls"][1]))
@@ -278,12 +301,14 @@ class MLP:
         h1, h2 = g["W1"].shape[0], g["W2"].shape[0]
         self._check(g, {"W1": (h1, n_in), "b1": (h1,), "W2": (h2, h1), "b2": (h2,),
                         "W3": (n_out, h2), "b3": (n_out,), "in_mean": (n_in,),
-                        "in_std": (n_in,), "out_scale": (n_out,)}, "b.")
+                        "in_std": (n_in,), "out_mean": (n_out,), "out_scale": (n_out,)}, "b.")
         if np.any(g["in_std"] <= 0):
             raise ValueError(f"{self.path}: b.in_std must be > 0")
         W1 = g["W1"] / g["in_std"]
         self.b_layers = (W1, g["b1"] - W1 @ g["in_mean"], g["W2"], g["b2"],
-                         g["W3"] * g["out_scale"][:, None], g["b3"] * g["out_scale"])
+                         g["W3"] * g["out_scale"][:, None],
+                         g["b3"] * g["out_scale"] + g["out_mean"])
+        self.lam_dt = self.gain * self.frame_dt
         for k in ("x_min", "x_max"):
             if t[k].shape != (N_INPUTS,) or not np.all(np.isfinite(t[k])):
                 raise ValueError(f"{self.path}: tensor {k} must be {N_INPUTS} finite values")
@@ -292,15 +317,29 @@ class MLP:
     def packed(self) -> tuple[np.ndarray, np.ndarray]:
         """The factors as ``kernels.pack``'s flat array and shapes (weights transposed, for
         ``kernels._layer``): tensor 0 Ĵ_θ's ``a.W`` on the products it uses, 1 their indices
-        in ``jacobe_features``, 2 ``a.dls``, 3-8 B's layers."""
+        in ``jacobe_features``, 2 ``a.dls``, 3-8 ρ̂'s layers, 9 ``b.L``, 10 (-λ·dt, μ)."""
         t = self.tensors
         return kernels.pack([t["a.W"][:, self.kept].T, self.kept.astype(float), t["a.dls"],
-                             *(w.T if w.ndim == 2 else w for w in self.b_layers)])
+                             *(w.T if w.ndim == 2 else w for w in self.b_layers), t["b.L"].T,
+                             np.array([-self.lam_dt, B_DAMPING])])
+
+    def depths(self, s: np.ndarray) -> np.ndarray:
+        """ρ̂(s): the points' inverse depths (N, or (K, N), 1/m) the network reads in stacked
+        features s (2N,) or (K, 2N), px."""
+        return forward(self.b_layers, s)
+
+    def interaction(self, s: np.ndarray) -> np.ndarray:
+        """The learned interaction matrix L̂(s) (2N x 6, or (K, 2N, 6); rows u1, v1, ...,
+        columns the camera twist [v; ω], px per m/s and per rad/s; Eq. 14 with ρ̂(s))."""
+        L = interaction_features(s, self.depths(s)) @ self.tensors["b.L"].T
+        return L.reshape(*L.shape[:-2], -1, 6)
 
     def b(self, s: np.ndarray) -> np.ndarray:
-        """B(s) (6 x 2N, or (K, 6, 2N)) of stacked features s (2N,) or (K, 2N), px."""
-        B = forward(self.b_layers, s)
-        return B.reshape(*B.shape[:-1], N_OUTPUTS, -1)
+        """B(s) = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ (6 x 2N, or (K, 6, 2N); Eq. 4's depth-free L⁺, camera
+        twist × frame period per px) of stacked features s (2N,) or (K, 2N), px."""
+        L = self.interaction(s)
+        Lt = np.swapaxes(L, -1, -2)
+        return -self.lam_dt * np.linalg.solve(Lt @ L + B_DAMPING * np.eye(6), Lt)
 
     def jacobe(self, q: np.ndarray) -> np.ndarray:
         """The learned camera-frame arm Jacobian Ĵ_θ(q) (6x6 or (K, 6, 6), rows [v; ω], m and
@@ -333,8 +372,9 @@ class MLP:
         names = FACTORED_TENSORS if meta.get("structure") == "factored" else TENSORS
         missing = [k for k in names if k not in tensors]
         if missing or not {"structure", "frame_dt", "gain"} <= set(meta):
-            old = " (a factored model of an older format, whose A was an MLP: make it again, " \
-                  "`make model`)" if "a.W1" in tensors else ""
+            old = " (a factored model of an older format, whose A or B was an MLP of an " \
+                  "inverse: make it again, `make model`)" if "a.W1" in tensors or (
+                      "a.W" in tensors and "b.L" not in tensors) else ""
             raise ValueError(f"ANN model file {path}: missing {missing or 'metadata'}{old}")
         try:
             frame_dt, gain = float(meta["frame_dt"]), float(meta["gain"])

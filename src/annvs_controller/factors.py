@@ -2,12 +2,14 @@
 
 The Jacobian law's joint change (Eq. 12 with Eq. 4) factors exactly as
 Δq = J_θ(q)⁻¹ · (-λ·dt·L⁺(s, Z)) · (e + ∂ê/∂t/λ), the inverse of the camera-frame Jacobian damped
-as the law does (``laws.dls_inverse``), before joint margins and saturation. Each factor has an
-exact target at any state (``factor_targets``): the arm's Jacobian J_θ(q), which the network
-learns and inverts (``fit_jacobe``: least squares, exact to rounding), and B, an MLP fitted by
-regression (normalised MSE, Eq. 16's loss), on the states of the servo runs (the patterns,
-DAgger's included) and on ``dataset.synthetic_states`` around the paths of more scenarios than
-servo runs could afford (one thread, seeded: reproducible bit for bit).
+as the law does (``laws.dls_inverse``), before joint margins and saturation. Each learned part
+has an exact target at any state (``factor_targets``): the arm's Jacobian J_θ(q), which the
+network learns and inverts (``fit_jacobe``: least squares, exact to rounding); the interaction
+matrix L(s, Z), whose per-point layer the network learns likewise (``fit_interaction``); and the
+inverse depths 1/Z of the points, an MLP of the features fitted by regression (normalised MSE,
+Eq. 16's loss), on the states of the servo runs (the patterns, DAgger's included) and on
+``dataset.synthetic_states`` around the paths of more scenarios than servo runs could afford
+(one thread, seeded: reproducible bit for bit).
 """
 
 from __future__ import annotations
@@ -16,28 +18,39 @@ import time
 
 import numpy as np
 
-from annvs_controller.ann import N_FEATURES, N_INPUTS, jacobe_features
+from annvs_controller.ann import (
+    FACTOR_TENSORS,
+    N_FEATURES,
+    N_INPUTS,
+    N_INTERACTION_FEATURES,
+    interaction_features,
+    jacobe_features,
+)
 from annvs_controller.laws import JacobianLaw
 from annvs_msgs_py.defaults import FRAME_DT, GAIN
-from annvs_msgs_py.topics import CAMERA_FRAME
+from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
 
 
-def factor_targets(q: np.ndarray, s: np.ndarray, Z: np.ndarray, gain: float = GAIN,
-                   frame_dt: float = FRAME_DT, models: tuple | None = None,
+def factor_targets(q: np.ndarray, s: np.ndarray, Z: np.ndarray, models: tuple | None = None,
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Exact factors of the Jacobian law at states (q (n, 6) rad, s (n, 16) px, Z (n, 8) m):
+    """The Jacobian law's exact models at states (q (n, 6) rad, s (n, 16) px, Z (n, 8) m):
     J_θ(q), whose DLS inverse is A (Eq. 12: the 6x6 camera-frame Jacobian, rows [v; ω],
-    flattened (n, 36)), and B = -λ·dt·L⁺(s, Z) (Eq. 4 with Eq. 14 at the current features and
-    depths: camera twist × frame period per px, flattened (n, 96)), of the arm and camera
-    ``models`` (default: the nominal ones; ``dataset.law_models``)."""
+    flattened (n, 36)), and L(s, Z) (Eq. 14 at the current features and depths, (n, 16, 6), px
+    per unit camera twist; B = ``depth_free_b`` of it), of the arm and camera ``models``
+    (default: the nominal ones; ``dataset.law_models``)."""
     from annvs_sim.puma560 import Puma560
     from annvs_vision.camera import CentralCamera
 
     robot, camera = models or (Puma560(), CentralCamera())
     J = np.array([robot.jacobe(qi, CAMERA_FRAME) for qi in q])
     L = np.array([camera.visjac_p(si.reshape(-1, 2).T, zi) for si, zi in zip(s, Z, strict=True)])
-    B = -gain * frame_dt * np.linalg.pinv(L)
-    return J.reshape(len(q), -1), B.reshape(len(s), -1)
+    return J.reshape(len(q), -1), L
+
+
+def depth_free_b(L: np.ndarray, gain: float = GAIN, frame_dt: float = FRAME_DT) -> np.ndarray:
+    """B = -λ·dt·L⁺ (Eq. 4 over one frame: camera twist × frame period per px, (n, 6, 16)) of
+    interaction matrices L (n, 16, 6): the factor the network's B stands in for."""
+    return -gain * frame_dt * np.linalg.pinv(L)
 
 
 JACOBE_ROWS = 20_000  # at most this many evenly spaced states for the least squares
@@ -58,6 +71,20 @@ def fit_jacobe(q: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, float]:
     return W, normalised_mse(jacobe_features(q) @ W.T, J)
 
 
+def fit_interaction(s: np.ndarray, Z: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, float]:
+    """The interaction layer's W_L (12 x 9) by least squares of each point's 2x6 block of L
+    (n, 16, 6) on ``ann.interaction_features(s, 1/Z)`` at up to ``JACOBE_ROWS`` evenly spaced
+    states (s (n, 16) px, Z (n, 8) m): exact for a pinhole camera (Eq. 14), whatever its
+    intrinsics; and the normalised MSE of the fit on all n."""
+    n = len(s)
+    F = interaction_features(s, 1.0 / Z).reshape(-1, N_INTERACTION_FEATURES)
+    T = L.reshape(n * N_POINTS, 12)
+    every = max(1, n // JACOBE_ROWS) * N_POINTS
+    W = np.linalg.lstsq(np.vstack([F[k::every] for k in range(N_POINTS)]),
+                        np.vstack([T[k::every] for k in range(N_POINTS)]), rcond=None)[0].T
+    return W, normalised_mse(F @ W.T, T)
+
+
 def rms_scale(T: np.ndarray) -> np.ndarray:
     """Each column's RMS of targets T (n, m), 1 where it is below 1e-12: the loss's scale."""
     scale = np.sqrt((T**2).mean(0))
@@ -73,10 +100,10 @@ def normalised_mse(Y: np.ndarray, T: np.ndarray) -> float:
 def fit_mlp(X: np.ndarray, T: np.ndarray, Xv: np.ndarray, Tv: np.ndarray, cfg,
             init: dict[str, np.ndarray] | None, on_epoch=None,
             ) -> tuple[dict[str, np.ndarray], dict[str, list[float]]]:
-    """B's MLP (``ann.torch_mlp``, ``cfg.hidden``) fitted to targets T of inputs X (validation
-    Xv, Tv) by Adam with a one-cycle learning rate, from ``init``'s tensors if given (DAgger);
-    ``on_epoch()`` after each epoch. Returns the tensors (``ann.FACTOR_TENSORS``) and the
-    per-epoch normalised losses."""
+    """ρ̂'s MLP (``ann.torch_mlp``, ``cfg.hidden``) fitted to targets T of inputs X (validation
+    Xv, Tv), both standardised, by Adam with a one-cycle learning rate, from ``init``'s tensors
+    if given (DAgger); ``on_epoch()`` after each epoch. Returns the tensors
+    (``ann.FACTOR_TENSORS``) and the per-epoch losses (MSE of the standardised targets)."""
     import torch
 
     from annvs_controller.ann import torch_mlp
@@ -85,17 +112,18 @@ def fit_mlp(X: np.ndarray, T: np.ndarray, Xv: np.ndarray, Tv: np.ndarray, cfg,
     torch.set_num_threads(1)
     torch.use_deterministic_algorithms(True)
     if init is None:
-        mean, std = X.mean(0), X.std(0)
+        mean, std, t_mean, scale = X.mean(0), X.std(0), T.mean(0), T.std(0)
         std[std < 1e-9] = 1.0
-        scale = rms_scale(T)
+        scale[scale < 1e-12] = 1.0
     else:
-        mean, std, scale = init["in_mean"], init["in_std"], init["out_scale"]
+        mean, std, t_mean, scale = (init[k] for k in ("in_mean", "in_std", "out_mean",
+                                                       "out_scale"))
 
     def tensor(a):
         return torch.tensor(a, dtype=torch.float32)
 
-    xt, tt = tensor((X - mean) / std), tensor(T / scale)
-    xv, tv = tensor((Xv - mean) / std), tensor(Tv / scale)
+    xt, tt = tensor((X - mean) / std), tensor((T - t_mean) / scale)
+    xv, tv = tensor((Xv - mean) / std), tensor((Tv - t_mean) / scale)
     net = torch_mlp(X.shape[1], cfg.hidden, T.shape[1])
     if init is not None:
         net.load_state_dict({f"{2 * (i - 1)}.{k}": tensor(init[f"{w}{i}"]) for i in (1, 2, 3)
@@ -125,39 +153,44 @@ def fit_mlp(X: np.ndarray, T: np.ndarray, Xv: np.ndarray, Tv: np.ndarray, cfg,
     sd = net.state_dict()
     out = {f"{w}{i}": sd[f"{2 * (i - 1)}.{k}"].double().numpy() for i in (1, 2, 3)
            for w, k in (("W", "weight"), ("b", "bias"))}
-    return {**out, "in_mean": mean, "in_std": std, "out_scale": scale}, hist
+    return {**out, "in_mean": mean, "in_std": std, "out_mean": t_mean, "out_scale": scale}, hist
 
 
 def fit_factors(patterns, synthetic: tuple[np.ndarray, np.ndarray, np.ndarray], cfg,
                 is_val: np.ndarray, init: dict[str, np.ndarray] | None = None,
                 progress: bool = False,
                 ) -> tuple[dict[str, np.ndarray], dict[str, list[float]], float]:
-    """Fit both factors on the patterns' training states plus ``synthetic`` (q, s, Z), validated
-    on the patterns' states where ``is_val``; returns (model tensors ``ann.FACTORED_TENSORS``,
-    history: per epoch B's normalised losses "train", "val" (and "val_init"), Ĵ_θ's fit
-    "a_train", "a_val" (one value each), seconds). ``progress``: a bar of B's epochs."""
+    """Fit the learned parts on the patterns' training states plus ``synthetic`` (q, s, Z),
+    validated on the patterns' states where ``is_val``, with the patterns' teacher's models
+    (``dataset.law_models``); returns (model tensors ``ann.FACTORED_TENSORS``, history: per
+    epoch ρ̂'s losses "train", "val" (and "val_init"), the normalised MSE of Ĵ_θ's and W_L's
+    least squares "a_train", "a_val", "l_train", "l_val" and B's median relative (Frobenius)
+    error at the validation states "b_val" (one value each), seconds). ``progress``: a bar of
+    ρ̂'s epochs."""
     from tqdm import tqdm
 
+    from annvs_controller.ann import MLP
     from annvs_controller.dataset import law_models
 
     t0 = time.perf_counter()
     X = patterns.X
     q = np.vstack([X[~is_val, 32:38], synthetic[0]])
     s = np.vstack([X[~is_val, :N_FEATURES], synthetic[1]])
+    Z = np.vstack([patterns.Z[~is_val], synthetic[2]])
+    sv, Zv = X[is_val, :N_FEATURES], patterns.Z[is_val]
     models, _ = law_models(patterns.meta.get("family", "workspace"),
                            patterns.meta.get("true_model", False))  # the patterns' teacher's
-    J, B = factor_targets(q, s, np.vstack([patterns.Z[~is_val], synthetic[2]]), models=models)
-    Jv, Bv = factor_targets(X[is_val, 32:38], X[is_val, :N_FEATURES], patterns.Z[is_val],
-                            models=models)
+    J, L = factor_targets(q, s, Z, models)
+    Jv, Lv = factor_targets(X[is_val, 32:38], sv, Zv, models)
     W, a_train = fit_jacobe(q, J)
-    b_init = None if init is None else {k: init[f"b.{k}"] for k in
-                                        ("W1", "b1", "W2", "b2", "W3", "b3", "in_mean",
-                                         "in_std", "out_scale")}
+    W_L, l_train = fit_interaction(s, Z, L)
+    b_init = None if init is None else {k: init[f"b.{k}"] for k in FACTOR_TENSORS}
     epochs = cfg.epochs if init is None else cfg.warm_epochs
-    with tqdm(total=epochs, desc="factored fit (B)", unit="epoch", disable=not progress) as bar:
-        fit_b, hist = fit_mlp(s, B, X[is_val, :N_FEATURES], Bv, cfg, b_init, bar.update)
+    with tqdm(total=epochs, desc="factored fit (depths)", unit="epoch",
+              disable=not progress) as bar:
+        fit_b, hist = fit_mlp(s, 1.0 / Z, sv, 1.0 / Zv, cfg, b_init, bar.update)
     tensors = {"a.W": W, "a.dls": np.array([JacobianLaw.eps, JacobianLaw.lam_max]),
-               **{f"b.{k}": v for k, v in fit_b.items()}}
+               "b.L": W_L, **{f"b.{k}": v for k, v in fit_b.items()}}
     box = np.vstack([X, np.hstack([synthetic[1], np.zeros((len(synthetic[1]),
                                                             N_INPUTS - N_FEATURES))])])
     box[len(X):, 32:38] = synthetic[0]
@@ -167,4 +200,11 @@ def fit_factors(patterns, synthetic: tuple[np.ndarray, np.ndarray, np.ndarray], 
         tensors["x_max"] = np.maximum(tensors["x_max"], init["x_max"])
     hist["a_train"] = [a_train]
     hist["a_val"] = [normalised_mse(jacobe_features(X[is_val, 32:38]) @ W.T, Jv)]
+    Fv = interaction_features(sv, 1.0 / Zv).reshape(-1, N_INTERACTION_FEATURES)
+    hist["l_train"] = [l_train]
+    hist["l_val"] = [normalised_mse(Fv @ W_L.T, Lv.reshape(-1, 12))]
+    net = MLP(tensors, "factored", FRAME_DT, GAIN)
+    Bv = depth_free_b(Lv)
+    hist["b_val"] = [float(np.median(np.linalg.norm(net.b(sv) - Bv, axis=(1, 2))
+                                     / np.linalg.norm(Bv, axis=(1, 2))))]
     return tensors, hist, time.perf_counter() - t0

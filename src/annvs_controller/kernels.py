@@ -553,21 +553,49 @@ def dls_inverse(J: np.ndarray, eps: float, lam_max: float) -> np.ndarray:
 
 
 @njit(cache=True)
+def interaction(s: np.ndarray, rho: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """``ann.MLP.interaction``: L̂ (2N x 6) = each point's (1, u, v, u², uv, v², ρ, ρu, ρv)
+    (``ann.interaction_features``) times W (9 x 12, stored (inputs, outputs)) for the features
+    s (2N, px) and inverse depths ρ (N, 1/m)."""
+    n = rho.shape[0]
+    L, phi = np.zeros(12 * n), np.empty(9)
+    for i in range(n):
+        u, v, r = s[2 * i], s[2 * i + 1], rho[i]
+        phi[0], phi[1], phi[2], phi[3], phi[4] = 1.0, u, v, u * u, u * v
+        phi[5], phi[6], phi[7], phi[8] = v * v, r, r * u, r * v
+        block = np.zeros(12)
+        _layer(W, phi, block)
+        L[12 * i:12 * i + 12] = block
+    return L.reshape(2 * n, 6)
+
+
+@njit(cache=True)
 def factors(q: np.ndarray, s: np.ndarray, net: np.ndarray,
             shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The ``factored`` network's A(q) = Ĵ_θ(q)⁻¹ (6x6: ``dls_inverse`` of the learned Jacobian,
     tensor 0 of ``net`` over the ``jacobe_features`` indexed by tensor 1, damping (ε, λ_max)
-    tensor 2) and B(s) (6 x 2N, of the stacked features s, px: the MLP of tensors 3-8),
-    ``shapes`` (``mlp``): ``ann.MLP.factors_at``."""
+    tensor 2) and B(s) = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ (6 x 2N, of the stacked features s, px: ρ̂ the
+    MLP of tensors 3-8, L̂ its ``interaction`` by tensor 9, (-λ·dt, μ) tensor 10, a
+    ``cholesky_solve`` per column), ``shapes`` (``mlp``): ``ann.MLP.factors_at``."""
     f, kept = jacobe_features(q), _tensor(net, shapes, 1)
     g = np.empty(kept.shape[0])
     for i in range(g.shape[0]):
         g[i] = f[int(kept[i, 0])]
-    J, B = np.zeros(36), np.empty(6 * s.shape[0])
+    J, rho = np.zeros(36), np.empty(s.shape[0] // 2)
     _layer(_tensor(net, shapes, 0), g, J)
     dls = _tensor(net, shapes, 2)
-    mlp(net, shapes, 3, s, B)
-    return dls_inverse(J.reshape(6, 6), dls[0, 0], dls[1, 0]), B.reshape(6, s.shape[0])
+    mlp(net, shapes, 3, s, rho)
+    L = interaction(s, rho, _tensor(net, shapes, 9))
+    c = _tensor(net, shapes, 10)
+    G = gram(L)
+    for i in range(6):
+        G[i, i] += c[1, 0]
+    B, x = np.empty((6, s.shape[0])), np.empty(6)
+    for j in range(s.shape[0]):
+        cholesky_solve(G, L[j].copy(), x)  # L̂ᵀ's column j
+        for i in range(6):
+            B[i, j] = c[0, 0] * x[i]
+    return dls_inverse(J.reshape(6, 6), dls[0, 0], dls[1, 0]), B
 
 
 @njit(cache=True)

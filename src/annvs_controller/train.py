@@ -65,10 +65,11 @@ class TrainConfig:
 
 @dataclass(frozen=True)
 class FactorConfig:
-    """Hyper-parameters of the ``factored`` network: B's two tanh layers of ``hidden``, Adam
-    with a one-cycle learning rate over ``epochs`` (``warm_epochs`` from earlier weights,
-    DAgger), on the patterns' states plus ``synthetic`` scenarios × ``per_scenario`` states of
-    ``dataset.synthetic_states`` (Ĵ_θ is a least-squares fit, no epochs)."""
+    """Hyper-parameters of the ``factored`` network: the inverse depths' two tanh layers of
+    ``hidden``, Adam with a one-cycle learning rate over ``epochs`` (``warm_epochs`` from
+    earlier weights, DAgger), on the patterns' states plus ``synthetic`` scenarios ×
+    ``per_scenario`` states of ``dataset.synthetic_states`` (Ĵ_θ and W_L are least-squares
+    fits, no epochs)."""
 
     structure: str = "factored"
     hidden: tuple[int, int] = (128, 128)
@@ -224,7 +225,8 @@ def train_model(patterns: dataset.Patterns, cfg: TrainConfig | FactorConfig, pro
     tensors, hist, seconds = factors.fit_factors(patterns, synthetic, cfg, is_val, init,
                                                  progress=progress)
     if progress:
-        print(f"factored fit: val loss Ĵ_θ {hist['a_val'][-1]:.3e}, B {hist['val'][-1]:.3e} "
+        print(f"factored fit: val loss Ĵ_θ {hist['a_val'][-1]:.3e}, W_L {hist['l_val'][-1]:.3e}, "
+              f"depths {hist['val'][-1]:.3e}; B {100 * hist['b_val'][-1]:.3f} % off "
               f"({seconds:.0f} s)")
     return TrainResult(tensors, hist, len(hist["val"]) - 1, seconds)
 
@@ -270,10 +272,13 @@ def write_card(path: Path, result: TrainResult, cfg: TrainConfig | FactorConfig,
                           "before saturation, rad",
         "structure": cfg.structure,
         "layers": {"a": list(FACTOR_SHAPES["a"]), "b": [FACTOR_SHAPES["b"][0], *cfg.hidden,
-                                                          FACTOR_SHAPES["b"][1]]}
+                                                          FACTOR_SHAPES["b"][1]],
+                   "L": list(FACTOR_SHAPES["L"])}
         if cfg.structure == "factored" else [N_INPUTS, *cfg.hidden, output_size(cfg.structure)],
         "activation": "a: linear over ann.jacobe_features (the learned Jacobian, inverted); "
-                      "b: tanh, tanh, linear" if cfg.structure == "factored"
+                      "b: tanh, tanh, linear (the inverse depths); L: linear over "
+                      "ann.interaction_features (the learned interaction matrix, "
+                      "pseudo-inverted)" if cfg.structure == "factored"
         else "tanh, tanh, linear", "frame_dt": dataset.FRAME_DT,
         "normalisation": {k: t[k].tolist() for k in
                           ("x_mean", "x_std", "x_min", "x_max", "y_mean", "y_std") if k in t},
