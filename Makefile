@@ -3,7 +3,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint model model-check model-epipolar peers bench clean interfaces
+.PHONY: run test lint model model-check model-epipolar model-miscalibrated peers bench clean interfaces
 
 $(PY):
 	python3.11 -m venv $(VENV) || python3 -m venv $(VENV)
@@ -51,6 +51,11 @@ model-check: $(STAMP)
 # An ANN taught by the epipolar law (issue 23; not shipped, see README "The epipolar law").
 model-epipolar: $(STAMP)
 	$(VENV)/bin/annvs-train --regenerate models/epipolar/ --teacher epipolar --structure gain --workers 2
+
+# An ANN taught with the miscalibrated family's true camera and mount (issue 24's report; not
+# shipped, see docs/benchmarks.md "Miscalibrated camera").
+model-miscalibrated: $(STAMP)
+	$(VENV)/bin/annvs-train --regenerate models/miscalibrated/ --family miscalibrated --true-camera --workers 2
 
 # The control step vs ViSP 3.5 (C++): builds shared/peers/visp into build/visp-peer; needs
 # `apt-get install -y libvisp-dev g++ pkg-config` (bench/peers.py says so when they are missing).

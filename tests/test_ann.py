@@ -350,7 +350,8 @@ def test_each_correction_shrinks_the_error_to_the_jacobian_law(patterns, robot, 
 def test_at_another_gain_the_network_follows_the_jacobian_law_at_that_gain(patterns, robot,
                                                                            camera):
     """M(x) is -λ·dt·J⁻¹L⁺ at the trained λ; at λ' the law scales it (``ANNLaw._gain``): the
-    network alone stays a few % off the Jacobian law at λ', the corrections bring it close."""
+    network alone stays within its error of the Jacobian law at λ', the corrections bring it
+    close."""
     jac = JacobianLaw(robot, camera, max_joint_velocity=np.inf, joint_margin=0.0)
     err = []
     for r in (0, 2):
@@ -364,7 +365,9 @@ def test_at_another_gain_the_network_follows_the_jacobian_law_at_that_gain(patte
             qd = out.qd
             rel.append(np.linalg.norm(qd - qd_j) / np.linalg.norm(qd_j))
         err.append(np.median(rel))
-    assert err[0] < 0.2 and err[1] < 0.01 * err[0], err
+    # the corrections' fixed point is the least squares in L̂'s range, not L's (M's null space
+    # is B's): a floor, the network's error times the part of z no twist can make
+    assert err[0] < 0.2 and err[1] < 0.03 * err[0], err
     o = pattern_obs(patterns, slice(0, 1))[0]
     at_own = ANNLaw.load(SHIPPED_MODEL, robot, camera, max_joint_velocity=np.inf)
     a = at_own.step(o).qd
