@@ -222,6 +222,15 @@ def test_jacobian_law_factors_exactly_into_the_two_targets(patterns):
     np.testing.assert_allclose(dq, patterns.Y[rows], rtol=1e-9, atol=1e-13)
 
 
+def test_synthetic_states_are_the_familys_then_the_extra_families_from_their_own_seeds():
+    cfg = train.FactorConfig(synthetic=3, synthetic_extra=(("large roll", 2),), per_scenario=4)
+    q, s, Z = train.synthetic_states(cfg, "nominal")
+    own = dataset.synthetic_states(range(5_000_000, 5_000_003), "nominal", 4)
+    roll = dataset.synthetic_states(range(6_000_000, 6_000_002), "large roll", 4)
+    for got, a, b in zip((q, s, Z), own, roll, strict=True):
+        np.testing.assert_array_equal(got, np.vstack([a, b]))
+
+
 @pytest.fixture(scope="module")
 def factored(patterns, tmp_path_factory):
     """A small ``factored`` model: 2 epochs on the patterns' states and 20 synthetic scenarios."""

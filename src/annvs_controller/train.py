@@ -68,17 +68,18 @@ class FactorConfig:
     """Hyper-parameters of the ``factored`` network: the inverse depths' two tanh layers of
     ``hidden``, Adam with a one-cycle learning rate over ``epochs`` (``warm_epochs`` from
     earlier weights, DAgger), on the patterns' states plus ``synthetic`` scenarios ×
-    ``per_scenario`` states of ``dataset.synthetic_states`` (Ĵ_θ and W_L are least-squares
-    fits, no epochs)."""
+    ``per_scenario`` states of ``dataset.synthetic_states`` and ``synthetic_extra``'s
+    (family, scenarios) (Ĵ_θ and W_L are least-squares fits, no epochs)."""
 
     structure: str = "factored"
     hidden: tuple[int, int] = (128, 128)
-    epochs: int = 120
-    warm_epochs: int = 40
+    epochs: int = 200
+    warm_epochs: int = 60
     batch: int = 1024
     lr: float = 3e-3
     warm_lr: float = 1e-3
     synthetic: int = 1000
+    synthetic_extra: tuple[tuple[str, int], ...] = (("large roll", 250),)
     per_scenario: int = 200
     val_frac: float = 0.1
     seed: int = 0
@@ -363,6 +364,18 @@ def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult,
     return patterns, result, rows, histories
 
 
+def synthetic_states(cfg: FactorConfig, family: str) -> tuple[np.ndarray, ...]:
+    """The ``factored`` fit's synthetic states (``dataset.synthetic_states``): ``cfg.synthetic``
+    scenarios of ``family``, then ``cfg.synthetic_extra``'s (family, scenarios) each from its
+    own seed range (5 000 000 + 1 000 000·k), ``cfg.per_scenario`` states each."""
+    parts = [(family, cfg.synthetic), *cfg.synthetic_extra]
+    states = [dataset.synthetic_states(range(dataset.SYNTHETIC_SEED_START + k * 1_000_000,
+                                             dataset.SYNTHETIC_SEED_START + k * 1_000_000 + n),
+                                       name, cfg.per_scenario)
+              for k, (name, n) in enumerate(parts) if n]
+    return tuple(np.vstack(a) for a in zip(*states, strict=True))
+
+
 def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes: int = 200,
                val_starts: int = 100, cfg: TrainConfig | FactorConfig = FactorConfig(),
                workers: int = 2, progress: bool = True, patterns_out: Path | None = None,
@@ -385,11 +398,7 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
     patterns, _ = dataset.build(seeds, dataset.Config(family=family, teacher=teacher,
                                                       true_model=true_model),
                                 workers, progress, ray_address=ray_address)
-    synthetic = None
-    if cfg.structure == "factored":
-        synthetic = dataset.synthetic_states(
-            range(dataset.SYNTHETIC_SEED_START, dataset.SYNTHETIC_SEED_START + cfg.synthetic),
-            family, cfg.per_scenario)
+    synthetic = synthetic_states(cfg, family) if cfg.structure == "factored" else None
     result = train_model(patterns, cfg, progress, synthetic=synthetic)
     save_model(model, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
     val_seeds = range(VALIDATION_SEED_START, VALIDATION_SEED_START + val_starts)
@@ -482,11 +491,7 @@ def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
     if a.data is None:
         p.error("give --data PATTERNS.npz or --regenerate DIR")
     patterns, version = dataset.load(a.data), dataset.code_version()
-    synthetic = None
-    if cfg.structure == "factored":
-        synthetic = dataset.synthetic_states(
-            range(dataset.SYNTHETIC_SEED_START, dataset.SYNTHETIC_SEED_START + cfg.synthetic),
-            a.family, cfg.per_scenario)
+    synthetic = synthetic_states(cfg, a.family) if cfg.structure == "factored" else None
     result = train_model(patterns, cfg, progress, synthetic=synthetic)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     save_model(a.out, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
