@@ -234,21 +234,34 @@ def cholesky(S: np.ndarray, shift: float, R: np.ndarray) -> bool:
 
 
 @njit(cache=True)
+def cholesky_columns(R: np.ndarray, X: np.ndarray) -> None:
+    """X = (RᵀR)⁻¹X in place for every column of X (n x m), R ``cholesky``'s factor: RᵀY = X,
+    then RX = Y, row by row (the inner loops run along the columns)."""
+    n, m = X.shape
+    for i in range(n):
+        for k in range(i):
+            f = R[k, i]
+            for j in range(m):
+                X[i, j] -= f * X[k, j]
+        for j in range(m):
+            X[i, j] /= R[i, i]
+    for i in range(n - 1, -1, -1):
+        for k in range(i + 1, n):
+            f = R[i, k]
+            for j in range(m):
+                X[i, j] -= f * X[k, j]
+        for j in range(m):
+            X[i, j] /= R[i, i]
+
+
+@njit(cache=True)
 def cholesky_solve(S: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
     """x = S⁻¹b for a symmetric positive definite S (n x n) by Cholesky S = RᵀR."""
     n = S.shape[0]
     R = np.zeros((n, n))
     cholesky(S, 0.0, R)
-    for i in range(n):  # Rᵀy = b
-        s = b[i]
-        for k in range(i):
-            s -= R[k, i] * x[k]
-        x[i] = s / R[i, i]
-    for i in range(n - 1, -1, -1):  # Rx = y
-        s = x[i]
-        for k in range(i + 1, n):
-            s -= R[i, k] * x[k]
-        x[i] = s / R[i, i]
+    x[:] = b
+    cholesky_columns(R, x.reshape(n, 1))
 
 
 @njit(cache=True)
@@ -536,19 +549,16 @@ def dls_inverse(J: np.ndarray, eps: float, lam_max: float) -> np.ndarray:
     """``laws.dls_inverse`` of a square J: ``lu_inverse`` where σ_min(J) > ε (JᵀJ - ε²I has a
     ``cholesky`` factor: a tenth of ``eig_extremes``'s cost), else (JᵀJ + λ²I)⁻¹Jᵀ
     (= V·diag(σ/(σ² + λ²))·Uᵀ), λ from σ_min² = JᵀJ's smallest ``eig_extremes``, by
-    ``cholesky_solve``."""
+    ``cholesky`` and ``cholesky_columns``."""
     n = J.shape[0]
     G = gram(J)
     if cholesky(G, eps * eps, np.zeros((n, n))):
         return lu_inverse(J)
     w_lo, _ = eig_extremes(G)
     lam2 = (1.0 - max(w_lo, 0.0) / (eps * eps)) * lam_max * lam_max
-    for i in range(n):
-        G[i, i] += lam2
-    A, x = np.empty((n, n)), np.empty(n)
-    for k in range(n):
-        cholesky_solve(G, J[k].copy(), x)  # Jᵀ's column k
-        A[:, k] = x
+    R, A = np.zeros((n, n)), J.T.copy()
+    cholesky(G, -lam2, R)
+    cholesky_columns(R, A)
     return A
 
 
@@ -558,15 +568,17 @@ def interaction(s: np.ndarray, rho: np.ndarray, W: np.ndarray) -> np.ndarray:
     (``ann.interaction_features``) times W (9 x 12, stored (inputs, outputs)) for the features
     s (2N, px) and inverse depths ρ (N, 1/m)."""
     n = rho.shape[0]
-    L, phi = np.zeros(12 * n), np.empty(9)
+    L, phi = np.zeros((2 * n, 6)), np.empty(9)
     for i in range(n):
         u, v, r = s[2 * i], s[2 * i + 1], rho[i]
         phi[0], phi[1], phi[2], phi[3], phi[4] = 1.0, u, v, u * u, u * v
         phi[5], phi[6], phi[7], phi[8] = v * v, r, r * u, r * v
-        block = np.zeros(12)
-        _layer(W, phi, block)
-        L[12 * i:12 * i + 12] = block
-    return L.reshape(2 * n, 6)
+        for k in range(9):
+            f = phi[k]
+            for c in range(6):
+                L[2 * i, c] += W[k, c] * f
+                L[2 * i + 1, c] += W[k, c + 6] * f
+    return L
 
 
 @njit(cache=True)
@@ -575,8 +587,8 @@ def factors(q: np.ndarray, s: np.ndarray, net: np.ndarray,
     """The ``factored`` network's A(q) = Ĵ_θ(q)⁻¹ (6x6: ``dls_inverse`` of the learned Jacobian,
     tensor 0 of ``net`` over the ``jacobe_features`` indexed by tensor 1, damping (ε, λ_max)
     tensor 2) and B(s) = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ (6 x 2N, of the stacked features s, px: ρ̂ the
-    MLP of tensors 3-8, L̂ its ``interaction`` by tensor 9, (-λ·dt, μ) tensor 10, a
-    ``cholesky_solve`` per column), ``shapes`` (``mlp``): ``ann.MLP.factors_at``."""
+    MLP of tensors 3-8, L̂ its ``interaction`` by tensor 9, (-λ·dt, μ) tensor 10, one
+    ``cholesky`` and ``cholesky_columns``), ``shapes`` (``mlp``): ``ann.MLP.factors_at``."""
     f, kept = jacobe_features(q), _tensor(net, shapes, 1)
     g = np.empty(kept.shape[0])
     for i in range(g.shape[0]):
@@ -587,14 +599,12 @@ def factors(q: np.ndarray, s: np.ndarray, net: np.ndarray,
     mlp(net, shapes, 3, s, rho)
     L = interaction(s, rho, _tensor(net, shapes, 9))
     c = _tensor(net, shapes, 10)
-    G = gram(L)
+    R, B = np.zeros((6, 6)), L.T.copy()
+    cholesky(gram(L), -c[1, 0], R)  # L̂ᵀL̂ + μI
+    cholesky_columns(R, B)
     for i in range(6):
-        G[i, i] += c[1, 0]
-    B, x = np.empty((6, s.shape[0])), np.empty(6)
-    for j in range(s.shape[0]):
-        cholesky_solve(G, L[j].copy(), x)  # L̂ᵀ's column j
-        for i in range(6):
-            B[i, j] = c[0, 0] * x[i]
+        for j in range(s.shape[0]):
+            B[i, j] *= c[0, 0]
     return dls_inverse(J.reshape(6, 6), dls[0, 0], dls[1, 0]), B
 
 
