@@ -44,7 +44,7 @@ class Headline:
     command: str = ""
 
 
-ANN_BENCH = ".venv/bin/annvs-bench --starts 200 --laws jacobian --refine 0 2"
+ANN_BENCH = ".venv/bin/annvs-bench --starts 200 --laws jacobian --refine 0"
 HEADLINES = (
     Headline("Control step: Jacobian law ÷ ViSP 3.5's joint step", "peers/control_step",
              "joint-space law: ViSP `EYEINHAND_L_cVe_eJe` vs `JacobianLaw.step` (compiled)",
@@ -62,8 +62,6 @@ HEADLINES = (
              "converged", "≥ 99.5 %"),
     Headline("Workspace mix: Jacobian law success", "## ANN vs Jacobian law",
              "workspace | jacobian", "success", "—", ANN_BENCH),
-    Headline("Workspace mix: ANN law success (`ann_refine` 2)", "## ANN vs Jacobian law",
-             "workspace | ann r2", "success", "Jacobian's − 1 point", ANN_BENCH),
     Headline("Workspace mix: ANN law success (the network alone)", "## ANN vs Jacobian law",
              "workspace | ann r0", "success", "Jacobian's − 1 point", ANN_BENCH),
     Headline("Moving target: ANN law success (the network alone)", "## ANN vs Jacobian law",
