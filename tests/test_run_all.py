@@ -126,8 +126,11 @@ def test_run_all_with_the_shipped_ann_converges(ros, tmp_path):
 
 
 def test_run_all_with_the_epipolar_law_converges_wrist_first(ros, tmp_path):
-    """The paper's two phases through ROS: the wrist's joint rates lead in the first 0.25 s of
-    motion, the arm's later (paper Fig. 6), and annvs-plot draws them (phases.png)."""
+    """The paper's two phases through ROS: the wrist's joint rates lead in the first 12 commands
+    of motion (0.25 s at the camera's 50 Hz), the arm's in commands 25 to 100 (paper Fig. 6), and
+    annvs-plot draws them (phases.png). Counted in commands, not sim time: a loaded machine can
+    stall the loop for a while after its first command (a CI run did, for 0.44 s of sim time),
+    and the arm holds still meanwhile, so only the time axis stretches."""
     from annvs_bag.plot import joint_rates, load
 
     proc = run_all(ros, tmp_path / "run", "--law", "epipolar", "--image-rate", "0",
@@ -136,9 +139,9 @@ def test_run_all_with_the_epipolar_law_converges_wrist_first(ros, tmp_path):
     assert proc.returncode == 0, output
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["law"] == "epipolar" and summary["final_error_px"] < 0.5
-    t, Q = joint_rates(load(summary["bag"]))
-    t = t - t[np.flatnonzero(np.abs(Q).sum(axis=1) > 0)[0]]
-    first, later = (t >= 0) & (t < 0.25), (t >= 0.5) & (t < 2.0)
+    _, Q = joint_rates(load(summary["bag"]))
+    Q = Q[np.abs(Q).sum(axis=1) > 0]
+    first, later = slice(0, 12), slice(25, 100)
     assert np.abs(Q[first, 3:]).sum() > 2 * np.abs(Q[first, :3]).sum()
     assert np.abs(Q[later, :3]).sum() > np.abs(Q[later, 3:]).sum()
     plots = subprocess.run([sys.executable, "-m", "annvs_bag.plot", summary["bag"], "--out",
