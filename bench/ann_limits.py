@@ -12,7 +12,12 @@ and the median relative error ‖Δq - Δq_J‖/‖Δq_J‖ over all states, for
 - its A (the inverse of its learned Jacobian) with the exact B, and the exact A with its B
   (which factor limits it);
 - the exact factors rounded to float32 (what float precision alone would cost);
-- the network on the states it was trained on (the first training seeds): capacity vs data.
+- the network on the states it was trained on (the first training seeds): capacity vs data;
+- on held-out runs of the ``noise`` family (σ = 0.5 px, nominal camera), what single-frame
+  depths can do: the Cramér–Rao bound of each point's depth from its 16 noisy coordinates with
+  the focal length known (the pose's 6 parameters) and not known (pose and focal length, the
+  7 a network taught on the ``focal ±5 %`` mix must infer), the depths of ``cv2.solvePnP``
+  (the focal length known; its Δq with the exact A) and the network's.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import argparse
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from annvs_controller import dataset, factors
@@ -60,6 +66,62 @@ def rows(model: MLP, p: dataset.Patterns, noisy: np.ndarray) -> dict:
             "exact A, network B": errors(dq(A, Bn), p), "exact factors in float32": errors(f32, p)}
 
 
+def depth_bounds(s: np.ndarray, sigma: float, camera, points: np.ndarray) -> dict:
+    """Median over states s (n, 16) px of the median |relative depth error| of an efficient
+    estimator (0.674 times each point's Cramér–Rao std, a Gaussian's) for pixel noise ``sigma``
+    px, keyed by the parameters estimated (6: the pose, 7: and the focal scale): the pose from
+    ``cv2.solvePnP``, the projection's derivatives in the rotation vector, the translation (m)
+    and the focal scale by central differences."""
+    K = camera.K
+
+    def project(theta):
+        R = cv2.Rodrigues(theta[:3])[0]
+        X = R @ points.T + theta[3:6, None]
+        f = K[0, 0] * (1.0 + theta[6])
+        return np.concatenate([f * X[0] / X[2] + K[0, 2], f * X[1] / X[2] + K[1, 2]]), X[2]
+
+    bounds = {6: [], 7: []}
+    for uv in s.reshape(len(s), -1, 2):
+        _, rv, tv = cv2.solvePnP(points, uv, K, None, flags=cv2.SOLVEPNP_EPNP)
+        theta = np.r_[rv.ravel(), tv.ravel(), 0.0]
+        h, Z = 1e-6, project(theta)[1]
+        d = [project(theta + h * e) for e in np.eye(7)], [project(theta - h * e) for e in np.eye(7)]
+        Js = np.array([(a[0] - b[0]) / (2 * h) for a, b in zip(*d, strict=True)]).T
+        Jz = np.array([(a[1] - b[1]) / (2 * h) for a, b in zip(*d, strict=True)]).T
+        for n in bounds:
+            C = sigma ** 2 * np.linalg.inv(Js[:, :n].T @ Js[:, :n])
+            bounds[n].append(0.674 * np.sqrt(np.einsum("ij,jk,ik->i", Jz[:, :n], C,
+                                                       Jz[:, :n])) / Z)
+    return {n: float(np.median(b)) for n, b in bounds.items()}
+
+
+def depth_rows(model: MLP, p: dataset.Patterns, sigma: float) -> dict:
+    """Single-frame depths at the states of noisy runs (module docstring)."""
+    from annvs_vision.camera import CentralCamera
+    from annvs_vision.target import box_points
+
+    camera, points = CentralCamera(), box_points().T.astype(float)
+    s = p.X[:, :16]
+    Zp = np.empty_like(p.Z)
+    for i, uv in enumerate(s.reshape(len(s), -1, 2)):
+        _, rv, tv = cv2.solvePnP(points, uv, camera.K, None, flags=cv2.SOLVEPNP_EPNP)
+        _, rv, tv = cv2.solvePnP(points, uv, camera.K, None, rv, tv, True,
+                                 flags=cv2.SOLVEPNP_ITERATIVE)
+        Zp[i] = (cv2.Rodrigues(rv)[0] @ points.T + tv)[2]
+    J, _ = factors.factor_targets(p.X[:, 32:38], s, p.Z)
+    _, Lp = factors.factor_targets(p.X[:, 32:38], s, Zp)
+    A = dls_inverse(J.reshape(-1, 6, 6), *model.dls)
+    z = p.X[:, 16:32] + p.X[:, 44:60] / model.gain
+    bound = depth_bounds(s[::10], sigma, camera, points)
+    return {"Cramér–Rao bound, focal known": bound[6],
+            "Cramér–Rao bound, focal unknown": bound[7],
+            "cv2.solvePnP, focal known": float(np.median(np.abs(Zp / p.Z - 1))),
+            "network": float(np.median(np.abs(
+                1.0 / model.depths(s) / p.Z - 1))),
+            "Δq with the exact A and solvePnP's depths": errors(
+                np.einsum("nij,njk,nk->ni", A, factors.depth_free_b(Lp), z), p)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", type=Path, default=SHIPPED_MODEL)
@@ -77,16 +139,28 @@ def main() -> None:
     noisy = np.array([r["noise_px"] > 0 for r in summaries])
     out = {"held-out runs": rows(model, held, noisy), "training runs": {"network": errors(
         model(seen.X), seen)}}
+    noise, _ = dataset.build(range(a.episodes // 2), dataset.Config(
+        family="noise", converge_px=0.5, noisy_converge_px=3.0), a.workers, False)
+    depths = depth_rows(model, noise, 0.5)
     print("| states | Δq from | max over first 60 it., median / p90 (rad) | relative error "
           "(median) |\n|---|---|---:|---:|")
     for states, r in out.items():
         for what, e in r.items():
             print(f"| {states} | {what} | {e['max60_median_rad']:.1e} / {e['max60_p90_rad']:.1e}"
                   f" | {100 * e['relative_median']:.2f} % |")
+    print("\n| single-frame depths, noise family (σ = 0.5 px) | median \\|relative depth "
+          "error\\| |\n|---|---:|")
+    for what, v in depths.items():
+        if isinstance(v, float):
+            print(f"| {what} | {100 * v:.3f} % |")
+    e = depths["Δq with the exact A and solvePnP's depths"]
+    print(f"\nΔq with the exact A and solvePnP's depths: max over first 60 it. "
+          f"{e['max60_median_rad']:.1e} / {e['max60_p90_rad']:.1e} rad (median / p90), "
+          f"relative {100 * e['relative_median']:.2f} %")
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
-        a.json.write_text(json.dumps({"episodes": a.episodes, "model": str(a.model), **out},
-                                     indent=1))
+        a.json.write_text(json.dumps({"episodes": a.episodes, "model": str(a.model), **out,
+                                      "noise family depths": depths}, indent=1))
 
 
 if __name__ == "__main__":

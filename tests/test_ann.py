@@ -222,13 +222,22 @@ def test_jacobian_law_factors_exactly_into_the_two_targets(patterns):
     np.testing.assert_allclose(dq, patterns.Y[rows], rtol=1e-9, atol=1e-13)
 
 
-def test_synthetic_states_are_the_familys_then_the_extra_families_from_their_own_seeds():
-    cfg = train.FactorConfig(synthetic=3, synthetic_extra=(("large roll", 2),), per_scenario=4)
-    q, s, Z = train.synthetic_states(cfg, "nominal")
+def test_extra_states_are_the_familys_then_the_extra_families_from_their_own_seeds():
+    cfg = train.FactorConfig(synthetic=3, synthetic_extra=(("large roll", 2),), per_scenario=4,
+                             extra_runs=(("large roll", 2),))
+    q, s, Z = train.extra_states(cfg, "nominal", workers=1)
     own = dataset.synthetic_states(range(5_000_000, 5_000_003), "nominal", 4)
     roll = dataset.synthetic_states(range(6_000_000, 6_000_002), "large roll", 4)
-    for got, a, b in zip((q, s, Z), own, roll, strict=True):
-        np.testing.assert_array_equal(got, np.vstack([a, b]))
+    runs, _ = dataset.build(range(4_000_000, 4_000_002), dataset.Config(family="large roll"), 1,
+                            False)
+    assert len(runs.X) > 20
+    for got, a, b, c in zip((q, s, Z), own, roll, (runs.X[:, 32:38], runs.X[:, :16], runs.Z),
+                            strict=True):
+        np.testing.assert_array_equal(got, np.vstack([a, b, c]))
+    # a family through another camera takes none of them: its network is taught one camera
+    q, s, Z = train.extra_states(cfg, "miscalibrated", workers=1)
+    np.testing.assert_array_equal(s, dataset.synthetic_states(range(5_000_000, 5_000_003),
+                                                              "miscalibrated", 4)[1])
 
 
 @pytest.fixture(scope="module")

@@ -76,12 +76,11 @@ def fit_interaction(s: np.ndarray, Z: np.ndarray, L: np.ndarray) -> tuple[np.nda
     (n, 16, 6) on ``ann.interaction_features(s, 1/Z)`` at up to ``JACOBE_ROWS`` evenly spaced
     states (s (n, 16) px, Z (n, 8) m): exact for a pinhole camera (Eq. 14), whatever its
     intrinsics; and the normalised MSE of the fit on all n."""
-    n = len(s)
     F = interaction_features(s, 1.0 / Z).reshape(-1, N_INTERACTION_FEATURES)
-    T = L.reshape(n * N_POINTS, 12)
-    every = max(1, n // JACOBE_ROWS) * N_POINTS
-    W = np.linalg.lstsq(np.vstack([F[k::every] for k in range(N_POINTS)]),
-                        np.vstack([T[k::every] for k in range(N_POINTS)]), rcond=None)[0].T
+    T = L.reshape(-1, 12)
+    rows = (np.arange(0, len(s), max(1, len(s) // JACOBE_ROWS))[:, None] * N_POINTS
+            + np.arange(N_POINTS)).ravel()  # every point of the chosen states
+    W = np.linalg.lstsq(F[rows], T[rows], rcond=None)[0].T
     return W, normalised_mse(F @ W.T, T)
 
 

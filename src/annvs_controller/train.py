@@ -42,6 +42,7 @@ from annvs_controller.ann import (
 from annvs_controller.scenarios import FAMILIES, CameraError
 
 DAGGER_SEED_START = 2_000_000
+RUNS_SEED_START = 4_000_000  # the factored fit's extra servo runs (FactorConfig.extra_runs)
 VALIDATION_SEED_START = 3_000_000  # closed-loop success before/after DAgger
 
 
@@ -69,7 +70,8 @@ class FactorConfig:
     ``hidden``, Adam with a one-cycle learning rate over ``epochs`` (``warm_epochs`` from
     earlier weights, DAgger), on the patterns' states plus ``synthetic`` scenarios ×
     ``per_scenario`` states of ``dataset.synthetic_states`` and ``synthetic_extra``'s
-    (family, scenarios) (Ĵ_θ and W_L are least-squares fits, no epochs)."""
+    (family, scenarios), plus the states of ``extra_runs``' (family, episodes) Jacobian-law
+    servo runs (Ĵ_θ and W_L are least-squares fits, no epochs)."""
 
     structure: str = "factored"
     hidden: tuple[int, int] = (128, 128)
@@ -80,6 +82,7 @@ class FactorConfig:
     warm_lr: float = 1e-3
     synthetic: int = 1000
     synthetic_extra: tuple[tuple[str, int], ...] = (("large roll", 250),)
+    extra_runs: tuple[tuple[str, int], ...] = (("large roll", 250),)
     per_scenario: int = 200
     val_frac: float = 0.1
     seed: int = 0
@@ -364,15 +367,29 @@ def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult,
     return patterns, result, rows, histories
 
 
-def synthetic_states(cfg: FactorConfig, family: str) -> tuple[np.ndarray, ...]:
-    """The ``factored`` fit's synthetic states (``dataset.synthetic_states``): ``cfg.synthetic``
-    scenarios of ``family``, then ``cfg.synthetic_extra``'s (family, scenarios) each from its
-    own seed range (5 000 000 + 1 000 000·k), ``cfg.per_scenario`` states each."""
+def extra_states(cfg: FactorConfig, family: str, workers: int = 2, progress: bool = False,
+                 ray_address: str | None = None) -> tuple[np.ndarray, ...]:
+    """The ``factored`` fit's states beyond the patterns, (q, s, Z): ``cfg.synthetic``
+    scenarios of ``family`` (``dataset.synthetic_states``), then ``cfg.synthetic_extra``'s
+    (family, scenarios) each from its own seed range (5 000 000 + 1 000 000·k),
+    ``cfg.per_scenario`` states each; then the states of ``cfg.extra_runs``' (family, episodes)
+    Jacobian-law servo runs (``dataset.build``, seeds 4 000 000 + 1 000 000·k: where the servo
+    goes, which a segment q0 → q* misses, e.g. a large roll's retreat). An extra family is taken
+    only if its camera is ``family``'s (``Family.camera_error``): a network is taught one camera."""
+    same = [FAMILIES[name].camera_error == FAMILIES[family].camera_error for name, _ in
+            cfg.synthetic_extra + cfg.extra_runs]
     parts = [(family, cfg.synthetic), *cfg.synthetic_extra]
     states = [dataset.synthetic_states(range(dataset.SYNTHETIC_SEED_START + k * 1_000_000,
                                              dataset.SYNTHETIC_SEED_START + k * 1_000_000 + n),
                                        name, cfg.per_scenario)
-              for k, (name, n) in enumerate(parts) if n]
+              for k, (name, n) in enumerate(parts) if n and (k == 0 or same[k - 1])]
+    for k, (name, n) in enumerate(cfg.extra_runs):
+        if n and same[len(cfg.synthetic_extra) + k]:
+            start = RUNS_SEED_START + k * 1_000_000
+            runs, _ = dataset.build(range(start, start + n), dataset.Config(family=name),
+                                    workers, progress, desc=f"runs ({name})",
+                                    ray_address=ray_address)
+            states.append((runs.X[:, 32:38], runs.X[:, :N_FEATURES], runs.Z))
     return tuple(np.vstack(a) for a in zip(*states, strict=True))
 
 
@@ -398,7 +415,8 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
     patterns, _ = dataset.build(seeds, dataset.Config(family=family, teacher=teacher,
                                                       true_model=true_model),
                                 workers, progress, ray_address=ray_address)
-    synthetic = synthetic_states(cfg, family) if cfg.structure == "factored" else None
+    synthetic = extra_states(cfg, family, workers, progress, ray_address) \
+        if cfg.structure == "factored" else None
     result = train_model(patterns, cfg, progress, synthetic=synthetic)
     save_model(model, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
     val_seeds = range(VALIDATION_SEED_START, VALIDATION_SEED_START + val_starts)
@@ -491,7 +509,8 @@ def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
     if a.data is None:
         p.error("give --data PATTERNS.npz or --regenerate DIR")
     patterns, version = dataset.load(a.data), dataset.code_version()
-    synthetic = synthetic_states(cfg, a.family) if cfg.structure == "factored" else None
+    synthetic = extra_states(cfg, a.family, a.workers, progress) \
+        if cfg.structure == "factored" else None
     result = train_model(patterns, cfg, progress, synthetic=synthetic)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     save_model(a.out, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
