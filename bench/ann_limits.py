@@ -66,11 +66,19 @@ def rows(model: MLP, p: dataset.Patterns, noisy: np.ndarray) -> dict:
             "exact A, network B": errors(dq(A, Bn), p), "exact factors in float32": errors(f32, p)}
 
 
+def pnp(uv: np.ndarray, K: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The target's pose (rotation vector, translation m) in the camera from its image points
+    uv (8, 2) px: ``cv2.solvePnP``'s EPnP, refined by its Levenberg–Marquardt."""
+    _, rv, tv = cv2.solvePnP(points, uv, K, None, flags=cv2.SOLVEPNP_EPNP)
+    _, rv, tv = cv2.solvePnP(points, uv, K, None, rv, tv, True, flags=cv2.SOLVEPNP_ITERATIVE)
+    return rv.ravel(), tv.ravel()
+
+
 def depth_bounds(s: np.ndarray, sigma: float, camera, points: np.ndarray) -> dict:
     """Median over states s (n, 16) px of the median |relative depth error| of an efficient
     estimator (0.674 times each point's Cramér–Rao std, a Gaussian's) for pixel noise ``sigma``
-    px, keyed by the parameters estimated (6: the pose, 7: and the focal scale): the pose from
-    ``cv2.solvePnP``, the projection's derivatives in the rotation vector, the translation (m)
+    px, keyed by the parameters estimated (6: the pose, 7: and the focal scale): at the pose
+    ``pnp`` finds, the projection's derivatives in the rotation vector, the translation (m)
     and the focal scale by central differences."""
     K = camera.K
 
@@ -82,8 +90,7 @@ def depth_bounds(s: np.ndarray, sigma: float, camera, points: np.ndarray) -> dic
 
     bounds = {6: [], 7: []}
     for uv in s.reshape(len(s), -1, 2):
-        _, rv, tv = cv2.solvePnP(points, uv, K, None, flags=cv2.SOLVEPNP_EPNP)
-        theta = np.r_[rv.ravel(), tv.ravel(), 0.0]
+        theta = np.r_[*pnp(uv, K, points), 0.0]
         h, Z = 1e-6, project(theta)[1]
         d = [project(theta + h * e) for e in np.eye(7)], [project(theta - h * e) for e in np.eye(7)]
         Js = np.array([(a[0] - b[0]) / (2 * h) for a, b in zip(*d, strict=True)]).T
@@ -104,10 +111,8 @@ def depth_rows(model: MLP, p: dataset.Patterns, sigma: float) -> dict:
     s = p.X[:, :16]
     Zp = np.empty_like(p.Z)
     for i, uv in enumerate(s.reshape(len(s), -1, 2)):
-        _, rv, tv = cv2.solvePnP(points, uv, camera.K, None, flags=cv2.SOLVEPNP_EPNP)
-        _, rv, tv = cv2.solvePnP(points, uv, camera.K, None, rv, tv, True,
-                                 flags=cv2.SOLVEPNP_ITERATIVE)
-        Zp[i] = (cv2.Rodrigues(rv)[0] @ points.T + tv)[2]
+        rv, tv = pnp(uv, camera.K, points)
+        Zp[i] = cv2.Rodrigues(rv)[0][2] @ points.T + tv[2]
     J, _ = factors.factor_targets(p.X[:, 32:38], s, p.Z)
     _, Lp = factors.factor_targets(p.X[:, 32:38], s, Zp)
     A = dls_inverse(J.reshape(-1, 6, 6), *model.dls)
