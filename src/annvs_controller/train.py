@@ -75,7 +75,7 @@ class FactorConfig:
 
     structure: str = "factored"
     hidden: tuple[int, int] = (128, 128)
-    epochs: int = 200
+    epochs: int = 240
     warm_epochs: int = 60
     batch: int = 1024
     lr: float = 3e-3
