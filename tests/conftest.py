@@ -112,3 +112,18 @@ def ros(tmp_path):
     graph = RosGraph(tmp_path)
     yield graph
     graph.close()
+
+
+@pytest.fixture
+def narrow_model(tmp_path) -> Path:
+    """The shipped network with its input range narrowed to the middle half, where inputs
+    leave it often (the shipped ranges reach the joint limits: its large-roll runs go there)."""
+    from annvs_controller.ann import MLP, SHIPPED_MODEL, save_model
+
+    shipped = MLP.load(SHIPPED_MODEL)
+    t = dict(shipped.tensors)
+    span = t["x_max"] - t["x_min"]
+    t["x_min"], t["x_max"] = t["x_min"] + span / 4, t["x_max"] - span / 4
+    path = tmp_path / "narrow.safetensors"
+    save_model(path, t, "factored", shipped.frame_dt, shipped.gain)
+    return path

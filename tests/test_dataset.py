@@ -200,20 +200,13 @@ def test_the_paired_path_ratio_takes_only_the_starts_every_law_solved():
     assert common_path_ratios(runs)["a"]["common_starts"] == 0
 
 
-def test_the_bench_without_a_fallback_holds_where_the_network_leaves_its_range(tmp_path):
+def test_the_bench_without_a_fallback_holds_where_the_network_leaves_its_range(narrow_model):
     """annvs-bench --fallback hold: no step by the Jacobian law; where the network's inputs
     leave its range (large rolls, with the range narrowed to its middle half) the servo holds
     instead."""
-    from annvs_controller.ann import MLP, SHIPPED_MODEL, save_model
     from annvs_controller.evaluate import evaluate
 
-    shipped = MLP.load(SHIPPED_MODEL)
-    t = dict(shipped.tensors)
-    span = t["x_max"] - t["x_min"]
-    t["x_min"], t["x_max"] = t["x_min"] + span / 4, t["x_max"] - span / 4
-    narrow = tmp_path / "narrow.safetensors"
-    save_model(narrow, t, "factored", shipped.frame_dt, shipped.gain)
-    rows = {fb: evaluate(narrow, 4, 2, families=["large roll"], progress=False,
+    rows = {fb: evaluate(narrow_model, 4, 2, families=["large roll"], progress=False,
                          refine=(0,), teachers=(), fallback=fb)[("large roll", "ann r0")]
             for fb in (True, False)}
     assert rows[True]["fallback_share"] > 0 and rows[False]["fallback_share"] == 0

@@ -186,10 +186,10 @@ def test_a_failing_law_becomes_a_hold_with_the_reason(robot, camera, world, resu
     assert not cmd.qd.any()
 
 
-def test_the_ann_refusing_its_inputs_holds(robot, camera, world):
-    from annvs_controller.ann import MLP, SHIPPED_MODEL
+def test_the_ann_refusing_its_inputs_holds(robot, camera, world, narrow_model):
+    from annvs_controller.ann import MLP
 
-    servo = Servo(ServoParams(law="ann", fallback="hold"), mlp=MLP.load(SHIPPED_MODEL))
+    servo = Servo(ServoParams(law="ann", fallback="hold"), mlp=MLP.load(narrow_model))
     servo.set_robot(robot)
     servo.set_camera(camera.K, camera.imagesize)
     servo.set_desired(world[1].desired_features())
