@@ -376,15 +376,16 @@ def extra_states(cfg: FactorConfig, family: str, workers: int = 2, progress: boo
     Jacobian-law servo runs (``dataset.build``, seeds 4 000 000 + 1 000 000·k: where the servo
     goes, which a segment q0 → q* misses, e.g. a large roll's retreat). An extra family is taken
     only if its camera is ``family``'s (``Family.camera_error``): a network is taught one camera."""
-    same = [FAMILIES[name].camera_error == FAMILIES[family].camera_error for name, _ in
-            cfg.synthetic_extra + cfg.extra_runs]
+    def same_camera(name: str) -> bool:
+        return FAMILIES[name].camera_error == FAMILIES[family].camera_error
+
     parts = [(family, cfg.synthetic), *cfg.synthetic_extra]
     states = [dataset.synthetic_states(range(dataset.SYNTHETIC_SEED_START + k * 1_000_000,
                                              dataset.SYNTHETIC_SEED_START + k * 1_000_000 + n),
                                        name, cfg.per_scenario)
-              for k, (name, n) in enumerate(parts) if n and (k == 0 or same[k - 1])]
+              for k, (name, n) in enumerate(parts) if n and same_camera(name)]
     for k, (name, n) in enumerate(cfg.extra_runs):
-        if n and same[len(cfg.synthetic_extra) + k]:
+        if n and same_camera(name):
             start = RUNS_SEED_START + k * 1_000_000
             runs, _ = dataset.build(range(start, start + n), dataset.Config(family=name),
                                     workers, progress, desc=f"runs ({name})",
