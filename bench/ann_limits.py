@@ -74,11 +74,11 @@ def pnp(uv: np.ndarray, K: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, 
     return rv.ravel(), tv.ravel()
 
 
-def depth_bounds(s: np.ndarray, sigma: float, camera, points: np.ndarray) -> dict:
-    """Median over states s (n, 16) px of the median |relative depth error| of an efficient
+def depth_bounds(poses: list, sigma: float, camera, points: np.ndarray) -> dict:
+    """Median over target poses (``pnp``'s) of the median |relative depth error| of an efficient
     estimator (0.674 times each point's Cramér–Rao std, a Gaussian's) for pixel noise ``sigma``
-    px, keyed by the parameters estimated (6: the pose, 7: and the focal scale): at the pose
-    ``pnp`` finds, the projection's derivatives in the rotation vector, the translation (m)
+    px, keyed by the parameters estimated (6: the pose, 7: and the focal scale): at each pose,
+    the projection's derivatives in the rotation vector, the translation (m)
     and the focal scale by central differences."""
     K = camera.K
 
@@ -89,8 +89,8 @@ def depth_bounds(s: np.ndarray, sigma: float, camera, points: np.ndarray) -> dic
         return np.concatenate([f * X[0] / X[2] + K[0, 2], f * X[1] / X[2] + K[1, 2]]), X[2]
 
     bounds = {6: [], 7: []}
-    for uv in s.reshape(len(s), -1, 2):
-        theta = np.r_[*pnp(uv, K, points), 0.0]
+    for rv, tv in poses:
+        theta = np.r_[rv, tv, 0.0]
         h, Z = 1e-6, project(theta)[1]
         d = [project(theta + h * e) for e in np.eye(7)], [project(theta - h * e) for e in np.eye(7)]
         Js = np.array([(a[0] - b[0]) / (2 * h) for a, b in zip(*d, strict=True)]).T
@@ -109,15 +109,13 @@ def depth_rows(model: MLP, p: dataset.Patterns, sigma: float) -> dict:
 
     camera, points = CentralCamera(), box_points().T.astype(float)
     s = p.X[:, :16]
-    Zp = np.empty_like(p.Z)
-    for i, uv in enumerate(s.reshape(len(s), -1, 2)):
-        rv, tv = pnp(uv, camera.K, points)
-        Zp[i] = cv2.Rodrigues(rv)[0][2] @ points.T + tv[2]
+    poses = [pnp(uv, camera.K, points) for uv in s.reshape(len(s), -1, 2)]
+    Zp = np.array([cv2.Rodrigues(rv)[0][2] @ points.T + tv[2] for rv, tv in poses])
     J, _ = factors.factor_targets(p.X[:, 32:38], s, p.Z)
     _, Lp = factors.factor_targets(p.X[:, 32:38], s, Zp)
     A = dls_inverse(J.reshape(-1, 6, 6), *model.dls)
     z = p.X[:, 16:32] + p.X[:, 44:60] / model.gain
-    bound = depth_bounds(s[::10], sigma, camera, points)
+    bound = depth_bounds(poses[::10], sigma, camera, points)
     return {"Cramér–Rao bound, focal known": bound[6],
             "Cramér–Rao bound, focal unknown": bound[7],
             "cv2.solvePnP, focal known": float(np.median(np.abs(Zp / p.Z - 1))),
