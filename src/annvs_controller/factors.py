@@ -9,7 +9,7 @@ matrix L(s, Z), whose per-point layer the network learns likewise (``fit_interac
 inverse depths 1/Z of the points, an MLP of the features fitted by regression (normalised MSE,
 Eq. 16's loss), on the states of the servo runs (the patterns, DAgger's included) and on
 ``dataset.synthetic_states`` around the paths of more scenarios than servo runs could afford
-(one thread, seeded: reproducible bit for bit).
+(seeded, on ``cfg.threads`` torch threads: reproducible bit for bit).
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ def fit_mlp(X: np.ndarray, T: np.ndarray, Xv: np.ndarray, Tv: np.ndarray, cfg,
     from annvs_controller.ann import torch_mlp
 
     torch.manual_seed(cfg.seed)
-    torch.set_num_threads(1)
+    torch.set_num_threads(cfg.threads)
     torch.use_deterministic_algorithms(True)
     if init is None:
         mean, std, t_mean, scale = X.mean(0), X.std(0), T.mean(0), T.std(0)

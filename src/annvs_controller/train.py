@@ -86,6 +86,7 @@ class FactorConfig:
     per_scenario: int = 200
     val_frac: float = 0.1
     seed: int = 0
+    threads: int = 2  # torch's, for the depths' fit: the same weights as one thread's, faster
 
 
 @dataclass
