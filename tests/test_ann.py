@@ -17,6 +17,7 @@ from annvs_controller.ann import (
     ANNLaw,
     interaction_features,
     pattern_input,
+    roll_canonical,
     save_model,
     torch_mlp,
 )
@@ -27,6 +28,7 @@ from annvs_controller.scenarios import default_scenario
 from annvs_controller.servo import make_law
 from annvs_msgs_py.status import StatusCode
 from annvs_msgs_py.topics import CAMERA_FRAME
+from annvs_vision.camera import CentralCamera
 
 SMALL = train.TrainConfig(hidden=(32, 32), epochs=120, batch=256, patience=20, seed=0)
 
@@ -242,8 +244,9 @@ def test_extra_states_are_the_familys_then_the_extra_families_from_their_own_see
 
 @pytest.fixture(scope="module")
 def factored(patterns, tmp_path_factory):
-    """A small ``factored`` model: 2 epochs on the patterns' states and 20 synthetic scenarios."""
-    cfg = train.FactorConfig(hidden=(16, 16), epochs=2, warm_epochs=1)
+    """A small ``factored`` model: 2 epochs on the patterns' states and 20 synthetic scenarios,
+    its depths read from ``roll_canonical`` features (``b.roll``; the shipped model's not)."""
+    cfg = train.FactorConfig(hidden=(16, 16), epochs=2, warm_epochs=1, roll=True)
     synthetic = dataset.synthetic_states(range(5_000_000, 5_000_020), "nominal", 50)
     result = train.train_model(patterns, cfg, False, synthetic=synthetic)
     path = tmp_path_factory.mktemp("ann") / "factored.safetensors"
@@ -280,7 +283,8 @@ def test_factored_model_matches_torch_and_is_reproducible(factored, patterns, ro
     net.load_state_dict({f"{2 * (i - 1)}.{k}": torch.tensor(t[f"b.{w}{i}"])
                          for i in (1, 2, 3) for w, k in (("W", "weight"), ("b", "bias"))})
     with torch.no_grad():
-        rho = net(torch.tensor((x[:, :16] - t["b.in_mean"]) / t["b.in_std"])).numpy()
+        s = roll_canonical(x[:, :16], np.array(CentralCamera().pp))
+        rho = net(torch.tensor((s - t["b.in_mean"]) / t["b.in_std"])).numpy()
     rho = rho * t["b.out_scale"] + t["b.out_mean"]  # the inverse depths, then Eq. 14's L̂
     L = (interaction_features(x[:, :16], rho) @ t["b.L"].T).reshape(-1, 16, 6)
     Lt = np.swapaxes(L, 1, 2)

@@ -175,3 +175,42 @@ def test_learned_interaction_is_eq14_for_any_pinhole_camera_and_its_kernel_equal
         A2, B2 = mlp.factors_at(q[k], s[k])
         np.testing.assert_allclose(B, B2, rtol=1e-9, atol=1e-12 * np.abs(B2).max())
         np.testing.assert_allclose(A, A2, rtol=1e-9, atol=1e-12 * np.abs(A2).max())
+
+
+def test_roll_canonical_features_are_those_of_any_roll_and_its_kernel_equals_its_twin():
+    """``roll_canonical`` of features rolled about the principal point by any angle (the camera
+    turned about its optical axis: the same depths) is that of the features themselves, so a
+    model with ``b.roll`` reads the same depths from both; point 1 ends level with the
+    centroid; the compiled twin equals it, with the roll and without (s as it is), and where
+    point 1 sits on the centroid."""
+    from annvs_controller import dataset
+    from annvs_controller.ann import roll_canonical
+
+    _, s, _ = dataset.synthetic_states(range(5_000_000, 5_000_004), "large roll", 50)
+    pp = np.array(CAMERA.pp)
+    rng = np.random.default_rng(8)
+    a = rng.uniform(-np.pi, np.pi, len(s))
+    R = np.moveaxis(np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]), -1, 0)
+    rolled = (np.einsum("kij,knj->kni", R, s.reshape(-1, 8, 2) - pp) + pp).reshape(-1, 16)
+    c = roll_canonical(s, pp)
+    np.testing.assert_allclose(roll_canonical(rolled, pp), c, rtol=0, atol=1e-9)
+    p = c.reshape(-1, 8, 2)
+    np.testing.assert_allclose(p[:, 0, 1], p[:, :, 1].mean(1), atol=1e-9)
+    assert np.all(p[:, 0, 0] > p[:, :, 0].mean(1))
+    np.testing.assert_array_equal(roll_canonical(s, None), s)
+    t = MLP.load(SHIPPED_MODEL).tensors
+    mlp = MLP({**t, "b.roll": pp}, "factored", 0.02, 2.0)
+    np.testing.assert_allclose(mlp.depths(rolled), mlp.depths(s), rtol=1e-9)
+    centred = np.round(s[0]).reshape(8, 2)  # whole pixels: the centroid below is exact
+    centred[0], centred[7] = (300.0, 200.0), 7 * np.array([300.0, 200.0]) - centred[1:7].sum(0)
+    centred = centred.ravel()  # point 1 on the centroid of all eight
+    for x in (*s[::37], centred):
+        np.testing.assert_allclose(kernels.roll_canonical(x, np.append(pp, 1.0)[:, None]),
+                                   roll_canonical(x, pp), rtol=0, atol=1e-10)
+        np.testing.assert_array_equal(kernels.roll_canonical(x, np.zeros((3, 1))), x)
+    np.testing.assert_array_equal(roll_canonical(centred, pp), centred)
+    net, shapes = mlp.packed()
+    for k in range(0, len(s), 23):
+        A, B = kernels.factors(t["x_min"][32:38], s[k], net, shapes)
+        A2, B2 = mlp.factors_at(t["x_min"][32:38], s[k])
+        np.testing.assert_allclose(B, B2, rtol=1e-9, atol=1e-12 * np.abs(B2).max())

@@ -148,6 +148,26 @@ def interaction_features(s: np.ndarray, rho: np.ndarray) -> np.ndarray:
     return np.stack((one, u, v, u * u, u * v, v * v, rho, rho * u, rho * v), axis=-1)
 
 
+def roll_canonical(s: np.ndarray, axis: np.ndarray | None) -> np.ndarray:
+    """Stacked features s (2N,) or (K, 2N), px, turned in the image about ``axis`` (u0, v0), px,
+    the principal point, until point 1 lies level with the points' centroid on its +u side:
+    what the same camera rolled about its optical axis would see, at the same depths (a roll
+    moves no point along the axis). The depths' MLP reads these (``b.roll``, the camera's
+    principal point), so it need not learn the roll. Smooth but where point 1 sits on the
+    centroid (s as it is there; no state of the training data comes within 53 px of it), and s
+    as it is with ``axis`` None (a model without ``b.roll``). ``kernels.roll_canonical``."""
+    s = np.asarray(s, float)
+    if axis is None:
+        return s
+    p = s.reshape(*s.shape[:-1], -1, 2) - axis
+    d = p[..., 0, :] - p.mean(-2)
+    r = np.linalg.norm(d, axis=-1, keepdims=True)
+    c, sn = np.moveaxis(np.where(r > 0, d / np.where(r > 0, r, 1.0), [1.0, 0.0]), -1, 0)
+    u, v = p[..., 0], p[..., 1]
+    c, sn = c[..., None], sn[..., None]
+    return (np.stack((c * u + sn * v, c * v - sn * u), -1) + axis).reshape(s.shape)
+
+
 def torch_mlp(n_in: int, hidden: tuple[int, int], n_out: int):
     """The training network (torch): Linear-tanh-Linear-tanh-Linear, the four layers of Eq. 15."""
     from torch import nn
@@ -186,15 +206,17 @@ def model_residual(dq: np.ndarray, L: np.ndarray, J: np.ndarray, z: np.ndarray,
 
 def save_model(path: str | Path, tensors: dict[str, np.ndarray], structure: str,
                frame_dt: float, gain: float) -> None:
-    """Write the weights and normalisation (``TENSORS``) as safetensors, byte for byte the same
-    for the same tensors (``canonical_header``)."""
+    """Write the weights and normalisation (``TENSORS``; ``factored``: ``FACTORED_TENSORS``,
+    and ``b.roll`` if given) as safetensors, byte for byte the same for the same tensors
+    (``canonical_header``)."""
     from safetensors.numpy import save
 
     missing = set(FACTORED_TENSORS if structure == "factored" else TENSORS) - set(tensors)
     if missing:
         raise ValueError(f"save_model: missing tensors {sorted(missing)}")
     output_size(structure)
-    names = FACTORED_TENSORS if structure == "factored" else TENSORS
+    names = FACTORED_TENSORS + ("b.roll",) * ("b.roll" in tensors) if structure == "factored" \
+        else TENSORS
     data = save({k: np.ascontiguousarray(tensors[k], dtype=np.float64) for k in names},
                 metadata={"structure": structure, "frame_dt": repr(float(frame_dt)),
                           "gain": repr(float(gain)), "format": FORMAT})
@@ -308,6 +330,10 @@ class MLP:
         self.b_layers = (W1, g["b1"] - W1 @ g["in_mean"], g["W2"], g["b2"],
                          g["W3"] * g["out_scale"][:, None],
                          g["b3"] * g["out_scale"] + g["out_mean"])
+        self.roll = None
+        if "b.roll" in t:
+            self._check(t, {"b.roll": (2,)}, "")
+            self.roll = t["b.roll"]
         self.lam_dt = self.gain * self.frame_dt
         for k in ("x_min", "x_max"):
             if t[k].shape != (N_INPUTS,) or not np.all(np.isfinite(t[k])):
@@ -317,16 +343,18 @@ class MLP:
     def packed(self) -> tuple[np.ndarray, np.ndarray]:
         """The factors as ``kernels.pack``'s flat array and shapes (weights transposed, for
         ``kernels._layer``): tensor 0 Ĵ_θ's ``a.W`` on the products it uses, 1 their indices
-        in ``jacobe_features``, 2 ``a.dls``, 3-8 ρ̂'s layers, 9 ``b.L``, 10 (-λ·dt, μ)."""
+        in ``jacobe_features``, 2 ``a.dls``, 3-8 ρ̂'s layers, 9 ``b.L``, 10 (-λ·dt, μ), 11
+        ``b.roll`` (u0, v0, 1), or (0, 0, 0) for none (``roll_canonical``)."""
         t = self.tensors
+        roll = np.zeros(3) if self.roll is None else np.append(self.roll, 1.0)
         return kernels.pack([t["a.W"][:, self.kept].T, self.kept.astype(float), t["a.dls"],
                              *(w.T if w.ndim == 2 else w for w in self.b_layers), t["b.L"].T,
-                             np.array([-self.lam_dt, B_DAMPING])])
+                             np.array([-self.lam_dt, B_DAMPING]), roll])
 
     def depths(self, s: np.ndarray) -> np.ndarray:
         """ρ̂(s): the points' inverse depths (N, or (K, N), 1/m) the network reads in stacked
-        features s (2N,) or (K, 2N), px."""
-        return forward(self.b_layers, s)
+        features s (2N,) or (K, 2N), px (through ``roll_canonical`` with ``b.roll``)."""
+        return forward(self.b_layers, roll_canonical(s, self.roll))
 
     def interaction(self, s: np.ndarray) -> np.ndarray:
         """The learned interaction matrix L̂(s) (2N x 6, or (K, 2N, 6); rows u1, v1, ...,

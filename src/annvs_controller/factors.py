@@ -25,6 +25,7 @@ from annvs_controller.ann import (
     N_INTERACTION_FEATURES,
     interaction_features,
     jacobe_features,
+    roll_canonical,
 )
 from annvs_controller.laws import JacobianLaw
 from annvs_msgs_py.defaults import FRAME_DT, GAIN
@@ -185,11 +186,15 @@ def fit_factors(patterns, synthetic: tuple[np.ndarray, np.ndarray, np.ndarray], 
     W_L, l_train = fit_interaction(s, Z, L)
     b_init = None if init is None else {k: init[f"b.{k}"] for k in FACTOR_TENSORS}
     epochs = cfg.epochs if init is None else cfg.warm_epochs
+    roll = np.array(models[1].pp) if cfg.roll else None
     with tqdm(total=epochs, desc="factored fit (depths)", unit="epoch",
               disable=not progress) as bar:
-        fit_b, hist = fit_mlp(s, 1.0 / Z, sv, 1.0 / Zv, cfg, b_init, bar.update)
+        fit_b, hist = fit_mlp(roll_canonical(s, roll), 1.0 / Z, roll_canonical(sv, roll), 1.0 / Zv,
+                              cfg, b_init, bar.update)
     tensors = {"a.W": W, "a.dls": np.array([JacobianLaw.eps, JacobianLaw.lam_max]),
                "b.L": W_L, **{f"b.{k}": v for k, v in fit_b.items()}}
+    if roll is not None:
+        tensors["b.roll"] = roll
     box = np.vstack([X, np.hstack([synthetic[1], np.zeros((len(synthetic[1]),
                                                             N_INPUTS - N_FEATURES))])])
     box[len(X):, 32:38] = synthetic[0]

@@ -582,13 +582,38 @@ def interaction(s: np.ndarray, rho: np.ndarray, W: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def roll_canonical(s: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """``ann.roll_canonical`` of the stacked features s (2N, px) about ``axis`` (3 x 1: u0, v0,
+    and 1, or 0 for s as it is), into a new array."""
+    out = s.copy()
+    n = s.shape[0] // 2
+    if axis[2, 0] == 0.0:
+        return out
+    cu, cv = 0.0, 0.0
+    for i in range(n):
+        cu += s[2 * i]
+        cv += s[2 * i + 1]
+    du, dv = s[0] - cu / n, s[1] - cv / n
+    r = math.sqrt(du * du + dv * dv)
+    if not r > 0.0:
+        return out
+    c, sn, u0, v0 = du / r, dv / r, axis[0, 0], axis[1, 0]
+    for i in range(n):
+        u, v = s[2 * i] - u0, s[2 * i + 1] - v0
+        out[2 * i] = (c * u + sn * v) + u0
+        out[2 * i + 1] = (c * v - sn * u) + v0
+    return out
+
+
+@njit(cache=True)
 def factors(q: np.ndarray, s: np.ndarray, net: np.ndarray,
             shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The ``factored`` network's A(q) = Ĵ_θ(q)⁻¹ (6x6: ``dls_inverse`` of the learned Jacobian,
     tensor 0 of ``net`` over the ``jacobe_features`` indexed by tensor 1, damping (ε, λ_max)
     tensor 2) and B(s) = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ (6 x 2N, of the stacked features s, px: ρ̂ the
-    MLP of tensors 3-8, L̂ its ``interaction`` by tensor 9, (-λ·dt, μ) tensor 10, one
-    ``cholesky`` and ``cholesky_columns``), ``shapes`` (``mlp``): ``ann.MLP.factors_at``."""
+    MLP of tensors 3-8 at the features ``roll_canonical`` by tensor 11, L̂ its ``interaction``
+    by tensor 9, (-λ·dt, μ) tensor 10, one ``cholesky`` and ``cholesky_columns``), ``shapes``
+    (``mlp``): ``ann.MLP.factors_at``."""
     f, kept = jacobe_features(q), _tensor(net, shapes, 1)
     g = np.empty(kept.shape[0])
     for i in range(g.shape[0]):
@@ -596,7 +621,7 @@ def factors(q: np.ndarray, s: np.ndarray, net: np.ndarray,
     J, rho = np.zeros(36), np.empty(s.shape[0] // 2)
     _layer(_tensor(net, shapes, 0), g, J)
     dls = _tensor(net, shapes, 2)
-    mlp(net, shapes, 3, s, rho)
+    mlp(net, shapes, 3, roll_canonical(s, _tensor(net, shapes, 11)), rho)
     L = interaction(s, rho, _tensor(net, shapes, 9))
     c = _tensor(net, shapes, 10)
     R, B = np.zeros((6, 6)), L.T.copy()
