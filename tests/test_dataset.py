@@ -211,3 +211,10 @@ def test_the_bench_without_a_fallback_holds_where_the_network_leaves_its_range(n
             for fb in (True, False)}
     assert rows[True]["fallback_share"] > 0 and rows[False]["fallback_share"] == 0
     assert rows[False]["reasons"]["hold"] > 0 == rows[True]["reasons"]["hold"]
+
+
+def test_collect_with_a_missing_model_fails_at_once(tmp_path):
+    """Before the pool starts: a pool's initializer that raises respawns its workers forever."""
+    cfg = dataset.Config(model=str(tmp_path / "none.safetensors"))
+    with pytest.raises(FileNotFoundError, match="none.safetensors"):
+        dataset.collect(range(4), cfg, workers=2, progress=False)

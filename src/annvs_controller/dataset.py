@@ -209,6 +209,8 @@ def collect(seeds, cfg: Config = Config(), workers: int = 2, progress: bool = Tr
     from tqdm import tqdm
 
     seeds = [int(s) for s in seeds]
+    if cfg.model:  # here, not only in each worker: a pool respawns a worker that fails forever
+        MLP.load(cfg.model)
     bar = tqdm(total=len(seeds), desc=desc, disable=not progress, unit="ep", smoothing=0.1)
     out = []
     if ray_address is not None:
