@@ -245,7 +245,7 @@ def test_extra_states_are_the_familys_then_the_extra_families_from_their_own_see
 @pytest.fixture(scope="module")
 def factored(patterns, tmp_path_factory):
     """A small ``factored`` model: 2 epochs on the patterns' states and 20 synthetic scenarios,
-    its depths read from ``roll_canonical`` features (``b.roll``; the shipped model's not)."""
+    its depths read from ``roll_canonical`` features (``b.roll``), as the shipped model's."""
     cfg = train.FactorConfig(hidden=(16, 16), epochs=2, warm_epochs=1, roll=True)
     synthetic = dataset.synthetic_states(range(5_000_000, 5_000_020), "nominal", 50)
     result = train.train_model(patterns, cfg, False, synthetic=synthetic)
