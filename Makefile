@@ -36,7 +36,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
 # Regenerates the shipped ANN model from scratch (workspace patterns, synthetic states, the
-# factored fits, two DAgger rounds; 26–29 min on 2 cores, deterministic: make model-check).
+# factored fits, two DAgger rounds; 26–30 min on 2 cores, deterministic: make model-check).
 model: $(STAMP)
 	$(VENV)/bin/annvs-train --regenerate models/ --workers 2
 
