@@ -8,6 +8,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from geometry_msgs.msg import PolygonStamped, PoseStamped
 from hypothesis import HealthCheck, given, settings
@@ -18,6 +19,7 @@ from sensor_msgs.msg import JointState
 from annvs_bag.bagfile import BagError, BagReader, BagWriter
 from annvs_msgs_py import cdr, convert
 from annvs_msgs_py.topics import JOINT_NAMES
+from annvs_msgs_py.viz import point_cloud_values, to_point_cloud
 
 SETTINGS = settings(max_examples=60, deadline=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -366,3 +368,74 @@ def test_joint_state_from_cdr_of_any_bytes_is_an_array_or_value_error(data):
     except ValueError:
         return
     assert q.shape == (6,) and np.isfinite(q).all() and stamp >= -2**31
+
+
+def _random_pose(rng: np.random.Generator) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = pin.exp3(rng.normal(size=3))
+    T[:3, 3] = rng.normal(size=3)
+    return T
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**32 - 1), stamps=st.lists(st.floats(0, 1e6, allow_nan=False),
+                                                        min_size=3, max_size=3))
+def test_serialized_messages_are_rclpys_serialisation_of_the_same_messages(seed, stamps):
+    """The camera's streams as ``convert.Serialized`` fills them: the bytes rclpy makes of the
+    message ``build`` makes, for any values and stamps, a new number of points included."""
+    rng = np.random.default_rng(seed)
+    K = np.array([[rng.uniform(100, 2000), 0, 320], [0, rng.uniform(100, 2000), 240], [0, 0, 1]])
+    cases = {  # name: (values, message) of a random draw, n points where a count varies
+        "pose": lambda n: (lambda T: (convert.pose_values(T),
+                                      lambda t: convert.to_pose_stamped(T, "world", t)))(
+            _random_pose(rng)),
+        "polygon": lambda n: (lambda P: (convert.polygon_values(P),
+                                         lambda t: convert.to_polygon(P, "camera", t)))(
+            rng.normal(0, 300, (n, 3))),
+        "matrix": lambda n: (lambda M: (convert.multiarray_values(M),
+                                        lambda t: convert.to_multiarray(M, ["rows", "cols"])))(
+            rng.normal(size=(3, 3))),
+        "camera info": lambda n: (b"", lambda t: convert.to_camera_info(K, (640, 480),
+                                                                         "camera", t)),
+        "points": lambda n: (lambda P: (point_cloud_values(P),
+                                        lambda t: to_point_cloud(P, "camera", t)))(
+            np.where(rng.uniform(size=(3, n)) < 0.1, np.nan, rng.normal(size=(3, n)))),
+    }
+    for name, draw in cases.items():
+        serialized = convert.Serialized()
+        stamped = name != "matrix"
+        for n, t in zip((8, 8, 5), stamps, strict=True):
+            values, build = draw(n)
+            raw = serialized(lambda build=build, t=t: build(t), values, t if stamped else None)
+            assert raw == serialize_message(build(t)), name
+
+
+def test_a_template_refuses_values_of_another_length_and_a_stamp_without_a_header():
+    template = cdr.Template(serialize_message(convert.to_pose_stamped(np.eye(4), "world")), 56)
+    with pytest.raises(ValueError, match="48 bytes of values for a layout of 56"):
+        template.fill(bytes(48), 1.0)
+    bare = cdr.Template(serialize_message(convert.to_multiarray(np.eye(3))), 72, stamped=False)
+    with pytest.raises(ValueError, match="without a header"):
+        bare.fill(bytes(72), 1.0)
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**32 - 1), t=st.floats(0, 1e6, allow_nan=False),
+       frame=st.text(max_size=60).filter(lambda f: "\0" not in f))
+def test_pose_stamped_from_cdr_reads_what_rclpy_decodes(seed, t, frame):
+    msg = convert.to_pose_stamped(_random_pose(np.random.default_rng(seed)), frame, t)
+    raw = serialize_message(msg)
+    T, stamp, frame_id = convert.pose_stamped_from_cdr(raw)
+    np.testing.assert_array_equal(T, convert.from_pose_stamped(deserialize_message(raw,
+                                                                                    PoseStamped)))
+    assert (stamp, frame_id) == (convert.from_stamp(msg.header.stamp), frame)
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.binary(max_size=120))
+def test_pose_stamped_from_cdr_of_any_bytes_is_a_pose_or_value_error(data):
+    try:
+        T, _, _ = convert.pose_stamped_from_cdr(data)
+    except ValueError:
+        return
+    assert np.all(np.isfinite(T)) and np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3))

@@ -1,17 +1,19 @@
 """Parameter declaration shared by all nodes: descriptions, checks, integers for floats; the
-rate-limited log."""
+rate-limited log; polled subscriptions and clock, work apart."""
 
 import time
 
 import pytest
 import rclpy
+from builtin_interfaces.msg import Time
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from annvs_msgs_py.params import ParameterError
 from annvs_msgs_py.rosparams import declare
-from annvs_msgs_py.threads import Apart, Polled, take_waiting
+from annvs_msgs_py.threads import Apart, Polled, PolledClock, take_waiting
 from annvs_msgs_py.throttle import Throttle
 
 
@@ -88,6 +90,32 @@ def test_a_polled_subscription_is_never_served_by_the_executor_but_can_be_taken(
         executor.spin_once(timeout_sec=0.05)  # it never waits on the polled subscription
         taken += take_waiting(sub)
     assert served == [] and len(taken) == 5
+    executor.shutdown()
+
+
+def test_a_polled_clock_moves_the_nodes_time_when_polled_and_never_wakes_the_executor(node):
+    n = node(use_sim_time=True)
+    clock = PolledClock(n)
+    assert clock.sub is not None and clock.sub.callback_group.can_execute(clock.sub) is False
+    pub = n.create_publisher(Clock, "/clock", 10)
+    executor = SingleThreadedExecutor(context=n.context)
+    executor.add_node(n)
+    end = time.monotonic() + 10
+    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    seen = []
+    for k in (1, 2, 3):  # a message waits for the poll, whatever the executor does
+        pub.publish(Clock(clock=Time(sec=k)))
+        time.sleep(0.05)
+        executor.spin_once(timeout_sec=0.05)
+        seen.append(n.get_clock().now().nanoseconds)
+        while time.monotonic() < end and n.get_clock().now().nanoseconds == seen[-1]:
+            clock.poll()
+        seen.append(n.get_clock().now().nanoseconds)
+    assert seen == [0, 1e9, 1e9, 2e9, 2e9, 3e9]
+    n.set_parameters([Parameter("use_sim_time", value=False)])  # rclpy's own from here on
+    clock.poll()
+    assert n.get_clock().now().nanoseconds > 1e18
     executor.shutdown()
 
 

@@ -38,7 +38,7 @@ from annvs_msgs_py.params import ParameterError
 from annvs_msgs_py.rosparams import declare_schema, default_to_sim_time, on_live_change
 from annvs_msgs_py.spin import spin_node
 from annvs_msgs_py.status import StatusCode
-from annvs_msgs_py.threads import Polled, ServedApart, locked, take_waiting
+from annvs_msgs_py.threads import Polled, PolledClock, ServedApart, locked, take_waiting
 from annvs_msgs_py.throttle import Throttle
 
 WATCHDOG_PERIOD = 0.05  # s of wall time
@@ -50,6 +50,7 @@ class ControllerNode(LifecycleNode):
     def __init__(self):
         super().__init__("annvs_controller")
         default_to_sim_time(self)
+        self.clock = PolledClock(self)
         self.values = declare_schema(self, SCHEMA)
         self.servo: Servo | None = None
         self.active, self.subs, self.error, self.gid = False, [], "", ""
@@ -197,6 +198,7 @@ class ControllerNode(LifecycleNode):
             self.servo.clock_jumped(self.now())
 
     def now(self) -> float:
+        self.clock.poll()
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _rejected(self, what: str, err: Exception, stream: bool = True) -> None:

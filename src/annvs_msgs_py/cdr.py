@@ -3,12 +3,15 @@
 Serialised bytes start with a 4-byte encapsulation header (``00 01``: little endian, ``00 00``:
 big endian, then two option bytes); alignment counts from the data after it. Here: that header,
 aligned offsets and uint32 counts, strings, and the std_msgs/Header (or builtin_interfaces/Time)
-that leads a stamped message. ``convert`` reads joint states and features and packs commands
-with them, ``tf`` packs TF, the recorder and run_all read header stamps.
+that leads a stamped message; ``Template``, a message serialised once and published again with
+new trailing values and stamp. ``convert`` reads joint states, poses and features and packs
+commands with them, ``tf`` packs TF, the camera publishes its frames through ``Template``, the
+recorder and run_all read header stamps.
 """
 
 from __future__ import annotations
 
+import math
 import struct
 
 CDR_LE = b"\0\x01\0\0"  # the encapsulation header of little-endian CDR
@@ -61,6 +64,42 @@ def header_stamp_ns(data: bytes) -> int | None:
         return None
     sec, nsec = struct.unpack_from(byte_order(data) + "iI", data, 4)
     return max(0, sec * 1_000_000_000 + nsec)
+
+
+def stamp(t: float) -> tuple[int, int]:
+    """Seconds (float) -> (sec, nanosec) of a builtin_interfaces/Time."""
+    sec = math.floor(t)
+    return sec, min(round((t - sec) * 1e9), 999_999_999)
+
+
+class Template:
+    """A message's CDR (little endian) to publish again with other values in its last ``size``
+    bytes and, for a message led by a std_msgs/Header, another stamp.
+
+    ``raw`` is the message serialised once (by rclpy): its frame_id, layout and constant fields
+    stay as they are, ``fill`` writes the values and the stamp over them. For the messages whose
+    varying values all sit at their end: a pose, a polygon of a fixed number of points, a matrix
+    of a fixed shape, a point cloud's data and ``is_dense``, a constant CameraInfo's stamp.
+    Building and publishing a Python message costs ~25-50 µs, this ~1."""
+
+    def __init__(self, raw: bytes, size: int = 0, stamped: bool = True):
+        if len(raw) < (16 if stamped else 4) + size or raw[:2] != CDR_LE[:2]:
+            raise ValueError(f"{len(raw)} bytes: not a little-endian message with {size} bytes "
+                             "of values" + " after a header" * stamped)
+        self.raw, self.size, self.stamped = bytearray(raw), size, stamped
+
+    def fill(self, values: bytes = b"", t: float | None = None) -> bytes:
+        """The message with ``values`` as its last ``size`` bytes, stamped ``t`` (s) if given
+        (a stamped template's stamp stays the last one given otherwise)."""
+        if len(values) != self.size:
+            raise ValueError(f"{len(values)} bytes of values for a layout of {self.size}")
+        if t is not None:
+            if not self.stamped:
+                raise ValueError("a stamp for a message without a header")
+            struct.pack_into("<iI", self.raw, 4, *stamp(t))
+        if self.size:
+            self.raw[-self.size:] = values
+        return bytes(self.raw)
 
 
 def pad(buf: bytearray, n: int) -> None:

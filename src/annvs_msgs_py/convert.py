@@ -13,8 +13,9 @@ image (u, v are still its projection), ``z = 0`` for a point behind the camera (
 from __future__ import annotations
 
 import functools
+import math
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TypeVar
 
 import numpy as np
@@ -22,6 +23,7 @@ import pinocchio as pin
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -39,8 +41,8 @@ def _finite(name: str, a: np.ndarray) -> np.ndarray:
 
 def to_stamp(t: float) -> Time:
     """Seconds (float) -> builtin_interfaces/Time."""
-    sec = int(np.floor(t))
-    return Time(sec=sec, nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
+    sec, nanosec = cdr.stamp(t)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def from_stamp(stamp: Time) -> float:
@@ -56,6 +58,27 @@ def _stamped(msg: Stamped, frame_id: str, stamp: float) -> Stamped:
     msg.header.frame_id = frame_id
     msg.header.stamp = to_stamp(stamp)
     return msg
+
+
+class Serialized:
+    """One publisher's messages as CDR bytes (``Publisher.publish`` takes them): the first made
+    by ``build()`` and serialised by rclpy, each later one that message's ``cdr.Template``
+    filled with its values (the message's last bytes: ``pose_values``, ``polygon_values``,
+    ``multiarray_values``, ``viz.point_cloud_values``) and stamp. A message whose values change
+    length (another number of points) is serialised anew. Tested equal to rclpy's serialisation
+    of the message ``build`` makes (tests/test_msgs_convert.py)."""
+
+    def __init__(self):
+        self.template: cdr.Template | None = None
+
+    def __call__(self, build: Callable[[], object], values: np.ndarray | bytes,
+                 t: float | None = None) -> bytes:
+        """The CDR of ``build()``, whose last bytes are ``values`` and stamp ``t`` (None: a
+        message without a header)."""
+        values = values if isinstance(values, bytes) else values.tobytes()
+        if self.template is None or self.template.size != len(values):
+            self.template = cdr.Template(serialize_message(build()), len(values), t is not None)
+        return self.template.fill(values, t)
 
 
 # --- JointState -------------------------------------------------------------------------------
@@ -228,28 +251,33 @@ def joint_state_cdr(position: Sequence[float] | None, velocity: Sequence[float] 
 
 # --- PoseStamped <-> 4x4 -------------------------------------------------------------------------
 
-def to_pose_stamped(T: np.ndarray, frame_id: str, stamp: float = 0.0) -> PoseStamped:
-    """4x4 homogeneous transform (child pose in ``frame_id``, metres) -> PoseStamped."""
+def pose_values(T: np.ndarray) -> np.ndarray:
+    """4x4 homogeneous transform -> its Pose's x y z (m), qx qy qz qw (qw >= 0)."""
     T = _finite("pose", np.asarray(T, dtype=float))
     if T.shape != (4, 4):
         raise ValueError(f"pose: expected a 4x4 matrix, got shape {T.shape}")
-    msg = _stamped(PoseStamped(), frame_id, stamp)
-    p, q = msg.pose.position, msg.pose.orientation
-    p.x, p.y, p.z = (float(v) for v in T[:3, 3])
     # not pin.Quaternion(R): that constructor leaks 80 B per call (pin 4.1.0; the sim's memory
     # grew 1.2 MB per minute at 250 poses/s); SE3ToXYZQUAT gives the same Eigen quaternion
-    xyzw = pin.SE3ToXYZQUAT(pin.SE3(T))[3:]
-    if xyzw[3] < 0:
-        xyzw = -xyzw
-    q.x, q.y, q.z, q.w = (float(v) for v in xyzw)
+    v = pin.SE3ToXYZQUAT(pin.SE3(T))
+    if v[6] < 0:
+        v[3:] = -v[3:]
+    return v
+
+
+def to_pose_stamped(T: np.ndarray, frame_id: str, stamp: float = 0.0) -> PoseStamped:
+    """4x4 homogeneous transform (child pose in ``frame_id``, metres) -> PoseStamped."""
+    v = pose_values(T)
+    msg = _stamped(PoseStamped(), frame_id, stamp)
+    p, q = msg.pose.position, msg.pose.orientation
+    p.x, p.y, p.z, q.x, q.y, q.z, q.w = (float(a) for a in v)
     return msg
 
 
-def from_pose_stamped(msg: PoseStamped) -> np.ndarray:
-    """PoseStamped -> 4x4 transform. Rejects non-finite values and quaternions far from unit."""
-    p, o = msg.pose.position, msg.pose.orientation
-    v = _finite("PoseStamped.pose", np.array([p.x, p.y, p.z, o.x, o.y, o.z, o.w]))
-    n = np.linalg.norm(v[3:])
+def from_pose_values(v: np.ndarray) -> np.ndarray:
+    """A Pose's x y z, qx qy qz qw -> 4x4 transform. Rejects non-finite values and quaternions
+    far from unit."""
+    v = _finite("PoseStamped.pose", np.asarray(v, dtype=float))
+    n = math.sqrt(v[3:] @ v[3:])
     if abs(n - 1.0) > 1e-3:
         raise ValueError(f"PoseStamped.pose.orientation: quaternion norm {n:.6f}, expected 1")
     T = np.eye(4)
@@ -259,15 +287,39 @@ def from_pose_stamped(msg: PoseStamped) -> np.ndarray:
     return T
 
 
+def from_pose_stamped(msg: PoseStamped) -> np.ndarray:
+    """PoseStamped -> 4x4 transform (``from_pose_values``)."""
+    p, o = msg.pose.position, msg.pose.orientation
+    return from_pose_values(np.array([p.x, p.y, p.z, o.x, o.y, o.z, o.w]))
+
+
+def pose_stamped_from_cdr(raw: bytes) -> tuple[np.ndarray, float, str]:
+    """(4x4 transform, header stamp s, frame_id) of a serialised (CDR) PoseStamped, read with
+    ``struct`` (``from_pose_values``'s checks; ValueError on bytes that are not one)."""
+    stamp, frame_id, at = cdr.read_header(raw)
+    at = cdr.align(at, 8)
+    if len(raw) < at + 56:
+        raise ValueError(f"{len(raw)} bytes: no PoseStamped.pose")
+    return from_pose_values(struct.unpack_from(cdr.byte_order(raw) + "7d", raw, at)), stamp, \
+        frame_id
+
+
 # --- PolygonStamped <-> Nx3 points, Features ----------------------------------------------------
 
-def to_polygon(points: np.ndarray, frame_id: str, stamp: float = 0.0) -> PolygonStamped:
-    """Nx3 array -> PolygonStamped (float32 on the wire, as Point32 carries it)."""
+def polygon_values(points: np.ndarray) -> np.ndarray:
+    """Nx3 array -> the Nx3 float32 values of its PolygonStamped's points (as Point32 carries
+    them)."""
     points = _finite("polygon", np.asarray(points, dtype=float))
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"polygon: expected an Nx3 array, got shape {points.shape}")
+    return points.astype("<f4")
+
+
+def to_polygon(points: np.ndarray, frame_id: str, stamp: float = 0.0) -> PolygonStamped:
+    """Nx3 array -> PolygonStamped (float32 on the wire, ``polygon_values``)."""
     msg = _stamped(PolygonStamped(), frame_id, stamp)
-    msg.polygon.points = [Point32(x=float(x), y=float(y), z=float(z)) for x, y, z in points]
+    msg.polygon.points = [Point32(x=float(x), y=float(y), z=float(z))
+                          for x, y, z in polygon_values(points)]
     return msg
 
 
@@ -308,9 +360,15 @@ def join_features(f: Features) -> np.ndarray:
 
 # --- Float64MultiArray <-> matrix ----------------------------------------------------------------
 
+def multiarray_values(M: np.ndarray) -> np.ndarray:
+    """n-d array -> its Float64MultiArray's data (row-major, float64)."""
+    return _finite("matrix", np.asarray(M, dtype="<f8")).ravel()
+
+
 def to_multiarray(M: np.ndarray, labels: Sequence[str] | None = None) -> Float64MultiArray:
     """n-d array -> Float64MultiArray, row-major, with one layout dimension per axis."""
-    M = _finite("matrix", np.asarray(M, dtype=float))
+    data = multiarray_values(M)
+    M = np.asarray(M)
     labels = labels or [f"dim{i}" for i in range(M.ndim)]
     if len(labels) != M.ndim:
         raise ValueError(f"matrix: {len(labels)} labels for {M.ndim} dimensions")
@@ -319,7 +377,7 @@ def to_multiarray(M: np.ndarray, labels: Sequence[str] | None = None) -> Float64
     for label, size in zip(labels, M.shape, strict=True):
         msg.layout.dim.append(MultiArrayDimension(label=label, size=size, stride=stride))
         stride //= max(size, 1)
-    msg.data = M.ravel().tolist()
+    msg.data = data.tolist()
     return msg
 
 

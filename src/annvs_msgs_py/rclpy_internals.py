@@ -23,6 +23,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.subscription import Subscription
+from rclpy.time_source import TimeSource
 
 RCLError = _rclpy.RCLError
 
@@ -64,3 +65,18 @@ def waiting_on(sub: Subscription, guards: Sequence[GuardCondition],
             return bool(wait_set.get_ready_entities("subscription"))
 
         yield wait
+
+
+def time_source(node: Node) -> TimeSource:
+    """The node's TimeSource (``Node._time_source``): it feeds /clock to the node's clocks."""
+    return node._time_source  # noqa: SLF001 (no public API, see above)
+
+
+def clock_subscription(source: TimeSource) -> Subscription | None:
+    """The /clock subscription ``source`` made when ``use_sim_time`` came on (None: wall time)."""
+    return source._clock_sub  # noqa: SLF001 (no public API, see above)
+
+
+def set_clock_subscription(source: TimeSource, sub: Subscription) -> None:
+    """Make ``sub`` the /clock subscription ``source`` destroys when ``use_sim_time`` goes off."""
+    source._clock_sub = sub  # noqa: SLF001 (no public API, see above)

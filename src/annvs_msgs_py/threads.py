@@ -15,9 +15,18 @@ from typing import Any
 from rclpy.callback_groups import CallbackGroup
 from rclpy.guard_condition import GuardCondition
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.time_source import CLOCK_TOPIC
+from rosgraph_msgs.msg import Clock
 
-from annvs_msgs_py.rclpy_internals import take, waiting_on
+from annvs_msgs_py.rclpy_internals import (
+    clock_subscription,
+    set_clock_subscription,
+    take,
+    time_source,
+    waiting_on,
+)
 
 
 class Polled(CallbackGroup):
@@ -151,3 +160,35 @@ def lower_dds_threads(nice: int) -> None:
                 tid = int(task.name)
                 if os.getpriority(os.PRIO_PROCESS, tid) < nice:
                     os.setpriority(os.PRIO_PROCESS, tid, nice)
+
+
+class PolledClock:
+    """The node's sim time taken from /clock when the node reads its clock (``poll``), not
+    served by its executor.
+
+    With ``use_sim_time`` rclpy's TimeSource subscribes /clock and the executor wakes for each
+    message (100 a second from annvs-sim) to rebuild its wait set in Python: measured, most of a
+    node's executor thread. Here that subscription is ``Polled``: ``poll()`` takes the newest
+    message waiting (depth 1) and sets the node's clocks from it as the TimeSource would. A node
+    polls before it reads the time; its ROS-time timers fire as the polls move the time. With
+    wall time, or once ``use_sim_time`` is turned off and on again (the TimeSource then
+    subscribes anew), ``poll`` does nothing."""
+
+    def __init__(self, node: Node):
+        self.source, self.sub = time_source(node), None
+        served = clock_subscription(self.source)
+        if served is None:
+            return
+        node.destroy_subscription(served)
+        self.sub = node.create_subscription(
+            Clock, CLOCK_TOPIC, self.source.clock_callback,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
+            callback_group=Polled())
+        set_clock_subscription(self.source, self.sub)
+
+    def poll(self) -> None:
+        if self.sub is None or clock_subscription(self.source) is not self.sub:
+            return
+        waiting = take_waiting(self.sub)
+        if waiting:
+            self.source.clock_callback(waiting[-1])

@@ -41,15 +41,23 @@ def to_image_marker(uv: np.ndarray, visible: np.ndarray, ns: str, color: ColorRG
     return m
 
 
-def to_point_cloud(P: np.ndarray, frame_id: str, t: float) -> PointCloud2:
-    """3xN points (m) in ``frame_id`` -> PointCloud2 with float32 fields x, y, z."""
-    P = np.asarray(P, dtype=np.float32)
+def point_cloud_values(P: np.ndarray) -> bytes:
+    """3xN points (m) -> the last fields of their PointCloud2: ``data`` (x, y, z float32 per
+    point) and ``is_dense`` (one byte)."""
+    P = np.asarray(P, dtype="<f4")
     if P.ndim != 2 or P.shape[0] != 3:
         raise ValueError(f"point cloud: expected 3xN points, got shape {P.shape}")
-    msg = PointCloud2(height=1, width=P.shape[1], fields=XYZ, is_bigendian=False, point_step=12,
-                      row_step=12 * P.shape[1], is_dense=bool(np.isfinite(P).all()))
+    return np.ascontiguousarray(P.T).tobytes() + bytes([bool(np.isfinite(P).all())])
+
+
+def to_point_cloud(P: np.ndarray, frame_id: str, t: float) -> PointCloud2:
+    """3xN points (m) in ``frame_id`` -> PointCloud2 with float32 fields x, y, z."""
+    values = point_cloud_values(P)
+    n = (len(values) - 1) // 12
+    msg = PointCloud2(height=1, width=n, fields=XYZ, is_bigendian=False, point_step=12,
+                      row_step=12 * n, is_dense=bool(values[-1]))
     msg.header.frame_id, msg.header.stamp = frame_id, to_stamp(t)
-    msg.data = np.ascontiguousarray(P.T).tobytes()
+    msg.data = values[:-1]
     return msg
 
 

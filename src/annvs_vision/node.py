@@ -35,9 +35,16 @@ from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_msgs_py.rosparams import declare_schema, default_to_sim_time, on_live_change
 from annvs_msgs_py.spin import spin_node
 from annvs_msgs_py.tf import TfPublisher, to_tf_cdr
-from annvs_msgs_py.threads import ServedApart, locked
+from annvs_msgs_py.threads import PolledClock, ServedApart, locked
 from annvs_msgs_py.throttle import Throttle
-from annvs_msgs_py.viz import CURRENT, DESIRED, Diagnostics, to_image_marker, to_point_cloud
+from annvs_msgs_py.viz import (
+    CURRENT,
+    DESIRED,
+    Diagnostics,
+    point_cloud_values,
+    to_image_marker,
+    to_point_cloud,
+)
 from annvs_vision.camera import CentralCamera
 from annvs_vision.params import SCHEMA
 from annvs_vision.scene import Scene
@@ -50,6 +57,7 @@ class CameraNode(Node):
     def __init__(self):
         super().__init__("annvs_camera")
         default_to_sim_time(self)
+        self.clock = PolledClock(self)
         v = self.values = declare_schema(self, SCHEMA)
         self.throttle = Throttle(self.get_logger())
         image_rate = v["image_rate"]
@@ -83,6 +91,10 @@ class CameraNode(Node):
         self.pub_markers = pub(ImageMarker, topics.IMAGE_MARKERS, qos.STREAM)
         self.pub_points = pub(PointCloud2, topics.POINTS, qos.STREAM)
         self.tf = TfPublisher(self)
+        # CameraInfo's values are its stamp only: the intrinsics are fixed for the node's life
+        self.cdr = {topic: convert.Serialized() for topic in (
+            topics.FEATURES, topics.EPIPOLES, topics.FUNDAMENTAL, topics.CAMERA_INFO,
+            topics.TARGET_POSE, topics.POINTS)}
         self.frames, self.dropped, self.visible = 0, 0, 0  # since the last diagnostics
         Diagnostics(self, "annvs_camera", self.report)
         self.pub_desired.publish(self.features_msg(self.scene.desired_features(), self.now()))
@@ -90,7 +102,7 @@ class CameraNode(Node):
         self.create_timer(POSE_CHECK, self.check_pose, clock=Clock(
             clock_type=ClockType.STEADY_TIME))
         self.poses = ServedApart(self, PoseStamped, topics.CAMERA_POSE, self.on_pose,
-                                 qos.LATEST, self.lock)
+                                 qos.LATEST, self.lock, raw=True)
 
     def motion(self, pose0: np.ndarray, t0: float) -> TargetMotion:
         """The target motion of the parameters, from ``pose0`` at time ``t0``."""
@@ -114,15 +126,17 @@ class CameraNode(Node):
             self.values["pose_timeout"]
 
     def now(self) -> float:
+        self.clock.poll()
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def on_pose(self, msg: PoseStamped) -> None:
-        """A camera pose (on the thread serving camera/pose): the frame of its stamp when it is
-        the first pose of a new 1/``rate`` period."""
+    def on_pose(self, raw: bytes) -> None:
+        """A camera pose, raw (CDR; on the thread serving camera/pose): the frame of its stamp
+        when it is the first pose of a new 1/``rate`` period."""
         try:
-            if msg.header.frame_id != topics.WORLD_FRAME:
-                raise ValueError(f"frame_id {msg.header.frame_id!r}, expected 'world'")
-            self.pose = (convert.from_stamp(msg.header.stamp), convert.from_pose_stamped(msg))
+            T, stamp, frame_id = convert.pose_stamped_from_cdr(raw)
+            if frame_id != topics.WORLD_FRAME:
+                raise ValueError(f"frame_id {frame_id!r}, expected 'world'")
+            self.pose = (stamp, T)
         except ValueError as err:
             self.pose = None
             self.throttle.warning("pose", f"rejected /camera/pose: {err}")
@@ -168,27 +182,39 @@ class CameraNode(Node):
             self.dropped += max(self.checked - checked, 0)
 
     def frame_msgs(self, T: np.ndarray, t: float) -> list:
-        """(publisher, message) pairs of one frame at camera pose T (4x4 in world), time t."""
+        """(publisher, message or its CDR) pairs of one frame at camera pose T (4x4 in world),
+        time t: the streams of every frame as CDR (``convert.Serialized``), the image and its
+        markers as messages."""
         f = self.scene.observe(T, t)
         view = self.scene.epipolar(T, t, f)
         e = np.array([view.epipoles.e1, view.epipoles.e2])
-        cam = self.scene.camera
+        uvz = convert.join_features(f)
+        cam, frame = self.scene.camera, topics.CAMERA_FRAME
         target = self.scene.target_pose(t)
+        points = self.scene.camera_points(T, t)
         self.visible = int(f.visible.sum())
+        cdr = self.cdr
         out = [
-            (self.pub_features, self.features_msg(f, t)),
-            (self.pub_epipoles, convert.to_polygon(e, topics.CAMERA_FRAME, t)),
-            (self.pub_f, convert.to_multiarray(view.F, ["rows", "cols"])),
-            (self.pub_info, convert.to_camera_info(cam.K, cam.imagesize, topics.CAMERA_FRAME, t)),
-            (self.pub_target, convert.to_pose_stamped(target, topics.WORLD_FRAME, t)),
+            (self.pub_features, cdr[topics.FEATURES](
+                lambda: convert.to_polygon(uvz, frame, t), convert.polygon_values(uvz), t)),
+            (self.pub_epipoles, cdr[topics.EPIPOLES](
+                lambda: convert.to_polygon(e, frame, t), convert.polygon_values(e), t)),
+            (self.pub_f, cdr[topics.FUNDAMENTAL](
+                lambda: convert.to_multiarray(view.F, ["rows", "cols"]),
+                convert.multiarray_values(view.F))),
+            (self.pub_info, cdr[topics.CAMERA_INFO](
+                lambda: convert.to_camera_info(cam.K, cam.imagesize, frame, t), b"", t)),
+            (self.pub_target, cdr[topics.TARGET_POSE](
+                lambda: convert.to_pose_stamped(target, topics.WORLD_FRAME, t),
+                convert.pose_values(target), t)),
             (self.tf.pub, to_tf_cdr([(topics.WORLD_FRAME, topics.TARGET_FRAME, target)], t)),
-            (self.pub_points, to_point_cloud(self.scene.camera_points(T, t), topics.CAMERA_FRAME,
-                                             t)),
+            (self.pub_points, cdr[topics.POINTS](
+                lambda: to_point_cloud(points, frame, t), point_cloud_values(points), t)),
         ]
         if self.image_period and t - self.last_image >= self.image_period - 1e-9:
             self.last_image = t
             out.append((self.pub_image, self.image_msg(self.scene.render(T, t), t)))
-            d, frame = self.scene.desired_features(), topics.CAMERA_FRAME
+            d = self.scene.desired_features()
             out += [
                 (self.pub_markers, to_image_marker(f.uv, f.visible, "features", CURRENT, frame, t)),
                 (self.pub_markers, to_image_marker(d.uv, d.visible, "desired", DESIRED, frame, t)),
