@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped, PoseStamped
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -18,6 +19,7 @@ from sensor_msgs.msg import JointState
 
 from annvs_bag.bagfile import BagError, BagReader, BagWriter
 from annvs_msgs_py import cdr, convert
+from annvs_msgs_py.status import Status, StatusCode
 from annvs_msgs_py.topics import JOINT_NAMES
 from annvs_msgs_py.viz import point_cloud_values, to_point_cloud
 
@@ -439,3 +441,21 @@ def test_pose_stamped_from_cdr_of_any_bytes_is_a_pose_or_value_error(data):
     except ValueError:
         return
     assert np.all(np.isfinite(T)) and np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3))
+
+
+text = st.text(max_size=40).filter(lambda s: "\0" not in s)
+
+
+@SETTINGS
+@given(code=st.sampled_from(list(StatusCode)), reason=text, name=text, hw=text,
+       values=st.dictionaries(text, finite | text | st.integers(-10**6, 10**6), max_size=8),
+       t=st.floats(0, 1e6, allow_nan=False))
+def test_status_cdr_decodes_to_to_status_and_the_servo_state_is_rclpys_serialisation(
+        code, reason, name, hw, values, t):
+    status = Status(code, reason, values)  # rclpy leaves its padding bytes as they were
+    assert deserialize_message(convert.status_cdr(status, name, hw, t), DiagnosticArray) == \
+        convert.to_status(status, name, hw, t)
+    state = convert.Serialized()
+    for s in (Status(StatusCode.SERVOING, "", {"error_px": 3.0}), status):
+        raw = state(lambda s=s: convert.to_servo_state(s), convert.servo_state_values(s))
+        assert raw == serialize_message(convert.to_servo_state(s))

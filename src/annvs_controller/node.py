@@ -24,6 +24,7 @@ from geometry_msgs.msg import PolygonStamped
 from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
@@ -55,6 +56,8 @@ class ControllerNode(LifecycleNode):
         self.servo: Servo | None = None
         self.active, self.subs, self.error, self.gid = False, [], "", ""
         self.lock, self.features, self.polled = threading.RLock(), None, []
+        self.camera_info = b""  # the last CameraInfo the servo took, but its stamp
+        self.state_cdr = convert.Serialized()
         pub = functools.partial(self.create_publisher, event_callbacks=qos.NO_PUB_EVENTS)
         self.cmd_pub = pub(JointState, topics.JOINT_COMMAND, qos.STREAM)
         self.status_pub = pub(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
@@ -107,6 +110,7 @@ class ControllerNode(LifecycleNode):
             self.get_logger().error(f"configure failed: {self.error}")
             return TransitionCallbackReturn.FAILURE
         self.servo.stop()
+        self.camera_info = b""  # a new servo takes the next one
         sub = self.create_subscription
         self.features = ServedApart(self, PolygonStamped, topics.FEATURES, self.on_features,
                                     qos.LATEST, self.lock, raw=True)
@@ -114,7 +118,7 @@ class ControllerNode(LifecycleNode):
             sub(JointState, topics.JOINT_STATES, self.on_joints, qos.POLLED,
                 callback_group=Polled(), raw=True),
             sub(CameraInfo, topics.CAMERA_INFO, self.on_camera_info, qos.LATEST,
-                callback_group=Polled())]
+                callback_group=Polled(), raw=True)]
         self.subs = [
             sub(PolygonStamped, topics.FEATURES_DESIRED, self.on_desired, qos.LATCHED,
                 event_callbacks=qos.NO_SUB_EVENTS),
@@ -217,10 +221,16 @@ class ControllerNode(LifecycleNode):
             self._rejected("robot_description", err, stream=False)
 
     @locked
-    def on_camera_info(self, msg: CameraInfo) -> None:
+    def on_camera_info(self, raw: bytes) -> None:
+        """A CameraInfo, raw (CDR; one with each frame): decoded only when more than its stamp
+        differs from the last one the servo took."""
+        content = raw[:4] + raw[12:]  # all but the stamp
+        if content == self.camera_info:
+            return
         try:
-            self.servo.set_camera(*convert.from_camera_info(msg))
-        except ValueError as err:
+            self.servo.set_camera(*convert.from_camera_info(deserialize_message(raw, CameraInfo)))
+            self.camera_info = content
+        except (ValueError, RuntimeError) as err:  # RuntimeError: rclpy's decoding
             self._rejected("camera_info", err)
 
     @locked
@@ -288,9 +298,10 @@ class ControllerNode(LifecycleNode):
             self.gid = self.gid or publisher_gid(self, self.cmd_pub.topic_name)
             self.cmd_pub.publish(convert.joint_state_cdr(cmd.q, cmd.qd, ZEROS, cmd.stamp,
                                                          self.gid))
-        self.status_pub.publish(convert.to_status(cmd.status, self.get_name(), "puma560",
-                                                  cmd.stamp))
-        self.state_pub.publish(convert.to_servo_state(cmd.status))
+        self.status_pub.publish(convert.status_cdr(cmd.status, self.get_name(), "puma560",
+                                                   cmd.stamp))
+        self.state_pub.publish(self.state_cdr(lambda: convert.to_servo_state(cmd.status),
+                                              convert.servo_state_values(cmd.status)))
 
 
 def main(args: list[str] | None = None) -> None:

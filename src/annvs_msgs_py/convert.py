@@ -429,17 +429,42 @@ def from_camera_info(msg: CameraInfo) -> tuple[np.ndarray, tuple[int, int]]:
 
 # --- DiagnosticArray <-> Status ------------------------------------------------------------------
 
+def _status_fields(status: Status) -> tuple[bytes, dict[str, str]]:
+    """(level, values as text) of a Status's DiagnosticStatus (``to_status``)."""
+    values = {"code": int(status.code), "holding_reason": status.reason if status.holding else "",
+              **status.values}
+    return DiagnosticStatus.WARN if status.holding else DiagnosticStatus.OK, \
+        {k: str(v) for k, v in values.items()}
+
+
 def to_status(status: Status, name: str, hardware_id: str, stamp: float) -> DiagnosticArray:
     """Status -> DiagnosticArray of one DiagnosticStatus: WARN while holding, else OK; the values
     as text, first ``code`` (the StatusCode number) and ``holding_reason``."""
-    values = {"code": int(status.code), "holding_reason": status.reason if status.holding else "",
-              **status.values}
+    level, values = _status_fields(status)
     out = DiagnosticArray(status=[DiagnosticStatus(
-        level=DiagnosticStatus.WARN if status.holding else DiagnosticStatus.OK, name=name,
-        hardware_id=hardware_id, message=status.message,
-        values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])])
+        level=level, name=name, hardware_id=hardware_id, message=status.message,
+        values=[KeyValue(key=k, value=v) for k, v in values.items()])])
     out.header.stamp = to_stamp(stamp)
     return out
+
+
+def status_cdr(status: Status, name: str, hardware_id: str, stamp: float) -> bytes:
+    """The serialised (CDR, little endian) DiagnosticArray of ``to_status``, packed with
+    ``struct``: the controller publishes its status with each command this way."""
+    level, values = _status_fields(status)
+    buf = bytearray(cdr.CDR_LE)
+    buf.extend(struct.pack("<iI", *cdr.stamp(stamp)))
+    cdr.write_string(buf, "")  # header.frame_id
+    cdr.pad(buf, 4)
+    buf.extend(struct.pack("<I", 1) + level)
+    for text in (name, status.message, hardware_id):
+        cdr.write_string(buf, text)
+    cdr.pad(buf, 4)
+    buf.extend(struct.pack("<I", len(values)))
+    for k, v in values.items():
+        cdr.write_string(buf, k)
+        cdr.write_string(buf, v)
+    return bytes(buf)
 
 
 def from_status(msg: DiagnosticArray) -> Status:
@@ -464,11 +489,17 @@ SERVO_STATE = ("code", "error_px", "iteration", "servo_time_s", "compute_us", "t
 """The numbers of ``servo/state``, in this order (NaN where the status has none)."""
 
 
+def servo_state_values(status: Status) -> np.ndarray:
+    """The numbers ``SERVO_STATE`` of a status: the code, then the values of those names."""
+    return np.array([float(status.code)] + [status.value(k) for k in SERVO_STATE[1:]],
+                    dtype="<f8")
+
+
 def to_servo_state(status: Status) -> Float64MultiArray:
     """The status as the numbers ``SERVO_STATE`` (a plot panel takes ``servo/state.data[1]``);
     the layout's one dimension is labelled with their names."""
     msg = Float64MultiArray()
     msg.layout.dim.append(MultiArrayDimension(label=" ".join(SERVO_STATE), size=len(SERVO_STATE),
                                               stride=len(SERVO_STATE)))
-    msg.data = [float(status.code)] + [status.value(k) for k in SERVO_STATE[1:]]
+    msg.data = servo_state_values(status).tolist()
     return msg
