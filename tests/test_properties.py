@@ -15,6 +15,7 @@ from geometry_msgs.msg import PolygonStamped, PoseStamped
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from annvs_bag.bagfile import BagError, BagReader, BagWriter
@@ -459,3 +460,9 @@ def test_status_cdr_decodes_to_to_status_and_the_servo_state_is_rclpys_serialisa
     for s in (Status(StatusCode.SERVOING, "", {"error_px": 3.0}), status):
         raw = state(lambda s=s: convert.to_servo_state(s), convert.servo_state_values(s))
         assert raw == serialize_message(convert.to_servo_state(s))
+
+
+@SETTINGS
+@given(t=st.floats(0, 2**31 - 1, allow_nan=False))
+def test_clock_cdr_decodes_to_the_clock_of_its_time(t):
+    assert deserialize_message(convert.clock_cdr(t), Clock).clock == convert.to_stamp(t)

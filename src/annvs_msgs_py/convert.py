@@ -45,6 +45,11 @@ def to_stamp(t: float) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
+def clock_cdr(t: float) -> bytes:
+    """The serialised (CDR, little endian) rosgraph_msgs/Clock of time t (s)."""
+    return cdr.CDR_LE + struct.pack("<iI", *cdr.stamp(t))
+
+
 def from_stamp(stamp: Time) -> float:
     """builtin_interfaces/Time -> seconds (float)."""
     return stamp.sec + stamp.nanosec * 1e-9

@@ -9,6 +9,8 @@ use of them is here, so that an rclpy upgrade that moves them breaks this module
 - Waiting on one subscription and taking its messages outside an executor: what rclpy's
   executor and ``rclpy.wait_for_message`` do with the C extension's wait set and the
   subscription handle's ``take_message``.
+- A node's TimeSource (``Node._time_source``) and its /clock subscription
+  (``TimeSource._clock_sub``), which ``threads.PolledClock`` replaces by a polled one.
 """
 
 from __future__ import annotations

@@ -67,6 +67,7 @@ class SimNode(Node):
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.STREAM)
         self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, qos.STREAM)
         self.pub_pose = self.create_publisher(PoseStamped, topics.CAMERA_POSE, qos.STREAM)
+        self.pose_cdr = convert.Serialized()
         self.pub_urdf = self.create_publisher(String, topics.ROBOT_DESCRIPTION, qos.LATCHED)
         self.sub_cmd = self.create_subscription(JointState, topics.JOINT_COMMAND, self.obey,
                                                 qos.POLLED, callback_group=threads.Polled(),
@@ -112,12 +113,13 @@ class SimNode(Node):
             self.publish_state()
 
     def publish_state(self) -> None:
+        """/clock, /joint_states, /camera/pose (as CDR: ``convert``'s packers) and /tf."""
         sim, t = self.sim, self.sim.t
-        self.pub_clock.publish(Clock(clock=convert.to_stamp(t)))
-        self.pub_joints.publish(convert.to_joint_state(sim.q, sim.qd, sim.tau, t))
-        self.pub_pose.publish(
-            convert.to_pose_stamped(sim.camera_pose(), topics.WORLD_FRAME, t)
-        )
+        T = sim.camera_pose()
+        self.pub_clock.publish(convert.clock_cdr(t))
+        self.pub_joints.publish(convert.joint_state_cdr(sim.q, sim.qd, sim.tau, t))
+        self.pub_pose.publish(self.pose_cdr(
+            lambda: convert.to_pose_stamped(T, topics.WORLD_FRAME, t), convert.pose_values(T), t))
         self.tf.send(frames.joint_transforms(sim.robot, sim.q), t)
 
     def report(self):
