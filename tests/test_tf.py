@@ -1,5 +1,9 @@
 """TF from the Pinocchio model: the transforms, tf2_msgs on the wire, and in the bag."""
 
+import gc
+import os
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -133,3 +137,21 @@ def test_sim_and_camera_publish_tf_that_a_subscriber_and_the_bag_receive(ros, tm
     assert S.shape == (3, 9)
     np.testing.assert_allclose(S[:, -1], scene.camera[max(scene.camera)][:3, 3], atol=1e-3)
     assert plot_scene(bag, tmp_path) == tmp_path / "scene3d.png"
+
+
+def test_packing_tf_keeps_no_memory():
+    """pin.Quaternion(R) leaks 80 B a call (pin 4.1.0): at 600 transforms a second the sim's /tf
+    grew 2.9 MB a minute. 60,000 transforms packed: well under 1 MB (3.7 MB with the leak)."""
+    T = np.eye(4)
+    T[:3, :3] = pin.exp3(np.array([0.1, 0.2, 0.3]))
+
+    def rss() -> int:
+        gc.collect()
+        return int(Path("/proc/self/statm").read_text().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+    for _ in range(2000):
+        to_tf_cdr([("world", "target", T)], 1.0)
+    before = rss()
+    for _ in range(60_000):
+        to_tf_cdr([("world", "target", T)], 1.0)
+    assert rss() - before < 1_000_000

@@ -20,7 +20,7 @@ from tf2_msgs.msg import TFMessage
 
 from annvs_msgs_py import qos
 from annvs_msgs_py.cdr import CDR_LE, pad, write_string
-from annvs_msgs_py.convert import to_stamp
+from annvs_msgs_py.convert import pose_values, to_stamp
 from annvs_msgs_py.topics import TF, TF_STATIC
 
 # tf2_ros's static broadcaster: reliable, transient local, depth 1 (every transform in one message)
@@ -32,12 +32,12 @@ Transform = tuple[str, str, np.ndarray]
 
 
 def _translation_quaternion(parent: str, child: str, T: np.ndarray) -> list[float]:
-    """x y z, qx qy qz qw (qw >= 0) of a finite 4x4 transform."""
-    T = np.asarray(T, dtype=float)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise ValueError(f"transform {parent} -> {child}: expected a finite 4x4 matrix")
-    xyzw = pin.Quaternion(T[:3, :3]).coeffs()
-    return [*T[:3, 3].tolist(), *(-xyzw if xyzw[3] < 0 else xyzw).tolist()]
+    """x y z, qx qy qz qw (qw >= 0) of a finite 4x4 transform (``convert.pose_values``: not
+    ``pin.Quaternion(R)``, which leaks 80 B a call, 2.9 MB a minute in the sim's /tf)."""
+    try:
+        return pose_values(T).tolist()
+    except ValueError:
+        raise ValueError(f"transform {parent} -> {child}: expected a finite 4x4 matrix") from None
 
 
 def to_transform_stamped(parent: str, child: str, T: np.ndarray, t: float) -> TransformStamped:
