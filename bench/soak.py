@@ -25,7 +25,7 @@ import numpy as np
 from annvs_controller.scenarios import default_scenario
 from annvs_msgs_py import launch, topics
 from annvs_msgs_py.cdr import header_stamp_ns
-from annvs_vision.target import xyz_rpy
+from annvs_msgs_py.poses import xyz_rpy
 
 FRAME_RATE = 50.0  # camera rate, Hz of sim time
 

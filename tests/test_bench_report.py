@@ -1,14 +1,17 @@
-"""bench/report.py tables, bench/readme.py (tables into README blocks), bench/peers.py replay."""
+"""bench/report.py tables, bench/readme.py (tables into README blocks), bench/peers.py replay;
+every bench script starts."""
 
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+BENCH = Path(__file__).resolve().parents[1] / "bench"
+sys.path.insert(0, str(BENCH))
 
 import readme  # noqa: E402
 from report import Report  # noqa: E402
@@ -44,3 +47,14 @@ def test_replay_of_the_visp_peer_scenarios_takes_visps_iteration_counts():
         pytest.skip(f"no ViSP peer scenarios at {path}")
     counts = [peers.replay(s, float(g))[1] for s in peers.read_scenarios(path) for g in s["gains"]]
     assert counts == [80, 10, 74, 9, 75, 9]
+
+
+@pytest.mark.parametrize("script", sorted(p.name for p in BENCH.glob("*.py")
+                                          if p.name not in ("report.py",)))
+def test_every_bench_script_starts(script):
+    """Each bench script imports and parses its arguments (bench/soak.py once imported a name
+    that had moved, and no run of the suite saw it)."""
+    run = subprocess.run([sys.executable, str(BENCH / script), "--help"], capture_output=True,
+                         text=True, timeout=120, cwd=BENCH.parent)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "usage:" in run.stdout
