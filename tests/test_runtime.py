@@ -12,6 +12,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from annvs_msgs_py.params import ParameterError
+from annvs_msgs_py.rclpy_internals import clock_subscription, time_source
 from annvs_msgs_py.rosparams import declare
 from annvs_msgs_py.threads import Apart, Polled, PolledClock, take_waiting
 from annvs_msgs_py.throttle import Throttle
@@ -117,6 +118,15 @@ def test_a_polled_clock_moves_the_nodes_time_when_polled_and_never_wakes_the_exe
     clock.poll()
     assert n.get_clock().now().nanoseconds > 1e18
     executor.shutdown()
+
+
+def test_a_polled_clock_made_before_sim_time_comes_on_is_the_one_the_time_source_keeps(node):
+    n = node()
+    clock = PolledClock(n)
+    n.set_parameters([Parameter("use_sim_time", value=True)])  # as default_to_sim_time does
+    assert clock.sub is not None and clock_subscription(time_source(n)) is clock.sub
+    assert [s.topic_name for s in n.subscriptions] == ["/clock"]  # none made, none destroyed
+    assert PolledClock(node(use_sim_time=False)).sub is None  # wall time asked for: no /clock
 
 
 def test_work_apart_stops_on_request_and_its_error_ends_the_spin_on_the_executors_thread(node):

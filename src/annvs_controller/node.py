@@ -50,8 +50,8 @@ ZEROS = (0.0,) * 6
 class ControllerNode(LifecycleNode):
     def __init__(self):
         super().__init__("annvs_controller")
+        self.clock = PolledClock(self)  # before sim time comes on: its /clock subscription
         default_to_sim_time(self)
-        self.clock = PolledClock(self)
         self.values = declare_schema(self, SCHEMA)
         self.servo: Servo | None = None
         self.active, self.subs, self.error, self.gid = False, [], "", ""

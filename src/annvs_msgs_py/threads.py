@@ -22,6 +22,7 @@ from rosgraph_msgs.msg import Clock
 
 from annvs_msgs_py.rclpy_internals import (
     clock_subscription,
+    parameter_override,
     set_clock_subscription,
     take,
     time_source,
@@ -170,16 +171,19 @@ class PolledClock:
     message (100 a second from annvs-sim) to rebuild its wait set in Python: measured, most of a
     node's executor thread. Here that subscription is ``Polled``: ``poll()`` takes the newest
     message waiting (depth 1) and sets the node's clocks from it as the TimeSource would. A node
-    polls before it reads the time; its ROS-time timers fire as the polls move the time. With
-    wall time, or once ``use_sim_time`` is turned off and on again (the TimeSource then
-    subscribes anew), ``poll`` does nothing."""
+    polls before it reads the time; its ROS-time timers fire as the polls move the time. Make it
+    before ``use_sim_time`` comes on (``rosparams.default_to_sim_time``): the TimeSource then
+    keeps this subscription instead of making its own (one given at the node's start is
+    replaced). With ``use_sim_time:=false`` given at the start there is none, and ``poll`` does
+    nothing; so it does once ``use_sim_time`` is turned off at run time."""
 
     def __init__(self, node: Node):
         self.source, self.sub = time_source(node), None
-        served = clock_subscription(self.source)
-        if served is None:
+        given = parameter_override(node, "use_sim_time")
+        if given is not None and given.value is False:  # wall time asked for
             return
-        node.destroy_subscription(served)
+        if (served := clock_subscription(self.source)) is not None:
+            node.destroy_subscription(served)
         self.sub = node.create_subscription(
             Clock, CLOCK_TOPIC, self.source.clock_callback,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),

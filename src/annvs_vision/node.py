@@ -56,8 +56,8 @@ POSE_CHECK = 0.1  # s of wall time between two checks that a usable pose came
 class CameraNode(Node):
     def __init__(self):
         super().__init__("annvs_camera")
+        self.clock = PolledClock(self)  # before sim time comes on: its /clock subscription
         default_to_sim_time(self)
-        self.clock = PolledClock(self)
         v = self.values = declare_schema(self, SCHEMA)
         self.throttle = Throttle(self.get_logger())
         image_rate = v["image_rate"]
