@@ -74,17 +74,23 @@ def test_throttle_logs_once_a_period_per_kind_and_counts_the_rest():
     assert log.suppressed == {"foreign": 999}
 
 
+def matched(n, pub) -> tuple[SingleThreadedExecutor, float]:
+    """An executor of node n, spun until ``pub`` has a subscriber, and the tests' deadline."""
+    executor = SingleThreadedExecutor(context=n.context)
+    executor.add_node(n)
+    end = time.monotonic() + 10
+    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    return executor, end
+
+
 def test_a_polled_subscription_is_never_served_by_the_executor_but_can_be_taken(node):
     n = node()
     served, taken = [], []
     sub = n.create_subscription(String, "polled", served.append, 10, callback_group=Polled(),
                                 raw=True)
     pub = n.create_publisher(String, "polled", 10)
-    executor = SingleThreadedExecutor(context=n.context)
-    executor.add_node(n)
-    end = time.monotonic() + 10
-    while pub.get_subscription_count() == 0 and time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.05)
+    executor, end = matched(n, pub)
     for k in range(5):
         pub.publish(String(data=str(k)))
     while len(taken) < 5 and time.monotonic() < end:
@@ -99,11 +105,7 @@ def test_a_polled_clock_moves_the_nodes_time_when_polled_and_never_wakes_the_exe
     clock = PolledClock(n)
     assert clock.sub is not None and clock.sub.callback_group.can_execute(clock.sub) is False
     pub = n.create_publisher(Clock, "/clock", 10)
-    executor = SingleThreadedExecutor(context=n.context)
-    executor.add_node(n)
-    end = time.monotonic() + 10
-    while pub.get_subscription_count() == 0 and time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.05)
+    executor, end = matched(n, pub)
     seen = []
     for k in (1, 2, 3):  # a message waits for the poll, whatever the executor does
         pub.publish(Clock(clock=Time(sec=k)))

@@ -108,6 +108,14 @@ def pad(buf: bytearray, n: int) -> None:
     buf.extend(bytes(-(len(buf) - 4) % n))
 
 
+def write_header(buf: bytearray, t: float, frame_id: str) -> None:
+    """Append a std_msgs/Header (4-aligned stamp of time t, s, then ``frame_id``): what
+    ``read_header`` reads."""
+    pad(buf, 4)
+    buf.extend(struct.pack("<iI", *stamp(t)))
+    write_string(buf, frame_id)
+
+
 def write_string(buf: bytearray, text: str) -> None:
     """Append a CDR string (4-aligned length with its NUL, the bytes, the NUL)."""
     b = text.encode() + b"\0"

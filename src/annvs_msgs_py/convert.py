@@ -71,7 +71,7 @@ class Serialized:
     filled with its values (the message's last bytes: ``pose_values``, ``polygon_values``,
     ``multiarray_values``, ``viz.point_cloud_values``) and stamp. A message whose values change
     length (another number of points) is serialised anew. Tested equal to rclpy's serialisation
-    of the message ``build`` makes (tests/test_msgs_convert.py)."""
+    of the message ``build`` makes (tests/test_properties.py)."""
 
     def __init__(self):
         self.template: cdr.Template | None = None
@@ -233,9 +233,7 @@ def joint_state_cdr(position: Sequence[float] | None, velocity: Sequence[float] 
     commands this way (filling a JointState and rclpy's conversion of it cost ~0.3 ms a command
     on a slow day)."""
     buf = bytearray(cdr.CDR_LE)
-    t = to_stamp(stamp)
-    buf.extend(struct.pack("<iI", t.sec, t.nanosec))
-    cdr.write_string(buf, frame_id)
+    cdr.write_header(buf, stamp, frame_id)
     cdr.pad(buf, 4)
     buf.extend(struct.pack("<I", len(names)))
     for name in names:
@@ -458,8 +456,7 @@ def status_cdr(status: Status, name: str, hardware_id: str, stamp: float) -> byt
     ``struct``: the controller publishes its status with each command this way."""
     level, values = _status_fields(status)
     buf = bytearray(cdr.CDR_LE)
-    buf.extend(struct.pack("<iI", *cdr.stamp(stamp)))
-    cdr.write_string(buf, "")  # header.frame_id
+    cdr.write_header(buf, stamp, "")
     cdr.pad(buf, 4)
     buf.extend(struct.pack("<I", 1) + level)
     for text in (name, status.message, hardware_id):

@@ -19,7 +19,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from tf2_msgs.msg import TFMessage
 
 from annvs_msgs_py import qos
-from annvs_msgs_py.cdr import CDR_LE, pad, write_string
+from annvs_msgs_py.cdr import CDR_LE, pad, write_header, write_string
 from annvs_msgs_py.convert import pose_values, to_stamp
 from annvs_msgs_py.topics import TF, TF_STATIC
 
@@ -54,14 +54,11 @@ def to_transform_stamped(parent: str, child: str, T: np.ndarray, t: float) -> Tr
 
 def to_tf_cdr(transforms: Sequence[Transform], t: float) -> bytes:
     """The serialized tf2_msgs/TFMessage of ``to_tf_message`` (CDR, little endian)."""
-    stamp = to_stamp(t)
     buf = bytearray(CDR_LE)
     buf.extend(struct.pack("<I", len(transforms)))
     for parent, child, T in transforms:
         values = _translation_quaternion(parent, child, T)
-        pad(buf, 4)
-        buf.extend(struct.pack("<iI", stamp.sec, stamp.nanosec))
-        write_string(buf, parent)
+        write_header(buf, t, parent)
         write_string(buf, child)
         pad(buf, 8)
         buf.extend(struct.pack("<7d", *values))

@@ -53,7 +53,7 @@ def point_cloud_values(P: np.ndarray) -> bytes:
 def to_point_cloud(P: np.ndarray, frame_id: str, t: float) -> PointCloud2:
     """3xN points (m) in ``frame_id`` -> PointCloud2 with float32 fields x, y, z."""
     values = point_cloud_values(P)
-    n = (len(values) - 1) // 12
+    n = np.shape(P)[1]
     msg = PointCloud2(height=1, width=n, fields=XYZ, is_bigendian=False, point_step=12,
                       row_step=12 * n, is_dense=bool(values[-1]))
     msg.header.frame_id, msg.header.stamp = frame_id, to_stamp(t)
