@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from annvs_bag.bagfile import BagError, BagReader, BagWriter
 from annvs_msgs_py import cdr, convert
@@ -383,9 +384,11 @@ def _random_pose(rng: np.random.Generator) -> np.ndarray:
 @SETTINGS
 @given(seed=st.integers(0, 2**32 - 1), stamps=st.lists(st.floats(0, 1e6, allow_nan=False),
                                                         min_size=3, max_size=3))
-def test_serialized_messages_are_rclpys_serialisation_of_the_same_messages(seed, stamps):
-    """The camera's streams as ``convert.Serialized`` fills them: the bytes rclpy makes of the
-    message ``build`` makes, for any values and stamps, a new number of points included."""
+def test_serialized_messages_decode_to_the_messages_built_the_slow_way(seed, stamps):
+    """The camera's streams as ``convert.Serialized`` fills them: as long as rclpy's
+    serialisation of the message ``build`` makes, and decoding to that message, for any values
+    and stamps, a new number of points included. (Not byte for byte: rclpy leaves the padding
+    bytes as they were in memory, so two serialisations of one message can differ there.)"""
     rng = np.random.default_rng(seed)
     K = np.array([[rng.uniform(100, 2000), 0, 320], [0, rng.uniform(100, 2000), 240], [0, 0, 1]])
     cases = {  # name: (values, message) of a random draw, n points where a count varies
@@ -410,7 +413,9 @@ def test_serialized_messages_are_rclpys_serialisation_of_the_same_messages(seed,
         for n, t in zip((8, 8, 5), stamps, strict=True):
             values, build = draw(n)
             raw = serialized(lambda build=build, t=t: build(t), values, t if stamped else None)
-            assert raw == serialize_message(build(t)), name
+            want = build(t)
+            assert len(raw) == len(serialize_message(want)), name
+            assert deserialize_message(raw, type(want)) == want, name
 
 
 def test_a_template_refuses_values_of_another_length_and_a_stamp_without_a_header():
@@ -451,7 +456,7 @@ text = st.text(max_size=40).filter(lambda s: "\0" not in s)
 @given(code=st.sampled_from(list(StatusCode)), reason=text, name=text, hw=text,
        values=st.dictionaries(text, finite | text | st.integers(-10**6, 10**6), max_size=8),
        t=st.floats(0, 1e6, allow_nan=False))
-def test_status_cdr_decodes_to_to_status_and_the_servo_state_is_rclpys_serialisation(
+def test_status_cdr_decodes_to_to_status_and_so_does_the_serialized_servo_state(
         code, reason, name, hw, values, t):
     status = Status(code, reason, values)  # rclpy leaves its padding bytes as they were
     assert deserialize_message(convert.status_cdr(status, name, hw, t), DiagnosticArray) == \
@@ -459,7 +464,11 @@ def test_status_cdr_decodes_to_to_status_and_the_servo_state_is_rclpys_serialisa
     state = convert.Serialized()
     for s in (Status(StatusCode.SERVOING, "", {"error_px": 3.0}), status):
         raw = state(lambda s=s: convert.to_servo_state(s), convert.servo_state_values(s))
-        assert raw == serialize_message(convert.to_servo_state(s))
+        want = convert.to_servo_state(s)
+        assert len(raw) == len(serialize_message(want))
+        got = deserialize_message(raw, Float64MultiArray)  # NaN where a status has no value
+        assert got.layout == want.layout
+        np.testing.assert_array_equal(got.data, want.data)
 
 
 @SETTINGS

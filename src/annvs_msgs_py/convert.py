@@ -70,8 +70,8 @@ class Serialized:
     by ``build()`` and serialised by rclpy, each later one that message's ``cdr.Template``
     filled with its values (the message's last bytes: ``pose_values``, ``polygon_values``,
     ``multiarray_values``, ``viz.point_cloud_values``) and stamp. A message whose values change
-    length (another number of points) is serialised anew. Tested equal to rclpy's serialisation
-    of the message ``build`` makes (tests/test_properties.py)."""
+    length (another number of points) is serialised anew. Tested to decode to the message ``build``
+    makes, at the length of rclpy's serialisation of it (tests/test_properties.py)."""
 
     def __init__(self):
         self.template: cdr.Template | None = None
