@@ -104,13 +104,48 @@ def test_killing_the_controller_halts_the_arm_and_fails_the_run(ros, tmp_path):
                  np.abs(convert.from_joint_state(m, "velocity")).max()) for m in joints]
 
     # the sim lives on for run_all's grace (1 s of sim time, however slow), holding the arm
-    assert ros.spin_until(lambda: any(t > 0.8 for t, _ in after()), timeout=30)
+    held = ros.spin_until(lambda: any(t > 0.8 for t, _ in after()), timeout=30)
+    assert held, (max(t for t, _ in after()), proc.communicate(timeout=60)[0][-2000:])
     moving = [(t, v) for t, v in after() if t > 0.4 and v >= 1e-2]
     assert not moving, moving[:5]
     output, _ = proc.communicate(timeout=60)
     assert proc.returncode != 0
     assert "annvs-controller exited" in output
     assert not children(proc.pid)
+
+
+class _Stalled:
+    """An executor whose spins stall 0.3 s (a loaded machine) while a sim's clock moves
+    ``step`` sim s a spin, delivered late; ``sim`` stands for the sim's process."""
+
+    def __init__(self, clock, step: float, exits_after: int | None = None):
+        self.clock, self.step, self.spins, self.exits_after = clock, step, 0, exits_after
+        self.clock.now, self.clock.received = 0.0, time.monotonic() - 1.5
+
+    def spin_once(self, timeout_sec: float) -> None:
+        time.sleep(0.3)
+        self.spins += 1
+        self.clock.now += self.step  # received long ago: the silence looks like a dead sim
+
+    def poll(self) -> int | None:
+        return None if self.exits_after is None or self.spins < self.exits_after else -9
+
+
+def test_the_grace_after_a_death_lasts_its_sim_time_through_stalls_and_ends_with_the_sim():
+    from types import SimpleNamespace
+
+    from annvs.run_all import linger
+
+    clock = SimpleNamespace()
+    stalled = _Stalled(clock, step=0.25)
+    linger(stalled, clock, 1.0, 10.0, sim=stalled)
+    assert clock.now >= 1.0 and stalled.spins == 4  # silent for 1 s, but the sim runs
+    stalled = _Stalled(clock, step=0.1, exits_after=2)
+    linger(stalled, clock, 1.0, 10.0, sim=stalled)
+    assert stalled.spins == 2  # the sim exited: no grace left to wait for
+    stalled = _Stalled(clock, step=0.1)
+    linger(stalled, clock, 1.0, 10.0)
+    assert stalled.spins == 1  # a sim run elsewhere: its silence is all run_all can see
 
 
 def test_run_all_with_the_shipped_ann_converges(ros, tmp_path):

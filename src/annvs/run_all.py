@@ -562,14 +562,20 @@ def print_table(summaries: list[dict]) -> None:
                                                                                 strict=True)))
 
 
-def linger(executor, clock: SimClock, sim_s: float, wall_s: float) -> None:
+def linger(executor, clock: SimClock, sim_s: float, wall_s: float, sim=None) -> None:
     """Spin until the sim's clock has advanced ``sim_s`` (a starved sim takes longer than its
-    real-time factor says), has been silent for 1 s, or ``wall_s`` of wall time have passed."""
+    real-time factor says), the sim is gone, or ``wall_s`` of wall time have passed.
+
+    Gone is this run's ``sim`` process exited; a sim run elsewhere (``--nodes``) is gone when its
+    /clock has been silent for 1 s. A silence does not tell for this run's own sim: on a loaded
+    machine the sim or run_all can stall that long, and the grace must not end early then.
+    """
     start, end = clock.now, time.monotonic() + wall_s
+    gone = (lambda: sim.poll() is not None) if sim is not None else (
+        lambda: time.monotonic() - clock.received > 1.0)
     while time.monotonic() < end:
         executor.spin_once(timeout_sec=0.05)
-        if sim_s and (start is None or clock.now - start >= sim_s
-                      or time.monotonic() - clock.received > 1.0):
+        if sim_s and (start is None or clock.now - start >= sim_s or gone()):
             return
 
 
@@ -599,7 +605,8 @@ def servo_once(args: argparse.Namespace, scenario: Scenario) -> dict:
         if dead(procs):
             print(f"annvs: {outcome}; stopping the others after {FAILURE_GRACE:.1f} s of sim "
                   "time", flush=True)
-            linger(executor, clock, FAILURE_GRACE, FAILURE_GRACE / args.real_time_factor * 10)
+            linger(executor, clock, FAILURE_GRACE, FAILURE_GRACE / args.real_time_factor * 10,
+                   procs.get(NODES["sim"]))
         else:
             linger(executor, clock, 0.0, LINGER)
     except KeyboardInterrupt:
