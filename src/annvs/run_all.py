@@ -24,6 +24,7 @@ import math
 import os
 import re
 import signal
+import subprocess
 import sys
 import time
 from datetime import datetime
@@ -562,7 +563,8 @@ def print_table(summaries: list[dict]) -> None:
                                                                                 strict=True)))
 
 
-def linger(executor, clock: SimClock, sim_s: float, wall_s: float, sim=None) -> None:
+def linger(executor, clock: SimClock, sim_s: float, wall_s: float,
+           sim: subprocess.Popen | None = None) -> None:
     """Spin until the sim's clock has advanced ``sim_s`` (a starved sim takes longer than its
     real-time factor says), the sim is gone, or ``wall_s`` of wall time have passed.
 
