@@ -138,6 +138,24 @@ def test_status_round_trip_carries_the_code_and_numbers():
         convert.from_status(msg)
 
 
+def test_every_status_code_is_its_own_member_and_waiting_decodes_as_before():
+    """No alias: each member its own value (WAITING was an alias of the threshold HOLDING,
+    absent from ``list(StatusCode)``); WAITING stays 10, so a status recorded before decodes
+    the same; HOLDING is the threshold, not a member."""
+    from annvs_msgs_py.status import HOLDING, TEXT, Status, StatusCode
+
+    members = StatusCode.__members__
+    assert len(members) == len({m.value for m in members.values()}) == len(list(StatusCode))
+    assert "HOLDING" not in members and set(TEXT) == set(StatusCode)
+    assert StatusCode.WAITING == 10 and StatusCode.WAITING.name == "WAITING"
+    assert [c for c in StatusCode if Status(c).holding] == [c for c in StatusCode if c >= 10]
+    assert HOLDING == 10 and not Status(StatusCode.TRACKING).holding
+    waiting = convert.to_status(Status(StatusCode.WAITING, "waiting for camera_info"), "c",
+                                "p", 0.0)
+    assert [kv.value for kv in waiting.status[0].values if kv.key == "code"] == ["10"]
+    assert convert.from_status(waiting).code.name == "WAITING"
+
+
 def test_servo_state_holds_the_status_numbers():
     from annvs_msgs_py.status import Status, StatusCode
 

@@ -14,7 +14,7 @@ from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 
 from annvs_msgs_py import convert, topics
-from annvs_msgs_py.status import StatusCode
+from annvs_msgs_py.status import HOLDING
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMAND, STATUS = topics.resolve(topics.JOINT_COMMAND), topics.resolve(topics.SERVO_STATUS)
@@ -71,7 +71,7 @@ def test_run_all_converges_and_writes_a_summary(ros, tmp_path):
             for name in (COMMAND, STATUS)}
     assert len(msgs[COMMAND]) == summary["message_counts"][COMMAND]
     values = [{kv.key: kv.value for kv in m.status[0].values} for m in msgs[STATUS]]
-    steps = [int(v["iteration"]) for v in values if int(v["code"]) < StatusCode.HOLDING]
+    steps = [int(v["iteration"]) for v in values if int(v["code"]) < HOLDING]
     assert steps == list(range(1, len(steps) + 1))  # from step 1, no gap
     assert len(steps) >= summary["iterations"] - 2 > 50  # a message in flight at shutdown
     servo_commands = sum(any(m.velocity) for m in msgs[COMMAND])

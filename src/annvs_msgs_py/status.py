@@ -13,12 +13,12 @@ from enum import IntEnum
 
 
 class StatusCode(IntEnum):
-    """What the servo did with its last input. Codes from ``HOLDING`` up hold the arm still."""
+    """What the servo did with its last input, one value per member. Codes from ``HOLDING``
+    up hold the arm still."""
 
     SERVOING = 0
     CONVERGED = 1
     TRACKING = 2  # below the threshold while the target moves: the servo goes on
-    HOLDING = 10  # first hold code
     WAITING = 10  # an input has not arrived yet
     WAITING_FOR_SUBSCRIBERS = 11
     NO_FEATURES = 12
@@ -33,6 +33,10 @@ class StatusCode(IntEnum):
     MOUNT_CHANGED = 21
     PAUSED = 22  # ~/pause_servo (MoveIt Servo's)
     STOPPED = 23  # ~/stop, or a managed controller not active; ~/start servos anew
+
+
+HOLDING = StatusCode.WAITING
+"""The first code that holds the arm: ``code >= HOLDING`` holds (a threshold, not a status)."""
 
 
 TEXT: dict[StatusCode, str] = {
@@ -68,7 +72,7 @@ class Status:
 
     @property
     def holding(self) -> bool:
-        return self.code >= StatusCode.HOLDING
+        return self.code >= HOLDING
 
     @property
     def message(self) -> str:
