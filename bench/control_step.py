@@ -29,9 +29,10 @@ from annvs_controller.ann import (
 from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, LawStep, Observation
 from annvs_controller.scenarios import default_scenario
-from annvs_msgs_py.defaults import ANN_REFINE
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
+
+REFINED = 2  # the ANN's row with ann_refine corrections (the node's default is 0: alone)
 
 
 class Recorder:
@@ -105,11 +106,11 @@ def main() -> None:
     rec = Recorder(jac)
     run_episode(default_scenario(robot), rec)
     ann = ANNLaw.load(a.model, robot, camera, fallback=jac)
-    refined = ANNLaw.load(a.model, robot, camera, fallback=jac, refine=ANN_REFINE)
+    refined = ANNLaw.load(a.model, robot, camera, fallback=jac, refine=REFINED)
     rows = {"Jacobian law (Eq. 12), compiled, `JacobianLaw.step`":
             time_calls(jac.step, rec.obs, a.repeat),
             "ANN law (Eq. 15), compiled, `ANNLaw.step`": time_calls(ann.step, rec.obs, a.repeat),
-            f"the same with `ann_refine` {ANN_REFINE} (the node's default)":
+            f"the same with `ann_refine` {REFINED} (two corrections against the forward model)":
             time_calls(refined.step, rec.obs, a.repeat),
             "Jacobian law before issue 14, `JacobianLaw.reference_step`":
             time_calls(jac.reference_step, rec.obs, a.repeat),

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-from control_step import Recorder
+from control_step import REFINED, Recorder
 from report import Report, add_json_argument
 
 from annvs_controller.ann import SHIPPED_MODEL, ANNLaw
@@ -33,7 +33,6 @@ from annvs_controller.epipolar_law import EpipolarLaw
 from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, Observation, ibvs_velocity
 from annvs_controller.scenarios import default_scenario
-from annvs_msgs_py.defaults import ANN_REFINE
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 
@@ -130,7 +129,7 @@ def main() -> None:
                  for k, ((uv, z, uvs, zs), _) in enumerate(states)]
     jac = JacobianLaw(robot, camera)
     ann = ANNLaw.load(SHIPPED_MODEL, robot, camera, refine=0)
-    refined = ANNLaw.load(SHIPPED_MODEL, robot, camera, refine=ANN_REFINE)
+    refined = ANNLaw.load(SHIPPED_MODEL, robot, camera, refine=REFINED)
     epi = EpipolarLaw(robot, camera)
     assert all(ann.step(o).source == "ann" for o in rec.obs), \
         "default-scenario observation outside training range"
@@ -179,8 +178,8 @@ def main() -> None:
          "visp_joint", "jacobian_ref"),
         ("ViSP joint step vs `ANNLaw.step` (compiled, models/ann.safetensors, the network alone)",
          "visp_joint", "ann"),
-        (f"the same with `ann_refine` {ANN_REFINE} (the node's default: + L, J_θ and the "
-         "correction)", "visp_joint", "ann_refined"),
+        (f"the same with `ann_refine` {REFINED} (two corrections against the forward model: "
+         "+ L, J_θ)", "visp_joint", "ann_refined"),
         ("the same vs `ANNLaw.reference_step` (the step before issue 14)",
          "visp_joint", "ann_ref"),
         ("ViSP joint step vs `EpipolarLaw.step` (Eq. 13, numpy; the default scenario's states)",

@@ -41,7 +41,7 @@
     law: "jacobian"
     model_path: ""
     fallback: "jacobian"
-    ann_refine: 2
+    ann_refine: 0
     gain: 2.0
     interaction: "current"
     adaptive_gain: [0.0]
@@ -56,6 +56,7 @@
     tracking_gamma: 0.0135
     integral_gain: 0.0
     tracking_rate: 10.0
+    tracking_gap_share: 0.25
     tracking_gain: 4.0
     wait_for_subscribers: 1
     wait_for_status_subscribers: 0

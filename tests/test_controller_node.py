@@ -205,18 +205,18 @@ def test_bad_parameter_fails_at_start_up_naming_it(ros):
     tensors = {k: rng.normal(size=s) for k, s in shapes.items()}
     tensors.update(x_std=np.ones(60), x_max=tensors["x_min"] + 1.0, y_std=np.ones(6))
     save_model(direct, tensors, "direct", 0.02, 2.0)
-    proc = ros.spawn("annvs-controller", {"law": "ann", "model_path": str(direct)})
+    proc = ros.spawn("annvs-controller", {"law": "ann", "model_path": str(direct),
+                                          "ann_refine": 1})
     assert proc.wait(timeout=20) == 2
     assert "parameter 'ann_refine':" in proc.log.read_text()
-    proc = ros.spawn("annvs-controller", {"law": "ann", "model_path": str(direct),
-                                          "ann_refine": 0})  # nor a tracking gain to scale it
-    assert proc.wait(timeout=20) == 2
+    proc = ros.spawn("annvs-controller", {"law": "ann", "model_path": str(direct)})
+    assert proc.wait(timeout=20) == 2  # nor a tracking gain to scale (the defaults)
     assert "parameter 'tracking_gain':" in proc.log.read_text()
 
 
-@pytest.mark.parametrize("refine", [None, 0])
+@pytest.mark.parametrize("refine", [None, 2])
 def test_ann_law_runs_the_shipped_model_like_the_ros_free_law(ros, refine):
-    """With the default ``ann_refine`` and with the network alone."""
+    """With the default ``ann_refine`` (the network alone) and with two corrections."""
     from annvs_controller.ann import SHIPPED_MODEL, ANNLaw
 
     feeder = Feeder(ros)

@@ -95,6 +95,39 @@ def test_after_the_target_stops_the_error_is_below_half_a_pixel_within_1_s(robot
     assert r.converged and 4.0 < r.time <= 5.0  # converged (still, < 0.5 px) within 1 s
 
 
+@pytest.mark.parametrize("seed", [7, 9])
+def test_a_still_target_is_never_read_as_moving_by_either_law(robot, camera, seed):
+    """The own-motion change over a frame by Eq. 2 at the frames' mean q (as at their mean
+    features and depths): on a still target the estimate stays near 0 through the transient, so
+    the servo keeps ``gain`` (at the frame's end q both laws read 16-17 px/s here, above
+    ``tracking_rate``, and ran 17-19 frames at ``tracking_gain``)."""
+    s = random_scenario(seed, robot, camera)
+    for law in (JacobianLaw(robot, camera), ANNLaw.load(SHIPPED_MODEL, robot, camera)):
+        r = run_episode(s, law, scenario_scene(s, seed=seed), max_time=6.0)
+        assert r.converged and r.moving_steps == 0
+        assert r.target_rates.max() < 0.1 * ServoParams().tracking_rate, law
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_a_model_gap_is_not_a_moving_target_and_a_moving_target_is(robot, camera, seed):
+    """A camera 5 % off its assumed focal length: the estimate reads the model's error as
+    target motion in the transient, a fraction of the camera's own feature rate; with
+    ``tracking_gap_share`` 0 the servo ran at ``tracking_gain`` there, with the default it
+    keeps ``gain``. A target moving at 5 cm/s is still read as moving within 1 s, and from then
+    on."""
+    s = random_scenario(seed, robot, camera)
+    scene = scenario_scene(s, focal_scale=1.05, seed=seed)
+    runs = [run_episode(s, JacobianLaw(robot, camera), scene, max_time=6.0,
+                        params=ServoParams(tracking_gap_share=share))
+            for share in (0.0, ServoParams().tracking_gap_share)]
+    assert all(r.converged for r in runs)
+    assert runs[0].moving_steps > 10 and runs[1].moving_steps == 0
+    motion = TargetMotion(s.target_pose, "linear", 0.05, (0, 1, 0))
+    r = run_episode(s, JacobianLaw(robot, camera), scenario_scene(s, motion=motion, seed=seed),
+                    max_time=3.0)
+    assert r.moving[r.times >= 1.0].all()
+
+
 def _moving(robot, camera, seed=2):
     s = random_scenario(seed, robot, camera)
     return s, scenario_scene(s, motion=TargetMotion(s.target_pose, "linear", 0.05, (0, 1, 0)),

@@ -107,6 +107,11 @@ SHIPPED_MODEL = Path(__file__).resolve().parents[2] / "models" / "ann.safetensor
 RANGE_MARGIN = 0.25
 """An input is far outside the training range when it leaves [min, max] of the training set by
 more than this fraction of the range (max - min) on either side."""
+EDOT_RANGE = 25.0
+"""px/s: the training range of each ∂ê/∂t input reaches at least ± this, four times the spread
+of a still target's estimate with σ = 0.5 px pixel noise (≈ 6 px/s a coordinate with the
+default filter, ``tracking``): a network taught on still targets alone, whose ∂ê/∂t is ~0,
+does not refuse a still target's."""
 MAX_REFINE = 3  # ANNLaw.refine: at most this many corrections
 NO_J = np.zeros((6, 6))  # the compiled step's J without corrections (unused)
 
@@ -305,6 +310,8 @@ class MLP:
         t = self.tensors
         span = t["x_max"] - t["x_min"]
         lo, hi = t["x_min"] - RANGE_MARGIN * span, t["x_max"] + RANGE_MARGIN * span
+        lo[EDOT_SLICE], hi[EDOT_SLICE] = (np.minimum(lo[EDOT_SLICE], -EDOT_RANGE),
+                                          np.maximum(hi[EDOT_SLICE], EDOT_RANGE))
         self.mid, self.half = (lo + hi) / 2, (hi - lo) / 2
 
     def _fold_factors(self) -> None:

@@ -179,7 +179,8 @@ def _episode(seed: int) -> dict:
            "steps": res.steps, "time": res.time, "final_error_px": res.final_error_px,
            "pose_error_mm": res.pose_error_mm, "pose_error_deg": res.pose_error_deg,
            "path_ratio": path_ratio(world, res.q),
-           "not_ann_steps": sum(s != "ann" for s in lab.sources) if actor else 0}
+           "not_ann_steps": sum(s != "ann" for s in lab.sources) if actor else 0,
+           "moving_steps": res.moving_steps}
     d = np.abs(np.array(lab.A[:60]) - np.array(lab.T[:60])).reshape(-1, 6) * FRAME_DT
     out["dq_diff60_max"] = float(d.max()) if d.size else float("nan")
     out["dq_diff60_mean"] = float(d.mean()) if d.size else float("nan")

@@ -49,6 +49,14 @@ class EpisodeResult:
     times: np.ndarray = field(repr=False)  # (K,) s since the start
     pose_errors_mm: np.ndarray = field(repr=False)  # (K,) camera to the (moving) desired pose
     compute_us: np.ndarray = field(repr=False)  # (K,) Servo.step's own time (its status), µs
+    target_rates: np.ndarray = field(repr=False)  # (K,) the servo's ‖∂ê/∂t‖ average, px/s
+    moving: np.ndarray = field(repr=False)  # (K,) the servo read a moving target (bool)
+
+    @property
+    def moving_steps(self) -> int:
+        """The steps the servo read as a moving target: those run at ``tracking_gain`` when
+        it is set."""
+        return int(np.count_nonzero(self.moving))
 
 
 def pose_error(T: np.ndarray, T_star: np.ndarray) -> tuple[float, float]:
@@ -128,7 +136,9 @@ def run_episode(
         e_norm = status.value("error_px")
         mm = position_error_mm(T, scene.desired_camera_pose(t - t_start))
         rows.append((frame.uv, cmd.q, cmd.qd, e_norm, cmd.q - rows[-1][1] if rows else
-                     np.zeros(6), t - t_start, mm, status.value("compute_us")))
+                     np.zeros(6), t - t_start, mm, status.value("compute_us"),
+                     status.value("target_rate_px_s", 0.0),
+                     status.value("target_moving", 0.0) > 0))
         if status.code == StatusCode.CONVERGED and until_converged:
             reason = "converged"
             break
@@ -143,7 +153,8 @@ def run_episode(
 def _stack(rows: list[tuple], n: int) -> tuple[np.ndarray, ...]:
     if not rows:
         z6 = np.zeros((0, 6))
-        return np.zeros((0, 2, n)), z6, z6, np.zeros(0), z6, np.zeros(0), np.zeros(0), np.zeros(0)
+        return (np.zeros((0, 2, n)), z6, z6, np.zeros(0), z6, *(np.zeros(0),) * 4,
+                np.zeros(0, dtype=bool))
     return tuple(np.array(col) for col in zip(*rows, strict=True))
 
 

@@ -17,12 +17,14 @@ target's when it is still in view at ``max_time`` with a mean ‖e‖ over the l
 Per law and family: success rate, median visual samples to converge, median final ‖e‖ (px),
 median final camera pose error (mm, deg), the camera path over the straight line (median over
 the law's successes, and paired: over the starts every row of the family solved), for the ANN
-the share of steps the fallback (the Jacobian law) took, and the paper's own metric (Sec. 5.2):
+the share of steps the fallback (the Jacobian law) took, how many still-target runs the servo
+read as a moving target (its ∂ê/∂t average above ``tracking_rate``: those steps run at
+``tracking_gain``) and for how many frames, and the paper's own metric (Sec. 5.2):
 the largest |Δq_ANN - Δq_Jacobian| (rad) over the first 60 iterations, both laws' saturated
 commands at the same states along the ANN's closed-loop run (median over starts, and the worst
-start). The ANN law runs as the network alone (``ann r0``) and with the node's default
-corrections against the forward model (``ann r2``, ``ANNLaw.refine``), or with the
-``--refine`` counts asked.
+start). The ANN law runs as the network alone (``ann r0``, the node's default), or with the
+corrections against the forward model that ``--refine`` asks (``ann r2``: two,
+``ANNLaw.refine``).
 """
 
 from __future__ import annotations
@@ -71,6 +73,10 @@ def summarise(results: list[dict], ann: bool) -> dict:
            "path_ratio": med("path_ratio", ok),
            "reasons": {k: sum(r["reason"] == k for r in results)
                        for k in ("converged", "timeout", "lost_features", "hold")}}
+    still = [r for r in results if r["kind"] == "static"]
+    moved = [r["moving_steps"] for r in still if r["moving_steps"]]
+    row["still_runs"], row["still_read_moving"] = len(still), len(moved)
+    row["still_moving_steps"] = float(np.median(moved)) if moved else 0.0
     if ann:
         row["dq60_median"] = med("dq_diff60_max", results)
         row["dq60_worst"] = float(np.nanmax([r["dq_diff60_max"] for r in results]))
@@ -81,17 +87,17 @@ def summarise(results: list[dict], ann: bool) -> dict:
 
 def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0,
              families: list[str] | None = None, progress: bool = True,
-             refine: tuple[int, ...] = (0, ANN_REFINE),
+             refine: tuple[int, ...] = (ANN_REFINE,),
              teachers: tuple[str, ...] = ("jacobian", "epipolar"),
              ray_address: str | None = None, fallback: bool = True,
-             true_model: bool = False) -> dict:
+             true_model: bool = False, tracking_gain: float = TRACKING_GAIN) -> dict:
     """Rows keyed (family, law) for the analytic laws ``teachers`` (``dataset.TEACHERS``) and
     the ANN law of ``model`` (with the Jacobian law as its fallback, as the node runs it by
     default; ``fallback`` False: hold, the servo holds where the network's inputs leave its
     range) with each ``refine`` (``ANNLaw.refine``; law "ann r0" is the network alone).
     ``ray_address``: the episodes run as Ray tasks (``dataset.collect``: the same results, so
     the same rows). ``true_model``: the laws get the families' true cameras and mounts
-    (``dataset.law_models``)."""
+    (``dataset.law_models``). ``tracking_gain``: the servo's (default the node's)."""
     seeds = held_out(model, n)
     rows = {}
     laws = [(t, None, 0, t) for t in teachers] + [(f"ann r{r}", str(model), r, "jacobian")
@@ -102,7 +108,7 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
             cfg = dataset.Config(model=path, teacher=teacher, family=name, converge_px=0.5,
                                  noisy_converge_px=NOISY_CONVERGE_PX, max_time=max_time,
                                  fallback=fallback, record=False, refine=r,
-                                 tracking_gain=TRACKING_GAIN,  # as the node runs
+                                 tracking_gain=tracking_gain,
                                  true_model=true_model)
             results[law] = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}",
                                            ray_address=ray_address)
@@ -128,18 +134,21 @@ def table(rows: dict) -> str:
     lines = ["| family | law | success | steps (median) | final ‖e‖ px (median) | "
              "pose error mm / deg (median) | camera path / straight line (median) | "
              "the same, starts all rows solve (median, starts) | "
-             "fallback steps | max\\|Δq_ANN−Δq_J\\| first 60 it., rad (median / worst) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "fallback steps | still runs read as moving (their frames, median) | "
+             "max\\|Δq_ANN−Δq_J\\| first 60 it., rad (median / worst) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for (fam, law), r in rows.items():
         ann = "dq60_median" in r
         dq = f"{r['dq60_median']:.1e} / {r['dq60_worst']:.1e}" if ann else "—"
         fb = f"{100 * r['fallback_share']:.2f} %" if ann else "—"
+        still = (f"{r['still_read_moving']}/{r['still_runs']} ({r['still_moving_steps']:.0f})"
+                 if r["still_runs"] else "—")
         lines.append(f"| {fam} | {law} | {100 * r['success']:.1f} % "
                      f"({round(r['success'] * r['starts'])}/{r['starts']}) | {r['steps']:.0f} | "
                      f"{r['final_px']:.3f} | {r['pose_mm']:.2f} / {r['pose_deg']:.3f} | "
                      f"{r['path_ratio']:.3f} | "
                      f"{r['path_ratio_common']:.3f} ({r['common_starts']}) | {fb} | "
-                     f"{dq} |")
+                     f"{still} | {dq} |")
     return "\n".join(lines)
 
 
@@ -151,15 +160,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-time", type=float, default=10.0, help="per episode, sim seconds")
     p.add_argument("--families", nargs="+", choices=list(FAMILIES), default=None,
                    help="scenario families (default: all)")
-    p.add_argument("--refine", type=int, nargs="+", default=[0, ANN_REFINE],
+    p.add_argument("--refine", type=int, nargs="+", default=[ANN_REFINE],
                    choices=range(MAX_REFINE + 1), metavar="N",
-                   help="ANN law rows with these ANNLaw.refine corrections (0: the network alone; "
-                        f"the node's default ann_refine is {ANN_REFINE})")
+                   help="ANN law rows with these ANNLaw.refine corrections (0: the network alone, "
+                        f"the node's default ann_refine {ANN_REFINE})")
     p.add_argument("--laws", nargs="+", choices=list(dataset.TEACHERS),
                    default=list(dataset.TEACHERS), help="the analytic laws' rows")
     p.add_argument("--fallback", choices=["jacobian", "hold"], default="jacobian",
                    help="the ANN law's fallback outside its training range (the controller's "
                         "fallback parameter: hold, the servo holds there)")
+    p.add_argument("--tracking-gain", type=float, default=TRACKING_GAIN,
+                   help="the servo's tracking_gain (1/s; 0: gain throughout; default the node's)")
     p.add_argument("--true-camera", action="store_true",
                    help="the laws get the true camera and mount of a miscalibrated family "
                         "(default: the nominal ones, as the node has)")
@@ -175,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--starts must be in 1..1000 (seeds 1000+ are training) and --workers >= 1")
     if not (math.isfinite(a.max_time) and 0 < a.max_time <= 600):
         p.error(f"--max-time {a.max_time}: expected 0 < value <= 600 (sim seconds)")
+    if not 0 <= a.tracking_gain <= 100:
+        p.error(f"--tracking-gain {a.tracking_gain}: expected 0 <= value <= 100 (1/s)")
     if a.json is not None and (why := dataset.writable(a.json)):
         p.error(f"--json {a.json}: {why}")
     try:
@@ -189,14 +202,14 @@ def main(argv: list[str] | None = None) -> int:
             rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.families,
                             not a.no_progress, tuple(dict.fromkeys(a.refine)),
                             tuple(dict.fromkeys(a.laws)), a.ray_address,
-                            a.fallback == "jacobian", a.true_camera)
+                            a.fallback == "jacobian", a.true_camera, a.tracking_gain)
     except ValueError as err:  # Ray: a bad token, no cluster there
         print(f"error: {err}", file=sys.stderr)
         return 1
     print(table(rows))
     where = f"{a.workers} workers" if a.ray_address is None else f"Ray {a.ray_address}"
     print(f"\n{a.starts} held-out seeds per row, model {a.model} (fallback {a.fallback}"
-          f"{', the true cameras' if a.true_camera else ''}), "
+          f"{', the true cameras' if a.true_camera else ''}, tracking_gain {a.tracking_gain:g}), "
           f"{time.perf_counter() - t0:.0f} s wall on {where}")
     if a.json:
         a.json.write_text(json.dumps({f"{c} | {law}": r for (c, law), r in rows.items()},

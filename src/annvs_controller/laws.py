@@ -58,7 +58,8 @@ class LawStep(NamedTuple):
 class Law(Protocol):
     """A visual servoing law: the controller node does not know which one it runs.
     ``feature_motion(uv, depth, q, dq)`` is the law's own model of Eq. 2 over one frame, the
-    feature change δe (2N, px) that a joint change dq (6, rad) makes at that state, or None
+    feature change δe (2N, px) that a joint change dq (6, rad) makes about that state (the
+    servo passes the mean of the two frames' features, depths and joint positions), or None
     where it has none: the servo's target-motion estimate (``tracking``) subtracts it. A law
     without it (or None) has no such model: the servo's estimate of ∂e/∂t then stays zero."""
 

@@ -65,6 +65,10 @@ SCHEMA: list[Param] = [
     Param("tracking_rate", defaults.TRACKING_RATE, "px/s: below converge_threshold with the "
           "target-motion estimate above this is 'tracking'", 0.0, 1e4, lambda v: v > 0,
           "0 < value <= 10000", live=True),
+    Param("tracking_gap_share", defaults.TRACKING_GAP_SHARE, "the target moves when the "
+          "target-motion estimate exceeds tracking_rate plus this share of the camera's own "
+          "feature rate (a model gap's false estimate follows the arm's motion); 0 = "
+          "tracking_rate alone", 0.0, 0.9, live=True),
     Param("tracking_gain", defaults.TRACKING_GAIN, "IBVS gain (1/s) while the target moves (the "
           "target-motion estimate above tracking_rate); 0 = gain throughout", 0.0, 100.0,
           expect="0 <= value <= 100", live=True),

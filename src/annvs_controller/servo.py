@@ -268,9 +268,9 @@ class Servo:
         e = feature_error(frame.uv, star.uv)
         q_frame = self.q_at(stamp)
         e_dot = self._target_term(frame, e, q_frame, dt)
-        rate = self._moving(dt)
+        rate, moving = self._moving(dt)
         p = self.params
-        gain = p.tracking_gain if p.tracking_gain and rate > p.tracking_rate else None
+        gain = p.tracking_gain if p.tracking_gain and moving else None
         obs = Observation(frame.uv, star.uv, frame.depth, star.depth, q, dq_prev, dt, e_dot,
                           gain)
         result = self._law_step(obs, now)
@@ -283,12 +283,13 @@ class Servo:
         e_norm = math.sqrt(e @ e)
         code = StatusCode.SERVOING
         if e_norm < p.converge_threshold:
-            code = StatusCode.TRACKING if rate > p.tracking_rate else StatusCode.CONVERGED
+            code = StatusCode.TRACKING if moving else StatusCode.CONVERGED
         values = self._values(e_norm, stamp, (time.perf_counter() - start) * 1e6,
                               {**result.values, "source": result.source})
         if result.reason:
             values["reason"] = result.reason
         values["target_rate_px_s"] = rate
+        values["target_moving"] = float(moving)
         if gain is not None:
             values["gain"] = gain
         return Command(result.qd, q, Status(code, "", values), stamp)
@@ -326,7 +327,10 @@ class Servo:
                      dt: float) -> np.ndarray | None:
         """∂ê/∂t (``tracking``) plus the integral term, px/s, or None when both are off; ``q``
         is the arm's q at the frame's stamp, ``dt`` the time since the last frame served (0 for
-        the first)."""
+        the first). The own-motion change since the last frame is the law's Eq. 2 at the two
+        frames' mean features, depths and q (the midpoint rule: at the frame's end q its error
+        grows with the joint change and reads as a moving target in a still target's
+        transient)."""
         p = self.params
         if not p.target_compensation and p.integral_gain == 0:
             return None
@@ -335,15 +339,16 @@ class Servo:
             de_own = None
             if dt > MAX_GAP:
                 self.estimator.reset()
-                self._rate_avg = None
+                self._rate_avg = self._own_avg = None
             elif self.frame_prev is not None and q is not None and \
                     self.q_frame_prev is not None:  # the camera's own motion since the last frame
                 motion = getattr(self.law, "feature_motion", None)  # its model of Eq. 2
                 if motion is not None:
                     de_own = motion(0.5 * (frame.uv + self.frame_prev.uv),
-                                    0.5 * (frame.depth + self.frame_prev.depth), q,
-                                    q - self.q_frame_prev)
+                                    0.5 * (frame.depth + self.frame_prev.depth),
+                                    0.5 * (q + self.q_frame_prev), q - self.q_frame_prev)
             out += self.estimator.update(e, de_own, dt)
+            self._own_rate = de_own / dt if de_own is not None and dt > 0 else np.zeros_like(e)
         if p.integral_gain > 0:
             self.integral += e * dt
             term = p.integral_gain * self.integral
@@ -354,17 +359,26 @@ class Servo:
             out += term
         return out
 
-    def _moving(self, dt: float) -> float:
-        """‖∂ê/∂t‖ averaged over ``TRACKING_WINDOW`` (px/s): whether the target moves, above the
-        noise of the frame-to-frame estimate (σ = 0.5 px gives ~25 px/s unaveraged, ~5 px/s
-        averaged)."""
+    def _moving(self, dt: float) -> tuple[float, bool]:
+        """‖∂ê/∂t‖ averaged over ``TRACKING_WINDOW`` (px/s), and whether the target moves: that
+        average above ``tracking_rate`` (the noise of the frame-to-frame estimate: σ = 0.5 px
+        gives ~25 px/s unaveraged, ~5 px/s averaged) plus ``tracking_gap_share`` of the
+        camera's own feature rate averaged alike. A model gap (a miscalibrated camera, the
+        network's error) reads as target motion that follows the arm's own motion and is a
+        fraction of it; a target the camera follows moves the features as fast as the camera's
+        motion moves them back."""
         if not self.estimator.rate.size:
-            return 0.0
+            return 0.0, False
         if self._rate_avg is None or not dt > 0:
-            self._rate_avg = self.estimator.rate.copy()
+            self._rate_avg, self._own_avg = self.estimator.rate.copy(), self._own_rate.copy()
         else:
-            self._rate_avg += dt / (TRACKING_WINDOW + dt) * (self.estimator.rate - self._rate_avg)
-        return math.sqrt(self._rate_avg @ self._rate_avg)
+            w = dt / (TRACKING_WINDOW + dt)
+            self._rate_avg += w * (self.estimator.rate - self._rate_avg)
+            self._own_avg += w * (self._own_rate - self._own_avg)
+        rate, own = math.sqrt(self._rate_avg @ self._rate_avg), math.sqrt(
+            self._own_avg @ self._own_avg)
+        p = self.params
+        return rate, rate > p.tracking_rate + p.tracking_gap_share * own
 
     def _forget(self) -> None:
         """Drop Δq_{k-1}, the target-motion estimate and the integral (a reset)."""
@@ -372,6 +386,8 @@ class Servo:
         self.estimator.reset()
         self.integral = 0.0
         self._rate_avg: np.ndarray | None = None
+        self._own_avg: np.ndarray | None = None
+        self._own_rate = np.zeros(0)  # the own-motion feature rate of the last frame, px/s
 
     def hold(self, code: StatusCode, now: float, reason: str = "") -> Command:
         """Zero joint velocity with the reason; the next step starts Δq_{k-1} afresh (the

@@ -21,16 +21,16 @@ from annvs_vision.camera import CentralCamera
 
 
 def warm() -> float:
-    """Servo 0.2 s of the default scenario with the Jacobian law and the shipped ANN (with the
-    node's default corrections, and alone), and drive the simulator at full speed (its torque
-    saturation); the wall time it took (s)."""
+    """Servo 0.2 s of the default scenario with the Jacobian law and the shipped ANN (alone, the
+    node's default, and with corrections against the forward model), and drive the simulator
+    at full speed (its torque saturation); the wall time it took (s)."""
     from annvs_controller.ann import MLP, SHIPPED_MODEL
 
     start = time.perf_counter()
     robot, camera = Puma560(), CentralCamera()
     mlp = MLP.load(SHIPPED_MODEL)
-    for params in (ServoParams(law="jacobian"), ServoParams(law="ann"),
-                   ServoParams(law="ann", ann_refine=0)):  # the network alone: its own Eq. 2
+    for params in (ServoParams(law="jacobian"), ServoParams(law="ann"),  # alone: its own Eq. 2
+                   ServoParams(law="ann", ann_refine=2)):  # corrected by the forward model
         run_episode(default_scenario(robot), make_law(params, robot, camera, mlp),
                     max_time=0.2, params=params, until_converged=False)
     sim = Simulator(robot)
