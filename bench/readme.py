@@ -44,7 +44,7 @@ class Headline:
     command: str = ""
 
 
-ANN_BENCH = ".venv/bin/annvs-bench --starts 200 --laws jacobian --refine 0"
+ANN_BENCH = ".venv/bin/annvs-bench --starts 200"
 HEADLINES = (
     Headline("Control step: Jacobian law ÷ ViSP 3.5's joint step", "peers/control_step",
              "joint-space law: ViSP `EYEINHAND_L_cVe_eJe` vs `JacobianLaw.step` (compiled)",
@@ -60,13 +60,13 @@ HEADLINES = (
              "latency p99 (ms)", "< 2"),
     Headline("Jacobian law: envelope starts converged", "accuracy/convergence", "1000",
              "converged", "≥ 99.5 %"),
-    Headline("Workspace mix: Jacobian law success", "## ANN vs Jacobian law",
+    Headline("Workspace mix: Jacobian law success", "## The network alone by default",
              "workspace | jacobian", "success", "—", ANN_BENCH),
-    Headline("Workspace mix: ANN law success (the network alone)", "## ANN vs Jacobian law",
+    Headline("Workspace mix: ANN law success (the network alone)", "## The network alone by default",
              "workspace | ann r0", "success", "Jacobian's − 1 point", ANN_BENCH),
-    Headline("Moving target: ANN law success (the network alone)", "## ANN vs Jacobian law",
+    Headline("Moving target: ANN law success (the network alone)", "## The network alone by default",
              "moving target | ann r0", "success", "Jacobian's − 1 point", ANN_BENCH),
-    Headline("Wide starts: ANN law success (the network alone)", "## ANN vs Jacobian law",
+    Headline("Wide starts: ANN law success (the network alone)", "## The network alone by default",
              "wide starts | ann r0", "success", "Jacobian's − 1 point", ANN_BENCH),
     Headline("Training patterns (`annvs-dataset`, 2 workers): episodes/min", "patterns/throughput",
              "this code", "episodes/min", "≥ 1500"),
