@@ -45,6 +45,7 @@ class Headline:
 
 
 ANN_BENCH = ".venv/bin/annvs-bench --starts 200"
+ANN_SECTION = "## The network alone by default"
 HEADLINES = (
     Headline("Control step: Jacobian law ÷ ViSP 3.5's joint step", "peers/control_step",
              "joint-space law: ViSP `EYEINHAND_L_cVe_eJe` vs `JacobianLaw.step` (compiled)",
@@ -60,13 +61,13 @@ HEADLINES = (
              "latency p99 (ms)", "< 2"),
     Headline("Jacobian law: envelope starts converged", "accuracy/convergence", "1000",
              "converged", "≥ 99.5 %"),
-    Headline("Workspace mix: Jacobian law success", "## The network alone by default",
+    Headline("Workspace mix: Jacobian law success", ANN_SECTION,
              "workspace | jacobian", "success", "—", ANN_BENCH),
-    Headline("Workspace mix: ANN law success (the network alone)", "## The network alone by default",
+    Headline("Workspace mix: ANN law success (the network alone)", ANN_SECTION,
              "workspace | ann r0", "success", "Jacobian's − 1 point", ANN_BENCH),
-    Headline("Moving target: ANN law success (the network alone)", "## The network alone by default",
+    Headline("Moving target: ANN law success (the network alone)", ANN_SECTION,
              "moving target | ann r0", "success", "Jacobian's − 1 point", ANN_BENCH),
-    Headline("Wide starts: ANN law success (the network alone)", "## The network alone by default",
+    Headline("Wide starts: ANN law success (the network alone)", ANN_SECTION,
              "wide starts | ann r0", "success", "Jacobian's − 1 point", ANN_BENCH),
     Headline("Training patterns (`annvs-dataset`, 2 workers): episodes/min", "patterns/throughput",
              "this code", "episodes/min", "≥ 1500"),
