@@ -346,11 +346,15 @@ def test_fused_step_equals_reference_step(model, refine, gain, small_model, fact
             assert a.values == b.values
 
 
+FLOOR = 1e-5  # relative Δq error below which the corrections meet the teacher's own differences
+
+
 def test_each_correction_shrinks_the_error_to_the_jacobian_law(patterns, robot, camera):
     """The shipped network alone is a few tenths of a % off the Jacobian law's Δq; each
     correction against the forward model (``model_residual``) cuts that error (at least 10x for
-    the first: it squares the relative error), so the law follows Eq. 12 closely at any state
-    the network knows."""
+    the first: it squares the relative error) down to the floor where the corrected law and its
+    teacher still differ (~2e-6 with the shipped model, which two corrections reach after one),
+    so the law follows Eq. 12 closely at any state the network knows."""
     rows = slice(0, None, 7)
     teacher = patterns.Y[rows]
     err = []
@@ -366,7 +370,7 @@ def test_each_correction_shrinks_the_error_to_the_jacobian_law(patterns, robot, 
         err.append(np.median(np.linalg.norm(np.array(dq) - teacher, axis=1)
                              / np.linalg.norm(teacher, axis=1)))
     assert 1e-4 < err[0] < 0.05, err  # the network alone: a few tenths of a %
-    assert err[1] < 0.1 * err[0] and err[2] < err[1], err
+    assert err[1] < 0.1 * err[0] and err[2] < max(err[1], FLOOR), err
 
 
 def test_at_another_gain_the_network_follows_the_jacobian_law_at_that_gain(patterns, robot,
