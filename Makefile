@@ -10,9 +10,9 @@ $(PY):
 
 $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test,interfaces,ray]'
+	$(PY) -m pip install --quiet -e '.[test,interfaces,ray,train]'
 	$(MAKE) interfaces
-	$(PY) -m annvs_controller.warm
+	$(PY) -m annvs.warm
 	touch $(STAMP)
 
 # Interface packages PyPI has no wheel for (tf2_msgs), built with the rosidl wheels into .venv

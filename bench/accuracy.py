@@ -18,9 +18,9 @@ import numpy as np
 from report import Report, add_json_argument
 from tqdm import tqdm
 
-from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw
-from annvs_controller.scenarios import random_scenario
+from annvs_scenarios.episodes import run_episode
+from annvs_scenarios.scenarios import random_scenario
 from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera

@@ -2,10 +2,10 @@
 
     .venv/bin/python bench/ann_eval.py [--starts 200] [--model models/ann.safetensors] [--json F]
 
-Same as ``annvs-bench``; see ``annvs_controller.evaluate`` for the families and metrics.
+Same as ``annvs-bench``; see ``annvs_learning.evaluate`` for the families and metrics.
 """
 
-from annvs_controller.evaluate import main
+from annvs_learning.evaluate import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

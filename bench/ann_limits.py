@@ -29,9 +29,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from annvs_controller import dataset, factors
-from annvs_controller.ann import MLP, SHIPPED_MODEL
+from annvs_controller.ann import E_SLICE, EDOT_SLICE, MLP, Q_SLICE, S_SLICE, SHIPPED_MODEL
 from annvs_controller.laws import dls_inverse
+from annvs_learning import dataset, factors
 
 
 def errors(dq: np.ndarray, p: dataset.Patterns, runs: np.ndarray | None = None) -> dict:
@@ -48,11 +48,11 @@ def errors(dq: np.ndarray, p: dataset.Patterns, runs: np.ndarray | None = None) 
 
 
 def rows(model: MLP, p: dataset.Patterns, noisy: np.ndarray) -> dict:
-    J, L = factors.factor_targets(p.X[:, 32:38], p.X[:, :16], p.Z)
+    J, L = factors.factor_targets(p.X[:, Q_SLICE], p.X[:, S_SLICE], p.Z)
     A, B = dls_inverse(J.reshape(-1, 6, 6), *model.dls), factors.depth_free_b(L)
-    An = dls_inverse(model.jacobe(p.X[:, 32:38]), *model.dls)
-    Bn = model.b(p.X[:, :16])
-    z = p.X[:, 16:32] + p.X[:, 44:60] / model.gain
+    An = dls_inverse(model.jacobe(p.X[:, Q_SLICE]), *model.dls)
+    Bn = model.b(p.X[:, S_SLICE])
+    z = p.X[:, E_SLICE] + p.X[:, EDOT_SLICE] / model.gain
 
     def dq(a, b, zz=z):
         return np.einsum("nij,njk,nk->ni", a, b, zz)
@@ -108,13 +108,13 @@ def depth_rows(model: MLP, p: dataset.Patterns, sigma: float) -> dict:
     from annvs_vision.target import box_points
 
     camera, points = CentralCamera(), box_points().T.astype(float)
-    s = p.X[:, :16]
+    s = p.X[:, S_SLICE]
     poses = [pnp(uv, camera.K, points) for uv in s.reshape(len(s), -1, 2)]
     Zp = np.array([cv2.Rodrigues(rv)[0][2] @ points.T + tv[2] for rv, tv in poses])
-    J, _ = factors.factor_targets(p.X[:, 32:38], s, p.Z)
-    _, Lp = factors.factor_targets(p.X[:, 32:38], s, Zp)
+    J, _ = factors.factor_targets(p.X[:, Q_SLICE], s, p.Z)
+    _, Lp = factors.factor_targets(p.X[:, Q_SLICE], s, Zp)
     A = dls_inverse(J.reshape(-1, 6, 6), *model.dls)
-    z = p.X[:, 16:32] + p.X[:, 44:60] / model.gain
+    z = p.X[:, E_SLICE] + p.X[:, EDOT_SLICE] / model.gain
     bound = depth_bounds(poses[::10], sigma, camera, points)
     return {"Cramér–Rao bound, focal known": bound[6],
             "Cramér–Rao bound, focal unknown": bound[7],

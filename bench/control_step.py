@@ -19,16 +19,18 @@ from report import Report, add_json_argument
 
 from annvs_controller.ann import (
     B_DAMPING,
+    Q_SLICE,
+    S_SLICE,
     SHIPPED_MODEL,
     ANNLaw,
     augmented_error,
     jacobe_features,
     pattern_input,
-    torch_mlp,
 )
-from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, LawStep, Observation
-from annvs_controller.scenarios import default_scenario
+from annvs_learning.nets import torch_mlp
+from annvs_scenarios.episodes import run_episode
+from annvs_scenarios.scenarios import default_scenario
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 
@@ -79,7 +81,7 @@ def time_torch(ann: ANNLaw, xs: list[np.ndarray], repeat: int) -> np.ndarray:
     gain, lam_dt = ann.mlp.gain, ann.mlp.lam_dt
     W, W_L = (torch.from_numpy(ann.mlp.tensors[k]) for k in ("a.W", "b.L"))
     damping = B_DAMPING * torch.eye(6, dtype=torch.float64)
-    items = [(torch.from_numpy(jacobe_features(x[32:38])), torch.from_numpy(x[:16]),
+    items = [(torch.from_numpy(jacobe_features(x[Q_SLICE])), torch.from_numpy(x[S_SLICE]),
               torch.from_numpy(augmented_error(x, gain))) for x in xs]
 
     def step(item):

@@ -28,8 +28,9 @@ from pathlib import Path
 
 from annvs.run_all import RECORDER_NICE
 from annvs_bag.bagfile import BagReader
-from annvs_msgs_py import launch, topics
+from annvs_msgs_py import topics
 from annvs_msgs_py.cdr import header_stamp_ns
+from annvs_rclpy import launch
 
 COMMAND = topics.resolve(topics.JOINT_COMMAND)  # the recorder matches absolute names
 

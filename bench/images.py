@@ -24,9 +24,10 @@ from loop import start_image_reader, stop_image_reader
 from rclpy.serialization import deserialize_message
 
 from annvs_bag.bagfile import BagReader
-from annvs_msgs_py import convert, launch, topics
+from annvs_msgs_py import convert, topics
 from annvs_msgs_py.schemas import message_class
 from annvs_msgs_py.status import StatusCode
+from annvs_rclpy import launch
 
 ROOT = Path(__file__).resolve().parent.parent
 LATE = (StatusCode.OLD_FEATURES, StatusCode.STALE_FEATURES, StatusCode.STALE_JOINT_STATES)

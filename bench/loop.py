@@ -33,9 +33,10 @@ from pathlib import Path
 import numpy as np
 from report import Report, add_json_argument
 
-from annvs_controller.scenarios import default_scenario
-from annvs_msgs_py import convert, launch, qos, topics
+from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.poses import xyz_rpy
+from annvs_rclpy import launch
+from annvs_scenarios.scenarios import default_scenario
 
 IMAGE_READER = """
 import rclpy
@@ -63,8 +64,8 @@ from geometry_msgs.msg import PolygonStamped
 from sensor_msgs.msg import JointState
 from annvs_msgs_py import convert, qos, topics
 from rclpy.node import Node
-from annvs_msgs_py.spin import spin_node
-from annvs_msgs_py.threads import ServedApart
+from annvs_rclpy.spin import spin_node
+from annvs_rclpy.threads import ServedApart
 
 class Echo(Node):
     def __init__(self):
@@ -105,8 +106,8 @@ def stop_image_reader(proc: subprocess.Popen) -> int:
 
 def ros_free_compute(rate: float, seconds: float) -> float:
     """Median ``Servo.step`` time (µs) of the default scenario without ROS, as the node runs it."""
-    from annvs_controller.episodes import run_episode
     from annvs_controller.laws import JacobianLaw
+    from annvs_scenarios.episodes import run_episode
     from annvs_sim.puma560 import Puma560
     from annvs_vision.camera import CentralCamera
 

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from report import Report, add_json_argument
 
-from annvs_controller import dataset
+from annvs_learning import dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,7 +35,7 @@ def run(args: list[str], out: Path, pythonpath: Path | None = None) -> tuple[flo
     env = dict(os.environ)
     if pythonpath is not None:
         env["PYTHONPATH"] = str(pythonpath)
-    cmd = [sys.executable, "-m", "annvs_controller.dataset"]
+    cmd = [sys.executable, "-m", "annvs_learning.dataset"]
     res = subprocess.run([*cmd, *args, "--out", str(out), "--no-progress"], env=env,
                          check=True, capture_output=True, text=True)
     with np.load(out, allow_pickle=False) as z:

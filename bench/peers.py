@@ -30,9 +30,9 @@ from report import Report, add_json_argument
 
 from annvs_controller.ann import SHIPPED_MODEL, ANNLaw
 from annvs_controller.epipolar_law import EpipolarLaw
-from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, Observation, ibvs_velocity
-from annvs_controller.scenarios import default_scenario
+from annvs_scenarios.episodes import run_episode
+from annvs_scenarios.scenarios import default_scenario
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 

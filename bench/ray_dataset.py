@@ -21,11 +21,11 @@ import sys
 import numpy as np
 from report import Report, add_json_argument
 
-from annvs_controller import dataset
+from annvs_learning import dataset
 
 CHILD = """
 import json, sys, time
-from annvs_controller import dataset
+from annvs_learning import dataset
 engine, workers, start, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
 t0 = time.perf_counter()
 if engine == "ray":

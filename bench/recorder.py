@@ -24,7 +24,7 @@ from pathlib import Path
 from report import Report, add_json_argument
 
 from annvs_bag.bagfile import BagReader
-from annvs_msgs_py import launch
+from annvs_rclpy import launch
 
 NAMES = [f"joint{i}" for i in range(1, 7)]
 

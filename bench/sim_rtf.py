@@ -54,7 +54,7 @@ def _sim_run(scenario: str, seconds: float) -> tuple[float, float]:
 
 def node_rate(params: dict, seconds: float) -> tuple[float, float]:
     """(/joint_states per wall second, sim seconds per wall second) of a running annvs-sim."""
-    from annvs_msgs_py import launch
+    from annvs_rclpy import launch
 
     env = launch.ros_env(launch.held_domain_id())
     os.environ.update(env)

@@ -22,10 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from annvs_controller.scenarios import default_scenario
-from annvs_msgs_py import launch, topics
+from annvs_msgs_py import topics
 from annvs_msgs_py.cdr import header_stamp_ns
 from annvs_msgs_py.poses import xyz_rpy
+from annvs_rclpy import launch
+from annvs_scenarios.scenarios import default_scenario
 
 FRAME_RATE = 50.0  # camera rate, Hz of sim time
 

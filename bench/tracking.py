@@ -27,11 +27,11 @@ import numpy as np
 
 from annvs_controller.ann import MAX_REFINE, SHIPPED_MODEL, ANNLaw
 from annvs_controller.epipolar_law import EpipolarLaw
-from annvs_controller.episodes import run_episode, scenario_scene
 from annvs_controller.laws import JacobianLaw
 from annvs_controller.params import ServoParams
-from annvs_controller.scenarios import random_scenario
 from annvs_msgs_py.defaults import ANN_REFINE, TRACKING_GAIN
+from annvs_scenarios.episodes import run_episode, scenario_scene
+from annvs_scenarios.scenarios import random_scenario
 from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera

@@ -1,6 +1,7 @@
 """Fixtures for tests that run real ROS 2 processes in an isolated graph.
 
-Each ``ros`` fixture gets its own ROS_DOMAIN_ID (reserved: ``launch.reserved_domain_id``),
+The test process sets its ROS environment at start (``environment.setup``). Each ``ros``
+fixture gets its own ROS_DOMAIN_ID (reserved: ``launch.reserved_domain_id``),
 localhost-only discovery and annvs's Fast DDS profile (fastdds.xml), an rclpy node in the test
 process on that domain, and a launcher
 whose children are stopped (SIGINT, SIGTERM, SIGKILL) when the test ends.
@@ -16,7 +17,9 @@ from pathlib import Path
 
 import pytest
 
-from annvs_msgs_py import launch
+from annvs_rclpy import environment, launch
+
+environment.setup()  # the test process's ROS environment, as every annvs process sets it
 
 
 class RosGraph:

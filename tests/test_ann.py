@@ -8,26 +8,31 @@ import numpy as np
 import pytest
 from safetensors.numpy import load_file, save_file
 
-from annvs_controller import dataset, factors, train
 from annvs_controller.ann import (
     B_DAMPING,
+    DQ_PREV_SLICE,
+    E_SLICE,
+    EDOT_SLICE,
     MLP,
     N_INPUTS,
+    Q_SLICE,
+    S_SLICE,
     SHIPPED_MODEL,
     ANNLaw,
     interaction_features,
     pattern_input,
     roll_canonical,
     save_model,
-    torch_mlp,
 )
-from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, Observation, dls_inverse
 from annvs_controller.params import ServoParams
-from annvs_controller.scenarios import default_scenario
 from annvs_controller.servo import make_law
+from annvs_learning import dataset, factors, train
+from annvs_learning.nets import torch_mlp
 from annvs_msgs_py.status import StatusCode
 from annvs_msgs_py.topics import CAMERA_FRAME
+from annvs_scenarios.episodes import run_episode
+from annvs_scenarios.scenarios import default_scenario
 from annvs_vision.camera import CentralCamera
 
 SMALL = train.TrainConfig(hidden=(32, 32), epochs=120, batch=256, patience=20, seed=0)
@@ -110,8 +115,8 @@ def test_model_file_round_trips_and_numpy_matches_torch(small_model, patterns):
     x = patterns.X[::97]
     with torch.no_grad():
         M = net(torch.tensor((x - t["x_mean"]) / t["x_std"])).numpy().reshape(-1, 6, 16)
-    z = x[:, 16:32] + x[:, 44:60] / dataset.GAIN  # e + de/dt / λ, what M(x) multiplies
-    ref = t["y_std"] * np.einsum("kij,kj->ki", M, z / t["x_std"][16:32])
+    z = x[:, E_SLICE] + x[:, EDOT_SLICE] / dataset.GAIN  # e + de/dt / λ, what M(x) multiplies
+    ref = t["y_std"] * np.einsum("kij,kj->ki", M, z / t["x_std"][E_SLICE])
     np.testing.assert_allclose(mlp(x), ref, rtol=1e-5, atol=1e-9)
     np.testing.assert_allclose(mlp(x[3]), ref[3], rtol=1e-5, atol=1e-9)
 
@@ -186,8 +191,8 @@ def test_non_finite_input_holds(small_model, robot, camera, default_obs):
 def test_command_never_exceeds_saturation(small_model, robot, camera, patterns):
     law = ANNLaw.load(small_model[0], robot, camera, max_joint_velocity=0.05)
     for x in patterns.X[::50]:
-        obs = Observation(x[:16].reshape(8, 2).T, (x[:16] - x[16:32]).reshape(8, 2).T,
-                          np.ones(8), np.ones(8), x[32:38], x[38:44], 0.02, x[44:])
+        obs = Observation(x[S_SLICE].reshape(8, 2).T, (x[S_SLICE] - x[E_SLICE]).reshape(8, 2).T,
+                          np.ones(8), np.ones(8), x[Q_SLICE], x[DQ_PREV_SLICE], 0.02, x[EDOT_SLICE])
         qd = law.step(obs).qd
         assert np.all(np.isfinite(qd)) and np.all(np.abs(qd) <= 0.05 + 1e-12)
 
@@ -205,9 +210,9 @@ def test_pattern_input_is_eq15_order(default_obs):
     assert x.shape == (N_INPUTS,) == (60,)
     assert x[0] == default_obs.uv[0, 0] and x[1] == default_obs.uv[1, 0]
     assert x[16] == default_obs.uv[0, 0] - default_obs.uv_star[0, 0]
-    np.testing.assert_array_equal(x[32:38], default_obs.q)
-    np.testing.assert_array_equal(x[38:44], np.arange(6.0))
-    np.testing.assert_array_equal(x[44:], np.arange(16.0) + 100)  # the target-motion term
+    np.testing.assert_array_equal(x[Q_SLICE], default_obs.q)
+    np.testing.assert_array_equal(x[DQ_PREV_SLICE], np.arange(6.0))
+    np.testing.assert_array_equal(x[EDOT_SLICE], np.arange(16.0) + 100)  # the target-motion term
     zero = pattern_input(default_obs.uv, default_obs.uv_star, default_obs.q, np.arange(6.0))
     assert not zero[44:].any()
 
@@ -217,9 +222,9 @@ def test_jacobian_law_factors_exactly_into_the_two_targets(patterns):
     (J_θ⁻¹ damped as the law's DLS)."""
     rows = slice(0, None, 13)
     X, Z = patterns.X[rows], patterns.Z[rows]
-    J, L = factors.factor_targets(X[:, 32:38], X[:, :16], Z)
+    J, L = factors.factor_targets(X[:, Q_SLICE], X[:, S_SLICE], Z)
     A = dls_inverse(J.reshape(-1, 6, 6), JacobianLaw.eps, JacobianLaw.lam_max)
-    z = X[:, 16:32] + X[:, 44:60] / dataset.GAIN
+    z = X[:, E_SLICE] + X[:, EDOT_SLICE] / dataset.GAIN
     dq = np.einsum("nij,njk,nk->ni", A, factors.depth_free_b(L), z)
     np.testing.assert_allclose(dq, patterns.Y[rows], rtol=1e-9, atol=1e-13)
 
@@ -233,7 +238,7 @@ def test_extra_states_are_the_familys_then_the_extra_families_from_their_own_see
     runs, _ = dataset.build(range(4_000_000, 4_000_002), dataset.Config(family="large roll"), 1,
                             False)
     assert len(runs.X) > 20
-    for got, a, b, c in zip((q, s, Z), own, roll, (runs.X[:, 32:38], runs.X[:, :16], runs.Z),
+    for got, a, b, c in zip((q, s, Z), own, roll, (runs.X[:, Q_SLICE], runs.X[:, S_SLICE], runs.Z),
                             strict=True):
         np.testing.assert_array_equal(got, np.vstack([a, b, c]))
     # a family through another camera takes none of them: its network is taught one camera
@@ -283,15 +288,15 @@ def test_factored_model_matches_torch_and_is_reproducible(factored, patterns, ro
     net.load_state_dict({f"{2 * (i - 1)}.{k}": torch.tensor(t[f"b.{w}{i}"])
                          for i in (1, 2, 3) for w, k in (("W", "weight"), ("b", "bias"))})
     with torch.no_grad():
-        s = roll_canonical(x[:, :16], np.array(CentralCamera().pp))
+        s = roll_canonical(x[:, S_SLICE], np.array(CentralCamera().pp))
         rho = net(torch.tensor((s - t["b.in_mean"]) / t["b.in_std"])).numpy()
     rho = rho * t["b.out_scale"] + t["b.out_mean"]  # the inverse depths, then Eq. 14's L̂
-    L = (interaction_features(x[:, :16], rho) @ t["b.L"].T).reshape(-1, 16, 6)
+    L = (interaction_features(x[:, S_SLICE], rho) @ t["b.L"].T).reshape(-1, 16, 6)
     Lt = np.swapaxes(L, 1, 2)
     B = -dataset.GAIN * dataset.FRAME_DT * np.linalg.solve(Lt @ L + B_DAMPING * np.eye(6), Lt)
-    J = np.array([robot.jacobe(qi, CAMERA_FRAME) for qi in x[:, 32:38]])
+    J = np.array([robot.jacobe(qi, CAMERA_FRAME) for qi in x[:, Q_SLICE]])
     assert np.linalg.svd(J, compute_uv=False).min() > t["a.dls"][0]  # the undamped inverse
-    z = x[:, 16:32] + x[:, 44:60] / dataset.GAIN
+    z = x[:, E_SLICE] + x[:, EDOT_SLICE] / dataset.GAIN
     ref = np.linalg.solve(J, np.einsum("njk,nk->nj", B, z)[..., None])[..., 0]
     mlp = MLP.load(path)
     np.testing.assert_allclose(mlp(x), ref, rtol=1e-9, atol=1e-15)
@@ -312,9 +317,9 @@ def pattern_obs(patterns, rows) -> list[Observation]:
     """The observations the patterns' inputs and depths were made of."""
     out = []
     for x, z in zip(patterns.X[rows], patterns.Z[rows], strict=True):
-        s = x[:16].reshape(8, 2).T
-        out.append(Observation(s, s - x[16:32].reshape(8, 2).T, z, z, x[32:38], x[38:44], 0.02,
-                               x[44:60]))
+        s = x[S_SLICE].reshape(8, 2).T
+        out.append(Observation(s, s - x[E_SLICE].reshape(8, 2).T, z, z, x[Q_SLICE],
+                               x[DQ_PREV_SLICE], 0.02, x[EDOT_SLICE]))
     return out
 
 

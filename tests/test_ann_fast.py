@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from annvs_controller import kernels
-from annvs_controller.ann import MLP, SHIPPED_MODEL, ANNLaw
+from annvs_controller.ann import MLP, SHIPPED_MODEL, ANNLaw, FactoredMLP
 from annvs_controller.laws import JacobianLaw, Observation
 from annvs_msgs_py.status import StatusCode
 from annvs_sim.puma560 import Puma560
@@ -110,8 +110,8 @@ def test_learned_jacobian_is_the_arms_and_its_kernels_equal_their_twins():
     ``jacobe_features``); the compiled features and DLS inverse equal their numpy twins, the
     damped branch (σ_min < ε) included."""
     from annvs_controller.ann import jacobe_features
-    from annvs_controller.factors import fit_jacobe
     from annvs_controller.laws import dls_inverse
+    from annvs_learning.factors import fit_jacobe
     from annvs_msgs_py.topics import CAMERA_FRAME
 
     rng = np.random.default_rng(24)
@@ -143,8 +143,8 @@ def test_learned_interaction_is_eq14_for_any_pinhole_camera_and_its_kernel_equal
     principal point too (each point's block is exactly linear in its 9 features); the compiled
     ``interaction`` and ``factors`` equal ``MLP.interaction`` and ``MLP.factors_at``, and B from
     the exact depths is -λ·dt·L⁺."""
-    from annvs_controller import dataset, factors
-    from annvs_controller.ann import MLP, interaction_features
+    from annvs_controller.ann import interaction_features
+    from annvs_learning import dataset, factors
 
     q, s, Z = dataset.synthetic_states(range(5_000_000, 5_000_005), "workspace", 100)
     for camera in (CAMERA, CAMERA.miscalibrated(0.9, (20.0, -35.0))):
@@ -161,11 +161,11 @@ def test_learned_interaction_is_eq14_for_any_pinhole_camera_and_its_kernel_equal
          "b.W3": np.zeros((8, 12)), "b.b3": np.zeros(8), "b.in_mean": s.mean(0),
          "b.in_std": s.std(0), "b.out_mean": np.zeros(8), "b.out_scale": np.ones(8),
          "x_min": np.zeros(60), "x_max": np.ones(60)}
-    exact = MLP({**t, "b.b3": 1 / Z[0]}, "factored", 0.02, 2.0)  # ρ̂ = the true 1/Z at s[0]
+    exact = FactoredMLP({**t, "b.b3": 1 / Z[0]}, 0.02, 2.0)  # ρ̂ = the true 1/Z at s[0]
     np.testing.assert_allclose(exact.b(s[0]), factors.depth_free_b(L[None, 0])[0],
                                rtol=1e-9, atol=1e-9 * np.abs(exact.b(s[0])).max())
     t["b.W3"] = rng.normal(0, 0.1, (8, 12))
-    mlp = MLP({**t, "b.out_mean": 1 / Z.mean(0)}, "factored", 0.02, 2.0)
+    mlp = FactoredMLP({**t, "b.out_mean": 1 / Z.mean(0)}, 0.02, 2.0)
     net, shapes = mlp.packed()
     rho = mlp.depths(s[7])
     np.testing.assert_allclose(kernels.interaction(s[7], rho, mlp.tensors["b.L"].T.copy()),
@@ -183,8 +183,8 @@ def test_roll_canonical_features_are_those_of_any_roll_and_its_kernel_equals_its
     model with ``b.roll`` reads the same depths from both; point 1 ends level with the
     centroid; the compiled twin equals it, with the roll and without (s as it is), and where
     point 1 sits on the centroid."""
-    from annvs_controller import dataset
     from annvs_controller.ann import roll_canonical
+    from annvs_learning import dataset
 
     _, s, _ = dataset.synthetic_states(range(5_000_000, 5_000_004), "large roll", 50)
     pp = np.array(CAMERA.pp)
@@ -199,7 +199,7 @@ def test_roll_canonical_features_are_those_of_any_roll_and_its_kernel_equals_its
     assert np.all(p[:, 0, 0] > p[:, :, 0].mean(1))
     np.testing.assert_array_equal(roll_canonical(s, None), s)
     t = MLP.load(SHIPPED_MODEL).tensors
-    mlp = MLP({**t, "b.roll": pp}, "factored", 0.02, 2.0)
+    mlp = FactoredMLP({**t, "b.roll": pp}, 0.02, 2.0)
     np.testing.assert_allclose(mlp.depths(rolled), mlp.depths(s), rtol=1e-9)
     centred = np.round(s[0]).reshape(8, 2)  # whole pixels: the centroid below is exact
     centred[0], centred[7] = (300.0, 200.0), 7 * np.array([300.0, 200.0]) - centred[1:7].sum(0)

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from annvs_bag.bagfile import BagWriter
-from annvs_msgs_py import launch
+from annvs_rclpy import launch
 
 ROOT = Path(__file__).resolve().parents[1]
 NOT_FINITE = r"parameter 'rate' = (nan|inf): expected .*<= value <="
@@ -67,8 +67,8 @@ SIM, CAMERA = _node("annvs_sim.node", "annvs-sim"), _node("annvs_vision.node", "
 RECORD, REPLAY = _node("annvs_bag.record", "annvs-record"), _node("annvs_bag.replay",
                                                                    "annvs-replay")
 INFO, PLOT = _cli("annvs_bag.info"), _cli("annvs_bag.plot")
-DATASET, TRAIN = _cli("annvs_controller.dataset"), _cli("annvs_controller.train")
-BENCH = _cli("annvs_controller.evaluate")
+DATASET, TRAIN = _cli("annvs_learning.dataset"), _cli("annvs_learning.train")
+BENCH = _cli("annvs_learning.evaluate")
 
 ROS = "--ros-args"
 ROWS = [  # (id, main, argv, what the message must name)

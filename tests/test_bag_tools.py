@@ -18,7 +18,8 @@ from sensor_msgs.msg import JointState
 from annvs_bag.bagfile import BagWriter
 from annvs_bag.info import describe
 from annvs_bag.plot import error_series, load
-from annvs_msgs_py import launch, qos, schemas, topics
+from annvs_msgs_py import qos, schemas, topics
+from annvs_rclpy import launch
 
 STEPS = 60
 POLY = "geometry_msgs/msg/PolygonStamped"

@@ -12,9 +12,9 @@ import time
 from pathlib import Path
 
 from annvs_bag.bridge import ANNOTATIONS, TRANSFORMS
-from annvs_controller.scenarios import default_scenario
 from annvs_msgs_py import schemas, topics
 from annvs_msgs_py.poses import xyz_rpy
+from annvs_scenarios.scenarios import default_scenario
 
 CLIENT = Path(__file__).with_name("foxglove_client.py")
 WINDOW = 10.0  # s

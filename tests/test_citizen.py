@@ -17,8 +17,9 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from annvs_bag.bagfile import counts
-from annvs_msgs_py import convert, launch, topics
+from annvs_msgs_py import convert, topics
 from annvs_msgs_py.status import StatusCode
+from annvs_rclpy import launch
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -157,7 +158,8 @@ FOREIGN = """
 import signal, sys, time, rclpy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from annvs_msgs_py import convert, graph, qos
+from annvs_msgs_py import convert, qos
+from annvs_rclpy import graph
 rclpy.init()
 signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))  # SIGINT or SIGTERM: say how many
 n = rclpy.create_node(sys.argv[1])

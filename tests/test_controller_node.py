@@ -15,9 +15,9 @@ from std_msgs.msg import Float64MultiArray, String
 
 from annvs_controller.ann import save_model
 from annvs_controller.laws import JacobianLaw, Observation
-from annvs_controller.scenarios import default_scenario
 from annvs_msgs_py import convert, defaults, qos, topics
 from annvs_msgs_py.features import Features
+from annvs_scenarios.scenarios import default_scenario
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 

@@ -10,13 +10,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from annvs_controller import dataset
 from annvs_controller.ann import pattern_input
-from annvs_controller.episodes import run_episode
 from annvs_controller.laws import JacobianLaw, Observation
 from annvs_controller.limits import saturate
-from annvs_controller.scenarios import FAMILIES, episode_conditions, sample_scenario
+from annvs_learning import dataset, ray_cluster
 from annvs_msgs_py.topics import CAMERA_FRAME
+from annvs_scenarios.episodes import run_episode
+from annvs_scenarios.scenarios import FAMILIES, episode_conditions, sample_scenario
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 
@@ -154,7 +154,7 @@ def test_ray_tasks_give_the_local_pools_patterns_bit_for_bit(tmp_path):
     out = tmp_path / "ray.npz"
     code = f"""
 import json, ray
-from annvs_controller import dataset
+from annvs_learning import dataset
 ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
 mixed, _ = dataset.build({RAY_SEEDS}, dataset.Config(), 2, False, ray_address="local")
 ann, _ = dataset.build({RAY_SEEDS[:2]}, dataset.{ANN_CFG!r}, 2, False, ray_address="local")
@@ -178,17 +178,17 @@ print(json.dumps({{"mixed": mixed.sha256(), "ann": ann.sha256(), "cli": code,
 
 def test_ray_address_is_checked_and_ray_missing_is_one_line(monkeypatch):
     for good in ("local", "auto", "head:6379", "10.0.0.2:6379", "ray://head:10001"):
-        assert dataset.ray_address_error(good) == "", good
+        assert ray_cluster.address_error(good) == "", good
     for bad in ("", "head", "head:", ":6379", "head:0", "head:99999", "head:port", "a b:1",
                 "http://head:6379"):
-        assert dataset.ray_address_error(bad), bad
+        assert ray_cluster.address_error(bad), bad
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray: ImportError
     with pytest.raises(ValueError, match=r"pip install '\.\[ray\]'"):
         dataset.collect([1000], CFG, progress=False, ray_address="local")
 
 
 def test_the_paired_path_ratio_takes_only_the_starts_every_law_solved():
-    from annvs_controller.evaluate import common_path_ratios
+    from annvs_learning.evaluate import common_path_ratios
 
     runs = {"a": [{"seed": 0, "success": True, "path_ratio": 1.0},
                   {"seed": 1, "success": True, "path_ratio": 9.0}],
@@ -204,7 +204,7 @@ def test_the_bench_without_a_fallback_holds_where_the_network_leaves_its_range(n
     """annvs-bench --fallback hold: no step by the Jacobian law; where the network's inputs
     leave its range (large rolls, with the range narrowed to its middle half) the servo holds
     instead."""
-    from annvs_controller.evaluate import evaluate
+    from annvs_learning.evaluate import evaluate
 
     rows = {fb: evaluate(narrow_model, 4, 2, families=["large roll"], progress=False,
                          refine=(0,), teachers=(), fallback=fb)[("large roll", "ann r0")]

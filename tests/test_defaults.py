@@ -3,9 +3,9 @@
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 
-from annvs_controller.scenarios import default_scenario
 from annvs_msgs_py import convert, defaults, topics
 from annvs_msgs_py.status import StatusCode
+from annvs_scenarios.scenarios import default_scenario
 
 
 def test_the_sim_default_start_is_the_default_scenario_start(robot):

@@ -7,7 +7,6 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from annvs_controller import dataset
 from annvs_controller.epipolar_law import (
     ESSENTIAL,
     FINAL,
@@ -19,10 +18,11 @@ from annvs_controller.epipolar_law import (
     switching_weight,
     view_rotation,
 )
-from annvs_controller.episodes import run_episode, scenario_scene
 from annvs_controller.laws import JacobianLaw, Observation
-from annvs_controller.scenarios import FAMILIES, default_scenario, sample_scenario
+from annvs_learning import dataset
 from annvs_msgs_py.status import StatusCode
+from annvs_scenarios.episodes import run_episode, scenario_scene
+from annvs_scenarios.scenarios import FAMILIES, default_scenario, sample_scenario
 from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
 from annvs_vision import epipolar

@@ -4,15 +4,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from annvs_controller.episodes import (
+from annvs_controller.laws import JacobianLaw
+from annvs_scenarios.episodes import (
     pose_error,
     position_error_mm,
     run_episode,
     run_free_camera,
     scenario_scene,
 )
-from annvs_controller.laws import JacobianLaw
-from annvs_controller.scenarios import default_scenario, random_scenario
+from annvs_scenarios.scenarios import default_scenario, random_scenario
 from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera
 

@@ -8,7 +8,8 @@ import numpy as np
 from geometry_msgs.msg import PolygonStamped
 from sensor_msgs.msg import Image
 
-from annvs_msgs_py import convert, launch, qos, topics
+from annvs_msgs_py import convert, qos, topics
+from annvs_rclpy import launch
 
 NS = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 READER = """

@@ -4,7 +4,7 @@ import sys
 
 from std_msgs.msg import String
 
-from annvs_msgs_py import launch
+from annvs_rclpy import launch
 
 TALKER = """
 import rclpy, time

@@ -19,7 +19,8 @@ from std_msgs.msg import Float64MultiArray, String
 
 from annvs_bag.bagfile import BagReader, counts, reindex
 from annvs_bag.record import match_qos, qos_dict
-from annvs_msgs_py import launch, qos, schemas
+from annvs_msgs_py import qos, schemas
+from annvs_rclpy import launch
 
 N = 300
 NAMES = [f"joint{i}" for i in range(1, 7)]

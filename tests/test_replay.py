@@ -10,7 +10,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from annvs_bag.bagfile import BagReader
-from annvs_msgs_py import launch, qos
+from annvs_msgs_py import qos
+from annvs_rclpy import launch
 
 NAMES = [f"joint{i}" for i in range(1, 7)]
 QUIET = "^/(rosout|parameter_events)$"

@@ -12,10 +12,10 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from annvs_msgs_py.params import ParameterError
-from annvs_msgs_py.rclpy_internals import clock_subscription, time_source
-from annvs_msgs_py.rosparams import declare
-from annvs_msgs_py.threads import Apart, Polled, PolledClock, take_waiting
-from annvs_msgs_py.throttle import Throttle
+from annvs_rclpy.rclpy_internals import clock_subscription, time_source
+from annvs_rclpy.rosparams import declare
+from annvs_rclpy.threads import Apart, Polled, PolledClock, take_waiting
+from annvs_rclpy.throttle import Throttle
 
 
 @pytest.fixture

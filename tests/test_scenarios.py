@@ -4,7 +4,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from annvs_controller.scenarios import (
+from annvs_msgs_py.topics import CAMERA_FRAME
+from annvs_scenarios.scenarios import (
     FAMILIES,
     MOVING_HORIZON,
     TARGET_POSE,
@@ -14,7 +15,6 @@ from annvs_controller.scenarios import (
     sample_scenario,
     visible_with_margin,
 )
-from annvs_msgs_py.topics import CAMERA_FRAME
 
 
 @pytest.mark.parametrize("family", list(FAMILIES))

@@ -5,10 +5,10 @@ import pytest
 
 from annvs_controller.laws import JacobianLaw, LawStep, Observation
 from annvs_controller.params import ServoParams
-from annvs_controller.scenarios import default_scenario
 from annvs_controller.servo import Servo
 from annvs_msgs_py.features import Features
 from annvs_msgs_py.status import StatusCode
+from annvs_scenarios.scenarios import default_scenario
 from annvs_sim.puma560 import Puma560
 from annvs_vision.scene import Scene
 from annvs_vision.target import TargetMotion

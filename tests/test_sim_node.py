@@ -9,7 +9,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from annvs_msgs_py import convert, defaults, graph, qos, topics
+from annvs_msgs_py import convert, defaults, qos, topics
+from annvs_rclpy import graph
 from annvs_sim.node import DDS_NICE
 from annvs_sim.puma560 import Puma560
 

@@ -13,8 +13,9 @@ from rosbags.highlevel import AnyReader
 from tf2_msgs.msg import TFMessage
 
 from annvs_bag.scene3d import Scene, plot_scene
-from annvs_msgs_py import convert, launch, schemas, topics
+from annvs_msgs_py import convert, schemas, topics
 from annvs_msgs_py.tf import STATIC, from_transform_stamped, to_tf_cdr, to_tf_message
+from annvs_rclpy import launch
 from annvs_sim.frames import LINK_FRAMES, joint_transforms, static_transforms
 from annvs_sim.puma560 import Puma560
 

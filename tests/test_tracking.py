@@ -5,12 +5,12 @@ import pytest
 
 from annvs_controller import kernels
 from annvs_controller.ann import SHIPPED_MODEL, ANNLaw, NetworkFeatureMotion
-from annvs_controller.episodes import run_episode, scenario_scene
 from annvs_controller.laws import JacobianLaw, ModelFeatureMotion
 from annvs_controller.params import ServoParams
-from annvs_controller.scenarios import random_scenario
 from annvs_controller.servo import Servo
 from annvs_controller.tracking import TargetRateEstimator
+from annvs_scenarios.episodes import run_episode, scenario_scene
+from annvs_scenarios.scenarios import random_scenario
 from annvs_sim.simulator import Simulator
 from annvs_vision.target import TargetMotion
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from annvs_msgs_py import launch
+from annvs_rclpy import launch
 
 ROOT = Path(__file__).resolve().parents[1]
 UDP_ONLY = """<?xml version="1.0" encoding="UTF-8"?>

@@ -7,10 +7,10 @@ from geometry_msgs.msg import PolygonStamped
 from sensor_msgs.msg import CameraInfo, PointCloud2
 from visualization_msgs.msg import ImageMarker
 
-from annvs_controller.scenarios import default_scenario
 from annvs_msgs_py import convert, topics
 from annvs_msgs_py.poses import xyz_rpy
 from annvs_msgs_py.viz import CURRENT, from_point_cloud, to_image_marker, to_point_cloud
+from annvs_scenarios.scenarios import default_scenario
 
 
 def test_point_cloud_round_trip_and_bad_shape():

@@ -34,12 +34,13 @@ import numpy as np
 import yaml
 
 from annvs_bag import bagfile
-from annvs_controller.episodes import pose_error
 from annvs_controller.params import LAWS
-from annvs_controller.scenarios import Scenario, default_scenario, random_scenario
-from annvs_msgs_py import cdr, convert, launch, schemas, topics
+from annvs_msgs_py import cdr, convert, schemas, topics
 from annvs_msgs_py.poses import xyz_rpy
 from annvs_msgs_py.status import Status, StatusCode
+from annvs_rclpy import launch
+from annvs_scenarios.episodes import pose_error
+from annvs_scenarios.scenarios import Scenario, default_scenario, random_scenario
 from annvs_vision.target import MOTIONS
 
 STARTUP_TIMEOUT = 30.0  # s of wall time for the nodes to come up and the controller to report

@@ -38,9 +38,9 @@ from annvs_bag.bagfile import is_regex
 from annvs_bag.record import DRAIN, drain, match_qos
 from annvs_msgs_py import topics
 from annvs_msgs_py.params import ParameterError
-from annvs_msgs_py.rosparams import declare
 from annvs_msgs_py.schemas import SchemaError, message_class, message_definition
-from annvs_msgs_py.spin import spin_node
+from annvs_rclpy.rosparams import declare
+from annvs_rclpy.spin import spin_node
 
 TRANSFORMS = "/foxglove/transforms"
 ANNOTATIONS = "/camera/image_annotations"

@@ -28,7 +28,6 @@ from rclpy.qos import (
 from annvs_bag.bagfile import COMPRESSION, BagWriter, is_regex
 from annvs_msgs_py.cdr import header_stamp_ns
 from annvs_msgs_py.params import ParameterError
-from annvs_msgs_py.rosparams import between, declare
 from annvs_msgs_py.schemas import (
     SchemaError,
     has_header,
@@ -36,7 +35,8 @@ from annvs_msgs_py.schemas import (
     message_definition,
     type_hash,
 )
-from annvs_msgs_py.spin import spin_node
+from annvs_rclpy.rosparams import between, declare
+from annvs_rclpy.spin import spin_node
 
 DRAIN = 500  # messages taken per callback at most (other topics and timers get their turn)
 

@@ -26,10 +26,10 @@ from rosgraph_msgs.msg import Clock
 from annvs_bag.bagfile import BagError, BagReader, is_regex
 from annvs_msgs_py.params import ParameterError
 from annvs_msgs_py.qos import STREAM
-from annvs_msgs_py.rosparams import between, declare
 from annvs_msgs_py.schemas import SchemaError, message_class
-from annvs_msgs_py.spin import spin_node
 from annvs_msgs_py.topics import CLOCK
+from annvs_rclpy.rosparams import between, declare
+from annvs_rclpy.spin import spin_node
 
 
 def recorded_qos(offered: list[dict], depth: int) -> QoSProfile:

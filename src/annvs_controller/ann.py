@@ -47,8 +47,8 @@ metadata holds ``structure``, ``frame_dt``, ``gain`` (the teacher's λ) and ``fo
 (``FORMAT``). A JSON model card sits beside it (``<stem>.json``).
 
 Inference is numpy (normalisation folded into the first and last layers at load time), and the
-``factored`` network's whole step is compiled (``kernels.factored_step``, numba): this module
-never imports torch except in ``torch_mlp``, the training network.
+``factored`` network's whole step is compiled (``kernels.factored_step``, numba): the runtime
+never imports torch (the training network is ``annvs_learning.nets.torch_mlp``).
 """
 
 from __future__ import annotations
@@ -56,6 +56,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -83,7 +84,10 @@ INPUT_NAMES = tuple(
     + [f"e_{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"]
     + [f"q{i}" for i in range(1, 7)] + [f"dq_prev{i}" for i in range(1, 7)]
     + [f"edot_{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"])
+S_SLICE = slice(0, N_FEATURES)  # the blocks of an input x, in INPUT_NAMES's order
 E_SLICE = slice(N_FEATURES, 2 * N_FEATURES)
+Q_SLICE = slice(2 * N_FEATURES, 2 * N_FEATURES + 6)
+DQ_PREV_SLICE = slice(2 * N_FEATURES + 6, 2 * N_FEATURES + 12)
 EDOT_SLICE = slice(2 * N_FEATURES + 12, N_INPUTS)
 TENSORS = ("W1", "b1", "W2", "b2", "W3", "b3", "x_mean", "x_std", "x_min", "x_max",
            "y_mean", "y_std")
@@ -173,14 +177,6 @@ def roll_canonical(s: np.ndarray, axis: np.ndarray | None) -> np.ndarray:
     return (np.stack((c * u + sn * v, c * v - sn * u), -1) + axis).reshape(s.shape)
 
 
-def torch_mlp(n_in: int, hidden: tuple[int, int], n_out: int):
-    """The training network (torch): Linear-tanh-Linear-tanh-Linear, the four layers of Eq. 15."""
-    from torch import nn
-
-    return nn.Sequential(nn.Linear(n_in, hidden[0]), nn.Tanh(), nn.Linear(hidden[0], hidden[1]),
-                         nn.Tanh(), nn.Linear(hidden[1], n_out))
-
-
 def output_size(structure: str) -> int:
     """Network output width: 6 (``direct``) or 6x16 (``gain``; ``factored``: its B factor)."""
     if structure not in STRUCTURES:
@@ -256,45 +252,18 @@ def forward(layers: tuple[np.ndarray, ...], x: np.ndarray) -> np.ndarray:
 
 @dataclass
 class MLP:
-    """Numpy inference of the saved network: ``MLP.load(path)``, ``mlp(x)`` -> Δq (rad).
-
-    ``b_layers`` (the ``factored`` network's B; its Ĵ_θ is ``jacobe``) or ``layers`` (the
-    others) hold the layers for ``forward`` with the normalisation folded in; ``mid`` ± ``half``
-    is the training range of the inputs (``RANGE_MARGIN``), ``outside`` its test."""
+    """Numpy inference of a saved network, one subclass per structure (``STRUCTURES``:
+    ``DirectMLP``, ``GainMLP``, ``FactoredMLP``): ``MLP.load(path)`` reads a file into its
+    structure's class; ``mlp(x)`` -> Δq (rad), ``apply(x, w)`` the network's matrix M(x) on any
+    16-vector w (the ``gain`` and ``factored`` structures). ``mid`` ± ``half`` is the training
+    range of the inputs (``RANGE_MARGIN``), ``outside`` its test."""
 
     tensors: dict[str, np.ndarray]
-    structure: str
     frame_dt: float
     gain: float
     path: str = ""
-
-    def __post_init__(self):
-        if self.structure == "factored":
-            self._fold_factors()
-            return
-        t = self.tensors
-        hidden = t["W1"].shape[0]
-        shapes = {"W1": (hidden, N_INPUTS), "b1": (hidden,), "W2": (t["W2"].shape[0], hidden),
-                  "b2": (t["W2"].shape[0],), "W3": (output_size(self.structure), t["W2"].shape[0]),
-                  "b3": (output_size(self.structure),)}
-        shapes.update({k: (N_INPUTS,) for k in ("x_mean", "x_std", "x_min", "x_max")})
-        shapes.update({k: (N_OUTPUTS,) for k in ("y_mean", "y_std")})
-        self._check(t, shapes, "", f" (the ANN law takes {N_INPUTS} inputs, Eq. 15)")
-        if np.any(t["x_std"] <= 0) or np.any(t["y_std"] <= 0):
-            raise ValueError(f"{self.path}: x_std and y_std must be > 0")
-        # Fold the normalisation into the first and last layers: x_n = (x - m)/σ_x.
-        W1 = t["W1"] / t["x_std"]
-        b1 = t["b1"] - W1 @ t["x_mean"]
-        if self.structure == "direct":  # Δq = μ_y + σ_y ⊙ N(x_n)
-            W3 = t["W3"] * t["y_std"][:, None]
-            b3 = t["b3"] * t["y_std"] + t["y_mean"]
-        else:  # Δq = diag(σ_y) M(x_n) diag(1/σ_e) z, z = augmented_error(x)
-            H = t["W2"].shape[0]
-            scale = (t["y_std"][:, None] / t["x_std"][E_SLICE])[..., None]
-            W3 = (t["W3"].reshape(N_OUTPUTS, N_FEATURES, H) * scale).reshape(-1, H)
-            b3 = (t["b3"].reshape(N_OUTPUTS, N_FEATURES) * scale[..., 0]).ravel()
-        self.layers = (W1, b1, t["W2"], t["b2"], W3, b3)
-        self._range()
+    structure: ClassVar[str] = ""
+    names: ClassVar[tuple[str, ...]] = TENSORS  # the tensors a model file of it holds
 
     def _check(self, tensors: dict, shapes: dict, prefix: str, hint: str = "") -> None:
         """ValueError naming the file and tensor ``prefix + k`` unless every tensor has its shape
@@ -314,10 +283,129 @@ class MLP:
                                           np.maximum(hi[EDOT_SLICE], EDOT_RANGE))
         self.mid, self.half = (lo + hi) / 2, (hi - lo) / 2
 
-    def _fold_factors(self) -> None:
-        """Check the ``factored`` tensors and fold ρ̂'s normalisation into its first and last
-        layers: ``self.b_layers`` = (W1, b1, W2, b2, W3, b3); Ĵ_θ's ``a.W`` and ``a.dls``
-        (ε > 0, λ_max >= 0), and ``b.L``, as they are."""
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Δq (6,) rad for one input x (60,), or (K, 6) for a batch (K, 60)."""
+        raise NotImplementedError
+
+    def apply(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """M(x)·w (6,) for one input x (60,) and any 16-vector w (px): the network's matrix,
+        which ``__call__`` applies to ``augmented_error(x)``, applied to w."""
+        raise ValueError(f"{self.path}: the {self.structure!r} network has no matrix M(x)")
+
+    def outside(self, x: np.ndarray) -> np.ndarray:
+        """Per input of x (60,): not finite, or far outside the training range
+        (``RANGE_MARGIN``): not |x - mid| <= half (``kernels.factored_step`` tests the same)."""
+        return ~(np.abs(x - self.mid) <= self.half)
+
+    @staticmethod
+    def of(tensors: dict[str, np.ndarray], structure: str, frame_dt: float, gain: float,
+           path: str = "") -> MLP:
+        """The network of ``structure`` with these tensors (ValueError if they do not fit)."""
+        output_size(structure)
+        return _CLASSES[structure](tensors, frame_dt, gain, path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> MLP:
+        """Read a model file; FileNotFoundError / ValueError naming ``path`` when it is unusable."""
+        from safetensors import SafetensorError
+        from safetensors.numpy import safe_open
+
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"ANN model file {path}: no such file")
+        try:
+            with safe_open(str(path), framework="numpy") as f:
+                meta = f.metadata() or {}
+                tensors = {k: f.get_tensor(k).astype(np.float64) for k in f.keys()}  # noqa: SIM118
+        except (SafetensorError, OSError, ValueError) as exc:
+            raise ValueError(f"ANN model file {path}: not a readable safetensors file ({exc})") \
+                from exc
+        kind = _CLASSES.get(meta.get("structure", ""), DirectMLP)
+        missing = [k for k in kind.names if k not in tensors]
+        if missing or not {"structure", "frame_dt", "gain"} <= set(meta):
+            old = " (a factored model of an older format, whose A or B was an MLP of an " \
+                  "inverse: make it again, `make model`)" if "a.W1" in tensors or (
+                      "a.W" in tensors and "b.L" not in tensors) else ""
+            raise ValueError(f"ANN model file {path}: missing {missing or 'metadata'}{old}")
+        try:
+            frame_dt, gain = float(meta["frame_dt"]), float(meta["gain"])
+        except ValueError as exc:
+            raise ValueError(f"ANN model file {path}: bad frame_dt {meta['frame_dt']!r} or gain "
+                             f"{meta['gain']!r}") from exc
+        if meta["structure"] not in STRUCTURES or not (frame_dt > 0 and 0 < gain < np.inf):
+            raise ValueError(f"ANN model file {path}: bad structure {meta['structure']!r}, "
+                             f"frame_dt {frame_dt} or gain {gain}")
+        return cls.of(tensors, meta["structure"], frame_dt, gain, str(path))
+
+
+@dataclass
+class _LayeredMLP(MLP):
+    """The four layers of Eq. 15 on the 60 inputs (``TENSORS``), the normalisation folded into
+    the first and last layers: ``layers`` for ``forward``. Subclasses fold their output."""
+
+    def __post_init__(self):
+        t = self.tensors
+        hidden, n_out = t["W1"].shape[0], output_size(self.structure)
+        shapes = {"W1": (hidden, N_INPUTS), "b1": (hidden,), "W2": (t["W2"].shape[0], hidden),
+                  "b2": (t["W2"].shape[0],), "W3": (n_out, t["W2"].shape[0]), "b3": (n_out,)}
+        shapes.update({k: (N_INPUTS,) for k in ("x_mean", "x_std", "x_min", "x_max")})
+        shapes.update({k: (N_OUTPUTS,) for k in ("y_mean", "y_std")})
+        self._check(t, shapes, "", f" (the ANN law takes {N_INPUTS} inputs, Eq. 15)")
+        if np.any(t["x_std"] <= 0) or np.any(t["y_std"] <= 0):
+            raise ValueError(f"{self.path}: x_std and y_std must be > 0")
+        W1 = t["W1"] / t["x_std"]  # x_n = (x - m)/σ_x
+        self.layers = (W1, t["b1"] - W1 @ t["x_mean"], t["W2"], t["b2"], *self._output())
+        self._range()
+
+    def _output(self) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+
+class DirectMLP(_LayeredMLP):
+    """The paper's structure (Eq. 15): Δq = N(x)."""
+
+    structure = "direct"
+
+    def _output(self) -> tuple[np.ndarray, np.ndarray]:
+        t = self.tensors  # Δq = μ_y + σ_y ⊙ N(x_n)
+        return t["W3"] * t["y_std"][:, None], t["b3"] * t["y_std"] + t["y_mean"]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return forward(self.layers, x)
+
+
+class GainMLP(_LayeredMLP):
+    """Δq = M(x)·(e + ∂ê/∂t / λ), the output layer a 6x16 matrix M(x)."""
+
+    structure = "gain"
+
+    def _output(self) -> tuple[np.ndarray, np.ndarray]:
+        t = self.tensors  # Δq = diag(σ_y) M(x_n) diag(1/σ_e) z, z = augmented_error(x)
+        H = t["W2"].shape[0]
+        scale = (t["y_std"][:, None] / t["x_std"][E_SLICE])[..., None]
+        return ((t["W3"].reshape(N_OUTPUTS, N_FEATURES, H) * scale).reshape(-1, H),
+                (t["b3"].reshape(N_OUTPUTS, N_FEATURES) * scale[..., 0]).ravel())
+
+    def apply(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return forward(self.layers, x).reshape(N_OUTPUTS, N_FEATURES) @ w
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        if x.ndim == 1:
+            return self.apply(x, augmented_error(x, self.gain))
+        return np.einsum("kij,kj->ki", forward(self.layers, x).reshape(-1, N_OUTPUTS, N_FEATURES),
+                         augmented_error(x, self.gain))
+
+
+@dataclass
+class FactoredMLP(MLP):
+    """Δq = A(q)·B(s)·(e + ∂ê/∂t / λ) (module docstring), ``FACTORED_TENSORS``: ``b_layers``
+    ρ̂'s layers for ``forward`` with its normalisation folded in, Ĵ_θ's ``a.W`` and ``a.dls``
+    (ε > 0, λ_max >= 0), and ``b.L``, as they are."""
+
+    structure = "factored"
+    names = FACTORED_TENSORS
+
+    def __post_init__(self):
         t = self.tensors
         self._check(t, {"a.W": FACTOR_SHAPES["a"][::-1], "a.dls": (2,),
                         "b.L": FACTOR_SHAPES["L"][::-1]}, "")
@@ -388,68 +476,19 @@ class MLP:
         them for (K, 6) and (K, 2N): ``kernels.factors``'s readable twin."""
         return dls_inverse(self.jacobe(q), *self.dls), self.b(s)
 
-    @classmethod
-    def load(cls, path: str | Path) -> MLP:
-        """Read a model file; FileNotFoundError / ValueError naming ``path`` when it is unusable."""
-        from safetensors import SafetensorError
-        from safetensors.numpy import safe_open
-
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"ANN model file {path}: no such file")
-        try:
-            with safe_open(str(path), framework="numpy") as f:
-                meta = f.metadata() or {}
-                tensors = {k: f.get_tensor(k).astype(np.float64) for k in f.keys()}  # noqa: SIM118
-        except (SafetensorError, OSError, ValueError) as exc:
-            raise ValueError(f"ANN model file {path}: not a readable safetensors file ({exc})") \
-                from exc
-        names = FACTORED_TENSORS if meta.get("structure") == "factored" else TENSORS
-        missing = [k for k in names if k not in tensors]
-        if missing or not {"structure", "frame_dt", "gain"} <= set(meta):
-            old = " (a factored model of an older format, whose A or B was an MLP of an " \
-                  "inverse: make it again, `make model`)" if "a.W1" in tensors or (
-                      "a.W" in tensors and "b.L" not in tensors) else ""
-            raise ValueError(f"ANN model file {path}: missing {missing or 'metadata'}{old}")
-        try:
-            frame_dt, gain = float(meta["frame_dt"]), float(meta["gain"])
-        except ValueError as exc:
-            raise ValueError(f"ANN model file {path}: bad frame_dt {meta['frame_dt']!r} or gain "
-                             f"{meta['gain']!r}") from exc
-        if meta["structure"] not in STRUCTURES or not (frame_dt > 0 and 0 < gain < np.inf):
-            raise ValueError(f"ANN model file {path}: bad structure {meta['structure']!r}, "
-                             f"frame_dt {frame_dt} or gain {gain}")
-        return cls(tensors, meta["structure"], frame_dt, gain, str(path))
-
     def apply(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """M(x)·w (6,) of the ``gain`` and ``factored`` networks for one input x (60,) and any
-        16-vector w (px): the network's matrix, which ``__call__`` applies to
-        ``augmented_error(x)``, applied to w (``factored``: A(q)·(B(s)·w))."""
-        if self.structure == "factored":
-            A, B = self.factors_at(x[32:38], x[:N_FEATURES])
-            return A @ (B @ w)
-        if self.structure != "gain":
-            raise ValueError(f"{self.path}: the {self.structure!r} network has no matrix M(x)")
-        return forward(self.layers, x).reshape(N_OUTPUTS, N_FEATURES) @ w
+        A, B = self.factors_at(x[Q_SLICE], x[S_SLICE])  # A(q)·(B(s)·w)
+        return A @ (B @ w)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        """Δq (6,) rad for one input x (60,), or (K, 6) for a batch (K, 60)."""
-        if x.ndim == 1 and self.structure != "direct":  # Δq = M(x)·augmented_error(x)
+        if x.ndim == 1:
             return self.apply(x, augmented_error(x, self.gain))
-        if self.structure == "factored":
-            A, B = self.factors_at(x[..., 32:38], x[..., :N_FEATURES])
-            Bz = np.einsum("...ij,...j->...i", B, augmented_error(x, self.gain))
-            return np.einsum("...ij,...j->...i", A, Bz)
-        y = forward(self.layers, x)
-        if self.structure == "direct":
-            return y
-        return np.einsum("kij,kj->ki", y.reshape(-1, N_OUTPUTS, N_FEATURES),
-                         augmented_error(x, self.gain))
+        A, B = self.factors_at(x[..., Q_SLICE], x[..., S_SLICE])
+        Bz = np.einsum("...ij,...j->...i", B, augmented_error(x, self.gain))
+        return np.einsum("...ij,...j->...i", A, Bz)
 
-    def outside(self, x: np.ndarray) -> np.ndarray:
-        """Per input of x (60,): not finite, or far outside the training range
-        (``RANGE_MARGIN``): not |x - mid| <= half (``kernels.factored_step`` tests the same)."""
-        return ~(np.abs(x - self.mid) <= self.half)
+
+_CLASSES: dict[str, type[MLP]] = {c.structure: c for c in (DirectMLP, GainMLP, FactoredMLP)}
 
 
 class NetworkFeatureMotion:

@@ -34,13 +34,13 @@ from annvs_controller.description import robot_from_description
 from annvs_controller.params import SCHEMA, ServoParams
 from annvs_controller.servo import Command, Servo
 from annvs_msgs_py import convert, qos, topics
-from annvs_msgs_py.graph import LiveSubscribers, publisher_gid
 from annvs_msgs_py.params import ParameterError
-from annvs_msgs_py.rosparams import declare_schema, default_to_sim_time, on_live_change
-from annvs_msgs_py.spin import spin_node
 from annvs_msgs_py.status import StatusCode
-from annvs_msgs_py.threads import Polled, PolledClock, ServedApart, locked, take_waiting
-from annvs_msgs_py.throttle import Throttle
+from annvs_rclpy.graph import LiveSubscribers, publisher_gid
+from annvs_rclpy.rosparams import declare_schema, default_to_sim_time, on_live_change
+from annvs_rclpy.spin import spin_node
+from annvs_rclpy.threads import Polled, PolledClock, ServedApart, locked, take_waiting
+from annvs_rclpy.throttle import Throttle
 
 WATCHDOG_PERIOD = 0.05  # s of wall time
 OK = TransitionCallbackReturn.SUCCESS

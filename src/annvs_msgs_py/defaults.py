@@ -7,7 +7,7 @@ R = Rz(yaw)·Ry(pitch)·Rx(roll), REP 103): the target (a 0.2 x 0.2 x 0.1 m box)
 world looking along +x with the image upright. The arm starts at ``INITIAL_Q``: the camera at
 ``START_OFFSET`` from the desired camera pose (5 cm, 5 cm, -10 cm in the desired camera frame,
 then roll -10°, pitch -10°, yaw 30°), found by inverse kinematics
-(``annvs_controller.scenarios.default_scenario``; a test checks the two agree).
+(``annvs_scenarios.scenarios.default_scenario``; a test checks the two agree).
 """
 
 from __future__ import annotations

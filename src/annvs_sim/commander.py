@@ -1,7 +1,7 @@
 """One commander at a time (ROS-free): which joint commands the sim obeys, and how.
 
 A command carries its publisher's identity: the DDS GID of the publisher, in hex, in
-``header.frame_id`` (``annvs_msgs_py.graph.publisher_gid``). The sim checks that identity
+``header.frame_id`` (``annvs_rclpy.graph.publisher_gid``). The sim checks that identity
 against the ROS graph: it must be the GID of a live publisher on the sim's command topic (of the
 node named ``commander``, if set). The first such publisher becomes the commander; every other
 publisher's commands are rejected and counted until the commander's publisher leaves the graph.

@@ -30,11 +30,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from annvs_msgs_py import cdr, convert, graph, qos, rosparams, spin, threads, topics
+from annvs_msgs_py import cdr, convert, qos, topics
 from annvs_msgs_py.params import ParameterError
 from annvs_msgs_py.tf import TfPublisher
-from annvs_msgs_py.throttle import Throttle
 from annvs_msgs_py.viz import Diagnostics
+from annvs_rclpy import graph, rosparams, spin, threads
+from annvs_rclpy.throttle import Throttle
 from annvs_sim import frames
 from annvs_sim.commander import Commander, CommandError
 from annvs_sim.params import SCHEMA

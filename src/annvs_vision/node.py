@@ -32,11 +32,7 @@ from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.features import Features
 from annvs_msgs_py.params import ParameterError
 from annvs_msgs_py.poses import pose_from_xyz_rpy
-from annvs_msgs_py.rosparams import declare_schema, default_to_sim_time, on_live_change
-from annvs_msgs_py.spin import spin_node
 from annvs_msgs_py.tf import TfPublisher, to_tf_cdr
-from annvs_msgs_py.threads import PolledClock, ServedApart, locked
-from annvs_msgs_py.throttle import Throttle
 from annvs_msgs_py.viz import (
     CURRENT,
     DESIRED,
@@ -45,6 +41,10 @@ from annvs_msgs_py.viz import (
     to_image_marker,
     to_point_cloud,
 )
+from annvs_rclpy.rosparams import declare_schema, default_to_sim_time, on_live_change
+from annvs_rclpy.spin import spin_node
+from annvs_rclpy.threads import PolledClock, ServedApart, locked
+from annvs_rclpy.throttle import Throttle
 from annvs_vision.camera import CentralCamera
 from annvs_vision.params import SCHEMA
 from annvs_vision.scene import Scene

@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 
-from annvs_controller import dataset, factors
 from annvs_controller.ann import (
     E_SLICE,
     FACTOR_SHAPES,
@@ -33,13 +32,16 @@ from annvs_controller.ann import (
     N_FEATURES,
     N_INPUTS,
     N_OUTPUTS,
+    Q_SLICE,
+    S_SLICE,
     STRUCTURES,
     augmented_error,
     output_size,
     save_model,
-    torch_mlp,
 )
-from annvs_controller.scenarios import FAMILIES, CameraError
+from annvs_learning import dataset, factors, ray_cluster
+from annvs_learning.nets import torch_mlp
+from annvs_scenarios.scenarios import FAMILIES, CameraError
 
 DAGGER_SEED_START = 2_000_000
 RUNS_SEED_START = 4_000_000  # the factored fit's extra servo runs (FactorConfig.extra_runs)
@@ -393,7 +395,7 @@ def extra_states(cfg: FactorConfig, family: str, workers: int = 2, progress: boo
             runs, _ = dataset.build(range(start, start + n), dataset.Config(family=name),
                                     workers, progress, desc=f"runs ({name})",
                                     ray_address=ray_address)
-            states.append((runs.X[:, 32:38], runs.X[:, :N_FEATURES], runs.Z))
+            states.append((runs.X[:, Q_SLICE], runs.X[:, S_SLICE], runs.Z))
     return tuple(np.vstack(a) for a in zip(*states, strict=True))
 
 
@@ -481,7 +483,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--dagger-rounds and --seed must be >= 0, --hidden sizes >= 1")
     if why := dataset.writable(a.out):
         p.error(f"--out {a.out}: {why}")
-    if a.ray_address is not None and (why := dataset.ray_address_error(a.ray_address)):
+    if a.ray_address is not None and (why := ray_cluster.address_error(a.ray_address)):
         p.error(f"--ray-address {a.ray_address}: {why}")
     if a.true_camera and not (a.regenerate and FAMILIES[a.family].camera_error != CameraError()):
         p.error(f"--true-camera: only with --regenerate and a family whose camera differs from "
@@ -501,7 +503,7 @@ def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
                   seed=a.seed)
     progress = not a.no_progress
     if a.regenerate:
-        with (dataset.ray_session(a.ray_address, a.workers) if a.ray_address
+        with (ray_cluster.session(a.ray_address, a.workers) if a.ray_address
               else contextlib.nullcontext()):  # one Ray session for all the collect calls
             extra = regenerate(a.regenerate, a.episodes, a.dagger_rounds, a.dagger_episodes,
                                cfg=cfg, workers=a.workers, progress=progress,

@@ -23,6 +23,9 @@ from annvs_controller.ann import (
     N_FEATURES,
     N_INPUTS,
     N_INTERACTION_FEATURES,
+    Q_SLICE,
+    S_SLICE,
+    FactoredMLP,
     interaction_features,
     jacobe_features,
     roll_canonical,
@@ -100,13 +103,13 @@ def normalised_mse(Y: np.ndarray, T: np.ndarray) -> float:
 def fit_mlp(X: np.ndarray, T: np.ndarray, Xv: np.ndarray, Tv: np.ndarray, cfg,
             init: dict[str, np.ndarray] | None, on_epoch=None,
             ) -> tuple[dict[str, np.ndarray], dict[str, list[float]]]:
-    """ρ̂'s MLP (``ann.torch_mlp``, ``cfg.hidden``) fitted to targets T of inputs X (validation
+    """ρ̂'s MLP (``nets.torch_mlp``, ``cfg.hidden``) fitted to targets T of inputs X (validation
     Xv, Tv), both standardised, by Adam with a one-cycle learning rate, from ``init``'s tensors
     if given (DAgger); ``on_epoch()`` after each epoch. Returns the tensors
     (``ann.FACTOR_TENSORS``) and the per-epoch losses (MSE of the standardised targets)."""
     import torch
 
-    from annvs_controller.ann import torch_mlp
+    from annvs_learning.nets import torch_mlp
 
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
@@ -169,19 +172,18 @@ def fit_factors(patterns, synthetic: tuple[np.ndarray, np.ndarray, np.ndarray], 
     ρ̂'s epochs."""
     from tqdm import tqdm
 
-    from annvs_controller.ann import MLP
-    from annvs_controller.dataset import law_models
+    from annvs_learning.dataset import law_models
 
     t0 = time.perf_counter()
     X = patterns.X
-    q = np.vstack([X[~is_val, 32:38], synthetic[0]])
-    s = np.vstack([X[~is_val, :N_FEATURES], synthetic[1]])
+    q = np.vstack([X[~is_val, Q_SLICE], synthetic[0]])
+    s = np.vstack([X[~is_val, S_SLICE], synthetic[1]])
     Z = np.vstack([patterns.Z[~is_val], synthetic[2]])
-    sv, Zv = X[is_val, :N_FEATURES], patterns.Z[is_val]
+    sv, Zv = X[is_val, S_SLICE], patterns.Z[is_val]
     models, _ = law_models(patterns.meta.get("family", "workspace"),
                            patterns.meta.get("true_model", False))  # the patterns' teacher's
     J, L = factor_targets(q, s, Z, models)
-    Jv, Lv = factor_targets(X[is_val, 32:38], sv, Zv, models)
+    Jv, Lv = factor_targets(X[is_val, Q_SLICE], sv, Zv, models)
     W, a_train = fit_jacobe(q, J)
     W_L, l_train = fit_interaction(s, Z, L)
     b_init = None if init is None else {k: init[f"b.{k}"] for k in FACTOR_TENSORS}
@@ -197,17 +199,17 @@ def fit_factors(patterns, synthetic: tuple[np.ndarray, np.ndarray, np.ndarray], 
         tensors["b.roll"] = roll
     box = np.vstack([X, np.hstack([synthetic[1], np.zeros((len(synthetic[1]),
                                                             N_INPUTS - N_FEATURES))])])
-    box[len(X):, 32:38] = synthetic[0]
+    box[len(X):, Q_SLICE] = synthetic[0]
     tensors["x_min"], tensors["x_max"] = box.min(0), box.max(0)
     if init is not None:
         tensors["x_min"] = np.minimum(tensors["x_min"], init["x_min"])
         tensors["x_max"] = np.maximum(tensors["x_max"], init["x_max"])
     hist["a_train"] = [a_train]
-    hist["a_val"] = [normalised_mse(jacobe_features(X[is_val, 32:38]) @ W.T, Jv)]
+    hist["a_val"] = [normalised_mse(jacobe_features(X[is_val, Q_SLICE]) @ W.T, Jv)]
     Fv = interaction_features(sv, 1.0 / Zv).reshape(-1, N_INTERACTION_FEATURES)
     hist["l_train"] = [l_train]
     hist["l_val"] = [normalised_mse(Fv @ W_L.T, Lv.reshape(-1, 12))]
-    net = MLP(tensors, "factored", FRAME_DT, GAIN)
+    net = FactoredMLP(tensors, FRAME_DT, GAIN)
     Bv = depth_free_b(Lv)
     hist["b_val"] = [float(np.median(np.linalg.norm(net.b(sv) - Bv, axis=(1, 2))
                                      / np.linalg.norm(Bv, axis=(1, 2))))]

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import domain_coordinator
 
-from annvs_msgs_py import FASTDDS_PROFILE
+from annvs_rclpy import environment
 
 
 @contextlib.contextmanager
@@ -51,8 +51,7 @@ def ros_env(domain_id: int, base: dict[str, str] | None = None,
     env = dict(os.environ if base is None else base)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery
-    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", FASTDDS_PROFILE)  # one given explicitly wins
-    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    environment.setup(env)  # a value given explicitly wins
     env["PYTHONUNBUFFERED"] = "1"
     return env
 

@@ -30,12 +30,10 @@ of X, Y and Z).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import hashlib
 import json
 import multiprocessing as mp
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -49,18 +47,19 @@ import numpy as np
 
 from annvs_controller.ann import INPUT_NAMES, MLP, ANNLaw, pattern_input
 from annvs_controller.epipolar_law import EpipolarLaw
-from annvs_controller.episodes import run_episode, scenario_scene
 from annvs_controller.laws import JacobianLaw, Law, LawStep, Observation
 from annvs_controller.limits import saturate
 from annvs_controller.params import ServoParams
-from annvs_controller.scenarios import (
+from annvs_learning import ray_cluster
+from annvs_msgs_py.defaults import FRAME_DT, GAIN, JOINT_MARGIN, MAX_JOINT_VELOCITY
+from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
+from annvs_scenarios.episodes import run_episode, scenario_scene
+from annvs_scenarios.scenarios import (
     FAMILIES,
     MOVING_HORIZON,
     episode_conditions,
     sample_scenario,
 )
-from annvs_msgs_py.defaults import FRAME_DT, GAIN, JOINT_MARGIN, MAX_JOINT_VELOCITY
-from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
 from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera
@@ -132,9 +131,6 @@ class Config:
 
 TEACHERS = {"jacobian": JacobianLaw, "epipolar": EpipolarLaw}
 
-_W: dict = {}
-
-
 def law_models(family: str, true_model: bool = False) -> tuple[tuple, tuple]:
     """The (arm, camera) the laws assume in ``family``'s world (``scenarios.CameraError``): the
     nominal ones, or with ``true_model`` the true ones, as the labels of a network trained on
@@ -144,51 +140,71 @@ def law_models(family: str, true_model: bool = False) -> tuple[tuple, tuple]:
     return (world if true_model else (robot, camera)), world
 
 
-def _init_worker(cfg: Config) -> None:
-    (robot, camera), world = law_models(cfg.family, cfg.true_model)
-    _W.update(cfg=cfg, robot=robot, camera=camera, world=world,
-              mlp=MLP.load(cfg.model) if cfg.model else None)
+@dataclass
+class Worker:
+    """What one process of a ``collect`` pool holds for its episodes: the ``Config``, the laws'
+    (arm, camera) and the true world (``law_models``), the ANN if ``cfg.model``; ``key`` tells
+    a Ray worker process (reused across calls) which ``ray_chunk`` set it up."""
+
+    cfg: Config
+    key: tuple = ()
+
+    def __post_init__(self):
+        (self.robot, self.camera), self.world = law_models(self.cfg.family, self.cfg.true_model)
+        self.mlp = MLP.load(self.cfg.model) if self.cfg.model else None
+
+    def episode(self, seed: int) -> dict:
+        """One labelled episode: summary, and the patterns if ``cfg.record``. The scenario, the
+        simulated arm and the image are the family's true world; the laws get
+        ``law_models``'s."""
+        cfg, robot, camera, (world, world_camera) = self.cfg, self.robot, self.camera, self.world
+        family = FAMILIES[cfg.family]
+        scenario = sample_scenario(int(seed), family.space, world, world_camera)
+        c = episode_conditions(int(seed), family, scenario, world)
+        max_time = cfg.max_time if c.kind == "static" else min(cfg.max_time, MAX_TIME_MOVING)
+        teacher = TEACHERS[cfg.teacher](robot, camera, gain=cfg.gain, max_joint_velocity=np.inf)
+        actor = None
+        if self.mlp is not None:
+            fallback = JacobianLaw(robot, camera, gain=cfg.gain) if cfg.fallback else None
+            actor = ANNLaw(self.mlp, robot, camera, fallback, refine=cfg.refine)
+        lab = Labeller(teacher, actor)
+        scene = scenario_scene(scenario, CentralCamera(), c.motion, c.noise_px, c.focal_scale,
+                               c.pp_offset, seed=int(seed))
+        converge_px = cfg.converge_px if c.noise_px == 0 else cfg.noisy_converge_px
+        # fresh sim: its clock starts at 0 whichever worker
+        res = run_episode(scenario, lab, scene, max_time, FRAME_DT, converge_px,
+                          sim=Simulator(world), params=ServoParams(tracking_gain=cfg.tracking_gain))
+        tail = res.errors[res.times >= res.time - TAIL_S] if res.steps else np.array([np.inf])
+        out = {"seed": int(seed), "kind": c.kind, "reason": res.reason,
+               "converged": res.converged, "tail_error_px": float(tail.mean()),
+               "noise_px": c.noise_px,
+               "success": res.converged if c.kind == "static" else
+               res.reason == "timeout" and float(tail.mean()) < TRACKING_SUCCESS_PX,
+               "steps": res.steps, "time": res.time, "final_error_px": res.final_error_px,
+               "pose_error_mm": res.pose_error_mm, "pose_error_deg": res.pose_error_deg,
+               "path_ratio": path_ratio(world, res.q),
+               "not_ann_steps": sum(s != "ann" for s in lab.sources) if actor else 0,
+               "moving_steps": res.moving_steps}
+        d = np.abs(np.array(lab.A[:60]) - np.array(lab.T[:60])).reshape(-1, 6) * FRAME_DT
+        out["dq_diff60_max"] = float(d.max()) if d.size else float("nan")
+        out["dq_diff60_mean"] = float(d.mean()) if d.size else float("nan")
+        if cfg.record:
+            out["X"] = np.array(lab.X).reshape(-1, len(INPUT_NAMES))
+            out["Y"] = np.array(lab.Y).reshape(-1, 6)
+            out["Z"] = np.array(lab.Z).reshape(-1, N_POINTS)
+        return out
+
+
+_worker: Worker | None = None  # this process's, in a pool (``_init_worker``) or a Ray task
+
+
+def _init_worker(cfg: Config, key: tuple = ()) -> None:
+    global _worker
+    _worker = Worker(cfg, key)
 
 
 def _episode(seed: int) -> dict:
-    """One labelled episode in this worker: summary, and the patterns if ``cfg.record``. The
-    scenario, the simulated arm and the image are the family's true world; the laws get
-    ``law_models``'s."""
-    cfg, robot, camera, (world, world_camera) = _W["cfg"], _W["robot"], _W["camera"], _W["world"]
-    family = FAMILIES[cfg.family]
-    scenario = sample_scenario(int(seed), family.space, world, world_camera)
-    c = episode_conditions(int(seed), family, scenario, world)
-    max_time = cfg.max_time if c.kind == "static" else min(cfg.max_time, MAX_TIME_MOVING)
-    teacher = TEACHERS[cfg.teacher](robot, camera, gain=cfg.gain, max_joint_velocity=np.inf)
-    actor = None
-    if _W["mlp"] is not None:
-        fallback = JacobianLaw(robot, camera, gain=cfg.gain) if cfg.fallback else None
-        actor = ANNLaw(_W["mlp"], robot, camera, fallback, refine=cfg.refine)
-    lab = Labeller(teacher, actor)
-    scene = scenario_scene(scenario, CentralCamera(), c.motion, c.noise_px, c.focal_scale,
-                           c.pp_offset, seed=int(seed))
-    converge_px = cfg.converge_px if c.noise_px == 0 else cfg.noisy_converge_px
-    # fresh sim: its clock starts at 0 whichever worker
-    res = run_episode(scenario, lab, scene, max_time, FRAME_DT, converge_px,
-                      sim=Simulator(world), params=ServoParams(tracking_gain=cfg.tracking_gain))
-    tail = res.errors[res.times >= res.time - TAIL_S] if res.steps else np.array([np.inf])
-    out = {"seed": int(seed), "kind": c.kind, "reason": res.reason, "converged": res.converged,
-           "tail_error_px": float(tail.mean()), "noise_px": c.noise_px,
-           "success": res.converged if c.kind == "static" else
-           res.reason == "timeout" and float(tail.mean()) < TRACKING_SUCCESS_PX,
-           "steps": res.steps, "time": res.time, "final_error_px": res.final_error_px,
-           "pose_error_mm": res.pose_error_mm, "pose_error_deg": res.pose_error_deg,
-           "path_ratio": path_ratio(world, res.q),
-           "not_ann_steps": sum(s != "ann" for s in lab.sources) if actor else 0,
-           "moving_steps": res.moving_steps}
-    d = np.abs(np.array(lab.A[:60]) - np.array(lab.T[:60])).reshape(-1, 6) * FRAME_DT
-    out["dq_diff60_max"] = float(d.max()) if d.size else float("nan")
-    out["dq_diff60_mean"] = float(d.mean()) if d.size else float("nan")
-    if cfg.record:
-        out["X"] = np.array(lab.X).reshape(-1, len(INPUT_NAMES))
-        out["Y"] = np.array(lab.Y).reshape(-1, 6)
-        out["Z"] = np.array(lab.Z).reshape(-1, N_POINTS)
-    return out
+    return _worker.episode(seed)
 
 
 def path_ratio(robot, q: np.ndarray) -> float:
@@ -206,7 +222,7 @@ def path_ratio(robot, q: np.ndarray) -> float:
 def collect(seeds, cfg: Config = Config(), workers: int = 2, progress: bool = True,
             desc: str = "episodes", ray_address: str | None = None) -> list[dict]:
     """Run one episode per seed (in seed order, deterministic) on ``workers`` processes, or
-    as Ray tasks with ``ray_address`` (``_collect_ray``: the same results, bit for bit)."""
+    as Ray tasks with ``ray_address`` (``ray_chunk``: the same results, bit for bit)."""
     from tqdm import tqdm
 
     seeds = [int(s) for s in seeds]
@@ -216,7 +232,9 @@ def collect(seeds, cfg: Config = Config(), workers: int = 2, progress: bool = Tr
     out = []
     if ray_address is not None:
         try:
-            out = _collect_ray(seeds, cfg, workers, ray_address, bar)
+            model = Path(cfg.model).read_bytes() if cfg.model else None  # travels as bytes
+            out = ray_cluster.map_chunks(ray_chunk, (cfg, model), seeds, workers, ray_address,
+                                         bar)
         finally:
             bar.close()
         return out
@@ -262,141 +280,23 @@ def synthetic_states(seeds, family: str = "workspace", per_scenario: int = 200,
         np.array(Z).reshape(-1, N_POINTS)
 
 
-def ray_address_error(address: str) -> str:
-    """Why ``address`` is not a Ray address ('' if it is): ``local`` (start a Ray instance
-    here), ``auto`` (the cluster ``ray start`` made on this machine), ``HOST:PORT`` or
-    ``ray://HOST:PORT`` (Ray Client)."""
-    if address in ("local", "auto"):
-        return ""
-    host, sep, port = address.removeprefix("ray://").rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536 or any(
-            c.isspace() or c in "/@" for c in host):
-        return "expected local, auto, HOST:PORT or ray://HOST:PORT"
-    return ""
-
-
-def _ray_chunk(cfg: Config, model: bytes | None, seeds: list[int]) -> list[dict]:
-    """One Ray task: ``_episode`` for each seed, on a worker process set up by ``_init_worker``
-    (once per process and ``cfg``: Ray reuses its worker processes). ``model``: the bytes of
-    ``cfg.model``, written to this node's temp folder (a cluster node may not have the file)."""
+def ray_chunk(cfg: Config, model: bytes | None, seeds: list[int]) -> list[dict]:
+    """One Ray task (``ray_cluster.map_chunks``): the episode of each seed, on a worker process
+    set up once per process and ``cfg`` (Ray reuses its worker processes). ``model``: the bytes
+    of ``cfg.model``, written to this node's temp folder (a cluster node may not have the
+    file)."""
     key = (cfg, hashlib.sha256(model).hexdigest() if model else None)
-    if _W.get("ray_key") != key:
+    if _worker is None or _worker.key != key:
         if model:
             path = Path(tempfile.gettempdir()) / f"annvs-model-{key[1][:16]}.safetensors"
             if not path.is_file() or path.read_bytes() != model:  # atomic: workers share it
                 tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
                 tmp.write_bytes(model)
                 os.replace(tmp, path)
-            _init_worker(replace(cfg, model=str(path)))
+            _init_worker(replace(cfg, model=str(path)), key)
         else:
-            _init_worker(cfg)
-        _W["ray_key"] = key
-    return [_episode(s) for s in seeds]
-
-
-@contextlib.contextmanager
-def ray_session(address: str, workers: int = 2):
-    """Ray for ``collect``, as a context yielding the ``ray`` module: the session of this process
-    if there is one, else one started here with ``workers`` CPUs (``local``) or connected to
-    ``address``, shut down on exit. ValueError (one line) for a bad address, no Ray installed,
-    or no cluster there."""
-    if why := ray_address_error(address):
-        raise ValueError(f"--ray-address {address}: {why}")
-    try:
-        import ray
-    except ImportError:
-        raise ValueError("--ray-address needs Ray: pip install '.[ray]'") from None
-    if ray.is_initialized():
-        yield ray
-        return
-    kw = {"num_cpus": workers} if address == "local" else {"address": address}
-    if address not in ("local", "auto"):  # ray.init waits minutes for a head that is not there
-        host, _, port = address.removeprefix("ray://").rpartition(":")
-        try:
-            socket.create_connection((host, int(port)), timeout=10).close()
-        except OSError as err:
-            raise ValueError(f"--ray-address {address}: cannot reach {host}:{port} "
-                             f"({err.strerror or err})") from None
-    if address not in ("local", "auto") and not address.startswith("ray://") and (
-            why := ray_token_error(address)):
-        raise ValueError(f"--ray-address {address}: {why}")
-    try:
-        ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR", **kw)
-    except Exception as err:  # noqa: BLE001 (ConnectionError, RuntimeError, ...: say which)
-        raise ValueError(f"--ray-address {address}: cannot connect to Ray "
-                         f"({type(err).__name__}: {str(err).strip().splitlines()[0]})") from None
-    try:
-        yield ray
-    finally:
-        ray.shutdown()
-
-
-@contextlib.contextmanager
-def _quiet_stderr():
-    """File descriptor 2 to /dev/null meanwhile (what C++ code writes there too)."""
-    sys.stderr.flush()
-    saved = os.dup(2)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 2)
-        yield
-    finally:
-        sys.stderr.flush()
-        os.dup2(saved, 2)
-        os.close(saved)
-
-
-def ray_token_error(address: str) -> str:
-    """Why the Ray cluster at ``address`` (HOST:PORT of its head) refuses this process ('' if
-    it does not), asked of its GCS in about a second (``ray.init`` retries for 20 s).
-
-    Ray 2.60's ``ray start --head`` turns token authentication on and keeps its token in
-    ``~/.ray/auth_token`` (``ray get-auth-token`` prints it), but a driver given an address
-    sends it only with ``RAY_AUTH_MODE=token``. So, as Ray itself does for a local cluster,
-    token mode is turned on here when this machine has a token (``RAY_AUTH_TOKEN``,
-    ``RAY_AUTH_TOKEN_PATH`` or ``~/.ray/auth_token``) and ``RAY_AUTH_MODE`` is unset. Ray has
-    no public API for either step: the two calls below are its own (ray._private, ray._raylet)."""
-    from ray._private.authentication.authentication_token_setup import (
-        maybe_enable_token_auth_if_token_available,
-    )
-    from ray._raylet import AuthenticationTokenLoader, GcsClient
-    from ray.exceptions import AuthenticationError
-
-    try:
-        with _quiet_stderr():  # Ray logs each attempt itself, to fd 2, from C++ and Python
-            maybe_enable_token_auth_if_token_available(warn_if_disabled=False)
-            GcsClient(address=address)
-    except AuthenticationError:
-        if AuthenticationTokenLoader.instance().has_token(ignore_auth_mode=True):
-            return ("the cluster refused this machine's Ray token (RAY_AUTH_TOKEN, "
-                    "RAY_AUTH_TOKEN_PATH or ~/.ray/auth_token; RAY_AUTH_MODE="
-                    f"{os.environ.get('RAY_AUTH_MODE', 'unset')}): use the head's, "
-                    "printed there by `ray get-auth-token`")
-        return ("the cluster wants its Ray token and this machine has none: put the head's "
-                "(`ray get-auth-token` there) in ~/.ray/auth_token or RAY_AUTH_TOKEN")
-    return ""
-
-
-def _collect_ray(seeds: list[int], cfg: Config, workers: int, address: str, bar) -> list[dict]:
-    """``collect`` on Ray (``ray_session``): chunks of seeds as tasks (one CPU each), results in
-    seed order, the bar advanced as chunks finish. The workers import this package: on a
-    cluster, every node needs the same code installed (``cfg.model`` travels as bytes)."""
-    with ray_session(address, workers) as ray:
-        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        size = max(1, min(8, len(seeds) // (4 * cpus)))  # ~4 tasks per CPU, at most 8 episodes
-        task = ray.remote(num_cpus=1, max_retries=3)(_ray_chunk)
-        model = ray.put(Path(cfg.model).read_bytes() if cfg.model else None)
-        chunks = [seeds[i:i + size] for i in range(0, len(seeds), size)]
-        refs = [task.remote(cfg, model, c) for c in chunks]
-        index = {ref: i for i, ref in enumerate(refs)}
-        results: list = [None] * len(refs)
-        pending = list(refs)
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            for ref in done:
-                results[index[ref]] = ray.get(ref)
-                bar.update(len(results[index[ref]]))
-        return [r for chunk in results for r in chunk]
+            _init_worker(cfg, key)
+    return [_worker.episode(s) for s in seeds]
 
 
 @dataclass
@@ -547,7 +447,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.episodes < 1 or args.workers < 1:
         p.error("--episodes and --workers must be >= 1")
-    if args.ray_address is not None and (why := ray_address_error(args.ray_address)):
+    if args.ray_address is not None and (why := ray_cluster.address_error(args.ray_address)):
         p.error(f"--ray-address {args.ray_address}: {why}")
     if args.seed_start < 0:
         p.error(f"--seed-start {args.seed_start}: expected >= 0")

@@ -1,6 +1,6 @@
 """Compile and cache the numba kernels (``annvs_sim.kernels``, ``annvs_controller.kernels``)
 for the argument types the nodes use, by servoing the default scenario briefly with each law
-as the nodes run them: ``python -m annvs_controller.warm`` (``make`` runs it after installing).
+as the nodes run them: ``python -m annvs.warm`` (``make`` runs it after installing).
 
 Why: a kernel compiles on its first call (~15 s for the Jacobian law's and the ANN's steps),
 which in a fresh install would be a controller's first camera frame; compiled here once, every
@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import time
 
-from annvs_controller.episodes import run_episode
 from annvs_controller.params import ServoParams
-from annvs_controller.scenarios import default_scenario
 from annvs_controller.servo import make_law
+from annvs_scenarios.episodes import run_episode
+from annvs_scenarios.scenarios import default_scenario
 from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera

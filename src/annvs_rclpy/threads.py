@@ -20,7 +20,7 @@ from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.time_source import CLOCK_TOPIC
 from rosgraph_msgs.msg import Clock
 
-from annvs_msgs_py.rclpy_internals import (
+from annvs_rclpy.rclpy_internals import (
     clock_subscription,
     parameter_override,
     set_clock_subscription,

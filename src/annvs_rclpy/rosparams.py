@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from annvs_msgs_py.params import Param, ParameterError
-from annvs_msgs_py.rclpy_internals import parameter_override, replace_override
+from annvs_rclpy.rclpy_internals import parameter_override, replace_override
 
 INT_MAX = 2**63 - 1
 

@@ -39,10 +39,10 @@ from pathlib import Path
 
 import numpy as np
 
-from annvs_controller import dataset
 from annvs_controller.ann import MAX_REFINE, MLP, SHIPPED_MODEL
-from annvs_controller.scenarios import FAMILIES
+from annvs_learning import dataset, ray_cluster
 from annvs_msgs_py.defaults import ANN_REFINE, TRACKING_GAIN
+from annvs_scenarios.scenarios import FAMILIES
 
 NOISY_CONVERGE_PX = 3.0
 
@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
                         "(as annvs-dataset --ray-address)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
-    if a.ray_address is not None and (why := dataset.ray_address_error(a.ray_address)):
+    if a.ray_address is not None and (why := ray_cluster.address_error(a.ray_address)):
         p.error(f"--ray-address {a.ray_address}: {why}")
     if not 1 <= a.starts <= 1000 or a.workers < 1:
         p.error("--starts must be in 1..1000 (seeds 1000+ are training) and --workers >= 1")
@@ -197,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--model: {err}")
     t0 = time.perf_counter()
     try:
-        with (dataset.ray_session(a.ray_address, a.workers) if a.ray_address
+        with (ray_cluster.session(a.ray_address, a.workers) if a.ray_address
               else contextlib.nullcontext()):  # one Ray session for all the collect calls
             rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.families,
                             not a.no_progress, tuple(dict.fromkeys(a.refine)),

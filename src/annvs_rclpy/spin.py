@@ -18,12 +18,15 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from annvs_msgs_py.params import ParameterError
-from annvs_msgs_py.rclpy_internals import RCLError
+from annvs_rclpy import environment
+from annvs_rclpy.rclpy_internals import RCLError
 
 
 def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> None:
     """Init, build the node, spin until SIGINT/SIGTERM, shut down; exit 2 on a bad parameter or
-    bad ROS arguments, with one line naming it."""
+    bad ROS arguments, with one line naming it. Sets the process's ROS environment first
+    (``environment.setup``)."""
+    environment.setup()
     try:
         rclpy.init(args=args)
     except RCLError as err:

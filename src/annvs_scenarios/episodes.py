@@ -19,10 +19,10 @@ import pinocchio as pin
 
 from annvs_controller.laws import Law, feature_error, ibvs_velocity
 from annvs_controller.params import ServoParams
-from annvs_controller.scenarios import Scenario
 from annvs_controller.servo import Servo
 from annvs_msgs_py.defaults import CONVERGE_PX, FRAME_DT
 from annvs_msgs_py.status import StatusCode
+from annvs_scenarios.scenarios import Scenario
 from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera
 from annvs_vision.scene import Scene
