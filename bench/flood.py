@@ -26,7 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from annvs.run_all import RECORDER_NICE
+from annvs.processes import RECORDER_NICE
 from annvs_bag.bagfile import BagReader
 from annvs_msgs_py import topics
 from annvs_msgs_py.cdr import header_stamp_ns

@@ -6,7 +6,8 @@
 Starts sim, camera and controller (and the recorder with ``record:=true``) with the shipped
 params file (``share/annvs/config/annvs.yaml``, or ``params_file:=...``), in ``namespace``
 (``/clock`` remapped into it, so two systems on one domain keep their own clocks). The
-executables are the installed console scripts (on PATH after ``pip install``). Unlike
+executables are the installed console scripts (on PATH after ``pip install``), from the table
+annvs-run starts (``annvs.nodes.NODES``). Unlike
 annvs-run it does not wait for the camera before starting the controller: the controller
 holds until its inputs and ``wait_for_subscribers`` are there.
 """
@@ -18,14 +19,8 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from annvs.nodes import NODES
 from launch import LaunchDescription
-
-NODES = {  # run_all's --nodes name: (executable, node name)
-    "sim": ("annvs-sim", "annvs_sim"),
-    "camera": ("annvs-camera", "annvs_camera"),
-    "controller": ("annvs-controller", "annvs_controller"),
-    "recorder": ("annvs-record", "annvs_recorder"),
-}
 
 
 def nodes(context) -> list:

@@ -47,7 +47,6 @@ class RosGraph:
             cmd += args
         log = self.tmp_path / f"{script}-{len(self.procs)}.log"
         proc = launch.start(cmd, self.env, log)
-        proc.log = log
         self.procs.append(proc)
         return proc
 
@@ -55,7 +54,6 @@ class RosGraph:
         """Run ``python -c code args`` as a child process (log in tmp_path)."""
         log = self.tmp_path / f"python-{len(self.procs)}.log"
         proc = launch.start([sys.executable, "-c", code, *args], self.env, log)
-        proc.log = log
         self.procs.append(proc)
         return proc
 

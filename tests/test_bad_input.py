@@ -60,7 +60,7 @@ def _cli(module: str):
 
 
 def _run_all(argv: list[str]) -> None:
-    importlib.import_module("annvs.run_all").parse_args(argv)
+    importlib.import_module("annvs.cli").parse_args(argv)
 
 
 SIM, CAMERA = _node("annvs_sim.node", "annvs-sim"), _node("annvs_vision.node", "annvs-camera")

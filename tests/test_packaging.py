@@ -56,26 +56,76 @@ def test_pip_install_puts_annvs_in_the_ament_index(tmp_path):
     assert package.find("export/build_type").text == "ament_python"
 
 
-def test_the_bottom_package_imports_none_above_it():
-    """annvs_msgs_py is imported by every other package and imports none of them."""
-    above = {"annvs", "annvs_sim", "annvs_vision", "annvs_controller", "annvs_bag"}
-    for path in (ROOT / "src" / "annvs_msgs_py").glob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0:
-                names = [node.module or ""]
-            else:
-                continue
-            assert not {n.split(".")[0] for n in names} & above, (path.name, names)
+LAYERS = {  # each package and those it may import: the contract at the bottom, run_all on top
+    "annvs_msgs_py": set(),
+    "annvs_rclpy": {"annvs_msgs_py"},
+    "annvs_sim": {"annvs_msgs_py", "annvs_rclpy"},
+    "annvs_vision": {"annvs_msgs_py", "annvs_rclpy"},
+    "annvs_bag": {"annvs_msgs_py", "annvs_rclpy"},
+    "annvs_controller": {"annvs_msgs_py", "annvs_rclpy", "annvs_sim", "annvs_vision"},
+    "annvs_scenarios": {"annvs_msgs_py", "annvs_sim", "annvs_vision", "annvs_controller"},
+    "annvs_learning": {"annvs_msgs_py", "annvs_sim", "annvs_vision", "annvs_controller",
+                       "annvs_scenarios"},
+    "annvs": {"annvs_msgs_py", "annvs_rclpy", "annvs_sim", "annvs_vision", "annvs_bag",
+              "annvs_controller", "annvs_scenarios"},
+}
+
+
+def _imports(path: Path) -> set[str]:
+    """The top-level packages a module imports (absolute imports only)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            out.add((node.module or "").split(".")[0])
+    return out
+
+
+def test_every_package_imports_only_the_layers_below_it():
+    """Dependencies point one way (``LAYERS``): the runtime (annvs_controller) imports none of
+    the scenarios or the learning, the contract (annvs_msgs_py) none of the others."""
+    packages = {p.parent.name for p in (ROOT / "src").glob("*/__init__.py")}
+    assert packages == set(LAYERS)
+    for pkg in packages:
+        for path in (ROOT / "src" / pkg).glob("*.py"):
+            used = {m for m in _imports(path) if m.startswith("annvs")} - {pkg}
+            assert used <= LAYERS[pkg], (path.relative_to(ROOT), used - LAYERS[pkg])
+
+
+def test_the_runtime_loads_no_torch_and_torch_is_an_extra():
+    """``pip install annvs`` gives a controller without torch (``[train]`` adds it), and the
+    controller node, the servo and the ANN law's inference never import it."""
+    deps = PYPROJECT["project"]["dependencies"]
+    assert not [d for d in deps if d.startswith("torch")]
+    assert any(d.startswith("torch==") for d in PYPROJECT["project"]["optional-dependencies"]
+               ["train"])
+    code = ("import sys, annvs_controller.node, annvs_controller.servo, annvs_controller.ann, "
+            "annvs_scenarios.episodes, annvs_learning.dataset, annvs_learning.evaluate; "
+            "assert 'torch' not in sys.modules, 'torch imported'")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_importing_annvs_sets_no_environment_variable():
+    """The environment a ROS process needs is set where a process starts
+    (``annvs_rclpy.environment.setup``), not by importing a package."""
+    code = ("import os; before = set(os.environ); import annvs_msgs_py.convert, "
+            "annvs_rclpy.launch, annvs_rclpy.spin, annvs_controller.node, annvs_sim.node, "
+            "annvs_vision.node, annvs_bag.record, annvs.run_all; "
+            "assert set(os.environ) == before, set(os.environ) - before")  # cv2 edits one
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("AMENT_PREFIX_PATH", "FASTRTPS_DEFAULT_PROFILES_FILE")}
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120, env=env)
 
 
 def test_launch_file_names_the_right_executables_and_parameters():
     source = (ROOT / "launch" / "annvs.launch.py").read_text()
     tree = ast.parse(source)
     compile(tree, "annvs.launch.py", "exec")
-    nodes = next(ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
-                 and n.targets[0].id == "NODES")
+    assert any(isinstance(n, ast.ImportFrom) and n.module == "annvs.nodes" and
+               [a.name for a in n.names] == ["NODES"] for n in tree.body)  # one node table
+    from annvs.nodes import NODES as nodes  # noqa: N811 (the launch file's table)
+
     scripts = PYPROJECT["project"]["scripts"]
     assert all(exe in scripts for exe, _ in nodes.values())
     schemas = all_schemas()

@@ -134,7 +134,7 @@ class _Stalled:
 def test_the_grace_after_a_death_lasts_its_sim_time_through_stalls_and_ends_with_the_sim():
     from types import SimpleNamespace
 
-    from annvs.run_all import linger
+    from annvs.processes import linger
 
     clock = SimpleNamespace()
     stalled = _Stalled(clock, step=0.25)
@@ -204,7 +204,7 @@ def test_run_all_tracks_a_moving_target_and_plots_it(ros, tmp_path):
 
 
 def test_the_target_motion_is_sent_again_until_the_camera_replies(ros):
-    from annvs.run_all import Monitor
+    from annvs.monitor import Monitor
 
     monitor = Monitor(ros.context, count=False)  # no camera node: no reply ever comes
     try:

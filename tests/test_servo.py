@@ -50,6 +50,25 @@ def test_command_equals_the_law_on_the_same_observation(robot, camera, world):
     assert cmd.status.values["law"] == "jacobian" and "cond" in cmd.status.values
 
 
+def test_the_subscriber_wait_holds_until_the_first_frame_is_served(robot, camera, world):
+    """The node reports what its start-up wait misses; the servo decides: each frame holds with
+    that reason until none is missing, a pause comes first, and once servoing the wait is
+    over."""
+    servo = ready_servo(robot, camera, world)
+    f = frame_at(robot, world)
+    servo.set_subscribers("waiting for 1 live subscribers on /joint_command")
+    held = servo.step(f, 0.0, 0.0)
+    assert held.status.code == StatusCode.WAITING_FOR_SUBSCRIBERS and not held.qd.any()
+    assert held.status.reason == "waiting for 1 live subscribers on /joint_command"
+    servo.pause(True)
+    assert servo.step(f, 0.01, 0.01).status.code == StatusCode.PAUSED
+    servo.pause(False)
+    servo.set_subscribers("")
+    assert servo.step(f, 0.02, 0.02).status.code == StatusCode.SERVOING
+    servo.set_subscribers("waiting for 2 live subscribers on /servo/status")  # too late
+    assert servo.step(f, 0.04, 0.04).status.code == StatusCode.SERVOING
+
+
 def test_previous_joint_change_is_tracked_and_reset_by_a_hold(robot, camera, world):
     seen = []
 

@@ -264,23 +264,27 @@ class ControllerNode(LifecycleNode):
         except ValueError as err:
             self._rejected("features", err)
             return self.publish(self.servo.hold(StatusCode.MALFORMED_FEATURES, now))
-        if self.servo.iteration == 0 and self.servo.halted is None:
-            for live, n in self.waits:  # live ones: a killed recorder's stale match not
-                if live.count() < n:
-                    return self.publish(self.servo.hold(
-                        StatusCode.WAITING_FOR_SUBSCRIBERS, now,
-                        f"waiting for {n} live subscribers on {live.topic}"
-                        + (f" ({', '.join(live.shared)}: a name shared by several DDS "
-                           "participants; the newest counts, an older one may be a killed "
-                           "process until its lease ends)"
-                           if live.shared else "")))
-        elif self.waits:  # servoing: the wait is over
-            for live, _ in self.waits:
-                live.close()
-            self.waits = []
+        if self.waits:
+            if self.servo.iteration == 0:
+                self.servo.set_subscribers(self.missing_subscribers())
+            else:  # servoing: the wait is over
+                for live, _ in self.waits:
+                    live.close()
+                self.waits = []
         cmd = self.servo.step(frame, stamp, now)
         if cmd is not None:
             self.publish(cmd)
+
+    def missing_subscribers(self) -> str:
+        """The start-up wait's first shortfall in words ('' when none): live subscribers only,
+        not a killed recorder's stale match."""
+        for live, n in self.waits:
+            if live.count() < n:
+                return (f"waiting for {n} live subscribers on {live.topic}"
+                        + (f" ({', '.join(live.shared)}: a name shared by several DDS "
+                           "participants; the newest counts, an older one may be a killed "
+                           "process until its lease ends)" if live.shared else ""))
+        return ""
 
     @locked
     def watchdog(self) -> None:

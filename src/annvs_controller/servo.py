@@ -120,6 +120,7 @@ class Servo:
         self.estimator = TargetRateEstimator(self.params.tracking_alpha,
                                              self.params.tracking_beta, self.params.tracking_gamma)
         self.halted: StatusCode | None = None  # PAUSED or STOPPED: every step holds
+        self.subscribers_missing = ""  # set_subscribers: the start-up wait's shortfall
         self.reset()
 
     # --- inputs --------------------------------------------------------------------------------
@@ -211,6 +212,12 @@ class Servo:
                              f"{self.camera.imagesize} image")
         self.desired = f
 
+    def set_subscribers(self, missing: str) -> None:
+        """What the start-up wait for subscribers still misses, in words ('' once every
+        subscriber the node waits for listens): until the first frame is served, each frame
+        holds with WAITING_FOR_SUBSCRIBERS and this reason (a pause or stop comes first)."""
+        self.subscribers_missing = missing
+
     def set_joints(self, q: np.ndarray, now: float, stamp: float | None = None) -> None:
         """Joint positions (6,) rad received at clock time ``now``, measured at ``stamp``
         (default ``now``): the last ``JOINT_HISTORY`` are kept to know q at a frame's stamp."""
@@ -255,6 +262,8 @@ class Servo:
         if self.halted is not None:
             self.t_frame = now
             return self.hold(self.halted, now)
+        if self.iteration == 0 and self.subscribers_missing:
+            return self.hold(StatusCode.WAITING_FOR_SUBSCRIBERS, now, self.subscribers_missing)
         if self._rejected(stamp, now):
             return None
         self.t_frame = now

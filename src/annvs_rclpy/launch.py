@@ -71,20 +71,28 @@ def lower_priority(nice: int) -> None:
         group.write_text(str(min(19, now + nice)))
 
 
-def start(
-    cmd: Sequence[str], env: dict[str, str], log: Path | None = None, nice: int = 0
-) -> subprocess.Popen:
-    """Start ``cmd`` in its own session and process group, output to ``log`` (or inherited),
-    ``nice`` added to its niceness (> 0: a lower CPU priority), see ``lower_priority``."""
-    out = open(log, "wb") if log is not None else None  # noqa: SIM115 (closed with the child)
-    try:
-        return subprocess.Popen(
-            list(cmd), env=env, stdout=out, stderr=subprocess.STDOUT if out else None,
-            start_new_session=True, preexec_fn=(lambda: lower_priority(nice)) if nice else None,
-        )
-    finally:
-        if out is not None:
-            out.close()
+class Child(subprocess.Popen):
+    """A child process of ``start``: in its own session and process group, its output in
+    ``log`` (None: inherited)."""
+
+    def __init__(self, cmd: Sequence[str], env: dict[str, str], log: Path | None = None,
+                 nice: int = 0):
+        out = open(log, "wb") if log is not None else None  # noqa: SIM115 (closed with the child)
+        try:
+            super().__init__(list(cmd), env=env, stdout=out,
+                             stderr=subprocess.STDOUT if out else None, start_new_session=True,
+                             preexec_fn=(lambda: lower_priority(nice)) if nice else None)
+        finally:
+            if out is not None:
+                out.close()
+        self.log = log
+
+
+def start(cmd: Sequence[str], env: dict[str, str], log: Path | None = None,
+          nice: int = 0) -> Child:
+    """Start ``cmd`` (a ``Child``), output to ``log`` (or inherited), ``nice`` added to its
+    niceness (> 0: a lower CPU priority), see ``lower_priority``."""
+    return Child(cmd, env, log, nice)
 
 
 def stop(proc: subprocess.Popen, timeout: float = 5.0) -> int:
