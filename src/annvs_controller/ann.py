@@ -25,15 +25,15 @@ Layers: input, two tanh hidden layers, linear output (four layers). Three output
   ``L̂(s) = W_L·interaction_features(s, ρ̂)`` (each point's 2x6 block is exactly linear in
   (1, u, v, u², uv, v², ρ, ρu, ρv) for any pinhole camera, Eq. 14; W_L by least squares,
   ``factors.fit_interaction``), and ``B = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ`` (``B_DAMPING`` μ keeps it
-  defined; against L̂'s σ_min² it is rounding). An MLP of L⁺ itself was 0.66 % off; ρ̂ is a
-  smoother map with 8 outputs, and B from it 0.18 % (docs/benchmarks.md).
+  defined; against L̂'s σ_min² it is rounding). Why the depths and not L⁺ itself: ρ̂ is a
+  smoother map with 8 outputs (docs/benchmarks.md compares the two).
   ``A`` (6x6) = the DLS inverse (the Jacobian law's damping, ``laws.dls_inverse``) of a learned
   camera-frame arm Jacobian ``Ĵ_θ(q) = W·jacobe_features(q)``: a functional-link network, one
   linear layer over the 3⁵ products of (1, sin q_i, cos q_i) of q2..q6, in which the Jacobian of
   any revolute arm is exactly linear (each joint's rotation is linear in its cosine and sine;
   the camera-frame Jacobian does not depend on q1), fitted by least squares
-  (``factors.fit_jacobe``). So A is exact to rounding (an MLP of J_θ⁻¹ was 3-5 % off, the larger
-  part of the network's error), and the step solves a 6x6 system, no 16x6 pseudo-inverse.
+  (``factors.fit_jacobe``). So A is exact to rounding, and the step solves a 6x6 system, no
+  16x6 pseudo-inverse.
   Each factor is a function of 5 or 6 degrees of freedom instead of their product's 11, and
   has an exact target that needs no servo run (``factors.factor_targets``), so that it can be
   trained on the states of every scenario in the workspace distribution.

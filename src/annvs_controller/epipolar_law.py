@@ -62,8 +62,8 @@ def view_rotation(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray,
     - ``POINTS`` where the points are (nearly) a critical configuration of the 8-point method
       (``quadric_family_dim`` of the current 3-D points Z·x > 2 at ``critical_tol``; the
       vertices of a box are one): the essential matrices consistent with the images then form
-      a pencil, which only noise-free data resolve (measured with σ = 0.5 px on the box: its
-      rotation off by a median 6.9°, 51° at the 90th percentile); the two views' 3-D points
+      a pencil, which only noise-free data resolve (with σ = 0.5 px on the box its rotation is
+      off by degrees, docs/benchmarks.md); the two views' 3-D points
       (the depths the interaction matrix uses too) give it instead (``rotation_from_points``);
     - ``ESSENTIAL`` otherwise: the decomposition of the essential matrix of the 8 pairs
       (``essential_matrix``, ``decompose_essential``), from the images alone.

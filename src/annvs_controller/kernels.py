@@ -10,7 +10,7 @@ docs/benchmarks.md). Here the same arithmetic is plain loops (6x6 Cholesky, LU w
 pivoting, tridiagonal QL eigenvalues: textbook algorithms, Golub & Van Loan 4.2, 3.4, 8.3),
 compiled once and cached beside this file (``cache=True``, no fast-math). Each kernel is the
 compiled twin of one readable function, tested equal to it: ``jacobian_step`` of
-``laws.JacobianLaw.reference_step`` (``tests/test_laws_fast.py``: 1e-9, measured ~1e-13),
+``laws.JacobianLaw.reference_step`` (``tests/test_laws_fast.py``: to 1e-9),
 ``factored_step`` of ``ann.ANNLaw.reference_step``, ``limit_and_saturate`` of
 ``limits.JointLimits.apply``, ``alpha_beta`` of the numpy filter (bit for bit). The rare
 ill-conditioned cases (cond(L) > 1e3, σ_min(J) < ε) are returned to the caller, which runs the
@@ -425,10 +425,10 @@ EXPM1 = tuple(1.0 / math.factorial(k) for k in range(13, 0, -1))
 
 @njit(cache=True, error_model="numpy")
 def tanh(h: np.ndarray) -> None:
-    """h = tanh(h) in place, within 3 ULP of ``np.tanh`` (measured, ``tests/test_ann_fast``);
-    NaN, ±inf and ±0 kept. Why not ``math.tanh``: that is a libm call per element (~20 ns),
-    512 of them a ``factored_step`` while A was an MLP too, 40 % of it (256 now); this is
-    arithmetic only and vectorizes.
+    """h = tanh(h) in place, within 3 ULP of ``np.tanh`` (tested, ``tests/test_ann_fast``);
+    NaN, ±inf and ±0 kept. Why not ``math.tanh``: that is a libm call per element, 256 of them
+    a ``factored_step`` (its depths' MLP) and a large part of it; this is arithmetic only and
+    vectorizes.
 
     With a = min(|x|, 19.1), m = expm1(-2a) (n = round(2a/ln2), r = -2a + n ln2, expm1(r) by
     its Taylor polynomial, m = 2⁻ⁿ expm1(r) + (2⁻ⁿ - 1)), tanh(a) = -m / (2 + m), no

@@ -45,8 +45,8 @@ class LawStep(NamedTuple):
     (``SERVOING``, or ``LAW_REFUSED`` with ``reason`` when it refuses its inputs: the servo then
     holds), ``source`` (the law that computed ``qd``: its own name, or "fallback") and the
     numbers it reports on the status (``values``: error_px, and e.g. gain, cond, damping).
-    A NamedTuple: immutable, and made in a quarter of a frozen dataclass's 0.6 µs (a step is
-    ~10 µs)."""
+    A NamedTuple: immutable, and made in a fraction of a frozen dataclass's time, which counts
+    against a compiled step."""
 
     qd: np.ndarray
     source: str

@@ -89,7 +89,7 @@ class FactorConfig:
     val_frac: float = 0.1
     seed: int = 0
     roll: bool = True  # the depths' MLP reads ann.roll_canonical features (b.roll)
-    threads: int = 1  # torch's, for the depths' fit: 2 gave the same weights 1.2-1.5x faster
+    threads: int = 1  # torch's, for the depths' fit: 2 give the same weights, faster
     # alone, but ~10x slower beside another busy process (its threads spin-wait)
 
 

@@ -230,8 +230,8 @@ def joint_state_cdr(position: Sequence[float] | None, velocity: Sequence[float] 
                     names: Sequence[str] = JOINT_NAMES) -> bytes:
     """The serialised (CDR, little endian) JointState of ``to_joint_state`` (omitted fields
     empty) with that ``header.frame_id``, packed with ``struct``: the controller publishes its
-    commands this way (filling a JointState and rclpy's conversion of it cost ~0.3 ms a command
-    on a slow day)."""
+    commands this way (filling a JointState and rclpy's conversion of it cost many times more,
+    bench/loop.py)."""
     buf = bytearray(cdr.CDR_LE)
     cdr.write_header(buf, stamp, frame_id)
     cdr.pad(buf, 4)

@@ -45,7 +45,7 @@ INPUT_TIMEOUT = 0.2  # s: features or joint states older than this make the arm 
 CLOCK_TIMEOUT = 0.5  # s of wall time without sim time advancing: "no clock"
 TARGET_COMPENSATION = True  # estimate the target's motion and feed it forward
 # α-β-γ filter of e (annvs_controller.tracking), fading memory θ = 0.7: α = 1 − θ³,
-# β = 1.5 (1 − θ)² (1 + θ), γ = 0.5 (1 − θ)³ (bench/tracking.py measured θ = 0.65 … 0.9)
+# β = 1.5 (1 − θ)² (1 + θ), γ = 0.5 (1 − θ)³ (bench/tracking.py compares θ = 0.65 … 0.9)
 TRACKING_ALPHA = 0.657
 TRACKING_BETA = 0.2295
 TRACKING_GAMMA = 0.0135

@@ -150,9 +150,9 @@ def lower_dds_threads(nice: int) -> None:
 
     Those threads take in every sample that arrives, wanted or not, and answer its protocol
     (acknowledgements, heartbeats). Under a command flood on saturated cores they competed with
-    the sim's physics thread, which then waited for a core for up to 0.75 s at a tick
-    (measured: the run-queue delay in /proc/thread-self/schedstat). Unloaded, niceness changes
-    nothing. Idempotent: call it again for threads started later."""
+    the sim's physics thread, which then waited for a core for long stretches at a tick (the
+    run-queue delay in /proc/thread-self/schedstat shows it; bench/flood.py). Unloaded,
+    niceness changes nothing. Idempotent: call it again for threads started later."""
     with contextlib.suppress(OSError):  # no /proc/self/task: not Linux
         for task in Path("/proc/self/task").iterdir():
             with contextlib.suppress(OSError):  # a thread that has just ended
@@ -168,13 +168,13 @@ class PolledClock:
     served by its executor.
 
     With ``use_sim_time`` rclpy's TimeSource subscribes /clock and the executor wakes for each
-    message (100 a second from annvs-sim) to rebuild its wait set in Python: measured, most of a
-    node's executor thread. Here that subscription is ``Polled``: ``poll()`` takes the newest
-    message waiting (depth 1) and sets the node's clocks from it as the TimeSource would. A node
-    polls before it reads the time; its ROS-time timers fire as the polls move the time. Make it
-    before ``use_sim_time`` comes on (``rosparams.default_to_sim_time``): the TimeSource then
-    keeps this subscription instead of making its own (one given at the node's start is
-    replaced). With ``use_sim_time:=false`` given at the start there is none, and ``poll`` does
+    message (100 a second from annvs-sim) to rebuild its wait set in Python: most of a node's
+    executor thread (bench/loop.py). Here that subscription is ``Polled``: ``poll()`` takes the
+    newest message waiting (depth 1) and sets the node's clocks from it as the TimeSource
+    would. A node polls before it reads the time; its ROS-time timers fire as the polls move
+    the time. Make it before ``use_sim_time`` comes on (``rosparams.default_to_sim_time``):
+    the TimeSource then keeps this subscription instead of making its own (one given at the
+    node's start is replaced). With ``use_sim_time:=false`` given at the start there is none, and ``poll`` does
     nothing; so it does once ``use_sim_time`` is turned off at run time."""
 
     def __init__(self, node: Node):

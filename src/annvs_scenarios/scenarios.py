@@ -11,8 +11,8 @@ and away from singularities (cond(J) < 40).
 
 ``sample_scenario(seed, space)`` draws from the workspace distribution (paper Sec. 5.1: "different
 target posture and a desired location in the working space"), ``ScenarioSpace``: the target
-moved and turned about today's pose, the desired camera pose nearer, farther, off-axis, rolled
-and tilted, the start from today's envelope or a wide one. ``FAMILIES`` are its named slices
+moved and turned about the default pose, the desired camera pose nearer, farther, off-axis, rolled
+and tilted, the start from the default envelope or a wide one. ``FAMILIES`` are its named slices
 (one thing varied at a time, and all at once: ``workspace``), with the episode conditions
 (target motion, pixel noise, focal-length error) that ``episode_conditions`` draws per seed.
 Every sample is feasible: the goal and the start reachable by ``ikine_LM`` inside the joint
@@ -133,7 +133,7 @@ def random_scenario(
 
 @dataclass(frozen=True)
 class ScenarioSpace:
-    """Ranges of the workspace distribution (uniform draws; ± about today's defaults).
+    """Ranges of the workspace distribution (uniform draws; ± about the defaults).
 
     Target: shift along world x (depth, along the default line of sight), y (across), z (up),
     m; turn about world z (vertical) and about world x and y, rad, applied about its centre.

@@ -4,11 +4,11 @@ Pinocchio calls (RNEA for the servo, ABA for the plant), two calls a physics ste
 Each kernel does, joint by joint, the IEEE operations of the array form in
 ``annvs_sim.simulator``'s docstring in the same order (numba compiles without fast-math, so no
 operation is fused or reordered): trajectories stay bit-identical (``test_simulator_golden``).
-Why: in Python these six-joint loops cost ~29 µs a physics step against 6 µs for the two
-Pinocchio calls (2026-12-17); compiled, a kernel call costs under a microsecond, most of it
-its arguments' unboxing: so the state is one (9, 6) array ``s`` (rows ``Q`` … ``TAU_F``), the
-constants one (6, 6) array ``c`` (rows ``LO`` … ``CD``) and the gains one array ``par``
-(``KP`` … ``INV_VC``). Compiled once and cached beside this file (``cache=True``).
+Why: in Python these six-joint loops cost several times the two Pinocchio calls of a physics
+step (bench/sim_rtf.py); compiled, a kernel call's cost is mostly its arguments' unboxing: so
+the state is one (9, 6) array ``s`` (rows ``Q`` … ``TAU_F``), the constants one (6, 6) array
+``c`` (rows ``LO`` … ``CD``) and the gains one array ``par`` (``KP`` … ``INV_VC``). Compiled
+once and cached beside this file (``cache=True``).
 Units: rad, rad/s, rad/s^2, N m, s.
 """
 
