@@ -174,8 +174,8 @@ class PolledClock:
     would. A node polls before it reads the time; its ROS-time timers fire as the polls move
     the time. Make it before ``use_sim_time`` comes on (``rosparams.default_to_sim_time``):
     the TimeSource then keeps this subscription instead of making its own (one given at the
-    node's start is replaced). With ``use_sim_time:=false`` given at the start there is none, and ``poll`` does
-    nothing; so it does once ``use_sim_time`` is turned off at run time."""
+    node's start is replaced). With ``use_sim_time:=false`` given at the start there is none,
+    and ``poll`` does nothing; so it does once ``use_sim_time`` is turned off at run time."""
 
     def __init__(self, node: Node):
         self.source, self.sub = time_source(node), None
