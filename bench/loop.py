@@ -123,24 +123,13 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | None = None,
-            echo: bool = False, hogs: int = 0) -> dict:
-    """One loop run; the nodes run the code in ``src`` (another checkout's ``src`` folder, for a
-    before/after comparison in one run) or this environment's. ``echo``: the controller is
-    replaced by ``ECHO``, which answers each frame with a zero command at once (the controller's
-    frame path without its servo: the floor of the two DDS hops and rclpy)."""
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PolygonStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import JointState
-
-    env = launch.ros_env(launch.held_domain_id())
-    os.environ.update(env)
+def start_loop(rate: float, image_rate: float, src: Path | None, echo: bool,
+               env: dict[str, str]) -> list:
+    """sim, camera and controller (or ``ECHO``) of the default scenario, as processes."""
     nodes_env = dict(env, PYTHONPATH=str(src)) if src else env
     sc = default_scenario()
     log = Path(tempfile.gettempdir()) / "annvs-bench-loop.log"
-    procs = [
+    return [
         launch.start(launch.node_command("annvs-sim", {"initial_q": sc.q0.tolist()}), nodes_env,
                      log),
         launch.start(launch.node_command("annvs-camera", {
@@ -149,49 +138,84 @@ def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | No
         launch.start([sys.executable, "-c", ECHO] if echo else
                      launch.node_command("annvs-controller", {}), nodes_env, log),
     ]
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("annvs_bench_loop", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    frames: dict[float, float] = {}
-    latency, stamps, compute = [], [], []
-    seen = [0]  # frames received
-    hog_procs: list[subprocess.Popen] = []
 
-    def on_features(msg: PolygonStamped) -> None:
-        frames[convert.from_stamp(msg.header.stamp)] = time.perf_counter()
-        seen[0] += 1
 
-    def on_command(msg: JointState) -> None:
+class Probe:
+    """The bench's node: each frame's stamp and arrival, the command answering it (latency),
+    the controller's compute times."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PolygonStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("annvs_bench_loop", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.clear()
+        self.node.create_subscription(PolygonStamped, topics.FEATURES, self.on_features,
+                                      qos.STREAM)
+        self.node.create_subscription(JointState, topics.JOINT_COMMAND, self.on_command,
+                                      qos.STREAM)
+        self.node.create_subscription(DiagnosticArray, topics.SERVO_STATUS, self.on_status,
+                                      qos.STREAM)
+
+    def clear(self) -> None:
+        self.frames: dict[float, float] = {}
+        self.latency, self.stamps, self.compute, self.seen = [], [], [], 0
+
+    def on_features(self, msg) -> None:
+        self.frames[convert.from_stamp(msg.header.stamp)] = time.perf_counter()
+        self.seen += 1
+
+    def on_command(self, msg) -> None:
         t = convert.from_stamp(msg.header.stamp)
-        if t in frames:
-            latency.append(time.perf_counter() - frames.pop(t))
-            stamps.append(t)
+        if t in self.frames:
+            self.latency.append(time.perf_counter() - self.frames.pop(t))
+            self.stamps.append(t)
 
-    def on_status(msg: DiagnosticArray) -> None:
+    def on_status(self, msg) -> None:
         values = {kv.key: kv.value for kv in msg.status[0].values}
         if float(values["compute_us"]) > 0:
-            compute.append(float(values["compute_us"]))
+            self.compute.append(float(values["compute_us"]))
 
-    node.create_subscription(PolygonStamped, topics.FEATURES, on_features, qos.STREAM)
-    node.create_subscription(JointState, topics.JOINT_COMMAND, on_command, qos.STREAM)
-    node.create_subscription(DiagnosticArray, topics.SERVO_STATUS, on_status, qos.STREAM)
+    def spin(self, seconds: float, until=lambda: False) -> None:
+        end = time.monotonic() + seconds
+        while not until() and time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | None = None,
+            echo: bool = False, hogs: int = 0) -> dict:
+    """One loop run; the nodes run the code in ``src`` (another checkout's ``src`` folder, for a
+    before/after comparison in one run) or this environment's. ``echo``: the controller is
+    replaced by ``ECHO``, which answers each frame with a zero command at once (the controller's
+    frame path without its servo: the floor of the two DDS hops and rclpy)."""
+    env = launch.ros_env(launch.held_domain_id())
+    os.environ.update(env)
+    procs = start_loop(rate, image_rate, src, echo, env)
+    probe = Probe()
+    hog_procs: list[subprocess.Popen] = []
     try:
-        end = time.monotonic() + 60
-        while not latency and time.monotonic() < end:  # start-up, discovery
-            executor.spin_once(timeout_sec=0.05)
+        probe.spin(60, until=lambda: bool(probe.latency))  # start-up, discovery
         hog_procs += [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(hogs)]
-        latency.clear(), stamps.clear(), compute.clear()
-        frames.clear()
-        seen[0] = 0
+        probe.clear()
         reader = start_image_reader(env) if image_rate else None
         cpu0 = [cpu_seconds(p.pid) for p in procs]
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+        probe.spin(seconds)
         cpu = [(cpu_seconds(p.pid) - c) / seconds for p, c in zip(procs, cpu0, strict=True)]
-        answered = len(latency) / max(1, seen[0])
+        answered = len(probe.latency) / max(1, probe.seen)
         images = stop_image_reader(reader) if reader else 0
     finally:
         for h in hog_procs:
@@ -199,10 +223,8 @@ def measure(rate: float, seconds: float, image_rate: float = 0.0, src: Path | No
             h.wait()
         for p in reversed(procs):
             launch.stop(p)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    lat = np.array(latency) * 1e3
+        probe.close()
+    lat, stamps, compute = np.array(probe.latency) * 1e3, probe.stamps, probe.compute
     span = stamps[-1] - stamps[0] if len(stamps) > 1 else float("nan")
     return {"code": (str(src) if src else "this") + (" (echo)" if echo else ""), "rate": rate,
             "image_rate": image_rate, "hogs": hogs, "answered": answered,

@@ -35,9 +35,12 @@ def subscribe(ws, subs: dict[int, int], channel_ids: list[int]) -> None:
     ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
 
 
-def main(url: str, out: Path, wanted: set[str]) -> None:
+def receive(url: str, out: Path, wanted: set[str]) -> tuple[dict, dict, list]:
+    """Until DIR/stop: the server's info, its channels by id, and every message as (topic,
+    payload or, past the first 3 images, its size, time); DIR/ready once each of ``wanted``
+    has come."""
     info, channels, subs = {}, {}, {}
-    messages: list[tuple[str, bytes | int, float]] = []  # (topic, payload or its size, time)
+    messages: list[tuple[str, bytes | int, float]] = []
     images_kept, seen = 0, set()
     with connect(url, subprotocols=SUBPROTOCOLS, max_size=None, proxy=None,
                  compression=None) as ws:
@@ -51,33 +54,37 @@ def main(url: str, out: Path, wanted: set[str]) -> None:
                 if msg["op"] == "serverInfo":
                     info = msg
                 elif msg["op"] == "advertise":
-                    for ch in msg["channels"]:
-                        channels[ch["id"]] = ch
+                    channels.update({ch["id"]: ch for ch in msg["channels"]})
                     subscribe(ws, subs, [ch["id"] for ch in msg["channels"]])
+                continue
+            if frame[0] != MESSAGE_DATA:
+                continue
+            ch = channels[subs[struct.unpack_from("<I", frame, 1)[0]]]
+            payload = bytes(frame[13:])
+            if ch["schemaName"] == IMAGE:
+                images_kept += 1
+                payload = payload if images_kept <= 3 else len(payload)
+            messages.append((ch["topic"], payload, time.time()))
+            seen.add(ch["topic"])
+            if wanted and wanted <= seen:
+                (out / "ready").touch()
+                wanted = set()
+    return info, channels, messages
 
-            elif frame[0] == MESSAGE_DATA:
-                ch = channels[subs[struct.unpack_from("<I", frame, 1)[0]]]
-                payload = bytes(frame[13:])
-                if ch["schemaName"] == IMAGE:
-                    images_kept += 1
-                    payload = payload if images_kept <= 3 else len(payload)
-                messages.append((ch["topic"], payload, time.time()))
-                seen.add(ch["topic"])
-                if wanted and wanted <= seen:
-                    (out / "ready").touch()
-                    wanted = set()
-    factory, decoders = DecoderFactory(), {}
-    for ch in channels.values():
-        if ch["encoding"] == "cdr":
-            decoders[ch["topic"]] = factory.decoder_for("cdr", Schema(
-                id=ch["id"], name=ch["schemaName"], encoding=ch["schemaEncoding"],
-                data=ch["schema"].encode()))
+
+def decode(channels: dict, messages: list) -> dict:
+    """Every ``cdr`` message decoded from its channel's schema: how many, the image sizes and
+    the first image's size and encoding, /tf_static's child frames, and the channels'
+    decoders' topics (``cdr_messages``)."""
+    factory = DecoderFactory()
+    decoders = {ch["topic"]: factory.decoder_for("cdr", Schema(
+        id=ch["id"], name=ch["schemaName"], encoding=ch["schemaEncoding"],
+        data=ch["schema"].encode())) for ch in channels.values() if ch["encoding"] == "cdr"}
     decoded, sizes, tf_static, image = 0, [], [], None
     for topic, payload, _ in messages:
         if isinstance(payload, int):
             sizes.append(payload)
-            continue
-        if topic in decoders:
+        elif topic in decoders:
             msg = decoders[topic](payload)
             decoded += 1
             if topic == "/tf_static":
@@ -85,14 +92,19 @@ def main(url: str, out: Path, wanted: set[str]) -> None:
             elif topic == "/camera/image_raw":
                 image = [msg.width, msg.height, msg.encoding]
                 sizes.append(len(payload))
+    return {"decoded": decoded, "image_sizes": sizes, "image": image, "tf_static": tf_static,
+            "cdr_messages": sum(1 for t, p, _ in messages
+                                if t in decoders and not isinstance(p, int))}
+
+
+def main(url: str, out: Path, wanted: set[str]) -> None:
+    info, channels, messages = receive(url, out, wanted)
     counts: dict[str, int] = {}
     for topic, _, _ in messages:
         counts[topic] = counts.get(topic, 0) + 1
     (out / "result.json").write_text(json.dumps({
         "info": info, "channels": list(channels.values()), "counts": counts,
-        "decoded": decoded, "cdr_messages": sum(1 for t, p, _ in messages
-                                                 if t in decoders and not isinstance(p, int)),
-        "image_sizes": sizes, "image": image, "tf_static": tf_static,
+        **decode(channels, messages),
         "digests": {t: [(hashlib.sha1(p).hexdigest(), s) for tt, p, s in messages if tt == t]
                     for t in DIGESTS},
     }))

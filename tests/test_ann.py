@@ -110,7 +110,7 @@ def test_model_file_round_trips_and_numpy_matches_torch(small_model, patterns):
         np.testing.assert_array_equal(v, result.tensors[k])
     t = result.tensors
     net = torch_mlp(N_INPUTS, SMALL.hidden, t["W3"].shape[0]).double()
-    net.load_state_dict(train._state_dict(t))
+    net.load_state_dict(train.state_dict(t))
     net.double()
     x = patterns.X[::97]
     with torch.no_grad():
@@ -380,7 +380,7 @@ def test_each_correction_shrinks_the_error_to_the_jacobian_law(patterns, robot, 
 
 def test_at_another_gain_the_network_follows_the_jacobian_law_at_that_gain(patterns, robot,
                                                                            camera):
-    """M(x) is -λ·dt·J⁻¹L⁺ at the trained λ; at λ' the law scales it (``ANNLaw._gain``): the
+    """M(x) is -λ·dt·J⁻¹L⁺ at the trained λ; at λ' the law scales it (``ANNLaw.step_gain``): the
     network alone stays within its error of the Jacobian law at λ', the corrections bring it
     close."""
     jac = JacobianLaw(robot, camera, max_joint_velocity=np.inf, joint_margin=0.0)
@@ -411,12 +411,12 @@ def test_a_direct_network_refuses_another_gain(robot, camera, patterns):
     with pytest.raises(ValueError, match="tracking_gain 4: a direct network"):
         make_law(ServoParams(law="ann", tracking_gain=4.0), robot, camera, direct)
     o = pattern_obs(patterns, slice(0, 1))[0]
-    assert ANNLaw._gain(SimpleNamespace(mlp=direct), o) == 2.0  # no gain asked: its own
+    assert ANNLaw.step_gain(SimpleNamespace(mlp=direct), o) == 2.0  # no gain asked: its own
     o.gain = 4.0
     with pytest.raises(ValueError, match="trained gain 2, not 4"):
-        ANNLaw._gain(SimpleNamespace(mlp=direct), o)
+        ANNLaw.step_gain(SimpleNamespace(mlp=direct), o)
     factored = make_law(ServoParams(law="ann"), robot, camera, MLP.load(SHIPPED_MODEL))
-    assert factored._gain(o) == 4.0
+    assert factored.step_gain(o) == 4.0
 
 
 def test_refine_is_checked(robot, camera, small_model):

@@ -209,11 +209,12 @@ def test_the_target_motion_is_sent_again_until_the_camera_replies(ros):
     monitor = Monitor(ros.context, count=False)  # no camera node: no reply ever comes
     try:
         monitor.start_motion({"target_motion": "linear"})
-        first = monitor._motion
+        first = monitor.motion_request
         monitor.retry_motion(after=0.2)
-        assert monitor._motion is first  # not yet
+        assert monitor.motion_request is first  # not yet
         time.sleep(0.3)
         monitor.retry_motion(after=0.2)
-        assert monitor._motion is not first and not monitor._motion[2].done()  # sent again
+        again = monitor.motion_request
+        assert again is not first and not again[2].done()  # sent again
     finally:
         monitor.node.destroy_node()

@@ -35,7 +35,7 @@ class Monitor:
         self.series = series
         self.features = False  # the camera's features flow
         self._motion_client = None  # the camera's parameter client, for the target motion
-        self._motion: tuple | None = None  # (values, sent, future) until the camera replies
+        self.motion_request: tuple | None = None  # (values, sent, future) until answered
         self.counts: dict[str, int] = {}
         self.node.create_subscription(DiagnosticArray, topics.SERVO_STATUS, self.on_status,
                                       qos.STREAM)
@@ -113,17 +113,17 @@ class Monitor:
             if bad:
                 print(f"annvs: target motion refused by the camera: {bad}", flush=True)
         future.add_done_callback(done)
-        self._motion = (values, time.monotonic(), future)
+        self.motion_request = (values, time.monotonic(), future)
 
     def retry_motion(self, after: float = 1.0) -> None:
         """Send the target motion again while its request has no reply after ``after`` s of
         wall time (a request sent while the reply path still matches can be lost: the target
         then never moved)."""
-        if self._motion is None:
+        if self.motion_request is None:
             return
-        values, sent, future = self._motion
+        values, sent, future = self.motion_request
         if future.done():
-            self._motion = None
+            self.motion_request = None
         elif time.monotonic() - sent > after:
             self.start_motion(values)
 

@@ -590,7 +590,7 @@ class ANNLaw:
         m = self.mlp
         if m.structure != "factored":
             return self.reference_step(obs)
-        lam = self._gain(obs)
+        lam = self.step_gain(obs)
         J = self.robot.jacobe(obs.q, CAMERA_FRAME) if self.refine else NO_J
         qd = np.empty(6)
         ok, e_norm = kernels.factored_step(
@@ -602,7 +602,7 @@ class ANNLaw:
             return self._outside(self._x, e_norm, obs)
         return LawStep(qd, self.name, {"error_px": e_norm})
 
-    def _gain(self, obs: Observation) -> float:
+    def step_gain(self, obs: Observation) -> float:
         """λ of this step: the network's own, or the observation's (``Observation.gain``), which
         a ``gain`` or ``factored`` network meets exactly: its M(x) is -λ·dt·J_θ⁻¹L⁺ at its own
         λ, so at λ' the joint change is (λ'/λ)·M(x)·(e + ∂ê/∂t/λ'). A ``direct`` network has no
@@ -622,7 +622,7 @@ class ANNLaw:
         e_norm = math.sqrt(e @ e)
         if self.mlp.outside(x).any():
             return self._outside(x, e_norm, obs)
-        lam = self._gain(obs)
+        lam = self.step_gain(obs)
         g = lam / self.mlp.gain
         # Finite and bounded inputs, finite weights and tanh: the output is finite.
         dq = self.mlp(x) if g == 1.0 else g * self.mlp.apply(x, augmented_error(x, lam))

@@ -515,20 +515,27 @@ def jacobe_features(q: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def _pivot(a: np.ndarray, X: np.ndarray, j: int) -> None:
+    """Partial pivoting at column j: the row of the largest |a[i, j]|, i >= j, swapped with row
+    j in a and X."""
+    n, p = a.shape[0], j
+    for i in range(j + 1, n):
+        if abs(a[i, j]) > abs(a[p, j]):
+            p = i
+    if p != j:
+        for k in range(n):
+            a[j, k], a[p, k] = a[p, k], a[j, k]
+            X[j, k], X[p, k] = X[p, k], X[j, k]
+
+
+@njit(cache=True)
 def lu_inverse(M: np.ndarray) -> np.ndarray:
     """M⁻¹ (n x n) by one Gaussian elimination with partial pivoting of [M | I] (``lu_solve``'s,
-    all columns at once)."""
+    all columns at once), then back substitution."""
     n = M.shape[0]
     a, X = M.copy(), np.eye(n)
     for j in range(n):
-        p = j
-        for i in range(j + 1, n):
-            if abs(a[i, j]) > abs(a[p, j]):
-                p = i
-        if p != j:
-            for k in range(n):
-                a[j, k], a[p, k] = a[p, k], a[j, k]
-                X[j, k], X[p, k] = X[p, k], X[j, k]
+        _pivot(a, X, j)
         for i in range(j + 1, n):
             f = a[i, j] / a[j, j]
             for k in range(j + 1, n):
@@ -688,6 +695,20 @@ def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.
 
 
 @njit(cache=True)
+def _row_gram(M: np.ndarray) -> np.ndarray:
+    """M·Mᵀ (m x m) of M (m x n), its lower triangle summed in column order and mirrored."""
+    m = M.shape[0]
+    S = np.zeros((m, m))
+    for i in range(m):
+        for k in range(i + 1):
+            acc = 0.0
+            for j in range(M.shape[1]):
+                acc += M[i, j] * M[k, j]
+            S[i, k] = S[k, i] = acc
+    return S
+
+
+@njit(cache=True)
 def factored_motion(uv: np.ndarray, q: np.ndarray, dq: np.ndarray, net: np.ndarray,
                     shapes: np.ndarray, lam_dt: float, min_ratio: float,
                     out: np.ndarray) -> bool:
@@ -706,13 +727,7 @@ def factored_motion(uv: np.ndarray, q: np.ndarray, dq: np.ndarray, net: np.ndarr
         for k in range(6):
             for j in range(nf):
                 M[i, j] += A[i, k] * B[k, j]
-    S = np.zeros((6, 6))
-    for i in range(6):
-        for k in range(i + 1):
-            acc = 0.0
-            for j in range(nf):
-                acc += M[i, j] * M[k, j]
-            S[i, k] = S[k, i] = acc
+    S = _row_gram(M)
     lo, hi = eig_extremes(S)
     if not lo > min_ratio * hi:  # NaN: False
         return False

@@ -158,7 +158,7 @@ def fit(patterns: dataset.Patterns, cfg: TrainConfig = TrainConfig(), progress: 
     xv, ev, yv = tensors(is_val)
     net = torch_mlp(N_INPUTS, cfg.hidden, output_size(cfg.structure))
     if init is not None:
-        net.load_state_dict(_state_dict(init))
+        net.load_state_dict(state_dict(init))
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr if init is None else cfg.warm_lr)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=4,
                                                        min_lr=cfg.min_lr)
@@ -240,7 +240,7 @@ def train_model(patterns: dataset.Patterns, cfg: TrainConfig | FactorConfig, pro
     return TrainResult(tensors, hist, len(hist["val"]) - 1, seconds)
 
 
-def _state_dict(t: dict[str, np.ndarray]) -> dict:
+def state_dict(t: dict[str, np.ndarray]) -> dict:
     import torch
 
     return {f"{2 * (i - 1)}.{k}": torch.tensor(t[f"{w}{i}"], dtype=torch.float32)
