@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import re
 from functools import cache
 from pathlib import Path
@@ -42,7 +43,10 @@ def _share_file(type_name: str, suffix: str) -> Path:
     try:
         share = Path(get_package_share_directory(pkg))
     except (PackageNotFoundError, ValueError) as err:
-        raise SchemaError(f"package of {type_name!r} not found in the ament index") from err
+        hint = "" if os.environ.get("AMENT_PREFIX_PATH") else (
+            " (AMENT_PREFIX_PATH is unset: annvs_rclpy.environment.setup() sets it)")
+        raise SchemaError(f"package of {type_name!r} not found in the ament index{hint}") \
+            from err
     path = share / "msg" / f"{name}{suffix}"
     if not path.is_file():
         raise SchemaError(f"no {path.name} for {type_name!r} in {share / 'msg'}")
