@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from annvs.nodes import LOOP, script
+from annvs.nodes import LOOP
+from annvs.nodes import script as script_of
 from annvs_controller.params import LAWS
 from annvs_msgs_py import topics
 from annvs_msgs_py.poses import xyz_rpy
@@ -25,23 +26,23 @@ SEED_MAX = 2**32 - 1
 
 def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]:
     """Parameters of each node for this run, in start order (a --params-file overrides them)."""
-    record = {} if args.no_record else {script("recorder"): {"output": str(args.out / "bag")}}
+    record = {} if args.no_record else {script_of("recorder"): {"output": str(args.out / "bag")}}
     if record and args.no_record_images:
         image = topics.resolve(topics.IMAGE_RAW, args.namespace or "/")
-        record[script("recorder")]["exclude"] = f"^{re.escape(image)}$"
+        record[script_of("recorder")]["exclude"] = f"^{re.escape(image)}$"
     params = {
         **record,
-        script("sim"): {"initial_q": [float(v) for v in scenario.q0],
+        script_of("sim"): {"initial_q": [float(v) for v in scenario.q0],
                       "real_time_factor": args.real_time_factor,
                       "commander": "annvs_controller"},
-        script("camera"): {"target_pose": xyz_rpy(scenario.target_pose),
+        script_of("camera"): {"target_pose": xyz_rpy(scenario.target_pose),
                          "desired_pose": xyz_rpy(scenario.desired_pose),
                          "image_rate": args.image_rate},  # the target moves from the servo's start
-        script("controller"): {"law": args.law, "wait_for_subscribers": 1 + len(record),
+        script_of("controller"): {"law": args.law, "wait_for_subscribers": 1 + len(record),
                              "wait_for_status_subscribers": 1 + len(record)},
     }
     return {script: p for script, p in params.items()
-            if script == script("recorder") or script in args.scripts}
+            if script == script_of("recorder") or script in args.scripts}
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -51,7 +52,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     for add in (_run_options, _graph_options, _output_options, _target_options):
         add(p)
     args = p.parse_args(argv)
-    args.scripts = [script(n) for n in LOOP if n in _node_list(args.nodes)]
+    args.scripts = [script_of(n) for n in LOOP if n in _node_list(args.nodes)]
     args.out = args.out or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
     if why := _value_problem(args) or _file_problem(args):
         p.error(why)

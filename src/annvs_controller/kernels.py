@@ -265,13 +265,20 @@ def cholesky_solve(S: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def _pivot(a: np.ndarray, x: np.ndarray, j: int) -> None:
-    """Partial pivoting at column j: the row of the largest |a[i, j]|, i >= j, swapped into
-    row j of a and x."""
+def _pivot_row(a: np.ndarray, j: int) -> int:
+    """Partial pivoting at column j: the row p >= j of the largest |a[p, j]| (the first of
+    equals)."""
     p = j
     for i in range(j + 1, a.shape[0]):
         if abs(a[i, j]) > abs(a[p, j]):
             p = i
+    return p
+
+
+@njit(cache=True)
+def _pivot(a: np.ndarray, x: np.ndarray, j: int) -> None:
+    """Partial pivoting at column j: the ``_pivot_row`` swapped into row j of a and x."""
+    p = _pivot_row(a, j)
     if p != j:
         for k in range(a.shape[0]):
             a[j, k], a[p, k] = a[p, k], a[j, k]
@@ -515,27 +522,17 @@ def jacobe_features(q: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _pivot(a: np.ndarray, X: np.ndarray, j: int) -> None:
-    """Partial pivoting at column j: the row of the largest |a[i, j]|, i >= j, swapped with row
-    j in a and X."""
-    n, p = a.shape[0], j
-    for i in range(j + 1, n):
-        if abs(a[i, j]) > abs(a[p, j]):
-            p = i
-    if p != j:
-        for k in range(n):
-            a[j, k], a[p, k] = a[p, k], a[j, k]
-            X[j, k], X[p, k] = X[p, k], X[j, k]
-
-
-@njit(cache=True)
 def lu_inverse(M: np.ndarray) -> np.ndarray:
     """M⁻¹ (n x n) by one Gaussian elimination with partial pivoting of [M | I] (``lu_solve``'s,
     all columns at once), then back substitution."""
     n = M.shape[0]
     a, X = M.copy(), np.eye(n)
     for j in range(n):
-        _pivot(a, X, j)
+        p = _pivot_row(a, j)
+        if p != j:
+            for k in range(n):
+                a[j, k], a[p, k] = a[p, k], a[j, k]
+                X[j, k], X[p, k] = X[p, k], X[j, k]
         for i in range(j + 1, n):
             f = a[i, j] / a[j, j]
             for k in range(j + 1, n):
