@@ -15,9 +15,9 @@ from pathlib import Path
 from report import Report, add_json_argument
 
 from annvs_controller.ann import SHIPPED_MODEL
-from annvs_controller.evaluate import evaluate
-from annvs_controller.scenarios import FAMILIES
+from annvs_learning.evaluate import evaluate
 from annvs_msgs_py.defaults import TRACKING_GAIN
+from annvs_scenarios.scenarios import FAMILIES
 
 
 def main() -> None:
