@@ -1,4 +1,4 @@
-"""annvs_rclpy: the node plumbing on rclpy, ROS-free of annvs logic.
+"""annvs_rclpy: the node plumbing on rclpy, none of the servo's logic.
 
 A process's environment (``environment.setup``, called where a process starts), its spin
 (``spin``), the clock and threads a node reads (``threads``), the graph (``graph``), ROS
