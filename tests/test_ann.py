@@ -351,15 +351,16 @@ def test_fused_step_equals_reference_step(model, refine, gain, small_model, fact
             assert a.values == b.values
 
 
-FLOOR = 1e-5  # relative Δq error below which the corrections meet the teacher's own differences
+FLOOR = 1e-5  # relative Δq error: M(x)'s error on z outside the range of L·J_θ stays
 
 
 def test_each_correction_shrinks_the_error_to_the_jacobian_law(patterns, robot, camera):
     """The shipped network alone is a few tenths of a % off the Jacobian law's Δq; each
     correction against the forward model (``model_residual``) cuts that error (at least 10x for
-    the first: it squares the relative error) down to the floor where the corrected law and its
-    teacher still differ (~2e-6 with the shipped model, which two corrections reach after one),
-    so the law follows Eq. 12 closely at any state the network knows."""
+    the first: it squares the relative error) down to a floor no correction reaches: the part
+    of z = e + ∂ê/∂t/λ outside the range of L·J_θ, which M(x) maps with its own error (the
+    fixed point is Δq = −λ·dt·(M·L·J_θ)⁻¹·M·z; ~2e-6 with the shipped model, reached after one
+    correction), so the law follows Eq. 12 closely at any state the network knows."""
     rows = slice(0, None, 7)
     teacher = patterns.Y[rows]
     err = []

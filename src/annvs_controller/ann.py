@@ -207,17 +207,17 @@ def model_residual(dq: np.ndarray, L: np.ndarray, J: np.ndarray, z: np.ndarray,
 
 def save_model(path: str | Path, tensors: dict[str, np.ndarray], structure: str,
                frame_dt: float, gain: float) -> None:
-    """Write the weights and normalisation (``TENSORS``; ``factored``: ``FACTORED_TENSORS``,
-    and ``b.roll`` if given) as safetensors, byte for byte the same for the same tensors
-    (``canonical_header``)."""
+    """Write the weights and normalisation (the structure's ``MLP.names``, and those of its
+    ``optional`` given: ``factored``'s ``b.roll``) as safetensors, byte for byte the same for
+    the same tensors (``canonical_header``)."""
     from safetensors.numpy import save
 
-    missing = set(FACTORED_TENSORS if structure == "factored" else TENSORS) - set(tensors)
+    output_size(structure)  # ValueError for a structure that is none of STRUCTURES
+    kind = _CLASSES[structure]
+    missing = set(kind.names) - set(tensors)
     if missing:
         raise ValueError(f"save_model: missing tensors {sorted(missing)}")
-    output_size(structure)
-    names = FACTORED_TENSORS + ("b.roll",) * ("b.roll" in tensors) if structure == "factored" \
-        else TENSORS
+    names = kind.names + tuple(k for k in kind.optional if k in tensors)
     data = save({k: np.ascontiguousarray(tensors[k], dtype=np.float64) for k in names},
                 metadata={"structure": structure, "frame_dt": repr(float(frame_dt)),
                           "gain": repr(float(gain)), "format": FORMAT})
@@ -264,6 +264,7 @@ class MLP:
     path: str = ""
     structure: ClassVar[str] = ""
     names: ClassVar[tuple[str, ...]] = TENSORS  # the tensors a model file of it holds
+    optional: ClassVar[tuple[str, ...]] = ()  # and those it may hold
 
     def _check(self, tensors: dict, shapes: dict, prefix: str, hint: str = "") -> None:
         """ValueError naming the file and tensor ``prefix + k`` unless every tensor has its shape
@@ -404,6 +405,7 @@ class FactoredMLP(MLP):
 
     structure = "factored"
     names = FACTORED_TENSORS
+    optional = ("b.roll",)
 
     def __post_init__(self):
         t = self.tensors

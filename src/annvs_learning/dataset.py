@@ -131,6 +131,7 @@ class Config:
 
 TEACHERS = {"jacobian": JacobianLaw, "epipolar": EpipolarLaw}
 
+
 def law_models(family: str, true_model: bool = False) -> tuple[tuple, tuple]:
     """The (arm, camera) the laws assume in ``family``'s world (``scenarios.CameraError``): the
     nominal ones, or with ``true_model`` the true ones, as the labels of a network trained on
