@@ -62,15 +62,16 @@ SCHEMA: list[Param] = [
           "0 = alpha-beta", 0.0, 1.0, lambda v: v < 1, "0 <= value < 1"),
     Param("integral_gain", defaults.INTEGRAL_GAIN, "gain of the optional integral term (1/s), "
           "0 = off", 0.0, 100.0, expect="0 <= value <= 100", live=True),
-    Param("tracking_rate", defaults.TRACKING_RATE, "px/s: below converge_threshold with the "
-          "target-motion estimate above this is 'tracking'", 0.0, 1e4, lambda v: v > 0,
+    Param("tracking_rate", defaults.TRACKING_RATE, "px/s: the target moves when the "
+          "target-motion estimate exceeds this (plus tracking_gap_share); below "
+          "converge_threshold it is then 'tracking'", 0.0, 1e4, lambda v: v > 0,
           "0 < value <= 10000", live=True),
     Param("tracking_gap_share", defaults.TRACKING_GAP_SHARE, "the target moves when the "
           "target-motion estimate exceeds tracking_rate plus this share of the camera's own "
           "feature rate (a model gap's false estimate follows the arm's motion); 0 = "
           "tracking_rate alone", 0.0, 0.9, live=True),
-    Param("tracking_gain", defaults.TRACKING_GAIN, "IBVS gain (1/s) while the target moves (the "
-          "target-motion estimate above tracking_rate); 0 = gain throughout", 0.0, 100.0,
+    Param("tracking_gain", defaults.TRACKING_GAIN, "IBVS gain (1/s) while the target moves "
+          "(tracking_rate, tracking_gap_share); 0 = gain throughout", 0.0, 100.0,
           expect="0 <= value <= 100", live=True),
     Param("wait_for_subscribers", 1, "hold at start-up until this many subscribers listen to "
           "joint_command (the sim; run_all adds its recorder)", 0, 100),

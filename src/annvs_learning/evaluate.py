@@ -18,8 +18,9 @@ Per law and family: success rate, median visual samples to converge, median fina
 median final camera pose error (mm, deg), the camera path over the straight line (median over
 the law's successes, and paired: over the starts every row of the family solved), for the ANN
 the share of steps the fallback (the Jacobian law) took, how many still-target runs the servo
-read as a moving target (its ∂ê/∂t average above ``tracking_rate``: those steps run at
-``tracking_gain``) and for how many frames, and the paper's own metric (Sec. 5.2):
+read as a moving target (its ∂ê/∂t average above ``tracking_rate`` plus
+``tracking_gap_share`` of its own feature rate: those steps run at ``tracking_gain``) and for
+how many frames, and the paper's own metric (Sec. 5.2):
 the largest |Δq_ANN - Δq_Jacobian| (rad) over the first 60 iterations, both laws' saturated
 commands at the same states along the ANN's closed-loop run (median over starts, and the worst
 start). The ANN law runs as the network alone (``ann r0``, the node's default), or with the

@@ -52,7 +52,7 @@ TRACKING_GAMMA = 0.0135
 INTEGRAL_GAIN = 0.0  # λ_i (1/s) of the optional integral term, 0 = off
 ANN_REFINE = 0  # ANN law: corrections of its Δq against the forward model (Eq. 2); 0 = alone
 TRACKING_RATE = 10.0  # px/s: below the threshold with ‖∂ê/∂t‖ (0.25 s average) above: tracking
-TRACKING_GAIN = 4.0  # λ (1/s) while ‖∂ê/∂t‖ (0.25 s average) > TRACKING_RATE, 0 = keep GAIN
+TRACKING_GAIN = 4.0  # λ (1/s) while the target moves (Servo._moving), 0 = keep GAIN
 TRACKING_GAP_SHARE = 0.25  # of the own feature rate: a model gap is not a moving target
 
 # --- simulator -----------------------------------------------------------------------------------
