@@ -692,20 +692,6 @@ def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.
 
 
 @njit(cache=True)
-def _row_gram(M: np.ndarray) -> np.ndarray:
-    """M·Mᵀ (m x m) of M (m x n), its lower triangle summed in column order and mirrored."""
-    m = M.shape[0]
-    S = np.zeros((m, m))
-    for i in range(m):
-        for k in range(i + 1):
-            acc = 0.0
-            for j in range(M.shape[1]):
-                acc += M[i, j] * M[k, j]
-            S[i, k] = S[k, i] = acc
-    return S
-
-
-@njit(cache=True)
 def factored_motion(uv: np.ndarray, q: np.ndarray, dq: np.ndarray, net: np.ndarray,
                     shapes: np.ndarray, lam_dt: float, min_ratio: float,
                     out: np.ndarray) -> bool:
@@ -724,7 +710,7 @@ def factored_motion(uv: np.ndarray, q: np.ndarray, dq: np.ndarray, net: np.ndarr
         for k in range(6):
             for j in range(nf):
                 M[i, j] += A[i, k] * B[k, j]
-    S = _row_gram(M)
+    S = gram(M.T)  # M·Mᵀ
     lo, hi = eig_extremes(S)
     if not lo > min_ratio * hi:  # NaN: False
         return False
