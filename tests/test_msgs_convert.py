@@ -163,3 +163,35 @@ def test_servo_state_holds_the_status_numbers():
                                                                   "servo_time_s": 2.5}))
     assert msg.layout.dim[0].label.split() == list(convert.SERVO_STATE)
     assert list(msg.data[:4]) == [2.0, 0.4, 9.0, 2.5] and np.isnan(msg.data[4])
+
+
+def test_joint_trajectory_round_trip_any_order_and_rejects_bad_points():
+    names = ("a", "b", "c")
+    msg = convert.to_joint_trajectory(("c", "a", "b"), [3.0, 1.0, 2.0], [0.3, 0.1, 0.2], 0.04)
+    assert msg.header.stamp.sec == msg.header.stamp.nanosec == 0  # "start now"
+    P, V, t, stamp = convert.from_joint_trajectory(msg, names)
+    np.testing.assert_array_equal(P, [[1.0, 2.0, 3.0]])
+    np.testing.assert_array_equal(V, [[0.1, 0.2, 0.3]])
+    assert t.tolist() == [0.04] and stamp == 0.0
+    with pytest.raises(ValueError, match="joint_names"):
+        convert.from_joint_trajectory(convert.to_joint_trajectory(("a", "b", "d"), [0] * 3,
+                                                                  [0] * 3, 0.1), names)
+    msg.points[0].positions = [1.0, float("nan"), 2.0]
+    with pytest.raises(ValueError, match="non-finite"):
+        convert.from_joint_trajectory(msg, names)
+    msg.points = []
+    with pytest.raises(ValueError, match="no points"):
+        convert.from_joint_trajectory(msg, names)
+    with pytest.raises(ValueError, match="time_from_start"):
+        convert.to_joint_trajectory(names, [0] * 3, [0] * 3, 0.0)
+
+
+def test_forward_command_has_one_value_per_joint():
+    msg = convert.to_forward_command([0.1, -0.2])
+    assert list(msg.data) == [0.1, -0.2] and not msg.layout.dim
+    np.testing.assert_array_equal(convert.from_forward_command(msg, 2), [0.1, -0.2])
+    with pytest.raises(ValueError, match="3 joints"):
+        convert.from_forward_command(msg, 3)
+    msg.data = [0.1, float("inf")]
+    with pytest.raises(ValueError, match="non-finite"):
+        convert.from_forward_command(msg, 2)

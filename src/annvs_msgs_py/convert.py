@@ -26,6 +26,7 @@ from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from annvs_msgs_py import cdr
 from annvs_msgs_py.features import Features
@@ -399,6 +400,75 @@ def from_multiarray(msg: Float64MultiArray, shape: tuple[int, ...] | None = None
     if shape is not None and dims != tuple(shape):
         raise ValueError(f"Float64MultiArray.layout: shape {dims}, expected {tuple(shape)}")
     return _finite("Float64MultiArray.data", data[off:].reshape(dims))
+
+
+# --- ros2_control's command topics --------------------------------------------------------------
+
+def to_joint_trajectory(names: Sequence[str], position: Sequence[float],
+                        velocity: Sequence[float], time_from_start: float) -> JointTrajectory:
+    """One point of joints ``names``: ``position`` (rad) and ``velocity`` (rad/s) reached
+    ``time_from_start`` s after the header stamp, which is 0: "start now", as MoveIt Servo streams
+    to a joint_trajectory_controller (``<controller>/joint_trajectory``)."""
+    p = _finite("JointTrajectory positions", np.asarray(position, dtype=float).ravel())
+    v = _finite("JointTrajectory velocities", np.asarray(velocity, dtype=float).ravel())
+    if not p.size == v.size == len(names):
+        raise ValueError(f"JointTrajectory: {p.size} positions, {v.size} velocities for "
+                         f"{len(names)} joints")
+    if not (math.isfinite(time_from_start) and time_from_start > 0):
+        raise ValueError(f"JointTrajectory: time_from_start {time_from_start!r}, expected > 0")
+    sec, nanosec = cdr.stamp(time_from_start)
+    point = JointTrajectoryPoint(positions=p.tolist(), velocities=v.tolist())
+    point.time_from_start.sec, point.time_from_start.nanosec = sec, nanosec
+    return JointTrajectory(joint_names=list(names), points=[point])
+
+
+def from_joint_trajectory(msg: JointTrajectory, names: Sequence[str]
+                          ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, float]:
+    """(positions (P, n) rad, velocities (P, n) rad/s or None when the points give none, each
+    point's time_from_start (P,) s, the header stamp s) of a JointTrajectory, reordered to
+    ``names``. ValueError on unknown, missing or repeated joints, no points, a point of the
+    wrong length, a non-finite value, or times that do not increase."""
+    if not msg.points:
+        raise ValueError("JointTrajectory: no points")
+    given = list(msg.joint_names)
+    if sorted(given) != sorted(names) or len(set(given)) != len(given):
+        raise ValueError(f"JointTrajectory.joint_names {given}: expected the joints "
+                         f"{list(names)} in any order")
+    order = np.array([given.index(n) for n in names])
+    pos, vel, times = [], [], []
+    for k, pt in enumerate(msg.points):
+        if len(pt.positions) != len(order):
+            raise ValueError(f"JointTrajectory.points[{k}]: {len(pt.positions)} positions for "
+                             f"{len(order)} joints")
+        if len(pt.velocities) not in (0, len(order)):
+            raise ValueError(f"JointTrajectory.points[{k}]: {len(pt.velocities)} velocities "
+                             f"for {len(order)} joints")
+        pos.append(np.asarray(pt.positions, dtype=float)[order])
+        vel.append(np.asarray(pt.velocities, dtype=float)[order] if len(pt.velocities) else None)
+        times.append(from_stamp(pt.time_from_start))
+    t = np.array(times)
+    if np.any(np.diff(t) <= 0) or t[0] < 0:
+        raise ValueError(f"JointTrajectory: time_from_start {t.tolist()} s does not increase")
+    has_v = [v is not None for v in vel]
+    if any(has_v) and not all(has_v):
+        raise ValueError("JointTrajectory: velocities on some points only")
+    P = _finite("JointTrajectory positions", np.array(pos))
+    V = _finite("JointTrajectory velocities", np.array(vel)) if all(has_v) else None
+    return P, V, t, from_stamp(msg.header.stamp)
+
+
+def to_forward_command(values: Sequence[float]) -> Float64MultiArray:
+    """A forward_command_controller's command (``<controller>/commands``): one value per joint of
+    its ``joints`` parameter, in that order, no layout (the controller reads only ``data``)."""
+    return Float64MultiArray(data=multiarray_values(values).tolist())
+
+
+def from_forward_command(msg: Float64MultiArray, n: int) -> np.ndarray:
+    """A forward command's ``n`` values (a layout, if any, is ignored, as the controller does);
+    ValueError on another count or a non-finite value."""
+    if len(msg.data) != n:
+        raise ValueError(f"Float64MultiArray.data: {len(msg.data)} values for {n} joints")
+    return _finite("Float64MultiArray.data", np.asarray(msg.data, dtype=float))
 
 
 # --- CameraInfo <-> K, image size ----------------------------------------------------------------

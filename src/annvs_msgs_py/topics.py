@@ -9,6 +9,14 @@ CLOCK = "/clock"
 ROBOT_DESCRIPTION = "robot_description"
 JOINT_STATES = "joint_states"
 JOINT_COMMAND = "joint_command"
+COMMAND_TOPICS = {  # command_interface: its default topic (ros2_control's controllers' own)
+    "joint_command": JOINT_COMMAND,  # sensor_msgs/JointState, annvs's own, stamped
+    "forward_velocity": "forward_velocity_controller/commands",  # std_msgs/Float64MultiArray
+    "joint_trajectory": "joint_trajectory_controller/joint_trajectory",  # trajectory_msgs
+}
+"""The command interfaces the controller publishes and the sim takes, and their default topics:
+a forward_command_controller on the velocity interface reads ``<controller>/commands``, a
+joint_trajectory_controller ``<controller>/joint_trajectory``."""
 CAMERA_POSE = "camera/pose"
 TARGET_POSE = "target/pose"
 CAMERA_INFO = "camera/camera_info"
