@@ -10,11 +10,16 @@ import math
 
 from annvs_controller.ann import MAX_REFINE
 from annvs_controller.laws import INTERACTIONS
-from annvs_msgs_py import defaults
+from annvs_msgs_py import defaults, topics
 from annvs_msgs_py.params import Param
 
 LAWS = ("jacobian", "ann", "epipolar")
+COMMAND_INTERFACES = tuple(topics.COMMAND_TOPICS)
 FALLBACKS = ("jacobian", "hold")
+
+
+def _per_joint(v: list[float]) -> bool:
+    return len(v) in (1, len(topics.JOINT_NAMES))
 
 
 def _adaptive(v: list[float]) -> bool:
@@ -41,6 +46,27 @@ SCHEMA: list[Param] = [
     Param("max_joint_velocity", defaults.MAX_JOINT_VELOCITY, "joint velocity saturation "
           "(rad/s); the whole vector is scaled to it", 0.0, 10.0, lambda v: v > 0,
           "0 < value <= 10", live=True),
+    Param("max_joint_acceleration", [defaults.MAX_JOINT_ACCELERATION], "rad/s^2, one value or "
+          "one per joint: each command differs from the last by at most this times the time "
+          "between them (the change scaled as a whole), on every step and every hold, for "
+          "every law; [0.0] = no limit", 0.0, 1000.0, _per_joint,
+          "one value or one per joint, each 0 <= value <= 1000", live=True),
+    Param("check_singularities", True, "slow down by the condition number of the camera "
+          "Jacobian J_c (its linear rows over singularity_length) between the lower and the "
+          "hard-stop thresholds, halt above the hard stop unless the command leaves (MoveIt "
+          "Servo's rule)", live=True),
+    Param("singularity_length", defaults.SINGULARITY_LENGTH, "m: the length that makes J_c's "
+          "linear rows (m/s) comparable to its angular ones (rad/s): the target's depth",
+          0.0, 10.0, lambda v: v > 0, "0 < value <= 10", live=True),
+    Param("lower_singularity_threshold", defaults.LOWER_SINGULARITY_THRESHOLD, "cond(J_c) "
+          "above which the command slows down", 1.0, 1e6, live=True),
+    Param("hard_stop_singularity_threshold", defaults.HARD_STOP_SINGULARITY_THRESHOLD,
+          "cond(J_c) above which a command towards the singularity halts (> the lower)", 1.0,
+          1e6, live=True),
+    Param("leaving_singularity_threshold_multiplier",
+          defaults.LEAVING_SINGULARITY_THRESHOLD_MULTIPLIER, "leaving a singularity, the "
+          "slow-down band is this many times wider (and above the hard stop the command keeps "
+          "1 - 1/this of its speed)", 1.0, 100.0, live=True),
     Param("converge_threshold", defaults.CONVERGE_PX, "converged when the feature error norm "
           "(16-vector, px) is below", 0.0, 1000.0, lambda v: v > 0, "0 < value <= 1000",
           live=True),
@@ -77,6 +103,16 @@ SCHEMA: list[Param] = [
           "joint_command (the sim; run_all adds its recorder)", 0, 100),
     Param("wait_for_status_subscribers", 0, "and this many to servo/status (run_all: itself "
           "and its recorder)", 0, 100),
+    Param("command_interface", "joint_command", "what the commands go out as: joint_command "
+          "(sensor_msgs/JointState, annvs's sim), forward_velocity (std_msgs/Float64MultiArray "
+          "for ros2_control's forward_command_controller on velocity interfaces) or "
+          "joint_trajectory (trajectory_msgs/JointTrajectory for its "
+          "joint_trajectory_controller, one point a frame)", choices=COMMAND_INTERFACES),
+    Param("command_topic", "", "the command topic; \"\" = the interface's default: "
+          + ", ".join(f"{k}: {v}" for k, v in topics.COMMAND_TOPICS.items())),
+    Param("joints", [], "the joints the commands name, in their order (a forward "
+          "controller's joints parameter); [] = the URDF's movable joints", of=str,
+          check=lambda v: len(set(v)) == len(v) and all(v), expect="distinct joint names"),
     Param("lifecycle", False, "a managed node: comes up unconfigured and waits for the "
           "configure and activate transitions (false: configures and activates itself)"),
 ]

@@ -36,10 +36,13 @@ class Param:
     expect: str = ""
     live: bool = False
     choices: tuple[str, ...] = ()
+    of: type | None = None  # a list's element type where its default is empty
 
     @property
     def kind(self) -> type:
         """The element type: float, int, str or bool."""
+        if self.of is not None:
+            return self.of
         v = self.default[0] if self.is_list else self.default
         return type(v)
 

@@ -19,6 +19,8 @@ class StatusCode(IntEnum):
     SERVOING = 0
     CONVERGED = 1
     TRACKING = 2  # below the threshold while the target moves: the servo goes on
+    DECELERATE_FOR_APPROACHING_SINGULARITY = 3  # MoveIt Servo's: slowed by cond(J_c), moving
+    DECELERATE_FOR_LEAVING_SINGULARITY = 4  # moving away from a singularity, slowed less
     WAITING = 10  # an input has not arrived yet
     WAITING_FOR_SUBSCRIBERS = 11
     NO_FEATURES = 12
@@ -33,6 +35,7 @@ class StatusCode(IntEnum):
     MOUNT_CHANGED = 21
     PAUSED = 22  # ~/pause_servo (MoveIt Servo's)
     STOPPED = 23  # ~/stop, or a managed controller not active; ~/start servos anew
+    HALT_FOR_SINGULARITY = 24  # cond(J_c) above the hard stop and the command moves towards it
 
 
 HOLDING = StatusCode.WAITING
@@ -43,6 +46,8 @@ TEXT: dict[StatusCode, str] = {
     StatusCode.SERVOING: "servoing",
     StatusCode.CONVERGED: "converged",
     StatusCode.TRACKING: "tracking",
+    StatusCode.DECELERATE_FOR_APPROACHING_SINGULARITY: "decelerating: approaching a singularity",
+    StatusCode.DECELERATE_FOR_LEAVING_SINGULARITY: "decelerating: leaving a singularity",
     StatusCode.WAITING: "waiting for inputs",
     StatusCode.WAITING_FOR_SUBSCRIBERS: "waiting for subscribers",
     StatusCode.NO_FEATURES: "no features",
@@ -57,6 +62,7 @@ TEXT: dict[StatusCode, str] = {
     StatusCode.MOUNT_CHANGED: "camera mount changed",
     StatusCode.PAUSED: "paused",
     StatusCode.STOPPED: "stopped",
+    StatusCode.HALT_FOR_SINGULARITY: "halted at a singularity",
 }
 
 

@@ -25,6 +25,8 @@ from annvs_msgs_py.params import Param, ParameterError
 from annvs_rclpy.rclpy_internals import parameter_override, replace_override
 
 INT_MAX = 2**63 - 1
+ARRAY_TYPES = {str: Parameter.Type.STRING_ARRAY, float: Parameter.Type.DOUBLE_ARRAY,
+               int: Parameter.Type.INTEGER_ARRAY, bool: Parameter.Type.BOOL_ARRAY}
 
 
 def descriptor(p: Param) -> ParameterDescriptor:
@@ -53,6 +55,8 @@ def declare_schema(node: Node, schema: list[Param]) -> dict[str, Any]:
         if override is not None:
             replace_override(node, Parameter(p.name, value=value))
         default = list(p.default) if p.is_list else p.default
+        if p.is_list and not default:  # an empty default says no type: declare the type
+            default = ARRAY_TYPES[p.kind] if override is None else value
         node.declare_parameter(p.name, default, descriptor(p))
         values[p.name] = value
     return values
