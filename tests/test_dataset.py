@@ -13,6 +13,7 @@ import pytest
 from annvs_controller.ann import pattern_input
 from annvs_controller.laws import JacobianLaw, Observation
 from annvs_controller.limits import saturate
+from annvs_controller.params import ServoParams
 from annvs_learning import dataset, ray_cluster
 from annvs_msgs_py.topics import CAMERA_FRAME
 from annvs_scenarios.episodes import run_episode
@@ -36,7 +37,8 @@ def test_patterns_are_the_jacobian_law_inputs_and_its_unsaturated_targets(small)
     patterns, summaries = small
     robot, camera = Puma560(), CentralCamera()
     res = run_episode(sample_scenario(1001, NOMINAL, robot, camera),
-                      JacobianLaw(robot, camera, gain=2.0))
+                      JacobianLaw(robot, camera, gain=2.0), params=ServoParams(
+                          max_joint_acceleration=(0.0,), check_singularities=False))  # Config's
     rows = patterns.episode == 1
     assert summaries[1]["converged"] and rows.sum() == res.steps
     uv_star = patterns.X[rows][0, :16] - patterns.X[rows][0, 16:32]

@@ -5,7 +5,7 @@ import pytest
 
 from annvs_controller.laws import JacobianLaw, LawStep, Observation
 from annvs_controller.params import ServoParams
-from annvs_controller.servo import Servo
+from annvs_controller.servo import RAMP_DT_MAX, Servo
 from annvs_msgs_py.features import Features
 from annvs_msgs_py.status import StatusCode
 from annvs_scenarios.scenarios import default_scenario
@@ -24,7 +24,10 @@ def world(robot, camera):
 
 
 def ready_servo(robot, camera, world, log=None, **params) -> Servo:
+    """A servo with every input; no acceleration limit unless given (the tests of the holds
+    compare commands with the law's)."""
     sc, scene = world
+    params.setdefault("max_joint_acceleration", (0.0,))
     servo = Servo(ServoParams(**params), log=log if log is not None else (lambda _line: None))
     servo.set_robot(robot)
     servo.set_camera(camera.K, camera.imagesize)
@@ -325,7 +328,7 @@ def test_set_params_swaps_the_law_live_and_refuses_another_law(robot, camera, wo
     servo = ready_servo(robot, camera, world)
     f = frame_at(robot, world)
     slow = servo.step(f, 0.0, 0.0)
-    servo.set_params(ServoParams(gain=0.5))
+    servo.set_params(ServoParams(gain=0.5, max_joint_acceleration=(0.0,)))
     fast = servo.step(f, DT, DT)
     assert fast.status.value("gain") == 0.5 and slow.status.value("gain") == 2.0
     np.testing.assert_allclose(fast.qd, slow.qd * 0.25, rtol=1e-6)  # same frame, same q
@@ -355,6 +358,36 @@ def test_pause_stop_and_start(robot, camera, world):
     assert step(0.62).status.code == StatusCode.STOPPED
     servo.start()  # a new run from iteration 1
     assert step(0.64).status.value("iteration") == 1
+
+
+def test_every_command_is_within_the_acceleration_limit_and_a_hold_ramps_to_zero(
+        robot, camera, world):
+    """From rest the command rises at most a·dt a frame; on a hold it falls monotonically to
+    zero within |q̇|/a + one frame period, every joint together, then stays zero."""
+    a = 10.0
+    servo = ready_servo(robot, camera, world, max_joint_acceleration=(a,))
+    f, q = frame_at(robot, world), world[0].q0
+    sent = [np.zeros(6)]
+    for k in range(40):
+        servo.set_joints(q, k * DT)
+        sent.append(servo.step(f, k * DT, k * DT).qd)
+    steps = np.abs(np.diff(sent, axis=0)).max(axis=1)
+    assert steps[0] <= a * RAMP_DT_MAX + 1e-12  # the first: no time since a last one
+    assert steps[1:].max() <= a * DT + 1e-12
+    speed = np.abs(sent[-1]).max()
+    assert speed > 0.5  # the law's own command, reached
+    servo.pause(True)
+    t0 = 40 * DT
+    ramp = [servo.step(f, t0 + k * DT, t0 + k * DT).qd for k in range(30)]
+    norms = np.abs(ramp).max(axis=1)
+    assert np.all(np.diff(norms) <= 0) and norms[0] < speed
+    stopped = int(np.argmax(norms == 0))
+    assert norms[stopped] == 0 and not np.any(norms[stopped:])
+    assert stopped * DT <= speed / a + DT
+    direction = sent[-1] / np.linalg.norm(sent[-1])
+    np.testing.assert_allclose(ramp[0] / np.linalg.norm(ramp[0]), direction, atol=1e-12)
+    with pytest.raises(ValueError, match="max_joint_acceleration"):
+        servo.set_params(ServoParams(max_joint_acceleration=(1.0, 0.0, 1.0, 1.0, 1.0, 1.0)))
 
 
 def test_a_still_target_seen_with_pixel_noise_converges_not_tracking(robot, camera, world):

@@ -1,6 +1,7 @@
 """The joint rules every law applies to its command, once: joint margins, then whole-vector
 saturation. ``JointLimits.apply`` is the readable rule; ``kernels.limit_and_saturate`` is its
 compiled twin (the same operations, ``tests/test_laws_fast.py``), called by the fused steps.
+``limit_acceleration`` is the servo core's, applied after the law to every command it sends.
 """
 
 from __future__ import annotations
@@ -14,6 +15,17 @@ def saturate(qd: np.ndarray, qd_max: np.ndarray) -> np.ndarray:
     """Scale the whole joint-velocity vector so that |q̇_i| ≤ q̇max_i (direction is kept)."""
     ratio = np.max(np.abs(qd) / qd_max)
     return qd / ratio if ratio > 1.0 else qd
+
+
+def limit_acceleration(qd: np.ndarray, qd_last: np.ndarray, a_max: np.ndarray,
+                       dt: float) -> np.ndarray:
+    """The command ``qd`` (rad/s) within ``a_max``·``dt`` (rad/s², s) of the last one,
+    ``qd_last``: the change is scaled as a whole, so every joint reaches its share of it at the
+    same time (a stop ramps every joint to zero together, the direction of motion kept)."""
+    ratio = np.max(np.abs(qd - qd_last) / (a_max * dt)) if dt > 0 else np.inf
+    if ratio <= 1.0:
+        return qd
+    return qd_last + (qd - qd_last) / ratio if np.isfinite(ratio) else qd_last.copy()
 
 
 def limit_margin(q: np.ndarray, qd: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -26,8 +26,10 @@ from annvs_controller.laws import (
     Observation,
     feature_error,
 )
+from annvs_controller.limits import limit_acceleration
 from annvs_controller.params import ServoParams
 from annvs_controller.tracking import TargetRateEstimator
+from annvs_msgs_py.defaults import FRAME_DT
 from annvs_msgs_py.features import Features
 from annvs_msgs_py.status import Status, StatusCode
 from annvs_vision.camera import CentralCamera
@@ -39,6 +41,9 @@ MAX_GAP = 1.0  # s between two frames served beyond which the target-motion esti
 JOINT_HISTORY = 128  # joint states kept (at 100 Hz: 1.3 s) to interpolate q at a frame stamp
 JOINT_SLACK = 0.005  # s: q at a stamp this far beyond the history's ends is its end value
 LOG_PERIOD = 1.0  # s of wall time between two log lines of one kind
+RAMP_DT_MAX = 1.5 * FRAME_DT
+"""s: a command after a longer gap (or the first) changes as much as after this long: an arm's
+controller applies a new command at once, however long the last one ran."""
 FOCAL_RANGE = (1.0, 1e6)
 """Plausible focal lengths fx, fy in pixels (CameraInfo is rejected outside)."""
 
@@ -62,6 +67,17 @@ def make_law(params: ServoParams, robot, camera: CentralCamera, mlp=None) -> Law
                          "trained gain only (set tracking_gain 0)")
     return ANNLaw(mlp, robot, camera, jacobian if params.fallback == "jacobian" else None,
                   params.max_joint_velocity, params.joint_margin, params.ann_refine)
+
+
+def check_params(params: ServoParams) -> None:
+    """ValueError for parameters valid one by one but not together."""
+    a = params.max_joint_acceleration
+    if any(a) and not all(x > 0 for x in a):
+        raise ValueError(f"max_joint_acceleration {list(a)}: [0.0] (no limit) or every value > 0")
+    if params.hard_stop_singularity_threshold <= params.lower_singularity_threshold:
+        raise ValueError(f"hard_stop_singularity_threshold "
+                         f"{params.hard_stop_singularity_threshold:g} must exceed "
+                         f"lower_singularity_threshold {params.lower_singularity_threshold:g}")
 
 
 def check_camera(K: np.ndarray, imagesize: tuple[int, int]) -> None:
@@ -121,6 +137,9 @@ class Servo:
                                              self.params.tracking_beta, self.params.tracking_gamma)
         self.halted: StatusCode | None = None  # PAUSED or STOPPED: every step holds
         self.subscribers_missing = ""  # set_subscribers: the start-up wait's shortfall
+        self.qd_sent = np.zeros(6)  # the last command sent, and when (clock, wall clock)
+        self._t_sent, self._wall_sent = -math.inf, -math.inf
+        check_params(self.params)
         self.reset()
 
     # --- inputs --------------------------------------------------------------------------------
@@ -149,6 +168,7 @@ class Servo:
         nothing changes) for another law, or parameters the law refuses."""
         if params.law != self.params.law:
             raise ValueError(f"law {params.law!r}: the law cannot change while running")
+        check_params(params)
         old, law = self.params, self.law
         self.params = params
         try:
@@ -301,7 +321,7 @@ class Servo:
         values["target_moving"] = float(moving)
         if gain is not None:
             values["gain"] = gain
-        return Command(result.qd, q, Status(code, "", values), stamp)
+        return Command(self._send(result.qd, now), q, Status(code, "", values), stamp)
 
     def _rejected(self, stamp: float, now: float) -> bool:
         """Whether a frame's stamp is refused (counted and logged): more than ``input_timeout``
@@ -399,11 +419,26 @@ class Servo:
         self._own_rate = np.zeros(0)  # the own-motion feature rate of the last frame, px/s
 
     def hold(self, code: StatusCode, now: float, reason: str = "") -> Command:
-        """Zero joint velocity with the reason; the next step starts Δq_{k-1} afresh (the
-        target-motion estimate goes on: the target does not stop because the arm does)."""
+        """A controlled stop with the reason: the command ramps to zero at
+        ``max_joint_acceleration`` (``_send``), then stays zero; the next step starts Δq_{k-1}
+        afresh (the target-motion estimate goes on: the target does not stop because the arm
+        does)."""
         self.q_prev = None
-        return Command(np.zeros(6), self.q, Status(code, reason, self._values(
+        return Command(self._send(np.zeros(6), now), self.q, Status(code, reason, self._values(
             math.nan, now, 0.0, {})), now)
+
+    def _send(self, qd: np.ndarray, now: float) -> np.ndarray:
+        """``qd`` as sent: within ``max_joint_acceleration`` times the time since the last command
+        sent (``limits.limit_acceleration``), the clock's time, or the wall clock's while the
+        clock stands still (a stop must ramp down without a clock too), at most
+        ``RAMP_DT_MAX``."""
+        wall, a = time.monotonic(), self.params.max_joint_acceleration
+        if any(a):
+            dt = now - self._t_sent if now > self._t_sent else wall - self._wall_sent
+            a_max = np.broadcast_to(np.asarray(a, dtype=float), qd.shape)
+            qd = limit_acceleration(qd, self.qd_sent, a_max, min(dt, RAMP_DT_MAX))
+        self.qd_sent, self._t_sent, self._wall_sent = qd, now, wall
+        return qd
 
     def watchdog(self, now: float) -> Command | None:
         """Called on a wall-clock timer: a hold while the clock stands still (``clock_timeout``

@@ -125,6 +125,8 @@ class Config:
     fallback: bool = False  # ANN falls back to the Jacobian law outside its training range
     refine: int = 0  # ANNLaw.refine: 0 = the network alone (training, DAgger)
     tracking_gain: float = 0.0  # the servo's; 0 for patterns: labels, M(x) at the teacher's gain
+    max_joint_acceleration: float = 0.0  # the servo's; 0 for patterns: the teacher's own path
+    check_singularities: bool = False  # the servo's; off for patterns, as above
     record: bool = True  # return the patterns (else only the per-episode summary)
     true_model: bool = False  # the laws get the family's true camera and mount (``law_models``)
 
@@ -174,7 +176,10 @@ class Worker:
         converge_px = cfg.converge_px if c.noise_px == 0 else cfg.noisy_converge_px
         # fresh sim: its clock starts at 0 whichever worker
         res = run_episode(scenario, lab, scene, max_time, FRAME_DT, converge_px,
-                          sim=Simulator(world), params=ServoParams(tracking_gain=cfg.tracking_gain))
+                          sim=Simulator(world), params=ServoParams(
+                              tracking_gain=cfg.tracking_gain,
+                              max_joint_acceleration=(cfg.max_joint_acceleration,),
+                              check_singularities=cfg.check_singularities))
         tail = res.errors[res.times >= res.time - TAIL_S] if res.steps else np.array([np.inf])
         out = {"seed": int(seed), "kind": c.kind, "reason": res.reason,
                "converged": res.converged, "tail_error_px": float(tail.mean()),

@@ -42,7 +42,7 @@ import numpy as np
 
 from annvs_controller.ann import MAX_REFINE, MLP, SHIPPED_MODEL
 from annvs_learning import dataset, ray_cluster
-from annvs_msgs_py.defaults import ANN_REFINE, TRACKING_GAIN
+from annvs_msgs_py.defaults import ANN_REFINE, MAX_JOINT_ACCELERATION, TRACKING_GAIN
 from annvs_scenarios.scenarios import FAMILIES
 
 NOISY_CONVERGE_PX = 3.0
@@ -91,14 +91,17 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
              refine: tuple[int, ...] = (ANN_REFINE,),
              teachers: tuple[str, ...] = ("jacobian", "epipolar"),
              ray_address: str | None = None, fallback: bool = True,
-             true_model: bool = False, tracking_gain: float = TRACKING_GAIN) -> dict:
+             true_model: bool = False, tracking_gain: float = TRACKING_GAIN,
+             max_joint_acceleration: float = MAX_JOINT_ACCELERATION,
+             check_singularities: bool = True) -> dict:
     """Rows keyed (family, law) for the analytic laws ``teachers`` (``dataset.TEACHERS``) and
     the ANN law of ``model`` (with the Jacobian law as its fallback, as the node runs it by
     default; ``fallback`` False: hold, the servo holds where the network's inputs leave its
     range) with each ``refine`` (``ANNLaw.refine``; law "ann r0" is the network alone).
     ``ray_address``: the episodes run as Ray tasks (``dataset.collect``: the same results, so
     the same rows). ``true_model``: the laws get the families' true cameras and mounts
-    (``dataset.law_models``). ``tracking_gain``: the servo's (default the node's)."""
+    (``dataset.law_models``). ``tracking_gain``, ``max_joint_acceleration`` (0: no limit) and
+    ``check_singularities``: the servo's (default the node's)."""
     seeds = held_out(model, n)
     rows = {}
     laws = [(t, None, 0, t) for t in teachers] + [(f"ann r{r}", str(model), r, "jacobian")
@@ -110,6 +113,8 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
                                  noisy_converge_px=NOISY_CONVERGE_PX, max_time=max_time,
                                  fallback=fallback, record=False, refine=r,
                                  tracking_gain=tracking_gain,
+                                 max_joint_acceleration=max_joint_acceleration,
+                                 check_singularities=check_singularities,
                                  true_model=true_model)
             results[law] = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}",
                                            ray_address=ray_address)
@@ -172,6 +177,11 @@ def main(argv: list[str] | None = None) -> int:
                         "fallback parameter: hold, the servo holds there)")
     p.add_argument("--tracking-gain", type=float, default=TRACKING_GAIN,
                    help="the servo's tracking_gain (1/s; 0: gain throughout; default the node's)")
+    p.add_argument("--max-joint-acceleration", type=float, default=MAX_JOINT_ACCELERATION,
+                   help="the servo's max_joint_acceleration (rad/s^2, all joints; 0: no limit; "
+                        "default the node's)")
+    p.add_argument("--no-singularity-check", action="store_true",
+                   help="the servo's check_singularities false (default the node's, true)")
     p.add_argument("--true-camera", action="store_true",
                    help="the laws get the true camera and mount of a miscalibrated family "
                         "(default: the nominal ones, as the node has)")
@@ -189,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--max-time {a.max_time}: expected 0 < value <= 600 (sim seconds)")
     if not 0 <= a.tracking_gain <= 100:
         p.error(f"--tracking-gain {a.tracking_gain}: expected 0 <= value <= 100 (1/s)")
+    if not 0 <= a.max_joint_acceleration <= 1000:
+        p.error(f"--max-joint-acceleration {a.max_joint_acceleration}: expected 0 <= value <= "
+                "1000 (rad/s^2)")
     if a.json is not None and (why := dataset.writable(a.json)):
         p.error(f"--json {a.json}: {why}")
     try:
@@ -203,14 +216,18 @@ def main(argv: list[str] | None = None) -> int:
             rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.families,
                             not a.no_progress, tuple(dict.fromkeys(a.refine)),
                             tuple(dict.fromkeys(a.laws)), a.ray_address,
-                            a.fallback == "jacobian", a.true_camera, a.tracking_gain)
+                            a.fallback == "jacobian", a.true_camera, a.tracking_gain,
+                            max_joint_acceleration=a.max_joint_acceleration,
+                            check_singularities=not a.no_singularity_check)
     except ValueError as err:  # Ray: a bad token, no cluster there
         print(f"error: {err}", file=sys.stderr)
         return 1
     print(table(rows))
     where = f"{a.workers} workers" if a.ray_address is None else f"Ray {a.ray_address}"
     print(f"\n{a.starts} held-out seeds per row, model {a.model} (fallback {a.fallback}"
-          f"{', the true cameras' if a.true_camera else ''}, tracking_gain {a.tracking_gain:g}), "
+          f"{', the true cameras' if a.true_camera else ''}, tracking_gain {a.tracking_gain:g}, "
+          f"max_joint_acceleration {a.max_joint_acceleration:g}, check_singularities "
+          f"{str(not a.no_singularity_check).lower()}), "
           f"{time.perf_counter() - t0:.0f} s wall on {where}")
     if a.json:
         a.json.write_text(json.dumps({f"{c} | {law}": r for (c, law), r in rows.items()},

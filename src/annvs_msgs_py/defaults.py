@@ -54,7 +54,7 @@ ANN_REFINE = 0  # ANN law: corrections of its Δq against the forward model (Eq.
 TRACKING_RATE = 10.0  # px/s: below the threshold with ‖∂ê/∂t‖ (0.25 s average) above: tracking
 TRACKING_GAIN = 4.0  # λ (1/s) while the target moves (Servo._moving), 0 = keep GAIN
 TRACKING_GAP_SHARE = 0.25  # of the own feature rate: a model gap is not a moving target
-MAX_JOINT_ACCELERATION = 5.0  # rad/s²: each command within this times the time since the last
+MAX_JOINT_ACCELERATION = 10.0  # rad/s²: from MAX_JOINT_VELOCITY to rest within JOINT_MARGIN (v²/2a)
 # singularity handling by cond(J_c) (MoveIt Servo's thresholds, measured on the PUMA)
 SINGULARITY_LENGTH = 0.5  # m: J_c's linear rows over this length are comparable to its angular
 LOWER_SINGULARITY_THRESHOLD = 17.0  # cond above: decelerate
