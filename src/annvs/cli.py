@@ -14,7 +14,7 @@ import yaml
 
 from annvs.nodes import LOOP
 from annvs.nodes import script as script_of
-from annvs_controller.params import LAWS
+from annvs_controller.params import COMMAND_INTERFACES, LAWS
 from annvs_msgs_py import topics
 from annvs_msgs_py.poses import xyz_rpy
 from annvs_scenarios.scenarios import Scenario
@@ -34,11 +34,15 @@ def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]
         **record,
         script_of("sim"): {"initial_q": [float(v) for v in scenario.q0],
                       "real_time_factor": args.real_time_factor,
-                      "commander": "annvs_controller"},
+                      "commander": "annvs_controller",
+                      "command_interface": args.command_interface,
+                      # as the README's controller YAML: streaming needs it
+                      "allow_nonzero_velocity_at_trajectory_end": True},
         script_of("camera"): {"target_pose": xyz_rpy(scenario.target_pose),
                          "desired_pose": xyz_rpy(scenario.desired_pose),
                          "image_rate": args.image_rate},  # the target moves from the servo's start
-        script_of("controller"): {"law": args.law, "wait_for_subscribers": 1 + len(record),
+        script_of("controller"): {"law": args.law, "command_interface": args.command_interface,
+                             "wait_for_subscribers": 1 + len(record),
                              "wait_for_status_subscribers": 1 + len(record)},
     }
     return {script: p for script, p in params.items()
@@ -65,6 +69,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--law", default="jacobian", choices=list(LAWS), help="control law")
+    p.add_argument("--command-interface", default="joint_command",
+                   choices=list(COMMAND_INTERFACES),
+                   help="what the controller publishes and the sim takes: annvs's joint_command, "
+                        "or ros2_control's forward_velocity or joint_trajectory")
     p.add_argument("--compare", action="store_true",
                    help="run every law (jacobian, ann, epipolar) on the same start, side by side")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<time>)")

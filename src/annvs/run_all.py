@@ -48,7 +48,7 @@ def run(args: argparse.Namespace, scenario: Scenario, env: dict, monitor: Monito
     /clock flow, and it holds until the sim and the recorder listen to its commands, so the
     whole servo run is seen and recorded from its first step. run_all itself waits for live
     subscribers: the sim (its /clock flows) and this run's recorder (a node name of its own)
-    subscribed to /joint_command and /servo/status, every child alive; a stale match left by a
+    subscribed to the command topic and /servo/status, every child alive; a stale match left by a
     killed process does not count. ``--max-time`` runs from the controller's start, in sim time.
     """
     params = node_params(args, scenario)
@@ -65,9 +65,10 @@ def run(args: argparse.Namespace, scenario: Scenario, env: dict, monitor: Monito
                                                params[script_of("controller")], env)
     t_start = clock.now
     ns = monitor.namespace
-    need = {topics.resolve(topics.JOINT_COMMAND, ns): {"annvs_sim"}}
+    command = topics.resolve(topics.COMMAND_TOPICS[args.command_interface], ns)
+    need = {command: {"annvs_sim"}}
     if not args.no_record:
-        need[topics.resolve(topics.JOINT_COMMAND, ns)].add(recorder_name())
+        need[command].add(recorder_name())
         need[topics.resolve(topics.SERVO_STATUS, ns)] = {recorder_name()}
     why = wait_for(executor, procs, lambda: monitor.status is not None and
                    time.monotonic() - clock.received < 1.0 and

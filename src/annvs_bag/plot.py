@@ -15,6 +15,7 @@ rate). Times are header stamps (sim time), from the first message.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -30,8 +31,9 @@ from annvs_bag.scene3d import plot_scene  # noqa: E402
 from annvs_msgs_py import topics  # noqa: E402
 from annvs_msgs_py.schemas import SchemaError, message_class  # noqa: E402
 
+COMMANDS = tuple(topics.COMMAND_TOPICS.values())  # joint_command and ros2_control's topics
 WANTED = (
-    topics.FEATURES, topics.FEATURES_DESIRED, topics.JOINT_COMMAND, topics.SERVO_STATUS,
+    topics.FEATURES, topics.FEATURES_DESIRED, *COMMANDS, topics.SERVO_STATUS,
     topics.EPIPOLES, topics.TARGET_POSE, topics.CAMERA_POSE,
 )
 MOVED_M = 1e-3  # the target "moved" when it went further than this (m)
@@ -45,9 +47,13 @@ def _stamp(msg) -> float:
 
 
 def load(path: str | Path) -> dict[str, list[tuple[float, object]]]:
-    """(header time s, decoded message) per plotted topic present in the bag."""
+    """(header time s, decoded message) per plotted topic present in the bag. A message without
+    a header (ros2_control's commands) gets its receive time mapped to header time by the line
+    fitted to the stamped messages' (receive time, stamp) pairs: the run's clock may be sim
+    time at any real-time factor."""
     reader = BagReader(path)
     out: dict[str, list] = {}
+    pairs, unstamped = [], []  # (log s, stamp s) of stamped messages; (topic, index, log s)
     names = {}  # bag topic -> annvs topic name, in whatever namespace the run was
     for m in reader.messages():
         if m.topic not in names:
@@ -58,7 +64,18 @@ def load(path: str | Path) -> dict[str, list[tuple[float, object]]]:
             msg = deserialize_message(m.data, message_class(m.type))
         except (SchemaError, ValueError, TypeError, RuntimeError) as err:
             raise BagError(f"{m.topic}: cannot decode {m.type}: {err}") from None
-        out.setdefault(names[m.topic], []).append((_stamp(msg), msg))
+        rows = out.setdefault(names[m.topic], [])
+        if hasattr(msg, "header") and (t := _stamp(msg)) > 0:
+            pairs.append((m.log_time * 1e-9, t))
+            rows.append((t, msg))
+        else:
+            unstamped.append((names[m.topic], len(rows), m.log_time * 1e-9))
+            rows.append((math.nan, msg))
+    if unstamped:
+        log, stamp = np.array(pairs).T if len(pairs) > 1 else (np.zeros(2), np.zeros(2))
+        slope, offset = np.polyfit(log, stamp, 1) if np.ptp(log) > 0 else (1.0, 0.0)
+        for topic, k, t in unstamped:
+            out[topic][k] = (slope * t + offset, out[topic][k][1])
     if reader.truncated:
         print(f"warning: {reader.file} is truncated; plotting its readable part", file=sys.stderr)
     return out
@@ -109,11 +126,21 @@ def plot_joint_velocity(data: dict, out: Path, t0: float) -> Path:
 
 
 def joint_rates(data: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(t, commanded joint velocities K x 6, rad/s, NaN where a joint is missing)."""
-    msgs = data.get(topics.JOINT_COMMAND, [])
+    """(t, commanded joint velocities K x 6, rad/s, NaN where a joint is missing) from whichever
+    command topic the bag has: joint_command's and a trajectory's point by joint name, a forward
+    command's values in the URDF's joint order (the controller's default ``joints``: the message
+    names none)."""
+    topic = next((c for c in COMMANDS if data.get(c)), topics.JOINT_COMMAND)
+    msgs = data.get(topic, [])
     Q = np.full((len(msgs), len(topics.JOINT_NAMES)), np.nan)
     for k, (_, m) in enumerate(msgs):
-        for name, v in zip(m.name, m.velocity, strict=False):
+        if hasattr(m, "points"):  # trajectory_msgs/JointTrajectory
+            names, values = m.joint_names, m.points[0].velocities if m.points else []
+        elif hasattr(m, "data"):  # std_msgs/Float64MultiArray
+            names, values = topics.JOINT_NAMES, m.data
+        else:
+            names, values = m.name, m.velocity
+        for name, v in zip(names, values, strict=False):
             if name in topics.JOINT_NAMES:
                 Q[k, topics.JOINT_NAMES.index(name)] = v
     return np.array([s for s, _ in msgs]), Q
@@ -265,7 +292,7 @@ def plot_bag(path: str | Path, out: str | Path) -> list[Path]:
     written = []
     if data.get(topics.FEATURES):
         written.append(plot_features(data, out))
-    if data.get(topics.JOINT_COMMAND):
+    if any(data.get(c) for c in COMMANDS):
         written.append(plot_joint_velocity(data, out, t0))
         written.append(plot_phases(data, out, t0))
     t, e = error_series(data)

@@ -22,6 +22,11 @@ def camera_mount_from_urdf(urdf: str) -> np.ndarray:
     return (flange.placement.inverse() * camera.placement).homogeneous
 
 
+def movable_joints(urdf: str) -> tuple[str, ...]:
+    """The URDF's movable joints, in its order (Pinocchio's: fixed joints are frames)."""
+    return tuple(pin.buildModelFromXML(urdf).names[1:])
+
+
 def robot_from_description(urdf: str) -> Puma560:
     """The PUMA 560 model with the camera mount of ``urdf``."""
     return Puma560(camera_mount=camera_mount_from_urdf(urdf))

@@ -1,23 +1,28 @@
 """``annvs-controller``: the ROS 2 shell of ``servo.Servo`` (MoveIt Servo's ``ServoNode``).
 
 Subscribes camera/features, camera/features_desired, camera/camera_info, joint_states and
-robot_description; publishes joint_command (velocity) and servo/status, both stamped with the
-camera frame they answer. Every decision (staleness, ordering, time jumps, visibility, holds) is
-the servo core's; this node reads parameters, converts messages and publishes. A managed node
-(rclpy.lifecycle): configure loads and checks the model and takes the inputs, activate commands;
-``lifecycle:=false`` (default) goes through both at start-up. Services ``~/pause_servo``
-(SetBool), ``~/start``, ``~/stop`` (Trigger); live parameters (``params.SCHEMA``).
-camera/features is served on a thread of its own (``threads.ServedApart``): a frame is stepped
-as it is taken, not after whatever the executor is doing (clock, services) and its wait-set
-rebuild; joint_states (raw, read with numpy) and camera_info are not served at all but taken on
-each frame and watchdog tick (``threads.Polled``: 200 fewer executor wake-ups a second at
-100 Hz); the other callbacks share the servo with that thread under one lock.
+robot_description; publishes the commands (``command_interface``: annvs's joint_command, stamped
+with the camera frame it answers; ros2_control's forward velocity commands or one joint_trajectory
+point a frame, ``outputs``) and servo/status. Every hold is a controlled stop (the servo core ramps
+the command to zero at ``max_joint_acceleration``); on deactivation and on SIGINT/SIGTERM the node
+publishes that ramp, a command a frame period, before it stops commanding (``controlled_stop``).
+Every decision (staleness, ordering, time jumps, visibility, holds) is the servo core's; this node
+reads parameters, converts messages and publishes. A managed node (rclpy.lifecycle): configure loads
+and checks the model and takes the inputs, activate commands; ``lifecycle:=false`` (default) goes
+through both at start-up. Services ``~/pause_servo`` (SetBool), ``~/start``, ``~/stop`` (Trigger);
+live parameters (``params.SCHEMA``). camera/features is served on a thread of its own
+(``threads.ServedApart``): a frame is stepped as it is taken, not after whatever the executor is
+doing (clock, services) and its wait-set rebuild; joint_states (raw, read with numpy) and
+camera_info are not served at all but taken on each frame and watchdog tick (``threads.Polled``: 200
+fewer executor wake-ups a second at 100 Hz); the other callbacks share the servo with that thread
+under one lock.
 """
 
 from __future__ import annotations
 
 import functools
 import threading
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped
@@ -28,12 +33,15 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory
 
 from annvs_controller.ann import MLP, SHIPPED_MODEL
-from annvs_controller.description import robot_from_description
+from annvs_controller.description import movable_joints, robot_from_description
+from annvs_controller.outputs import TrajectoryStream, joint_order
 from annvs_controller.params import SCHEMA, ServoParams
 from annvs_controller.servo import Command, Servo
 from annvs_msgs_py import convert, qos, topics
+from annvs_msgs_py.defaults import FRAME_DT
 from annvs_msgs_py.params import ParameterError
 from annvs_msgs_py.status import StatusCode
 from annvs_rclpy.graph import LiveSubscribers, publisher_gid
@@ -42,9 +50,12 @@ from annvs_rclpy.spin import spin_node
 from annvs_rclpy.threads import Polled, PolledClock, ServedApart, locked, take_waiting
 from annvs_rclpy.throttle import Throttle
 
-WATCHDOG_PERIOD = 0.05  # s of wall time
+WATCHDOG_PERIOD = FRAME_DT  # s of wall time: a hold without frames ramps at the frame rate
+STOP_WALL_LIMIT = 5.0  # s of wall time a controlled stop may take at most (a clock gone slow)
 OK = TransitionCallbackReturn.SUCCESS
 ZEROS = (0.0,) * 6
+COMMAND_TYPES = {"joint_command": JointState, "forward_velocity": Float64MultiArray,
+                 "joint_trajectory": JointTrajectory}
 
 
 class ControllerNode(LifecycleNode):
@@ -59,7 +70,11 @@ class ControllerNode(LifecycleNode):
         self.camera_info = b""  # the last CameraInfo the servo took, but its stamp
         self.state_cdr = convert.Serialized()
         pub = functools.partial(self.create_publisher, event_callbacks=qos.NO_PUB_EVENTS)
-        self.cmd_pub = pub(JointState, topics.JOINT_COMMAND, qos.STREAM)
+        self.interface = self.values["command_interface"]
+        self.cmd_pub = pub(COMMAND_TYPES[self.interface], self.values["command_topic"]
+                           or topics.COMMAND_TOPICS[self.interface], qos.STREAM)
+        self.order = None  # the command's joints as indices of the servo's (robot_description)
+        self.stream, self.forward_cdr = TrajectoryStream(), convert.Serialized()
         self.status_pub = pub(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
         self.state_pub = pub(Float64MultiArray, topics.SERVO_STATE, qos.STREAM)
         self.throttle = Throttle(self.get_logger())
@@ -106,7 +121,7 @@ class ControllerNode(LifecycleNode):
             self.servo = Servo(ServoParams(**self.values), mlp=mlp,
                                log=self.get_logger().warning)
         except ValueError as err:  # parameters valid one by one, not together
-            self.error = f"parameters tracking_alpha/beta/gamma: {err}"
+            self.error = f"parameters: {err}"
             self.get_logger().error(f"configure failed: {self.error}")
             return TransitionCallbackReturn.FAILURE
         self.servo.stop()
@@ -135,10 +150,24 @@ class ControllerNode(LifecycleNode):
 
     @locked
     def on_deactivate(self, _state: LifecycleState) -> TransitionCallbackReturn:
-        self.servo.stop()
-        self.publish(self.servo.hold(StatusCode.STOPPED, self.now(), "deactivated"))
+        self.controlled_stop("deactivated")
         self.active = False
         return OK
+
+    @locked
+    def controlled_stop(self, reason: str) -> None:
+        """Stop the servo and publish its ramp to zero (``Servo.hold``), a command a frame
+        period of wall time, until a zero command is out (at most ``STOP_WALL_LIMIT``)."""
+        if self.servo is None:
+            return
+        self.servo.stop()
+        deadline = time.monotonic() + STOP_WALL_LIMIT
+        while True:
+            cmd = self.servo.hold(StatusCode.STOPPED, self.now(), reason)
+            self.publish(cmd)
+            if not cmd.qd.any() or time.monotonic() > deadline:
+                return
+            time.sleep(FRAME_DT)
 
     def on_cleanup(self, _state: LifecycleState) -> TransitionCallbackReturn:
         self.close_features()
@@ -215,8 +244,16 @@ class ControllerNode(LifecycleNode):
 
     @locked
     def on_description(self, msg: String) -> None:
+        """The robot, and the order of the command's joints (``joints``) among its movable
+        ones: a ``joints`` that is not a permutation of them refuses the description."""
         try:
+            urdf_joints = movable_joints(msg.data)
+            if sorted(urdf_joints) != sorted(topics.JOINT_NAMES):
+                raise ValueError(f"movable joints {list(urdf_joints)}, expected "
+                                 f"{list(topics.JOINT_NAMES)}")
+            order = joint_order(self.values["joints"] or urdf_joints, topics.JOINT_NAMES)
             self.servo.set_robot(robot_from_description(msg.data))
+            self.order = order
         except (ValueError, RuntimeError) as err:
             self._rejected("robot_description", err, stream=False)
 
@@ -296,20 +333,44 @@ class ControllerNode(LifecycleNode):
             self.publish(cmd)
 
     def publish(self, cmd: Command) -> None:
-        # position: the q the command was computed at; effort: zeros, unused (a trailing empty
-        # float64[] would make the message unreadable by rosbags)
-        if self.active:  # frame_id: the publisher's identity, for the sim's one commander
-            self.gid = self.gid or publisher_gid(self, self.cmd_pub.topic_name)
-            self.cmd_pub.publish(convert.joint_state_cdr(cmd.q, cmd.qd, ZEROS, cmd.stamp,
-                                                         self.gid))
+        """The command as ``command_interface`` (only while active), the status, the state."""
+        if self.active:
+            self.publish_command(cmd)
         self.status_pub.publish(convert.status_cdr(cmd.status, self.get_name(), "puma560",
                                                    cmd.stamp))
         self.state_pub.publish(self.state_cdr(lambda: convert.to_servo_state(cmd.status),
                                               convert.servo_state_values(cmd.status)))
 
 
+    def publish_command(self, cmd: Command) -> None:
+        """joint_command: position the q the command was computed at, effort zeros (unused: a
+        trailing empty float64[] would make the message unreadable by rosbags), frame_id the
+        publisher's identity (the sim's one commander). forward_velocity: the velocities in
+        ``joints`` order. joint_trajectory: one point (``TrajectoryStream``); none before a
+        joint state."""
+        if self.interface == "joint_command":
+            self.gid = self.gid or publisher_gid(self, self.cmd_pub.topic_name)
+            self.cmd_pub.publish(convert.joint_state_cdr(cmd.q, cmd.qd, ZEROS, cmd.stamp,
+                                                         self.gid))
+        elif self.order is None:  # no robot_description yet: the joints' order is unknown
+            return
+        elif self.interface == "forward_velocity":
+            qd = cmd.qd[self.order]
+            self.cmd_pub.publish(self.forward_cdr(lambda: convert.to_forward_command(qd),
+                                                  convert.multiarray_values(qd)))
+        elif cmd.q is not None:
+            p, v, horizon, resynced = self.stream.point(cmd.q, cmd.qd, self.now())
+            if resynced:
+                self.throttle.warning("resync", "joint_trajectory: the commanded position was "
+                                      "more than 0.1 rad from the measured one: restarted there")
+            names = [topics.JOINT_NAMES[i] for i in self.order]
+            self.cmd_pub.publish(convert.to_joint_trajectory(names, p[self.order],
+                                                             v[self.order], horizon))
+
+
 def main(args: list[str] | None = None) -> None:
-    spin_node(ControllerNode, args)
+    spin_node(ControllerNode, args, before_shutdown=lambda node: node.controlled_stop(
+        "shutting down"))
 
 
 if __name__ == "__main__":
