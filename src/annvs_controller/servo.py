@@ -28,10 +28,12 @@ from annvs_controller.laws import (
 )
 from annvs_controller.limits import limit_acceleration
 from annvs_controller.params import ServoParams
+from annvs_controller.singularity import scaled_jacobian_condition, singularity_scale
 from annvs_controller.tracking import TargetRateEstimator
 from annvs_msgs_py.defaults import FRAME_DT
 from annvs_msgs_py.features import Features
 from annvs_msgs_py.status import Status, StatusCode
+from annvs_msgs_py.topics import CAMERA_FRAME
 from annvs_vision.camera import CentralCamera
 
 INTEGRAL_LIMIT = 500.0
@@ -305,23 +307,45 @@ class Servo:
         result = self._law_step(obs, now)
         if isinstance(result, Command):
             return result
+        qd, code, info = self._singularity(q, result.qd, dt)
+        if code == StatusCode.HALT_FOR_SINGULARITY:
+            return self.hold(code, now, f"cond(J_c) {info['cond_jc']:.1f} above "
+                             f"hard_stop_singularity_threshold {p.hard_stop_singularity_threshold:g}"
+                             ", the command towards it")
         self.t_prev, self.q_prev, self.frame_prev, self.q_frame_prev = stamp, q, frame, q_frame
         self.iteration += 1
         if self.t_servo is None:
             self.t_servo = stamp
         e_norm = math.sqrt(e @ e)
-        code = StatusCode.SERVOING
         if e_norm < p.converge_threshold:
             code = StatusCode.TRACKING if moving else StatusCode.CONVERGED
         values = self._values(e_norm, stamp, (time.perf_counter() - start) * 1e6,
-                              {**result.values, "source": result.source})
+                              {**result.values, "source": result.source, **info})
         if result.reason:
             values["reason"] = result.reason
         values["target_rate_px_s"] = rate
         values["target_moving"] = float(moving)
         if gain is not None:
             values["gain"] = gain
-        return Command(self._send(result.qd, now), q, Status(code, "", values), stamp)
+        return Command(self._send(qd, now), q, Status(code, "", values), stamp)
+
+    def _singularity(self, q: np.ndarray, qd: np.ndarray, dt: float
+                     ) -> tuple[np.ndarray, StatusCode, dict]:
+        """The law's command slowed near a singularity (``check_singularities``): by the
+        condition number of the camera Jacobian J_c(q), its linear rows over
+        ``singularity_length``, now and one frame ahead along the command, MoveIt Servo's rule
+        (``singularity.singularity_scale``). A safety layer on the robot model for every law;
+        the network alone still computes its step without it. Returns (q̇, code, values)."""
+        p = self.params
+        if not p.check_singularities:
+            return qd, StatusCode.SERVOING, {}
+        ahead = q + qd * (dt if dt > 0 else FRAME_DT)
+        now_c, next_c = (scaled_jacobian_condition(self.robot.jacobe(x, CAMERA_FRAME),
+                                                   p.singularity_length) for x in (q, ahead))
+        scale, code = singularity_scale(now_c, next_c, p.lower_singularity_threshold,
+                                        p.hard_stop_singularity_threshold,
+                                        p.leaving_singularity_threshold_multiplier)
+        return qd * scale, code, {"cond_jc": now_c, "singularity_scale": scale}
 
     def _rejected(self, stamp: float, now: float) -> bool:
         """Whether a frame's stamp is refused (counted and logged): more than ``input_timeout``
