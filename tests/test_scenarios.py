@@ -12,6 +12,7 @@ from annvs_scenarios.scenarios import (
     WORKSPACE,
     episode_conditions,
     ikine_LM,
+    path_min_abs_q5,
     sample_scenario,
     visible_with_margin,
 )
@@ -77,3 +78,59 @@ def test_a_moving_targets_goal_stays_reachable_for_the_whole_run(robot, camera):
     assert redrawn < 12  # most seeds keep their first draw
     still = episode_conditions(0, FAMILIES["nominal"], sample_scenario(0, WORKSPACE, robot, camera))
     assert still.kind == "static" and still.motion.speed == 0.0
+
+
+# q0 and q* of a few seeds as main drew them before the "wrist singularity" family's options
+GOLDEN = {
+    ("nominal", 0): ([0.25346941460350414, -1.1008019891652867, 0.5526506493168807,
+                      -0.7251013202845785, -1.2299604805698703, -1.0703829291338882],
+                     [8.333420150144458e-05, -0.9160578027172541, 0.06886476877251385,
+                      -0.0001258654889738916, -0.7236032967804773, -1.5707020000638208]),
+    ("workspace", 1): ([-0.06271598399397725, -0.7575800755871918, 0.5541591616585865,
+                        0.3375275144432409, -1.3924863011767483, -1.5343749479906132],
+                       [-0.30423536741450435, -1.1089365463263272, 0.7846990220273715,
+                        0.6413921923838507, -1.3000613696663466, -1.6522777975676493]),
+    ("large roll", 2): ([-0.09032229724018534, -0.9416214283920067, 0.303627666987127,
+                         -0.08374941887508655, -1.0581102411016778, 1.1574469651116353],
+                        [8.333420150144458e-05, -0.9160578027172541, 0.06886476877251385,
+                         -0.0001258654889738916, -0.7236032967804773, -1.5707020000638208]),
+    ("target turned", 3): ([-0.3949123208245036, -0.9493408272432609, 0.08653057855296255,
+                            0.9939519136429241, -0.7648953904309701, -2.2891146781744673],
+                           [-0.1800560032417773, -0.9109102492693677, -0.20079609471149412,
+                            1.0575062787692275, -0.4756884752915563, -2.4954242636099035]),
+}
+
+
+@pytest.mark.parametrize("family, seed", list(GOLDEN))
+def test_the_other_families_draw_as_before_the_wrist_singularity_options(family, seed, robot,
+                                                                         camera):
+    s = sample_scenario(seed, FAMILIES[family].space, robot, camera)
+    q0, q_star = GOLDEN[family, seed]
+    np.testing.assert_allclose(s.q0, q0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(s.q_star, q_star, rtol=0, atol=1e-12)
+
+
+def test_wrist_singularity_paths_pass_near_q5_zero(robot, camera):
+    """Every sample's straight joint path comes within 0.1 rad of q5 = 0 (in practice crosses
+    it), while its ends stay off the singularity (the feasibility test above) and the goals
+    spread over both wrist bends."""
+    space = FAMILIES["wrist singularity"].space
+    q5_star, crossing = [], 0
+    for seed in range(12):
+        s = sample_scenario(seed, space, robot, camera)
+        path = s.q0 + np.linspace(0, 1, 101)[:, None] * (s.q_star - s.q0)
+        assert np.abs(path[:, 4]).min() < 0.1
+        assert path_min_abs_q5(s.q0, s.q_star) == pytest.approx(np.abs(path[:, 4]).min(),
+                                                                 abs=0.01)
+        assert min(abs(s.q0[4]), abs(s.q_star[4])) > 0.05
+        crossing += s.q0[4] * s.q_star[4] < 0
+        q5_star.append(s.q_star[4])
+    assert crossing >= 9
+    assert min(q5_star) < -0.1 and max(q5_star) > 0.1
+
+
+def test_path_min_abs_q5():
+    q = np.zeros(6)
+    assert path_min_abs_q5(q + 0.3, q - 0.2) == 0.0
+    assert path_min_abs_q5(q + 0.3, q + 0.2) == pytest.approx(0.2)
+    assert path_min_abs_q5(q - 0.3, q - 0.5) == pytest.approx(0.3)

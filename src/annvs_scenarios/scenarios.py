@@ -20,6 +20,10 @@ limits (margin 0.1 rad), away from singularities (cond(J) < 40), all points in v
 ``IMAGE_MARGIN`` at the start and at the goal, even through a focal length ``MAX_FOCAL_ERROR``
 longer than the nominal one (the episodes' focal errors); with a moving target the goal moves
 with it, and stays reachable in the same sense for the whole run (``goal_path_feasible``).
+The "wrist singularity" family (``ScenarioSpace.target_pitch``, ``path_q5``) keeps only starts
+whose straight joint path to the goal crosses or comes within 0.1 rad of q5 = 0, the PUMA's
+wrist singularity (``path_min_abs_q5``); its options are drawn or checked only when set, so
+every other family's seeds give the same scenarios as before they existed.
 """
 
 from __future__ import annotations
@@ -142,6 +146,11 @@ class ScenarioSpace:
     axes (rad). Start: the envelope of ``random_scenario`` (angle rad, shift m per axis) with
     probability 1 - ``wide``, else the wide one; with ``start_roll`` (lo, hi, rad) it is also
     rolled about the desired camera's optical axis by ±lo..hi (the "large roll" family).
+    With ``target_pitch`` (lo, hi, rad) the target is also turned about world y by lo..hi
+    (after the other turns, about its centre): the desired camera orbits it up or down, which
+    sets the wrist's bend q5 at the goal (about 0 near -20°, the PUMA's wrist singularity).
+    With ``path_q5`` > 0 (rad) only starts whose straight joint path to q* comes within
+    ``path_q5`` of q5 = 0 are kept (the "wrist singularity" family).
     """
 
     target_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -155,6 +164,8 @@ class ScenarioSpace:
     start: tuple[float, float] = (np.radians(30), 0.15)
     wide_start: tuple[float, float] = (np.radians(45), 0.25)
     start_roll: tuple[float, float] = (0.0, 0.0)
+    target_pitch: tuple[float, float] = (0.0, 0.0)
+    path_q5: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -212,10 +223,17 @@ FAMILIES: dict[str, Family] = {
     "large roll": Family(ScenarioSpace(start_roll=(np.radians(60), np.radians(170)))),
     "miscalibrated": Family(WORKSPACE, moving=0.3, noisy=0.25,
                             camera_error=CameraError(0.9, (20.0, 20.0), 3.0)),
+    "wrist singularity": Family(ScenarioSpace(target_pitch=(np.radians(-35), np.radians(-5)),
+                                              path_q5=0.1)),
 }
 """``annvs-bench`` rows: one thing varied at a time, then all of them (the training mix), and
 that mix seen by a miscalibrated camera (focal length -10 %, principal point +20 px in u and v,
-hand-eye rotation 3°; the laws keep the nominal camera and mount)."""
+hand-eye rotation 3°; the laws keep the nominal camera and mount). Last, "wrist singularity":
+the target turned about world y by -35° to -5° (at about -20° the goal's wrist bend q5 is 0),
+so that |q5*| is up to about 0.6 rad, and only starts (the default envelope) whose straight joint
+path to q* comes within 0.1 rad of q5 = 0, in practice crossing it (q5 changes sign): the
+servo's way passes near the PUMA's wrist singularity, while start and goal are feasible as
+every sample (cond(J) < 40, so neither sits on it)."""
 
 
 def _rotation(rng: np.random.Generator, roll: float, tilt: float) -> np.ndarray:
@@ -229,6 +247,9 @@ def _goal(rng, space: ScenarioSpace, robot: Puma560, camera: CentralCamera, poin
     T_target = TARGET_POSE.copy()
     T_target[:3, 3] += rng.uniform(-1, 1, 3) * space.target_shift
     T_target[:3, :3] = _rotation(rng, space.target_yaw, space.target_tilt) @ T_target[:3, :3]
+    if space.target_pitch != (0.0, 0.0):  # drawn only here: the other families' draws unchanged
+        pitch = rng.uniform(*space.target_pitch)
+        T_target[:3, :3] = pin.rpy.rpyToMatrix(0.0, pitch, 0.0) @ T_target[:3, :3]
     desired = np.eye(4)
     desired[:3, :3] = _rotation(rng, space.roll, space.tilt)
     # the optical centre off-axis and at the distance, whatever the camera's orientation
@@ -271,9 +292,18 @@ def sample_scenario(
             if not visible_with_margin(camera, P_world, T_star @ offset):
                 continue
             q0, ok = _start(robot, T_star, q_star, offset)
+            if ok and space.path_q5 > 0:  # no draw: the other families' draws unchanged
+                ok = path_min_abs_q5(q0, q_star) < space.path_q5
             if ok:
                 return Scenario(T_target, desired, q0, q_star, points, seed)
     raise RuntimeError(f"sample_scenario: no feasible scenario found for seed {seed}")
+
+
+def path_min_abs_q5(q0: np.ndarray, q_star: np.ndarray) -> float:
+    """min |q5| (rad; the PUMA's wrist bend, joint 5, singular at 0) on the straight joint
+    path q0 → q*: 0 if q5 changes sign on it, else the smaller end."""
+    a, b = float(q0[4]), float(q_star[4])
+    return 0.0 if a * b <= 0 else min(abs(a), abs(b))
 
 
 @dataclass(frozen=True)
