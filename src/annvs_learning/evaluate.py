@@ -6,10 +6,10 @@ farther, off-axis, rolled; wide starts; moving target; noise; focal ±5 %; and a
 once (``workspace``, the training distribution); and that mix through a miscalibrated camera
 (``miscalibrated``, ``scenarios.CameraError``: the laws keep the nominal camera and mount unless
 ``--true-camera``); large roll; and paths through the PUMA's wrist singularity
-(``wrist singularity``, q5 crossing 0 between start and goal). Seeds 0 .. n-1 of each family: training uses
-seeds from ``dataset.SEED_START`` (1000) up, DAgger and its validation from 2 000 000 and
-3 000 000 up, the factored fit's extra runs from 4 000 000 and synthetic states from 5 000 000
-up, and the model card's seed ranges are checked
+(``wrist singularity``, q5 crossing 0 between start and goal). Seeds 0 .. n-1 of each family:
+training uses seeds from ``dataset.SEED_START`` (1000) up, DAgger and its validation from
+2 000 000 and 3 000 000 up, the factored fit's extra runs from 4 000 000 and synthetic states
+from 5 000 000 up, and the model card's seed ranges are checked
 to be disjoint from them. A static episode succeeds when ‖e‖ < 0.5 px (with σ = 0.5 px noise, whose
 ‖e‖ alone is ≈ 2 px over the 16 coordinates, a measured ‖e‖ < ``NOISY_CONVERGE_PX``); a moving
 target's when it is still in view at ``max_time`` with a mean ‖e‖ over the last second below
