@@ -99,7 +99,8 @@ class Feeder:
 
 def test_command_equals_the_ros_free_law_and_bad_input_holds(ros):
     feeder = Feeder(ros)
-    ros.spawn("annvs-controller", {"use_sim_time": False, "gain": 2.0})
+    ros.spawn("annvs-controller", {"use_sim_time": False, "gain": 2.0,
+                                   "max_joint_acceleration": [0.0]})
     q = feeder.sc.q0
     uv, depth, _, uvz = feeder.features(q)
     # first, a good frame: the command must equal the ROS-free law on the same observation
@@ -221,7 +222,8 @@ def test_ann_law_runs_the_shipped_model_like_the_ros_free_law(ros, refine):
 
     feeder = Feeder(ros)
     extra = {} if refine is None else {"ann_refine": refine}
-    ros.spawn("annvs-controller", {"use_sim_time": False, "law": "ann", **extra})
+    ros.spawn("annvs-controller", {"use_sim_time": False, "law": "ann",
+                                   "max_joint_acceleration": [0.0], **extra})
     q = feeder.sc.q0
     uv, depth, _, uvz = feeder.features(q)
     status = feeder.send_until(q, uvz, lambda s: s["message"] == "servoing")

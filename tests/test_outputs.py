@@ -21,7 +21,7 @@ def test_joint_order_is_a_permutation_of_the_servos_joints():
 def test_points_advance_from_the_last_commanded_position_not_the_measured_one():
     stream, qd = TrajectoryStream(), np.array([1.0, -0.5])
     p, v, T, resynced = stream.point(np.zeros(2), qd, 0.0)
-    assert T == pytest.approx(HORIZON_PERIODS * FRAME_DT) and not resynced
+    assert pytest.approx(HORIZON_PERIODS * FRAME_DT) == T and not resynced
     np.testing.assert_allclose(p, qd * T)
     np.testing.assert_array_equal(v, qd)
     lagging = np.array([0.005, 0.0])  # the measured arm a little behind: not used

@@ -28,7 +28,7 @@ from annvs_controller.laws import (
 )
 from annvs_controller.limits import limit_acceleration
 from annvs_controller.params import ServoParams
-from annvs_controller.singularity import scaled_jacobian_condition, singularity_scale
+from annvs_controller.singularity import condition_now_and_next, singularity_scale
 from annvs_controller.tracking import TargetRateEstimator
 from annvs_msgs_py.defaults import FRAME_DT
 from annvs_msgs_py.features import Features
@@ -309,9 +309,8 @@ class Servo:
             return result
         qd, code, info = self._singularity(q, result.qd, dt)
         if code == StatusCode.HALT_FOR_SINGULARITY:
-            return self.hold(code, now, f"cond(J_c) {info['cond_jc']:.1f} above "
-                             f"hard_stop_singularity_threshold {p.hard_stop_singularity_threshold:g}"
-                             ", the command towards it")
+            return self.hold(code, now, f"cond(J_c) {info['cond_jc']:.1f} above the hard stop "
+                             f"{p.hard_stop_singularity_threshold:g}, the command towards it")
         self.t_prev, self.q_prev, self.frame_prev, self.q_frame_prev = stamp, q, frame, q_frame
         self.iteration += 1
         if self.t_servo is None:
@@ -319,14 +318,10 @@ class Servo:
         e_norm = math.sqrt(e @ e)
         if e_norm < p.converge_threshold:
             code = StatusCode.TRACKING if moving else StatusCode.CONVERGED
-        values = self._values(e_norm, stamp, (time.perf_counter() - start) * 1e6,
-                              {**result.values, "source": result.source, **info})
-        if result.reason:
-            values["reason"] = result.reason
-        values["target_rate_px_s"] = rate
-        values["target_moving"] = float(moving)
-        if gain is not None:
-            values["gain"] = gain
+        info.update(result.values, source=result.source, target_rate_px_s=rate,
+                    target_moving=float(moving), **({"reason": result.reason} if result.reason
+                                                    else {}), **({"gain": gain} if gain else {}))
+        values = self._values(e_norm, stamp, (time.perf_counter() - start) * 1e6, info)
         return Command(self._send(qd, now), q, Status(code, "", values), stamp)
 
     def _singularity(self, q: np.ndarray, qd: np.ndarray, dt: float
@@ -339,9 +334,9 @@ class Servo:
         p = self.params
         if not p.check_singularities:
             return qd, StatusCode.SERVOING, {}
-        ahead = q + qd * (dt if dt > 0 else FRAME_DT)
-        now_c, next_c = (scaled_jacobian_condition(self.robot.jacobe(x, CAMERA_FRAME),
-                                                   p.singularity_length) for x in (q, ahead))
+        now_c, next_c = condition_now_and_next(lambda x: self.robot.jacobe(x, CAMERA_FRAME), q,
+                                               qd, dt if dt > 0 else FRAME_DT,
+                                               p.singularity_length)
         scale, code = singularity_scale(now_c, next_c, p.lower_singularity_threshold,
                                         p.hard_stop_singularity_threshold,
                                         p.leaving_singularity_threshold_multiplier)

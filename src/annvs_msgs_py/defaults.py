@@ -55,10 +55,14 @@ TRACKING_RATE = 10.0  # px/s: below the threshold with ‖∂ê/∂t‖ (0.25 s 
 TRACKING_GAIN = 4.0  # λ (1/s) while the target moves (Servo._moving), 0 = keep GAIN
 TRACKING_GAP_SHARE = 0.25  # of the own feature rate: a model gap is not a moving target
 MAX_JOINT_ACCELERATION = 10.0  # rad/s²: from MAX_JOINT_VELOCITY to rest within JOINT_MARGIN (v²/2a)
-# singularity handling by cond(J_c) (MoveIt Servo's thresholds, measured on the PUMA)
+# singularity handling by cond(J_c), MoveIt Servo's rule with thresholds measured on the PUMA
+# (bench/singularity.py): the scenarios' feasible goals reach 33-36, ordinary paths stay below
+# 25 (0 % of nominal frames above, 0.2 % of the workspace's); the wrist (q5 -> 0) is at 25 for
+# |q5| ≈ 0.145 rad and at 40 for |q5| ≈ 0.09 (cond ≈ 3.6/|q5|). MoveIt's 17/30 would halt goals
+# the scenarios accept
 SINGULARITY_LENGTH = 0.5  # m: J_c's linear rows over this length are comparable to its angular
-LOWER_SINGULARITY_THRESHOLD = 17.0  # cond above: decelerate
-HARD_STOP_SINGULARITY_THRESHOLD = 30.0  # cond above, moving towards it: halt
+LOWER_SINGULARITY_THRESHOLD = 25.0  # cond above: decelerate
+HARD_STOP_SINGULARITY_THRESHOLD = 40.0  # cond above, moving towards it: halt
 LEAVING_SINGULARITY_THRESHOLD_MULTIPLIER = 2.0  # leaving: the deceleration band this much wider
 
 # --- simulator -----------------------------------------------------------------------------------
