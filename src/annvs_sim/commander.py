@@ -12,6 +12,9 @@ the commands it sees: that takes DDS security, which the PyPI Fast DDS build doe
 A command stamped more than ``timeout`` before (or after) the sim's time is stale; the velocity
 vector is scaled as a whole to the joint speed limits (its direction kept); one beyond
 ``reject_factor`` times the limits is rejected, not scaled.
+
+ros2_control's command topics carry no identity: there ``SolePublisher`` holds the arm while
+more than one publisher is on the topic.
 """
 
 from __future__ import annotations
@@ -28,7 +31,9 @@ LOOKUP_PERIOD = 0.02  # s of wall time between two look-ups for an unknown ident
 
 class CommandError(ValueError):
     """A command the sim does not obey; ``kind`` counts it: unidentified (no live publisher's
-    identity), foreign (another publisher than the commander), stale, excessive."""
+    identity), foreign (another publisher than the commander), stale, excessive; on
+    ros2_control's topics also contested (``SolePublisher``), refused (by a controller model,
+    ``annvs_sim.controllers``) and malformed."""
 
     def __init__(self, kind: str, reason: str):
         super().__init__(reason)
@@ -88,14 +93,20 @@ class Commander:
             self.counts[err.kind] += 1
             raise
 
-    def limit(self, qd: np.ndarray) -> np.ndarray:
-        """The velocity to obey for an admitted command's ``qd``, or CommandError (excessive);
-        counts it as accepted."""
+    def ratio(self, qd: np.ndarray) -> float:
+        """The largest ratio of ``|qd|`` to the joint speed limits, or CommandError
+        (excessive, counted) beyond ``reject_factor``."""
         s = float(np.max(np.abs(qd) / self.qd_max))
         if s > self.reject_factor:
             self.counts["excessive"] += 1
             raise CommandError("excessive", f"{s:.3g} times the joint speed limits "
                                f"(> {self.reject_factor:g})")
+        return s
+
+    def limit(self, qd: np.ndarray) -> np.ndarray:
+        """The velocity to obey for an admitted command's ``qd``, or CommandError (excessive);
+        counts it as accepted."""
+        s = self.ratio(qd)
         self.counts["accepted"] += 1
         return qd / s if s > 1.0 else qd
 
@@ -103,3 +114,40 @@ class Commander:
         """``admit`` and ``limit`` in one: the velocity to obey, or CommandError."""
         self.admit(gid, stamp, now)
         return self.limit(qd)
+
+
+class SolePublisher:
+    """The one-commander rule on a command topic whose messages name no publisher (ros2_control's:
+    a Float64MultiArray has no header, a streamed JointTrajectory an empty one). While more than
+    one publisher is on the topic the arm is held; after the others leave it stays held until
+    the next command, which then can only be the one publisher's. ``publishers()`` counts the
+    topic's live publishers; a look-up is reused for ``graph_period`` s (wall)."""
+
+    def __init__(self, publishers: Callable[[], int], counts: Counter[str],
+                 graph_period: float = GRAPH_PERIOD):
+        self.publishers, self.counts, self.graph_period = publishers, counts, graph_period
+        self.count = 0
+        self.held = False
+        self._wall = -np.inf
+
+    def update(self) -> str:
+        """Look at the graph (at most once a ``graph_period``); what changed: 'contested' (a
+        second publisher appeared: the arm is held from now), 'alone' (back to one or none:
+        held until the next command) or ''."""
+        wall = time.monotonic()
+        if wall - self._wall <= self.graph_period:
+            return ""
+        before, (self.count, self._wall) = self.count, (self.publishers(), wall)
+        if self.count > 1 >= before:
+            self.held = True
+            return "contested"
+        return "alone" if before > 1 >= self.count else ""
+
+    def admit(self) -> None:
+        """Pass a command (it ends a hold) unless the topic has more than one publisher:
+        CommandError (contested, counted)."""
+        if self.count > 1:
+            self.counts["contested"] += 1
+            raise CommandError("contested", f"{self.count} publishers on the command topic: "
+                               "the arm is held until one is left and it commands again")
+        self.held = False
