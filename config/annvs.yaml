@@ -11,6 +11,10 @@
     command_max_age: 0.3
     camera_mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     commander: ""
+    command_interface: "joint_command"
+    command_topic: ""
+    joints: []
+    allow_nonzero_velocity_at_trajectory_end: false
 /**/annvs_camera:
   ros__parameters:
     rate: 50.0
