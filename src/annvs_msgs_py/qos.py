@@ -15,7 +15,7 @@ instead of working through a backlog of up to 100 while its clock (rclpy's time 
 depth 1) runs ahead: on 2 busy cores a 250 Hz backlog had made the camera's poses 0.1-0.2 s
 older than its clock, and it dropped frames as stale.
 POLLED (reliable, KEEP_LAST 10) is for a subscription that no executor serves and its node takes
-on a tick of its own (``runtime.Polled``): the sim's ``joint_command`` (the newest 10 per physics
+on a tick of its own (``runtime.Polled``): the sim's command topic (the newest 10 per physics
 tick) and the controller's ``joint_states`` (every state since the last frame, in order).
 NO_PUB_EVENTS / NO_SUB_EVENTS: no QoS event handlers (rclpy's default logs an incompatible QoS
 offer or request) for the camera's and the controller's own publishers and executor-served
