@@ -50,6 +50,12 @@
     interaction: "current"
     adaptive_gain: [0.0]
     max_joint_velocity: 1.0
+    max_joint_acceleration: [10.0]
+    check_singularities: true
+    singularity_length: 0.5
+    lower_singularity_threshold: 25.0
+    hard_stop_singularity_threshold: 40.0
+    leaving_singularity_threshold_multiplier: 2.0
     converge_threshold: 0.5
     joint_margin: 0.05
     input_timeout: 0.2
@@ -64,4 +70,7 @@
     tracking_gain: 4.0
     wait_for_subscribers: 1
     wait_for_status_subscribers: 0
+    command_interface: "joint_command"
+    command_topic: ""
+    joints: []
     lifecycle: false
