@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from annvs_controller.singularity import (
-    condition_now_and_next,
     scaled_jacobian_condition,
     singularity_scale,
 )
@@ -112,8 +111,8 @@ def test_the_puma_wrist_singularity_is_approached_and_left_in_the_right_directio
     jac = lambda q: robot.jacobe(q, CAMERA_FRAME)  # noqa: E731
     q = np.array([0.0, -0.9, 0.07, 0.3, 0.05, 0.2])  # q5 near 0: the wrist singularity
     qd = np.array([0, 0, 0, 0, 1.0, 0])
-    now, towards = condition_now_and_next(jac, q, -qd, 0.02, 0.5)
-    _, away = condition_now_and_next(jac, q, qd, 0.02, 0.5)
+    now, towards, away = (scaled_jacobian_condition(jac(x), 0.5)
+                          for x in (q, q - qd * 0.02, q + qd * 0.02))
     assert now > 30 and towards > now > away
     assert scaled_jacobian_condition(jac(np.array([0.0, -0.9, 0.07, 0.3, 0.0, 0.2])),
                                      0.5) > 1e6

@@ -65,7 +65,8 @@ def load(path: str | Path) -> dict[str, list[tuple[float, object]]]:
         except (SchemaError, ValueError, TypeError, RuntimeError) as err:
             raise BagError(f"{m.topic}: cannot decode {m.type}: {err}") from None
         rows = out.setdefault(names[m.topic], [])
-        if hasattr(msg, "header") and (t := _stamp(msg)) > 0:
+        if hasattr(msg, "header") and not hasattr(msg, "points"):  # a trajectory's is 0: "now"
+            t = _stamp(msg)
             pairs.append((m.log_time * 1e-9, t))
             rows.append((t, msg))
         else:

@@ -568,6 +568,8 @@ class ANNLaw:
         if self.refine and (m.structure == "direct" or self.camera is None):
             raise ValueError(f"refine {self.refine}: needs a camera and a gain or factored "
                              f"network (this one is {m.structure!r})")
+        # the network's own J_c (learned), else the servo conditions the robot model's
+        self.camera_jacobian = m.jacobe if m.structure == "factored" else None
         if m.structure == "factored" and not self.refine:
             self.feature_motion = NetworkFeatureMotion(m)
         else:

@@ -139,6 +139,7 @@ class EpipolarLaw:
                                 self.max_joint_velocity, None, self.joint_margin, self.eps,
                                 self.lam_max)
         self.feature_motion = self.ibvs.feature_motion  # the model's Eq. 2 (laws.Law)
+        self.camera_jacobian = self.ibvs.camera_jacobian
 
     def step(self, obs: Observation) -> LawStep:
         """The epipolar law's step (there is no compiled form: it runs at the frame rate)."""

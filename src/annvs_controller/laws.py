@@ -8,6 +8,7 @@ of the camera frame expressed in the camera frame (rows [v; ω]), ``lam`` the ga
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
@@ -61,11 +62,15 @@ class Law(Protocol):
     feature change δe (2N, px) that a joint change dq (6, rad) makes about that state (the
     servo passes the mean of the two frames' features, depths and joint positions), or None
     where it has none: the servo's target-motion estimate (``tracking``) subtracts it. A law
-    without it (or None) has no such model: the servo's estimate of ∂e/∂t then stays zero."""
+    without it (or None) has no such model: the servo's estimate of ∂e/∂t then stays zero.
+    ``camera_jacobian(q)`` is its model of the camera Jacobian J_c (6x6, camera frame), which the
+    servo's singularity handling conditions; without it (or None) the servo takes the robot
+    model's."""
 
     name: str
     feature_motion: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
                              np.ndarray | None]
+    camera_jacobian: Callable[[np.ndarray], np.ndarray] | None
 
     def step(self, obs: Observation) -> LawStep:
         """The joint velocity command for this observation, and why it holds if it does."""
@@ -185,6 +190,7 @@ class JacobianLaw:
         self._adaptive = np.array(self.adaptive if self.adaptive is not None else (), float)
         self._eps2 = self.eps**2 * (1.0 + 1e-9)
         self.feature_motion = ModelFeatureMotion(self.robot, self.camera)
+        self.camera_jacobian = functools.partial(self.robot.jacobe, frame=self.frame)
 
     def _gain(self, obs: Observation, e_norm: float) -> float:
         """λ of this step (1/s): the observation's, else the constant or the adaptive gain."""

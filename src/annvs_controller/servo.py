@@ -28,7 +28,7 @@ from annvs_controller.laws import (
 )
 from annvs_controller.limits import limit_acceleration
 from annvs_controller.params import ServoParams
-from annvs_controller.singularity import condition_now_and_next, singularity_scale
+from annvs_controller.singularity import scaled_jacobian_condition, singularity_scale
 from annvs_controller.tracking import TargetRateEstimator
 from annvs_msgs_py.defaults import FRAME_DT
 from annvs_msgs_py.features import Features
@@ -329,13 +329,18 @@ class Servo:
         """The law's command slowed near a singularity (``check_singularities``): by the
         condition number of the camera Jacobian J_c(q), its linear rows over
         ``singularity_length``, now and one frame ahead along the command, MoveIt Servo's rule
-        (``singularity.singularity_scale``). A safety layer on the robot model for every law;
-        the network alone still computes its step without it. Returns (q̇, code, values)."""
+        (``singularity.singularity_scale``); J_c is the law's own model of it
+        (``Law.camera_jacobian``: the network's learned Ĵ_θ, so the network alone still needs no
+        robot model), else the robot model's. Returns (q̇, code, values)."""
         p = self.params
         if not p.check_singularities:
             return qd, StatusCode.SERVOING, {}
-        now_c, next_c = condition_now_and_next(lambda x: self.robot.jacobe(x, CAMERA_FRAME), q,
-                                               qd, dt if dt > 0 else FRAME_DT,
+        jacobian = getattr(self.law, "camera_jacobian", None) or (
+            lambda x: self.robot.jacobe(x, CAMERA_FRAME))
+        now_c = scaled_jacobian_condition(jacobian(q), p.singularity_length)
+        next_c = now_c  # one frame ahead: only where the direction matters
+        if now_c > p.lower_singularity_threshold:
+            next_c = scaled_jacobian_condition(jacobian(q + qd * (dt if dt > 0 else FRAME_DT)),
                                                p.singularity_length)
         scale, code = singularity_scale(now_c, next_c, p.lower_singularity_threshold,
                                         p.hard_stop_singularity_threshold,

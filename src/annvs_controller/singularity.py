@@ -43,7 +43,6 @@ continuous in c for either direction; only the direction switch jumps (as MoveIt
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 
@@ -67,18 +66,6 @@ def scaled_jacobian_condition(J: np.ndarray, length: float) -> float:
     if s[0] == 0.0 or s[-1] <= s[0] * max(J.shape) * np.finfo(float).eps:
         return math.inf
     return float(s[0] / s[-1])
-
-
-def condition_now_and_next(
-    jacobian: Callable[[np.ndarray], np.ndarray], q: np.ndarray, qd: np.ndarray, dt: float,
-    length: float,
-) -> tuple[float, float]:
-    """The scaled condition numbers at ``q`` and one period ``dt`` ahead along the command,
-    q + ``qd``·dt (``jacobian(q)``: the 6×n camera Jacobian, e.g.
-    ``lambda q: robot.jacobe(q, CAMERA_FRAME)``): ``singularity_scale``'s two inputs."""
-    q = np.asarray(q, dtype=float)
-    return (scaled_jacobian_condition(jacobian(q), length),
-            scaled_jacobian_condition(jacobian(q + np.asarray(qd, dtype=float) * dt), length))
 
 
 def singularity_scale(
