@@ -11,9 +11,9 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from annvs_msgs_py.params import ParameterError
+from annvs_msgs_py.params import Param, ParameterError
 from annvs_rclpy.rclpy_internals import clock_subscription, time_source
-from annvs_rclpy.rosparams import declare
+from annvs_rclpy.rosparams import declare, declare_schema
 from annvs_rclpy.threads import Apart, Polled, PolledClock, take_waiting
 from annvs_rclpy.throttle import Throttle
 
@@ -51,6 +51,18 @@ def test_wrong_type_or_failed_check_names_the_parameter(node):
         declare(n, "gain", 1.0, "gain", lambda v: v > 0, "> 0")
     with pytest.raises(ParameterError, match="parameter 'law'"):
         declare(n, "law", "jacobian", "law", lambda v: v in ("jacobian",))
+
+
+def test_an_untyped_empty_list_is_the_empty_list(node):
+    """``joints: []`` in a params file (or ``-p joints:=[]``) reaches rclpy untyped (NOT_SET):
+    an empty list where that is valid, a ParameterError where not."""
+    n = node(joints=Parameter("joints").value, q=Parameter("q").value)  # untyped, as rcl's
+    assert n._parameter_overrides["joints"].type_ is Parameter.Type.NOT_SET  # noqa: SLF001
+    joints = Param("joints", [], "joints", of=str)
+    assert declare_schema(n, [joints]) == {"joints": []}
+    assert n.describe_parameter("joints").type == Parameter.Type.STRING_ARRAY.value
+    with pytest.raises(ParameterError, match="parameter 'q' = \\[\\]"):
+        declare_schema(n, [Param("q", [0.0], "q", check=lambda v: len(v) == 1)])
 
 
 def test_throttle_logs_once_a_period_per_kind_and_counts_the_rest():

@@ -40,6 +40,11 @@ def replace_override(node: Node, parameter: Parameter) -> None:
     node._parameter_overrides[parameter.name] = parameter  # noqa: SLF001 (no public API)
 
 
+def drop_override(node: Node, name: str) -> None:
+    """Forget the value given for parameter ``name`` at the node's start (its default then)."""
+    node._parameter_overrides.pop(name, None)  # noqa: SLF001 (no public API)
+
+
 def take(sub: Subscription) -> Any | None:
     """The oldest message waiting in ``sub`` (its CDR bytes if it is raw), None if none is."""
     with sub.handle:

@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from annvs_msgs_py.params import Param, ParameterError
-from annvs_rclpy.rclpy_internals import parameter_override, replace_override
+from annvs_rclpy.rclpy_internals import drop_override, parameter_override, replace_override
 
 INT_MAX = 2**63 - 1
 ARRAY_TYPES = {str: Parameter.Type.STRING_ARRAY, float: Parameter.Type.DOUBLE_ARRAY,
@@ -51,6 +51,10 @@ def declare_schema(node: Node, schema: list[Param]) -> dict[str, Any]:
     values = {}
     for p in schema:
         override = parameter_override(node, p.name)
+        if p.is_list and override is not None and override.type_ is Parameter.Type.NOT_SET:
+            p.validate([])  # '[]' (a params file's, the command line's) carries no type, and
+            drop_override(node, p.name)  # rclpy cannot type it: where valid, the default's
+            override = None
         value = p.validate(p.default if override is None else override.value)
         if override is not None:
             replace_override(node, Parameter(p.name, value=value))
