@@ -135,6 +135,10 @@ def test_learned_jacobian_is_the_arms_and_its_kernels_equal_their_twins():
                                        dls_inverse(Jy, eps, lam_max), rtol=1e-9,
                                        atol=1e-9 * np.abs(dls_inverse(Jy, eps, lam_max)).max())
     assert damped >= 200
+    law = ANNLaw.load(SHIPPED_MODEL, ROBOT, CentralCamera())  # the servo's J_c for the network
+    for x in q_far[:50]:
+        np.testing.assert_allclose(law.camera_jacobian(x), law.mlp.jacobe(x), rtol=0,
+                                   atol=1e-12 * np.abs(law.mlp.jacobe(x)).max())
 
 
 def test_learned_interaction_is_eq14_for_any_pinhole_camera_and_its_kernel_equals_its_twin():

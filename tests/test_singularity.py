@@ -119,3 +119,26 @@ def test_the_puma_wrist_singularity_is_approached_and_left_in_the_right_directio
     assert singularity_scale(now, towards, LOWER, HARD, MULT)[1] == S.HALT_FOR_SINGULARITY
     assert singularity_scale(now, away, LOWER, HARD, MULT)[1] == \
         S.DECELERATE_FOR_LEAVING_SINGULARITY
+
+
+def test_the_compiled_condition_equals_its_twin(robot):
+    """``kernels.scaled_condition`` (the Gram's extreme eigenvalues) against the SVD of
+    ``scaled_jacobian_condition``, over random and near-singular PUMA states, to the Gram's
+    rounding (relative ~ε·cond², 1e-12 at the thresholds) up to cond 10⁶; both beyond 10⁶ at
+    rank loss."""
+    from annvs_controller import kernels
+    from annvs_msgs_py.topics import CAMERA_FRAME
+
+    rng = np.random.default_rng(5)
+    qs = rng.uniform(-np.pi, np.pi, (300, 6))
+    qs[:100, 4] = rng.uniform(-1e-3, 1e-3, 100)  # near the wrist singularity
+    for q in qs:
+        J = robot.jacobe(q, CAMERA_FRAME)
+        for length in (0.5, 2.0):
+            ref, fast = scaled_jacobian_condition(J, length), kernels.scaled_condition(J, length)
+            if ref < 1e6:
+                assert fast == pytest.approx(ref, rel=1e-10 + 1e-15 * ref**2)
+            else:
+                assert fast > 1e6
+    assert kernels.scaled_condition(np.eye(6)[:, [0, 0, 2, 3, 4, 5]], 0.5) == np.inf
+    assert np.isnan(kernels.scaled_condition(np.full((6, 6), np.nan), 0.5))

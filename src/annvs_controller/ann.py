@@ -568,8 +568,11 @@ class ANNLaw:
         if self.refine and (m.structure == "direct" or self.camera is None):
             raise ValueError(f"refine {self.refine}: needs a camera and a gain or factored "
                              f"network (this one is {m.structure!r})")
-        # the network's own J_c (learned), else the servo conditions the robot model's
-        self.camera_jacobian = m.jacobe if m.structure == "factored" else None
+        # the network's own J_c (learned; compiled), else the servo conditions the robot's
+        self.camera_jacobian = None
+        if m.structure == "factored":
+            net, shapes = m.packed()
+            self.camera_jacobian = lambda q: kernels.learned_jacobe(q, net, shapes).reshape(6, 6)
         if m.structure == "factored" and not self.refine:
             self.feature_motion = NetworkFeatureMotion(m)
         else:

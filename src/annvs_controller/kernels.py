@@ -610,6 +610,39 @@ def roll_canonical(s: np.ndarray, axis: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def learned_jacobe(q: np.ndarray, net: np.ndarray, shapes: np.ndarray) -> np.ndarray:
+    """The ``factored`` network's learned camera-frame Jacobian Ĵ_θ(q) (36,, row-major 6x6):
+    tensor 0 of ``net`` over the ``jacobe_features`` indexed by tensor 1
+    (``ann.FactoredMLP.jacobe``)."""
+    f, kept = jacobe_features(q), _tensor(net, shapes, 1)
+    g = np.empty(kept.shape[0])
+    for i in range(g.shape[0]):
+        g[i] = f[int(kept[i, 0])]
+    J = np.zeros(36)
+    _layer(_tensor(net, shapes, 0), g, J)
+    return J
+
+
+@njit(cache=True)
+def scaled_condition(J: np.ndarray, length: float) -> float:
+    """``singularity.scaled_jacobian_condition``'s compiled twin: σ_max/σ_min of
+    diag(I3/``length``, I3)·J (6 x n, n ≥ 6) as √(λ_max/λ_min) of its 6x6 Gram matrix
+    J_s·J_sᵀ (full rank for any n ≥ 6 joints: JᵀJ is singular for n = 7), by ``eig_extremes``;
+    NaN for a non-finite J, inf where λ_min is not above its rounding (6ε·λ_max: a condition
+    number beyond ~10⁷, far past any threshold)."""
+    Js = J.copy()
+    for i in range(3):
+        for j in range(J.shape[1]):
+            Js[i, j] /= length
+    if not np.isfinite(Js).all():
+        return np.nan
+    lo, hi = eig_extremes(gram(Js.T))
+    if not hi > 0.0 or lo <= 6.0 * np.finfo(np.float64).eps * hi:
+        return np.inf
+    return math.sqrt(hi / lo)
+
+
+@njit(cache=True)
 def factors(q: np.ndarray, s: np.ndarray, net: np.ndarray,
             shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The ``factored`` network's A(q) = Ĵ_θ(q)⁻¹ (6x6: ``dls_inverse`` of the learned Jacobian,
@@ -618,12 +651,7 @@ def factors(q: np.ndarray, s: np.ndarray, net: np.ndarray,
     MLP of tensors 3-8 at the features ``roll_canonical`` by tensor 11, L̂ its ``interaction``
     by tensor 9, (-λ·dt, μ) tensor 10, one ``cholesky`` and ``cholesky_columns``), ``shapes``
     (``mlp``): ``ann.MLP.factors_at``."""
-    f, kept = jacobe_features(q), _tensor(net, shapes, 1)
-    g = np.empty(kept.shape[0])
-    for i in range(g.shape[0]):
-        g[i] = f[int(kept[i, 0])]
-    J, rho = np.zeros(36), np.empty(s.shape[0] // 2)
-    _layer(_tensor(net, shapes, 0), g, J)
+    J, rho = learned_jacobe(q, net, shapes), np.empty(s.shape[0] // 2)
     dls = _tensor(net, shapes, 2)
     mlp(net, shapes, 3, roll_canonical(s, _tensor(net, shapes, 11)), rho)
     L = interaction(s, rho, _tensor(net, shapes, 9))

@@ -28,7 +28,7 @@ from annvs_controller.laws import (
 )
 from annvs_controller.limits import limit_acceleration
 from annvs_controller.params import ServoParams
-from annvs_controller.singularity import scaled_jacobian_condition, singularity_scale
+from annvs_controller.singularity import singularity_scale
 from annvs_controller.tracking import TargetRateEstimator
 from annvs_msgs_py.defaults import FRAME_DT
 from annvs_msgs_py.features import Features
@@ -337,11 +337,11 @@ class Servo:
             return qd, StatusCode.SERVOING, {}
         jacobian = getattr(self.law, "camera_jacobian", None) or (
             lambda x: self.robot.jacobe(x, CAMERA_FRAME))
-        now_c = scaled_jacobian_condition(jacobian(q), p.singularity_length)
+        now_c = kernels.scaled_condition(jacobian(q), p.singularity_length)
         next_c = now_c  # one frame ahead: only where the direction matters
         if now_c > p.lower_singularity_threshold:
-            next_c = scaled_jacobian_condition(jacobian(q + qd * (dt if dt > 0 else FRAME_DT)),
-                                               p.singularity_length)
+            next_c = kernels.scaled_condition(jacobian(q + qd * (dt if dt > 0 else FRAME_DT)),
+                                              p.singularity_length)
         scale, code = singularity_scale(now_c, next_c, p.lower_singularity_threshold,
                                         p.hard_stop_singularity_threshold,
                                         p.leaving_singularity_threshold_multiplier)
