@@ -43,9 +43,11 @@ MAX_GAP = 1.0  # s between two frames served beyond which the target-motion esti
 JOINT_HISTORY = 128  # joint states kept (at 100 Hz: 1.3 s) to interpolate q at a frame stamp
 JOINT_SLACK = 0.005  # s: q at a stamp this far beyond the history's ends is its end value
 LOG_PERIOD = 1.0  # s of wall time between two log lines of one kind
-RAMP_DT_MAX = 1.5 * FRAME_DT
+RAMP_DT_MAX = FRAME_DT
 """s: a command after a longer gap (or the first) changes as much as after this long: an arm's
-controller applies a new command at once, however long the last one ran."""
+controller applies a new command at once, however long the last one ran, and the clock a step
+reads is quantised (sim time: the sim's 100 Hz /clock), so a frame's time since the last can read
+longer than the frames' own spacing. A camera slower than 50 Hz ramps at less than the limit."""
 FOCAL_RANGE = (1.0, 1e6)
 """Plausible focal lengths fx, fy in pixels (CameraInfo is rejected outside)."""
 
