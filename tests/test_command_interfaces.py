@@ -2,6 +2,7 @@
 controllers (no watchdog, not more kindly): every hold is the controller's own controlled stop,
 and nothing else stops the arm."""
 
+import json
 import signal
 
 import numpy as np
@@ -116,3 +117,24 @@ def test_every_hold_ramps_the_forward_commands_to_zero_and_the_arm_rests(ros):
     controller.send_signal(signal.SIGINT)
     check_stop(ros, commands, joints, start, StatusCode.STOPPED, "SIGINT")
     assert controller.wait(10) == 0
+
+
+def test_run_all_on_the_trajectory_interface_converges_and_plots_its_commands(ros, tmp_path):
+    """annvs-run --command-interface joint_trajectory: the sim follows the stream of one-point
+    trajectories as Jazzy's joint_trajectory_controller would (allowed to end in motion), the
+    run converges, and annvs-plot reads the velocities back from the recorded trajectories."""
+    from test_run_all import run_all
+
+    from annvs_bag.plot import joint_rates, load
+
+    proc = run_all(ros, tmp_path / "run", "--command-interface", "joint_trajectory",
+                   "--image-rate", "0", "--real-time-factor", "0.5")
+    output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, output
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["converged"] and summary["final_error_px"] < 0.5
+    trajectory = topics.resolve(topics.COMMAND_TOPICS["joint_trajectory"])
+    assert summary["message_counts"][trajectory] > 50
+    t, Q = joint_rates(load(summary["bag"]))
+    assert len(t) == summary["message_counts"][trajectory] and np.all(np.diff(t) >= -1e-3)
+    assert np.nanmax(np.abs(Q)) > 0.3 and not np.isnan(Q).any()

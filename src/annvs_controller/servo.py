@@ -324,7 +324,7 @@ class Servo:
                     target_moving=float(moving), **({"reason": result.reason} if result.reason
                                                     else {}), **({"gain": gain} if gain else {}))
         values = self._values(e_norm, stamp, (time.perf_counter() - start) * 1e6, info)
-        return Command(self._send(qd, now), q, Status(code, "", values), stamp)
+        return Command(self._send(qd, now, dt), q, Status(code, "", values), stamp)
 
     def _singularity(self, q: np.ndarray, qd: np.ndarray, dt: float
                      ) -> tuple[np.ndarray, StatusCode, dict]:
@@ -453,16 +453,18 @@ class Servo:
         return Command(self._send(np.zeros(6), now), self.q, Status(code, reason, self._values(
             math.nan, now, 0.0, {})), now)
 
-    def _send(self, qd: np.ndarray, now: float) -> np.ndarray:
+    def _send(self, qd: np.ndarray, now: float, frames_dt: float = 0.0) -> np.ndarray:
         """``qd`` as sent: within ``max_joint_acceleration`` times the time since the last command
         sent (``limits.limit_acceleration``), the clock's time, or the wall clock's while the
         clock stands still (a stop must ramp down without a clock too), at most
-        ``RAMP_DT_MAX``."""
+        ``RAMP_DT_MAX`` and at most ``frames_dt`` (> 0: a step's time between its frame's
+        stamp and the last one's, the spacing the commands are meant at)."""
         wall, a = time.monotonic(), self.params.max_joint_acceleration
         if any(a):
-            dt = now - self._t_sent if now > self._t_sent else wall - self._wall_sent
+            dt = min(now - self._t_sent if now > self._t_sent else wall - self._wall_sent,
+                     RAMP_DT_MAX, frames_dt if frames_dt > 0 else math.inf)
             a_max = np.broadcast_to(np.asarray(a, dtype=float), qd.shape)
-            qd = limit_acceleration(qd, self.qd_sent, a_max, min(dt, RAMP_DT_MAX))
+            qd = limit_acceleration(qd, self.qd_sent, a_max, dt)
         self.qd_sent, self._t_sent, self._wall_sent = qd, now, wall
         return qd
 
