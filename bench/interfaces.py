@@ -109,14 +109,15 @@ def main() -> None:
         for h in hogs:
             h.join()
     rep = Report("interfaces")
-    rep.table("runs", [("interface", "s"), ("law", "s"), ("target", "s"), ("outcome", "s"),
-                       ("converged in (s)", "s"), ("final error (px)", ".2f"),
-                       ("mean tracking error (px)", "s"), ("peak acceleration (rad/s²)", ".2f")],
-              [(r["interface"], r["law"], r["motion"], r["outcome"],
-                f"{r['time_to_converge_s']:.2f}" if r["time_to_converge_s"] else "—",
-                r["final_error_px"], f"{r['mean_tracking_error_px']:.2f}"
-                if r["mean_tracking_error_px"] is not None else "—", r["peak_acceleration"])
-               for r in rows])
+    rep.table("runs" if not a.busy else "busy", [
+        ("interface", "s"), ("law", "s"), ("target", "s"), ("outcome", "s"),
+        ("converged in (s)", "s"), ("final error (px)", ".2f"),
+        ("mean tracking error (px)", "s"), ("peak acceleration (rad/s²)", ".2f")],
+        [(r["interface"], r["law"], r["motion"], r["outcome"],
+          f"{r['time_to_converge_s']:.2f}" if r["time_to_converge_s"] else "—",
+          r["final_error_px"], f"{r['mean_tracking_error_px']:.2f}"
+          if r["mean_tracking_error_px"] is not None else "—", r["peak_acceleration"])
+         for r in rows])
     rep.note(f"max_joint_acceleration {MAX_JOINT_ACCELERATION:g} rad/s^2; {a.busy} busy "
              f"processes beside; default scenario; circle 5 cm/s, 15 s")
     rep.data["extra"]["runs"] = rows

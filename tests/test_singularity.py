@@ -142,3 +142,40 @@ def test_the_compiled_condition_equals_its_twin(robot):
                 assert fast > 1e6
     assert kernels.scaled_condition(np.eye(6)[:, [0, 0, 2, 3, 4, 5]], 0.5) == np.inf
     assert np.isnan(kernels.scaled_condition(np.full((6, 6), np.nan), 0.5))
+
+
+def test_only_the_part_of_a_command_that_raises_the_condition_is_stopped():
+    """The part along ∂cond/∂q is slowed as approaching (gone at the hard stop), the rest as
+    leaving; a command that only raises it halts above the hard stop; one that lowers it is
+    leaving; below the lower threshold nothing changes."""
+    from annvs_controller.singularity import singularity_command
+
+    grad = np.array([0.0, 0.0, 0.0, 0.0, -10.0, 0.0])  # cond rises as q5 falls
+    qd = np.array([0.0, 0.0, 0.0, 1.0, -0.2, -1.0])  # the wrist turning, q5 towards 0
+    out, share, code = singularity_command(qd, grad, HARD + 1, LOWER, HARD, MULT)
+    assert code == S.DECELERATE_FOR_APPROACHING_SINGULARITY
+    np.testing.assert_allclose(out, (1 - 1 / MULT) * np.array([0, 0, 0, 1.0, 0, -1.0]))
+    assert share == pytest.approx(np.linalg.norm(out) / np.linalg.norm(qd))
+    mid = (LOWER + HARD) / 2
+    out, _, _ = singularity_command(qd, grad, mid, LOWER, HARD, MULT)
+    assert out[4] == pytest.approx(-0.2 * 0.5) and out[3] == pytest.approx(1 - 0.5 / MULT)
+    towards = np.array([0.0, 0.0, 0.0, 0.0, -0.5, 0.0])
+    assert singularity_command(towards, grad, HARD + 1, LOWER, HARD, MULT)[2] == \
+        S.HALT_FOR_SINGULARITY
+    assert not singularity_command(towards, grad, HARD + 1, LOWER, HARD, MULT)[0].any()
+    out, share, code = singularity_command(-towards, grad, 1e6, LOWER, HARD, MULT)
+    assert code == S.DECELERATE_FOR_LEAVING_SINGULARITY and share == pytest.approx(1 - 1 / MULT)
+    assert singularity_command(qd, grad, LOWER, LOWER, HARD, MULT) == (qd, 1.0, S.SERVOING)
+    assert singularity_command(qd, grad * np.nan, mid, LOWER, HARD, MULT)[2] == \
+        S.HALT_FOR_SINGULARITY
+
+
+def test_the_condition_gradient_points_to_the_wrist_singularity(robot):
+    from annvs_controller import kernels
+    from annvs_controller.singularity import condition_gradient
+    from annvs_msgs_py.topics import CAMERA_FRAME
+
+    cond_at = lambda q: kernels.scaled_condition(robot.jacobe(q, CAMERA_FRAME), 0.5)  # noqa: E731
+    q = np.array([0.0, -0.9, 0.07, 0.3, 0.1, 0.2])
+    g = condition_gradient(cond_at, q, cond_at(q))
+    assert g[4] < 0 and abs(g[4]) > 10 * np.abs(np.delete(g, 4)).max()  # q5 up lowers it

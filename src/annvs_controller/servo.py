@@ -28,7 +28,7 @@ from annvs_controller.laws import (
 )
 from annvs_controller.limits import limit_acceleration
 from annvs_controller.params import ServoParams
-from annvs_controller.singularity import singularity_scale
+from annvs_controller.singularity import condition_gradient, singularity_command
 from annvs_controller.tracking import TargetRateEstimator
 from annvs_msgs_py.defaults import FRAME_DT
 from annvs_msgs_py.features import Features
@@ -309,7 +309,7 @@ class Servo:
         result = self._law_step(obs, now)
         if isinstance(result, Command):
             return result
-        qd, code, info = self._singularity(q, result.qd, dt)
+        qd, code, info = self._singularity(q, result.qd)
         if code == StatusCode.HALT_FOR_SINGULARITY:
             return self.hold(code, now, f"cond(J_c) {info['cond_jc']:.1f} above the hard stop "
                              f"{p.hard_stop_singularity_threshold:g}, the command towards it")
@@ -326,12 +326,12 @@ class Servo:
         values = self._values(e_norm, stamp, (time.perf_counter() - start) * 1e6, info)
         return Command(self._send(qd, now, dt), q, Status(code, "", values), stamp)
 
-    def _singularity(self, q: np.ndarray, qd: np.ndarray, dt: float
-                     ) -> tuple[np.ndarray, StatusCode, dict]:
-        """The law's command slowed near a singularity (``check_singularities``): by the
-        condition number of the camera Jacobian J_c(q), its linear rows over
-        ``singularity_length``, now and one frame ahead along the command, MoveIt Servo's rule
-        (``singularity.singularity_scale``); J_c is the law's own model of it
+    def _singularity(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, StatusCode, dict]:
+        """The law's command near a singularity (``check_singularities``): by the condition
+        number of the camera Jacobian J_c(q), its linear rows over ``singularity_length``, and
+        its gradient above the lower threshold, the part of the command that raises it slowed
+        to a halt at the hard stop, the rest slowed less (``singularity.singularity_command``,
+        MoveIt Servo's scales); J_c is the law's own model of it
         (``Law.camera_jacobian``: the network's learned Ĵ_θ, so the network alone still needs no
         robot model), else the robot model's. Returns (q̇, code, values)."""
         p = self.params
@@ -339,15 +339,14 @@ class Servo:
             return qd, StatusCode.SERVOING, {}
         jacobian = getattr(self.law, "camera_jacobian", None) or (
             lambda x: self.robot.jacobe(x, CAMERA_FRAME))
-        now_c = kernels.scaled_condition(jacobian(q), p.singularity_length)
-        next_c = now_c  # one frame ahead: only where the direction matters
-        if now_c > p.lower_singularity_threshold:
-            next_c = kernels.scaled_condition(jacobian(q + qd * (dt if dt > 0 else FRAME_DT)),
-                                              p.singularity_length)
-        scale, code = singularity_scale(now_c, next_c, p.lower_singularity_threshold,
-                                        p.hard_stop_singularity_threshold,
-                                        p.leaving_singularity_threshold_multiplier)
-        return qd * scale, code, {"cond_jc": now_c, "singularity_scale": scale}
+        cond_at = lambda x: kernels.scaled_condition(jacobian(x), p.singularity_length)  # noqa: E731
+        cond = cond_at(q)
+        if cond <= p.lower_singularity_threshold:  # (NaN goes on: singularity_command halts)
+            return qd, StatusCode.SERVOING, {"cond_jc": cond, "singularity_scale": 1.0}
+        qd, scale, code = singularity_command(
+            qd, condition_gradient(cond_at, q, cond), cond, p.lower_singularity_threshold,
+            p.hard_stop_singularity_threshold, p.leaving_singularity_threshold_multiplier)
+        return qd, code, {"cond_jc": cond, "singularity_scale": scale}
 
     def _rejected(self, stamp: float, now: float) -> bool:
         """Whether a frame's stamp is refused (counted and logged): more than ``input_timeout``

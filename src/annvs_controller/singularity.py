@@ -43,6 +43,7 @@ continuous in c for either direction; only the direction switch jumps (as MoveIt
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -101,3 +102,49 @@ def singularity_scale(
     c = min(cond_now, hard)
     return (1.0 - (c - lower) / ((hard - lower) * multiplier),
             StatusCode.DECELERATE_FOR_LEAVING_SINGULARITY)
+
+
+HALT_SHARE = 0.01  # above the hard stop, less than this share of the command left: a halt
+GRADIENT_STEP = 1e-5  # rad: the finite difference of ``condition_gradient``
+
+
+def condition_gradient(cond_at: Callable[[np.ndarray], float], q: np.ndarray,
+                       cond: float) -> np.ndarray:
+    """∂cond/∂q (per rad) at q by forward differences of ``cond_at`` (``cond`` = cond_at(q))."""
+    g = np.empty(q.size)
+    for i in range(q.size):
+        x = q.copy()
+        x[i] += GRADIENT_STEP
+        g[i] = (cond_at(x) - cond) / GRADIENT_STEP
+    return g
+
+
+def singularity_command(qd: np.ndarray, grad: np.ndarray, cond: float, lower: float,
+                        hard: float, multiplier: float) -> tuple[np.ndarray, float, StatusCode]:
+    """The joint command ``qd`` near a singularity: (command, its share of ``qd``'s norm, code).
+
+    Splits ``qd`` into its part along ``grad`` = ∂cond/∂q that raises the condition number and
+    the rest, which leaves it unchanged to first order, and scales each by
+    ``singularity_scale``'s rule: the rising part as approaching (0 above the hard stop), the
+    rest as leaving (never below 1 − 1/multiplier). A command whose rising part is all there is
+    above the hard stop halts (``HALT_SHARE``). Why not MoveIt's scaling of the whole command:
+    a visual servo has no operator to steer it away; at the PUMA's wrist (q5 → 0) the law's
+    command is mostly joints 4 and 6 turning against each other (cond does not change with
+    them) plus a little of q5 towards 0: with the rising part removed the arm turns its wrist
+    around the singularity at |q5| ≈ 0.09 instead of stopping at it (bench/singularity.py)."""
+    approach, code = singularity_scale(cond, math.inf, lower, hard, multiplier)
+    if code == StatusCode.SERVOING:
+        return qd, 1.0, code
+    leave, _ = singularity_scale(cond, 0.0, lower, hard, multiplier)
+    rate = float(grad @ qd)
+    if math.isnan(cond) or not np.isfinite(grad).all():  # at rank loss: no direction known
+        return np.zeros_like(qd), 0.0, StatusCode.HALT_FOR_SINGULARITY
+    if rate <= 0:
+        return qd * leave, leave, StatusCode.DECELERATE_FOR_LEAVING_SINGULARITY
+    rising = rate / float(grad @ grad) * grad
+    rest = qd - rising
+    norm = float(np.linalg.norm(qd))
+    if approach == 0 and np.linalg.norm(rest) <= HALT_SHARE * norm:
+        return np.zeros_like(qd), 0.0, StatusCode.HALT_FOR_SINGULARITY
+    out = approach * rising + leave * rest
+    return out, float(np.linalg.norm(out)) / norm, StatusCode.DECELERATE_FOR_APPROACHING_SINGULARITY
