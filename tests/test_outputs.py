@@ -4,18 +4,18 @@ joint_trajectory stream's points."""
 import numpy as np
 import pytest
 
-from annvs_controller.outputs import HORIZON_PERIODS, RESYNC, TrajectoryStream, joint_order
+from annvs_controller.outputs import HORIZON_PERIODS, RESYNC, TrajectoryStream
 from annvs_msgs_py.defaults import FRAME_DT
+from annvs_msgs_py.topics import joint_indices
 
 
-def test_joint_order_is_a_permutation_of_the_servos_joints():
+def test_a_commands_joints_are_a_permutation_of_the_robots():
     servo = ("j1", "j2", "j3")
-    assert joint_order([], servo).tolist() == [0, 1, 2]
-    assert joint_order(["j3", "j1", "j2"], servo).tolist() == [2, 0, 1]
-    with pytest.raises(ValueError, match="parameter 'joints'"):
-        joint_order(["j1", "j2"], servo)
-    with pytest.raises(ValueError, match="parameter 'joints'"):
-        joint_order(["j1", "j2", "x"], servo)
+    assert joint_indices(servo, servo) == [0, 1, 2]
+    assert joint_indices(["j3", "j1", "j2"], servo) == [2, 0, 1]
+    for bad in (["j1", "j2"], ["j1", "j2", "x"], ["j1", "j1", "j2", "j3"]):
+        with pytest.raises(ValueError, match="in any order"):
+            joint_indices(bad, servo)
 
 
 def test_points_advance_from_the_last_commanded_position_not_the_measured_one():

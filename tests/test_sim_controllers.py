@@ -12,7 +12,6 @@ from annvs_sim.controllers import (
     ForwardVelocity,
     Trajectory,
     TrajectoryFollower,
-    joint_order,
 )
 from annvs_sim.simulator import Simulator
 
@@ -137,11 +136,13 @@ def test_forward_command_has_no_timeout():
 
 
 def test_joint_order():
+    from annvs_msgs_py.topics import joint_indices
+
     joints = ["joint2", "joint1", "joint3", "joint4", "joint6", "joint5"]
     values = np.arange(6.0)  # in the order of joints
-    np.testing.assert_array_equal(values[joint_order(joints, NAMES)], [1, 0, 2, 3, 5, 4])
+    np.testing.assert_array_equal(values[joint_indices(NAMES, joints)], [1, 0, 2, 3, 5, 4])
     with pytest.raises(ValueError, match="in any order"):
-        joint_order(joints[:5], NAMES)
+        joint_indices(NAMES, joints[:5])
 
 
 def test_sole_publisher_holds_while_contested_and_until_the_next_command():

@@ -24,6 +24,7 @@ import functools
 import threading
 import time
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped
 from rclpy.clock import Clock, ClockType, JumpThreshold
@@ -37,7 +38,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from annvs_controller.ann import MLP, SHIPPED_MODEL
 from annvs_controller.description import movable_joints, robot_from_description
-from annvs_controller.outputs import TrajectoryStream, joint_order
+from annvs_controller.outputs import TrajectoryStream
 from annvs_controller.params import SCHEMA, ServoParams
 from annvs_controller.servo import Command, Servo
 from annvs_msgs_py import convert, qos, topics
@@ -251,7 +252,12 @@ class ControllerNode(LifecycleNode):
             if sorted(urdf_joints) != sorted(topics.JOINT_NAMES):
                 raise ValueError(f"movable joints {list(urdf_joints)}, expected "
                                  f"{list(topics.JOINT_NAMES)}")
-            order = joint_order(self.values["joints"] or urdf_joints, topics.JOINT_NAMES)
+            try:
+                order = np.array(topics.joint_indices(self.values["joints"] or urdf_joints,
+                                                      topics.JOINT_NAMES))
+            except ValueError as err:
+                raise ValueError(f"parameter 'joints': {err} (the URDF's movable joints)") \
+                    from None
             self.servo.set_robot(robot_from_description(msg.data))
             self.order = order
         except (ValueError, RuntimeError) as err:

@@ -1,7 +1,7 @@
 """What a command goes out as (ROS-free): ros2_control's command interfaces.
 
 A ``forward_command_controller`` on velocity interfaces takes the joint velocities in the order
-of its ``joints`` parameter (``joint_order``); a ``joint_trajectory_controller`` takes one
+of its ``joints`` parameter (``topics.joint_indices``); a ``joint_trajectory_controller`` takes one
 trajectory point a frame (``TrajectoryStream``), built as MoveIt Servo streams them: from the
 last *commanded* position, not the measured one, so that the measurement's lag and noise do not
 enter the positions the arm is sent to.
@@ -10,7 +10,6 @@ enter the positions the arm is sent to.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,17 +20,6 @@ HORIZON_PERIODS = 2.0  # a point's time_from_start in command periods: one late 
 PERIOD_RANGE = (0.005, 0.1)  # s: the command period the horizon follows, clamped
 PERIOD_WEIGHT = 0.2  # of each new interval in the period's running mean
 RESYNC = 0.1  # rad: a commanded position this far from the measured one starts again from it
-
-
-def joint_order(joints: Sequence[str], servo_joints: Sequence[str]) -> np.ndarray:
-    """Per joint of ``joints`` (the command's order; empty: ``servo_joints``' own), its index in
-    ``servo_joints`` (the servo's order, the URDF's movable joints). ValueError unless ``joints``
-    is a permutation of ``servo_joints``."""
-    joints = list(joints) or list(servo_joints)
-    if sorted(joints) != sorted(servo_joints):
-        raise ValueError(f"parameter 'joints' = {joints}: expected the URDF's movable joints "
-                         f"{list(servo_joints)} in any order")
-    return np.array([list(servo_joints).index(j) for j in joints])
 
 
 @dataclass

@@ -5,6 +5,8 @@ relative remaps work); only ``/clock`` is absolute, as rclpy's time source expec
 remaps it into a system's namespace). Services are private (``~/reset``, ``~/pause_servo``).
 """
 
+from collections.abc import Sequence
+
 CLOCK = "/clock"
 ROBOT_DESCRIPTION = "robot_description"
 JOINT_STATES = "joint_states"
@@ -40,6 +42,14 @@ TARGET_FRAME = "target"
 
 JOINT_NAMES: tuple[str, ...] = tuple(f"joint{i}" for i in range(1, 7))
 N_POINTS = 8
+
+
+def joint_indices(wanted: Sequence[str], names: Sequence[str]) -> list[int]:
+    """The index in ``names`` of each of ``wanted``: a command's joints and a robot's, the same
+    joints in any order (ValueError otherwise)."""
+    if sorted(wanted) != sorted(names) or len(set(wanted)) != len(wanted):
+        raise ValueError(f"joints {list(wanted)}: expected {list(names)} in any order")
+    return [list(names).index(n) for n in wanted]
 
 
 def resolve(name: str, namespace: str = "/") -> str:

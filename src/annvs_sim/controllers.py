@@ -31,14 +31,6 @@ P_GAIN = 10.0
 FLOAT_EPSILON = float(np.finfo(np.float32).eps)  # JTC: |v| > float epsilon is non-zero
 
 
-def joint_order(joints: Sequence[str], names: Sequence[str]) -> np.ndarray:
-    """The index into a ``joints``-ordered command of each of ``names`` (the sim's joints), or
-    ValueError unless ``joints`` is a permutation of ``names``."""
-    if sorted(joints) != sorted(names):
-        raise ValueError(f"expected the joints {list(names)} in any order")
-    return np.array([list(joints).index(n) for n in names])
-
-
 class ForwardVelocity:
     """forward_command_controller on velocity interfaces: the last accepted command is applied
     on every update until the next one, without a timeout (``update``: ``joint_commands_`` is

@@ -42,7 +42,7 @@ from annvs_rclpy import graph, rosparams, spin, threads
 from annvs_rclpy.throttle import Throttle
 from annvs_sim import frames
 from annvs_sim.commander import Commander, CommandError, SolePublisher
-from annvs_sim.controllers import ForwardVelocity, TrajectoryFollower, joint_order
+from annvs_sim.controllers import ForwardVelocity, TrajectoryFollower
 from annvs_sim.params import SCHEMA
 from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
@@ -79,7 +79,11 @@ class SimNode(Node):
         self.tick_steps = max(1, round(rate / self.publish_rate))
         self.interface = v["command_interface"]
         self.allow_nonzero_end = v["allow_nonzero_velocity_at_trajectory_end"]
-        self.order = joint_order(v["joints"] or topics.JOINT_NAMES, topics.JOINT_NAMES)
+        try:  # the index in a command of each of the sim's joints
+            self.order = np.array(topics.joint_indices(topics.JOINT_NAMES,
+                                                       v["joints"] or topics.JOINT_NAMES))
+        except ValueError as err:
+            raise ParameterError(f"parameter 'joints': {err}") from None
         self.check_timeout(timeout, ParameterError)
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.STREAM)
         self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, qos.STREAM)
