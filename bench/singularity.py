@@ -111,8 +111,8 @@ def episode_table(rep: Report, rows: list[dict]) -> None:
                            ("success", "s"), ("steps (median, successes)", ".0f"),
                            ("runs with a saturated step", "s"), ("saturated frames %", ".1f"),
                            ("saturated with cond > lower %", ".1f"),
-                           ("runs at a hard stop", "s"), ("min |q5| (min) rad", ".3f"),
-                           ("min |q5| (median) rad", ".3f"), ("max cond (median)", ".1f"),
+                           ("runs at a hard stop", "s"), ("min \\|q5\\| (min) rad", ".3f"),
+                           ("min \\|q5\\| (median) rad", ".3f"), ("max cond (median)", ".1f"),
                            ("max cond (max)", ".3g"),
                            (f"frames cond > lower ({rows[0]['lower']:g}) %", ".2f"),
                            ("failures", "s")], out)

@@ -4,8 +4,10 @@ status out. ROS-free: the ``annvs-controller`` node and the ROS-free loop
 
 ``Servo`` owns every decision between the messages and the law: which inputs are missing, stale,
 out of order, from the future or implausible; visibility; time jumps; the previous joint change
-Δq_{k-1}; convergence; and the reason for each hold (``annvs_msgs_py.status.StatusCode``). A hold
-is a zero joint velocity. All times are seconds of the node's clock (sim time in the loop).
+Δq_{k-1}; convergence; and the reason for each hold (``annvs_msgs_py.status.StatusCode``); and
+what is sent: the command slowed near a singularity, within ``max_joint_acceleration`` of the
+last one, so that a hold is a controlled stop (a ramp to zero velocity). All times are seconds
+of the node's clock (sim time in the loop).
 """
 
 from __future__ import annotations
