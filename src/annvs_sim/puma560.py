@@ -27,6 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from annvs_msgs_py.topics import CAMERA_FRAME, FLANGE_FRAME, JOINT_NAMES, WORLD_FRAME
+from annvs_sim.arm import Kinematics
 
 
 class Link(NamedTuple):
@@ -116,7 +117,7 @@ def link_visuals(L: Link) -> list[str]:
     return out
 
 
-class Puma560:
+class Puma560(Kinematics):
     """PUMA 560 (Corke's Toolbox table) with a flange frame and a camera frame on it.
 
     ``camera_mount``: 4x4 pose of ``camera_optical`` in ``flange``; the default is the identity,
@@ -166,26 +167,6 @@ class Puma560:
         ))
         model.armature = self.G**2 * self.Jm
         return model
-
-    # --- kinematics ---------------------------------------------------------------------------
-
-    def fkine(self, q: np.ndarray, frame: str = FLANGE_FRAME) -> np.ndarray:
-        """4x4 pose of ``frame`` in world (m) at joint angles q (rad)."""
-        fid = self.model.getFrameId(frame)
-        pin.forwardKinematics(self.model, self.data, np.asarray(q, float))
-        return pin.updateFramePlacement(self.model, self.data, fid).homogeneous
-
-    def _jacobian(self, q: np.ndarray, frame: str, ref: pin.ReferenceFrame) -> np.ndarray:
-        fid = self.model.getFrameId(frame)
-        return pin.computeFrameJacobian(self.model, self.data, np.asarray(q, float), fid, ref)
-
-    def jacob0(self, q: np.ndarray, frame: str = FLANGE_FRAME) -> np.ndarray:
-        """6x6 Jacobian of ``frame``: rows [v; w] of its origin, in world axes (m/s, rad/s)."""
-        return self._jacobian(q, frame, pin.LOCAL_WORLD_ALIGNED)
-
-    def jacobe(self, q: np.ndarray, frame: str = FLANGE_FRAME) -> np.ndarray:
-        """6x6 Jacobian of ``frame``: rows [v; w] in the frame's own axes (m/s, rad/s)."""
-        return self._jacobian(q, frame, pin.LOCAL)
 
     # --- dynamics -----------------------------------------------------------------------------
 

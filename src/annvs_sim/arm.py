@@ -1,0 +1,118 @@
+"""Any arm from its URDF (ROS-free): a robot is a URDF and three frames, the base (the URDF's
+root), the tip (``tip_frame``) and the camera on the tip (``camera_mount``).
+
+The model is the base-to-tip chain of the URDF on Pinocchio: every joint that does not move the
+tip is locked (a gripper's fingers, a mimic joint) at its neutral position clipped into its
+limits, with ``pin.buildReducedModel``; the chain's joints must be revolute. Position, velocity
+and effort limits come from the URDF (a clear error names a joint that has none). ``ROBOTS``
+names the arms of Pinocchio's robot collection (``example-robot-data``) with their tips.
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, distribution
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from annvs_msgs_py.topics import CAMERA_FRAME, FLANGE_FRAME
+
+ROBOTS = {  # name: (URDF in example-robot-data's robots folder, the tip frame: the flange)
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0"),
+    "panda": ("panda_description/urdf/panda.urdf", "panda_link8"),
+    "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef"),
+}
+
+
+def collection_urdf(name: str) -> tuple[str, str]:
+    """(URDF text, tip frame) of the arm ``name`` of ``ROBOTS``; ValueError naming the known
+    ones, or the missing package."""
+    if name not in ROBOTS:
+        raise ValueError(f"robot {name!r}: expected one of {', '.join(ROBOTS)} or a URDF path")
+    try:
+        root = Path(str(distribution("example-robot-data").locate_file(
+            "cmeel.prefix/share/example-robot-data/robots")))
+    except PackageNotFoundError:
+        raise ValueError(f"robot {name!r}: the package example-robot-data is not installed") \
+            from None
+    rel, tip = ROBOTS[name]
+    return (root / rel).read_text(), tip
+
+
+class Kinematics:
+    """Corke's kinematics names on a Pinocchio ``model`` / ``data`` (the PUMA's and any
+    ``Arm``'s)."""
+
+    model: pin.Model
+    data: pin.Data
+
+    def fkine(self, q: np.ndarray, frame: str = FLANGE_FRAME) -> np.ndarray:
+        """4x4 pose of ``frame`` in the base (m) at joint angles q (rad)."""
+        fid = self.model.getFrameId(frame)
+        pin.forwardKinematics(self.model, self.data, np.asarray(q, float))
+        return pin.updateFramePlacement(self.model, self.data, fid).homogeneous
+
+    def _jacobian(self, q: np.ndarray, frame: str, ref: pin.ReferenceFrame) -> np.ndarray:
+        fid = self.model.getFrameId(frame)
+        return pin.computeFrameJacobian(self.model, self.data, np.asarray(q, float), fid, ref)
+
+    def jacob0(self, q: np.ndarray, frame: str = FLANGE_FRAME) -> np.ndarray:
+        """6 x n Jacobian of ``frame``: rows [v; w] of its origin, in the base's axes (m/s,
+        rad/s)."""
+        return self._jacobian(q, frame, pin.LOCAL_WORLD_ALIGNED)
+
+    def jacobe(self, q: np.ndarray, frame: str = FLANGE_FRAME) -> np.ndarray:
+        """6 x n Jacobian of ``frame``: rows [v; w] in the frame's own axes (m/s, rad/s)."""
+        return self._jacobian(q, frame, pin.LOCAL)
+
+
+class Arm(Kinematics):
+    """The base-to-``tip_frame`` chain of ``urdf`` (text) with a ``flange`` frame on the tip and
+    ``camera_optical`` at ``camera_mount`` (4x4, in the flange; default the identity):
+    ``Kinematics``, ``qlim`` (2 x n), ``qd_max``, ``tau_max`` (n,), ``joint_names``."""
+
+    def __init__(self, urdf: str, tip_frame: str, camera_mount: np.ndarray | None = None):
+        self.camera_mount = np.eye(4) if camera_mount is None else np.asarray(camera_mount, float)
+        if self.camera_mount.shape != (4, 4) or not np.all(np.isfinite(self.camera_mount)):
+            raise ValueError("camera_mount: expected a finite 4x4 homogeneous transform")
+        full = pin.buildModelFromXML(urdf)
+        if not full.existFrame(tip_frame):
+            raise ValueError(f"tip_frame {tip_frame!r}: no such frame in the URDF")
+        tip = full.frames[full.getFrameId(tip_frame)]
+        chain = set(full.supports[tip.parentJoint]) - {0}
+        if not chain:
+            raise ValueError(f"tip_frame {tip_frame!r}: no joint moves it")
+        for j in sorted(chain):
+            if full.joints[j].nq != 1 or full.joints[j].shortname() not in (
+                    "JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"):
+                raise ValueError(f"joint {full.names[j]!r} ({full.joints[j].shortname()}): the "
+                                 "chain to the tip must be revolute joints")
+        lo, hi = full.lowerPositionLimit, full.upperPositionLimit
+        q_lock = np.clip(pin.neutral(full), lo, hi)
+        locked = [j for j in range(1, full.njoints) if j not in chain]
+        self.model = pin.buildReducedModel(full, locked, q_lock) if locked else full
+        m = self.model
+        self.joint_names = tuple(m.names[1:])
+        self.n = m.nq
+        self.qlim = np.array([m.lowerPositionLimit, m.upperPositionLimit])
+        self.qd_max, self.tau_max = m.velocityLimit.copy(), m.effortLimit.copy()
+        for what, values in (("position limits", self.qlim[1] - self.qlim[0]),
+                             ("velocity limit", self.qd_max), ("effort limit", self.tau_max)):
+            bad = [self.joint_names[i] for i in np.flatnonzero(~(np.isfinite(values)
+                                                                  & (values > 0)))]
+            if bad:
+                raise ValueError(f"joints {bad}: no {what} in the URDF")
+        flange = m.frames[m.getFrameId(tip_frame)]
+        placement = flange.placement
+        m.addFrame(pin.Frame(FLANGE_FRAME, flange.parentJoint, placement, pin.FrameType.OP_FRAME))
+        m.addFrame(pin.Frame(CAMERA_FRAME, flange.parentJoint,
+                             placement * pin.SE3(self.camera_mount), pin.FrameType.OP_FRAME))
+        self.tip_frame = tip_frame
+        self.data = m.createData()
+
+    @classmethod
+    def named(cls, name: str, camera_mount: np.ndarray | None = None) -> Arm:
+        """The arm ``name`` of ``ROBOTS`` (example-robot-data's URDF and tip)."""
+        urdf, tip = collection_urdf(name)
+        return cls(urdf, tip, camera_mount)

@@ -1,0 +1,68 @@
+"""Any arm from its URDF: the chain to the tip on Pinocchio, checked against an independent
+reader of the same URDF (the Robotics Toolbox for Python), and the clear errors."""
+
+import re
+import warnings
+
+import numpy as np
+import pytest
+
+from annvs_msgs_py.topics import CAMERA_FRAME, FLANGE_FRAME
+from annvs_sim.arm import ROBOTS, Arm, collection_urdf
+
+
+def rtb_robot(urdf: str, tmp_path):
+    """RTB's reading of ``urdf``, its visual and collision elements removed (RTB resolves their
+    package:// mesh paths, which the bare URDF cannot)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import roboticstoolbox as rtb
+
+        path = tmp_path / "arm.urdf"
+        path.write_text(re.sub(r"<(visual|collision)\b.*?</\1>", "", urdf, flags=re.S))
+        return rtb.Robot.URDF(str(path))
+
+
+@pytest.mark.parametrize("name", list(ROBOTS))
+def test_tip_pose_and_jacobian_equal_the_robotics_toolboxs(name, tmp_path):
+    urdf, tip = collection_urdf(name)
+    arm, ref = Arm(urdf, tip), rtb_robot(urdf, tmp_path)
+    index = {link.name: link.jindex for link in ref.links if link.isjoint}  # by child link
+    import pinocchio as pin
+
+    child = [next(f.name for f in arm.model.frames if f.parentJoint == j
+                  and f.type == pin.FrameType.BODY) for j in range(1, arm.model.njoints)]
+    rng = np.random.default_rng(7)
+    for _ in range(100):
+        q = rng.uniform(*arm.qlim)
+        q_ref = np.zeros(ref.n)
+        q_ref[[index[link] for link in child]] = q
+        np.testing.assert_allclose(arm.fkine(q, tip), ref.fkine(q_ref, end=tip).A, atol=1e-9)
+        np.testing.assert_allclose(arm.jacobe(q, tip), ref.jacobe(q_ref, end=tip), atol=1e-9)
+        np.testing.assert_allclose(arm.fkine(q, FLANGE_FRAME), arm.fkine(q, tip), atol=1e-15)
+
+
+def test_the_chain_limits_and_the_camera_come_from_the_urdf_and_the_mount():
+    panda = Arm.named("panda")
+    assert panda.n == 7 and "panda_finger_joint1" not in panda.joint_names  # fingers locked
+    np.testing.assert_allclose(panda.qlim[:, 3], [-3.0718, -0.0698])  # joint 4: q = 0 outside
+    assert np.all(panda.qd_max > 0) and np.all(panda.tau_max > 0)
+    mount = np.eye(4)
+    mount[:3, 3] = [0.0, 0.05, 0.02]
+    arm = Arm.named("ur5", camera_mount=mount)
+    q = np.full(arm.n, 0.3)
+    np.testing.assert_allclose(arm.fkine(q, CAMERA_FRAME), arm.fkine(q) @ mount, atol=1e-15)
+    assert arm.jacobe(q, CAMERA_FRAME).shape == (6, 6)
+
+
+def test_a_urdf_the_model_cannot_use_is_refused_naming_what_is_missing():
+    urdf, _ = collection_urdf("panda")
+    with pytest.raises(ValueError, match="tip_frame 'nowhere'"):
+        Arm(urdf, "nowhere")
+    with pytest.raises(ValueError, match="must be revolute"):
+        Arm(urdf, "panda_leftfinger")  # a prismatic finger on the way
+    no_limits = re.sub(r'velocity="[^"]*"', 'velocity="0"', urdf)
+    with pytest.raises(ValueError, match="no velocity limit"):
+        Arm(no_limits, "panda_link8")
+    with pytest.raises(ValueError, match="expected one of ur5"):
+        collection_urdf("puma")
