@@ -5,6 +5,7 @@ import re
 import warnings
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from annvs_msgs_py.topics import CAMERA_FRAME, FLANGE_FRAME
@@ -28,8 +29,6 @@ def test_tip_pose_and_jacobian_equal_the_robotics_toolboxs(name, tmp_path):
     urdf, tip = collection_urdf(name)
     arm, ref = Arm(urdf, tip), rtb_robot(urdf, tmp_path)
     index = {link.name: link.jindex for link in ref.links if link.isjoint}  # by child link
-    import pinocchio as pin
-
     child = [next(f.name for f in arm.model.frames if f.parentJoint == j
                   and f.type == pin.FrameType.BODY) for j in range(1, arm.model.njoints)]
     rng = np.random.default_rng(7)
@@ -66,3 +65,21 @@ def test_a_urdf_the_model_cannot_use_is_refused_naming_what_is_missing():
         Arm(no_limits, "panda_link8")
     with pytest.raises(ValueError, match="expected one of ur5"):
         collection_urdf("puma")
+
+
+@pytest.mark.parametrize("name", list(ROBOTS))
+def test_the_simulator_holds_any_arm_against_gravity_and_follows_its_commands(name):
+    """The PUMA's joint-velocity servo on the arm's URDF dynamics (its inertias, friction)."""
+    from annvs_sim.simulator import Simulator
+
+    arm = Arm.named(name)
+    sim = Simulator(arm)
+    q0 = sim.q.copy()
+    sim.advance(1.0)
+    assert np.abs(sim.q - q0).max() < 1e-9  # no command: held where it is
+    qd = np.zeros(arm.n)
+    qd[0], qd[-1] = 0.3, -0.2
+    for _ in range(25):
+        sim.command(qd, sim.t)
+        sim.advance(0.02)
+    np.testing.assert_allclose(sim.qd, qd, atol=1e-3)

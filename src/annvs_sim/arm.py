@@ -103,6 +103,9 @@ class Arm(Kinematics):
                                                                   & (values > 0)))]
             if bad:
                 raise ValueError(f"joints {bad}: no {what} in the URDF")
+        # friction as the PUMA's (Simulator): nBv qd + nCm c + nCd |c|, from the URDF's
+        # <dynamics damping friction> (viscous, symmetric Coulomb); no motor inertia
+        self.nBv, self.nCm, self.nCd = -m.damping, -m.friction, np.zeros(self.n)
         flange = m.frames[m.getFrameId(tip_frame)]
         placement = flange.placement
         m.addFrame(pin.Frame(FLANGE_FRAME, flange.parentJoint, placement, pin.FrameType.OP_FRAME))

@@ -4,11 +4,11 @@ Pinocchio calls (RNEA for the servo, ABA for the plant), two calls a physics ste
 Each kernel does, joint by joint, the IEEE operations of the array form in
 ``annvs_sim.simulator``'s docstring in the same order (numba compiles without fast-math, so no
 operation is fused or reordered): trajectories stay bit-identical (``test_simulator_golden``).
-Why: in Python these six-joint loops cost several times the two Pinocchio calls of a physics
+Why: in Python these per-joint loops cost several times the two Pinocchio calls of a physics
 step (bench/sim_rtf.py); compiled, a kernel call's cost is mostly its arguments' unboxing: so
-the state is one (9, 6) array ``s`` (rows ``Q`` … ``TAU_F``), the constants one (6, 6) array
-``c`` (rows ``LO`` … ``CD``) and the gains one array ``par`` (``KP`` … ``INV_VC``). Compiled
-once and cached beside this file (``cache=True``).
+the state is one (9, n) array ``s`` (rows ``Q`` … ``TAU_F``, n joints), the constants one
+(6, n) array ``c`` (rows ``LO`` … ``CD``) and the gains one array ``par`` (``KP`` …
+``INV_VC``). Compiled once and cached beside this file (``cache=True``).
 Units: rad, rad/s, rad/s^2, N m, s.
 """
 
@@ -33,7 +33,7 @@ def demand(s: np.ndarray, moving: bool, still: bool, par: np.ndarray) -> None:
     """Step 2, the servo's acceleration demand ``s[A]`` (in place), and ``q_ref`` updated: q for
     a moving joint, held for a stopped one; ``e = q_ref - q`` clipped to ``lag``."""
     kp, kd, lag = par[KP], par[KD], par[LAG]
-    for i in range(6):
+    for i in range(s.shape[1]):
         p, r, v = s[Q, i], s[QD_REF, i], s[QD, i]
         if moving:  # every joint moving: velocity loop only
             s[Q_REF, i] = p
@@ -51,7 +51,7 @@ def torques(s: np.ndarray, rnea: np.ndarray, c: np.ndarray) -> bool:
     """Step 2, the servo's torque ``tau = RNEA - tau_f`` and the plant's ``u = tau + tau_f``
     (in place); True if some ``|tau|`` passes ``tau_max``."""
     over = False
-    for i in range(6):
+    for i in range(s.shape[1]):
         x = rnea[i] - s[TAU_F, i]
         s[TAU, i] = x
         s[U, i] = x + s[TAU_F, i]
@@ -68,10 +68,10 @@ def saturate(s: np.ndarray, rnea0: np.ndarray, c: np.ndarray) -> None:
     with ``|b + s d| <= tau_max`` for every joint (the first of the smallest ratios, as Python's
     ``min``; 0 if the bias alone is past a limit); ``tau = clip(b + s d)``, ``u = tau + tau_f``.
     """
-    x = np.empty(6)
-    d = np.empty(6)
+    x = np.empty(s.shape[1])
+    d = np.empty(s.shape[1])
     lowest = 0.0
-    for i in range(6):
+    for i in range(s.shape[1]):
         x[i] = rnea0[i] - s[TAU_F, i]
         d[i] = s[TAU, i] - x[i]
         r = (math.copysign(c[TAU_MAX, i], d[i]) - x[i]) / d[i] if d[i] != 0 else math.inf
@@ -79,7 +79,7 @@ def saturate(s: np.ndarray, rnea0: np.ndarray, c: np.ndarray) -> None:
             lowest = r
     lowest = 0.0 if lowest < 0.0 else lowest  # < 0: the bias alone is past the limit
     lowest = 1.0 if lowest > 1.0 else lowest
-    for i in range(6):
+    for i in range(s.shape[1]):
         m = c[TAU_MAX, i]
         t = x[i] + lowest * d[i]
         t = -m if t < -m else m if t > m else t
@@ -95,7 +95,7 @@ def integrate(s: np.ndarray, qdd: np.ndarray, c: np.ndarray, par: np.ndarray, fr
     (or NaN). Else, with ``then_demand``, the next step's ``demand`` (its reference done)."""
     dt = par[DT]
     out = False
-    for i in range(6):
+    for i in range(s.shape[1]):
         s[QDD, i] = qdd[i]
         v = s[QD, i] + qdd[i] * dt
         p = s[Q, i] + v * dt
@@ -112,7 +112,7 @@ def integrate(s: np.ndarray, qdd: np.ndarray, c: np.ndarray, par: np.ndarray, fr
 def friction_torque(s: np.ndarray, c: np.ndarray, par: np.ndarray) -> None:
     """``tau_f = b qd + cm x + cd |x|``, ``x = clip(qd inv_vc, -1, 1)`` (in place)."""
     inv_vc = par[INV_VC]
-    for i in range(6):
+    for i in range(s.shape[1]):
         x = s[QD, i] * inv_vc
         x = -1.0 if x < -1.0 else 1.0 if x > 1.0 else x
         s[TAU_F, i] = c[B, i] * s[QD, i] + c[CM, i] * x + c[CD, i] * abs(x)

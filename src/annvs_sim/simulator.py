@@ -74,21 +74,24 @@ class Simulator:
         self._c = np.array([self._lo, self._hi, self._tau_max, self.robot.nBv,
                             self.robot.nCm, self.robot.nCd], dtype=float)
         self._par = np.zeros(5)  # kp, kd, max_lag, dt, 1 / coulomb_velocity: set by step
-        self._s = np.zeros((9, 6))
+        self.n = self.model.nq
+        self._s = np.zeros((9, self.n))
         (self.q, self.qd, self.qdd, self.tau, self.q_ref, self.qd_ref, self._a, self._u,
          self._tau_f) = self._s
-        self._zero = np.zeros(6)
+        self._zero = np.zeros(self.n)
         self._cam = self.model.getFrameId(CAMERA_FRAME)
-        self.q0 = self._checked_q(Q_HOME if q0 is None else q0, "q0")
+        if q0 is None:  # the PUMA's home; another arm: the middle of its joint ranges
+            q0 = Q_HOME if isinstance(self.robot, Puma560) else self.robot.qlim.mean(axis=0)
+        self.q0 = self._checked_q(q0, "q0")
         self.t = 0.0
         self.q[:] = self.q0
-        self.qd_cmd = np.zeros(6)
+        self.qd_cmd = np.zeros(self.n)
         self.reset()
 
     def _checked_q(self, q: np.ndarray, name: str) -> np.ndarray:
         q = np.array(q, dtype=float).ravel()
-        if q.shape != (6,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"{name}: expected 6 finite joint angles, got {q.tolist()}")
+        if q.shape != (self.n,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"{name}: expected {self.n} finite joint angles, got {q.tolist()}")
         if np.any(q < self._lo) or np.any(q > self._hi):
             raise ValueError(f"{name} = {q.tolist()} outside qlim {self.robot.qlim.tolist()}")
         return q
@@ -110,8 +113,8 @@ class Simulator:
         """Set the joint-velocity target (rad/s) issued at sim time t; a vector beyond qd_max
         is scaled down as a whole (its direction kept)."""
         qd = np.array(qd_cmd, dtype=float).ravel()
-        if qd.shape != (6,):
-            raise ValueError(f"qd_cmd: expected 6 joint velocities, got {qd.size}")
+        if qd.shape != (self.n,):
+            raise ValueError(f"qd_cmd: expected {self.n} joint velocities, got {qd.size}")
         if not np.isfinite(qd).all():
             raise ValueError(f"qd_cmd: non-finite value in {qd.tolist()}")
         self.qd_cmd[:] = qd / max(1.0, float(np.max(np.abs(qd) / self._qd_max)))
