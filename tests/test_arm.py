@@ -83,3 +83,22 @@ def test_the_simulator_holds_any_arm_against_gravity_and_follows_its_commands(na
         sim.command(qd, sim.t)
         sim.advance(0.02)
     np.testing.assert_allclose(sim.qd, qd, atol=1e-3)
+
+
+def test_a_robot_description_gives_the_arm_with_its_camera(robot):
+    """The PUMA's robot_description read back: its kinematics and camera mount to rounding."""
+    from annvs_sim.puma560 import Puma560
+
+    mount = np.eye(4)
+    mount[:3, 3] = [0.01, -0.02, 0.05]
+    puma = Puma560(mount)
+    arm = Arm.from_description(puma.urdf())
+    np.testing.assert_allclose(arm.camera_mount, mount, atol=1e-15)
+    assert arm.joint_names == tuple(f"joint{i}" for i in range(1, 7))
+    np.testing.assert_allclose(arm.qlim, puma.qlim)
+    rng = np.random.default_rng(1)
+    for q in rng.uniform(*puma.qlim, (50, 6)):
+        np.testing.assert_allclose(arm.jacobe(q, CAMERA_FRAME), puma.jacobe(q, CAMERA_FRAME),
+                                   atol=1e-12)
+    with pytest.raises(ValueError, match="its own camera_optical"):
+        Arm(puma.urdf(), FLANGE_FRAME, mount)

@@ -40,6 +40,28 @@ def collection_urdf(name: str) -> tuple[str, str]:
     return (root / rel).read_text(), tip
 
 
+REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
+
+
+def chain_model(full: pin.Model, tip_frame: str) -> pin.Model:
+    """``full`` reduced to the joints that move ``tip_frame`` (the others locked at their
+    neutral position clipped into their limits); ValueError unless they are revolute."""
+    if not full.existFrame(tip_frame):
+        raise ValueError(f"tip_frame {tip_frame!r}: no such frame in the URDF")
+    chain = set(full.supports[full.frames[full.getFrameId(tip_frame)].parentJoint]) - {0}
+    if not chain:
+        raise ValueError(f"tip_frame {tip_frame!r}: no joint moves it")
+    for j in sorted(chain):
+        if full.joints[j].shortname() not in REVOLUTE:
+            raise ValueError(f"joint {full.names[j]!r} ({full.joints[j].shortname()}): the "
+                             "chain to the tip must be revolute joints")
+    locked = [j for j in range(1, full.njoints) if j not in chain]
+    if not locked:
+        return full
+    q_lock = np.clip(pin.neutral(full), full.lowerPositionLimit, full.upperPositionLimit)
+    return pin.buildReducedModel(full, locked, q_lock)
+
+
 class Kinematics:
     """Corke's kinematics names on a Pinocchio ``model`` / ``data`` (the PUMA's and any
     ``Arm``'s)."""
@@ -73,28 +95,11 @@ class Arm(Kinematics):
     ``Kinematics``, ``qlim`` (2 x n), ``qd_max``, ``tau_max`` (n,), ``joint_names``."""
 
     def __init__(self, urdf: str, tip_frame: str, camera_mount: np.ndarray | None = None):
-        self.camera_mount = np.eye(4) if camera_mount is None else np.asarray(camera_mount, float)
-        if self.camera_mount.shape != (4, 4) or not np.all(np.isfinite(self.camera_mount)):
+        mount = np.eye(4) if camera_mount is None else np.asarray(camera_mount, float)
+        if mount.shape != (4, 4) or not np.all(np.isfinite(mount)):
             raise ValueError("camera_mount: expected a finite 4x4 homogeneous transform")
-        full = pin.buildModelFromXML(urdf)
-        if not full.existFrame(tip_frame):
-            raise ValueError(f"tip_frame {tip_frame!r}: no such frame in the URDF")
-        tip = full.frames[full.getFrameId(tip_frame)]
-        chain = set(full.supports[tip.parentJoint]) - {0}
-        if not chain:
-            raise ValueError(f"tip_frame {tip_frame!r}: no joint moves it")
-        for j in sorted(chain):
-            if full.joints[j].nq != 1 or full.joints[j].shortname() not in (
-                    "JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"):
-                raise ValueError(f"joint {full.names[j]!r} ({full.joints[j].shortname()}): the "
-                                 "chain to the tip must be revolute joints")
-        lo, hi = full.lowerPositionLimit, full.upperPositionLimit
-        q_lock = np.clip(pin.neutral(full), lo, hi)
-        locked = [j for j in range(1, full.njoints) if j not in chain]
-        self.model = pin.buildReducedModel(full, locked, q_lock) if locked else full
-        m = self.model
-        self.joint_names = tuple(m.names[1:])
-        self.n = m.nq
+        self.model = m = chain_model(pin.buildModelFromXML(urdf), tip_frame)
+        self.joint_names, self.n = tuple(m.names[1:]), m.nq
         self.qlim = np.array([m.lowerPositionLimit, m.upperPositionLimit])
         self.qd_max, self.tau_max = m.velocityLimit.copy(), m.effortLimit.copy()
         for what, values in (("position limits", self.qlim[1] - self.qlim[0]),
@@ -106,13 +111,34 @@ class Arm(Kinematics):
         # friction as the PUMA's (Simulator): nBv qd + nCm c + nCd |c|, from the URDF's
         # <dynamics damping friction> (viscous, symmetric Coulomb); no motor inertia
         self.nBv, self.nCm, self.nCd = -m.damping, -m.friction, np.zeros(self.n)
-        flange = m.frames[m.getFrameId(tip_frame)]
-        placement = flange.placement
-        m.addFrame(pin.Frame(FLANGE_FRAME, flange.parentJoint, placement, pin.FrameType.OP_FRAME))
-        m.addFrame(pin.Frame(CAMERA_FRAME, flange.parentJoint,
-                             placement * pin.SE3(self.camera_mount), pin.FrameType.OP_FRAME))
         self.tip_frame = tip_frame
+        self.camera_mount = self._add_frames(None if camera_mount is None else mount, mount)
         self.data = m.createData()
+
+    def _add_frames(self, given: np.ndarray | None, mount: np.ndarray) -> np.ndarray:
+        """``flange`` on the tip (unless the URDF has one) and ``camera_optical`` at the mount
+        in it, or the URDF's own camera (a robot_description's); the camera mount (4x4)."""
+        m = self.model
+        tip = m.frames[m.getFrameId(self.tip_frame)]
+        if not m.existFrame(FLANGE_FRAME):
+            m.addFrame(pin.Frame(FLANGE_FRAME, tip.parentJoint, tip.placement,
+                                 pin.FrameType.OP_FRAME))
+        if not m.existFrame(CAMERA_FRAME):
+            m.addFrame(pin.Frame(CAMERA_FRAME, tip.parentJoint, tip.placement * pin.SE3(mount),
+                                 pin.FrameType.OP_FRAME))
+            return mount
+        if given is not None:
+            raise ValueError("camera_mount: the URDF has its own camera_optical frame")
+        camera = m.frames[m.getFrameId(CAMERA_FRAME)]
+        if camera.parentJoint != tip.parentJoint:
+            raise ValueError(f"camera_optical is not fixed to the tip {self.tip_frame!r}")
+        return (tip.placement.inverse() * camera.placement).homogeneous
+
+    @classmethod
+    def from_description(cls, urdf: str) -> Arm:
+        """The arm of a ``robot_description``: the chain to its ``flange``, with its
+        ``camera_optical`` (as ``annvs-sim`` publishes any arm)."""
+        return cls(urdf, FLANGE_FRAME)
 
     @classmethod
     def named(cls, name: str, camera_mount: np.ndarray | None = None) -> Arm:
