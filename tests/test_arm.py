@@ -102,3 +102,20 @@ def test_a_robot_description_gives_the_arm_with_its_camera(robot):
                                    atol=1e-12)
     with pytest.raises(ValueError, match="its own camera_optical"):
         Arm(puma.urdf(), FLANGE_FRAME, mount)
+
+
+def test_the_tf_tree_of_any_arm_chains_its_links_to_the_camera():
+    """robot_state_publisher's transforms from the model: parent -> child link per joint, then
+    the tip's link -> flange -> camera; composed, they give the camera's pose."""
+    from annvs_sim import frames
+
+    arm = Arm.named("ur5")
+    q = np.random.default_rng(3).uniform(*arm.qlim)
+    T, links = {}, {}
+    for parent, child, M in frames.joint_transforms(arm, q) + frames.static_transforms(arm):
+        links[child] = parent
+        T[child] = M
+    pose, name = np.eye(4), CAMERA_FRAME
+    while name in T:
+        pose, name = T[name] @ pose, links[name]
+    np.testing.assert_allclose(pose, arm.fkine(q, CAMERA_FRAME), atol=1e-12)

@@ -16,10 +16,11 @@ from annvs_bag.scene3d import Scene, plot_scene
 from annvs_msgs_py import convert, schemas, topics
 from annvs_msgs_py.tf import STATIC, from_transform_stamped, to_tf_cdr, to_tf_message
 from annvs_rclpy import launch
-from annvs_sim.frames import LINK_FRAMES, joint_transforms, static_transforms
+from annvs_sim.frames import joint_transforms, link_frames, static_transforms
 from annvs_sim.puma560 import Puma560
 
 MOUNT = [0.01, -0.02, 0.05, 0.1, -0.2, 0.3]
+LINK_FRAMES = link_frames(Puma560().model)[1:]  # link1 ... link6
 JAZZY_TFMESSAGE_HASH = "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"
 
 
