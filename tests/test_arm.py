@@ -119,3 +119,17 @@ def test_the_tf_tree_of_any_arm_chains_its_links_to_the_camera():
     while name in T:
         pose, name = T[name] @ pose, links[name]
     np.testing.assert_allclose(pose, arm.fkine(q, CAMERA_FRAME), atol=1e-12)
+
+
+@pytest.mark.parametrize("name", list(ROBOTS))
+def test_the_published_urdf_reads_back_as_the_same_arm_with_its_camera(name):
+    mount = np.eye(4)
+    mount[:3, :3] = pin.rpy.rpyToMatrix(0.1, -0.2, 0.3)
+    mount[:3, 3] = [0.02, 0.0, 0.04]
+    arm = Arm.named(name, camera_mount=mount)
+    back = Arm.from_description(arm.urdf())
+    assert back.joint_names == arm.joint_names
+    np.testing.assert_allclose(back.camera_mount, mount, atol=1e-12)
+    q = np.random.default_rng(2).uniform(*arm.qlim)
+    np.testing.assert_allclose(back.fkine(q, CAMERA_FRAME), arm.fkine(q, CAMERA_FRAME),
+                               atol=1e-12)

@@ -98,6 +98,7 @@ class Arm(Kinematics):
         mount = np.eye(4) if camera_mount is None else np.asarray(camera_mount, float)
         if mount.shape != (4, 4) or not np.all(np.isfinite(mount)):
             raise ValueError("camera_mount: expected a finite 4x4 homogeneous transform")
+        self._urdf = urdf
         self.model = m = chain_model(pin.buildModelFromXML(urdf), tip_frame)
         self.joint_names, self.n = tuple(m.names[1:]), m.nq
         self.qlim = np.array([m.lowerPositionLimit, m.upperPositionLimit])
@@ -120,6 +121,7 @@ class Arm(Kinematics):
         in it, or the URDF's own camera (a robot_description's); the camera mount (4x4)."""
         m = self.model
         tip = m.frames[m.getFrameId(self.tip_frame)]
+        self._described = m.existFrame(CAMERA_FRAME)  # the URDF has flange and camera
         if not m.existFrame(FLANGE_FRAME):
             m.addFrame(pin.Frame(FLANGE_FRAME, tip.parentJoint, tip.placement,
                                  pin.FrameType.OP_FRAME))
@@ -133,6 +135,27 @@ class Arm(Kinematics):
         if camera.parentJoint != tip.parentJoint:
             raise ValueError(f"camera_optical is not fixed to the tip {self.tip_frame!r}")
         return (tip.placement.inverse() * camera.placement).homogeneous
+
+    def urdf(self) -> str:
+        """The URDF with the ``flange`` on the tip's link and ``camera_optical`` on it (fixed
+        joints appended, unless it has them): the robot_description the sim publishes."""
+        if self._described:
+            return self._urdf
+        tip = self.model.frames[self.model.getFrameId(self.tip_frame)]
+        tip_link = next(f.name for f in self.model.frames if f.parentJoint == tip.parentJoint
+                        and f.type == pin.FrameType.BODY)
+        body = self.model.frames[self.model.getFrameId(tip_link, pin.FrameType.BODY)].placement
+        joints = []
+        for name, parent, M in ((FLANGE_FRAME, tip_link, body.inverse() * tip.placement),
+                                (CAMERA_FRAME, FLANGE_FRAME, pin.SE3(self.camera_mount))):
+            rpy = " ".join(f"{x:.17g}" for x in pin.rpy.matrixToRpy(M.rotation))
+            xyz = " ".join(f"{x:.17g}" for x in M.translation)
+            joints += [f'  <joint name="{name}_joint" type="fixed">',
+                       f'    <parent link="{parent}"/>', f'    <child link="{name}"/>',
+                       f'    <origin xyz="{xyz}" rpy="{rpy}"/>', '  </joint>',
+                       f'  <link name="{name}"/>']
+        head, _, _ = self._urdf.rpartition("</robot>")
+        return head + "\n".join(joints) + "\n</robot>\n"
 
     @classmethod
     def from_description(cls, urdf: str) -> Arm:
