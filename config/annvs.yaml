@@ -3,7 +3,9 @@
 # /** matches the node in any namespace.
 /**/annvs_sim:
   ros__parameters:
-    initial_q: [-0.0981329584764995, -1.1405538603424008, 0.29318546921826494, 0.4548791741918121, -0.845652374736007, -1.391065008290295]
+    robot: "puma560"
+    tip_frame: ""
+    initial_q: []
     rate: 1000.0
     publish_rate: 100.0
     real_time_factor: 1.0

@@ -166,8 +166,10 @@ def test_reset_service_returns_to_the_initial_pose(ros):
 
 def test_bad_parameter_fails_at_start_naming_it(ros):
     for params in ({"rate": -5.0}, {"initial_q": [0.0, 0.0, 3.0, 0.0, 0.0, 0.0]},
-                   {"publish_rate": 50.0}, {"camera_mount": [0.0, 0.0, 0.0]}):
+                   {"publish_rate": 50.0}, {"camera_mount": [0.0, 0.0, 0.0]},
+                   {"robot": "ur6"}, {"robot": "/nowhere/arm.urdf", "tip_frame": "tool0"},
+                   {"initial_q": [0.0] * 7}):
         proc = ros.spawn("annvs-sim", params)
         assert proc.wait(timeout=20) == 2
         name = next(iter(params))
-        assert f"parameter '{name}'" in proc.log.read_text()
+        assert f"parameter '{name}'" in proc.log.read_text(), proc.log.read_text()

@@ -93,3 +93,23 @@ def test_trajectory_ending_in_motion_is_refused_unless_allowed(ros):
     np.testing.assert_allclose(states[-1].position, goal, atol=5e-3)
     assert np.max(np.abs(states[-1].velocity)) < 0.01
     assert proc.poll() is None
+
+
+def test_the_sim_runs_any_arm_from_its_urdf(ros):
+    """robot:=ur5: joint states named as its URDF, a robot_description that reads back as the
+    same arm with its camera, and a forward command in its joints' order moves it."""
+    from std_msgs.msg import String
+
+    from annvs_sim.arm import Arm
+
+    descriptions = ros.collect(String, topics.ROBOT_DESCRIPTION, qos.LATCHED)
+    proc, states, pub = start_sim(ros, "forward_velocity", robot="ur5")
+    assert ros.spin_until(lambda: descriptions, 10)
+    arm = Arm.from_description(descriptions[-1].data)
+    assert list(states[-1].name) == list(arm.joint_names) == list(Arm.named("ur5").joint_names)
+    qd = np.array([0.2, 0.0, 0.0, 0.0, 0.0, -0.1])
+    pub.publish(convert.to_forward_command(qd))
+    t0 = now(states)
+    assert ros.spin_until(lambda: now(states) > t0 + 0.5, 20)
+    _, _, v = since(states, t0 + 0.3)
+    np.testing.assert_allclose(v[-1], qd, atol=1e-3)

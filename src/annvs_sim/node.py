@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -34,13 +35,14 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from annvs_msgs_py import cdr, convert, qos, topics
+from annvs_msgs_py import cdr, convert, defaults, qos, topics
 from annvs_msgs_py.params import ParameterError
 from annvs_msgs_py.tf import TfPublisher
 from annvs_msgs_py.viz import Diagnostics
 from annvs_rclpy import graph, rosparams, spin, threads
 from annvs_rclpy.throttle import Throttle
 from annvs_sim import frames
+from annvs_sim.arm import ROBOTS, Arm
 from annvs_sim.commander import Commander, CommandError, SolePublisher
 from annvs_sim.controllers import ForwardVelocity, TrajectoryFollower
 from annvs_sim.params import SCHEMA
@@ -58,20 +60,44 @@ MESSAGE_TYPES = {"joint_command": JointState, "forward_velocity": Float64MultiAr
                  "joint_trajectory": JointTrajectory}
 
 
+def make_robot(robot: str, tip_frame: str, mount: np.ndarray) -> Puma560 | Arm:
+    """The arm of the ``robot`` parameter: the PUMA 560, a named arm of ``arm.ROBOTS``, or a
+    URDF file with ``tip_frame``; ParameterError naming the parameter that is wrong."""
+    try:
+        if robot == "puma560":
+            return Puma560(camera_mount=mount)
+        if robot in ROBOTS:
+            return Arm.named(robot, mount)
+        if not robot.endswith(".urdf"):
+            raise ParameterError(f"parameter 'robot' = {robot!r}: expected puma560, "
+                                 f"{', '.join(ROBOTS)} or the path of a .urdf file")
+        if not tip_frame:
+            raise ParameterError(f"parameter 'tip_frame': needed with robot:={robot} (a URDF)")
+        return Arm(Path(robot).read_text(), tip_frame, mount)
+    except OSError as err:
+        raise ParameterError(f"parameter 'robot' = {robot!r}: {err.strerror or err}") from None
+    except ValueError as err:
+        if isinstance(err, ParameterError):
+            raise
+        raise ParameterError(f"parameter 'robot' = {robot!r}: {err}") from None
+
+
 class SimNode(Node):
     def __init__(self):
         super().__init__("annvs_sim")
         v = rosparams.declare_schema(self, SCHEMA)
         mount = v["camera_mount"]
         M = pin.SE3(pin.rpy.rpyToMatrix(*mount[3:]), np.array(mount[:3])).homogeneous
-        robot = Puma560(camera_mount=M)
+        robot = make_robot(v["robot"], v["tip_frame"], M)
+        self.names = robot.joint_names
         lo, hi = robot.qlim
         rate, self.rtf, timeout = v["rate"], v["real_time_factor"], v["command_timeout"]
-        q0 = np.array(v["initial_q"])
+        q0 = np.array(v["initial_q"] or (defaults.INITIAL_Q if isinstance(robot, Puma560)
+                                         else robot.qlim.mean(axis=0)))
         self.publish_rate = v["publish_rate"]
         for name, ok, expect in (
-                ("initial_q", np.all((lo <= q0) & (q0 <= hi)),
-                 f"6 joint angles inside qlim {np.round(robot.qlim, 3).tolist()}"),
+                ("initial_q", q0.shape == (robot.n,) and np.all((lo <= q0) & (q0 <= hi)),
+                 f"{robot.n} joint angles inside qlim {np.round(robot.qlim, 3).tolist()}"),
                 ("publish_rate", self.publish_rate <= rate, f"<= rate ({rate:g})")):
             if not ok:
                 raise ParameterError(f"parameter '{name}' = {v[name]!r}: expected {expect}")
@@ -80,8 +106,7 @@ class SimNode(Node):
         self.interface = v["command_interface"]
         self.allow_nonzero_end = v["allow_nonzero_velocity_at_trajectory_end"]
         try:  # the index in a command of each of the sim's joints
-            self.order = np.array(topics.joint_indices(topics.JOINT_NAMES,
-                                                       v["joints"] or topics.JOINT_NAMES))
+            self.order = np.array(topics.joint_indices(self.names, v["joints"] or self.names))
         except ValueError as err:
             raise ParameterError(f"parameter 'joints': {err}") from None
         self.check_timeout(timeout, ParameterError)
@@ -141,10 +166,10 @@ class SimNode(Node):
         """The model of the controller the command interface goes through (None: joint_command,
         the sim's own), as activated: a JTC holds the arm's position."""
         if self.interface == "forward_velocity":
-            return ForwardVelocity()
+            return ForwardVelocity(len(self.names))
         if self.interface == "joint_trajectory":
             return TrajectoryFollower(self.sim.q.copy(), self.tick_steps * self.sim.dt,
-                                      topics.JOINT_NAMES, self.allow_nonzero_end)
+                                      self.names, self.allow_nonzero_end)
         return None
 
     def check_timeout(self, timeout: float, error: type[ValueError]) -> None:
@@ -165,7 +190,8 @@ class SimNode(Node):
         sim = self.sim
         while due > 0:
             n = min(due, self.tick_steps)
-            qd = np.zeros(6) if self.sole.held else self.controller.velocity(sim.t, sim.q, sim.qd)
+            qd = np.zeros(len(self.names)) if self.sole.held else \
+                self.controller.velocity(sim.t, sim.q, sim.qd)
             sim.command(qd, sim.t)
             sim.step(n)
             due -= n
@@ -175,7 +201,8 @@ class SimNode(Node):
         sim, t = self.sim, self.sim.t
         T = sim.camera_pose()
         self.pub_clock.publish(convert.clock_cdr(t))
-        self.pub_joints.publish(convert.joint_state_cdr(sim.q, sim.qd, sim.tau, t))
+        self.pub_joints.publish(convert.joint_state_cdr(sim.q, sim.qd, sim.tau, t, "",
+                                                        self.names))
         self.pub_pose.publish(self.pose_cdr(
             lambda: convert.to_pose_stamped(T, topics.WORLD_FRAME, t), convert.pose_values(T), t))
         self.tf.send(frames.joint_transforms(sim.robot, sim.q), t)
@@ -257,7 +284,7 @@ class SimNode(Node):
             stamp, gid, _ = cdr.read_header(raw)  # identity and age before decoding (a flood)
             self.commander.admit(gid, stamp, self.sim.t)
             msg = deserialize_message(raw, JointState)
-            qd = self.commander.limit(convert.from_joint_state(msg, "velocity"))
+            qd = self.commander.limit(convert.from_joint_state(msg, "velocity", self.names))
         except CommandError as err:
             self.throttle.warning(err.kind, f"command rejected ({err.kind}): {err}")
             return False
@@ -313,7 +340,7 @@ class SimNode(Node):
                                "for controllers using the 'effort' command interface.")
         if any(len(point.accelerations) for point in msg.points):
             raise ValueError("JointTrajectory accelerations: not modelled by the sim")
-        positions, velocities, times, stamp = convert.from_joint_trajectory(msg, topics.JOINT_NAMES)
+        positions, velocities, times, stamp = convert.from_joint_trajectory(msg, self.names)
         if velocities is not None:
             self.commander.ratio(np.max(np.abs(velocities), axis=0))
         return positions, velocities, times, stamp

@@ -8,10 +8,14 @@ from annvs_msgs_py import defaults, topics
 from annvs_msgs_py.params import Param
 
 SCHEMA: list[Param] = [
-    Param("initial_q", list(defaults.INITIAL_Q), "start joint angles (rad, 6); default: the "
-          "default scenario's start (run_all passes its scenario's)",
-          check=lambda v: len(v) == 6 and all(math.isfinite(x) for x in v),
-          expect="6 finite joint angles inside qlim"),
+    Param("robot", "puma560", "the arm: puma560 (Corke's table), a name of example-robot-data's "
+          "collection (ur5, panda, xarm7) or the path of a URDF (with tip_frame)"),
+    Param("tip_frame", "", "robot a URDF path: the frame the camera is mounted on (the "
+          "flange); \"\" for the named arms (their own)"),
+    Param("initial_q", [], "start joint angles (rad, one per joint); [] = the PUMA's default "
+          "scenario's start, the middle of another arm's joint ranges (run_all passes its "
+          "scenario's)", of=float, check=lambda v: all(math.isfinite(x) for x in v),
+          expect="finite joint angles inside qlim, one per joint"),
     Param("rate", defaults.SIM_RATE, "physics rate, Hz of sim time", 500.0, 100_000.0),
     Param("publish_rate", defaults.PUBLISH_RATE, "clock, joint_states, camera/pose rate, Hz of "
           "sim time", 100.0, 100_000.0, expect="100 <= value <= rate"),
@@ -40,8 +44,7 @@ SCHEMA: list[Param] = [
           + ", ".join(f"{k}: {v}" for k, v in topics.COMMAND_TOPICS.items())),
     Param("joints", [], "the controller's joints parameter: the order of a forward command's "
           "values; [] = the URDF's movable joints", of=str,
-          check=lambda v: sorted(v) == sorted(topics.JOINT_NAMES) or not v,
-          expect="[] or the joints " + " ".join(topics.JOINT_NAMES) + " in any order"),
+          check=lambda v: len(set(v)) == len(v), expect="[] or the arm's joints in any order"),
     Param("allow_nonzero_velocity_at_trajectory_end", False, "joint_trajectory: accept a "
           "trajectory whose last point has a non-zero velocity (the joint_trajectory_controller's "
           "parameter; false refuses it, as its default)", live=True),
