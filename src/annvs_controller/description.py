@@ -1,32 +1,18 @@
-"""The robot the controller servos, built from the simulator's ``/robot_description`` URDF."""
+"""The robot the controller servos, from ``/robot_description`` alone: the URDF's chain to its
+``flange``, with its ``camera_optical`` (``annvs_sim.arm.Arm``); no arm is named here."""
 
 from __future__ import annotations
 
-import numpy as np
-import pinocchio as pin
+from annvs_sim.arm import Arm
 
-from annvs_msgs_py.topics import CAMERA_FRAME, FLANGE_FRAME
-from annvs_sim.puma560 import Puma560
+JOINTS = 6  # the laws' compiled steps are 6x6 today (issue 36: n joints)
 
 
-def camera_mount_from_urdf(urdf: str) -> np.ndarray:
-    """4x4 pose of ``camera_optical`` in ``flange`` as the URDF has it (m)."""
-    model = pin.buildModelFromXML(urdf)
-    for name in (CAMERA_FRAME, FLANGE_FRAME):
-        if not model.existFrame(name):
-            raise ValueError(f"robot_description: no frame {name!r} in the URDF")
-    flange = model.frames[model.getFrameId(FLANGE_FRAME)]
-    camera = model.frames[model.getFrameId(CAMERA_FRAME)]
-    if flange.parentJoint != camera.parentJoint:
-        raise ValueError("robot_description: camera_optical is not fixed to the flange")
-    return (flange.placement.inverse() * camera.placement).homogeneous
-
-
-def movable_joints(urdf: str) -> tuple[str, ...]:
-    """The URDF's movable joints, in its order (Pinocchio's: fixed joints are frames)."""
-    return tuple(pin.buildModelFromXML(urdf).names[1:])
-
-
-def robot_from_description(urdf: str) -> Puma560:
-    """The PUMA 560 model with the camera mount of ``urdf``."""
-    return Puma560(camera_mount=camera_mount_from_urdf(urdf))
+def robot_from_description(urdf: str) -> Arm:
+    """The arm of ``urdf``: its joints in the URDF's order, J_c from Pinocchio; ValueError for
+    one the laws cannot servo (the chain, the camera or the joint count)."""
+    arm = Arm.from_description(urdf)
+    if arm.n != JOINTS:
+        raise ValueError(f"{arm.n} joints ({', '.join(arm.joint_names)}): the laws servo "
+                         f"{JOINTS}-joint arms")
+    return arm

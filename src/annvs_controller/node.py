@@ -37,7 +37,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from annvs_controller.ann import MLP, SHIPPED_MODEL
-from annvs_controller.description import movable_joints, robot_from_description
+from annvs_controller.description import robot_from_description
 from annvs_controller.outputs import TrajectoryStream
 from annvs_controller.params import SCHEMA, ServoParams
 from annvs_controller.servo import Command, Servo
@@ -54,7 +54,6 @@ from annvs_rclpy.throttle import Throttle
 WATCHDOG_PERIOD = FRAME_DT  # s of wall time: a hold without frames ramps at the frame rate
 STOP_WALL_LIMIT = 5.0  # s of wall time a controlled stop may take at most (a clock gone slow)
 OK = TransitionCallbackReturn.SUCCESS
-ZEROS = (0.0,) * 6
 COMMAND_TYPES = {"joint_command": JointState, "forward_velocity": Float64MultiArray,
                  "joint_trajectory": JointTrajectory}
 
@@ -74,7 +73,7 @@ class ControllerNode(LifecycleNode):
         self.interface = self.values["command_interface"]
         self.cmd_pub = pub(COMMAND_TYPES[self.interface], self.values["command_topic"]
                            or topics.COMMAND_TOPICS[self.interface], qos.STREAM)
-        self.order = None  # the command's joints as indices of the servo's (robot_description)
+        self.names = self.order = None  # the arm's joints (robot_description) and the command's
         self.stream, self.forward_cdr = TrajectoryStream(), convert.Serialized()
         self.status_pub = pub(DiagnosticArray, topics.SERVO_STATUS, qos.STREAM)
         self.state_pub = pub(Float64MultiArray, topics.SERVO_STATE, qos.STREAM)
@@ -248,18 +247,15 @@ class ControllerNode(LifecycleNode):
         """The robot, and the order of the command's joints (``joints``) among its movable
         ones: a ``joints`` that is not a permutation of them refuses the description."""
         try:
-            urdf_joints = movable_joints(msg.data)
-            if sorted(urdf_joints) != sorted(topics.JOINT_NAMES):
-                raise ValueError(f"movable joints {list(urdf_joints)}, expected "
-                                 f"{list(topics.JOINT_NAMES)}")
+            robot = robot_from_description(msg.data)
             try:
-                order = np.array(topics.joint_indices(self.values["joints"] or urdf_joints,
-                                                      topics.JOINT_NAMES))
+                order = np.array(topics.joint_indices(self.values["joints"] or robot.joint_names,
+                                                      robot.joint_names))
             except ValueError as err:
                 raise ValueError(f"parameter 'joints': {err} (the URDF's movable joints)") \
                     from None
-            self.servo.set_robot(robot_from_description(msg.data))
-            self.order = order
+            self.servo.set_robot(robot)
+            self.names, self.order = robot.joint_names, order
         except (ValueError, RuntimeError) as err:
             self._rejected("robot_description", err, stream=False)
 
@@ -286,8 +282,10 @@ class ControllerNode(LifecycleNode):
     @locked
     def on_joints(self, raw: bytes) -> None:
         """A joint state, raw (CDR): read with numpy (``convert.joint_state_from_cdr``)."""
+        if self.names is None:  # no robot_description yet: the joints are not known
+            return
         try:
-            q, stamp = convert.joint_state_from_cdr(raw)
+            q, stamp = convert.joint_state_from_cdr(raw, names=self.names)
             self.servo.set_joints(q, self.now(), stamp)
         except ValueError as err:
             self._rejected("joint_states", err)
@@ -354,12 +352,12 @@ class ControllerNode(LifecycleNode):
         publisher's identity (the sim's one commander). forward_velocity: the velocities in
         ``joints`` order. joint_trajectory: one point (``TrajectoryStream``); none before a
         joint state."""
+        if self.order is None:  # no robot_description yet: the joints are unknown
+            return
         if self.interface == "joint_command":
             self.gid = self.gid or publisher_gid(self, self.cmd_pub.topic_name)
-            self.cmd_pub.publish(convert.joint_state_cdr(cmd.q, cmd.qd, ZEROS, cmd.stamp,
-                                                         self.gid))
-        elif self.order is None:  # no robot_description yet: the joints' order is unknown
-            return
+            self.cmd_pub.publish(convert.joint_state_cdr(cmd.q, cmd.qd, np.zeros(len(cmd.qd)),
+                                                         cmd.stamp, self.gid, self.names))
         elif self.interface == "forward_velocity":
             qd = cmd.qd[self.order]
             self.cmd_pub.publish(self.forward_cdr(lambda: convert.to_forward_command(qd),
@@ -369,7 +367,7 @@ class ControllerNode(LifecycleNode):
             if resynced:
                 self.throttle.warning("resync", "joint_trajectory: the commanded position was "
                                       "more than 0.1 rad from the measured one: restarted there")
-            names = [topics.JOINT_NAMES[i] for i in self.order]
+            names = [self.names[i] for i in self.order]
             self.cmd_pub.publish(convert.to_joint_trajectory(names, p[self.order],
                                                              v[self.order], horizon))
 
