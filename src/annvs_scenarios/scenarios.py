@@ -92,14 +92,47 @@ def _start(robot: Puma560, T_star: np.ndarray, q_star: np.ndarray, offset: np.nd
     return q, ok and inside and np.linalg.cond(robot.jacobe(q, CAMERA_FRAME)) < 40
 
 
-def default_scenario(robot: Puma560 | None = None) -> Scenario:
-    """The documented default scenario (module docstring)."""
+TARGET_PLACEMENTS = {  # another arm's target in world (x y z m, roll pitch yaw rad): where its
+    # default goal is reachable well inside its limits and away from singularities (cond(J) ~ 12)
+    "ur5": (0.8, -0.15, 0.35, -np.pi / 2, 0.0, -np.pi / 2),
+    "panda": (0.9, -0.15, 0.5, -np.pi / 2, 0.0, -np.pi / 2),
+    "xarm7": (0.8, -0.15, 0.5, -np.pi / 2, 0.0, -np.pi / 2),
+}
+"""The PUMA's target is ``defaults.TARGET_POSE``; the desired pose relative to the target and the
+start offset relative to the desired camera are the same for every arm."""
+IK_STARTS = 20  # another arm's goal: the best conditioned of this many IK solutions
+
+
+def _goal_q(robot, T_star: np.ndarray) -> np.ndarray:
+    """An arm's joint angles at the camera pose ``T_star``: the PUMA's from ``Q_SEED``; another
+    arm's the best-conditioned of ``IK_STARTS`` solutions inside its limits (margin 0.1 rad),
+    from the middle of its ranges and seeded random starts."""
+    if isinstance(robot, Puma560):
+        q, ok = ikine_LM(robot, T_star, Q_SEED)
+        assert ok, "default desired camera pose unreachable"
+        return q
+    rng, best = np.random.default_rng(0), None
+    for k in range(IK_STARTS):
+        q, ok = ikine_LM(robot, T_star, robot.qlim.mean(axis=0) if k == 0 else
+                         rng.uniform(*robot.qlim))
+        if ok and np.all(q > robot.qlim[0] + 0.1) and np.all(q < robot.qlim[1] - 0.1):
+            c = np.linalg.cond(robot.jacobe(q, CAMERA_FRAME))
+            best = (q, c) if best is None or c < best[1] else best
+    if best is None:
+        raise RuntimeError("default desired camera pose unreachable")
+    return best[0]
+
+
+def default_scenario(robot: Puma560 | None = None, name: str = "puma560") -> Scenario:
+    """The documented default scenario (module docstring) for ``robot``, its target placed by
+    ``name`` (``TARGET_PLACEMENTS``; the PUMA's ``TARGET_POSE``)."""
     robot = robot or Puma560()
-    q_star, ok = ikine_LM(robot, DESIRED_CAMERA_POSE, Q_SEED)
-    assert ok, "default desired camera pose unreachable"
-    q0, ok = _start(robot, DESIRED_CAMERA_POSE, q_star, pose_from_xyz_rpy(defaults.START_OFFSET))
+    target = TARGET_POSE if name == "puma560" else pose_from_xyz_rpy(TARGET_PLACEMENTS[name])
+    T_star = target @ DESIRED_IN_TARGET
+    q_star = _goal_q(robot, T_star)
+    q0, ok = _start(robot, T_star, q_star, pose_from_xyz_rpy(defaults.START_OFFSET))
     assert ok, "default start unreachable"
-    return Scenario(TARGET_POSE, DESIRED_IN_TARGET, q0, q_star, box_points())
+    return Scenario(target, DESIRED_IN_TARGET, q0, q_star, box_points())
 
 
 def visible_with_margin(camera: CentralCamera, P_world: np.ndarray, pose: np.ndarray,
