@@ -568,11 +568,7 @@ class ANNLaw:
         if self.refine and (m.structure == "direct" or self.camera is None):
             raise ValueError(f"refine {self.refine}: needs a camera and a gain or factored "
                              f"network (this one is {m.structure!r})")
-        # the network's own J_c (learned; compiled), else the servo conditions the robot's
-        self.camera_jacobian = None
-        if m.structure == "factored":
-            net, shapes = m.packed()
-            self.camera_jacobian = lambda q: kernels.learned_jacobe(q, net, shapes).reshape(6, 6)
+        self.camera_jacobian = None  # the servo conditions the robot's J_c, or the network's:
         if m.structure == "factored" and not self.refine:
             self.feature_motion = NetworkFeatureMotion(m)
         else:
@@ -580,10 +576,15 @@ class ANNLaw:
                 ModelFeatureMotion(self.robot, self.camera)
         if m.structure == "factored":  # the constants of the compiled step
             self._net, self._shapes = m.packed()
+            self.camera_jacobian = self._learned_jacobe  # learned, compiled
             self._bounds = np.array([m.mid, m.half])
             self._limits = self.limits.packed
             self._C = rows_map(self.camera) if self.refine else np.zeros((14, 14))
             self._x = np.zeros(N_INPUTS)
+
+    def _learned_jacobe(self, q: np.ndarray) -> np.ndarray:
+        """The factored network's Ĵ_θ(q), 6x6 (``kernels.learned_jacobe``)."""
+        return kernels.learned_jacobe(q, self._net, self._shapes).reshape(6, 6)
 
     @classmethod
     def load(cls, path: str | Path, robot, camera=None, fallback: Law | None = None,

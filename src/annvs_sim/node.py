@@ -74,11 +74,11 @@ def make_robot(robot: str, tip_frame: str, mount: np.ndarray) -> Puma560 | Arm:
         if not tip_frame:
             raise ParameterError(f"parameter 'tip_frame': needed with robot:={robot} (a URDF)")
         return Arm(Path(robot).read_text(), tip_frame, mount)
+    except ParameterError:
+        raise
     except OSError as err:
         raise ParameterError(f"parameter 'robot' = {robot!r}: {err.strerror or err}") from None
     except ValueError as err:
-        if isinstance(err, ParameterError):
-            raise
         raise ParameterError(f"parameter 'robot' = {robot!r}: {err}") from None
 
 
