@@ -170,12 +170,12 @@ def test_learned_interaction_is_eq14_for_any_pinhole_camera_and_its_kernel_equal
                                rtol=1e-9, atol=1e-9 * np.abs(exact.b(s[0])).max())
     t["b.W3"] = rng.normal(0, 0.1, (8, 12))
     mlp = FactoredMLP({**t, "b.out_mean": 1 / Z.mean(0)}, 0.02, 2.0)
-    net, shapes = mlp.packed()
+    net = mlp.net()
     rho = mlp.depths(s[7])
     np.testing.assert_allclose(kernels.interaction(s[7], rho, mlp.tensors["b.L"].T.copy()),
                                mlp.interaction(s[7]), rtol=1e-13, atol=1e-10)
     for k in range(0, len(q), 9):
-        A, B = kernels.factors(q[k], s[k], net, shapes)
+        A, B = kernels.factors(q[k], s[k], net)
         A2, B2 = mlp.factors_at(q[k], s[k])
         np.testing.assert_allclose(B, B2, rtol=1e-9, atol=1e-12 * np.abs(B2).max())
         np.testing.assert_allclose(A, A2, rtol=1e-9, atol=1e-12 * np.abs(A2).max())
@@ -209,12 +209,12 @@ def test_roll_canonical_features_are_those_of_any_roll_and_its_kernel_equals_its
     centred[0], centred[7] = (300.0, 200.0), 7 * np.array([300.0, 200.0]) - centred[1:7].sum(0)
     centred = centred.ravel()  # point 1 on the centroid of all eight
     for x in (*s[::37], centred):
-        np.testing.assert_allclose(kernels.roll_canonical(x, np.append(pp, 1.0)[:, None]),
+        np.testing.assert_allclose(kernels.roll_canonical(x, np.append(pp, 1.0)),
                                    roll_canonical(x, pp), rtol=0, atol=1e-10)
-        np.testing.assert_array_equal(kernels.roll_canonical(x, np.zeros((3, 1))), x)
+        np.testing.assert_array_equal(kernels.roll_canonical(x, np.zeros(3)), x)
     np.testing.assert_array_equal(roll_canonical(centred, pp), centred)
-    net, shapes = mlp.packed()
+    net = mlp.net()
     for k in range(0, len(s), 23):
-        A, B = kernels.factors(t["x_min"][32:38], s[k], net, shapes)
+        A, B = kernels.factors(t["x_min"][32:38], s[k], net)
         A2, B2 = mlp.factors_at(t["x_min"][32:38], s[k])
         np.testing.assert_allclose(B, B2, rtol=1e-9, atol=1e-12 * np.abs(B2).max())

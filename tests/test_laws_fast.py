@@ -9,7 +9,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from annvs_controller import kernels
+from annvs_controller import kernels, laws
+from annvs_controller.kernels import NONE
 from annvs_controller.laws import JacobianLaw, Observation
 from annvs_msgs_py.status import StatusCode
 from annvs_sim.puma560 import Puma560
@@ -54,11 +55,41 @@ def test_fused_step_equals_reference_composition(kwargs):
         np.testing.assert_allclose(a.qd, b.qd, rtol=0, atol=1e-9 * scale)
         assert (a.code, a.reason, a.source) == (b.code, b.reason, b.source) == \
             (StatusCode.SERVOING, "", "jacobian")
-        assert a.values.keys() == b.values.keys() == {"error_px", "gain", "damping", "cond"}
+        assert a.values.keys() == b.values.keys() == {"error_px", "gain", "damping", "cond",
+                                                      "at_limit"}
         for k, v in b.values.items():
             assert a.values[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
         damped += b.values["damping"] > 0
     assert damped >= 30  # the near-singular states really were damped
+
+
+@pytest.mark.parametrize("avoid", [True, False])
+def test_fused_step_equals_reference_composition_on_a_redundant_arm(avoid):
+    """The same on the Panda (7 joints: J⁺ and the null-space joint-limit task of
+    ``limits.joint_limit_avoidance``), half the states near a joint limit, where the task
+    acts (and changes the command) in many of them."""
+    from annvs_sim.arm import Arm
+
+    panda = Arm.named("panda")
+    fast, ref = (JacobianLaw(panda, CAMERA, joint_limit_avoidance=avoid) for _ in range(2))
+    plain = JacobianLaw(panda, CAMERA, joint_limit_avoidance=False)
+    rng, moved, stopped = np.random.default_rng(5), 0, 0
+    lo, hi = panda.qlim
+    for k in range(200):
+        obs = replace(random_observation(rng), dq_prev=np.zeros(7),
+                      q=rng.uniform(lo + 0.05 * (hi - lo), hi - 0.05 * (hi - lo)))
+        if k % 2:  # one joint 0-8 % of its range from a limit
+            i, x = rng.integers(7), rng.uniform(0, 0.08)
+            obs.q[i] = lo[i] + x * (hi[i] - lo[i]) if rng.uniform() < 0.5 else \
+                hi[i] - x * (hi[i] - lo[i])
+        a, b = fast.step(obs), ref.reference_step(obs)
+        scale = max(1.0, float(np.abs(b.qd).max()))
+        np.testing.assert_allclose(a.qd, b.qd, rtol=0, atol=1e-9 * scale)
+        assert a.values == pytest.approx(b.values, rel=1e-9, abs=1e-12)
+        moved += not np.allclose(a.qd, plain.step(obs).qd, rtol=0, atol=1e-9)
+        stopped += a.values["at_limit"] > 0
+    assert (moved >= 20) if avoid else moved == 0
+    assert stopped >= 5
 
 
 def test_fused_step_returns_a_new_array_each_call():
@@ -82,17 +113,23 @@ def test_an_observations_gain_is_the_law_at_that_gain():
             assert law.step(obs).values["gain"] == ref.values["gain"] == 4.0
 
 
-def test_compiled_linear_algebra_matches_lapack():
-    """``kernels``' 6x6 eigenvalues, Cholesky and LU solves against numpy's LAPACK, on matrices
-    with condition numbers up to 1e12 (the eigenvalues to 1e-13 of the largest)."""
+def test_compiled_dls_inverse_and_joint_step_match_numpy():
+    """``kernels.dls_inverse`` (LAPACK through numba) equals ``laws.dls_inverse`` (SVD) on 6x6
+    Jacobians with condition numbers up to 1e6, both sides of ε; ``kernels.joint_step`` of a
+    6 x 7 J is the least-norm J⁺v (= ``laws.joint_velocity``) with cond from JJᵀ."""
     rng = np.random.default_rng(3)
+    k = kernels.JointConsts(np.array([np.full(7, -10.0), np.full(7, 10.0), np.full(7, 1e9)]),
+                            0.05**2, np.array([np.full(7, -10.0), np.full(7, 10.0)]), NONE)
     for _ in range(300):
-        A = rng.normal(size=(6, 6)) * 10.0 ** rng.uniform(-3, 3, 6)
-        S, b, x = A.T @ A, rng.normal(size=6), np.zeros(6)
-        w = np.linalg.eigvalsh(S)
-        lo, hi = kernels.eig_extremes(S)
-        assert abs(lo - w[0]) <= 1e-13 * w[-1] and abs(hi - w[-1]) <= 1e-13 * w[-1]
-        kernels.cholesky_solve(S + np.eye(6), b, x)
-        np.testing.assert_allclose(x, np.linalg.solve(S + np.eye(6), b), rtol=1e-9, atol=1e-12)
-        kernels.lu_solve(A, b, x)
-        np.testing.assert_allclose(A @ x, b, rtol=0, atol=1e-9 * np.abs(A).max() * np.abs(x).max())
+        A = rng.normal(size=(6, 6)) * 10.0 ** rng.uniform(-2, 1, 6)
+        ref = laws.dls_inverse(A, 0.05, 0.1)
+        np.testing.assert_allclose(kernels.dls_inverse(A, 0.05, 0.1), ref, rtol=1e-9,
+                                   atol=1e-9 * np.abs(ref).max())
+        J, v, qd = rng.normal(size=(6, 7)), rng.normal(size=6), np.zeros(7)
+        cond, stopped = kernels.joint_step(J, v, np.zeros(7), k, qd)
+        if cond == 0:  # the damped case, the caller's
+            assert np.linalg.svd(J, compute_uv=False)[-1] < 0.05 * (1 + 1e-9)
+            continue
+        ref_qd, _, ref_cond = laws.joint_velocity(J, v)
+        np.testing.assert_allclose(qd, ref_qd, rtol=1e-9, atol=1e-12)
+        assert stopped == 0 and abs(cond - ref_cond) <= 1e-9 * ref_cond

@@ -437,16 +437,17 @@ class FactoredMLP(MLP):
                 raise ValueError(f"{self.path}: tensor {k} must be {N_INPUTS} finite values")
         self._range()
 
-    def packed(self) -> tuple[np.ndarray, np.ndarray]:
-        """The factors as ``kernels.pack``'s flat array and shapes (weights transposed, for
-        ``kernels._layer``): tensor 0 Ĵ_θ's ``a.W`` on the products it uses, 1 their indices
-        in ``jacobe_features``, 2 ``a.dls``, 3-8 ρ̂'s layers, 9 ``b.L``, 10 (-λ·dt, μ), 11
-        ``b.roll`` (u0, v0, 1), or (0, 0, 0) for none (``roll_canonical``)."""
+    def net(self) -> kernels.Net:
+        """The factors for the compiled steps, by name (``kernels.Net``; weights transposed, for
+        ``kernels._layer``): Ĵ_θ's ``a.W`` on the products it uses and their indices in
+        ``jacobe_features``, ``a.dls``, ρ̂'s layers, ``b.L``, ``b.roll`` as (u0, v0, 1) or
+        zeros for none (``roll_canonical``), -λ·dt and μ (``B_DAMPING``)."""
         t = self.tensors
         roll = np.zeros(3) if self.roll is None else np.append(self.roll, 1.0)
-        return kernels.pack([t["a.W"][:, self.kept].T, self.kept.astype(float), t["a.dls"],
-                             *(w.T if w.ndim == 2 else w for w in self.b_layers), t["b.L"].T,
-                             np.array([-self.lam_dt, B_DAMPING]), roll])
+        W1, b1, W2, b2, W3, b3 = (np.ascontiguousarray(w.T) for w in self.b_layers)
+        return kernels.Net(np.ascontiguousarray(t["a.W"][:, self.kept].T), self.kept,
+                           t["a.dls"].copy(), W1, b1, W2, b2, W3, b3,
+                           np.ascontiguousarray(t["b.L"].T), roll, -self.lam_dt, B_DAMPING)
 
     def depths(self, s: np.ndarray) -> np.ndarray:
         """ρ̂(s): the points' inverse depths (N, or (K, N), 1/m) the network reads in stacked
@@ -510,14 +511,14 @@ class NetworkFeatureMotion:
             raise ValueError(f"NetworkFeatureMotion: needs a factored network, not "
                              f"{mlp.structure!r}")
         self.mlp, self.lam_dt = mlp, mlp.gain * mlp.frame_dt
-        self._net, self._shapes = mlp.packed()
+        self._net = mlp.net()
         self._out = np.empty(N_FEATURES)
 
     def __call__(self, uv: np.ndarray, depth: np.ndarray, q: np.ndarray,
                  dq: np.ndarray) -> np.ndarray | None:
         """δe (2N,) px of ``dq`` at features uv (2xN px) and q (rad); ``depth`` unused."""
-        ok = kernels.factored_motion(contiguous(uv), q, dq, self._net, self._shapes,
-                                     self.lam_dt, self.MIN_RATIO, self._out)
+        ok = kernels.factored_motion(contiguous(uv), q, dq, self._net, self.lam_dt,
+                                     self.MIN_RATIO, self._out)
         return self._out.copy() if ok else None
 
     def reference(self, uv: np.ndarray, depth: np.ndarray, q: np.ndarray,
@@ -575,7 +576,7 @@ class ANNLaw:
             self.feature_motion = None if self.camera is None else \
                 ModelFeatureMotion(self.robot, self.camera)
         if m.structure == "factored":  # the constants of the compiled step
-            self._net, self._shapes = m.packed()
+            self._net = m.net()
             self.camera_jacobian = self._learned_jacobe  # learned, compiled
             self._bounds = np.array([m.mid, m.half])
             self._limits = self.limits.packed
@@ -584,7 +585,7 @@ class ANNLaw:
 
     def _learned_jacobe(self, q: np.ndarray) -> np.ndarray:
         """The factored network's Ĵ_θ(q), 6x6 (``kernels.learned_jacobe``)."""
-        return kernels.learned_jacobe(q, self._net, self._shapes).reshape(6, 6)
+        return kernels.learned_jacobe(q, self._net).reshape(6, 6)
 
     @classmethod
     def load(cls, path: str | Path, robot, camera=None, fallback: Law | None = None,
@@ -603,9 +604,8 @@ class ANNLaw:
         qd = np.empty(6)
         ok, e_norm = kernels.factored_step(
             contiguous(obs.uv), contiguous(obs.uv_star), obs.depth, obs.q, obs.dq_prev,
-            NONE if obs.e_dot is None else obs.e_dot, self._bounds, self._net, self._shapes,
-            lam, lam / m.gain, self._rate, self.refine, lam * m.frame_dt, self._C, J,
-            self._limits, self._x, qd)
+            NONE if obs.e_dot is None else obs.e_dot, self._bounds, self._net, lam, lam / m.gain,
+            self._rate, self.refine, lam * m.frame_dt, self._C, J, self._limits, self._x, qd)
         if not ok:
             return self._outside(self._x, e_norm, obs)
         return LawStep(qd, self.name, {"error_px": e_norm})

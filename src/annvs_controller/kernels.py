@@ -4,10 +4,13 @@
 (``alpha_beta``), and the servo's elementwise helpers (``monomials`` for
 ``laws.InteractionRows``, ``in_image``).
 
-Why: on 6x6 and 16x7 arrays a numpy or LAPACK call costs microseconds of dispatch for well
-under a microsecond of arithmetic, so a numpy step is its calls' overhead (bench/peers.py,
-docs/benchmarks.md). Here the same arithmetic is plain loops (6x6 Cholesky, LU with partial
-pivoting, tridiagonal QL eigenvalues: textbook algorithms, Golub & Van Loan 4.2, 3.4, 8.3),
+Why: on 6x6 and 16x7 arrays a numpy call costs microseconds of dispatch for well under a
+microsecond of arithmetic, so a numpy step is its calls' overhead (bench/peers.py,
+docs/benchmarks.md). Here the arithmetic is loops and the linear algebra numba's
+``np.linalg`` (LAPACK through SciPy: eigvalsh, solve, inv; a hand-written routine costs less
+only by a few tenths of a microsecond a call, docs/benchmarks.md), for a 6 x n Jacobian
+(n ≥ 6 joints), with the constants of a step in named structures (``TwistConsts``,
+``JointConsts``, ``Net``: namedtuples, which numba caches, unlike a jitclass),
 compiled once and cached beside this file (``cache=True``, no fast-math). Each kernel is the
 compiled twin of one readable function, tested equal to it: ``jacobian_step`` of
 ``laws.JacobianLaw.reference_step`` (``tests/test_laws_fast.py``: to 1e-9),
@@ -21,6 +24,7 @@ named functions themselves (pinv, damped least squares). Results come back as re
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -29,7 +33,7 @@ L_COND2 = 1e-6
 """λ_min(LᵀL) / λ_max(LᵀL) above which Eq. 4 is solved by the normal equations (cond(L) < 1e3)."""
 TWIST_OK, TWIST_ILL, JOINT_SINGULAR = 0, 1, 2  # codes of ``jacobian_step``
 NONE = np.zeros(0)
-"""An absent ``e_dot`` or adaptive gain: a kernel's array argument cannot be None."""
+"""An absent ``e_dot``: a kernel's array argument cannot be None."""
 
 
 def contiguous(a: np.ndarray) -> np.ndarray:
@@ -103,104 +107,8 @@ def law_rows(mode: int, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray,
 
 
 @njit(cache=True)
-def _householder(a: np.ndarray, e: np.ndarray, i: int) -> None:
-    """Row i of ``tred2``: the Householder reflection that zeroes a[i, :i-1], accumulated into
-    a, its off-diagonal element into e[i]."""
-    h = scale = 0.0
-    if i > 1:
-        for k in range(i):
-            scale += abs(a[i, k])
-    if i == 1 or scale == 0.0:
-        e[i] = a[i, i - 1]
-        return
-    for k in range(i):
-        a[i, k] /= scale
-        h += a[i, k] * a[i, k]
-    f = a[i, i - 1]
-    g = -math.sqrt(h) if f >= 0.0 else math.sqrt(h)
-    e[i] = scale * g
-    h -= f * g
-    a[i, i - 1] = f - g
-    f = 0.0
-    for j in range(i):
-        g = 0.0
-        for k in range(j + 1):
-            g += a[j, k] * a[i, k]
-        for k in range(j + 1, i):
-            g += a[k, j] * a[i, k]
-        e[j] = g / h
-        f += e[j] * a[i, j]
-    hh = f / (h + h)
-    for j in range(i):
-        f = a[i, j]
-        g = e[j] - hh * f
-        e[j] = g
-        for k in range(j + 1):
-            a[j, k] -= f * e[k] + g * a[i, k]
-
-
-@njit(cache=True)
-def _ql_step(d: np.ndarray, e: np.ndarray, l: int, m: int) -> None:  # noqa: E741 (the book's)
-    """One implicit QL step with a Wilkinson shift on the block l..m of the tridiagonal
-    matrix (diagonal d, off-diagonal e; ``tqli``'s inner sweep)."""
-    g = (d[l + 1] - d[l]) / (2.0 * e[l])
-    r = math.hypot(g, 1.0)
-    g = d[m] - d[l] + e[l] / (g + (r if g >= 0.0 else -r))
-    s = c = 1.0
-    p = 0.0
-    for i in range(m - 1, l - 1, -1):
-        f, b = s * e[i], c * e[i]
-        r = math.hypot(f, g)
-        e[i + 1] = r
-        if r == 0.0:  # recover from underflow
-            d[i + 1] -= p
-            e[m] = 0.0
-            return
-        s, c = f / r, g / r
-        g = d[i + 1] - p
-        r = (d[i] - g) * s + 2.0 * c * b
-        p = s * r
-        d[i + 1] = g + p
-        g = c * r - b
-    d[l] -= p
-    e[l] = g
-    e[m] = 0.0
-
-
-@njit(cache=True)
-def eig_extremes(S: np.ndarray) -> tuple[float, float]:
-    """(λ_min, λ_max) of a symmetric n x n matrix (on a copy): Householder reduction to
-    tridiagonal form, then the implicit QL algorithm (Numerical Recipes' ``tred2`` and ``tqli``
-    without eigenvectors, the method of LAPACK's dsterf): backward stable, every eigenvalue
-    within a few ε‖S‖."""
-    a = S.copy()
-    n = a.shape[0]
-    d, e = np.empty(n), np.empty(n)
-    for i in range(n - 1, 0, -1):  # tred2
-        _householder(a, e, i)
-    for i in range(n):
-        d[i] = a[i, i]
-    for i in range(1, n):  # tqli
-        e[i - 1] = e[i]
-    e[n - 1] = 0.0
-    eps = np.finfo(np.float64).eps
-    for l in range(n):  # noqa: E741 (the book's name)
-        for _iteration in range(60):
-            m = l
-            while m < n - 1 and abs(e[m]) > eps * (abs(d[m]) + abs(d[m + 1])):
-                m += 1
-            if m == l:
-                break
-            _ql_step(d, e, l, m)
-    lo = hi = d[0]
-    for i in range(1, n):
-        lo, hi = min(lo, d[i]), max(hi, d[i])
-    return lo, hi
-
-
-@njit(cache=True)
 def gram(J: np.ndarray) -> np.ndarray:
-    """JᵀJ (n x n) of J (m x n)."""
+    """JᵀJ (n x n) of J (m x n); J·Jᵀ is ``gram(J.T)``."""
     n = J.shape[1]
     G = np.empty((n, n))
     for i in range(n):
@@ -210,100 +118,6 @@ def gram(J: np.ndarray) -> np.ndarray:
                 s += J[k, i] * J[k, j]
             G[i, j] = G[j, i] = s
     return G
-
-
-@njit(cache=True, error_model="numpy")
-def cholesky(S: np.ndarray, shift: float, R: np.ndarray) -> bool:
-    """The Cholesky factor R (upper, n x n, zeros below) of S - shift·I, S symmetric: RᵀR;
-    returns whether every pivot was > 0 (S - shift·I positive definite; NaN: False). A pivot
-    <= 0 leaves NaN or inf in R (numpy's error model: no exception)."""
-    n = S.shape[0]
-    definite = True
-    for j in range(n):
-        d = S[j, j] - shift
-        for k in range(j):
-            d -= R[k, j] * R[k, j]
-        definite = definite and d > 0.0
-        R[j, j] = math.sqrt(d)
-        for i in range(j + 1, n):
-            s = S[j, i]
-            for k in range(j):
-                s -= R[k, j] * R[k, i]
-            R[j, i] = s / R[j, j]
-    return definite
-
-
-@njit(cache=True)
-def cholesky_columns(R: np.ndarray, X: np.ndarray) -> None:
-    """X = (RᵀR)⁻¹X in place for every column of X (n x m), R ``cholesky``'s factor: RᵀY = X,
-    then RX = Y, row by row (the inner loops run along the columns)."""
-    n, m = X.shape
-    for i in range(n):
-        for k in range(i):
-            f = R[k, i]
-            for j in range(m):
-                X[i, j] -= f * X[k, j]
-        for j in range(m):
-            X[i, j] /= R[i, i]
-    for i in range(n - 1, -1, -1):
-        for k in range(i + 1, n):
-            f = R[i, k]
-            for j in range(m):
-                X[i, j] -= f * X[k, j]
-        for j in range(m):
-            X[i, j] /= R[i, i]
-
-
-@njit(cache=True)
-def cholesky_solve(S: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
-    """x = S⁻¹b for a symmetric positive definite S (n x n) by Cholesky S = RᵀR."""
-    n = S.shape[0]
-    R = np.zeros((n, n))
-    cholesky(S, 0.0, R)
-    x[:] = b
-    cholesky_columns(R, x.reshape(n, 1))
-
-
-@njit(cache=True)
-def _pivot_row(a: np.ndarray, j: int) -> int:
-    """Partial pivoting at column j: the row p >= j of the largest |a[p, j]| (the first of
-    equals)."""
-    p = j
-    for i in range(j + 1, a.shape[0]):
-        if abs(a[i, j]) > abs(a[p, j]):
-            p = i
-    return p
-
-
-@njit(cache=True)
-def _pivot(a: np.ndarray, x: np.ndarray, j: int) -> None:
-    """Partial pivoting at column j: the ``_pivot_row`` swapped into row j of a and x."""
-    p = _pivot_row(a, j)
-    if p != j:
-        for k in range(a.shape[0]):
-            a[j, k], a[p, k] = a[p, k], a[j, k]
-        x[j], x[p] = x[p], x[j]
-
-
-@njit(cache=True)
-def lu_solve(M: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
-    """x = M⁻¹b (n x n) by Gaussian elimination with partial pivoting (LAPACK's dgesv)."""
-    n = M.shape[0]
-    a = M.copy()
-    for i in range(n):
-        x[i] = b[i]
-    for j in range(n):
-        _pivot(a, x, j)
-        for i in range(j + 1, n):
-            f = a[i, j] / a[j, j]
-            for k in range(j + 1, n):
-                a[i, k] -= f * a[j, k]
-            x[i] -= f * x[j]
-    for i in range(n - 1, -1, -1):
-        s = x[i]
-        for k in range(i + 1, n):
-            s -= a[i, k] * x[k]
-        x[i] = s / a[i, i]
 
 
 @njit(cache=True)
@@ -318,33 +132,93 @@ def adaptive_gain(e_norm: float, lam0: float, lam_inf: float, slope0: float) -> 
 
 
 @njit(cache=True)
-def limit_and_saturate(q: np.ndarray, qd: np.ndarray, limits: np.ndarray) -> None:
+def limit_and_saturate(q: np.ndarray, qd: np.ndarray, limits: np.ndarray) -> int:
     """``limits.JointLimits.apply`` on qd in place, ``limits`` its ``packed`` rows (lo, hi,
     q̇max): joints below lo moving down or above hi moving up stop, then the vector is scaled
-    to |q̇_i| ≤ q̇max_i."""
+    to |q̇_i| ≤ q̇max_i; returns how many joints stopped (``JointLimits.stopped``)."""
     lo, hi, qd_max = limits[0], limits[1], limits[2]
-    ratio = 0.0
+    ratio, stopped = 0.0, 0
     for i in range(qd.shape[0]):
         if (q[i] < lo[i] and qd[i] < 0.0) or (q[i] > hi[i] and qd[i] > 0.0):
             qd[i] = 0.0
+            stopped += 1
         ratio = max(ratio, abs(qd[i]) / qd_max[i])
     if ratio > 1.0:
         for i in range(qd.shape[0]):
             qd[i] = qd[i] / ratio
+    return stopped
+
+
+class JointConsts(NamedTuple):
+    """The joint side of a compiled step, fixed for a law: ``limits`` (3 x n,
+    ``JointLimits.packed``), ``eps2`` (ε², rad²: below it σ_min(J)² is the damped case),
+    ``qlim`` (2 x n, rad, the arm's limits) and ``avoidance`` ((ρ, ρ1, λ_tune) of
+    ``limits.joint_limit_avoidance``, or empty: none)."""
+
+    limits: np.ndarray
+    eps2: float
+    qlim: np.ndarray
+    avoidance: np.ndarray
 
 
 @njit(cache=True)
-def joint_step(J: np.ndarray, v_c: np.ndarray, q: np.ndarray, limits: np.ndarray, eps2: float,
-               qd: np.ndarray) -> float:
-    """Eq. 12's outer part, q̇ = J⁻¹v_c (J the 6x6 camera-frame Jacobian, rows [v; ω]) into
-    ``qd``, then ``limit_and_saturate``; returns cond(J), or 0.0 (nothing written) where
-    σ_min(J)² < eps2 (``laws.dls_solve``'s case)."""
-    w_lo, w_hi = eig_extremes(gram(J))
-    if not w_lo >= eps2:
-        return 0.0
-    lu_solve(J, v_c, qd)
-    limit_and_saturate(q, qd, limits)
-    return math.sqrt(w_hi / w_lo)
+def _sigmoid(x: float) -> float:
+    """ViSP's activation 1/(1 + exp(-12x + 6)) of x in [0, 1]."""
+    return 1.0 / (1.0 + math.exp(-12.0 * x + 6.0))
+
+
+@njit(cache=True)
+def joint_limit_avoidance(J: np.ndarray, S: np.ndarray, q: np.ndarray, qd: np.ndarray,
+                          qlim: np.ndarray, rho: float, rho1: float, lam_tune: float
+                          ) -> np.ndarray:
+    """``limits.joint_limit_avoidance``'s compiled twin, its null-space projector
+    P = I - Jᵀ(JJᵀ)⁻¹J from ``S`` = JJᵀ (6x6) by a solve."""
+    n = J.shape[1]
+    P = np.eye(n) - J.T @ np.linalg.solve(S, J)
+    q2 = np.zeros(n)
+    for i in range(n):
+        span = qlim[1, i] - qlim[0, i]
+        l0_lo, l0_hi = qlim[0, i] + rho * span, qlim[1, i] - rho * span
+        l1_lo, l1_hi = l0_lo - rho * rho1 * span, l0_hi + rho * rho1 * span
+        if l0_lo <= q[i] <= l0_hi:
+            continue
+        g = -1.0 if q[i] < l0_lo else 1.0
+        if not abs(qd[i]) < abs(P[i, i]):  # b = |q̇_i|/|P_ii| < 1
+            continue
+        b = abs(qd[i]) / abs(P[i, i])
+        if q[i] < l1_lo or q[i] > l1_hi:
+            w = 1.0
+        elif q[i] > l0_hi:
+            w = _sigmoid((q[i] - l0_hi) / (l1_hi - l0_hi))
+        else:
+            w = _sigmoid((q[i] - l0_lo) / (l1_lo - l0_lo))
+        for k in range(n):
+            q2[k] -= w * (1.0 + lam_tune) * b * g * P[k, i]
+    return q2
+
+
+@njit(cache=True)
+def joint_step(J: np.ndarray, v_c: np.ndarray, q: np.ndarray, k: JointConsts,
+               qd: np.ndarray) -> tuple[float, int]:
+    """Eq. 12's outer part, q̇ = J⁺v_c (J the 6 x n camera-frame Jacobian, rows [v; ω], n ≥ 6:
+    J⁻¹ for 6 joints, Jᵀ(JJᵀ)⁻¹ the least-norm solution for more, plus the joint-limit task in
+    J's null space where ``k.avoidance`` asks) into ``qd``, then ``limit_and_saturate``;
+    returns (cond(J), the joints stopped at a limit), or (0.0, 0) (nothing written) where
+    σ_min(J)² < eps2 (``laws.dls_solve``'s case). cond from the eigenvalues of JJᵀ (6x6, full
+    rank for any n: JᵀJ is singular for 7)."""
+    S = gram(J.T)
+    w = np.linalg.eigvalsh(S)
+    if not w[0] >= k.eps2:
+        return 0.0, 0
+    if J.shape[1] == 6:
+        qd[:] = np.linalg.solve(J, v_c)
+    else:
+        qd[:] = J.T @ np.linalg.solve(S, v_c)
+        if k.avoidance.size:
+            a = k.avoidance
+            qd += joint_limit_avoidance(J, S, q, qd, k.qlim, a[0], a[1], a[2])
+    stopped = limit_and_saturate(q, qd, k.limits)
+    return math.sqrt(w[-1] / w[0]), stopped
 
 
 @njit(cache=True)
@@ -364,41 +238,49 @@ def normal_equations(Le: np.ndarray, G: np.ndarray, b: np.ndarray) -> float:
     return math.sqrt(ee)
 
 
+class TwistConsts(NamedTuple):
+    """The image side of ``jacobian_step``, fixed for a law: ``mode`` (``law_rows``), ``C``
+    (14x14, ``laws.rows_map``) and ``adaptive`` ((λ0, λ∞, λ'0), or empty: a constant gain)."""
+
+    mode: int
+    C: np.ndarray
+    adaptive: np.ndarray
+
+
 @njit(cache=True)
-def jacobian_step(mode: int, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray,
-                  depth_star: np.ndarray, C: np.ndarray, e_dot: np.ndarray, lam: float,
-                  adaptive: np.ndarray, J: np.ndarray, q: np.ndarray, limits: np.ndarray,
-                  eps2: float, qd: np.ndarray, v_c: np.ndarray) -> tuple[int, float, float, float]:
+def jacobian_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray,
+                  depth_star: np.ndarray, e_dot: np.ndarray, lam: float, adaptive: bool,
+                  J: np.ndarray, q: np.ndarray, t: TwistConsts, k: JointConsts,
+                  qd: np.ndarray, v_c: np.ndarray) -> tuple[int, float, float, float, int]:
     """Eq. 12 with Eq. 4 and Eq. 14 (``laws.JacobianLaw.step``): [L | e] (``law_rows``), then
     v_c = -(LᵀL)⁻¹Lᵀ(λe + ∂ê/∂t) (``e_dot``, px/s, empty for none) by the normal equations
-    into ``v_c`` (camera frame, m/s and rad/s) and q̇ = J⁻¹v_c (``joint_step``) into ``qd``
+    into ``v_c`` (camera frame, m/s and rad/s) and q̇ = J⁺v_c (``joint_step``) into ``qd``
     (rad/s).
 
-    λ is ``lam``, or ViSP's adaptive gain of ‖e‖ when ``adaptive`` = (λ0, λ∞, λ'0) is given.
-    Returns (code, ‖e‖ px, λ, cond(J)): ``TWIST_OK`` (all written), ``TWIST_ILL`` (cond(L) >
-    1e3: nothing written; Eq. 4 is the caller's, by ``ibvs_velocity``) or ``JOINT_SINGULAR``
-    (σ_min(J)² < eps2: q̇ not written, cond 0; the caller's, by ``dls_solve``).
+    λ is ``lam``, or ViSP's adaptive gain of ‖e‖ with ``adaptive`` (``t.adaptive``). Returns
+    (code, ‖e‖ px, λ, cond(J), joints stopped at a limit): ``TWIST_OK`` (all written),
+    ``TWIST_ILL`` (cond(L) > 1e3: nothing written; Eq. 4 is the caller's, by
+    ``ibvs_velocity``) or ``JOINT_SINGULAR`` (σ_min(J)² < eps2: q̇ not written, cond 0; the
+    caller's, by ``dls_solve``).
     """
     Le = np.empty((2 * uv.shape[1], 7))
-    law_rows(mode, uv, uv_star, depth, depth_star, C, Le)
+    law_rows(t.mode, uv, uv_star, depth, depth_star, t.C, Le)
     G, b = np.zeros((6, 6)), np.zeros(6)
     e_norm = normal_equations(Le, G, b)
-    if adaptive.size == 3:
-        lam = adaptive_gain(e_norm, adaptive[0], adaptive[1], adaptive[2])
-    w_lo, w_hi = eig_extremes(G)
-    if not w_lo > L_COND2 * w_hi:
-        return TWIST_ILL, e_norm, lam, 0.0
+    if adaptive:
+        lam = adaptive_gain(e_norm, t.adaptive[0], t.adaptive[1], t.adaptive[2])
+    w = np.linalg.eigvalsh(G)
+    if not w[0] > L_COND2 * w[-1]:
+        return TWIST_ILL, e_norm, lam, 0.0, 0
     for i in range(6):
         b[i] *= lam
     if e_dot.size:
         for r in range(Le.shape[0]):
             for i in range(6):
                 b[i] += Le[r, i] * e_dot[r]
-    cholesky_solve(G, b, v_c)
-    for i in range(6):
-        v_c[i] = -v_c[i]
-    cond = joint_step(J, v_c, q, limits, eps2, qd)
-    return (TWIST_OK if cond > 0 else JOINT_SINGULAR), e_norm, lam, cond
+    v_c[:] = -np.linalg.solve(G, b)
+    cond, stopped = joint_step(J, v_c, q, k, qd)
+    return (TWIST_OK if cond > 0 else JOINT_SINGULAR), e_norm, lam, cond, stopped
 
 
 @njit(cache=True)
@@ -473,36 +355,40 @@ def matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
     return y
 
 
-def pack(layers: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Tensors (2-D weights stored (inputs, outputs), 1-D biases) as one flat array and their
-    shapes (k x 2, 0 columns for a vector), for ``mlp``: one argument instead of many (a
-    kernel's call costs ~0.2 µs per argument)."""
-    shapes = np.array([(w.shape[0], w.shape[1] if w.ndim == 2 else 0) for w in layers])
-    return np.concatenate([w.ravel() for w in layers]), shapes
+class Net(NamedTuple):
+    """The ``factored`` network's tensors for the compiled steps (``ann.MLP.net``), weights
+    stored (inputs, outputs) for ``_layer``: Ĵ_θ's ``jacobe_w`` (products x 36, row-major 6x6)
+    on the ``jacobe_features`` at ``kept``, its damping ``dls`` (ε, λ_max), ρ̂'s MLP (``W1`` ...
+    ``b3``), ``interaction_w`` (9 x 12, ``b.L``: Eq. 14's features to L̂), ``roll`` (u0, v0,
+    1, or zeros: no roll, ``roll_canonical``), ``lam_dt`` (-λ·dt) and ``mu`` (L̂ᵀL̂'s damping
+    μ)."""
+
+    jacobe_w: np.ndarray
+    kept: np.ndarray
+    dls: np.ndarray
+    W1: np.ndarray
+    b1: np.ndarray
+    W2: np.ndarray
+    b2: np.ndarray
+    W3: np.ndarray
+    b3: np.ndarray
+    interaction_w: np.ndarray
+    roll: np.ndarray
+    lam_dt: float
+    mu: float
 
 
 @njit(cache=True)
-def _tensor(flat: np.ndarray, shapes: np.ndarray, k: int) -> np.ndarray:
-    """Tensor k of ``pack``'s flat array (a view)."""
-    start = 0
-    for i in range(k):
-        start += shapes[i, 0] * max(shapes[i, 1], 1)
-    r, c = shapes[k, 0], shapes[k, 1]
-    return flat[start:start + r * max(c, 1)].reshape(r, max(c, 1))
-
-
-@njit(cache=True)
-def mlp(flat: np.ndarray, shapes: np.ndarray, k: int, x: np.ndarray, y: np.ndarray) -> None:
-    """y = W3ᵀ·tanh(W2ᵀ·tanh(W1ᵀ·x + b1) + b2) + b3 with (W1, b1, W2, b2, W3, b3) the tensors
-    k..k+5 of ``pack``: the four layers of Eq. 15 (``ann.MLP.factor``)."""
-    h1 = _tensor(flat, shapes, k + 1)[:, 0].copy()
-    h2 = _tensor(flat, shapes, k + 3)[:, 0].copy()
-    _layer(_tensor(flat, shapes, k), x, h1)
+def mlp(net: Net, x: np.ndarray, y: np.ndarray) -> None:
+    """y = W3ᵀ·tanh(W2ᵀ·tanh(W1ᵀ·x + b1) + b2) + b3: the four layers of Eq. 15
+    (``ann.MLP.factor``), ρ̂ of ``net``."""
+    h1, h2 = net.b1.copy(), net.b2.copy()
+    _layer(net.W1, x, h1)
     tanh(h1)
-    _layer(_tensor(flat, shapes, k + 2), h1, h2)
+    _layer(net.W2, h1, h2)
     tanh(h2)
-    y[:] = _tensor(flat, shapes, k + 5)[:, 0]
-    _layer(_tensor(flat, shapes, k + 4), h2, y)
+    y[:] = net.b3
+    _layer(net.W3, h2, y)
 
 
 @njit(cache=True)
@@ -522,48 +408,15 @@ def jacobe_features(q: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def lu_inverse(M: np.ndarray) -> np.ndarray:
-    """M⁻¹ (n x n) by one Gaussian elimination with partial pivoting of [M | I] (``lu_solve``'s,
-    all columns at once), then back substitution."""
-    n = M.shape[0]
-    a, X = M.copy(), np.eye(n)
-    for j in range(n):
-        p = _pivot_row(a, j)
-        if p != j:
-            for k in range(n):
-                a[j, k], a[p, k] = a[p, k], a[j, k]
-                X[j, k], X[p, k] = X[p, k], X[j, k]
-        for i in range(j + 1, n):
-            f = a[i, j] / a[j, j]
-            for k in range(j + 1, n):
-                a[i, k] -= f * a[j, k]
-            for k in range(n):
-                X[i, k] -= f * X[j, k]
-    for i in range(n - 1, -1, -1):
-        for c in range(n):
-            acc = X[i, c]
-            for k in range(i + 1, n):
-                acc -= a[i, k] * X[k, c]
-            X[i, c] = acc / a[i, i]
-    return X
-
-
-@njit(cache=True)
 def dls_inverse(J: np.ndarray, eps: float, lam_max: float) -> np.ndarray:
-    """``laws.dls_inverse`` of a square J: ``lu_inverse`` where σ_min(J) > ε (JᵀJ - ε²I has a
-    ``cholesky`` factor: a tenth of ``eig_extremes``'s cost), else (JᵀJ + λ²I)⁻¹Jᵀ
-    (= V·diag(σ/(σ² + λ²))·Uᵀ), λ from σ_min² = JᵀJ's smallest ``eig_extremes``, by
-    ``cholesky`` and ``cholesky_columns``."""
-    n = J.shape[0]
+    """``laws.dls_inverse`` of a square J: J⁻¹ where σ_min(J) ≥ ε, else (JᵀJ + λ²I)⁻¹Jᵀ
+    (= V·diag(σ/(σ² + λ²))·Uᵀ), λ from σ_min² = JᵀJ's smallest eigenvalue."""
     G = gram(J)
-    if cholesky(G, eps * eps, np.zeros((n, n))):
-        return lu_inverse(J)
-    w_lo, _ = eig_extremes(G)
+    w_lo = np.linalg.eigvalsh(G)[0]
+    if w_lo >= eps * eps:
+        return np.linalg.inv(J)
     lam2 = (1.0 - max(w_lo, 0.0) / (eps * eps)) * lam_max * lam_max
-    R, A = np.zeros((n, n)), J.T.copy()
-    cholesky(G, -lam2, R)
-    cholesky_columns(R, A)
-    return A
+    return np.linalg.solve(G + lam2 * np.eye(J.shape[0]), J.T)
 
 
 @njit(cache=True)
@@ -587,11 +440,11 @@ def interaction(s: np.ndarray, rho: np.ndarray, W: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def roll_canonical(s: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """``ann.roll_canonical`` of the stacked features s (2N, px) about ``axis`` (3 x 1: u0, v0,
-    and 1, or 0 for s as it is), into a new array."""
+    """``ann.roll_canonical`` of the stacked features s (2N, px) about ``axis`` (3,: u0, v0, and 1,
+    or 0 for s as it is), into a new array."""
     out = s.copy()
     n = s.shape[0] // 2
-    if axis[2, 0] == 0.0:
+    if axis[2] == 0.0:
         return out
     cu, cv = 0.0, 0.0
     for i in range(n):
@@ -601,7 +454,7 @@ def roll_canonical(s: np.ndarray, axis: np.ndarray) -> np.ndarray:
     r = math.sqrt(du * du + dv * dv)
     if not r > 0.0:
         return out
-    c, sn, u0, v0 = du / r, dv / r, axis[0, 0], axis[1, 0]
+    c, sn, u0, v0 = du / r, dv / r, axis[0], axis[1]
     for i in range(n):
         u, v = s[2 * i] - u0, s[2 * i + 1] - v0
         out[2 * i] = (c * u + sn * v) + u0
@@ -610,16 +463,15 @@ def roll_canonical(s: np.ndarray, axis: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def learned_jacobe(q: np.ndarray, net: np.ndarray, shapes: np.ndarray) -> np.ndarray:
+def learned_jacobe(q: np.ndarray, net: Net) -> np.ndarray:
     """The ``factored`` network's learned camera-frame Jacobian Ĵ_θ(q) (36,, row-major 6x6):
-    tensor 0 of ``net`` over the ``jacobe_features`` indexed by tensor 1
-    (``ann.FactoredMLP.jacobe``)."""
-    f, kept = jacobe_features(q), _tensor(net, shapes, 1)
-    g = np.empty(kept.shape[0])
+    ``net.jacobe_w`` over the ``jacobe_features`` at ``net.kept`` (``ann.FactoredMLP.jacobe``)."""
+    f = jacobe_features(q)
+    g = np.empty(net.kept.shape[0])
     for i in range(g.shape[0]):
-        g[i] = f[int(kept[i, 0])]
+        g[i] = f[net.kept[i]]
     J = np.zeros(36)
-    _layer(_tensor(net, shapes, 0), g, J)
+    _layer(net.jacobe_w, g, J)
     return J
 
 
@@ -627,56 +479,48 @@ def learned_jacobe(q: np.ndarray, net: np.ndarray, shapes: np.ndarray) -> np.nda
 def scaled_condition(J: np.ndarray, length: float) -> float:
     """``singularity.scaled_jacobian_condition``'s compiled twin: σ_max/σ_min of
     diag(I3/``length``, I3)·J (6 x n, n ≥ 6) as √(λ_max/λ_min) of its 6x6 Gram matrix
-    J_s·J_sᵀ (full rank for any n ≥ 6 joints: JᵀJ is singular for n = 7), by ``eig_extremes``;
-    NaN for a non-finite J, inf where λ_min is not above its rounding (6ε·λ_max: a condition
-    number beyond ~10⁷, far past any threshold)."""
+    J_s·J_sᵀ (full rank for any n ≥ 6 joints: JᵀJ is singular for n = 7); NaN for a non-finite
+    J, inf where λ_min is not above its rounding (6ε·λ_max: a condition number beyond ~10⁷, far
+    past any threshold)."""
     Js = J.copy()
     for i in range(3):
         for j in range(J.shape[1]):
             Js[i, j] /= length
     if not np.isfinite(Js).all():
         return np.nan
-    lo, hi = eig_extremes(gram(Js.T))
+    w = np.linalg.eigvalsh(gram(Js.T))
+    lo, hi = w[0], w[-1]
     if not hi > 0.0 or lo <= 6.0 * np.finfo(np.float64).eps * hi:
         return np.inf
     return math.sqrt(hi / lo)
 
 
 @njit(cache=True)
-def factors(q: np.ndarray, s: np.ndarray, net: np.ndarray,
-            shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The ``factored`` network's A(q) = Ĵ_θ(q)⁻¹ (6x6: ``dls_inverse`` of the learned Jacobian,
-    tensor 0 of ``net`` over the ``jacobe_features`` indexed by tensor 1, damping (ε, λ_max)
-    tensor 2) and B(s) = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ (6 x 2N, of the stacked features s, px: ρ̂ the
-    MLP of tensors 3-8 at the features ``roll_canonical`` by tensor 11, L̂ its ``interaction``
-    by tensor 9, (-λ·dt, μ) tensor 10, one ``cholesky`` and ``cholesky_columns``), ``shapes``
-    (``mlp``): ``ann.MLP.factors_at``."""
-    J, rho = learned_jacobe(q, net, shapes), np.empty(s.shape[0] // 2)
-    dls = _tensor(net, shapes, 2)
-    mlp(net, shapes, 3, roll_canonical(s, _tensor(net, shapes, 11)), rho)
-    L = interaction(s, rho, _tensor(net, shapes, 9))
-    c = _tensor(net, shapes, 10)
-    R, B = np.zeros((6, 6)), L.T.copy()
-    cholesky(gram(L), -c[1, 0], R)  # L̂ᵀL̂ + μI
-    cholesky_columns(R, B)
-    for i in range(6):
-        for j in range(s.shape[0]):
-            B[i, j] *= c[0, 0]
-    return dls_inverse(J.reshape(6, 6), dls[0, 0], dls[1, 0]), B
+def factors(q: np.ndarray, s: np.ndarray, net: Net) -> tuple[np.ndarray, np.ndarray]:
+    """The ``factored`` network's A(q) = Ĵ_θ(q)⁻¹ (6x6: ``dls_inverse`` of ``learned_jacobe``,
+    damping ``net.dls``) and B(s) = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ (6 x 2N, of the stacked features s,
+    px: ρ̂ the ``mlp`` at the features ``roll_canonical`` by ``net.roll``, L̂ its
+    ``interaction`` by ``net.interaction_w``, one solve): ``ann.MLP.factors_at``."""
+    J, rho = learned_jacobe(q, net), np.empty(s.shape[0] // 2)
+    mlp(net, roll_canonical(s, net.roll), rho)
+    L = interaction(s, rho, net.interaction_w)
+    B = np.linalg.solve(gram(L) + net.mu * np.eye(6), L.T)
+    B *= net.lam_dt
+    return dls_inverse(J.reshape(6, 6), net.dls[0], net.dls[1]), B
 
 
 @njit(cache=True)
 def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.ndarray,
-                  dq_prev: np.ndarray, e_dot: np.ndarray, bounds: np.ndarray, net: np.ndarray,
-                  shapes: np.ndarray, lam: float, g: float, rate: float, refine: int,
-                  lam_dt: float, C: np.ndarray, J: np.ndarray, limits: np.ndarray,
-                  x: np.ndarray, qd: np.ndarray) -> tuple[bool, float]:
+                  dq_prev: np.ndarray, e_dot: np.ndarray, bounds: np.ndarray, net: Net,
+                  lam: float, g: float, rate: float, refine: int, lam_dt: float, C: np.ndarray,
+                  J: np.ndarray, limits: np.ndarray, x: np.ndarray,
+                  qd: np.ndarray) -> tuple[bool, float]:
     """Eq. 15 with the ``factored`` network (``ann.ANNLaw.step``): q̇ (rad/s) into ``qd``;
     returns (whether every input lies in ``bounds``, ‖e‖ px). An input is out of bounds
     (``ann.MLP.outside``, q̇ not written) unless |x - mid| <= half, ``bounds`` = (mid, half).
 
     x (60,) = [s, s - s*, q, Δq_{k-1}, ∂ê/∂t] (``ann.pattern_input``; ``e_dot`` empty for zeros),
-    Δq = g·A(q)·B(s)·z with z = e + ∂ê/∂t/λ (the factors A and B of ``net``, ``shapes``:
+    Δq = g·A(q)·B(s)·z with z = e + ∂ê/∂t/λ (the factors A and B of ``net``:
     ``factors``),
     then ``refine`` corrections Δq += g·A·B·(z + L·J·Δq/(λ·dt)) (``ann.model_residual``; L from
     ``rows`` at the features and ``depth``, J the camera-frame Jacobian), q̇ = Δq·``rate``,
@@ -701,7 +545,7 @@ def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.
     for i in range(x.shape[0]):
         if not abs(x[i] - bounds[0, i]) <= bounds[1, i]:  # NaN: outside
             return False, e_norm
-    A, B = factors(q, x[:nf], net, shapes)
+    A, B = factors(q, x[:nf], net)
     z = x[nf:2 * nf] + x[2 * nf + 12:] / lam
     dq = matvec(A, matvec(B, z))
     if g != 1.0:
@@ -720,30 +564,30 @@ def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.
 
 
 @njit(cache=True)
-def factored_motion(uv: np.ndarray, q: np.ndarray, dq: np.ndarray, net: np.ndarray,
-                    shapes: np.ndarray, lam_dt: float, min_ratio: float,
-                    out: np.ndarray) -> bool:
+def factored_motion(uv: np.ndarray, q: np.ndarray, dq: np.ndarray, net: Net, lam_dt: float,
+                    min_ratio: float, out: np.ndarray) -> bool:
     """Eq. 2 as the ``factored`` network models it (``ann.NetworkFeatureMotion.reference``):
     δe = -λ·dt·M⁺·δq into ``out`` (2N, px) for the joint change ``dq`` (6, rad), M = A(q)·B(s)
-    (6 x 2N, the factors of ``net``, ``shapes`` as in ``factored_step``) and M⁺ = Mᵀ(MMᵀ)⁻¹
-    by a Cholesky solve; False (``out`` not written) where MMᵀ's eigenvalues lie further apart
+    (6 x 2N, the factors of ``net`` as in ``factored_step``) and M⁺ = Mᵀ(MMᵀ)⁻¹ by a
+    solve; False (``out`` not written) where MMᵀ's eigenvalues lie further apart
     than 1/``min_ratio``, or are not finite."""
     nf = 2 * uv.shape[1]
     s = np.empty(nf)
     for i in range(uv.shape[1]):
         s[2 * i], s[2 * i + 1] = uv[0, i], uv[1, i]
-    A, B = factors(q, s, net, shapes)
+    A, B = factors(q, s, net)
     M = np.zeros((6, nf))
     for i in range(6):
         for k in range(6):
             for j in range(nf):
                 M[i, j] += A[i, k] * B[k, j]
     S = gram(M.T)  # M·Mᵀ
-    lo, hi = eig_extremes(S)
-    if not lo > min_ratio * hi:  # NaN: False
+    if not np.isfinite(S).all():
         return False
-    y = np.empty(6)
-    cholesky_solve(S, dq, y)
+    w = np.linalg.eigvalsh(S)
+    if not w[0] > min_ratio * w[-1]:
+        return False
+    y = np.linalg.solve(S, dq)
     for j in range(nf):
         acc = 0.0
         for i in range(6):

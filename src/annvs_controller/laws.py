@@ -17,7 +17,7 @@ import numpy as np
 
 from annvs_controller import kernels
 from annvs_controller.kernels import NONE, adaptive_gain, contiguous
-from annvs_controller.limits import JointLimits
+from annvs_controller.limits import JointLimits, joint_limit_avoidance
 from annvs_controller.tracking import own_motion_change
 from annvs_msgs_py.defaults import GAIN, INTERACTION, JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.status import StatusCode
@@ -34,15 +34,15 @@ class Observation:
     uv_star: np.ndarray  # 2xN desired features, pixels
     depth: np.ndarray  # N current point depths, metres (camera frame Z)
     depth_star: np.ndarray  # N desired point depths, metres
-    q: np.ndarray  # (6,) joint positions, rad
-    dq_prev: np.ndarray  # (6,) previous joint change Δq_{k-1} = q_k - q_{k-1}, rad
+    q: np.ndarray  # (n,) joint positions, rad
+    dq_prev: np.ndarray  # (n,) previous joint change Δq_{k-1} = q_k - q_{k-1}, rad
     dt: float  # visual sample period, s
     e_dot: np.ndarray | None = None  # (2N,) target-motion term ∂ê/∂t (+ integral), px/s
     gain: float | None = None  # λ (1/s) for this step instead of the law's own (tracking_gain)
 
 
 class LawStep(NamedTuple):
-    """What a law returns for one observation: the joint velocity ``qd`` (6,) rad/s, ``code``
+    """What a law returns for one observation: the joint velocity ``qd`` (n,) rad/s, ``code``
     (``SERVOING``, or ``LAW_REFUSED`` with ``reason`` when it refuses its inputs: the servo then
     holds), ``source`` (the law that computed ``qd``: its own name, or "fallback") and the
     numbers it reports on the status (``values``: error_px, and e.g. gain, cond, damping).
@@ -59,11 +59,11 @@ class LawStep(NamedTuple):
 class Law(Protocol):
     """A visual servoing law: the controller node does not know which one it runs.
     ``feature_motion(uv, depth, q, dq)`` is the law's own model of Eq. 2 over one frame, the
-    feature change δe (2N, px) that a joint change dq (6, rad) makes about that state (the
+    feature change δe (2N, px) that a joint change dq (n, rad) makes about that state (the
     servo passes the mean of the two frames' features, depths and joint positions), or None
     where it has none: the servo's target-motion estimate (``tracking``) subtracts it. A law
     without it (or None) has no such model: the servo's estimate of ∂e/∂t then stays zero.
-    ``camera_jacobian(q)`` is its model of the camera Jacobian J_c (6x6, camera frame), which the
+    ``camera_jacobian(q)`` is its model of the camera Jacobian J_c (6 x n, camera frame), which the
     servo's singularity handling conditions; without it (or None) the servo takes the robot
     model's."""
 
@@ -123,13 +123,14 @@ def ibvs_velocity(
 def dls_solve(
     J: np.ndarray, v: np.ndarray, eps: float, lam_max: float
 ) -> tuple[np.ndarray, float, float]:
-    """Damped least squares q̇ = Jᵀ(JJᵀ + λ²I)⁻¹v near singularities; (q̇, λ, cond(J)).
+    """Damped least squares q̇ = Jᵀ(JJᵀ + λ²I)⁻¹v near singularities; (q̇, λ, cond(J)). J is
+    m x n, n ≥ m: the least-norm q̇ for a redundant arm (J⁺v where undamped).
 
     Damping follows Nakamura & Hanafusa (1986) / Chiaverini (1997): λ² = 0 while the smallest
     singular value σ_min ≥ ε, else λ² = (1 - (σ_min/ε)²)·λ_max²: the exact inverse away from
     singularities and, for λ_max ≥ ε/√2 (the defaults), ‖q̇‖ ≤ ‖v‖/ε everywhere, at σ_min = 0 too.
     """
-    U, S, Vt = np.linalg.svd(J)
+    U, S, Vt = np.linalg.svd(J, full_matrices=False)
     s_min = S[-1]
     lam2 = 0.0 if s_min >= eps else (1.0 - (s_min / eps) ** 2) * lam_max**2
     qd = Vt.T @ ((S / (S**2 + lam2)) * (U.T @ v))
@@ -150,21 +151,30 @@ def joint_velocity(
 ) -> tuple[np.ndarray, float, float]:
     """Eq. 12 (outer part): q̇ = J_θ(θ)⁻¹ · v_c, by damped least squares near singularities.
 
-    ``J_c`` is the 6x6 Jacobian of the camera frame in the camera frame (rows [v; ω]),
+    ``J_c`` is the 6 x n Jacobian of the camera frame in the camera frame (rows [v; ω]; J⁻¹ is
+    J⁺ for a redundant arm, n > 6),
     ``v_c`` the camera twist from Eq. 4 in the same frame; returns (q̇ rad/s, damping λ, cond).
     """
     return dls_solve(J_c, v_c, eps, lam_max)
+
+
+AVOIDANCE = (0.1, 0.3, 0.7)
+"""ViSP's (ρ, ρ1, λ_tune) of ``limits.joint_limit_avoidance``: the safe band 10 % of a joint's
+range from each limit, fully active 3 % nearer, 70 % more than the primary's rate."""
 
 
 @dataclass
 class JacobianLaw:
     """Eq. 12: θ̇ = K_p · J_θ(θ)⁻¹ · L⁺ · (f_d - f_c), the classical joint-space IBVS law.
 
-    ``robot`` provides ``jacobe(q, frame)`` and ``qlim``; ``camera`` provides ``visjac_p``,
-    ``K`` and ``pp`` (read once, at construction). ``gain`` is λ (1/s); ``adaptive`` =
-    (λ0, λ∞, λ'0) replaces it by ViSP's adaptive gain; an observation's ``gain`` replaces both
-    for that step. The command gets the joint rules of ``limits.JointLimits``
-    (``joint_margin``, ``max_joint_velocity``).
+    ``robot`` provides ``jacobe(q, frame)`` (6 x n, n ≥ 6 joints) and ``qlim``; ``camera``
+    provides ``visjac_p``, ``K`` and ``pp`` (read once, at construction). ``gain`` is λ (1/s);
+    ``adaptive`` = (λ0, λ∞, λ'0) replaces it by ViSP's adaptive gain; an observation's ``gain``
+    replaces both for that step. On a redundant arm (n > 6) J_θ⁻¹ is J_θ⁺ and, with
+    ``joint_limit_avoidance``, ``limits.joint_limit_avoidance`` moves it in J_θ's null space
+    (``AVOIDANCE``); a 6-joint arm has none. The command gets the joint rules of
+    ``limits.JointLimits`` (``joint_margin``, ``max_joint_velocity``); the joints they stop at
+    a limit are the status value ``at_limit``.
     """
 
     robot: object
@@ -174,6 +184,7 @@ class JacobianLaw:
     max_joint_velocity: float | np.ndarray = MAX_JOINT_VELOCITY
     adaptive: tuple[float, float, float] | None = None
     joint_margin: float = JOINT_MARGIN
+    joint_limit_avoidance: bool = True
     eps: float = 0.05
     lam_max: float = 0.1
     frame: str = CAMERA_FRAME
@@ -183,12 +194,14 @@ class JacobianLaw:
         if self.interaction not in INTERACTIONS:
             raise ValueError(f"interaction {self.interaction!r}: expected one of {INTERACTIONS}")
         self.limits = JointLimits.of(self.robot.qlim, self.joint_margin, self.max_joint_velocity)
+        self._avoid = self.joint_limit_avoidance and self.robot.qlim.shape[1] > 6
         # Constants of the compiled step (the camera is read here, once).
-        self._C = rows_map(self.camera)
-        self._mode = INTERACTIONS.index(self.interaction)
-        self._limits = self.limits.packed
-        self._adaptive = np.array(self.adaptive if self.adaptive is not None else (), float)
-        self._eps2 = self.eps**2 * (1.0 + 1e-9)
+        self._twist = kernels.TwistConsts(
+            INTERACTIONS.index(self.interaction), rows_map(self.camera),
+            np.array(self.adaptive if self.adaptive is not None else (), float))
+        self._joints = kernels.JointConsts(
+            self.limits.packed, self.eps**2 * (1.0 + 1e-9), np.array(self.robot.qlim, float),
+            np.array(AVOIDANCE if self._avoid else (), float))
         self.feature_motion = ModelFeatureMotion(self.robot, self.camera)
         self.camera_jacobian = functools.partial(self.robot.jacobe, frame=self.frame)
 
@@ -198,44 +211,54 @@ class JacobianLaw:
             return obs.gain
         return self.gain if self.adaptive is None else adaptive_gain(e_norm, *self.adaptive)
 
+    def _joint_command(self, J: np.ndarray, q: np.ndarray, v_c: np.ndarray
+                       ) -> tuple[np.ndarray, float, float, int]:
+        """Eq. 12's outer part and the joint rules, readable: (q̇ rad/s, damping, cond(J),
+        joints stopped at a limit)."""
+        qd, damping, cond = joint_velocity(J, v_c, self.eps, self.lam_max)
+        if self._avoid:
+            qd = qd + joint_limit_avoidance(J, q, qd, self.robot.qlim, *AVOIDANCE)
+        return self.limits.apply(q, qd), damping, cond, self.limits.stopped(q, qd)
+
     def step(self, obs: Observation) -> LawStep:
         """``reference_step`` fused and compiled (``kernels.jacobian_step``), equal to it to
-        ~1e-13: [L | e] (Eq. 14, Eq. 3) from per-point monomials; Eq. 4 by a 6x6 Cholesky solve
-        of the normal equations instead of pinv(L); Eq. 12 by a 6x6 LU solve with cond(J) from
-        the eigenvalues of JᵀJ. Where L is ill-conditioned (cond(L) > 1e3) Eq. 4 is
+        ~1e-13: [L | e] (Eq. 14, Eq. 3) from per-point monomials; Eq. 4 by a 6x6 solve of the
+        normal equations instead of pinv(L); Eq. 12 by a solve with cond(J) from the
+        eigenvalues of JJᵀ. Where L is ill-conditioned (cond(L) > 1e3) Eq. 4 is
         ``ibvs_velocity`` itself, where σ_min(J) < ε Eq. 12 is ``joint_velocity`` (damped), both
-        followed by the same ``JointLimits``. No validation: the inputs must be finite, depths
+        followed by the same joint rules. No validation: the inputs must be finite, depths
         > 0 (the servo checks them)."""
-        lam, adaptive = (obs.gain, NONE) if obs.gain is not None else (self.gain, self._adaptive)
+        lam = self.gain if obs.gain is None else obs.gain
         J = self.robot.jacobe(obs.q, self.frame)
-        qd, v_c = np.empty(6), np.empty(6)
+        qd, v_c = np.empty(J.shape[1]), np.empty(6)
         depth_star = obs.depth if obs.depth_star is None else obs.depth_star
-        code, e_norm, lam, cond = kernels.jacobian_step(
-            self._mode, contiguous(obs.uv), contiguous(obs.uv_star), obs.depth, depth_star,
-            self._C, NONE if obs.e_dot is None else obs.e_dot, lam, adaptive, J, obs.q,
-            self._limits, self._eps2, qd, v_c)
+        code, e_norm, lam, cond, stopped = kernels.jacobian_step(
+            contiguous(obs.uv), contiguous(obs.uv_star), obs.depth, depth_star,
+            NONE if obs.e_dot is None else obs.e_dot, lam,
+            obs.gain is None and self.adaptive is not None, J, obs.q, self._twist,
+            self._joints, qd, v_c)
         damping = 0.0
         if code == kernels.TWIST_ILL:
             v_c = ibvs_velocity(obs.uv, obs.uv_star, obs.depth, self.camera, lam,
                                 self.interaction, obs.depth_star, obs.e_dot)
-            cond = kernels.joint_step(J, v_c, obs.q, self._limits, self._eps2, qd)
+            cond, stopped = kernels.joint_step(J, v_c, obs.q, self._joints, qd)
         if not cond > 0:  # σ_min(J) < ε
-            qd, damping, cond = joint_velocity(J, v_c, self.eps, self.lam_max)
-            qd = self.limits.apply(obs.q, qd)
+            qd, damping, cond, stopped = self._joint_command(J, obs.q, v_c)
         return LawStep(qd, self.name, {"error_px": e_norm, "gain": lam, "damping": damping,
-                                       "cond": cond})
+                                       "cond": cond, "at_limit": float(stopped)})
 
     def reference_step(self, obs: Observation) -> LawStep:
-        """Eq. 12 as the composition of the named functions (Eq. 3, 4, 14, DLS, limits)."""
+        """Eq. 12 as the composition of the named functions (Eq. 3, 4, 14, DLS, the null-space
+        task, limits)."""
         e = feature_error(obs.uv, obs.uv_star)
         e_norm = float(np.linalg.norm(e))
         lam = self._gain(obs, e_norm)
         v_c = ibvs_velocity(obs.uv, obs.uv_star, obs.depth, self.camera, lam,
                             self.interaction, obs.depth_star, obs.e_dot)
         J_c = self.robot.jacobe(obs.q, frame=self.frame)
-        qd, damping, cond = joint_velocity(J_c, v_c, self.eps, self.lam_max)
-        return LawStep(self.limits.apply(obs.q, qd), self.name,
-                       {"error_px": e_norm, "gain": lam, "damping": damping, "cond": cond})
+        qd, damping, cond, stopped = self._joint_command(J_c, obs.q, v_c)
+        return LawStep(qd, self.name, {"error_px": e_norm, "gain": lam, "damping": damping,
+                                       "cond": cond, "at_limit": float(stopped)})
 
 
 class InteractionRows:

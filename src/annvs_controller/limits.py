@@ -35,10 +35,42 @@ def limit_margin(q: np.ndarray, qd: np.ndarray, lo: np.ndarray, hi: np.ndarray) 
     return np.where(towards, 0.0, qd)
 
 
+def joint_limit_avoidance(J: np.ndarray, q: np.ndarray, qd: np.ndarray, qlim: np.ndarray,
+                          rho: float = 0.1, rho1: float = 0.3, lam_tune: float = 0.7
+                          ) -> np.ndarray:
+    """ViSP's joint-limit avoidance (``vpServo::secondaryTaskJointLimitAvoidance``, Marey &
+    Chaumette 2010) in the null space of J (6 x n camera-frame Jacobian, n > 6), the joint
+    velocity (n,) rad/s to add to the primary command ``qd`` at q (rad), ``qlim`` (2 x n).
+
+    A joint outside its safe band [min + ρ·range, max - ρ·range] gets the column i of the
+    projector P = I - J⁺J, signed away from its limit, scaled by b = |q̇_i|/|P_ii| (its own
+    primary rate: the task cancels it, and ``lam_tune`` more) where b < 1, fully from the outer
+    band ρ·ρ1·range nearer the limit, by ViSP's sigmoid in between. With the classic projector
+    (ViSP's large one also acts on a task that takes every joint): the primary task is left as
+    it is, and a 6-joint arm, which an 8-point task leaves no null space, gets nothing.
+    ``kernels.joint_limit_avoidance`` is its compiled twin."""
+    n = J.shape[1]
+    P = np.eye(n) - np.linalg.pinv(J) @ J
+    span = qlim[1] - qlim[0]
+    l0 = np.array([qlim[0] + rho * span, qlim[1] - rho * span])
+    l1 = np.array([l0[0] - rho * rho1 * span, l0[1] + rho * rho1 * span])
+    q2 = np.zeros(n)
+    for i in np.flatnonzero((q < l0[0]) | (q > l0[1])):
+        side = 0 if q[i] < l0[0, i] else 1
+        if not abs(qd[i]) < abs(P[i, i]):  # b = |q̇_i|/|P_ii| < 1
+            continue
+        b = abs(qd[i]) / abs(P[i, i])
+        x = (q[i] - l0[side, i]) / (l1[side, i] - l0[side, i])
+        w = 1.0 if x > 1.0 else 1.0 / (1.0 + np.exp(-12.0 * x + 6.0))
+        q2 -= w * (1.0 + lam_tune) * b * (1.0 if side else -1.0) * P[:, i]
+    return q2
+
+
 @dataclass(frozen=True)
 class JointLimits:
-    """Joints within ``margin`` rad of a limit of ``qlim`` (2x6, rad) do not move further towards
-    it; then the command is scaled as a whole to ``max_joint_velocity`` (rad/s, one or six)."""
+    """Joints within ``margin`` rad of a limit of ``qlim`` (2 x n, rad) do not move further
+    towards it; then the command is scaled as a whole to ``max_joint_velocity`` (rad/s, one or
+    n)."""
 
     lo: np.ndarray
     hi: np.ndarray
@@ -47,16 +79,20 @@ class JointLimits:
     @classmethod
     def of(cls, qlim: np.ndarray, margin: float, max_joint_velocity: float | np.ndarray
            ) -> JointLimits:
-        qd_max = np.broadcast_to(np.asarray(max_joint_velocity, dtype=float), (6,))
+        qd_max = np.broadcast_to(np.asarray(max_joint_velocity, dtype=float), qlim.shape[1:])
         if not np.all(qd_max > 0):
             raise ValueError(f"max_joint_velocity {max_joint_velocity}: must be > 0")
         return cls(qlim[0] + margin, qlim[1] - margin, qd_max)
 
     @property
     def packed(self) -> np.ndarray:
-        """Rows lo, hi, q̇max (3x6): the argument of ``kernels.limit_and_saturate``."""
+        """Rows lo, hi, q̇max (3 x n): the argument of ``kernels.limit_and_saturate``."""
         return np.array([self.lo, self.hi, self.qd_max])
 
     def apply(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """``limit_margin`` then ``saturate``: the command (6,) rad/s a law sends at q (rad)."""
+        """``limit_margin`` then ``saturate``: the command (n,) rad/s a law sends at q (rad)."""
         return saturate(limit_margin(q, qd, self.lo, self.hi), self.qd_max)
+
+    def stopped(self, q: np.ndarray, qd: np.ndarray) -> int:
+        """How many joints of the command ``qd`` at q ``limit_margin`` stops at a limit."""
+        return int(np.count_nonzero(limit_margin(q, qd, self.lo, self.hi) != qd))
