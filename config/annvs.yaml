@@ -60,6 +60,7 @@
     leaving_singularity_threshold_multiplier: 2.0
     converge_threshold: 0.5
     joint_margin: 0.05
+    joint_limit_avoidance: true
     input_timeout: 0.2
     clock_timeout: 0.5
     target_compensation: true

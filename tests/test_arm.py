@@ -135,19 +135,20 @@ def test_the_published_urdf_reads_back_as_the_same_arm_with_its_camera(name):
                                atol=1e-12)
 
 
+@pytest.mark.parametrize("name", list(ROBOTS))
 @pytest.mark.parametrize("law", ["jacobian", "epipolar"])
-def test_the_analytic_laws_servo_the_ur5_on_its_default_scenario(law, camera):
-    """The default scenario with the target in the UR5's workspace (``TARGET_PLACEMENTS``): the
-    same desired pose and start offset as the PUMA's; the servo core and the laws on the UR5's
-    URDF model, its URDF dynamics in the simulator."""
+def test_the_analytic_laws_servo_any_arm_on_its_default_scenario(law, name, camera):
+    """The default scenario with the target in the arm's workspace (``TARGET_PLACEMENTS``): the
+    same desired pose and start offset as the PUMA's; the servo core and the laws on the arm's
+    URDF model (6 or 7 joints), its URDF dynamics in the simulator."""
     from annvs_controller.epipolar_law import EpipolarLaw
     from annvs_controller.laws import JacobianLaw
     from annvs_scenarios.episodes import run_episode
     from annvs_scenarios.scenarios import default_scenario
     from annvs_sim.simulator import Simulator
 
-    arm = Arm.named("ur5")
-    scenario = default_scenario(arm, "ur5")
+    arm = Arm.named(name)
+    scenario = default_scenario(arm, name)
     Law = JacobianLaw if law == "jacobian" else EpipolarLaw
     r = run_episode(scenario, Law(arm, camera), sim=Simulator(arm, q0=scenario.q0))
     assert r.converged and r.time < 5.0 and r.pose_error_mm < 1.0, (r.reason, r.time)

@@ -15,6 +15,7 @@ from annvs_controller.params import ServoParams
 from annvs_controller.servo import make_law
 from annvs_scenarios.episodes import run_episode
 from annvs_scenarios.scenarios import default_scenario
+from annvs_sim.arm import Arm
 from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera
@@ -22,8 +23,9 @@ from annvs_vision.camera import CentralCamera
 
 def warm() -> float:
     """Servo 0.2 s of the default scenario with the Jacobian law and the shipped ANN (alone, the
-    node's default, and with corrections against the forward model), and drive the simulator
-    at full speed (its torque saturation); the wall time it took (s)."""
+    node's default, and with corrections against the forward model), and the Panda's (7
+    joints) with the Jacobian law, and drive the simulator at full speed (its torque
+    saturation); the wall time it took (s)."""
     from annvs_controller.ann import MLP, SHIPPED_MODEL
 
     start = time.perf_counter()
@@ -33,6 +35,10 @@ def warm() -> float:
                    ServoParams(law="ann", ann_refine=2)):  # corrected by the forward model
         run_episode(default_scenario(robot), make_law(params, robot, camera, mlp),
                     max_time=0.2, params=params, until_converged=False)
+    panda = Arm.named("panda")  # a redundant arm: the 6 x 7 kernels
+    scenario = default_scenario(panda, "panda")
+    run_episode(scenario, make_law(ServoParams(), panda, camera), max_time=0.2,
+                sim=Simulator(panda, q0=scenario.q0), until_converged=False)
     sim = Simulator(robot)
     sim.command(robot.qd_max)
     sim.step(20)

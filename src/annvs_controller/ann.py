@@ -75,9 +75,10 @@ from annvs_msgs_py.defaults import JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.status import StatusCode
 from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
 
+N_JOINTS = 6  # the networks' arm (issue 37: a network for any arm)
 N_FEATURES = 2 * N_POINTS
-N_INPUTS = 3 * N_FEATURES + 12
-N_OUTPUTS = 6
+N_INPUTS = 3 * N_FEATURES + 2 * N_JOINTS
+N_OUTPUTS = N_JOINTS
 STRUCTURES = ("direct", "gain", "factored")
 INPUT_NAMES = tuple(
     [f"{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"]
@@ -561,6 +562,10 @@ class ANNLaw:
     name: str = "ann"
 
     def __post_init__(self):
+        n = self.robot.qlim.shape[1]
+        if n != N_JOINTS:
+            raise ValueError(f"law ann: the network takes {N_JOINTS} joints (Eq. 15's inputs), "
+                             f"the arm has {n}: no network for this arm")
         self.limits = JointLimits.of(self.robot.qlim, self.joint_margin, self.max_joint_velocity)
         self._rate = 1.0 / self.mlp.frame_dt
         m = self.mlp

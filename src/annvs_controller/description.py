@@ -5,14 +5,12 @@ from __future__ import annotations
 
 from annvs_sim.arm import Arm
 
-JOINTS = 6  # the laws' compiled steps are 6x6 today (issue 36: n joints)
-
 
 def robot_from_description(urdf: str) -> Arm:
-    """The arm of ``urdf``: its joints in the URDF's order, J_c from Pinocchio; ValueError for
-    one the laws cannot servo (the chain, the camera or the joint count)."""
+    """The arm of ``urdf``: its n joints in the URDF's order, J_c (6 x n) from Pinocchio;
+    ValueError for one the laws cannot servo (the chain, the camera, fewer than 6 joints)."""
     arm = Arm.from_description(urdf)
-    if arm.n != JOINTS:
-        raise ValueError(f"{arm.n} joints ({', '.join(arm.joint_names)}): the laws servo "
-                         f"{JOINTS}-joint arms")
+    if arm.n < 6:
+        raise ValueError(f"{arm.n} joints ({', '.join(arm.joint_names)}): an 8-point task "
+                         "takes the camera's 6 degrees of freedom, at least 6 joints")
     return arm

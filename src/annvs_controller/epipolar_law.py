@@ -33,9 +33,7 @@ from annvs_controller.laws import (
     Observation,
     feature_error,
     interaction_matrix,
-    joint_velocity,
 )
-from annvs_controller.limits import JointLimits
 from annvs_msgs_py.defaults import GAIN, JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.status import StatusCode
 from annvs_msgs_py.topics import CAMERA_FRAME
@@ -109,7 +107,8 @@ def hybrid_velocity(e: np.ndarray, L: np.ndarray, theta_u: np.ndarray, lam: floa
 @dataclass
 class EpipolarLaw:
     """The paper's servo (Eq. 13) in joint space: the hybrid camera twist, then Eq. 12's
-    q̇ = J_θ(θ)⁻¹·v_c (damped near singularities) and the joint rules of ``JointLimits``.
+    q̇ = J_θ(θ)⁻¹·v_c (damped near singularities) and the joint rules
+    (``JacobianLaw.joint_command``'s).
 
     ``gain`` λ (1/s); ``gamma_on``/``gamma_off`` (rad) the rotation errors between which γ goes
     from 1 to 0; ``final_px``: below this feature error (‖e‖, px) the step is point IBVS
@@ -121,6 +120,7 @@ class EpipolarLaw:
     gain: float = GAIN
     max_joint_velocity: float | np.ndarray = MAX_JOINT_VELOCITY
     joint_margin: float = JOINT_MARGIN
+    joint_limit_avoidance: bool = True
     gamma_on: float = math.radians(5.0)
     gamma_off: float = math.radians(20.0)
     gamma_floor: float = 0.1
@@ -134,10 +134,9 @@ class EpipolarLaw:
         if not 0 <= self.gamma_on < self.gamma_off:
             raise ValueError(f"gamma_on {self.gamma_on}, gamma_off {self.gamma_off}: expected "
                              "0 <= gamma_on < gamma_off (rad)")
-        self.limits = JointLimits.of(self.robot.qlim, self.joint_margin, self.max_joint_velocity)
         self.ibvs = JacobianLaw(self.robot, self.camera, self.gain, "current",
-                                self.max_joint_velocity, None, self.joint_margin, self.eps,
-                                self.lam_max)
+                                self.max_joint_velocity, None, self.joint_margin,
+                                self.joint_limit_avoidance, self.eps, self.lam_max)
         self.feature_motion = self.ibvs.feature_motion  # the model's Eq. 2 (laws.Law)
         self.camera_jacobian = self.ibvs.camera_jacobian
 
@@ -158,23 +157,24 @@ class EpipolarLaw:
             R, source = view_rotation(obs.uv, obs.uv_star, obs.depth, depth_star,
                                       self.camera.K, self.parallax_px)
         except np.linalg.LinAlgError as err:
-            return self._refused(e_norm, f"epipolar geometry: {err}")
+            return self._refused(obs, e_norm, f"epipolar geometry: {err}")
         theta_u = rotation_task(R)
         theta = float(np.linalg.norm(theta_u))
         gamma = switching_weight(theta, self.gamma_on, self.gamma_off, self.gamma_floor)
         L = interaction_matrix(self.camera, obs.uv, obs.depth, obs.uv_star, obs.depth_star)
         v_c = hybrid_velocity(e, L, theta_u, lam, gamma, obs.e_dot)
         if not np.isfinite(v_c).all():
-            return self._refused(e_norm, "non-finite camera twist (features or depths)")
+            return self._refused(obs, e_norm, "non-finite camera twist (features or depths)")
         J_c = self.robot.jacobe(obs.q, frame=CAMERA_FRAME)
-        qd, damping, cond = joint_velocity(J_c, v_c, self.eps, self.lam_max)
-        return LawStep(self.limits.apply(obs.q, qd), self.name,
+        qd, damping, cond, stopped = self.ibvs.joint_command(J_c, obs.q, v_c)
+        return LawStep(qd, self.name,
                        {"error_px": e_norm, "gain": lam, "damping": damping, "cond": cond,
+                        "at_limit": float(stopped),
                         "rotation_deg": math.degrees(theta), "gamma": gamma,
                         "phase": ROTATION if gamma < 0.5 else TRANSLATION,
                         "rotation_source": source})
 
-    def _refused(self, e_norm: float, reason: str) -> LawStep:
+    def _refused(self, obs: Observation, e_norm: float, reason: str) -> LawStep:
         """No command from these inputs: the servo holds with LAW_REFUSED and ``reason``."""
-        return LawStep(np.zeros(6), self.name, {"error_px": e_norm}, StatusCode.LAW_REFUSED,
-                       reason)
+        return LawStep(np.zeros_like(obs.q), self.name, {"error_px": e_norm},
+                       StatusCode.LAW_REFUSED, reason)

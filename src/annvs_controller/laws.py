@@ -211,10 +211,10 @@ class JacobianLaw:
             return obs.gain
         return self.gain if self.adaptive is None else adaptive_gain(e_norm, *self.adaptive)
 
-    def _joint_command(self, J: np.ndarray, q: np.ndarray, v_c: np.ndarray
+    def joint_command(self, J: np.ndarray, q: np.ndarray, v_c: np.ndarray
                        ) -> tuple[np.ndarray, float, float, int]:
-        """Eq. 12's outer part and the joint rules, readable: (q̇ rad/s, damping, cond(J),
-        joints stopped at a limit)."""
+        """Eq. 12's outer part and the joint rules, readable, for the camera twist ``v_c`` (6,)
+        at q: (q̇ rad/s, damping, cond(J), joints stopped at a limit)."""
         qd, damping, cond = joint_velocity(J, v_c, self.eps, self.lam_max)
         if self._avoid:
             qd = qd + joint_limit_avoidance(J, q, qd, self.robot.qlim, *AVOIDANCE)
@@ -243,7 +243,7 @@ class JacobianLaw:
                                 self.interaction, obs.depth_star, obs.e_dot)
             cond, stopped = kernels.joint_step(J, v_c, obs.q, self._joints, qd)
         if not cond > 0:  # σ_min(J) < ε
-            qd, damping, cond, stopped = self._joint_command(J, obs.q, v_c)
+            qd, damping, cond, stopped = self.joint_command(J, obs.q, v_c)
         return LawStep(qd, self.name, {"error_px": e_norm, "gain": lam, "damping": damping,
                                        "cond": cond, "at_limit": float(stopped)})
 
@@ -256,7 +256,7 @@ class JacobianLaw:
         v_c = ibvs_velocity(obs.uv, obs.uv_star, obs.depth, self.camera, lam,
                             self.interaction, obs.depth_star, obs.e_dot)
         J_c = self.robot.jacobe(obs.q, frame=self.frame)
-        qd, damping, cond, stopped = self._joint_command(J_c, obs.q, v_c)
+        qd, damping, cond, stopped = self.joint_command(J_c, obs.q, v_c)
         return LawStep(qd, self.name, {"error_px": e_norm, "gain": lam, "damping": damping,
                                        "cond": cond, "at_limit": float(stopped)})
 

@@ -19,7 +19,7 @@ FALLBACKS = ("jacobian", "hold")
 
 
 def _per_joint(v: list[float]) -> bool:
-    return len(v) in (1, len(topics.JOINT_NAMES))
+    return len(v) >= 1  # one per joint: checked against the arm (servo.check_arm)
 
 
 def _adaptive(v: list[float]) -> bool:
@@ -72,6 +72,9 @@ SCHEMA: list[Param] = [
           live=True),
     Param("joint_margin", defaults.JOINT_MARGIN, "rad: a joint closer than this to a limit "
           "does not move further towards it (both laws)", 0.0, 0.5, live=True),
+    Param("joint_limit_avoidance", True, "on a redundant arm (more than 6 joints), ViSP's "
+          "joint-limit avoidance in the null space of J_c (the Jacobian and epipolar laws); a "
+          "6-joint arm has no null space for an 8-point task: no effect", live=True),
     Param("input_timeout", defaults.INPUT_TIMEOUT, "hold when features or joint states are "
           "older than this (s), or a frame arrives older", 0.0, 10.0, lambda v: v > 0,
           "0 < value <= 10", live=True),

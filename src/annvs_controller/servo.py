@@ -58,14 +58,15 @@ def make_law(params: ServoParams, robot, camera: CentralCamera, mlp=None) -> Law
     """The law ``params.law`` for this robot and assumed camera (``mlp`` for the ANN law)."""
     adaptive = params.adaptive_gain if len(params.adaptive_gain) == 3 else None
     jacobian = JacobianLaw(robot, camera, params.gain, params.interaction,
-                           params.max_joint_velocity, adaptive, params.joint_margin)
+                           params.max_joint_velocity, adaptive, params.joint_margin,
+                           params.joint_limit_avoidance)
     if params.law == "jacobian":
         return jacobian
     if params.law == "epipolar":
         from annvs_controller.epipolar_law import EpipolarLaw
 
         return EpipolarLaw(robot, camera, params.gain, params.max_joint_velocity,
-                           params.joint_margin)
+                           params.joint_margin, params.joint_limit_avoidance)
     from annvs_controller.ann import ANNLaw
 
     if params.tracking_gain and getattr(mlp, "structure", "") == "direct":
@@ -84,6 +85,15 @@ def check_params(params: ServoParams) -> None:
         raise ValueError(f"hard_stop_singularity_threshold "
                          f"{params.hard_stop_singularity_threshold:g} must exceed "
                          f"lower_singularity_threshold {params.lower_singularity_threshold:g}")
+
+
+def check_arm(params: ServoParams, robot) -> None:
+    """ValueError for per-joint parameters that do not fit ``robot``'s joint count."""
+    n = robot.qlim.shape[1]
+    if len(params.max_joint_acceleration) not in (1, n):
+        raise ValueError(f"parameter 'max_joint_acceleration': "
+                         f"{len(params.max_joint_acceleration)} values for a {n}-joint arm "
+                         "(one, or one per joint)")
 
 
 def check_camera(K: np.ndarray, imagesize: tuple[int, int]) -> None:
@@ -108,7 +118,7 @@ def in_image(f: Features, imagesize: tuple[int, int]) -> np.ndarray:
 
 @dataclass
 class Command:
-    """Joint velocity ``qd`` (6,) rad/s computed at ``q`` (None before any joint state), its
+    """Joint velocity ``qd`` (n,) rad/s computed at ``q`` (None before any joint state), its
     ``status`` and ``stamp`` (the camera frame it answers; the clock time for holds)."""
 
     qd: np.ndarray
@@ -143,7 +153,7 @@ class Servo:
                                              self.params.tracking_beta, self.params.tracking_gamma)
         self.halted: StatusCode | None = None  # PAUSED or STOPPED: every step holds
         self.subscribers_missing = ""  # set_subscribers: the start-up wait's shortfall
-        self.qd_sent = np.zeros(6)  # the last command sent, and when (clock, wall clock)
+        self.qd_sent = np.zeros(0)  # the last command sent (n joints), and when (clock, wall)
         self._t_sent, self._wall_sent = -math.inf, -math.inf
         check_params(self.params)
         self.reset()
@@ -211,7 +221,8 @@ class Servo:
                 return
             self.mount_fault = ""
             return
-        self.robot = robot
+        check_arm(self.params, robot)
+        self.robot, self.qd_sent = robot, np.zeros(robot.qlim.shape[1])
         self._make_law()
 
     def set_camera(self, K: np.ndarray, imagesize: tuple[int, int]) -> None:
@@ -245,7 +256,7 @@ class Servo:
         self.subscribers_missing = missing
 
     def set_joints(self, q: np.ndarray, now: float, stamp: float | None = None) -> None:
-        """Joint positions (6,) rad received at clock time ``now``, measured at ``stamp``
+        """Joint positions (n,) rad received at clock time ``now``, measured at ``stamp``
         (default ``now``): the last ``JOINT_HISTORY`` are kept to know q at a frame's stamp."""
         self._tick(now)
         self.q, self.t_q = q, now
@@ -299,7 +310,7 @@ class Servo:
         star = self.desired
         dt = stamp - self.t_prev if math.isfinite(self.t_prev) else 0.0
         q = self.q.copy()
-        dq_prev = np.zeros(6) if self.q_prev is None else q - self.q_prev
+        dq_prev = np.zeros_like(q) if self.q_prev is None else q - self.q_prev
         e = feature_error(frame.uv, star.uv)
         q_frame = self.q_at(stamp)
         e_dot = self._target_term(frame, e, q_frame, dt)
@@ -375,7 +386,7 @@ class Servo:
             return self.hold(StatusCode.LAW_ERROR, now, f"law error: {type(err).__name__}: {err}")
         if result.code != StatusCode.SERVOING:
             return self.hold(result.code, now, result.reason)
-        if qd.shape != (6,) or not np.isfinite(qd).all():
+        if qd.shape != self.qd_sent.shape or not np.isfinite(qd).all():
             return self.hold(StatusCode.LAW_ERROR, now, "law error: non-finite command")
         return result if qd is result.qd else result._replace(qd=qd)
 
@@ -451,8 +462,8 @@ class Servo:
         afresh (the target-motion estimate goes on: the target does not stop because the arm
         does)."""
         self.q_prev = None
-        return Command(self._send(np.zeros(6), now), self.q, Status(code, reason, self._values(
-            math.nan, now, 0.0, {})), now)
+        return Command(self._send(np.zeros_like(self.qd_sent), now), self.q,
+                       Status(code, reason, self._values(math.nan, now, 0.0, {})), now)
 
     def _send(self, qd: np.ndarray, now: float, frames_dt: float = 0.0) -> np.ndarray:
         """``qd`` as sent: within ``max_joint_acceleration`` times the time since the last command
@@ -461,7 +472,7 @@ class Servo:
         ``RAMP_DT_MAX`` and at most ``frames_dt`` (> 0: a step's time between its frame's
         stamp and the last one's, the spacing the commands are meant at)."""
         wall, a = time.monotonic(), self.params.max_joint_acceleration
-        if any(a):
+        if any(a) and qd.size:  # no robot yet: no joints
             dt = min(now - self._t_sent if now > self._t_sent else wall - self._wall_sent,
                      RAMP_DT_MAX, frames_dt if frames_dt > 0 else math.inf)
             a_max = np.broadcast_to(np.asarray(a, dtype=float), qd.shape)
