@@ -2,7 +2,9 @@
 
 Observations are the visual samples of one Jacobian-law run of the default scenario; each law
 steps through all of them, repeated, timed one call at a time with ``time.perf_counter_ns``.
-Also timed: the same network evaluated by one-sample torch eager (what the compiled and numpy
+The Jacobian law also on the UR5 (6 joints), the Panda and the xArm7 (7) from their URDFs,
+each on its own default scenario's samples. Also timed: the same network evaluated by one-sample
+torch eager (what the compiled and numpy
 paths avoid) and by numpy alone (``MLP.__call__``).
 
     .venv/bin/python bench/control_step.py [--model models/ann.safetensors] [--repeat 20]
@@ -31,7 +33,9 @@ from annvs_controller.laws import JacobianLaw, LawStep, Observation
 from annvs_learning.nets import torch_mlp
 from annvs_scenarios.episodes import run_episode
 from annvs_scenarios.scenarios import default_scenario
+from annvs_sim.arm import Arm
 from annvs_sim.puma560 import Puma560
+from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera
 
 REFINED = 2  # the ANN's row with ann_refine corrections (the node's default is 0: alone)
@@ -118,16 +122,28 @@ def main() -> None:
             time_calls(jac.reference_step, rec.obs, a.repeat),
             "ANN law before issue 14, `ANNLaw.reference_step`":
             time_calls(ann.reference_step, rec.obs, a.repeat)}
+    for name in ("ur5", "panda", "xarm7"):  # any arm's URDF: 6 and 7 joints
+        arm = Arm.named(name)
+        law, scenario = JacobianLaw(arm, camera, gain=2.0), default_scenario(arm, name)
+        arm_rec = Recorder(law)
+        run_episode(scenario, arm_rec, sim=Simulator(arm, q0=scenario.q0))
+        rows[f"Jacobian law, compiled, {name} ({arm.n} joints, URDF)"] = \
+            time_calls(law.step, arm_rec.obs, a.repeat)
     xs = [pattern_input(o.uv, o.uv_star, o.q, o.dq_prev) for o in rec.obs]
     rows["network only, torch eager, one sample (reference)"] = time_torch(ann, xs, a.repeat)
     rows["network only, numpy (`MLP.__call__`)"] = time_calls(ann.mlp, xs, a.repeat)
     base = np.median(rows["Jacobian law (Eq. 12), compiled, `JacobianLaw.step`"])
     rep = Report("control_step")
-    rep.note(f"{len(rec.obs)} observations x {a.repeat} repeats per row, model {a.model.name}\n")
+    rep.note(f"{len(rec.obs)} observations x {a.repeat} repeats per row (each arm: its own "
+             f"default scenario's), model {a.model.name}\n")
     rep.table("laws", [("per control step", "s"), ("median µs", ".1f"), ("p99 µs", ".1f"),
                        ("median vs Jacobian law", "s")],
               [(name, np.median(us), np.percentile(us, 99), f"{np.median(us) / base:.2f}x")
                for name, us in rows.items()])
+    ur5 = np.median(rows["Jacobian law, compiled, ur5 (6 joints, URDF)"])
+    rep.table("joints", [("7 joints vs 6 (the UR5's URDF)", "s"), ("ratio", ".2f")],
+              [(name, np.median(rows[f"Jacobian law, compiled, {name} (7 joints, URDF)"]) / ur5)
+               for name in ("panda", "xarm7")])
     rep.write(a.json)
 
 
