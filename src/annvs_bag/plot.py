@@ -34,7 +34,7 @@ from annvs_msgs_py.schemas import SchemaError, message_class  # noqa: E402
 COMMANDS = tuple(topics.COMMAND_TOPICS.values())  # joint_command and ros2_control's topics
 WANTED = (
     topics.FEATURES, topics.FEATURES_DESIRED, *COMMANDS, topics.SERVO_STATUS,
-    topics.EPIPOLES, topics.TARGET_POSE, topics.CAMERA_POSE,
+    topics.EPIPOLES, topics.TARGET_POSE, topics.CAMERA_POSE, topics.JOINT_STATES,
 )
 MOVED_M = 1e-3  # the target "moved" when it went further than this (m)
 
@@ -58,7 +58,8 @@ def load(path: str | Path) -> dict[str, list[tuple[float, object]]]:
     for m in reader.messages():
         if m.topic not in names:
             names[m.topic] = topics.match(m.topic, WANTED)
-        if names[m.topic] is None:
+        if names[m.topic] is None or (names[m.topic] == topics.JOINT_STATES
+                                      and topics.JOINT_STATES in out):  # its names only
             continue
         try:
             msg = deserialize_message(m.data, message_class(m.type))
@@ -111,39 +112,48 @@ def plot_features(data: dict, out: Path) -> Path:
     return _save(fig, out / "features.png")
 
 
+def joint_names(data: dict) -> tuple[str, ...]:
+    """The arm's joints in the URDF's order: the names of the bag's first /joint_states (any
+    arm), else the PUMA's."""
+    states = data.get(topics.JOINT_STATES)
+    return tuple(states[0][1].name) if states else topics.JOINT_NAMES
+
+
 def plot_joint_velocity(data: dict, out: Path, t0: float) -> Path:
-    """Paper Fig. 6: commanded joint velocities, joints 1-3 and wrist joints 4-6."""
+    """Paper Fig. 6: commanded joint velocities, joints 1-3 and the wrist joints (4 on)."""
     t, Q = joint_rates(data)
-    t = t - t0
+    t, names = t - t0, joint_names(data)
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 6))
     for ax, idx, title in (
-        (axes[0], range(0, 3), "waist, shoulder, elbow"), (axes[1], range(3, 6), "wrist"),
+        (axes[0], range(0, 3), "waist, shoulder, elbow"),
+        (axes[1], range(3, len(names)), "wrist"),
     ):
         for j in idx:
-            ax.plot(t, Q[:, j], label=topics.JOINT_NAMES[j])
+            ax.plot(t, Q[:, j], label=names[j])
         _label(ax, "q̇ [rad/s]", f"Joint velocity commands: {title}")
     axes[1].set_xlabel("t [s]")
     return _save(fig, out / "joint_velocity.png")
 
 
 def joint_rates(data: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(t, commanded joint velocities K x 6, rad/s, NaN where a joint is missing) from whichever
-    command topic the bag has: joint_command's and a trajectory's point by joint name, a forward
+    """(t, commanded joint velocities K x n, rad/s, NaN where a joint is missing; the joints of
+    ``joint_names``) from whichever command topic the bag has: joint_command's and a
+    trajectory's point by joint name, a forward
     command's values in the URDF's joint order (the controller's default ``joints``: the message
     names none)."""
     topic = next((c for c in COMMANDS if data.get(c)), topics.JOINT_COMMAND)
-    msgs = data.get(topic, [])
-    Q = np.full((len(msgs), len(topics.JOINT_NAMES)), np.nan)
+    msgs, arm = data.get(topic, []), joint_names(data)
+    Q = np.full((len(msgs), len(arm)), np.nan)
     for k, (_, m) in enumerate(msgs):
         if hasattr(m, "points"):  # trajectory_msgs/JointTrajectory
             names, values = m.joint_names, m.points[0].velocities if m.points else []
         elif hasattr(m, "data"):  # std_msgs/Float64MultiArray
-            names, values = topics.JOINT_NAMES, m.data
+            names, values = arm, m.data
         else:
             names, values = m.name, m.velocity
         for name, v in zip(names, values, strict=False):
-            if name in topics.JOINT_NAMES:
-                Q[k, topics.JOINT_NAMES.index(name)] = v
+            if name in arm:
+                Q[k, arm.index(name)] = v
     return np.array([s for s, _ in msgs]), Q
 
 
