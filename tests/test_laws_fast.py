@@ -126,7 +126,7 @@ def test_compiled_dls_inverse_and_joint_step_match_numpy():
         np.testing.assert_allclose(kernels.dls_inverse(A, 0.05, 0.1), ref, rtol=1e-9,
                                    atol=1e-9 * np.abs(ref).max())
         J, v, qd = rng.normal(size=(6, 7)), rng.normal(size=6), np.zeros(7)
-        cond, stopped = kernels.joint_step(J, v, np.zeros(7), k, qd)
+        cond, stopped = kernels.joint_step(J, v, np.zeros(7), qd, *k)
         if cond == 0:  # the damped case, the caller's
             assert np.linalg.svd(J, compute_uv=False)[-1] < 0.05 * (1 + 1e-9)
             continue

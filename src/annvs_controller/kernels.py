@@ -10,7 +10,8 @@ docs/benchmarks.md). Here the arithmetic is loops and the linear algebra numba's
 ``np.linalg`` (LAPACK through SciPy: eigvalsh, solve, inv; a hand-written routine costs less
 only by a few tenths of a microsecond a call, docs/benchmarks.md), for a 6 x n Jacobian
 (n ≥ 6 joints), with the constants of a step in named structures (``TwistConsts``,
-``JointConsts``, ``Net``: namedtuples, which numba caches, unlike a jitclass),
+``JointConsts``, ``Net``: namedtuples, which numba caches, unlike a jitclass; the Jacobian
+step takes its two's fields, unpacked: a namedtuple argument costs ~0.3 µs a field to unbox),
 compiled once and cached beside this file (``cache=True``, no fast-math). Each kernel is the
 compiled twin of one readable function, tested equal to it: ``jacobian_step`` of
 ``laws.JacobianLaw.reference_step`` (``tests/test_laws_fast.py``: to 1e-9),
@@ -198,26 +199,29 @@ def joint_limit_avoidance(J: np.ndarray, S: np.ndarray, q: np.ndarray, qd: np.nd
 
 
 @njit(cache=True)
-def joint_step(J: np.ndarray, v_c: np.ndarray, q: np.ndarray, k: JointConsts,
-               qd: np.ndarray) -> tuple[float, int]:
+def joint_step(J: np.ndarray, v_c: np.ndarray, q: np.ndarray, qd: np.ndarray,
+               limits: np.ndarray, eps2: float, qlim: np.ndarray,
+               avoidance: np.ndarray) -> tuple[float, int]:
     """Eq. 12's outer part, q̇ = J⁺v_c (J the 6 x n camera-frame Jacobian, rows [v; ω], n ≥ 6:
     J⁻¹ for 6 joints, Jᵀ(JJᵀ)⁻¹ the least-norm solution for more, plus the joint-limit task in
-    J's null space where ``k.avoidance`` asks) into ``qd``, then ``limit_and_saturate``;
+    J's null space where ``avoidance`` asks) into ``qd``, then ``limit_and_saturate``;
     returns (cond(J), the joints stopped at a limit), or (0.0, 0) (nothing written) where
     σ_min(J)² < eps2 (``laws.dls_solve``'s case). cond from the eigenvalues of JJᵀ (6x6, full
-    rank for any n: JᵀJ is singular for 7)."""
+    rank for any n: JᵀJ is singular for 7). The last four arguments are a ``JointConsts``'s
+    fields (``*consts``: a namedtuple argument costs ~0.3 µs a field to unbox, its fields
+    ~0.1)."""
     S = gram(J.T)
     w = np.linalg.eigvalsh(S)
-    if not w[0] >= k.eps2:
+    if not w[0] >= eps2:
         return 0.0, 0
     if J.shape[1] == 6:
         qd[:] = np.linalg.solve(J, v_c)
     else:
         qd[:] = J.T @ np.linalg.solve(S, v_c)
-        if k.avoidance.size:
-            a = k.avoidance
-            qd += joint_limit_avoidance(J, S, q, qd, k.qlim, a[0], a[1], a[2])
-    stopped = limit_and_saturate(q, qd, k.limits)
+        if avoidance.size:
+            qd += joint_limit_avoidance(J, S, q, qd, qlim, avoidance[0], avoidance[1],
+                                        avoidance[2])
+    stopped = limit_and_saturate(q, qd, limits)
     return math.sqrt(w[-1] / w[0]), stopped
 
 
@@ -240,35 +244,39 @@ def normal_equations(Le: np.ndarray, G: np.ndarray, b: np.ndarray) -> float:
 
 class TwistConsts(NamedTuple):
     """The image side of ``jacobian_step``, fixed for a law: ``mode`` (``law_rows``), ``C``
-    (14x14, ``laws.rows_map``) and ``adaptive`` ((λ0, λ∞, λ'0), or empty: a constant gain)."""
+    (14x14, ``laws.rows_map``) and ``adaptive_gains`` ((λ0, λ∞, λ'0), or empty: a constant
+    gain)."""
 
     mode: int
     C: np.ndarray
-    adaptive: np.ndarray
+    adaptive_gains: np.ndarray
 
 
 @njit(cache=True)
 def jacobian_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray,
                   depth_star: np.ndarray, e_dot: np.ndarray, lam: float, adaptive: bool,
-                  J: np.ndarray, q: np.ndarray, t: TwistConsts, k: JointConsts,
-                  qd: np.ndarray, v_c: np.ndarray) -> tuple[int, float, float, float, int]:
+                  J: np.ndarray, q: np.ndarray, qd: np.ndarray, v_c: np.ndarray, mode: int,
+                  C: np.ndarray, adaptive_gains: np.ndarray, limits: np.ndarray, eps2: float,
+                  qlim: np.ndarray, avoidance: np.ndarray
+                  ) -> tuple[int, float, float, float, int]:
     """Eq. 12 with Eq. 4 and Eq. 14 (``laws.JacobianLaw.step``): [L | e] (``law_rows``), then
     v_c = -(LᵀL)⁻¹Lᵀ(λe + ∂ê/∂t) (``e_dot``, px/s, empty for none) by the normal equations
     into ``v_c`` (camera frame, m/s and rad/s) and q̇ = J⁺v_c (``joint_step``) into ``qd``
     (rad/s).
 
-    λ is ``lam``, or ViSP's adaptive gain of ‖e‖ with ``adaptive`` (``t.adaptive``). Returns
+    λ is ``lam``, or ViSP's adaptive gain of ‖e‖ with ``adaptive`` (``adaptive_gains``). The
+    arguments from ``mode`` on are a ``TwistConsts``'s fields, then a ``JointConsts``'s. Returns
     (code, ‖e‖ px, λ, cond(J), joints stopped at a limit): ``TWIST_OK`` (all written),
     ``TWIST_ILL`` (cond(L) > 1e3: nothing written; Eq. 4 is the caller's, by
     ``ibvs_velocity``) or ``JOINT_SINGULAR`` (σ_min(J)² < eps2: q̇ not written, cond 0; the
     caller's, by ``dls_solve``).
     """
     Le = np.empty((2 * uv.shape[1], 7))
-    law_rows(t.mode, uv, uv_star, depth, depth_star, t.C, Le)
+    law_rows(mode, uv, uv_star, depth, depth_star, C, Le)
     G, b = np.zeros((6, 6)), np.zeros(6)
     e_norm = normal_equations(Le, G, b)
     if adaptive:
-        lam = adaptive_gain(e_norm, t.adaptive[0], t.adaptive[1], t.adaptive[2])
+        lam = adaptive_gain(e_norm, adaptive_gains[0], adaptive_gains[1], adaptive_gains[2])
     w = np.linalg.eigvalsh(G)
     if not w[0] > L_COND2 * w[-1]:
         return TWIST_ILL, e_norm, lam, 0.0, 0
@@ -279,7 +287,7 @@ def jacobian_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray,
             for i in range(6):
                 b[i] += Le[r, i] * e_dot[r]
     v_c[:] = -np.linalg.solve(G, b)
-    cond, stopped = joint_step(J, v_c, q, k, qd)
+    cond, stopped = joint_step(J, v_c, q, qd, limits, eps2, qlim, avoidance)
     return (TWIST_OK if cond > 0 else JOINT_SINGULAR), e_norm, lam, cond, stopped
 
 

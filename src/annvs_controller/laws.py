@@ -235,13 +235,13 @@ class JacobianLaw:
         code, e_norm, lam, cond, stopped = kernels.jacobian_step(
             contiguous(obs.uv), contiguous(obs.uv_star), obs.depth, depth_star,
             NONE if obs.e_dot is None else obs.e_dot, lam,
-            obs.gain is None and self.adaptive is not None, J, obs.q, self._twist,
-            self._joints, qd, v_c)
+            obs.gain is None and self.adaptive is not None, J, obs.q, qd, v_c, *self._twist,
+            *self._joints)
         damping = 0.0
         if code == kernels.TWIST_ILL:
             v_c = ibvs_velocity(obs.uv, obs.uv_star, obs.depth, self.camera, lam,
                                 self.interaction, obs.depth_star, obs.e_dot)
-            cond, stopped = kernels.joint_step(J, v_c, obs.q, self._joints, qd)
+            cond, stopped = kernels.joint_step(J, v_c, obs.q, qd, *self._joints)
         if not cond > 0:  # σ_min(J) < ε
             qd, damping, cond, stopped = self.joint_command(J, obs.q, v_c)
         return LawStep(qd, self.name, {"error_px": e_norm, "gain": lam, "damping": damping,
