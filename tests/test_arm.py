@@ -147,7 +147,7 @@ def test_the_analytic_laws_servo_the_ur5_on_its_default_scenario(law, camera):
     from annvs_sim.simulator import Simulator
 
     arm = Arm.named("ur5")
-    scenario = default_scenario(arm, "ur5")
+    scenario = default_scenario(arm)
     Law = JacobianLaw if law == "jacobian" else EpipolarLaw
     r = run_episode(scenario, Law(arm, camera), sim=Simulator(arm, q0=scenario.q0))
     assert r.converged and r.time < 5.0 and r.pose_error_mm < 1.0, (r.reason, r.time)

@@ -1,4 +1,7 @@
-"""The workspace distribution: every family's samples are feasible and inside their ranges."""
+"""The workspace distribution: every family's samples are feasible and inside their ranges, for
+the PUMA and for the arms of example-robot-data."""
+
+import hashlib
 
 import numpy as np
 import pinocchio as pin
@@ -10,27 +13,107 @@ from annvs_scenarios.scenarios import (
     MOVING_HORIZON,
     TARGET_POSE,
     WORKSPACE,
+    CameraError,
+    default_scenario,
     episode_conditions,
     ikine_LM,
     path_min_abs_q5,
+    random_scenario,
+    robot_name,
+    robot_named,
     sample_scenario,
+    target_pose_for,
     visible_with_margin,
 )
+
+
+def assert_feasible(s, robot, camera) -> None:
+    """Start and goal inside the limits (0.1 rad), cond(J) < 40, every point in view through
+    the episodes' focal errors; q* at the desired camera pose."""
+    P = s.target_pose[:3, :3] @ s.points + s.target_pose[:3, 3:]
+    for q in (s.q0, s.q_star):
+        assert q.shape == (robot.n,)
+        assert np.all(q > robot.qlim[0] + 0.1) and np.all(q < robot.qlim[1] - 0.1)
+        assert np.linalg.cond(robot.jacobe(q, CAMERA_FRAME)) < 40
+        for focal in (0.95, 1.0, 1.05):  # the episodes' focal errors too
+            assert visible_with_margin(camera.miscalibrated(focal), P,
+                                       robot.fkine(q, CAMERA_FRAME))
+    np.testing.assert_allclose(robot.fkine(s.q_star, CAMERA_FRAME), s.desired_camera_pose,
+                               atol=1e-8)
 
 
 @pytest.mark.parametrize("family", list(FAMILIES))
 def test_family_samples_are_feasible(family, robot, camera):
     for seed in range(8):
-        s = sample_scenario(seed, FAMILIES[family].space, robot, camera)
-        P = s.target_pose[:3, :3] @ s.points + s.target_pose[:3, 3:]
-        for q in (s.q0, s.q_star):
-            assert np.all(q > robot.qlim[0] + 0.1) and np.all(q < robot.qlim[1] - 0.1)
-            assert np.linalg.cond(robot.jacobe(q, CAMERA_FRAME)) < 40
-            for focal in (0.95, 1.0, 1.05):  # the episodes' focal errors too
-                assert visible_with_margin(camera.miscalibrated(focal), P,
-                                           robot.fkine(q, CAMERA_FRAME))
-        np.testing.assert_allclose(robot.fkine(s.q_star, CAMERA_FRAME), s.desired_camera_pose,
-                                   atol=1e-8)
+        assert_feasible(sample_scenario(seed, FAMILIES[family].space, robot, camera), robot,
+                        camera)
+
+
+ARM_FAMILIES = ["nominal", "workspace", "large roll", "joint limit", "miscalibrated"]
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda", "xarm7"])
+def test_the_families_place_any_arm(name, camera):
+    """Another arm's samples: feasible, the target about its own placement by the families'
+    ranges, as the PUMA's about TARGET_POSE; its default and envelope scenarios too."""
+    arm = robot_named(name)
+    assert robot_name(arm) == name
+    target = target_pose_for(arm)
+    for family in ARM_FAMILIES:
+        f = FAMILIES[family]
+        world, world_camera = f.camera_error.world(arm, camera)
+        for seed in range(4):
+            s = sample_scenario(seed, f.space, world, world_camera)
+            assert_feasible(s, world, world_camera)
+            shift = np.abs(s.target_pose[:3, 3] - target[:3, 3])
+            assert np.all(shift <= np.array(f.space.target_shift) + 1e-12)
+            episode_conditions(seed, f, s, world)
+    assert_feasible(default_scenario(arm), arm, camera)
+    assert_feasible(random_scenario(0, arm, camera), arm, camera)
+
+
+def test_a_miscalibrated_world_turns_the_same_arms_camera(camera):
+    arm = robot_named("ur5")
+    true, _ = CameraError(mount_deg=3.0).world(arm, camera)
+    assert type(true) is type(arm) and robot_name(true) == "ur5"
+    q = np.random.default_rng(0).uniform(*arm.qlim)
+    turn = np.linalg.inv(arm.fkine(q, CAMERA_FRAME)) @ true.fkine(q, CAMERA_FRAME)
+    np.testing.assert_allclose(turn[:3, 3], 0.0, atol=1e-12)
+    np.testing.assert_allclose(pin.log3(turn[:3, :3]), [np.radians(3.0), 0.0, 0.0], atol=1e-12)
+
+
+def test_an_arm_without_a_placement_is_refused_by_name():
+    described = robot_named("ur5")
+    described = type(described).from_description(described.urdf())  # its tip is the flange
+    with pytest.raises(ValueError, match="no scenarios, expected one of puma560, ur5"):
+        default_scenario(described)
+
+
+@pytest.mark.parametrize("name", ["puma560", "ur5", "panda"])
+def test_joint_limit_goals_have_a_joint_near_its_limit(name, camera):
+    """Every goal of the "joint limit" family has a joint 0.1..0.35 rad inside a limit (the
+    start the default envelope, a still target); over the seeds several joints do."""
+    arm, family = robot_named(name), FAMILIES["joint limit"]
+    joints = set()
+    for seed in range(8):
+        s = sample_scenario(seed, family.space, arm, camera)
+        margin = np.minimum(s.q_star - arm.qlim[0], arm.qlim[1] - s.q_star)
+        assert 0.1 < margin.min() < 0.35
+        joints.add(int(np.argmin(margin)))
+        assert episode_conditions(seed, family, s, arm).kind == "static"
+    assert len(joints) >= 2
+
+
+def test_the_pumas_scenarios_are_the_same_bits_as_before_any_arm(robot, camera):
+    """30 seeds of three families, q0, q*, target and desired poses, bit for bit as main drew
+    them before scenarios took any arm (and before the "joint limit" family)."""
+    h = hashlib.sha256()
+    for family in ("nominal", "workspace", "large roll"):
+        for seed in range(30):
+            s = sample_scenario(seed, FAMILIES[family].space, robot, camera)
+            for a in (s.q0, s.q_star, s.target_pose, s.desired_pose):
+                h.update(np.ascontiguousarray(a, np.float64).tobytes())
+    assert h.hexdigest() == "52607cd0e4a841ce8fadb525486b578012f9bfad68c37d6fb51bdd279ef5d64c"
 
 
 def test_workspace_samples_cover_the_ranges(robot, camera):

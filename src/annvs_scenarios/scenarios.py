@@ -4,6 +4,12 @@
 desired camera pose in the target frame, start offset), the start reached by numerical inverse
 kinematics (``ikine_LM``); all poses in ``world`` = robot base, z up, metres and radians.
 
+Any arm of ``ROBOT_NAMES`` (the PUMA 560 or an ``Arm`` of example-robot-data, known by
+``robot_name``): only the target's placement differs per arm (``TARGET_PLACEMENTS``, where the
+arm reaches the default goal well inside its limits); the desired pose, the start envelope and
+every family's ranges are relative to the target and the camera, the same for every arm. The
+goals' IK starts from ``goal_seed``: the PUMA's ``Q_SEED``, another arm's default goal.
+
 ``random_scenario(seed)`` draws a start from the envelope: a rotation of up to 30° about a random
 axis and a translation of up to ±15 cm per axis from the desired camera pose, with all 8 points
 inside the image (margin ``IMAGE_MARGIN`` px), the arm within its joint limits (margin 0.1 rad)
@@ -23,12 +29,14 @@ with it, and stays reachable in the same sense for the whole run (``goal_path_fe
 The "wrist singularity" family (``ScenarioSpace.target_pitch``, ``path_q5``) keeps only starts
 whose straight joint path to the goal crosses or comes within 0.1 rad of q5 = 0, the PUMA's
 wrist singularity (``path_min_abs_q5``); its options are drawn or checked only when set, so
-every other family's seeds give the same scenarios as before they existed.
+every other family's seeds give the same scenarios as before they existed; so are the "joint
+limit" family's (``near_limit``: goals with a joint near a limit, ``_near_limit_goal``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cache
 
 import numpy as np
 import pinocchio as pin
@@ -36,6 +44,7 @@ import pinocchio as pin
 from annvs_msgs_py import defaults
 from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_msgs_py.topics import CAMERA_FRAME
+from annvs_sim.arm import ROBOTS, Arm, collection_urdf
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 from annvs_vision.target import TargetMotion, box_points
@@ -44,10 +53,50 @@ IMAGE_MARGIN = 20.0
 MAX_FOCAL_ERROR = 0.05  # sample_scenario: the points in view with the focal length 5 % longer
 MOVING_HORIZON = 6.0  # s: a moving target's episode (dataset.MAX_TIME_MOVING), checked reachable
 PATH_STEP = 0.25  # s between the checked goals along a moving target's path
+LIMIT_MARGIN = 0.1  # rad: every start and goal this far inside the joint limits
+MAX_COND = 40.0  # and cond(J) below this (away from singularities)
+Robot = Puma560 | Arm
+ROBOT_NAMES = ("puma560", *ROBOTS)  # the arms scenarios are placed for (TARGET_PLACEMENTS)
+
+
+def robot_named(name: str, camera_mount: np.ndarray | None = None) -> Robot:
+    """The arm ``name`` of ``ROBOT_NAMES`` with its camera at ``camera_mount`` (4x4 in the
+    flange; default the identity, as the sim's)."""
+    return Puma560(camera_mount) if name == "puma560" else Arm.named(name, camera_mount)
+
+
+@cache
+def _collection() -> dict[tuple[str, str], str]:
+    """(URDF robot name, tip frame) -> name of each arm of ``ROBOTS``."""
+    return {(pin.buildModelFromXML(collection_urdf(name)[0]).name, tip): name
+            for name, (_, tip) in ROBOTS.items()}
+
+
+def robot_name(robot: Robot) -> str:
+    """The name in ``ROBOT_NAMES`` of ``robot``: an ``Arm`` of ``ROBOTS`` is known by its URDF's
+    robot name and its tip frame; ValueError for another arm (no target placement)."""
+    if isinstance(robot, Puma560):
+        return "puma560"
+    name = _collection().get((robot.model.name, robot.tip_frame))
+    if name is None:
+        raise ValueError(f"robot {robot.model.name!r} (tip {robot.tip_frame!r}): no scenarios, "
+                         f"expected one of {', '.join(ROBOT_NAMES)}")
+    return name
+
+
+def within_limits(robot: Robot, q: np.ndarray, margin: float = LIMIT_MARGIN) -> bool:
+    """Whether every joint of ``q`` is more than ``margin`` (rad) inside its limits."""
+    return bool(np.all(q > robot.qlim[0] + margin) and np.all(q < robot.qlim[1] - margin))
+
+
+def feasible(robot: Robot, q: np.ndarray) -> bool:
+    """``q`` inside the joint limits (``LIMIT_MARGIN``) and away from singularities
+    (``MAX_COND``): what every start and goal is."""
+    return within_limits(robot, q) and np.linalg.cond(robot.jacobe(q, CAMERA_FRAME)) < MAX_COND
 
 
 def ikine_LM(
-    robot: Puma560, T: np.ndarray, q0: np.ndarray, frame: str = CAMERA_FRAME,
+    robot: Robot, T: np.ndarray, q0: np.ndarray, frame: str = CAMERA_FRAME,
     tol: float = 1e-10, ilimit: int = 100, damping: float = 1e-6,
 ) -> tuple[np.ndarray, bool]:
     """Numerical inverse kinematics (Levenberg-Marquardt on the SE(3) log error, as RTB's
@@ -69,8 +118,8 @@ class Scenario:
 
     target_pose: np.ndarray  # 4x4 target frame in world
     desired_pose: np.ndarray  # 4x4 desired camera_optical pose in the target frame
-    q0: np.ndarray  # (6,) initial joint angles, rad
-    q_star: np.ndarray  # (6,) joint angles at the desired camera pose, rad
+    q0: np.ndarray  # (n,) initial joint angles, rad
+    q_star: np.ndarray  # (n,) joint angles at the desired camera pose, rad
     points: np.ndarray  # 3x8 target points in the target frame, m
     seed: int | None = None
 
@@ -80,42 +129,41 @@ class Scenario:
         return self.target_pose @ self.desired_pose
 
 
-TARGET_POSE = pose_from_xyz_rpy(defaults.TARGET_POSE)
-DESIRED_IN_TARGET = pose_from_xyz_rpy(defaults.DESIRED_POSE)
-DESIRED_CAMERA_POSE = TARGET_POSE @ DESIRED_IN_TARGET
-Q_SEED = np.array([0.0, -0.9, 0.07, 0.0, -0.72, -np.pi / 2])
-
-
-def _start(robot: Puma560, T_star: np.ndarray, q_star: np.ndarray, offset: np.ndarray):
-    q, ok = ikine_LM(robot, T_star @ offset, q_star)
-    inside = np.all(q > robot.qlim[0] + 0.1) and np.all(q < robot.qlim[1] - 0.1)
-    return q, ok and inside and np.linalg.cond(robot.jacobe(q, CAMERA_FRAME)) < 40
-
-
-TARGET_PLACEMENTS = {  # another arm's target in world (x y z m, roll pitch yaw rad): where its
-    # default goal is reachable well inside its limits and away from singularities (cond(J) ~ 12)
+TARGET_PLACEMENTS = {  # each arm's target in world (x y z m, roll pitch yaw rad): another arm's
+    # where its default goal is reachable well inside its limits and away from singularities
+    # (cond(J) ~ 12)
+    "puma560": defaults.TARGET_POSE,
     "ur5": (0.8, -0.15, 0.35, -np.pi / 2, 0.0, -np.pi / 2),
     "panda": (0.9, -0.15, 0.5, -np.pi / 2, 0.0, -np.pi / 2),
     "xarm7": (0.8, -0.15, 0.5, -np.pi / 2, 0.0, -np.pi / 2),
 }
-"""The PUMA's target is ``defaults.TARGET_POSE``; the desired pose relative to the target and the
-start offset relative to the desired camera are the same for every arm."""
-IK_STARTS = 20  # another arm's goal: the best conditioned of this many IK solutions
+"""The only thing that differs per arm: the desired pose relative to the target, the start
+offset relative to the desired camera and every family's ranges about them are the same."""
+TARGET_POSE = pose_from_xyz_rpy(defaults.TARGET_POSE)
+DESIRED_IN_TARGET = pose_from_xyz_rpy(defaults.DESIRED_POSE)
+DESIRED_CAMERA_POSE = TARGET_POSE @ DESIRED_IN_TARGET
+Q_SEED = np.array([0.0, -0.9, 0.07, 0.0, -0.72, -np.pi / 2])  # the PUMA's goals' IK seed
+IK_STARTS = 20  # another arm's default goal: the best conditioned of this many IK solutions
 
 
-def _goal_q(robot, T_star: np.ndarray) -> np.ndarray:
-    """An arm's joint angles at the camera pose ``T_star``: the PUMA's from ``Q_SEED``; another
-    arm's the best-conditioned of ``IK_STARTS`` solutions inside its limits (margin 0.1 rad),
-    from the middle of its ranges and seeded random starts."""
-    if isinstance(robot, Puma560):
-        q, ok = ikine_LM(robot, T_star, Q_SEED)
-        assert ok, "default desired camera pose unreachable"
-        return q
+def target_pose_for(robot: Robot) -> np.ndarray:
+    """4x4 default target pose in world of ``robot`` (``TARGET_PLACEMENTS``)."""
+    return pose_from_xyz_rpy(TARGET_PLACEMENTS[robot_name(robot)])
+
+
+def _start(robot: Robot, T_star: np.ndarray, q_star: np.ndarray, offset: np.ndarray):
+    q, ok = ikine_LM(robot, T_star @ offset, q_star)
+    return q, ok and feasible(robot, q)
+
+
+def _best_ik(robot: Robot, T_star: np.ndarray) -> np.ndarray:
+    """The best-conditioned of ``IK_STARTS`` solutions at the camera pose ``T_star`` inside the
+    joint limits, from the middle of the ranges and seeded random starts."""
     rng, best = np.random.default_rng(0), None
     for k in range(IK_STARTS):
         q, ok = ikine_LM(robot, T_star, robot.qlim.mean(axis=0) if k == 0 else
                          rng.uniform(*robot.qlim))
-        if ok and np.all(q > robot.qlim[0] + 0.1) and np.all(q < robot.qlim[1] - 0.1):
+        if ok and within_limits(robot, q):
             c = np.linalg.cond(robot.jacobe(q, CAMERA_FRAME))
             best = (q, c) if best is None or c < best[1] else best
     if best is None:
@@ -123,13 +171,30 @@ def _goal_q(robot, T_star: np.ndarray) -> np.ndarray:
     return best[0]
 
 
-def default_scenario(robot: Puma560 | None = None, name: str = "puma560") -> Scenario:
-    """The documented default scenario (module docstring) for ``robot``, its target placed by
-    ``name`` (``TARGET_PLACEMENTS``; the PUMA's ``TARGET_POSE``)."""
+_SEEDS: dict[tuple[str, bytes], np.ndarray] = {}
+
+
+def goal_seed(robot: Robot) -> np.ndarray:
+    """The IK seed of ``robot``'s goals: the PUMA's ``Q_SEED``; another arm's its default goal
+    (``_best_ik``, once per arm and camera mount: its many IK branches, e.g. the UR5's ±2π
+    joints, are chosen once, and every goal near the default takes the same one)."""
+    if isinstance(robot, Puma560):
+        return Q_SEED
+    key = (robot_name(robot), robot.camera_mount.tobytes())
+    if key not in _SEEDS:
+        _SEEDS[key] = _best_ik(robot, target_pose_for(robot) @ DESIRED_IN_TARGET)
+        _SEEDS[key].flags.writeable = False
+    return _SEEDS[key]
+
+
+def default_scenario(robot: Robot | None = None) -> Scenario:
+    """The documented default scenario (module docstring) for ``robot``, its target placed
+    by ``TARGET_PLACEMENTS``."""
     robot = robot or Puma560()
-    target = TARGET_POSE if name == "puma560" else pose_from_xyz_rpy(TARGET_PLACEMENTS[name])
+    target = target_pose_for(robot)
     T_star = target @ DESIRED_IN_TARGET
-    q_star = _goal_q(robot, T_star)
+    q_star, ok = ikine_LM(robot, T_star, goal_seed(robot))
+    assert ok, "default desired camera pose unreachable"
     q0, ok = _start(robot, T_star, q_star, pose_from_xyz_rpy(defaults.START_OFFSET))
     assert ok, "default start unreachable"
     return Scenario(target, DESIRED_IN_TARGET, q0, q_star, box_points())
@@ -145,7 +210,7 @@ def visible_with_margin(camera: CentralCamera, P_world: np.ndarray, pose: np.nda
 
 
 def random_scenario(
-    seed: int, robot: Puma560 | None = None, camera: CentralCamera | None = None,
+    seed: int, robot: Robot | None = None, camera: CentralCamera | None = None,
     max_angle: float = np.radians(30), max_shift: float = 0.15,
 ) -> Scenario:
     """A start drawn from the envelope (module docstring), deterministic for ``seed``."""
@@ -183,7 +248,10 @@ class ScenarioSpace:
     (after the other turns, about its centre): the desired camera orbits it up or down, which
     sets the wrist's bend q5 at the goal (about 0 near -20°, the PUMA's wrist singularity).
     With ``path_q5`` > 0 (rad) only starts whose straight joint path to q* comes within
-    ``path_q5`` of q5 = 0 are kept (the "wrist singularity" family).
+    ``path_q5`` of q5 = 0 are kept (the "wrist singularity" family). With ``near_limit`` >
+    ``LIMIT_MARGIN`` (rad) only goals with a joint of q* less than ``near_limit`` inside a limit
+    are kept, their IK seeded with a random joint that far inside a random one of its limits
+    (the "joint limit" family).
     """
 
     target_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -199,6 +267,7 @@ class ScenarioSpace:
     start_roll: tuple[float, float] = (0.0, 0.0)
     target_pitch: tuple[float, float] = (0.0, 0.0)
     path_q5: float = 0.0
+    near_limit: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -212,14 +281,15 @@ class CameraError:
     pp_offset: tuple[float, float] = (0.0, 0.0)
     mount_deg: float = 0.0
 
-    def world(self, robot: Puma560, camera: CentralCamera) -> tuple[Puma560, CentralCamera]:
+    def world(self, robot: Robot, camera: CentralCamera) -> tuple[Robot, CentralCamera]:
         """The true arm (its camera mount turned) and camera for the assumed ``robot`` and
         ``camera``; the same objects when there is no error."""
         if self == CameraError():
             return robot, camera
         mount = robot.camera_mount.copy()
         mount[:3, :3] = mount[:3, :3] @ pin.exp3(np.array([np.radians(self.mount_deg), 0, 0]))
-        return Puma560(mount), camera.miscalibrated(self.focal_scale, self.pp_offset)
+        return (robot_named(robot_name(robot), mount),
+                camera.miscalibrated(self.focal_scale, self.pp_offset))
 
 
 @dataclass(frozen=True)
@@ -258,6 +328,7 @@ FAMILIES: dict[str, Family] = {
                             camera_error=CameraError(0.9, (20.0, 20.0), 3.0)),
     "wrist singularity": Family(ScenarioSpace(target_pitch=(np.radians(-35), np.radians(-5)),
                                               path_q5=0.1)),
+    "joint limit": Family(replace(WORKSPACE, wide=0.0, near_limit=0.35)),
 }
 """``annvs-bench`` rows: one thing varied at a time, then all of them (the training mix), and
 that mix seen by a miscalibrated camera (focal length -10 %, principal point +20 px in u and v,
@@ -266,7 +337,11 @@ the target turned about world y by -35° to -5° (at about -20° the goal's wris
 so that |q5*| is up to about 0.6 rad, and only starts (the default envelope) whose straight joint
 path to q* comes within 0.1 rad of q5 = 0, in practice crossing it (q5 changes sign): the
 servo's way passes near the PUMA's wrist singularity, while start and goal are feasible as
-every sample (cond(J) < 40, so neither sits on it)."""
+every sample (cond(J) < 40, so neither sits on it). "joint limit" (any arm): the workspace's
+goals (target moved and turned, desired pose nearer, farther, off-axis, rolled) whose q* has a
+joint between 0.1 and 0.35 rad inside one of its limits, the default envelope's starts, a still
+target: the servo's way runs along a limit (the Panda's elbow, joint 4 in -3.07..-0.07; a UR5
+or PUMA wrist joint on the far side of a turn), where its joint-limit handling acts."""
 
 
 def _rotation(rng: np.random.Generator, roll: float, tilt: float) -> np.ndarray:
@@ -275,9 +350,9 @@ def _rotation(rng: np.random.Generator, roll: float, tilt: float) -> np.ndarray:
     return pin.rpy.rpyToMatrix(c, b, a)
 
 
-def _goal(rng, space: ScenarioSpace, robot: Puma560, camera: CentralCamera, points: np.ndarray):
+def _goal(rng, space: ScenarioSpace, robot: Robot, camera: CentralCamera, points: np.ndarray):
     """A target pose and desired camera pose drawn from ``space``, with q* (or None)."""
-    T_target = TARGET_POSE.copy()
+    T_target = target_pose_for(robot)
     T_target[:3, 3] += rng.uniform(-1, 1, 3) * space.target_shift
     T_target[:3, :3] = _rotation(rng, space.target_yaw, space.target_tilt) @ T_target[:3, :3]
     if space.target_pitch != (0.0, 0.0):  # drawn only here: the other families' draws unchanged
@@ -291,15 +366,35 @@ def _goal(rng, space: ScenarioSpace, robot: Puma560, camera: CentralCamera, poin
     P_world = T_target[:3, :3] @ points + T_target[:3, 3:]
     if not visible_with_margin(camera, P_world, T_star):
         return None
-    q_star, ok = ikine_LM(robot, T_star, Q_SEED)
-    inside = np.all(q_star > robot.qlim[0] + 0.1) and np.all(q_star < robot.qlim[1] - 0.1)
-    if not (ok and inside and np.linalg.cond(robot.jacobe(q_star, CAMERA_FRAME)) < 40):
-        return None
+    if space.near_limit > 0:  # drawn only here: the other families' draws unchanged
+        q_star = _near_limit_goal(rng, robot, T_star, space.near_limit)
+        if q_star is None:
+            return None
+    else:
+        q_star, ok = ikine_LM(robot, T_star, goal_seed(robot))
+        if not (ok and feasible(robot, q_star)):
+            return None
     return T_target, desired, q_star, P_world
 
 
+def _near_limit_goal(rng, robot: Robot, T_star: np.ndarray, near: float) -> np.ndarray | None:
+    """A feasible q at the camera pose ``T_star`` with a joint less than ``near`` (rad) inside a
+    limit, or None: the IK from the goal seed with one joint set m inside one of its limits
+    (m drawn in ``LIMIT_MARGIN``..``near``), for each joint and limit; one of those solutions
+    at random. A 6-joint arm reaches its other IK branches so (the UR5's and PUMA's joints of
+    more than 2π turn by 2π), a redundant one moves along its self-motion."""
+    m, found = rng.uniform(LIMIT_MARGIN, near), []
+    for j, limit in np.ndindex(robot.n, 2):
+        seed = goal_seed(robot).copy()
+        seed[j] = robot.qlim[limit, j] + (m if limit == 0 else -m)
+        q, ok = ikine_LM(robot, T_star, seed)
+        if ok and feasible(robot, q) and not within_limits(robot, q, near):
+            found.append(q)
+    return found[rng.integers(len(found))] if found else None
+
+
 def sample_scenario(
-    seed: int, space: ScenarioSpace = WORKSPACE, robot: Puma560 | None = None,
+    seed: int, space: ScenarioSpace = WORKSPACE, robot: Robot | None = None,
     camera: CentralCamera | None = None,
 ) -> Scenario:
     """A feasible scenario drawn from ``space`` (module docstring), deterministic for ``seed``."""
@@ -351,7 +446,7 @@ class Conditions:
     pp_offset: tuple[float, float] = (0.0, 0.0)  # true principal point minus the assumed, px
 
 
-def goal_path_feasible(motion: TargetMotion, scenario: Scenario, robot: Puma560,
+def goal_path_feasible(motion: TargetMotion, scenario: Scenario, robot: Robot,
                        horizon: float = MOVING_HORIZON) -> bool:
     """Whether the goal (the desired camera pose on the target, moving with it) stays reachable
     over ``horizon`` s: ``ikine_LM`` every ``PATH_STEP`` s from the previous solution, inside the
@@ -359,14 +454,13 @@ def goal_path_feasible(motion: TargetMotion, scenario: Scenario, robot: Puma560,
     q = scenario.q_star
     for t in np.arange(PATH_STEP, horizon + 1e-9, PATH_STEP):
         q, ok = ikine_LM(robot, motion.pose(float(t)) @ scenario.desired_pose, q)
-        if not (ok and np.all(q > robot.qlim[0] + 0.1) and np.all(q < robot.qlim[1] - 0.1)
-                and np.linalg.cond(robot.jacobe(q, CAMERA_FRAME)) < 40):
+        if not (ok and feasible(robot, q)):
             return False
     return True
 
 
 def episode_conditions(seed: int, family: Family, scenario: Scenario,
-                       robot: Puma560 | None = None) -> Conditions:
+                       robot: Robot | None = None) -> Conditions:
     """Per-seed conditions of ``family``: a linear or circular target motion at 1 to 10 cm/s
     (paper Fig. 1; circle radius 5 to 15 cm) on a share ``family.moving`` of the seeds, redrawn
     until its goal path is feasible (``goal_path_feasible``), σ = 0.5 px noise on a share
