@@ -17,7 +17,7 @@ from annvs.nodes import script as script_of
 from annvs_controller.params import COMMAND_INTERFACES, LAWS
 from annvs_msgs_py import topics
 from annvs_msgs_py.poses import xyz_rpy
-from annvs_scenarios.scenarios import Scenario
+from annvs_scenarios.scenarios import ROBOT_NAMES, Scenario, ann_refusal
 from annvs_vision.target import MOTIONS
 
 MAX_TIME = 3600.0  # s, the largest --max-time
@@ -32,7 +32,7 @@ def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]
         record[script_of("recorder")]["exclude"] = f"^{re.escape(image)}$"
     params = {
         **record,
-        script_of("sim"): {"initial_q": [float(v) for v in scenario.q0],
+        script_of("sim"): {"robot": args.robot, "initial_q": [float(v) for v in scenario.q0],
                       "real_time_factor": args.real_time_factor,
                       "commander": "annvs_controller",
                       "command_interface": args.command_interface,
@@ -68,6 +68,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def _run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", default="puma560", choices=ROBOT_NAMES,
+                   help="the arm: the sim's robot parameter, its scenario's target placement")
     p.add_argument("--law", default="jacobian", choices=list(LAWS), help="control law")
     p.add_argument("--command-interface", default="joint_command",
                    choices=list(COMMAND_INTERFACES),
@@ -123,7 +125,10 @@ def _node_list(nodes: str) -> list[str]:
 def _value_problem(args: argparse.Namespace) -> str:
     """The first option with a value out of its range, as an error line ('' if none)."""
     nodes = _node_list(args.nodes)
+    ann = args.law == "ann" or args.compare
     checks = (
+        (not (ann and ann_refusal(args.robot)),
+         f"--law ann (or --compare): {ann_refusal(args.robot)}"),
         (np.isfinite(args.target_speed) and 0 <= args.target_speed <= 1.0,
          "--target-speed must be in 0..1 m/s"),
         (np.all(np.isfinite(args.target_direction)) and any(args.target_direction),

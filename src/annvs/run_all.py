@@ -11,6 +11,7 @@ tracked (moving target).
 
     annvs-run                              # default scenario, Jacobian law (= python run_all.py)
     annvs-run --seed 3 --out runs/s3
+    annvs-run --robot ur5 --law epipolar   # another arm (its scenario; the sim's robot:=ur5)
     annvs-run --target-motion circular --target-speed 0.05 --max-time 20
     annvs-run --nodes sim --discovery-range SUBNET --domain-id 7  # host A
     annvs-run --nodes camera,controller --discovery-range SUBNET --domain-id 7
@@ -33,7 +34,7 @@ from annvs.report import print_table, summarise
 from annvs_controller.params import LAWS
 from annvs_msgs_py import topics
 from annvs_rclpy import launch
-from annvs_scenarios.scenarios import Scenario, default_scenario, random_scenario
+from annvs_scenarios.scenarios import Scenario, default_scenario, random_scenario, robot_named
 
 LINGER = 0.3  # s of wall time before stopping: the last messages reach the recorder
 FAILURE_GRACE = 1.0  # sim s the others keep running after a child died: the sim halts the arm
@@ -162,7 +163,8 @@ def servo_once(args: argparse.Namespace, scenario: Scenario) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    scenario = default_scenario() if args.seed is None else random_scenario(args.seed)
+    robot = robot_named(args.robot)
+    scenario = default_scenario(robot) if args.seed is None else random_scenario(args.seed, robot)
 
     def interrupted(signum, _frame):
         raise KeyboardInterrupt(signal.Signals(signum).name)

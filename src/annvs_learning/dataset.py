@@ -5,25 +5,25 @@ Each pattern is the law's input at visual sample k,
 target-motion estimate), and the target ``Δq_k = q̇_k · dt``: the joint change the Jacobian law
 (Eq. 12 with target-motion compensation, the default gain, current-depth interaction) commands
 over the frame, *before* its
-whole-vector saturation (saturation stays outside the network, in both laws). Episodes run the
-full PUMA 560 dynamics (``episodes.run_episode``) on seeded scenarios of one family of the
-workspace distribution (``scenarios.FAMILIES``, default ``workspace``: target moved and turned,
-desired pose nearer, farther, off-axis, rolled, envelope and wide starts, a moving target on
-30 % of the seeds, σ = 0.5 px noise on 25 %, focal length within ±5 %;
-``scenarios.episode_conditions``). Static runs go on to ‖e‖ < ``TRAIN_CONVERGE_PX`` (finer
-than the servo's 0.5 px, so the final approach is in the data), moving ones for
-``MAX_TIME_MOVING``.
+whole-vector saturation (saturation stays outside the network, in both laws). Episodes run the full
+PUMA 560 dynamics (or another arm's, ``--robot``: ``scenarios.ROBOT_NAMES``;
+``episodes.run_episode``) on seeded scenarios of one family of the workspace distribution
+(``scenarios.FAMILIES``, default ``workspace``: target moved and turned, desired pose nearer,
+farther, off-axis, rolled, envelope and wide starts, a moving target on 30 % of the seeds,
+σ = 0.5 px noise on 25 %, focal length within ±5 %; ``scenarios.episode_conditions``). Static runs
+go on to ‖e‖ < ``TRAIN_CONVERGE_PX`` (finer than the servo's 0.5 px, so the final approach is in
+the data), moving ones for ``MAX_TIME_MOVING``.
 
 ``collect`` runs the episodes on a process pool, or as Ray tasks on a cluster (``ray_address``,
 ``annvs-dataset --ray-address``; the same patterns bit for bit); with a model file the ANN drives
 the arm and the Jacobian law only labels the visited states (DAgger, ``train.py``).
 
 File format (``.npz``, read with ``load``, no pickle): ``X`` (n, 60) float64 inputs (order
-``ann.INPUT_NAMES``); ``Y`` (n, 6) float64 targets Δq_k (rad); ``episode`` (n,) int32 index into
-the per-episode arrays ``seeds`` (E,) int64, ``kinds`` (E,) str (static | linear | circular),
+``ann.INPUT_NAMES``); ``Y`` (n, joints) float64 targets Δq_k (rad); ``episode`` (n,) int32 index
+into the per-episode arrays ``seeds`` (E,) int64, ``kinds`` (E,) str (static | linear | circular),
 ``converged`` (E,) bool; ``step`` (n,) int32 visual sample index k; ``Z`` (n, 8) float64 the
 points' depths (m: what the teacher's interaction matrix used; not a network input); ``meta`` a
-JSON string (law parameters, frame period, family, seeds, code version, creation time, SHA-256
+JSON string (law parameters, frame period, arm, family, seeds, code version, creation time, SHA-256
 of X, Y and Z).
 """
 
@@ -57,10 +57,12 @@ from annvs_scenarios.episodes import run_episode, scenario_scene
 from annvs_scenarios.scenarios import (
     FAMILIES,
     MOVING_HORIZON,
+    ROBOT_NAMES,
+    ann_refusal,
     episode_conditions,
+    robot_named,
     sample_scenario,
 )
-from annvs_sim.puma560 import Puma560
 from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera
 
@@ -94,7 +96,7 @@ class Labeller:
     def step(self, obs: Observation) -> LawStep:
         taught = self.teacher.reference_step(obs)  # the composed Eq. 12: labels bit for bit
         qd_t = taught.qd
-        qd_sat = saturate(qd_t, np.full(6, self.qd_max))
+        qd_sat = saturate(qd_t, np.full(len(qd_t), self.qd_max))
         out = taught._replace(qd=qd_sat) if self.actor is None else self.actor.step(obs)
         self.X.append(pattern_input(obs.uv, obs.uv_star, obs.q, obs.dq_prev, obs.e_dot))
         self.Y.append(qd_t * FRAME_DT)  # Δq over the frame period the network is trained for
@@ -129,16 +131,19 @@ class Config:
     check_singularities: bool = False  # the servo's; off for patterns, as above
     record: bool = True  # return the patterns (else only the per-episode summary)
     true_model: bool = False  # the laws get the family's true camera and mount (``law_models``)
+    robot: str = "puma560"  # scenarios.ROBOT_NAMES: the arm
 
 
 TEACHERS = {"jacobian": JacobianLaw, "epipolar": EpipolarLaw}
 
 
-def law_models(family: str, true_model: bool = False) -> tuple[tuple, tuple]:
-    """The (arm, camera) the laws assume in ``family``'s world (``scenarios.CameraError``): the
-    nominal ones, or with ``true_model`` the true ones, as the labels of a network trained on
-    data of the true camera; and the true (arm, camera): the simulated arm, the image."""
-    robot, camera = Puma560(), CentralCamera()
+def law_models(family: str, true_model: bool = False, robot: str = "puma560"
+               ) -> tuple[tuple, tuple]:
+    """The (arm, camera) the laws assume in ``family``'s world (``scenarios.CameraError``) for
+    the arm ``robot`` (``scenarios.ROBOT_NAMES``): the nominal ones, or with ``true_model`` the
+    true ones, as the labels of a network trained on data of the true camera; and the true
+    (arm, camera): the simulated arm, the image."""
+    robot, camera = robot_named(robot), CentralCamera()
     world = FAMILIES[family].camera_error.world(robot, camera)
     return (world if true_model else (robot, camera)), world
 
@@ -153,7 +158,8 @@ class Worker:
     key: tuple = ()
 
     def __post_init__(self):
-        (self.robot, self.camera), self.world = law_models(self.cfg.family, self.cfg.true_model)
+        (self.robot, self.camera), self.world = law_models(self.cfg.family, self.cfg.true_model,
+                                                           self.cfg.robot)
         self.mlp = MLP.load(self.cfg.model) if self.cfg.model else None
 
     def episode(self, seed: int) -> dict:
@@ -191,12 +197,12 @@ class Worker:
                "path_ratio": path_ratio(world, res.q),
                "not_ann_steps": sum(s != "ann" for s in lab.sources) if actor else 0,
                "moving_steps": res.moving_steps}
-        d = np.abs(np.array(lab.A[:60]) - np.array(lab.T[:60])).reshape(-1, 6) * FRAME_DT
+        d = np.abs(np.array(lab.A[:60]) - np.array(lab.T[:60])).reshape(-1, robot.n) * FRAME_DT
         out["dq_diff60_max"] = float(d.max()) if d.size else float("nan")
         out["dq_diff60_mean"] = float(d.mean()) if d.size else float("nan")
         if cfg.record:
             out["X"] = np.array(lab.X).reshape(-1, len(INPUT_NAMES))
-            out["Y"] = np.array(lab.Y).reshape(-1, 6)
+            out["Y"] = np.array(lab.Y).reshape(-1, robot.n)
             out["Z"] = np.array(lab.Z).reshape(-1, N_POINTS)
         return out
 
@@ -215,7 +221,7 @@ def _episode(seed: int) -> dict:
 
 def path_ratio(robot, q: np.ndarray) -> float:
     """The camera centre's path length over the straight line from its first to its last
-    position (1 = straight), from the joint positions q (K x 6) of an episode's law steps; NaN
+    position (1 = straight), from the joint positions q (K x joints) of an episode's law steps; NaN
     for a path shorter than 1 mm."""
     if len(q) < 2:
         return float("nan")
@@ -265,7 +271,7 @@ def synthetic_states(seeds, family: str = "workspace", per_scenario: int = 200,
     on the segment from q0 to q* plus N(0, ``jitter``²) rad per joint, and the features (px) and
     depths (m) the camera sees there (the family's true camera and arm, ``law_models``); states
     with a point outside the image are redrawn.
-    Returns q (n, 6), s (n, 16, ``ann.pattern_input`` order), Z (n, 8)."""
+    Returns q (n, joints), s (n, 16, ``ann.pattern_input`` order), Z (n, 8)."""
     _, (robot, camera) = law_models(family)
     w, h = camera.imagesize
     Q, S, Z = [], [], []
@@ -275,14 +281,15 @@ def synthetic_states(seeds, family: str = "workspace", per_scenario: int = 200,
         P = sc.target_pose[:3, :3] @ sc.points + sc.target_pose[:3, 3:]
         k = 0
         while k < per_scenario:
-            q = sc.q_star + rng.uniform() * (sc.q0 - sc.q_star) + rng.normal(0.0, jitter, 6)
+            q = sc.q_star + rng.uniform() * (sc.q0 - sc.q_star) + rng.normal(0.0, jitter,
+                                                                             robot.n)
             uv, depth, _ = camera.project_point(P, robot.fkine(q, CAMERA_FRAME))
             if np.all(depth > 0) and np.all((uv >= 0) & (uv < [[w], [h]])):
                 Q.append(q)
                 S.append(uv.T.ravel())
                 Z.append(depth)
                 k += 1
-    return np.array(Q).reshape(-1, 6), np.array(S).reshape(-1, 2 * N_POINTS), \
+    return np.array(Q).reshape(-1, robot.n), np.array(S).reshape(-1, 2 * N_POINTS), \
         np.array(Z).reshape(-1, N_POINTS)
 
 
@@ -405,8 +412,8 @@ def make_meta(seeds, cfg: Config) -> dict:
             "law": {"name": cfg.teacher, "gain": cfg.gain, "interaction": "current",
                     "max_joint_velocity": MAX_JOINT_VELOCITY, "joint_margin": JOINT_MARGIN},
             "actor": cfg.teacher if cfg.model is None else f"ann:{Path(cfg.model).name}",
-            "frame_dt": FRAME_DT, "converge_px": cfg.converge_px, "family": cfg.family,
-            "true_model": cfg.true_model,
+            "frame_dt": FRAME_DT, "converge_px": cfg.converge_px, "robot": cfg.robot,
+            "family": cfg.family, "true_model": cfg.true_model,
             "seeds": [int(s) for s in seeds],
             "code_version": code_version(), "created": datetime.now(UTC).isoformat()}
 
@@ -443,6 +450,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="ANN model: the ANN drives, the Jacobian law labels (DAgger)")
     p.add_argument("--family", default="workspace", choices=list(FAMILIES),
                    help="scenario family (scenarios.FAMILIES; default: the whole distribution)")
+    p.add_argument("--robot", default="puma560", choices=ROBOT_NAMES,
+                   help="the arm (the PUMA 560 or one of example-robot-data's)")
     p.add_argument("--teacher", default="jacobian", choices=list(TEACHERS),
                    help="the law that labels the patterns (and drives without --model): the "
                         "Jacobian law (Eq. 12) or the paper's epipolar law (Eq. 13)")
@@ -459,6 +468,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--seed-start {args.seed_start}: expected >= 0")
     if why := writable(args.out):
         p.error(f"--out {args.out}: {why}")
+    if args.model is not None and (why := ann_refusal(args.robot)):
+        p.error(f"--model: {why}")
     if args.model is not None:
         try:
             MLP.load(args.model)
@@ -476,7 +487,7 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args: argparse.Namespace) -> int:
     seeds = range(args.seed_start, args.seed_start + args.episodes)
     cfg = Config(model=str(args.model) if args.model else None, family=args.family,
-                 teacher=args.teacher)
+                 teacher=args.teacher, robot=args.robot)
     t0 = time.perf_counter()
     patterns, summaries = build(seeds, cfg, args.workers, not args.no_progress,
                                 ray_address=args.ray_address)

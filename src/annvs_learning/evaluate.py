@@ -6,7 +6,9 @@ farther, off-axis, rolled; wide starts; moving target; noise; focal ±5 %; and a
 once (``workspace``, the training distribution); and that mix through a miscalibrated camera
 (``miscalibrated``, ``scenarios.CameraError``: the laws keep the nominal camera and mount unless
 ``--true-camera``); large roll; and paths through the PUMA's wrist singularity
-(``wrist singularity``, q5 crossing 0 between start and goal). Seeds 0 .. n-1 of each family:
+(``wrist singularity``, q5 crossing 0 between start and goal); goals with a joint near its
+limit (``joint limit``). ``--robot``: the arm (``scenarios.ROBOT_NAMES``; another than the PUMA
+with the analytic laws only, the ANN's networks being the PUMA's). Seeds 0 .. n-1 of each family:
 training uses seeds from ``dataset.SEED_START`` (1000) up, DAgger and its validation from
 2 000 000 and 3 000 000 up, the factored fit's extra runs from 4 000 000 and synthetic states
 from 5 000 000 up, and the model card's seed ranges are checked
@@ -44,7 +46,7 @@ import numpy as np
 from annvs_controller.ann import MAX_REFINE, MLP, SHIPPED_MODEL
 from annvs_learning import dataset, ray_cluster
 from annvs_msgs_py.defaults import ANN_REFINE, MAX_JOINT_ACCELERATION, TRACKING_GAIN
-from annvs_scenarios.scenarios import FAMILIES
+from annvs_scenarios.scenarios import FAMILIES, ROBOT_NAMES, ann_refusal
 
 NOISY_CONVERGE_PX = 3.0
 
@@ -94,7 +96,7 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
              ray_address: str | None = None, fallback: bool = True,
              true_model: bool = False, tracking_gain: float = TRACKING_GAIN,
              max_joint_acceleration: float = MAX_JOINT_ACCELERATION,
-             check_singularities: bool = True) -> dict:
+             check_singularities: bool = True, robot: str = "puma560") -> dict:
     """Rows keyed (family, law) for the analytic laws ``teachers`` (``dataset.TEACHERS``) and
     the ANN law of ``model`` (with the Jacobian law as its fallback, as the node runs it by
     default; ``fallback`` False: hold, the servo holds where the network's inputs leave its
@@ -102,7 +104,8 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
     ``ray_address``: the episodes run as Ray tasks (``dataset.collect``: the same results, so
     the same rows). ``true_model``: the laws get the families' true cameras and mounts
     (``dataset.law_models``). ``tracking_gain``, ``max_joint_acceleration`` (0: no limit) and
-    ``check_singularities``: the servo's (default the node's)."""
+    ``check_singularities``: the servo's (default the node's). ``robot``: the arm
+    (``scenarios.ROBOT_NAMES``)."""
     seeds = held_out(model, n)
     rows = {}
     laws = [(t, None, 0, t) for t in teachers] + [(f"ann r{r}", str(model), r, "jacobian")
@@ -116,7 +119,7 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
                                  tracking_gain=tracking_gain,
                                  max_joint_acceleration=max_joint_acceleration,
                                  check_singularities=check_singularities,
-                                 true_model=true_model)
+                                 true_model=true_model, robot=robot)
             results[law] = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}",
                                            ray_address=ray_address)
             rows[(name, law)] = summarise(results[law], path is not None)
@@ -159,18 +162,22 @@ def table(rows: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
+    """``annvs-bench``'s command line."""
     p = argparse.ArgumentParser(description="ANN law vs Jacobian law per scenario family.")
-    p.add_argument("--model", type=Path, default=SHIPPED_MODEL, help="ANN model file")
+    p.add_argument("--robot", default="puma560", choices=ROBOT_NAMES,
+                   help="the arm; another than the PUMA 560: the analytic laws' rows only")
+    p.add_argument("--model", type=Path, default=None,
+                   help=f"ANN model file (default {SHIPPED_MODEL.name}, the shipped one)")
     p.add_argument("--starts", type=int, default=200, help="held-out starts (seeds 0..n-1)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--max-time", type=float, default=10.0, help="per episode, sim seconds")
     p.add_argument("--families", nargs="+", choices=list(FAMILIES), default=None,
                    help="scenario families (default: all)")
-    p.add_argument("--refine", type=int, nargs="+", default=[ANN_REFINE],
+    p.add_argument("--refine", type=int, nargs="+", default=None,
                    choices=range(MAX_REFINE + 1), metavar="N",
                    help="ANN law rows with these ANNLaw.refine corrections (0: the network alone, "
-                        f"the node's default ann_refine {ANN_REFINE})")
+                        f"the node's default ann_refine {ANN_REFINE}, alone by default)")
     p.add_argument("--laws", nargs="+", choices=list(dataset.TEACHERS),
                    default=list(dataset.TEACHERS), help="the analytic laws' rows")
     p.add_argument("--fallback", choices=["jacobian", "hold"], default="jacobian",
@@ -191,6 +198,13 @@ def main(argv: list[str] | None = None) -> int:
                    help="run the episodes as Ray tasks: local, auto or HOST:PORT of a cluster "
                         "(as annvs-dataset --ray-address)")
     p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line, checked (a bad option exits 2 naming it), with ``model`` and
+    ``refine`` resolved: no ANN rows for an arm the networks are not for."""
+    p = parser()
     a = p.parse_args(argv)
     if a.ray_address is not None and (why := ray_cluster.address_error(a.ray_address)):
         p.error(f"--ray-address {a.ray_address}: {why}")
@@ -205,30 +219,41 @@ def main(argv: list[str] | None = None) -> int:
                 "1000 (rad/s^2)")
     if a.json is not None and (why := dataset.writable(a.json)):
         p.error(f"--json {a.json}: {why}")
+    if (a.model or a.refine) is not None and (why := ann_refusal(a.robot)):
+        p.error(f"--model, --refine: {why}")
+    a.model = a.model or SHIPPED_MODEL
+    a.refine = () if ann_refusal(a.robot) else tuple(dict.fromkeys(a.refine or
+                                                                           [ANN_REFINE]))
     try:
-        MLP.load(a.model)
+        if a.refine:
+            MLP.load(a.model)
         held_out(a.model, a.starts)
     except (OSError, ValueError) as err:
         p.error(f"--model: {err}")
+    return a
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
     t0 = time.perf_counter()
     try:
         with (ray_cluster.session(a.ray_address, a.workers) if a.ray_address
               else contextlib.nullcontext()):  # one Ray session for all the collect calls
             rows = evaluate(a.model, a.starts, a.workers, a.max_time, a.families,
-                            not a.no_progress, tuple(dict.fromkeys(a.refine)),
-                            tuple(dict.fromkeys(a.laws)), a.ray_address,
-                            a.fallback == "jacobian", a.true_camera, a.tracking_gain,
-                            max_joint_acceleration=a.max_joint_acceleration,
-                            check_singularities=not a.no_singularity_check)
+                            not a.no_progress, a.refine, tuple(dict.fromkeys(a.laws)),
+                            a.ray_address, a.fallback == "jacobian", a.true_camera,
+                            a.tracking_gain, max_joint_acceleration=a.max_joint_acceleration,
+                            check_singularities=not a.no_singularity_check, robot=a.robot)
     except ValueError as err:  # Ray: a bad token, no cluster there
         print(f"error: {err}", file=sys.stderr)
         return 1
     print(table(rows))
     where = f"{a.workers} workers" if a.ray_address is None else f"Ray {a.ray_address}"
-    print(f"\n{a.starts} held-out seeds per row, model {a.model} (fallback {a.fallback}"
-          f"{', the true cameras' if a.true_camera else ''}, tracking_gain {a.tracking_gain:g}, "
+    ann = f"model {a.model}, fallback {a.fallback}, " if a.refine else "no ANN, "
+    print(f"\n{a.starts} held-out seeds per row, robot {a.robot}, {ann}"
+          f"{'the true cameras, ' if a.true_camera else ''}tracking_gain {a.tracking_gain:g}, "
           f"max_joint_acceleration {a.max_joint_acceleration:g}, check_singularities "
-          f"{str(not a.no_singularity_check).lower()}), "
+          f"{str(not a.no_singularity_check).lower()}; "
           f"{time.perf_counter() - t0:.0f} s wall on {where}")
     if a.json:
         a.json.write_text(json.dumps({f"{c} | {law}": r for (c, law), r in rows.items()},

@@ -57,6 +57,7 @@ LIMIT_MARGIN = 0.1  # rad: every start and goal this far inside the joint limits
 MAX_COND = 40.0  # and cond(J) below this (away from singularities)
 Robot = Puma560 | Arm
 ROBOT_NAMES = ("puma560", *ROBOTS)  # the arms scenarios are placed for (TARGET_PLACEMENTS)
+TRAINED_ROBOTS = ("puma560",)  # the arms the ANN's networks are trained on (their scenarios)
 
 
 def robot_named(name: str, camera_mount: np.ndarray | None = None) -> Robot:
@@ -82,6 +83,12 @@ def robot_name(robot: Robot) -> str:
         raise ValueError(f"robot {robot.model.name!r} (tip {robot.tip_frame!r}): no scenarios, "
                          f"expected one of {', '.join(ROBOT_NAMES)}")
     return name
+
+
+def ann_refusal(name: str) -> str:
+    """Why the ANN law cannot servo the arm ``name`` ('' if it can: ``TRAINED_ROBOTS``)."""
+    return "" if name in TRAINED_ROBOTS else (
+        f"no network for robot {name}: the ANN law's networks are the PUMA 560's")
 
 
 def within_limits(robot: Robot, q: np.ndarray, margin: float = LIMIT_MARGIN) -> bool:
