@@ -159,6 +159,19 @@ def test_run_all_with_the_shipped_ann_converges(ros, tmp_path):
     assert summary["iterations"] > 50 and summary["message_counts"][COMMAND] > 50
 
 
+def test_run_all_servos_the_ur5_from_its_scenario(ros, tmp_path):
+    """--robot ur5: the sim gets robot:=ur5 and the start of the UR5's default scenario; the
+    controller builds the arm from /robot_description alone."""
+    from annvs_scenarios.scenarios import default_scenario, robot_named
+
+    proc = run_all(ros, tmp_path / "run", "--robot", "ur5", "--law", "epipolar", "--no-record",
+                   "--image-rate", "0", "--real-time-factor", "0.5")
+    output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, output
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["converged"] and summary["final_pose_error_mm"] < 2.0
+    assert summary["initial_q"] == default_scenario(robot_named("ur5")).q0.tolist()
+
 
 def test_run_all_with_the_epipolar_law_converges_wrist_first(ros, tmp_path):
     """The paper's two phases through ROS: the wrist's joint rates lead in the first 12 commands

@@ -125,10 +125,9 @@ def _node_list(nodes: str) -> list[str]:
 def _value_problem(args: argparse.Namespace) -> str:
     """The first option with a value out of its range, as an error line ('' if none)."""
     nodes = _node_list(args.nodes)
-    ann = args.law == "ann" or args.compare
+    ann = "--compare" if args.compare else "--law ann" if args.law == "ann" else ""
     checks = (
-        (not (ann and ann_refusal(args.robot)),
-         f"--law ann (or --compare): {ann_refusal(args.robot)}"),
+        (not (ann and ann_refusal(args.robot)), f"{ann}: {ann_refusal(args.robot)}"),
         (np.isfinite(args.target_speed) and 0 <= args.target_speed <= 1.0,
          "--target-speed must be in 0..1 m/s"),
         (np.all(np.isfinite(args.target_direction)) and any(args.target_direction),

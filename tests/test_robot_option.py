@@ -1,0 +1,59 @@
+"""``--robot`` on the command lines (ROS-free): annvs-bench and annvs-dataset run another arm's
+scenarios with the analytic laws, annvs-run gives the sim the arm and its scenario's start; the
+ANN, whose networks are the PUMA's, is refused for another arm in one line (exit 2)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from annvs import cli
+from annvs_controller.ann import INPUT_NAMES
+from annvs_learning import dataset, evaluate
+from annvs_scenarios.scenarios import FAMILIES, default_scenario, robot_named, sample_scenario
+
+
+def test_the_bench_servos_the_ur5_with_the_analytic_laws_only(tmp_path, capsys):
+    out = tmp_path / "ur5.json"
+    assert evaluate.main(["--robot", "ur5", "--laws", "jacobian", "--starts", "3", "--families",
+                          "nominal", "--workers", "1", "--no-progress", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert list(rows) == ["nominal | jacobian"]  # no ANN row
+    assert rows["nominal | jacobian"]["success"] == 1.0
+    assert "robot ur5, no ANN" in capsys.readouterr().out
+
+
+def test_the_dataset_labels_the_ur5s_episodes(tmp_path):
+    out = tmp_path / "p.npz"
+    assert dataset.main(["--robot", "ur5", "--episodes", "1", "--family", "nominal",
+                         "--workers", "1", "--out", str(out), "--no-progress"]) == 0
+    p = dataset.load(out)
+    assert p.meta["robot"] == "ur5" and p.Y.shape == (len(p.X), 6)
+    start = sample_scenario(dataset.SEED_START, FAMILIES["nominal"].space, robot_named("ur5"))
+    q = [p.X[0, INPUT_NAMES.index(f"q{i}")] for i in range(1, 7)]
+    np.testing.assert_allclose(q, start.q0, atol=1e-9)  # the first pattern: the UR5's start
+
+
+def test_annvs_run_gives_the_sim_the_arm_and_its_start(tmp_path):
+    args = cli.parse_args(["--robot", "ur5", "--no-record", "--out", str(tmp_path)])
+    scenario = default_scenario(robot_named("ur5"))
+    sim = cli.node_params(args, scenario)["annvs-sim"]
+    assert sim["robot"] == "ur5" and sim["initial_q"] == scenario.q0.tolist()
+
+
+@pytest.mark.parametrize(("main", "argv", "option"), [
+    (evaluate.main, ["--robot", "ur5", "--refine", "0"], "--model, --refine"),
+    (evaluate.main, ["--robot", "panda", "--model", "models/ann.safetensors"],
+     "--model, --refine"),
+    (dataset.main, ["--robot", "ur5", "--model", "models/ann.safetensors"], "--model"),
+    (cli.parse_args, ["--robot", "ur5", "--law", "ann"], "--law ann"),
+    (cli.parse_args, ["--robot", "xarm7", "--compare"], "--compare"),
+], ids=["bench-refine", "bench-model", "dataset-model", "run-ann", "run-compare"])
+def test_the_ann_is_refused_for_another_arm_in_one_line(main, argv, option, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    errors = [ln for ln in capsys.readouterr().err.splitlines() if "error:" in ln]
+    assert len(errors) == 1 and f"error: {option}: no network for robot " in errors[0], errors
