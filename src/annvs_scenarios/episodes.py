@@ -42,10 +42,10 @@ class EpisodeResult:
     pose_error_mm: float  # camera position error at the end, mm
     pose_error_deg: float  # camera orientation error at the end, degrees
     features: np.ndarray = field(repr=False)  # (K, 2, N) pixels
-    q: np.ndarray = field(repr=False)  # (K, 6) rad
-    qd_cmd: np.ndarray = field(repr=False)  # (K, 6) rad/s
+    q: np.ndarray = field(repr=False)  # (K, n) rad
+    qd_cmd: np.ndarray = field(repr=False)  # (K, n) rad/s
     errors: np.ndarray = field(repr=False)  # (K,) ‖e‖ px
-    dq_prev: np.ndarray = field(repr=False)  # (K, 6) Δq_{k-1} rad
+    dq_prev: np.ndarray = field(repr=False)  # (K, n) Δq_{k-1} rad
     times: np.ndarray = field(repr=False)  # (K,) s since the start
     pose_errors_mm: np.ndarray = field(repr=False)  # (K,) camera to the (moving) desired pose
     compute_us: np.ndarray = field(repr=False)  # (K,) Servo.step's own time (its status), µs
@@ -136,7 +136,7 @@ def run_episode(
         e_norm = status.value("error_px")
         mm = position_error_mm(T, scene.desired_camera_pose(t - t_start))
         rows.append((frame.uv, cmd.q, cmd.qd, e_norm, cmd.q - rows[-1][1] if rows else
-                     np.zeros(6), t - t_start, mm, status.value("compute_us"),
+                     np.zeros_like(cmd.q), t - t_start, mm, status.value("compute_us"),
                      status.value("target_rate_px_s", 0.0),
                      status.value("target_moving", 0.0) > 0))
         if status.code == StatusCode.CONVERGED and until_converged:
@@ -147,13 +147,13 @@ def run_episode(
     T_star = scene.desired_camera_pose(sim.t - t_start)
     mm, deg = pose_error(sim.camera_pose(), T_star)
     return EpisodeResult(reason == "converged", reason, len(rows), sim.t - t_start, e_norm, mm, deg,
-                         *_stack(rows, scenario.points.shape[1]))
+                         *_stack(rows, scenario.points.shape[1], len(scenario.q0)))
 
 
-def _stack(rows: list[tuple], n: int) -> tuple[np.ndarray, ...]:
+def _stack(rows: list[tuple], n: int, joints: int) -> tuple[np.ndarray, ...]:
     if not rows:
-        z6 = np.zeros((0, 6))
-        return (np.zeros((0, 2, n)), z6, z6, np.zeros(0), z6, *(np.zeros(0),) * 4,
+        zq = np.zeros((0, joints))
+        return (np.zeros((0, 2, n)), zq, zq, np.zeros(0), zq, *(np.zeros(0),) * 4,
                 np.zeros(0, dtype=bool))
     return tuple(np.array(col) for col in zip(*rows, strict=True))
 
