@@ -136,9 +136,8 @@ class Scenario:
         return self.target_pose @ self.desired_pose
 
 
-TARGET_PLACEMENTS = {  # each arm's target in world (x y z m, roll pitch yaw rad): another arm's
-    # where its default goal is reachable well inside its limits and away from singularities
-    # (cond(J) ~ 12)
+TARGET_PLACEMENTS = {  # each arm's target in world (x y z m, roll pitch yaw rad); another
+    # arm's where it reaches the default goal well inside its limits, cond(J) ~ 12
     "puma560": defaults.TARGET_POSE,
     "ur5": (0.8, -0.15, 0.35, -np.pi / 2, 0.0, -np.pi / 2),
     "panda": (0.9, -0.15, 0.5, -np.pi / 2, 0.0, -np.pi / 2),
@@ -255,10 +254,9 @@ class ScenarioSpace:
     (after the other turns, about its centre): the desired camera orbits it up or down, which
     sets the wrist's bend q5 at the goal (about 0 near -20°, the PUMA's wrist singularity).
     With ``path_q5`` > 0 (rad) only starts whose straight joint path to q* comes within
-    ``path_q5`` of q5 = 0 are kept (the "wrist singularity" family). With ``near_limit`` >
-    ``LIMIT_MARGIN`` (rad) only goals with a joint of q* less than ``near_limit`` inside a limit
-    are kept, their IK seeded with a random joint that far inside a random one of its limits
-    (the "joint limit" family).
+    ``path_q5`` of q5 = 0 are kept (the "wrist singularity" family). With ``near_limit`` (rad,
+    > ``LIMIT_MARGIN``) q* has a joint less than ``near_limit`` inside a limit
+    (``_near_limit_goal``; the "joint limit" family).
     """
 
     target_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -347,8 +345,10 @@ servo's way passes near the PUMA's wrist singularity, while start and goal are f
 every sample (cond(J) < 40, so neither sits on it). "joint limit" (any arm): the workspace's
 goals (target moved and turned, desired pose nearer, farther, off-axis, rolled) whose q* has a
 joint between 0.1 and 0.35 rad inside one of its limits, the default envelope's starts, a still
-target: the servo's way runs along a limit (the Panda's elbow, joint 4 in -3.07..-0.07; a UR5
-or PUMA wrist joint on the far side of a turn), where its joint-limit handling acts."""
+target: the servo ends near a limit, where the joint margin (``JointLimits``) and a redundant
+arm's secondary task act. Measured on 200 seeds, the joint nearest its limit: the UR5's wrist 3
+(±2π) in 148, the Panda's joint 5 in 84 and its elbow (joint 4, -3.07..-0.07) in 38, the PUMA's
+wrist joints 4 to 6 in 170."""
 
 
 def _rotation(rng: np.random.Generator, roll: float, tilt: float) -> np.ndarray:
