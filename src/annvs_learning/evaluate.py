@@ -219,11 +219,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                 "1000 (rad/s^2)")
     if a.json is not None and (why := dataset.writable(a.json)):
         p.error(f"--json {a.json}: {why}")
-    if (a.model or a.refine) is not None and (why := ann_refusal(a.robot)):
-        p.error(f"--model, --refine: {why}")
+    refusal = ann_refusal(a.robot)
+    if refusal and (a.model is not None or a.refine is not None):
+        p.error(f"--model, --refine: {refusal}")
     a.model = a.model or SHIPPED_MODEL
-    a.refine = () if ann_refusal(a.robot) else tuple(dict.fromkeys(a.refine or
-                                                                           [ANN_REFINE]))
+    a.refine = () if refusal else tuple(dict.fromkeys(a.refine or [ANN_REFINE]))
     try:
         if a.refine:
             MLP.load(a.model)
