@@ -124,7 +124,7 @@ def main() -> None:
             time_calls(ann.reference_step, rec.obs, a.repeat)}
     for name in ("ur5", "panda", "xarm7"):  # any arm's URDF: 6 and 7 joints
         arm = Arm.named(name)
-        law, scenario = JacobianLaw(arm, camera, gain=2.0), default_scenario(arm, name)
+        law, scenario = JacobianLaw(arm, camera, gain=2.0), default_scenario(arm)
         arm_rec = Recorder(law)
         run_episode(scenario, arm_rec, sim=Simulator(arm, q0=scenario.q0))
         rows[f"Jacobian law, compiled, {name} ({arm.n} joints, URDF)"] = \

@@ -36,7 +36,7 @@ def warm() -> float:
         run_episode(default_scenario(robot), make_law(params, robot, camera, mlp),
                     max_time=0.2, params=params, until_converged=False)
     panda = Arm.named("panda")  # a redundant arm: the 6 x 7 kernels
-    scenario = default_scenario(panda, "panda")
+    scenario = default_scenario(panda)
     run_episode(scenario, make_law(ServoParams(), panda, camera), max_time=0.2,
                 sim=Simulator(panda, q0=scenario.q0), until_converged=False)
     sim = Simulator(robot)

@@ -42,10 +42,10 @@ class EpisodeResult:
     pose_error_mm: float  # camera position error at the end, mm
     pose_error_deg: float  # camera orientation error at the end, degrees
     features: np.ndarray = field(repr=False)  # (K, 2, N) pixels
-    q: np.ndarray = field(repr=False)  # (K, 6) rad
-    qd_cmd: np.ndarray = field(repr=False)  # (K, 6) rad/s
+    q: np.ndarray = field(repr=False)  # (K, n) rad
+    qd_cmd: np.ndarray = field(repr=False)  # (K, n) rad/s
     errors: np.ndarray = field(repr=False)  # (K,) ‖e‖ px
-    dq_prev: np.ndarray = field(repr=False)  # (K, 6) Δq_{k-1} rad
+    dq_prev: np.ndarray = field(repr=False)  # (K, n) Δq_{k-1} rad
     times: np.ndarray = field(repr=False)  # (K,) s since the start
     pose_errors_mm: np.ndarray = field(repr=False)  # (K,) camera to the (moving) desired pose
     compute_us: np.ndarray = field(repr=False)  # (K,) Servo.step's own time (its status), µs
@@ -152,8 +152,8 @@ def run_episode(
 
 def _stack(rows: list[tuple], n: int, joints: int) -> tuple[np.ndarray, ...]:
     if not rows:
-        z6 = np.zeros((0, joints))
-        return (np.zeros((0, 2, n)), z6, z6, np.zeros(0), z6, *(np.zeros(0),) * 4,
+        zq = np.zeros((0, joints))
+        return (np.zeros((0, 2, n)), zq, zq, np.zeros(0), zq, *(np.zeros(0),) * 4,
                 np.zeros(0, dtype=bool))
     return tuple(np.array(col) for col in zip(*rows, strict=True))
 
