@@ -15,14 +15,15 @@ from annvs_learning import dataset, evaluate
 from annvs_scenarios.scenarios import FAMILIES, default_scenario, robot_named, sample_scenario
 
 
-def test_the_bench_servos_the_ur5_with_the_analytic_laws_only(tmp_path, capsys):
-    out = tmp_path / "ur5.json"
-    assert evaluate.main(["--robot", "ur5", "--laws", "jacobian", "--starts", "3", "--families",
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_the_bench_servos_another_arm_with_the_analytic_laws_only(name, tmp_path, capsys):
+    out = tmp_path / f"{name}.json"
+    assert evaluate.main(["--robot", name, "--laws", "jacobian", "--starts", "3", "--families",
                           "nominal", "--workers", "1", "--no-progress", "--json", str(out)]) == 0
     rows = json.loads(out.read_text())
     assert list(rows) == ["nominal | jacobian"]  # no ANN row
     assert rows["nominal | jacobian"]["success"] == 1.0
-    assert "robot ur5, no ANN" in capsys.readouterr().out
+    assert f"robot {name}, no ANN" in capsys.readouterr().out
 
 
 def test_the_dataset_labels_the_ur5s_episodes(tmp_path):
@@ -57,3 +58,14 @@ def test_the_ann_is_refused_for_another_arm_in_one_line(main, argv, option, caps
     assert exit_.value.code == 2
     errors = [ln for ln in capsys.readouterr().err.splitlines() if "error:" in ln]
     assert len(errors) == 1 and f"error: {option}: no network for robot " in errors[0], errors
+
+
+def test_the_dataset_refuses_a_redundant_arm_in_one_line(capsys):
+    """The patterns are the network's inputs (Eq. 15: q and Δq of 6 joints)."""
+    with pytest.raises(SystemExit) as exit_:
+        dataset.main(["--robot", "panda", "--episodes", "1", "--out", "/tmp/unused.npz"])
+    assert exit_.value.code == 2
+    errors = [ln for ln in capsys.readouterr().err.splitlines() if "error:" in ln]
+    assert len(errors) == 1 and errors[0].endswith(
+        "error: --robot panda: 7 joints; the patterns are the network's inputs (Eq. 15), laid "
+        "out for 6"), errors

@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from annvs_controller.ann import INPUT_NAMES, MLP, ANNLaw, pattern_input
+from annvs_controller.ann import INPUT_NAMES, MLP, N_JOINTS, ANNLaw, pattern_input
 from annvs_controller.epipolar_law import EpipolarLaw
 from annvs_controller.laws import JacobianLaw, Law, LawStep, Observation
 from annvs_controller.limits import saturate
@@ -460,6 +460,18 @@ def main(argv: list[str] | None = None) -> int:
                         "CPUs), auto, or HOST:PORT of a cluster (`ray start --head`)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
+    _check_args(p, args)
+    if args.seed_start < SEED_START:
+        print(f"warning: seeds below {SEED_START} are the evaluation set (evaluate.py)")
+    try:
+        return _run(args)
+    except (OSError, ValueError) as err:  # an unusable model, an unwritable --out
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+
+
+def _check_args(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``p.error`` (exit 2, one line) for arguments ``annvs-dataset`` cannot run with."""
     if args.episodes < 1 or args.workers < 1:
         p.error("--episodes and --workers must be >= 1")
     if args.ray_address is not None and (why := ray_cluster.address_error(args.ray_address)):
@@ -470,18 +482,14 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--out {args.out}: {why}")
     if args.model is not None and (why := ann_refusal(args.robot)):
         p.error(f"--model: {why}")
+    if (n := robot_named(args.robot).n) != N_JOINTS:
+        p.error(f"--robot {args.robot}: {n} joints; the patterns are the network's inputs "
+                f"(Eq. 15), laid out for {N_JOINTS}")
     if args.model is not None:
         try:
             MLP.load(args.model)
         except (OSError, ValueError) as err:
             p.error(f"--model: {err}")
-    if args.seed_start < SEED_START:
-        print(f"warning: seeds below {SEED_START} are the evaluation set (evaluate.py)")
-    try:
-        return _run(args)
-    except (OSError, ValueError) as err:  # an unusable model, an unwritable --out
-        print(f"error: {err}", file=sys.stderr)
-        return 1
 
 
 def _run(args: argparse.Namespace) -> int:
