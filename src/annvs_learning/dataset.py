@@ -132,6 +132,7 @@ class Config:
     record: bool = True  # return the patterns (else only the per-episode summary)
     true_model: bool = False  # the laws get the family's true camera and mount (``law_models``)
     robot: str = "puma560"  # scenarios.ROBOT_NAMES: the arm
+    joint_limit_avoidance: bool = True  # the laws' (a redundant arm's null-space task)
 
 
 TEACHERS = {"jacobian": JacobianLaw, "epipolar": EpipolarLaw}
@@ -171,7 +172,8 @@ class Worker:
         scenario = sample_scenario(int(seed), family.space, world, world_camera)
         c = episode_conditions(int(seed), family, scenario, world)
         max_time = cfg.max_time if c.kind == "static" else min(cfg.max_time, MAX_TIME_MOVING)
-        teacher = TEACHERS[cfg.teacher](robot, camera, gain=cfg.gain, max_joint_velocity=np.inf)
+        teacher = TEACHERS[cfg.teacher](robot, camera, gain=cfg.gain, max_joint_velocity=np.inf,
+                                        joint_limit_avoidance=cfg.joint_limit_avoidance)
         actor = None
         if self.mlp is not None:
             fallback = JacobianLaw(robot, camera, gain=cfg.gain) if cfg.fallback else None
@@ -196,7 +198,7 @@ class Worker:
                "pose_error_mm": res.pose_error_mm, "pose_error_deg": res.pose_error_deg,
                "path_ratio": path_ratio(world, res.q),
                "not_ann_steps": sum(s != "ann" for s in lab.sources) if actor else 0,
-               "moving_steps": res.moving_steps}
+               "moving_steps": res.moving_steps, "limit_steps": res.limit_steps}
         d = np.abs(np.array(lab.A[:60]) - np.array(lab.T[:60])).reshape(-1, robot.n) * FRAME_DT
         out["dq_diff60_max"] = float(d.max()) if d.size else float("nan")
         out["dq_diff60_mean"] = float(d.mean()) if d.size else float("nan")

@@ -81,6 +81,9 @@ def summarise(results: list[dict], ann: bool) -> dict:
     moved = [r["moving_steps"] for r in still if r["moving_steps"]]
     row["still_runs"], row["still_read_moving"] = len(still), len(moved)
     row["still_moving_steps"] = float(np.median(moved)) if moved else 0.0
+    held = [r["limit_steps"] for r in results if r["limit_steps"]]
+    row["limit_runs"] = len(held)
+    row["limit_steps"] = float(np.median(held)) if held else 0.0
     if ann:
         row["dq60_median"] = med("dq_diff60_max", results)
         row["dq60_worst"] = float(np.nanmax([r["dq_diff60_max"] for r in results]))
@@ -96,7 +99,8 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
              ray_address: str | None = None, fallback: bool = True,
              true_model: bool = False, tracking_gain: float = TRACKING_GAIN,
              max_joint_acceleration: float = MAX_JOINT_ACCELERATION,
-             check_singularities: bool = True, robot: str = "puma560") -> dict:
+             check_singularities: bool = True, robot: str = "puma560",
+             joint_limit_avoidance: bool = True) -> dict:
     """Rows keyed (family, law) for the analytic laws ``teachers`` (``dataset.TEACHERS``) and
     the ANN law of ``model`` (with the Jacobian law as its fallback, as the node runs it by
     default; ``fallback`` False: hold, the servo holds where the network's inputs leave its
@@ -105,7 +109,7 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
     the same rows). ``true_model``: the laws get the families' true cameras and mounts
     (``dataset.law_models``). ``tracking_gain``, ``max_joint_acceleration`` (0: no limit) and
     ``check_singularities``: the servo's (default the node's). ``robot``: the arm
-    (``scenarios.ROBOT_NAMES``)."""
+    (``scenarios.ROBOT_NAMES``); ``joint_limit_avoidance``: the laws' (a redundant arm's)."""
     seeds = held_out(model, n)
     rows = {}
     laws = [(t, None, 0, t) for t in teachers] + [(f"ann r{r}", str(model), r, "jacobian")
@@ -119,7 +123,8 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
                                  tracking_gain=tracking_gain,
                                  max_joint_acceleration=max_joint_acceleration,
                                  check_singularities=check_singularities,
-                                 true_model=true_model, robot=robot)
+                                 true_model=true_model, robot=robot,
+                                 joint_limit_avoidance=joint_limit_avoidance)
             results[law] = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}",
                                            ray_address=ray_address)
             rows[(name, law)] = summarise(results[law], path is not None)
@@ -145,8 +150,9 @@ def table(rows: dict) -> str:
              "pose error mm / deg (median) | camera path / straight line (median) | "
              "the same, starts all rows solve (median, starts) | "
              "fallback steps | still runs read as moving (their frames, median) | "
-             "max\\|Δq_ANN−Δq_J\\| first 60 it., rad (median / worst) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "max\\|Δq_ANN−Δq_J\\| first 60 it., rad (median / worst) | "
+             "runs a joint stopped at a limit (its frames, median) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for (fam, law), r in rows.items():
         ann = "dq60_median" in r
         dq = f"{r['dq60_median']:.1e} / {r['dq60_worst']:.1e}" if ann else "—"
@@ -158,7 +164,8 @@ def table(rows: dict) -> str:
                      f"{r['final_px']:.3f} | {r['pose_mm']:.2f} / {r['pose_deg']:.3f} | "
                      f"{r['path_ratio']:.3f} | "
                      f"{r['path_ratio_common']:.3f} ({r['common_starts']}) | {fb} | "
-                     f"{still} | {dq} |")
+                     f"{still} | {dq} | {r['limit_runs']}/{r['starts']} "
+                     f"({r['limit_steps']:.0f}) |")
     return "\n".join(lines)
 
 
@@ -190,6 +197,9 @@ def parser() -> argparse.ArgumentParser:
                         "default the node's)")
     p.add_argument("--no-singularity-check", action="store_true",
                    help="the servo's check_singularities false (default the node's, true)")
+    p.add_argument("--no-joint-limit-avoidance", action="store_true",
+                   help="the laws' joint_limit_avoidance false (a redundant arm's null-space "
+                        "task; default the node's, true)")
     p.add_argument("--true-camera", action="store_true",
                    help="the laws get the true camera and mount of a miscalibrated family "
                         "(default: the nominal ones, as the node has)")
@@ -243,7 +253,8 @@ def main(argv: list[str] | None = None) -> int:
                             not a.no_progress, a.refine, tuple(dict.fromkeys(a.laws)),
                             a.ray_address, a.fallback == "jacobian", a.true_camera,
                             a.tracking_gain, max_joint_acceleration=a.max_joint_acceleration,
-                            check_singularities=not a.no_singularity_check, robot=a.robot)
+                            check_singularities=not a.no_singularity_check, robot=a.robot,
+                            joint_limit_avoidance=not a.no_joint_limit_avoidance)
     except ValueError as err:  # Ray: a bad token, no cluster there
         print(f"error: {err}", file=sys.stderr)
         return 1
@@ -253,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n{a.starts} held-out seeds per row, robot {a.robot}, {ann}"
           f"{'the true cameras, ' if a.true_camera else ''}tracking_gain {a.tracking_gain:g}, "
           f"max_joint_acceleration {a.max_joint_acceleration:g}, check_singularities "
-          f"{str(not a.no_singularity_check).lower()}; "
+          f"{str(not a.no_singularity_check).lower()}, joint_limit_avoidance "
+          f"{str(not a.no_joint_limit_avoidance).lower()}; "
           f"{time.perf_counter() - t0:.0f} s wall on {where}")
     if a.json:
         a.json.write_text(json.dumps({f"{c} | {law}": r for (c, law), r in rows.items()},

@@ -51,12 +51,18 @@ class EpisodeResult:
     compute_us: np.ndarray = field(repr=False)  # (K,) Servo.step's own time (its status), µs
     target_rates: np.ndarray = field(repr=False)  # (K,) the servo's ‖∂ê/∂t‖ average, px/s
     moving: np.ndarray = field(repr=False)  # (K,) the servo read a moving target (bool)
+    at_limit: np.ndarray = field(repr=False)  # (K,) joints the joint margin stopped (status)
 
     @property
     def moving_steps(self) -> int:
         """The steps the servo read as a moving target: those run at ``tracking_gain`` when
         it is set."""
         return int(np.count_nonzero(self.moving))
+
+    @property
+    def limit_steps(self) -> int:
+        """The steps whose command the joint margin stopped a joint of, at a limit."""
+        return int(np.count_nonzero(self.at_limit))
 
 
 def pose_error(T: np.ndarray, T_star: np.ndarray) -> tuple[float, float]:
@@ -138,7 +144,7 @@ def run_episode(
         rows.append((frame.uv, cmd.q, cmd.qd, e_norm, cmd.q - rows[-1][1] if rows else
                      np.zeros_like(cmd.q), t - t_start, mm, status.value("compute_us"),
                      status.value("target_rate_px_s", 0.0),
-                     status.value("target_moving", 0.0) > 0))
+                     status.value("target_moving", 0.0) > 0, status.value("at_limit", 0.0)))
         if status.code == StatusCode.CONVERGED and until_converged:
             reason = "converged"
             break
@@ -154,7 +160,7 @@ def _stack(rows: list[tuple], n: int, joints: int) -> tuple[np.ndarray, ...]:
     if not rows:
         zq = np.zeros((0, joints))
         return (np.zeros((0, 2, n)), zq, zq, np.zeros(0), zq, *(np.zeros(0),) * 4,
-                np.zeros(0, dtype=bool))
+                np.zeros(0, dtype=bool), np.zeros(0))
     return tuple(np.array(col) for col in zip(*rows, strict=True))
 
 
