@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 
@@ -159,18 +160,26 @@ def test_run_all_with_the_shipped_ann_converges(ros, tmp_path):
     assert summary["iterations"] > 50 and summary["message_counts"][COMMAND] > 50
 
 
-def test_run_all_servos_the_ur5_from_its_scenario(ros, tmp_path):
-    """--robot ur5: the sim gets robot:=ur5 and the start of the UR5's default scenario; the
-    controller builds the arm from /robot_description alone."""
+@pytest.mark.parametrize(("name", "law"), [("ur5", "epipolar"), ("panda", "jacobian")])
+def test_run_all_servos_another_arm_from_its_scenario(ros, tmp_path, name, law):
+    """--robot: the sim gets robot:=R and the start of R's default scenario; the controller
+    builds the arm from /robot_description alone (the Panda: 7 joints, J⁺ and the null-space
+    joint-limit task), and annvs-plot reads the Panda's seven joints from its bag."""
+    from annvs_bag.plot import joint_rates, load
     from annvs_scenarios.scenarios import default_scenario, robot_named
 
-    proc = run_all(ros, tmp_path / "run", "--robot", "ur5", "--law", "epipolar", "--no-record",
+    record = [] if name == "panda" else ["--no-record"]
+    proc = run_all(ros, tmp_path / "run", "--robot", name, "--law", law, *record,
                    "--image-rate", "0", "--real-time-factor", "0.5")
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, output
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["converged"] and summary["final_pose_error_mm"] < 2.0
-    assert summary["initial_q"] == default_scenario(robot_named("ur5")).q0.tolist()
+    assert summary["initial_q"] == default_scenario(robot_named(name)).q0.tolist()
+    if record:
+        return
+    _, Q = joint_rates(load(next((tmp_path / "run").glob("**/*.mcap"))))
+    assert Q.shape[1] == 7 and np.isfinite(Q).all() and np.abs(Q).max() > 0.01
 
 
 def test_run_all_with_the_epipolar_law_converges_wrist_first(ros, tmp_path):
