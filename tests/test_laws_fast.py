@@ -133,3 +133,32 @@ def test_compiled_dls_inverse_and_joint_step_match_numpy():
         ref_qd, _, ref_cond = laws.joint_velocity(J, v)
         np.testing.assert_allclose(qd, ref_qd, rtol=1e-9, atol=1e-12)
         assert stopped == 0 and abs(cond - ref_cond) <= 1e-9 * ref_cond
+
+
+def test_a_redundant_arm_keeps_its_task_with_a_joint_held_at_its_limit():
+    """Clamping (``kernels.joint_step``, ``JacobianLaw.joint_command``): a joint the least-norm
+    q̇ would move past its limit is held, and the other six carry the camera twist exactly."""
+    from annvs_sim.arm import Arm
+
+    panda = Arm.named("panda")
+    law = JacobianLaw(panda, CAMERA, max_joint_velocity=np.inf, joint_limit_avoidance=False)
+    rng, held = np.random.default_rng(9), 0
+    lo, hi = law.limits.lo, law.limits.hi
+    consts = kernels.JointConsts(law.limits.packed, law.eps**2 * (1 + 1e-9), panda.qlim, NONE)
+    for _ in range(60):
+        q = rng.uniform(lo + 0.3, hi - 0.3)
+        i = rng.integers(7)
+        q[i] = hi[i] + 0.01  # past the margin
+        J = panda.jacobe(q, "camera_optical")
+        v = J[:, i] * 0.2  # a twist the least-norm solution makes mostly with joint i
+        qd = np.zeros(7)
+        cond, stopped = kernels.joint_step(J, v, q, qd, *consts)
+        ref, _, _, ref_stopped = law.joint_command(J, q, v)
+        if cond == 0:  # the six left are singular: the readable, damped
+            continue
+        np.testing.assert_allclose(qd, ref, atol=1e-12)
+        assert stopped == ref_stopped
+        assert stopped == 1 and qd[i] == 0.0  # J⁺'s joint i moves towards its limit: held
+        np.testing.assert_allclose(J @ qd, v, atol=1e-9)  # the task, by the other six
+        held += 1
+    assert held >= 20  # random q: half leave σ_min(J) or the other six's below ε

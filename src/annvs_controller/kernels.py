@@ -204,10 +204,12 @@ def joint_step(J: np.ndarray, v_c: np.ndarray, q: np.ndarray, qd: np.ndarray,
                avoidance: np.ndarray) -> tuple[float, int]:
     """Eq. 12's outer part, q̇ = J⁺v_c (J the 6 x n camera-frame Jacobian, rows [v; ω], n ≥ 6:
     J⁻¹ for 6 joints, Jᵀ(JJᵀ)⁻¹ the least-norm solution for more, plus the joint-limit task in
-    J's null space where ``avoidance`` asks) into ``qd``, then ``limit_and_saturate``;
-    returns (cond(J), the joints stopped at a limit), or (0.0, 0) (nothing written) where
-    σ_min(J)² < eps2 (``laws.dls_solve``'s case). cond from the eigenvalues of JJᵀ (6x6, full
-    rank for any n: JᵀJ is singular for 7). The last four arguments are a ``JointConsts``'s
+    J's null space where ``avoidance`` asks, and solved again without the joints it would move
+    past a limit while 6 others remain: clamped) into ``qd``, then ``limit_and_saturate``;
+    returns (cond(J), the joints held at a limit), or (0.0, 0) (``qd`` to be overwritten) where
+    σ_min(J)², or the clamped J's, < eps2 (``laws.dls_solve``'s case: the caller's
+    ``JacobianLaw.joint_command``). cond from the eigenvalues of JJᵀ (6x6, full rank for any n:
+    JᵀJ is singular for 7). The last four arguments are a ``JointConsts``'s
     fields (``*consts``: a namedtuple argument costs ~0.3 µs a field to unbox, its fields
     ~0.1)."""
     S = gram(J.T)
@@ -221,8 +223,23 @@ def joint_step(J: np.ndarray, v_c: np.ndarray, q: np.ndarray, qd: np.ndarray,
         if avoidance.size:
             qd += joint_limit_avoidance(J, S, q, qd, qlim, avoidance[0], avoidance[1],
                                         avoidance[2])
+    held = _towards_limit(q, qd, limits)
+    if 0 < held.sum() <= J.shape[1] - 6:
+        Jc = J.copy()
+        Jc[:, held] = 0.0
+        Sc = gram(Jc.T)
+        if not np.linalg.eigvalsh(Sc)[0] >= eps2:
+            return 0.0, 0
+        qd[:] = Jc.T @ np.linalg.solve(Sc, v_c)
     stopped = limit_and_saturate(q, qd, limits)
-    return math.sqrt(w[-1] / w[0]), stopped
+    return math.sqrt(w[-1] / w[0]), stopped + held.sum()
+
+
+@njit(cache=True)
+def _towards_limit(q: np.ndarray, qd: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """``limits.towards_limit``: the joints below lo moving down or above hi moving up
+    (``limits``: ``JointLimits.packed``)."""
+    return ((q < limits[0]) & (qd < 0.0)) | ((q > limits[1]) & (qd > 0.0))
 
 
 @njit(cache=True)

@@ -17,7 +17,7 @@ import numpy as np
 
 from annvs_controller import kernels
 from annvs_controller.kernels import NONE, adaptive_gain, contiguous
-from annvs_controller.limits import JointLimits, joint_limit_avoidance
+from annvs_controller.limits import JointLimits, joint_limit_avoidance, towards_limit
 from annvs_controller.tracking import own_motion_change
 from annvs_msgs_py.defaults import GAIN, INTERACTION, JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.status import StatusCode
@@ -218,7 +218,12 @@ class JacobianLaw:
         qd, damping, cond = joint_velocity(J, v_c, self.eps, self.lam_max)
         if self._avoid:
             qd = qd + joint_limit_avoidance(J, q, qd, self.robot.qlim, *AVOIDANCE)
-        return self.limits.apply(q, qd), damping, cond, self.limits.stopped(q, qd)
+        held = towards_limit(q, qd, self.limits.lo, self.limits.hi)
+        if 0 < held.sum() <= J.shape[1] - 6:  # a redundant arm's task without them (clamped)
+            qd, damping, _ = joint_velocity(np.where(held, 0.0, J), v_c, self.eps, self.lam_max)
+            qd[held] = 0.0  # exactly (the SVD leaves rounding in a zero column's rate)
+        return (self.limits.apply(q, qd), damping, cond,
+                int(held.sum()) + self.limits.stopped(q, qd))
 
     def step(self, obs: Observation) -> LawStep:
         """``reference_step`` fused and compiled (``kernels.jacobian_step``), equal to it to

@@ -28,11 +28,15 @@ def limit_acceleration(qd: np.ndarray, qd_last: np.ndarray, a_max: np.ndarray,
     return qd_last + (qd - qd_last) / ratio if np.isfinite(ratio) else qd_last.copy()
 
 
+def towards_limit(q: np.ndarray, qd: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The joints below ``lo`` moving down or above ``hi`` moving up (rad; the joint limits
+    less a margin), a mask."""
+    return ((q < lo) & (qd < 0)) | ((q > hi) & (qd > 0))
+
+
 def limit_margin(q: np.ndarray, qd: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Zero the velocity of joints below ``lo`` moving down or above ``hi`` moving up (rad; the
-    joint limits less a margin)."""
-    towards = ((q < lo) & (qd < 0)) | ((q > hi) & (qd > 0))
-    return np.where(towards, 0.0, qd)
+    """Zero the velocity of the joints ``towards_limit``."""
+    return np.where(towards_limit(q, qd, lo, hi), 0.0, qd)
 
 
 def joint_limit_avoidance(J: np.ndarray, q: np.ndarray, qd: np.ndarray, qlim: np.ndarray,
