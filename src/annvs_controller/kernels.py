@@ -184,9 +184,9 @@ def joint_limit_avoidance(J: np.ndarray, S: np.ndarray, q: np.ndarray, qd: np.nd
         if l0_lo <= q[i] <= l0_hi:
             continue
         g = -1.0 if q[i] < l0_lo else 1.0
-        if not abs(qd[i]) < abs(P[i, i]):  # b = |q̇_i|/|P_ii| < 1
+        if not abs(P[i, i]) > 0.0:  # the joint does not move in the null space
             continue
-        b = abs(qd[i]) / abs(P[i, i])
+        b = min(abs(qd[i]) / abs(P[i, i]), 1.0)
         if q[i] < l1_lo or q[i] > l1_hi:
             w = 1.0
         elif q[i] > l0_hi:

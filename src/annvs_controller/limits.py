@@ -48,8 +48,11 @@ def joint_limit_avoidance(J: np.ndarray, q: np.ndarray, qd: np.ndarray, qlim: np
 
     A joint outside its safe band [min + ρ·range, max - ρ·range] gets the column i of the
     projector P = I - J⁺J, signed away from its limit, scaled by b = |q̇_i|/|P_ii| (its own
-    primary rate: the task cancels it, and ``lam_tune`` more) where b < 1, fully from the outer
-    band ρ·ρ1·range nearer the limit, by ViSP's sigmoid in between. With the classic projector
+    primary rate: the task cancels it, and ``lam_tune`` more), fully from the outer band
+    ρ·ρ1·range nearer the limit, by ViSP's sigmoid in between. Where b ≥ 1 ViSP leaves the
+    joint alone; here b is capped at 1, the most the null space gives, so a joint moving fast
+    towards its limit is slowed too (the Panda's "joint limit" family: 97.5 → 99.0 % with the
+    Jacobian law, docs/benchmarks.md). With the classic projector
     (ViSP's large one also acts on a task that takes every joint): the primary task is left as
     it is, and a 6-joint arm, which an 8-point task leaves no null space, gets nothing.
     ``kernels.joint_limit_avoidance`` is its compiled twin."""
@@ -61,9 +64,9 @@ def joint_limit_avoidance(J: np.ndarray, q: np.ndarray, qd: np.ndarray, qlim: np
     q2 = np.zeros(n)
     for i in np.flatnonzero((q < l0[0]) | (q > l0[1])):
         side = 0 if q[i] < l0[0, i] else 1
-        if not abs(qd[i]) < abs(P[i, i]):  # b = |q̇_i|/|P_ii| < 1
+        if not abs(P[i, i]) > 0.0:  # the joint does not move in the null space
             continue
-        b = abs(qd[i]) / abs(P[i, i])
+        b = min(abs(qd[i]) / abs(P[i, i]), 1.0)
         x = (q[i] - l0[side, i]) / (l1[side, i] - l0[side, i])
         w = 1.0 if x > 1.0 else 1.0 / (1.0 + np.exp(-12.0 * x + 6.0))
         q2 -= w * (1.0 + lam_tune) * b * (1.0 if side else -1.0) * P[:, i]
