@@ -45,7 +45,7 @@ class Headline:
 
 
 ANN_BENCH = ".venv/bin/annvs-bench --starts 200"
-ANN_SECTION = "## The node's defaults on a real arm's terms"
+ANN_SECTION = "## The regenerated model on every family (issue 36)"
 HEADLINES = (
     Headline("Control step: Jacobian law ÷ ViSP 3.5's joint step", "peers/control_step",
              "joint-space law: ViSP `EYEINHAND_L_cVe_eJe` vs `JacobianLaw.step` (compiled)",
