@@ -152,3 +152,15 @@ def test_the_analytic_laws_servo_any_arm_on_its_default_scenario(law, name, came
     Law = JacobianLaw if law == "jacobian" else EpipolarLaw
     r = run_episode(scenario, Law(arm, camera), sim=Simulator(arm, q0=scenario.q0))
     assert r.converged and r.time < 5.0 and r.pose_error_mm < 1.0, (r.reason, r.time)
+
+
+def test_the_controller_takes_any_arm_of_six_joints_or_more():
+    """robot_description: the Panda's 7 joints are taken (J_c 6 x 7); a chain of 5 cannot
+    make an 8-point task's camera twist and is refused in one line."""
+    from annvs_controller.description import robot_from_description
+
+    panda = robot_from_description(Arm.named("panda").urdf())
+    assert panda.n == 7 and panda.jacobe(panda.qlim.mean(0), CAMERA_FRAME).shape == (6, 7)
+    urdf, _ = collection_urdf("ur5")
+    with pytest.raises(ValueError, match="5 joints .*at least 6 joints"):
+        robot_from_description(Arm(urdf, "wrist_2_link").urdf())
