@@ -39,6 +39,8 @@ def test_tip_pose_and_jacobian_equal_the_robotics_toolboxs(name, tmp_path):
         np.testing.assert_allclose(arm.fkine(q, tip), ref.fkine(q_ref, end=tip).A, atol=1e-9)
         np.testing.assert_allclose(arm.jacobe(q, tip), ref.jacobe(q_ref, end=tip), atol=1e-9)
         np.testing.assert_allclose(arm.fkine(q, FLANGE_FRAME), arm.fkine(q, tip), atol=1e-15)
+        np.testing.assert_allclose(arm.jacobe(q, CAMERA_FRAME), ref.jacobe(q_ref, end=tip),
+                                   atol=1e-9)  # J_c: the camera on the tip (identity mount)
 
 
 def test_the_chain_limits_and_the_camera_come_from_the_urdf_and_the_mount():
