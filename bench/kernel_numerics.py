@@ -83,7 +83,8 @@ def main() -> None:
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", a.baseline, "src"],
                                  check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
-        run("baseline", Path(tmp) / "src")  # compiles the baseline's kernels into its cache
+        run("baseline", Path(tmp) / "src")  # each compiles its kernels into its cache first
+        run("this", None)
         rounds = [(run("baseline", Path(tmp) / "src"), run("this", None))
                   for _ in range(a.rounds)]
     base = np.array([b["puma560"] for b, _ in rounds])

@@ -162,3 +162,16 @@ def test_a_redundant_arm_keeps_its_task_with_a_joint_held_at_its_limit():
         np.testing.assert_allclose(J @ qd, v, atol=1e-9)  # the task, by the other six
         held += 1
     assert held >= 20  # random q: half leave σ_min(J) or the other six's below ε
+
+
+def test_the_hand_written_eigenvalue_extremes_match_lapack():
+    """``kernels.eig_extremes`` (the Jacobian step's conditioning tests) against numpy's
+    LAPACK on symmetric 6x6 matrices with condition numbers up to 1e12: to 1e-13 of the
+    largest eigenvalue."""
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        A = rng.normal(size=(6, 6)) * 10.0 ** rng.uniform(-3, 3, 6)
+        S = A.T @ A
+        w = np.linalg.eigvalsh(S)
+        lo, hi = kernels.eig_extremes(S)
+        assert abs(lo - w[0]) <= 1e-13 * w[-1] and abs(hi - w[-1]) <= 1e-13 * w[-1]

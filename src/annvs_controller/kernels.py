@@ -7,12 +7,15 @@
 Why: on 6x6 and 16x7 arrays a numpy call costs microseconds of dispatch for well under a
 microsecond of arithmetic, so a numpy step is its calls' overhead (bench/peers.py,
 docs/benchmarks.md). Here the arithmetic is loops and the linear algebra numba's
-``np.linalg`` (LAPACK through SciPy: eigvalsh, solve, inv; a hand-written routine costs less
-only by a few tenths of a microsecond a call, docs/benchmarks.md), for a 6 x n Jacobian
+``np.linalg`` (LAPACK through SciPy: eigvalsh, solve, inv), for a 6 x n Jacobian
 (n ≥ 6 joints), with the constants of a step in named structures (``TwistConsts``,
 ``JointConsts``, ``Net``: namedtuples, which numba caches, unlike a jitclass; the Jacobian
 step takes its two's fields, unpacked: a namedtuple argument costs ~0.3 µs a field to unbox),
-compiled once and cached beside this file (``cache=True``, no fast-math). Each kernel is the
+compiled once and cached beside this file (``cache=True``, no fast-math). One hand-written
+routine stays, where the measured step needs it: ``eig_extremes`` (tridiagonal QL, Golub & Van
+Loan 8.3) for the Jacobian step's two conditioning tests, LᵀL's and JJᵀ's, 2.5 µs a step less
+than ``np.linalg.eigvalsh``'s, which would put the PUMA's step above 1.25x ViSP's
+(docs/benchmarks.md, "Any arm: the compiled steps for n joints"). Each kernel is the
 compiled twin of one readable function, tested equal to it: ``jacobian_step`` of
 ``laws.JacobianLaw.reference_step`` (``tests/test_laws_fast.py``: to 1e-9),
 ``factored_step`` of ``ann.ANNLaw.reference_step``, ``limit_and_saturate`` of
@@ -105,6 +108,102 @@ def law_rows(mode: int, uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray,
         for r in range(Le.shape[0]):
             for c in range(6):
                 Le[r, c] = 0.5 * (Le[r, c] + tmp[r, c])
+
+
+@njit(cache=True)
+def _householder(a: np.ndarray, e: np.ndarray, i: int) -> None:
+    """Row i of ``tred2``: the Householder reflection that zeroes a[i, :i-1], accumulated into
+    a, its off-diagonal element into e[i]."""
+    h = scale = 0.0
+    if i > 1:
+        for k in range(i):
+            scale += abs(a[i, k])
+    if i == 1 or scale == 0.0:
+        e[i] = a[i, i - 1]
+        return
+    for k in range(i):
+        a[i, k] /= scale
+        h += a[i, k] * a[i, k]
+    f = a[i, i - 1]
+    g = -math.sqrt(h) if f >= 0.0 else math.sqrt(h)
+    e[i] = scale * g
+    h -= f * g
+    a[i, i - 1] = f - g
+    f = 0.0
+    for j in range(i):
+        g = 0.0
+        for k in range(j + 1):
+            g += a[j, k] * a[i, k]
+        for k in range(j + 1, i):
+            g += a[k, j] * a[i, k]
+        e[j] = g / h
+        f += e[j] * a[i, j]
+    hh = f / (h + h)
+    for j in range(i):
+        f = a[i, j]
+        g = e[j] - hh * f
+        e[j] = g
+        for k in range(j + 1):
+            a[j, k] -= f * e[k] + g * a[i, k]
+
+
+@njit(cache=True)
+def _ql_step(d: np.ndarray, e: np.ndarray, l: int, m: int) -> None:  # noqa: E741 (the book's)
+    """One implicit QL step with a Wilkinson shift on the block l..m of the tridiagonal
+    matrix (diagonal d, off-diagonal e; ``tqli``'s inner sweep)."""
+    g = (d[l + 1] - d[l]) / (2.0 * e[l])
+    r = math.hypot(g, 1.0)
+    g = d[m] - d[l] + e[l] / (g + (r if g >= 0.0 else -r))
+    s = c = 1.0
+    p = 0.0
+    for i in range(m - 1, l - 1, -1):
+        f, b = s * e[i], c * e[i]
+        r = math.hypot(f, g)
+        e[i + 1] = r
+        if r == 0.0:  # recover from underflow
+            d[i + 1] -= p
+            e[m] = 0.0
+            return
+        s, c = f / r, g / r
+        g = d[i + 1] - p
+        r = (d[i] - g) * s + 2.0 * c * b
+        p = s * r
+        d[i + 1] = g + p
+        g = c * r - b
+    d[l] -= p
+    e[l] = g
+    e[m] = 0.0
+
+
+@njit(cache=True)
+def eig_extremes(S: np.ndarray) -> tuple[float, float]:
+    """(λ_min, λ_max) of a symmetric n x n matrix (on a copy): Householder reduction to
+    tridiagonal form, then the implicit QL algorithm (Numerical Recipes' ``tred2`` and ``tqli``
+    without eigenvectors, the method of LAPACK's dsterf): backward stable, every eigenvalue
+    within a few ε‖S‖."""
+    a = S.copy()
+    n = a.shape[0]
+    d, e = np.empty(n), np.empty(n)
+    for i in range(n - 1, 0, -1):  # tred2
+        _householder(a, e, i)
+    for i in range(n):
+        d[i] = a[i, i]
+    for i in range(1, n):  # tqli
+        e[i - 1] = e[i]
+    e[n - 1] = 0.0
+    eps = np.finfo(np.float64).eps
+    for l in range(n):  # noqa: E741 (the book's name)
+        for _iteration in range(60):
+            m = l
+            while m < n - 1 and abs(e[m]) > eps * (abs(d[m]) + abs(d[m + 1])):
+                m += 1
+            if m == l:
+                break
+            _ql_step(d, e, l, m)
+    lo = hi = d[0]
+    for i in range(1, n):
+        lo, hi = min(lo, d[i]), max(hi, d[i])
+    return lo, hi
 
 
 @njit(cache=True)
@@ -213,8 +312,8 @@ def joint_step(J: np.ndarray, v_c: np.ndarray, q: np.ndarray, qd: np.ndarray,
     fields (``*consts``: a namedtuple argument costs ~0.3 µs a field to unbox, its fields
     ~0.1)."""
     S = gram(J.T)
-    w = np.linalg.eigvalsh(S)
-    if not w[0] >= eps2:
+    w_lo, w_hi = eig_extremes(S)
+    if not w_lo >= eps2:
         return 0.0, 0
     if J.shape[1] == 6:
         qd[:] = np.linalg.solve(J, v_c)
@@ -223,16 +322,18 @@ def joint_step(J: np.ndarray, v_c: np.ndarray, q: np.ndarray, qd: np.ndarray,
         if avoidance.size:
             qd += joint_limit_avoidance(J, S, q, qd, qlim, avoidance[0], avoidance[1],
                                         avoidance[2])
-    held = _towards_limit(q, qd, limits)
-    if 0 < held.sum() <= J.shape[1] - 6:
+    held = _towards_limit(q, qd, limits).sum() if J.shape[1] > 6 else 0
+    if not held <= J.shape[1] - 6:
+        held = 0  # fewer than 6 left: the margin stops them (limit_and_saturate)
+    if held:
         Jc = J.copy()
-        Jc[:, held] = 0.0
+        Jc[:, _towards_limit(q, qd, limits)] = 0.0
         Sc = gram(Jc.T)
         if not np.linalg.eigvalsh(Sc)[0] >= eps2:
             return 0.0, 0
         qd[:] = Jc.T @ np.linalg.solve(Sc, v_c)
     stopped = limit_and_saturate(q, qd, limits)
-    return math.sqrt(w[-1] / w[0]), stopped + held.sum()
+    return math.sqrt(w_hi / w_lo), stopped + held
 
 
 @njit(cache=True)
@@ -294,8 +395,8 @@ def jacobian_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray,
     e_norm = normal_equations(Le, G, b)
     if adaptive:
         lam = adaptive_gain(e_norm, adaptive_gains[0], adaptive_gains[1], adaptive_gains[2])
-    w = np.linalg.eigvalsh(G)
-    if not w[0] > L_COND2 * w[-1]:
+    w_lo, w_hi = eig_extremes(G)
+    if not w_lo > L_COND2 * w_hi:
         return TWIST_ILL, e_norm, lam, 0.0, 0
     for i in range(6):
         b[i] *= lam

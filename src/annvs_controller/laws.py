@@ -200,7 +200,7 @@ class JacobianLaw:
             INTERACTIONS.index(self.interaction), rows_map(self.camera),
             np.array(self.adaptive if self.adaptive is not None else (), float))
         self._joints = kernels.JointConsts(
-            self.limits.packed, self.eps**2 * (1.0 + 1e-9), np.array(self.robot.qlim, float),
+            self.limits.packed, self.eps**2 * (1.0 + 1e-9), contiguous(self.robot.qlim),
             np.array(AVOIDANCE if self._avoid else (), float))
         self.feature_motion = ModelFeatureMotion(self.robot, self.camera)
         self.camera_jacobian = functools.partial(self.robot.jacobe, frame=self.frame)
@@ -219,11 +219,12 @@ class JacobianLaw:
         if self._avoid:
             qd = qd + joint_limit_avoidance(J, q, qd, self.robot.qlim, *AVOIDANCE)
         held = towards_limit(q, qd, self.limits.lo, self.limits.hi)
-        if 0 < held.sum() <= J.shape[1] - 6:  # a redundant arm's task without them (clamped)
+        clamped = 0 < held.sum() <= J.shape[1] - 6  # a redundant arm's task without them
+        if clamped:
             qd, damping, _ = joint_velocity(np.where(held, 0.0, J), v_c, self.eps, self.lam_max)
             qd[held] = 0.0  # exactly (the SVD leaves rounding in a zero column's rate)
         return (self.limits.apply(q, qd), damping, cond,
-                int(held.sum()) + self.limits.stopped(q, qd))
+                int(held.sum()) * clamped + self.limits.stopped(q, qd))
 
     def step(self, obs: Observation) -> LawStep:
         """``reference_step`` fused and compiled (``kernels.jacobian_step``), equal to it to
