@@ -46,8 +46,8 @@ class Headline:
 
 ANN_BENCH = ".venv/bin/annvs-bench --starts 200"
 ANN_SECTION = "## The regenerated model on every family (issue 36)"
-PANDA_BENCH = (".venv/bin/annvs-bench --robot panda --laws jacobian epipolar --starts 200 "
-               "--families nominal workspace \"large roll\" \"joint limit\"")
+PANDA_BENCH = (".venv/bin/annvs-bench --robot panda (and xarm7) --laws jacobian epipolar "
+               "--starts 200 --families nominal workspace \"large roll\" \"joint limit\"")
 PANDA_SECTION = "## Any arm: the Panda and the xArm7 (7 joints)"
 HEADLINES = (
     Headline("Control step: Jacobian law ÷ ViSP 3.5's joint step", "peers/control_step",
@@ -74,10 +74,10 @@ HEADLINES = (
              "wide starts | ann r0", "success", "Jacobian's − 1 point", ANN_BENCH),
     Headline("Compiled Jacobian step, 7 joints ÷ 6 (the Panda's ÷ the UR5's)",
              "control_step/joints", "panda", "ratio", "≤ 1.5"),
-    Headline("Panda (7 joints), workspace mix: Jacobian law success", PANDA_SECTION,
+    Headline("7 joints (Panda / xArm7), workspace mix: Jacobian law success", PANDA_SECTION,
              "workspace | jacobian", "success", "≥ 95 %", PANDA_BENCH),
-    Headline("Panda, large roll: epipolar law success", PANDA_SECTION, "large roll | epipolar",
-             "success", "≥ 95 %", PANDA_BENCH),
+    Headline("7 joints (Panda / xArm7), large roll: epipolar law success", PANDA_SECTION,
+             "large roll | epipolar", "success", "≥ 95 %", PANDA_BENCH),
     Headline("Training patterns (`annvs-dataset`, 2 workers): episodes/min", "patterns/throughput",
              "this code", "episodes/min", "≥ 1500"),
 )
