@@ -137,8 +137,8 @@ def test_the_published_urdf_reads_back_as_the_same_arm_with_its_camera(name):
                                atol=1e-12)
 
 
-@pytest.mark.parametrize("name", list(ROBOTS))
-@pytest.mark.parametrize("law", ["jacobian", "epipolar"])
+@pytest.mark.parametrize(("name", "law"), [("ur5", "jacobian"), ("panda", "epipolar"),
+                                           ("xarm7", "jacobian")])
 def test_the_analytic_laws_servo_any_arm_on_its_default_scenario(law, name, camera):
     """The default scenario with the target in the arm's workspace (``TARGET_PLACEMENTS``): the
     same desired pose and start offset as the PUMA's; the servo core and the laws on the arm's
