@@ -175,3 +175,15 @@ def test_the_hand_written_eigenvalue_extremes_match_lapack():
         w = np.linalg.eigvalsh(S)
         lo, hi = kernels.eig_extremes(S)
         assert abs(lo - w[0]) <= 1e-13 * w[-1] and abs(hi - w[-1]) <= 1e-13 * w[-1]
+
+
+def test_a_six_joint_arm_counts_a_joint_stopped_at_its_limit_once():
+    """No null space: the margin stops the joint (no clamping), ``at_limit`` 1 in both twins."""
+    law = JacobianLaw(ROBOT, CAMERA, max_joint_velocity=np.inf)
+    q = np.array([0.0, -0.9, 0.07, 0.0, -0.72, -np.pi / 2])
+    q[0] = law.limits.hi[0] + 0.01
+    J = ROBOT.jacobe(q, "camera_optical")
+    v, qd = J[:, 0] * 0.2, np.zeros(6)  # q̇ = 0.2 e_1: joint 1 towards its upper limit
+    consts = kernels.JointConsts(law.limits.packed, law.eps**2 * (1 + 1e-9), ROBOT.qlim, NONE)
+    assert kernels.joint_step(J, v, q, qd, *consts)[1] == 1 and qd[0] == 0.0
+    assert law.joint_command(J, q, v)[3] == 1
