@@ -184,6 +184,7 @@ def test_a_six_joint_arm_counts_a_joint_stopped_at_its_limit_once():
     q[0] = law.limits.hi[0] + 0.01
     J = ROBOT.jacobe(q, "camera_optical")
     v, qd = J[:, 0] * 0.2, np.zeros(6)  # q̇ = 0.2 e_1: joint 1 towards its upper limit
-    consts = kernels.JointConsts(law.limits.packed, law.eps**2 * (1 + 1e-9), ROBOT.qlim, NONE)
+    consts = kernels.JointConsts(law.limits.packed, law.eps**2 * (1 + 1e-9),
+                                 np.ascontiguousarray(ROBOT.qlim), NONE)
     assert kernels.joint_step(J, v, q, qd, *consts)[1] == 1 and qd[0] == 0.0
     assert law.joint_command(J, q, v)[3] == 1
