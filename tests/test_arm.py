@@ -166,3 +166,26 @@ def test_the_controller_takes_any_arm_of_six_joints_or_more():
     urdf, _ = collection_urdf("ur5")
     with pytest.raises(ValueError, match="5 joints .*at least 6 joints"):
         robot_from_description(Arm(urdf, "wrist_2_link").urdf())
+
+
+def test_a_networks_arm_is_its_chain_and_another_chain_is_refused(camera):
+    """``chain_hash``: the PUMA's from its table and from its robot_description (any camera
+    mount) are one; the UR5's differs. The shipped model's card names the PUMA's, so the ANN law
+    takes the PUMA's description and refuses the UR5 (6 joints too) in one line naming both."""
+    from annvs_controller.ann import MLP, SHIPPED_MODEL, ANNLaw
+    from annvs_controller.description import robot_from_description
+    from annvs_sim.puma560 import Puma560
+
+    mount = np.eye(4)
+    mount[:3, 3] = [0.01, 0.0, 0.05]
+    puma = robot_from_description(Puma560(mount).urdf())
+    assert puma.chain_hash == Puma560().chain_hash
+    ur5 = Arm.named("ur5")
+    assert ur5.chain_hash != puma.chain_hash
+    assert Arm.from_description(ur5.urdf()).chain_hash == ur5.chain_hash
+    mlp = MLP.load(SHIPPED_MODEL)
+    assert mlp.arm() == {"name": "puma560", "chain": puma.chain_hash}
+    ANNLaw(mlp, puma, camera)
+    with pytest.raises(ValueError, match=f"network of puma560 \\(chain {puma.chain_hash}\\), "
+                                         f"this arm's chain is {ur5.chain_hash}"):
+        ANNLaw(mlp, ur5, camera)

@@ -69,3 +69,17 @@ def test_the_dataset_refuses_a_redundant_arm_in_one_line(capsys):
     assert len(errors) == 1 and errors[0].endswith(
         "error: --robot panda: 7 joints; the patterns are the network's inputs (Eq. 15), laid "
         "out for 6"), errors
+
+
+def test_a_trained_models_card_names_its_arm_by_its_chain(tmp_path):
+    """annvs-train writes the patterns' arm into the card: its name and chain hash, which the
+    ANN law checks against the arm it is given (``tests/test_arm.py``)."""
+    from annvs_learning import train
+
+    data, model = tmp_path / "p.npz", tmp_path / "m.safetensors"
+    assert dataset.main(["--episodes", "2", "--workers", "1", "--out", str(data),
+                         "--no-progress"]) == 0
+    train.main(["--data", str(data), "--out", str(model), "--epochs", "1", "--structure",
+                "gain", "--no-progress"])
+    card = json.loads(model.with_suffix(".json").read_text())
+    assert card["robot"] == {"name": "puma560", "chain": robot_named("puma560").chain_hash}

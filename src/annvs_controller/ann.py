@@ -53,6 +53,7 @@ never imports torch (the training network is ``annvs_learning.nets.torch_mlp``).
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -298,6 +299,14 @@ class MLP:
         """Per input of x (60,): not finite, or far outside the training range
         (``RANGE_MARGIN``): not |x - mid| <= half (``kernels.factored_step`` tests the same)."""
         return ~(np.abs(x - self.mid) <= self.half)
+
+    def arm(self) -> dict | None:
+        """The arm the network was trained for, from its model card (``<stem>.json``): its
+        ``name`` and ``chain`` (``annvs_sim.arm.Kinematics.chain_hash``); None without one."""
+        card = Path(self.path).with_suffix(".json")
+        if not self.path or not card.is_file():
+            return None
+        return json.loads(card.read_text()).get("robot")
 
     @staticmethod
     def of(tensors: dict[str, np.ndarray], structure: str, frame_dt: float, gain: float,
@@ -566,6 +575,10 @@ class ANNLaw:
         if n != N_JOINTS:
             raise ValueError(f"law ann: the network takes {N_JOINTS} joints (Eq. 15's inputs), "
                              f"the arm has {n}: no network for this arm")
+        arm, chain = self.mlp.arm(), getattr(self.robot, "chain_hash", None)
+        if arm and chain and arm["chain"] != chain:
+            raise ValueError(f"law ann: {self.mlp.path} is the network of {arm['name']} (chain "
+                             f"{arm['chain']}), this arm's chain is {chain}")
         self.limits = JointLimits.of(self.robot.qlim, self.joint_margin, self.max_joint_velocity)
         self._rate = 1.0 / self.mlp.frame_dt
         m = self.mlp

@@ -41,7 +41,7 @@ from annvs_controller.ann import (
 )
 from annvs_learning import dataset, factors, ray_cluster
 from annvs_learning.nets import torch_mlp
-from annvs_scenarios.scenarios import FAMILIES, CameraError
+from annvs_scenarios.scenarios import FAMILIES, CameraError, robot_named
 
 DAGGER_SEED_START = 2_000_000
 RUNS_SEED_START = 4_000_000  # the factored fit's extra servo runs (FactorConfig.extra_runs)
@@ -271,7 +271,7 @@ def write_card(path: Path, result: TrainResult, cfg: TrainConfig | FactorConfig,
     """The JSON model card beside the weights; ``code_version``: ``dataset.code_version()``
     taken before the run wrote anything (a model written into the repository's ``models/``
     would make the tree dirty)."""
-    t = result.tensors
+    t, robot = result.tensors, patterns.meta.get("robot", "puma560")
     card = {
         "model": path.with_suffix(".safetensors").name, "format": f"{FORMAT} (safetensors)",
         "paper": "Al-Junaid 2015, Eq. 15 (inputs/outputs), Eq. 16 (loss)",
@@ -280,6 +280,7 @@ def write_card(path: Path, result: TrainResult, cfg: TrainConfig | FactorConfig,
         "output_meaning": f"{patterns.teacher.capitalize()}-law joint change over one frame "
                           "before saturation, rad",
         "structure": cfg.structure,
+        "robot": {"name": robot, "chain": robot_named(robot).chain_hash},
         "layers": {"a": list(FACTOR_SHAPES["a"]), "b": [FACTOR_SHAPES["b"][0], *cfg.hidden,
                                                           FACTOR_SHAPES["b"][1]],
                    "L": list(FACTOR_SHAPES["L"])}

@@ -10,6 +10,7 @@ names the arms of Pinocchio's robot collection (``example-robot-data``) with the
 
 from __future__ import annotations
 
+import hashlib
 from importlib.metadata import PackageNotFoundError, distribution
 from pathlib import Path
 
@@ -87,6 +88,20 @@ class Kinematics:
     def jacobe(self, q: np.ndarray, frame: str = FLANGE_FRAME) -> np.ndarray:
         """6 x n Jacobian of ``frame``: rows [v; w] in the frame's own axes (m/s, rad/s)."""
         return self._jacobian(q, frame, pin.LOCAL)
+
+    @property
+    def chain_hash(self) -> str:
+        """The kinematic chain's identity, 16 hex digits of a SHA-256: each joint's type,
+        placement in its parent (to 1e-9 m and rad) and limits, then the flange's placement on
+        the tip; not the URDF's text (whitespace, an appended camera frame, the camera mount,
+        the links' inertias leave it as it is). A network's model card names its arm by it."""
+        rows = [(self.model.joints[j].shortname(),
+                 np.round(self.model.jointPlacements[j].homogeneous, 9) + 0.0,
+                 np.round(self.qlim[:, j - 1], 9) + 0.0) for j in range(1, self.model.njoints)]
+        flange = self.model.frames[self.model.getFrameId(FLANGE_FRAME)]
+        rows.append((int(flange.parentJoint), np.round(flange.placement.homogeneous, 9) + 0.0))
+        text = repr([(r[0], *(a.tolist() for a in r[1:])) for r in rows])
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 class Arm(Kinematics):
