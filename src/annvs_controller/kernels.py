@@ -13,7 +13,8 @@ docs/benchmarks.md). Here the arithmetic is loops and the linear algebra numba's
 step takes its two's fields, unpacked: a namedtuple argument costs ~0.3 µs a field to unbox),
 compiled once and cached beside this file (``cache=True``, no fast-math). One hand-written
 routine stays, where the measured step needs it: ``eig_extremes`` (tridiagonal QL, Golub & Van
-Loan 8.3) for the Jacobian step's two conditioning tests, LᵀL's and JJᵀ's, 2.5 µs a step less
+Loan 8.3) for the Jacobian step's two conditioning tests, LᵀL's and JJᵀ's (and the servo's
+``scaled_condition``, each frame), 2.5 µs a step less
 than ``np.linalg.eigvalsh``'s, which would put the PUMA's step above 1.25x ViSP's
 (docs/benchmarks.md, "Any arm: the compiled steps for n joints"). Each kernel is the
 compiled twin of one readable function, tested equal to it: ``jacobian_step`` of
@@ -322,12 +323,15 @@ def joint_step(J: np.ndarray, v_c: np.ndarray, q: np.ndarray, qd: np.ndarray,
         if avoidance.size:
             qd += joint_limit_avoidance(J, S, q, qd, qlim, avoidance[0], avoidance[1],
                                         avoidance[2])
-    held = _towards_limit(q, qd, limits).sum() if J.shape[1] > 6 else 0
-    if not held <= J.shape[1] - 6:
-        held = 0  # fewer than 6 left: the margin stops them (limit_and_saturate)
+    held = 0
+    if J.shape[1] > 6:
+        towards = _towards_limit(q, qd, limits)
+        held = towards.sum()
+        if not held <= J.shape[1] - 6:
+            held = 0  # fewer than 6 left: the margin stops them (limit_and_saturate)
     if held:
         Jc = J.copy()
-        Jc[:, _towards_limit(q, qd, limits)] = 0.0
+        Jc[:, towards] = 0.0
         Sc = gram(Jc.T)
         if not np.linalg.eigvalsh(Sc)[0] >= eps2:
             return 0.0, 0
@@ -614,8 +618,7 @@ def scaled_condition(J: np.ndarray, length: float) -> float:
             Js[i, j] /= length
     if not np.isfinite(Js).all():
         return np.nan
-    w = np.linalg.eigvalsh(gram(Js.T))
-    lo, hi = w[0], w[-1]
+    lo, hi = eig_extremes(gram(Js.T))
     if not hi > 0.0 or lo <= 6.0 * np.finfo(np.float64).eps * hi:
         return np.inf
     return math.sqrt(hi / lo)

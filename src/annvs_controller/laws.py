@@ -219,12 +219,12 @@ class JacobianLaw:
         if self._avoid:
             qd = qd + joint_limit_avoidance(J, q, qd, self.robot.qlim, *AVOIDANCE)
         held = towards_limit(q, qd, self.limits.lo, self.limits.hi)
-        clamped = 0 < held.sum() <= J.shape[1] - 6  # a redundant arm's task without them
-        if clamped:
+        stopped = int(held.sum())
+        if 0 < stopped <= J.shape[1] - 6:  # a redundant arm's task without them (clamped)
             qd, damping, _ = joint_velocity(np.where(held, 0.0, J), v_c, self.eps, self.lam_max)
             qd[held] = 0.0  # exactly (the SVD leaves rounding in a zero column's rate)
-        return (self.limits.apply(q, qd), damping, cond,
-                int(held.sum()) * clamped + self.limits.stopped(q, qd))
+            stopped += self.limits.stopped(q, qd)
+        return self.limits.apply(q, qd), damping, cond, stopped
 
     def step(self, obs: Observation) -> LawStep:
         """``reference_step`` fused and compiled (``kernels.jacobian_step``), equal to it to

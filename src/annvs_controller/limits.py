@@ -102,4 +102,4 @@ class JointLimits:
 
     def stopped(self, q: np.ndarray, qd: np.ndarray) -> int:
         """How many joints of the command ``qd`` at q ``limit_margin`` stops at a limit."""
-        return int(np.count_nonzero(limit_margin(q, qd, self.lo, self.hi) != qd))
+        return int(np.count_nonzero(towards_limit(q, qd, self.lo, self.hi)))

@@ -36,7 +36,6 @@ limit" family's (``near_limit``: goals with a joint near a limit, ``_near_limit_
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import cache
 
 import numpy as np
 import pinocchio as pin
@@ -44,7 +43,7 @@ import pinocchio as pin
 from annvs_msgs_py import defaults
 from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_msgs_py.topics import CAMERA_FRAME
-from annvs_sim.arm import ROBOTS, Arm, collection_urdf
+from annvs_sim.arm import ROBOTS, Arm
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
 from annvs_vision.target import TargetMotion, box_points
@@ -66,23 +65,13 @@ def robot_named(name: str, camera_mount: np.ndarray | None = None) -> Robot:
     return Puma560(camera_mount) if name == "puma560" else Arm.named(name, camera_mount)
 
 
-@cache
-def _collection() -> dict[tuple[str, str], str]:
-    """(URDF robot name, tip frame) -> name of each arm of ``ROBOTS``."""
-    return {(pin.buildModelFromXML(collection_urdf(name)[0]).name, tip): name
-            for name, (_, tip) in ROBOTS.items()}
-
-
 def robot_name(robot: Robot) -> str:
-    """The name in ``ROBOT_NAMES`` of ``robot``: an ``Arm`` of ``ROBOTS`` is known by its URDF's
-    robot name and its tip frame; ValueError for another arm (no target placement)."""
-    if isinstance(robot, Puma560):
-        return "puma560"
-    name = _collection().get((robot.model.name, robot.tip_frame))
-    if name is None:
+    """The name in ``ROBOT_NAMES`` of ``robot`` (its ``name``: the PUMA's, an ``Arm.named``'s);
+    ValueError for another arm (no target placement)."""
+    if robot.name not in ROBOT_NAMES:
         raise ValueError(f"robot {robot.model.name!r} (tip {robot.tip_frame!r}): no scenarios, "
                          f"expected one of {', '.join(ROBOT_NAMES)}")
-    return name
+    return robot.name
 
 
 def ann_refusal(name: str) -> str:

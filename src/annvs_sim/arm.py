@@ -107,9 +107,11 @@ class Kinematics:
 class Arm(Kinematics):
     """The base-to-``tip_frame`` chain of ``urdf`` (text) with a ``flange`` frame on the tip and
     ``camera_optical`` at ``camera_mount`` (4x4, in the flange; default the identity):
-    ``Kinematics``, ``qlim`` (2 x n), ``qd_max``, ``tau_max`` (n,), ``joint_names``."""
+    ``Kinematics``, ``qlim`` (2 x n), ``qd_max``, ``tau_max`` (n,), ``joint_names``, and
+    ``name``: its name in ``ROBOTS`` (``Arm.named``), None for another URDF."""
 
-    def __init__(self, urdf: str, tip_frame: str, camera_mount: np.ndarray | None = None):
+    def __init__(self, urdf: str, tip_frame: str, camera_mount: np.ndarray | None = None,
+                 name: str | None = None):
         mount = np.eye(4) if camera_mount is None else np.asarray(camera_mount, float)
         if mount.shape != (4, 4) or not np.all(np.isfinite(mount)):
             raise ValueError("camera_mount: expected a finite 4x4 homogeneous transform")
@@ -127,7 +129,7 @@ class Arm(Kinematics):
         # friction as the PUMA's (Simulator): nBv qd + nCm c + nCd |c|, from the URDF's
         # <dynamics damping friction> (viscous, symmetric Coulomb); no motor inertia
         self.nBv, self.nCm, self.nCd = -m.damping, -m.friction, np.zeros(self.n)
-        self.tip_frame = tip_frame
+        self.tip_frame, self.name = tip_frame, name
         self.camera_mount = self._add_frames(None if camera_mount is None else mount, mount)
         self.data = m.createData()
 
@@ -182,4 +184,4 @@ class Arm(Kinematics):
     def named(cls, name: str, camera_mount: np.ndarray | None = None) -> Arm:
         """The arm ``name`` of ``ROBOTS`` (example-robot-data's URDF and tip)."""
         urdf, tip = collection_urdf(name)
-        return cls(urdf, tip, camera_mount)
+        return cls(urdf, tip, camera_mount, name)

@@ -139,7 +139,7 @@ class Puma560(Kinematics):
         self.nBv, self.nCm, self.nCd = -self.G**2 * self.B, -(Cp + Cn) / 2, -(Cp - Cn) / 2
         self.tau_max = TAU_MAX.copy()
         self.qd_max = QD_MAX.copy()
-        self.joint_names, self.n = JOINT_NAMES, 6
+        self.joint_names, self.n, self.name = JOINT_NAMES, 6, "puma560"
         self.qz = np.zeros(6)  # zero angles, 'L' shaped pose
         self.qr = np.array([0, pi / 2, -pi / 2, 0, 0, 0])  # ready pose, arm up
         self.qs = np.array([0, 0, -pi / 2, 0, 0, 0])  # straight and horizontal
