@@ -35,18 +35,22 @@ test: $(STAMP)
 	$(PY) -m ruff check src tests bench launch run_all.py
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
-# Regenerates the shipped ANN model from scratch (workspace patterns, synthetic states, the
-# factored fits, two DAgger rounds; 26–30 min on 2 cores, deterministic: make model-check).
-model: $(STAMP)
-	$(VENV)/bin/annvs-train --regenerate models/ --workers 2
+# The arm of `make model` and `make model-check`: puma560 (models/), or ur5 (models/ur5/).
+ROBOT ?= puma560
+MODEL_DIR = models/$(if $(filter puma560,$(ROBOT)),,$(ROBOT)/)
 
-# Regenerates the model into runs/model-check and compares it with the shipped one, byte for
-# byte (the card differs: its code_version, date and timings).
+# Regenerates the shipped ANN model of ROBOT from scratch (workspace patterns, synthetic states,
+# the factored fits, two DAgger rounds; 26–30 min on 2 cores, deterministic: make model-check).
+model: $(STAMP)
+	$(VENV)/bin/annvs-train --regenerate $(MODEL_DIR) --robot $(ROBOT) --workers 2
+
+# Regenerates ROBOT's model into runs/model-check and compares it with the shipped one, byte
+# for byte (the card differs: its code_version, date and timings).
 model-check: $(STAMP)
 	rm -rf runs/model-check
-	$(VENV)/bin/annvs-train --regenerate runs/model-check/ --workers 2
-	cmp models/ann.safetensors runs/model-check/ann.safetensors && \
-	  echo "model-check: identical, sha256 $$(sha256sum < models/ann.safetensors | cut -c1-64)"
+	$(VENV)/bin/annvs-train --regenerate runs/model-check/ --robot $(ROBOT) --workers 2
+	cmp $(MODEL_DIR)ann.safetensors runs/model-check/ann.safetensors && \
+	  echo "model-check: identical, sha256 $$(sha256sum < $(MODEL_DIR)ann.safetensors | cut -c1-64)"
 
 # An ANN taught by the epipolar law (issue 23; not shipped, see README "The epipolar law").
 model-epipolar: $(STAMP)

@@ -108,8 +108,18 @@ B_DAMPING = 1e-6
 FORMAT = "annvs-mlp-4"
 """The model files' format (metadata ``format``): 3 since the learned Jacobian (``a.W``), 4
 since B from the learned depths and interaction layer (``b.L``)."""
-SHIPPED_MODEL = Path(__file__).resolve().parents[2] / "models" / "ann.safetensors"
-"""The trained model shipped with the repository (``make model`` regenerates it)."""
+MODELS = Path(__file__).resolve().parents[2] / "models"
+
+
+def shipped_model(robot: str = "puma560") -> Path:
+    """The trained model shipped for the arm ``robot`` (``scenarios.ROBOT_NAMES``):
+    ``models/ann.safetensors`` for the PUMA 560, ``models/<robot>/ann.safetensors`` for another
+    (``make model ROBOT=<robot>`` regenerates it); it need not exist."""
+    return MODELS / "ann.safetensors" if robot == "puma560" else MODELS / robot / "ann.safetensors"
+
+
+SHIPPED_MODEL = shipped_model()
+"""The PUMA 560's trained model, shipped with the repository (``make model`` regenerates it)."""
 RANGE_MARGIN = 0.25
 """An input is far outside the training range when it leaves [min, max] of the training set by
 more than this fraction of the range (max - min) on either side."""

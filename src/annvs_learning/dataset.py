@@ -267,14 +267,15 @@ def collect(seeds, cfg: Config = Config(), workers: int = 2, progress: bool = Tr
 
 
 def synthetic_states(seeds, family: str = "workspace", per_scenario: int = 200,
-                     jitter: float = 0.05) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     jitter: float = 0.05, robot: str = "puma560",
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Arm states around the servo paths of ``family``'s scenarios, without a servo run (what the
     ``factored`` network's exact targets need, ``factors.factor_targets``): per seed, joint angles
     on the segment from q0 to q* plus N(0, ``jitter``²) rad per joint, and the features (px) and
-    depths (m) the camera sees there (the family's true camera and arm, ``law_models``); states
-    with a point outside the image are redrawn.
+    depths (m) the camera sees there (the family's true camera and the arm ``robot``,
+    ``law_models``); states with a point outside the image are redrawn.
     Returns q (n, joints), s (n, 16, ``ann.pattern_input`` order), Z (n, 8)."""
-    _, (robot, camera) = law_models(family)
+    _, (robot, camera) = law_models(family, robot=robot)
     w, h = camera.imagesize
     Q, S, Z = [], [], []
     for seed in seeds:

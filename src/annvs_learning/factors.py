@@ -181,7 +181,8 @@ def fit_factors(patterns, synthetic: tuple[np.ndarray, np.ndarray, np.ndarray], 
     Z = np.vstack([patterns.Z[~is_val], synthetic[2]])
     sv, Zv = X[is_val, S_SLICE], patterns.Z[is_val]
     models, _ = law_models(patterns.meta.get("family", "workspace"),
-                           patterns.meta.get("true_model", False))  # the patterns' teacher's
+                           patterns.meta.get("true_model", False),
+                           patterns.meta.get("robot", "puma560"))  # the patterns' teacher's
     J, L = factor_targets(q, s, Z, models)
     Jv, Lv = factor_targets(X[is_val, Q_SLICE], sv, Zv, models)
     W, a_train = fit_jacobe(q, J)

@@ -31,6 +31,7 @@ from annvs_controller.ann import (
     INPUT_NAMES,
     N_FEATURES,
     N_INPUTS,
+    N_JOINTS,
     N_OUTPUTS,
     Q_SLICE,
     S_SLICE,
@@ -41,7 +42,7 @@ from annvs_controller.ann import (
 )
 from annvs_learning import dataset, factors, ray_cluster
 from annvs_learning.nets import torch_mlp
-from annvs_scenarios.scenarios import FAMILIES, CameraError, robot_named
+from annvs_scenarios.scenarios import FAMILIES, ROBOT_NAMES, CameraError, robot_named
 
 DAGGER_SEED_START = 2_000_000
 RUNS_SEED_START = 4_000_000  # the factored fit's extra servo runs (FactorConfig.extra_runs)
@@ -249,15 +250,15 @@ def state_dict(t: dict[str, np.ndarray]) -> dict:
 
 def closed_loop(model: Path, seeds, workers: int, progress: bool, max_time: float = 10.0,
                 family: str = "workspace", ray_address: str | None = None,
-                teacher: str = "jacobian", true_model: bool = False):
-    """The ANN law alone on ``family``'s scenarios: success rate (static: ‖e‖ < 0.5 px, 3 px
-    with noise; moving: ``dataset.TRACKING_SUCCESS_PX``), median steps and final ‖e‖, and the
-    on-policy imitation error (median over starts of the mean |Δq_ANN - Δq_teacher| over the
-    first 60 iterations, rad) that DAgger is meant to reduce (``true_model``: the teacher's
-    models, ``dataset.law_models``)."""
+                teacher: str = "jacobian", true_model: bool = False, robot: str = "puma560"):
+    """The ANN law alone on ``family``'s scenarios of the arm ``robot``: success rate
+    (static: ‖e‖ < 0.5 px, 3 px with noise; moving: ``dataset.TRACKING_SUCCESS_PX``), median
+    steps and final ‖e‖, and the on-policy imitation error (median over starts of the mean
+    |Δq_ANN - Δq_teacher| over the first 60 iterations, rad) that DAgger is meant to reduce
+    (``true_model``: the teacher's models, ``dataset.law_models``)."""
     cfg = dataset.Config(model=str(model), teacher=teacher, family=family, converge_px=0.5,
                          max_time=max_time, noisy_converge_px=3.0, record=False,
-                         true_model=true_model)
+                         true_model=true_model, robot=robot)
     res = dataset.collect(seeds, cfg, workers, progress, desc="closed loop",
                           ray_address=ray_address)
     return {"success": float(np.mean([r["success"] for r in res])), "starts": len(res),
@@ -348,17 +349,20 @@ def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult,
            progress: bool, val_seeds, family: str = "workspace",
            synthetic: tuple | None = None, ray_address: str | None = None) -> tuple:
     """DAgger rounds from ``model`` (already saved) on ``family``, labelled by the patterns'
-    teacher (``Patterns.teacher``, with the patterns' ``true_model``): returns (patterns,
-    result, history rows, histories)."""
+    teacher (``Patterns.teacher``, with the patterns' ``true_model``, on their arm): returns
+    (patterns, result, history rows, histories)."""
     teacher, true_model = patterns.teacher, patterns.meta.get("true_model", False)
+    robot = patterns.meta.get("robot", "puma560")
     rows = [{"round": 0, "patterns": int(len(patterns.X)),
              **closed_loop(model, val_seeds, workers, progress, family=family,
-                           ray_address=ray_address, teacher=teacher, true_model=true_model)}]
+                           ray_address=ray_address, teacher=teacher, true_model=true_model,
+                           robot=robot)}]
     histories = [result.history]
     for r in range(1, rounds + 1):
         seeds = range(DAGGER_SEED_START + (r - 1) * episodes, DAGGER_SEED_START + r * episodes)
         new, _ = dataset.build(seeds, dataset.Config(model=str(model), teacher=teacher,
-                                                     family=family, true_model=true_model),
+                                                     family=family, true_model=true_model,
+                                                     robot=robot),
                                workers, progress, desc=f"DAgger {r}", ray_address=ray_address)
         patterns = patterns + new
         result = train_model(patterns, cfg, progress, result.tensors, synthetic)
@@ -367,17 +371,19 @@ def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult,
         rows.append({"round": r, "patterns": int(len(patterns.X)),
                      **closed_loop(model, val_seeds, workers, progress, family=family,
                                    ray_address=ray_address, teacher=teacher,
-                                   true_model=true_model)})
+                                   true_model=true_model, robot=robot)})
         if progress:
             print(f"DAgger round {r}: {rows[-1]}")
     return patterns, result, rows, histories
 
 
 def extra_states(cfg: FactorConfig, family: str, workers: int = 2, progress: bool = False,
-                 ray_address: str | None = None) -> tuple[np.ndarray, ...]:
-    """The ``factored`` fit's states beyond the patterns, (q, s, Z): ``cfg.synthetic``
-    scenarios of ``family`` (``dataset.synthetic_states``), then ``cfg.synthetic_extra``'s
-    (family, scenarios) each from its own seed range (5 000 000 + 1 000 000·k),
+                 ray_address: str | None = None, robot: str = "puma560",
+                 ) -> tuple[np.ndarray, ...]:
+    """The ``factored`` fit's states beyond the patterns of the arm ``robot``, (q, s, Z):
+    ``cfg.synthetic`` scenarios of ``family`` (``dataset.synthetic_states``), then
+    ``cfg.synthetic_extra``'s (family, scenarios) each from its own seed range
+    (5 000 000 + 1 000 000·k),
     ``cfg.per_scenario`` states each; then the states of ``cfg.extra_runs``' (family, episodes)
     Jacobian-law servo runs (``dataset.build``, seeds 4 000 000 + 1 000 000·k: where the servo
     goes, which a segment q0 → q* misses, e.g. a large roll's retreat). An extra family is taken
@@ -388,12 +394,13 @@ def extra_states(cfg: FactorConfig, family: str, workers: int = 2, progress: boo
     parts = [(family, cfg.synthetic), *cfg.synthetic_extra]
     states = [dataset.synthetic_states(range(dataset.SYNTHETIC_SEED_START + k * 1_000_000,
                                              dataset.SYNTHETIC_SEED_START + k * 1_000_000 + n),
-                                       name, cfg.per_scenario)
+                                       name, cfg.per_scenario, robot=robot)
               for k, (name, n) in enumerate(parts) if n and same_camera(name)]
     for k, (name, n) in enumerate(cfg.extra_runs):
         if n and same_camera(name):
             start = RUNS_SEED_START + k * 1_000_000
-            runs, _ = dataset.build(range(start, start + n), dataset.Config(family=name),
+            runs, _ = dataset.build(range(start, start + n),
+                                    dataset.Config(family=name, robot=robot),
                                     workers, progress, desc=f"runs ({name})",
                                     ray_address=ray_address)
             states.append((runs.X[:, Q_SLICE], runs.X[:, S_SLICE], runs.Z))
@@ -404,8 +411,10 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
                val_starts: int = 100, cfg: TrainConfig | FactorConfig = FactorConfig(),
                workers: int = 2, progress: bool = True, patterns_out: Path | None = None,
                family: str = "workspace", ray_address: str | None = None,
-               teacher: str = "jacobian", true_model: bool = False) -> dict:
-    """The shipped model from nothing on ``family``'s scenarios, taught by ``teacher``
+               teacher: str = "jacobian", true_model: bool = False,
+               robot: str = "puma560") -> dict:
+    """The shipped model from nothing on ``family``'s scenarios of the arm ``robot``
+    (``scenarios.ROBOT_NAMES``), taught by ``teacher``
     (``dataset.TEACHERS``; with ``true_model`` as it knows the family's true camera and mount,
     ``dataset.law_models``): patterns (and, ``factored``,
     synthetic states), training, DAgger; writes ``out/ann.*`` (and the aggregated patterns to
@@ -420,9 +429,9 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
     model = out / "ann.safetensors"
     seeds = range(dataset.SEED_START, dataset.SEED_START + episodes)
     patterns, _ = dataset.build(seeds, dataset.Config(family=family, teacher=teacher,
-                                                      true_model=true_model),
+                                                      true_model=true_model, robot=robot),
                                 workers, progress, ray_address=ray_address)
-    synthetic = extra_states(cfg, family, workers, progress, ray_address) \
+    synthetic = extra_states(cfg, family, workers, progress, ray_address, robot) \
         if cfg.structure == "factored" else None
     result = train_model(patterns, cfg, progress, synthetic=synthetic)
     save_model(model, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
@@ -439,7 +448,7 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
              "dagger": {"rounds": rows, "episodes_per_round": dagger_episodes,
                         "validation_seeds": [val_seeds.start, val_seeds.stop - 1]},
              "regenerate": {"episodes": episodes, "workers": workers, "family": family,
-                            "teacher": teacher, "true_model": true_model,
+                            "teacher": teacher, "true_model": true_model, "robot": robot,
                             "seconds": round(time.perf_counter() - t0, 1)}}
     write_card(model, result, cfg, patterns, extra, version)
     if patterns_out is not None:
@@ -460,6 +469,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="--regenerate: also write the aggregated patterns here (.npz)")
     p.add_argument("--structure", default="factored", choices=list(STRUCTURES),
                    help="network structure (ann.py); default factored")
+    p.add_argument("--robot", default="puma560", choices=ROBOT_NAMES,
+                   help="--regenerate: the arm (scenarios.ROBOT_NAMES); with --data the "
+                        "patterns' own")
     p.add_argument("--family", default="workspace", choices=list(FAMILIES),
                    help="scenario family of the servo runs (scenarios.FAMILIES)")
     p.add_argument("--teacher", default="jacobian", choices=list(dataset.TEACHERS),
@@ -489,6 +501,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.true_camera and not (a.regenerate and FAMILIES[a.family].camera_error != CameraError()):
         p.error(f"--true-camera: only with --regenerate and a family whose camera differs from "
                 f"the nominal one (miscalibrated), not {a.family!r}")
+    if (n := robot_named(a.robot).n) != N_JOINTS:
+        p.error(f"--robot {a.robot}: {n} joints; the network's inputs (Eq. 15) are laid out for "
+                f"{N_JOINTS}")
     if a.ray_address is not None and not a.regenerate:
         p.error("--ray-address: only with --regenerate")
     try:
@@ -510,13 +525,14 @@ def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
                                cfg=cfg, workers=a.workers, progress=progress,
                                patterns_out=a.save_patterns, family=a.family,
                                ray_address=a.ray_address, teacher=a.teacher,
-                               true_model=a.true_camera)
+                               true_model=a.true_camera, robot=a.robot)
         print(json.dumps(extra, indent=1))
         return 0
     if a.data is None:
         p.error("give --data PATTERNS.npz or --regenerate DIR")
     patterns, version = dataset.load(a.data), dataset.code_version()
-    synthetic = extra_states(cfg, a.family, a.workers, progress) \
+    synthetic = extra_states(cfg, a.family, a.workers, progress,
+                             robot=patterns.meta.get("robot", "puma560")) \
         if cfg.structure == "factored" else None
     result = train_model(patterns, cfg, progress, synthetic=synthetic)
     a.out.parent.mkdir(parents=True, exist_ok=True)
