@@ -187,5 +187,5 @@ def test_a_networks_arm_is_its_chain_and_another_chain_is_refused(camera):
     assert mlp.arm() == {"name": "puma560", "chain": puma.chain_hash}
     ANNLaw(mlp, puma, camera)
     with pytest.raises(ValueError, match=f"network of puma560 \\(chain {puma.chain_hash}\\), "
-                                         f"this arm's chain is {ur5.chain_hash}"):
+                                         f"this arm's is {ur5.chain_hash}"):
         ANNLaw(mlp, ur5, camera)

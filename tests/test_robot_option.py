@@ -23,7 +23,7 @@ def test_the_bench_servos_another_arm_with_the_analytic_laws_only(name, tmp_path
     rows = json.loads(out.read_text())
     assert list(rows) == ["nominal | jacobian"]  # no ANN row
     assert rows["nominal | jacobian"]["success"] == 1.0
-    assert f"robot {name}, no ANN" in capsys.readouterr().out
+    assert f"robot {name}," in capsys.readouterr().out
 
 
 def test_the_dataset_labels_the_ur5s_episodes(tmp_path):
@@ -44,31 +44,41 @@ def test_annvs_run_gives_the_sim_the_arm_and_its_start(tmp_path):
     assert sim["robot"] == "ur5" and sim["initial_q"] == scenario.q0.tolist()
 
 
-@pytest.mark.parametrize(("main", "argv", "option"), [
-    (evaluate.main, ["--robot", "ur5", "--refine", "0"], "--model, --refine"),
+NO_NETWORK = "no network for robot xarm7: no "
+PUMAS = "models/ann.safetensors is the network of puma560 (chain b103513065184389), this arm's is "
+
+
+@pytest.mark.parametrize(("main", "argv", "option", "why"), [
+    (evaluate.main, ["--robot", "xarm7", "--refine", "0"], "--model, --refine", NO_NETWORK),
     (evaluate.main, ["--robot", "panda", "--model", "models/ann.safetensors"],
-     "--model, --refine"),
-    (dataset.main, ["--robot", "ur5", "--model", "models/ann.safetensors"], "--model"),
-    (cli.parse_args, ["--robot", "ur5", "--law", "ann"], "--law ann"),
-    (cli.parse_args, ["--robot", "xarm7", "--compare"], "--compare"),
+     "--model, --refine", PUMAS),
+    (dataset.main, ["--robot", "ur5", "--model", "models/ann.safetensors"], "--model", PUMAS),
+    (cli.parse_args, ["--robot", "xarm7", "--law", "ann"], "--law ann", NO_NETWORK),
+    (cli.parse_args, ["--robot", "xarm7", "--compare"], "--compare", NO_NETWORK),
 ], ids=["bench-refine", "bench-model", "dataset-model", "run-ann", "run-compare"])
-def test_the_ann_is_refused_for_another_arm_in_one_line(main, argv, option, capsys):
+def test_the_ann_is_refused_for_an_arm_without_its_network_in_one_line(main, argv, option, why,
+                                                                        capsys):
+    """No model shipped for the arm (``ann.shipped_model``), or a model of another chain."""
     with pytest.raises(SystemExit) as exit_:
         main(argv)
     assert exit_.value.code == 2
     errors = [ln for ln in capsys.readouterr().err.splitlines() if "error:" in ln]
-    assert len(errors) == 1 and f"error: {option}: no network for robot " in errors[0], errors
+    assert len(errors) == 1 and f"error: {option}: {why}" in errors[0], errors
 
 
-def test_the_dataset_refuses_a_redundant_arm_in_one_line(capsys):
-    """The patterns are the network's inputs (Eq. 15: q and Δq of 6 joints)."""
-    with pytest.raises(SystemExit) as exit_:
-        dataset.main(["--robot", "panda", "--episodes", "1", "--out", "/tmp/unused.npz"])
-    assert exit_.value.code == 2
-    errors = [ln for ln in capsys.readouterr().err.splitlines() if "error:" in ln]
-    assert len(errors) == 1 and errors[0].endswith(
-        "error: --robot panda: 7 joints; the patterns are the network's inputs (Eq. 15), laid "
-        "out for 6"), errors
+def test_the_dataset_lays_out_a_redundant_arms_patterns(tmp_path):
+    """Eq. 15's inputs for the Panda's 7 joints: 3·16 + 2·7 = 62 (``ann.layout``), 7 outputs."""
+    from annvs_controller.ann import layout
+
+    out = tmp_path / "p.npz"
+    assert dataset.main(["--robot", "panda", "--episodes", "1", "--family", "nominal",
+                         "--workers", "1", "--out", str(out), "--no-progress"]) == 0
+    p = dataset.load(out)
+    names = layout(7).names
+    assert p.X.shape == (len(p.X), 62) and p.Y.shape == (len(p.X), 7)
+    assert p.meta["inputs"] == list(names) and names[32:46:7] == ("q1", "dq_prev1")
+    start = sample_scenario(dataset.SEED_START, FAMILIES["nominal"].space, robot_named("panda"))
+    np.testing.assert_allclose(p.X[0, layout(7).q], start.q0, atol=1e-9)
 
 
 def test_a_trained_models_card_names_its_arm_by_its_chain(tmp_path):

@@ -45,6 +45,10 @@ def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]
                              "wait_for_subscribers": 1 + len(record),
                              "wait_for_status_subscribers": 1 + len(record)},
     }
+    if args.robot != "puma560":  # the network of this arm (the node's default is the PUMA's)
+        from annvs_controller.ann import shipped_model
+
+        params[script_of("controller")]["model_path"] = str(shipped_model(args.robot))
     return {script: p for script, p in params.items()
             if script == script_of("recorder") or script in args.scripts}
 

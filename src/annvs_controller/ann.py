@@ -57,13 +57,14 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
 from annvs_controller import kernels
 from annvs_controller.kernels import NONE, contiguous
 from annvs_controller.laws import (
+    JacobianLaw,
     Law,
     LawStep,
     ModelFeatureMotion,
@@ -76,33 +77,58 @@ from annvs_msgs_py.defaults import JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.status import StatusCode
 from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
 
-N_JOINTS = 6  # the networks' arm (issue 37: a network for any arm)
+N_JOINTS = 6  # the PUMA 560's: the constants below are its layout (``layout`` for n joints)
 N_FEATURES = 2 * N_POINTS
-N_INPUTS = 3 * N_FEATURES + 2 * N_JOINTS
-N_OUTPUTS = N_JOINTS
 STRUCTURES = ("direct", "gain", "factored")
-INPUT_NAMES = tuple(
-    [f"{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"]
-    + [f"e_{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"]
-    + [f"q{i}" for i in range(1, 7)] + [f"dq_prev{i}" for i in range(1, 7)]
-    + [f"edot_{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"])
+
+
+class Layout(NamedTuple):
+    """The pattern input of an arm of n joints (Eq. 15 and ∂ê/∂t): ``names`` of its
+    ``size`` = 3·16 + 2n inputs, and the slices of its joint blocks ``q`` and ``dq_prev``."""
+
+    names: tuple[str, ...]
+    size: int
+    q: slice
+    dq_prev: slice
+
+
+def layout(n: int) -> Layout:
+    """The ``Layout`` of an arm of ``n`` joints: s, e (16 each, px), q, Δq_{k-1} (n each,
+    rad), ∂ê/∂t (16, px/s)."""
+    f = [f"{c}{i}" for i in range(1, N_POINTS + 1) for c in "uv"]
+    names = (*f, *(f"e_{k}" for k in f), *(f"q{i}" for i in range(1, n + 1)),
+             *(f"dq_prev{i}" for i in range(1, n + 1)), *(f"edot_{k}" for k in f))
+    return Layout(names, len(names), slice(2 * N_FEATURES, 2 * N_FEATURES + n),
+                  slice(2 * N_FEATURES + n, 2 * N_FEATURES + 2 * n))
+
+
+def joints_of(size: int) -> int:
+    """The arm's joint count n of a pattern input of ``size`` = 3·16 + 2n values."""
+    return (size - 3 * N_FEATURES) // 2
+
+
+INPUT_NAMES, N_INPUTS, Q_SLICE, DQ_PREV_SLICE = layout(N_JOINTS)
+N_OUTPUTS = N_JOINTS
 S_SLICE = slice(0, N_FEATURES)  # the blocks of an input x, in INPUT_NAMES's order
 E_SLICE = slice(N_FEATURES, 2 * N_FEATURES)
-Q_SLICE = slice(2 * N_FEATURES, 2 * N_FEATURES + 6)
-DQ_PREV_SLICE = slice(2 * N_FEATURES + 6, 2 * N_FEATURES + 12)
-EDOT_SLICE = slice(2 * N_FEATURES + 12, N_INPUTS)
+EDOT_SLICE = slice(-N_FEATURES, None)  # the last block, for any n
 TENSORS = ("W1", "b1", "W2", "b2", "W3", "b3", "x_mean", "x_std", "x_min", "x_max",
            "y_mean", "y_std")
 FACTOR_TENSORS = ("W1", "b1", "W2", "b2", "W3", "b3", "in_mean", "in_std", "out_mean",
                   "out_scale")
-N_JACOBE_FEATURES = 3**5
 N_INTERACTION_FEATURES = 9
 FACTORED_TENSORS = ("a.W", "a.dls", "b.L", *(f"b.{k}" for k in FACTOR_TENSORS), "x_min",
                     "x_max")
-FACTOR_SHAPES = {"a": (N_JACOBE_FEATURES, 36), "b": (N_FEATURES, N_POINTS),
-                 "L": (N_INTERACTION_FEATURES, 12)}
-"""Inputs and outputs of the learned parts: Ĵ_θ from ``jacobe_features`` (243) to 6x6, ρ̂
-from s to the 8 inverse depths, L̂'s blocks from ``interaction_features`` (9) to 2x6."""
+
+
+def factor_shapes(n: int = N_JOINTS) -> dict[str, tuple[int, int]]:
+    """Inputs and outputs of the learned parts for an arm of ``n`` joints: Ĵ_θ from
+    ``jacobe_features`` (3^(n-1): 243 for 6 joints) to 6 x n, ρ̂ from s to the 8 inverse
+    depths, L̂'s blocks from ``interaction_features`` (9) to 2x6."""
+    return {"a": (3 ** (n - 1), 6 * n), "b": (N_FEATURES, N_POINTS),
+            "L": (N_INTERACTION_FEATURES, 12)}
+
+
 B_DAMPING = 1e-6
 """μ of B = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ, (px per unit twist)²: L̂ᵀL̂'s eigenvalues are ~1e3 to 1e7."""
 FORMAT = "annvs-mlp-4"
@@ -150,11 +176,12 @@ def pattern_input(uv: np.ndarray, uv_star: np.ndarray, q: np.ndarray,
 
 def jacobe_features(q: np.ndarray) -> np.ndarray:
     """Input of the ``factored`` network's learned Jacobian: the products
-    (1, sin q2, cos q2) ⊗ ... ⊗ (1, sin q6, cos q6), (243,) or (K, 243), of joint angles q (6,)
-    or (K, 6), rad; q6's factor varies fastest (``kernels.jacobe_features``)."""
+    (1, sin q2, cos q2) ⊗ ... ⊗ (1, sin qn, cos qn), (3^(n-1),) or (K, 3^(n-1)): 243 for 6
+    joints, of joint angles q (n,) or (K, n), rad; qn's factor varies fastest
+    (``kernels.jacobe_features``)."""
     q = np.asarray(q, float)
     f = np.ones((*q.shape[:-1], 1))
-    for i in range(1, 6):
+    for i in range(1, q.shape[-1]):
         g = np.stack((np.ones_like(q[..., i]), np.sin(q[..., i]), np.cos(q[..., i])), axis=-1)
         f = (f[..., :, None] * g[..., None, :]).reshape(*q.shape[:-1], -1)
     return f
@@ -189,11 +216,11 @@ def roll_canonical(s: np.ndarray, axis: np.ndarray | None) -> np.ndarray:
     return (np.stack((c * u + sn * v, c * v - sn * u), -1) + axis).reshape(s.shape)
 
 
-def output_size(structure: str) -> int:
-    """Network output width: 6 (``direct``) or 6x16 (``gain``; ``factored``: its B factor)."""
+def output_size(structure: str, n: int = N_JOINTS) -> int:
+    """Network output width for ``n`` joints: n (``direct``) or n x 16 (``gain``)."""
     if structure not in STRUCTURES:
         raise ValueError(f"structure {structure!r}: expected one of {STRUCTURES}")
-    return N_OUTPUTS if structure == "direct" else N_OUTPUTS * N_FEATURES
+    return n if structure == "direct" else n * N_FEATURES
 
 
 def augmented_error(x: np.ndarray, gain: float) -> np.ndarray:
@@ -215,6 +242,22 @@ def model_residual(dq: np.ndarray, L: np.ndarray, J: np.ndarray, z: np.ndarray,
     after k such corrections.
     """
     return z + (L @ (J @ dq)) / lam_dt
+
+
+def model_arm(path: str | Path) -> dict | None:
+    """The arm the model file ``path`` was trained for, from its model card (``<stem>.json``):
+    its ``name`` and ``chain`` (``annvs_sim.arm.Kinematics.chain_hash``); None without one."""
+    card = Path(path).with_suffix(".json")
+    return json.loads(card.read_text()).get("robot") if card.is_file() else None
+
+
+def chain_refusal(path: str | Path, chain: str | None) -> str:
+    """'' unless the model ``path``'s card names another kinematic chain than ``chain`` (an
+    arm's ``chain_hash``; None: not known): then the line that says so, naming both."""
+    arm = model_arm(path) if path else None
+    if not (arm and chain and arm["chain"] != chain):
+        return ""
+    return f"{path} is the network of {arm['name']} (chain {arm['chain']}), this arm's is {chain}"
 
 
 def save_model(path: str | Path, tensors: dict[str, np.ndarray], structure: str,
@@ -311,12 +354,8 @@ class MLP:
         return ~(np.abs(x - self.mid) <= self.half)
 
     def arm(self) -> dict | None:
-        """The arm the network was trained for, from its model card (``<stem>.json``): its
-        ``name`` and ``chain`` (``annvs_sim.arm.Kinematics.chain_hash``); None without one."""
-        card = Path(self.path).with_suffix(".json")
-        if not self.path or not card.is_file():
-            return None
-        return json.loads(card.read_text()).get("robot")
+        """The arm the network was trained for (``model_arm``)."""
+        return model_arm(self.path) if self.path else None
 
     @staticmethod
     def of(tensors: dict[str, np.ndarray], structure: str, frame_dt: float, gain: float,
@@ -372,6 +411,7 @@ class _LayeredMLP(MLP):
         shapes.update({k: (N_INPUTS,) for k in ("x_mean", "x_std", "x_min", "x_max")})
         shapes.update({k: (N_OUTPUTS,) for k in ("y_mean", "y_std")})
         self._check(t, shapes, "", f" (the ANN law takes {N_INPUTS} inputs, Eq. 15)")
+        self.n, self.layout = N_JOINTS, layout(N_JOINTS)  # the direct and gain nets: 6 joints
         if np.any(t["x_std"] <= 0) or np.any(t["y_std"] <= 0):
             raise ValueError(f"{self.path}: x_std and y_std must be > 0")
         W1 = t["W1"] / t["x_std"]  # x_n = (x - m)/σ_x
@@ -429,13 +469,17 @@ class FactoredMLP(MLP):
 
     def __post_init__(self):
         t = self.tensors
-        self._check(t, {"a.W": FACTOR_SHAPES["a"][::-1], "a.dls": (2,),
-                        "b.L": FACTOR_SHAPES["L"][::-1]}, "")
+        self.n = t["a.W"].shape[0] // 6 if t["a.W"].ndim == 2 else 0  # the arm's joints
+        if self.n < N_JOINTS:
+            raise ValueError(f"{self.path}: tensor a.W has shape {t['a.W'].shape}, expected "
+                             f"(6n, 3^(n-1)) for an arm of n >= {N_JOINTS} joints")
+        shapes = factor_shapes(self.n)
+        self._check(t, {"a.W": shapes["a"][::-1], "a.dls": (2,), "b.L": shapes["L"][::-1]}, "")
         if not (t["a.dls"][0] > 0 and t["a.dls"][1] >= 0):
             raise ValueError(f"{self.path}: tensor a.dls must be (eps > 0, lam_max >= 0)")
         self.dls = (float(t["a.dls"][0]), float(t["a.dls"][1]))
         self.kept = np.flatnonzero(np.any(t["a.W"] != 0, axis=0))  # the products Ĵ_θ uses
-        n_in, n_out = FACTOR_SHAPES["b"]
+        n_in, n_out = shapes["b"]
         g = {k: t[f"b.{k}"] for k in FACTOR_TENSORS}
         h1, h2 = g["W1"].shape[0], g["W2"].shape[0]
         self._check(g, {"W1": (h1, n_in), "b1": (h1,), "W2": (h2, h1), "b2": (h2,),
@@ -452,9 +496,11 @@ class FactoredMLP(MLP):
             self._check(t, {"b.roll": (2,)}, "")
             self.roll = t["b.roll"]
         self.lam_dt = self.gain * self.frame_dt
+        self.layout = layout(self.n)
         for k in ("x_min", "x_max"):
-            if t[k].shape != (N_INPUTS,) or not np.all(np.isfinite(t[k])):
-                raise ValueError(f"{self.path}: tensor {k} must be {N_INPUTS} finite values")
+            if t[k].shape != (self.layout.size,) or not np.all(np.isfinite(t[k])):
+                raise ValueError(f"{self.path}: tensor {k} must be {self.layout.size} finite "
+                                 f"values (Eq. 15's inputs for {self.n} joints)")
         self._range()
 
     def net(self) -> kernels.Net:
@@ -488,25 +534,26 @@ class FactoredMLP(MLP):
         return -self.lam_dt * np.linalg.solve(Lt @ L + B_DAMPING * np.eye(6), Lt)
 
     def jacobe(self, q: np.ndarray) -> np.ndarray:
-        """The learned camera-frame arm Jacobian Ĵ_θ(q) (6x6 or (K, 6, 6), rows [v; ω], m and
-        rad per rad) at joint angles q (6,) or (K, 6), rad."""
+        """The learned camera-frame arm Jacobian Ĵ_θ(q) (6 x n or (K, 6, n), rows [v; ω], m and
+        rad per rad) at joint angles q (n,) or (K, n), rad."""
         J = jacobe_features(q)[..., self.kept] @ self.tensors["a.W"][:, self.kept].T
-        return J.reshape(*J.shape[:-1], 6, 6)
+        return J.reshape(*J.shape[:-1], 6, self.n)
 
     def factors_at(self, q: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The ``factored`` network's A(q) = Ĵ_θ(q)⁻¹ (6x6, damped as ``laws.dls_inverse``) and
-        B(s) (6 x 2N) at joint angles q (6, rad) and stacked features s (2N, px), or stacks of
-        them for (K, 6) and (K, 2N): ``kernels.factors``'s readable twin."""
+        """The ``factored`` network's A(q) = Ĵ_θ(q)⁺ (n x 6, damped as ``laws.dls_inverse``:
+        the inverse for 6 joints, the least-norm pseudo-inverse for more) and B(s) (6 x 2N) at
+        joint angles q (n, rad) and stacked features s (2N, px), or stacks of them for (K, n)
+        and (K, 2N): ``kernels.factors``'s readable twin."""
         return dls_inverse(self.jacobe(q), *self.dls), self.b(s)
 
     def apply(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
-        A, B = self.factors_at(x[Q_SLICE], x[S_SLICE])  # A(q)·(B(s)·w)
+        A, B = self.factors_at(x[self.layout.q], x[S_SLICE])  # A(q)·(B(s)·w)
         return A @ (B @ w)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         if x.ndim == 1:
             return self.apply(x, augmented_error(x, self.gain))
-        A, B = self.factors_at(x[..., Q_SLICE], x[..., S_SLICE])
+        A, B = self.factors_at(x[..., self.layout.q], x[..., S_SLICE])
         Bz = np.einsum("...ij,...j->...i", B, augmented_error(x, self.gain))
         return np.einsum("...ij,...j->...i", A, Bz)
 
@@ -579,16 +626,15 @@ class ANNLaw:
     joint_margin: float = JOINT_MARGIN
     refine: int = 0
     name: str = "ann"
+    joint_limit_avoidance: bool = True
 
     def __post_init__(self):
         n = self.robot.qlim.shape[1]
-        if n != N_JOINTS:
-            raise ValueError(f"law ann: the network takes {N_JOINTS} joints (Eq. 15's inputs), "
+        if n != self.mlp.n:
+            raise ValueError(f"law ann: the network takes {self.mlp.n} joints (Eq. 15's inputs), "
                              f"the arm has {n}: no network for this arm")
-        arm, chain = self.mlp.arm(), getattr(self.robot, "chain_hash", None)
-        if arm and chain and arm["chain"] != chain:
-            raise ValueError(f"law ann: {self.mlp.path} is the network of {arm['name']} (chain "
-                             f"{arm['chain']}), this arm's chain is {chain}")
+        if why := chain_refusal(self.mlp.path, getattr(self.robot, "chain_hash", None)):
+            raise ValueError(f"law ann: {why}")
         self.limits = JointLimits.of(self.robot.qlim, self.joint_margin, self.max_joint_velocity)
         self._rate = 1.0 / self.mlp.frame_dt
         m = self.mlp
@@ -597,8 +643,17 @@ class ANNLaw:
         if self.refine and (m.structure == "direct" or self.camera is None):
             raise ValueError(f"refine {self.refine}: needs a camera and a gain or factored "
                              f"network (this one is {m.structure!r})")
+        self._rules = None  # a redundant arm's: the Jacobian law's joint rules with Ĵ_θ
+        if m.n > N_JOINTS:
+            if self.refine or self.camera is None:
+                raise ValueError(f"law ann on {m.n} joints: needs a camera, and refine 0 (the "
+                                 f"corrections are a 6-joint network's), not {self.refine}")
+            self._rules = JacobianLaw(
+                self.robot, self.camera, max_joint_velocity=self.max_joint_velocity,
+                joint_margin=self.joint_margin, joint_limit_avoidance=self.joint_limit_avoidance,
+                eps=m.dls[0], lam_max=m.dls[1])
         self.camera_jacobian = None  # the servo conditions the robot's J_c, or the network's:
-        if m.structure == "factored" and not self.refine:
+        if m.structure == "factored" and not self.refine and m.n == N_JOINTS:
             self.feature_motion = NetworkFeatureMotion(m)
         else:
             self.feature_motion = None if self.camera is None else \
@@ -609,11 +664,11 @@ class ANNLaw:
             self._bounds = np.array([m.mid, m.half])
             self._limits = self.limits.packed
             self._C = rows_map(self.camera) if self.refine else np.zeros((14, 14))
-            self._x = np.zeros(N_INPUTS)
+            self._x = np.zeros(m.layout.size)
 
     def _learned_jacobe(self, q: np.ndarray) -> np.ndarray:
-        """The factored network's Ĵ_θ(q), 6x6 (``kernels.learned_jacobe``)."""
-        return kernels.learned_jacobe(q, self._net).reshape(6, 6)
+        """The factored network's Ĵ_θ(q), 6 x n (``kernels.learned_jacobe``)."""
+        return kernels.learned_jacobe(q, self._net).reshape(6, -1)
 
     @classmethod
     def load(cls, path: str | Path, robot, camera=None, fallback: Law | None = None,
@@ -628,6 +683,8 @@ class ANNLaw:
         if m.structure != "factored":
             return self.reference_step(obs)
         lam = self.step_gain(obs)
+        if self._rules is not None:
+            return self._redundant_step(obs, lam)
         J = self.robot.jacobe(obs.q, CAMERA_FRAME) if self.refine else NO_J
         qd = np.empty(6)
         ok, e_norm = kernels.factored_step(
@@ -636,6 +693,24 @@ class ANNLaw:
             self._rate, self.refine, lam * m.frame_dt, self._C, J, self._limits, self._x, qd)
         if not ok:
             return self._outside(self._x, e_norm, obs)
+        return LawStep(qd, self.name, {"error_px": e_norm})
+
+    def _redundant_step(self, obs: Observation, lam: float) -> LawStep:
+        """A redundant arm's step (n > 6), compiled: the camera twist v_c = (λ/λ_net)·B(s)·z/dt
+        (``kernels.factored_twist``), then the Jacobian law's joint rules with the learned
+        Ĵ_θ(q) (``kernels.joint_step``: Ĵ⁺v_c, the null-space joint-limit task, clamping;
+        ``JacobianLaw.joint_command`` where σ_min(Ĵ) < ε)."""
+        m, v_c = self.mlp, np.empty(6)
+        ok, e_norm = kernels.factored_twist(
+            contiguous(obs.uv), contiguous(obs.uv_star), obs.q, obs.dq_prev,
+            NONE if obs.e_dot is None else obs.e_dot, self._bounds, self._net, lam,
+            lam / m.gain, self._rate, self._x, v_c)
+        if not ok:
+            return self._outside(self._x, e_norm, obs)
+        J, qd = self._learned_jacobe(obs.q), np.empty(m.n)
+        cond, _ = kernels.joint_step(J, v_c, obs.q, qd, *self._rules.joint_consts)
+        if not cond > 0:
+            qd = self._rules.joint_command(J, obs.q, v_c)[0]
         return LawStep(qd, self.name, {"error_px": e_norm})
 
     def step_gain(self, obs: Observation) -> float:
@@ -660,6 +735,10 @@ class ANNLaw:
             return self._outside(x, e_norm, obs)
         lam = self.step_gain(obs)
         g = lam / self.mlp.gain
+        if self._rules is not None:  # a redundant arm: v_c = g·B(s)·z/dt, the joint rules
+            v_c = g * self.mlp.b(x[S_SLICE]) @ augmented_error(x, lam) * self._rate
+            qd = self._rules.joint_command(self.mlp.jacobe(obs.q), obs.q, v_c)[0]
+            return LawStep(qd, self.name, {"error_px": e_norm})
         # Finite and bounded inputs, finite weights and tanh: the output is finite.
         dq = self.mlp(x) if g == 1.0 else g * self.mlp.apply(x, augmented_error(x, lam))
         if self.refine:
@@ -674,14 +753,13 @@ class ANNLaw:
 
     def _outside(self, x: np.ndarray, e_norm: float, obs: Observation) -> LawStep:
         """Inputs outside the training range (or not finite): the fallback law, or a refusal."""
-        values = {"error_px": e_norm}
+        values, hold = {"error_px": e_norm}, np.zeros(self.mlp.n)
         if not np.isfinite(x).all():
-            return LawStep(np.zeros(6), self.name, values, StatusCode.LAW_REFUSED,
-                           "non-finite input")
+            return LawStep(hold, self.name, values, StatusCode.LAW_REFUSED, "non-finite input")
         k = int(self.mlp.outside(x).argmax())
-        reason = f"input {INPUT_NAMES[k]} = {x[k]:.4g} outside training range"
+        reason = f"input {self.mlp.layout.names[k]} = {x[k]:.4g} outside training range"
         if self.fallback is None:
-            return LawStep(np.zeros(6), self.name, values, StatusCode.LAW_REFUSED, reason)
+            return LawStep(hold, self.name, values, StatusCode.LAW_REFUSED, reason)
         fb = self.fallback.step(obs)
         return LawStep(saturate(fb.qd, self.limits.qd_max), "fallback", {**fb.values, **values},
                        fb.code, reason)

@@ -523,12 +523,12 @@ def mlp(net: Net, x: np.ndarray, y: np.ndarray) -> None:
 
 @njit(cache=True)
 def jacobe_features(q: np.ndarray) -> np.ndarray:
-    """``ann.jacobe_features`` of one q (6,), rad: (1, sin q2, cos q2) ⊗ ... ⊗ (1, sin q6, cos q6)
-    (243,), q6's factor fastest."""
-    f = np.empty(243)
+    """``ann.jacobe_features`` of one q (n,), rad: (1, sin q2, cos q2) ⊗ ... ⊗ (1, sin qn, cos qn)
+    (3^(n-1),), qn's factor fastest."""
+    f = np.empty(3 ** (q.shape[0] - 1))
     f[0] = 1.0
     n = 1
-    for j in range(1, 6):
+    for j in range(1, q.shape[0]):
         sj, cj = math.sin(q[j]), math.cos(q[j])
         for i in range(n - 1, -1, -1):  # in place, from the end: f[3i + k] = f[i]·(1, s, c)[k]
             fi = f[i]
@@ -594,13 +594,13 @@ def roll_canonical(s: np.ndarray, axis: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def learned_jacobe(q: np.ndarray, net: Net) -> np.ndarray:
-    """The ``factored`` network's learned camera-frame Jacobian Ĵ_θ(q) (36,, row-major 6x6):
+    """The ``factored`` network's learned camera-frame Jacobian Ĵ_θ(q) (6n,, row-major 6 x n):
     ``net.jacobe_w`` over the ``jacobe_features`` at ``net.kept`` (``ann.FactoredMLP.jacobe``)."""
     f = jacobe_features(q)
     g = np.empty(net.kept.shape[0])
     for i in range(g.shape[0]):
         g[i] = f[net.kept[i]]
-    J = np.zeros(36)
+    J = np.zeros(net.jacobe_w.shape[1])
     _layer(net.jacobe_w, g, J)
     return J
 
@@ -625,17 +625,77 @@ def scaled_condition(J: np.ndarray, length: float) -> float:
 
 
 @njit(cache=True)
-def factors(q: np.ndarray, s: np.ndarray, net: Net) -> tuple[np.ndarray, np.ndarray]:
-    """The ``factored`` network's A(q) = Ĵ_θ(q)⁻¹ (6x6: ``dls_inverse`` of ``learned_jacobe``,
-    damping ``net.dls``) and B(s) = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ (6 x 2N, of the stacked features s,
-    px: ρ̂ the ``mlp`` at the features ``roll_canonical`` by ``net.roll``, L̂ its
-    ``interaction`` by ``net.interaction_w``, one solve): ``ann.MLP.factors_at``."""
-    J, rho = learned_jacobe(q, net), np.empty(s.shape[0] // 2)
+def b_factor(s: np.ndarray, net: Net) -> np.ndarray:
+    """The ``factored`` network's B(s) = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ (6 x 2N, of the stacked
+    features s, px: ρ̂ the ``mlp`` at the features ``roll_canonical`` by ``net.roll``, L̂ its
+    ``interaction`` by ``net.interaction_w``, one solve): ``ann.FactoredMLP.b``."""
+    rho = np.empty(s.shape[0] // 2)
     mlp(net, roll_canonical(s, net.roll), rho)
     L = interaction(s, rho, net.interaction_w)
     B = np.linalg.solve(gram(L) + net.mu * np.eye(6), L.T)
     B *= net.lam_dt
+    return B
+
+
+@njit(cache=True)
+def factors(q: np.ndarray, s: np.ndarray, net: Net) -> tuple[np.ndarray, np.ndarray]:
+    """The ``factored`` network's A(q) = Ĵ_θ(q)⁻¹ (6x6, a 6-joint arm's: ``dls_inverse`` of
+    ``learned_jacobe``, damping ``net.dls``) and B(s) (``b_factor``): ``ann.MLP.factors_at``."""
+    J = learned_jacobe(q, net)
+    B = b_factor(s, net)
     return dls_inverse(J.reshape(6, 6), net.dls[0], net.dls[1]), B
+
+
+@njit(cache=True)
+def pattern_x(uv: np.ndarray, uv_star: np.ndarray, q: np.ndarray, dq_prev: np.ndarray,
+              e_dot: np.ndarray, x: np.ndarray) -> float:
+    """``ann.pattern_input`` into ``x`` (3·2N + 2n: [s, s - s*, q, Δq_{k-1}, ∂ê/∂t], ``e_dot``
+    empty for zeros) of features uv, uv_star (2 x N, px) and q, dq_prev (n, rad); returns ‖e‖."""
+    n, nq = uv.shape[1], q.shape[0]
+    nf = 2 * n
+    e_norm = 0.0
+    for i in range(n):
+        for k in range(2):
+            x[2 * i + k] = uv[k, i]
+            e = uv[k, i] - uv_star[k, i]
+            x[nf + 2 * i + k] = e
+            e_norm += e * e
+    x[2 * nf:2 * nf + nq] = q
+    x[2 * nf + nq:2 * nf + 2 * nq] = dq_prev
+    if e_dot.size:
+        x[2 * nf + 2 * nq:] = e_dot
+    else:
+        x[2 * nf + 2 * nq:] = 0.0
+    return math.sqrt(e_norm)
+
+
+@njit(cache=True)
+def in_bounds(x: np.ndarray, bounds: np.ndarray) -> bool:
+    """|x - mid| <= half for every input (``ann.MLP.outside``'s test; NaN: outside),
+    ``bounds`` = (mid, half)."""
+    for i in range(x.shape[0]):  # noqa: SIM110 (a loop, not a generator: compiled)
+        if not abs(x[i] - bounds[0, i]) <= bounds[1, i]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def factored_twist(uv: np.ndarray, uv_star: np.ndarray, q: np.ndarray, dq_prev: np.ndarray,
+                   e_dot: np.ndarray, bounds: np.ndarray, net: Net, lam: float, g: float,
+                   rate: float, x: np.ndarray, v_c: np.ndarray) -> tuple[bool, float]:
+    """The ``factored`` network's step on a redundant arm (n > 6 joints, ``ann.ANNLaw.step``)
+    up to its camera twist: x (``pattern_x``), the bounds test (``in_bounds``; False:
+    ``v_c`` not written), then v_c = g·B(s)·z·``rate`` (m/s, rad/s; z = e + ∂ê/∂t/λ), which
+    the Jacobian law's joint rules turn into q̇ with Ĵ_θ (``joint_step``); returns (in bounds,
+    ‖e‖ px)."""
+    nf = 2 * uv.shape[1]
+    e_norm = pattern_x(uv, uv_star, q, dq_prev, e_dot, x)
+    if not in_bounds(x, bounds):
+        return False, e_norm
+    z = x[nf:2 * nf] + x[x.shape[0] - nf:] / lam
+    v_c[:] = matvec(b_factor(x[:nf], net), z)
+    v_c *= g * rate
+    return True, e_norm
 
 
 @njit(cache=True)
@@ -655,25 +715,10 @@ def factored_step(uv: np.ndarray, uv_star: np.ndarray, depth: np.ndarray, q: np.
     ``rows`` at the features and ``depth``, J the camera-frame Jacobian), q̇ = Δq·``rate``,
     then ``limit_and_saturate`` (``limits``: ``limits.JointLimits.packed``).
     """
-    n = uv.shape[1]
-    nf = 2 * n
-    e_norm = 0.0
-    for i in range(n):
-        for k in range(2):
-            x[2 * i + k] = uv[k, i]
-            e = uv[k, i] - uv_star[k, i]
-            x[nf + 2 * i + k] = e
-            e_norm += e * e
-    x[2 * nf:2 * nf + 6] = q
-    x[2 * nf + 6:2 * nf + 12] = dq_prev
-    if e_dot.size:
-        x[2 * nf + 12:] = e_dot
-    else:
-        x[2 * nf + 12:] = 0.0
-    e_norm = math.sqrt(e_norm)
-    for i in range(x.shape[0]):
-        if not abs(x[i] - bounds[0, i]) <= bounds[1, i]:  # NaN: outside
-            return False, e_norm
+    nf = 2 * uv.shape[1]
+    e_norm = pattern_x(uv, uv_star, q, dq_prev, e_dot, x)
+    if not in_bounds(x, bounds):
+        return False, e_norm
     A, B = factors(q, x[:nf], net)
     z = x[nf:2 * nf] + x[2 * nf + 12:] / lam
     dq = matvec(A, matvec(B, z))

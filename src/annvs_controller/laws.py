@@ -199,7 +199,7 @@ class JacobianLaw:
         self._twist = kernels.TwistConsts(
             INTERACTIONS.index(self.interaction), rows_map(self.camera),
             np.array(self.adaptive if self.adaptive is not None else (), float))
-        self._joints = kernels.JointConsts(
+        self.joint_consts = kernels.JointConsts(
             self.limits.packed, self.eps**2 * (1.0 + 1e-9), contiguous(self.robot.qlim),
             np.array(AVOIDANCE if self._avoid else (), float))
         self.feature_motion = ModelFeatureMotion(self.robot, self.camera)
@@ -242,12 +242,12 @@ class JacobianLaw:
             contiguous(obs.uv), contiguous(obs.uv_star), obs.depth, depth_star,
             NONE if obs.e_dot is None else obs.e_dot, lam,
             obs.gain is None and self.adaptive is not None, J, obs.q, qd, v_c, *self._twist,
-            *self._joints)
+            *self.joint_consts)
         damping = 0.0
         if code == kernels.TWIST_ILL:
             v_c = ibvs_velocity(obs.uv, obs.uv_star, obs.depth, self.camera, lam,
                                 self.interaction, obs.depth_star, obs.e_dot)
-            cond, stopped = kernels.joint_step(J, v_c, obs.q, qd, *self._joints)
+            cond, stopped = kernels.joint_step(J, v_c, obs.q, qd, *self.joint_consts)
         if not cond > 0:  # σ_min(J) < ε
             qd, damping, cond, stopped = self.joint_command(J, obs.q, v_c)
         return LawStep(qd, self.name, {"error_px": e_norm, "gain": lam, "damping": damping,

@@ -73,7 +73,8 @@ def make_law(params: ServoParams, robot, camera: CentralCamera, mlp=None) -> Law
         raise ValueError(f"tracking_gain {params.tracking_gain:g}: a direct network runs at its "
                          "trained gain only (set tracking_gain 0)")
     return ANNLaw(mlp, robot, camera, jacobian if params.fallback == "jacobian" else None,
-                  params.max_joint_velocity, params.joint_margin, params.ann_refine)
+                  params.max_joint_velocity, params.joint_margin, params.ann_refine,
+                  joint_limit_avoidance=params.joint_limit_avoidance)
 
 
 def check_params(params: ServoParams) -> None:

@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from annvs_controller.ann import INPUT_NAMES, MLP, N_JOINTS, ANNLaw, pattern_input
+from annvs_controller.ann import INPUT_NAMES, MLP, ANNLaw, layout, pattern_input
 from annvs_controller.epipolar_law import EpipolarLaw
 from annvs_controller.laws import JacobianLaw, Law, LawStep, Observation
 from annvs_controller.limits import saturate
@@ -203,7 +203,7 @@ class Worker:
         out["dq_diff60_max"] = float(d.max()) if d.size else float("nan")
         out["dq_diff60_mean"] = float(d.mean()) if d.size else float("nan")
         if cfg.record:
-            out["X"] = np.array(lab.X).reshape(-1, len(INPUT_NAMES))
+            out["X"] = np.array(lab.X).reshape(-1, layout(robot.n).size)
             out["Y"] = np.array(lab.Y).reshape(-1, robot.n)
             out["Z"] = np.array(lab.Z).reshape(-1, N_POINTS)
         return out
@@ -410,7 +410,7 @@ def code_version() -> str:
 
 def make_meta(seeds, cfg: Config) -> dict:
     """File metadata: law parameters, frame period, seeds, code version, time."""
-    return {"format": FORMAT, "inputs": list(INPUT_NAMES),
+    return {"format": FORMAT, "inputs": list(layout(robot_named(cfg.robot).n).names),
             "target": f"{cfg.teacher} law's joint change over one frame, before saturation (rad)",
             "law": {"name": cfg.teacher, "gain": cfg.gain, "interaction": "current",
                     "max_joint_velocity": MAX_JOINT_VELOCITY, "joint_margin": JOINT_MARGIN},
@@ -483,11 +483,8 @@ def _check_args(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
         p.error(f"--seed-start {args.seed_start}: expected >= 0")
     if why := writable(args.out):
         p.error(f"--out {args.out}: {why}")
-    if args.model is not None and (why := ann_refusal(args.robot)):
+    if args.model is not None and (why := ann_refusal(args.robot, args.model)):
         p.error(f"--model: {why}")
-    if (n := robot_named(args.robot).n) != N_JOINTS:
-        p.error(f"--robot {args.robot}: {n} joints; the patterns are the network's inputs "
-                f"(Eq. 15), laid out for {N_JOINTS}")
     if args.model is not None:
         try:
             MLP.load(args.model)

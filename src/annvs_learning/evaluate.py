@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from annvs_controller.ann import MAX_REFINE, MLP, SHIPPED_MODEL
+from annvs_controller.ann import MAX_REFINE, MLP, shipped_model
 from annvs_learning import dataset, ray_cluster
 from annvs_msgs_py.defaults import ANN_REFINE, MAX_JOINT_ACCELERATION, TRACKING_GAIN
 from annvs_scenarios.scenarios import FAMILIES, ROBOT_NAMES, ann_refusal
@@ -173,9 +173,11 @@ def parser() -> argparse.ArgumentParser:
     """``annvs-bench``'s command line."""
     p = argparse.ArgumentParser(description="ANN law vs Jacobian law per scenario family.")
     p.add_argument("--robot", default="puma560", choices=ROBOT_NAMES,
-                   help="the arm; another than the PUMA 560: the analytic laws' rows only")
+                   help="the arm; one without a network (ann.shipped_model): the analytic "
+                        "laws' rows only")
     p.add_argument("--model", type=Path, default=None,
-                   help=f"ANN model file (default {SHIPPED_MODEL.name}, the shipped one)")
+                   help="ANN model file (default the one shipped for --robot, "
+                        "ann.shipped_model)")
     p.add_argument("--starts", type=int, default=200, help="held-out starts (seeds 0..n-1)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--max-time", type=float, default=10.0, help="per episode, sim seconds")
@@ -229,10 +231,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                 "1000 (rad/s^2)")
     if a.json is not None and (why := dataset.writable(a.json)):
         p.error(f"--json {a.json}: {why}")
-    refusal = ann_refusal(a.robot)
+    refusal = ann_refusal(a.robot, a.model)
     if refusal and (a.model is not None or a.refine is not None):
         p.error(f"--model, --refine: {refusal}")
-    a.model = a.model or SHIPPED_MODEL
+    a.model = a.model or shipped_model(a.robot)
     a.refine = () if refusal else tuple(dict.fromkeys(a.refine or [ANN_REFINE]))
     try:
         if a.refine:

@@ -21,13 +21,13 @@ import numpy as np
 from annvs_controller.ann import (
     FACTOR_TENSORS,
     N_FEATURES,
-    N_INPUTS,
     N_INTERACTION_FEATURES,
-    Q_SLICE,
     S_SLICE,
     FactoredMLP,
     interaction_features,
     jacobe_features,
+    joints_of,
+    layout,
     roll_canonical,
 )
 from annvs_controller.laws import JacobianLaw
@@ -37,9 +37,9 @@ from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
 
 def factor_targets(q: np.ndarray, s: np.ndarray, Z: np.ndarray, models: tuple | None = None,
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """The Jacobian law's exact models at states (q (n, 6) rad, s (n, 16) px, Z (n, 8) m):
-    J_θ(q), whose DLS inverse is A (Eq. 12: the 6x6 camera-frame Jacobian, rows [v; ω],
-    flattened (n, 36)), and L(s, Z) (Eq. 14 at the current features and depths, (n, 16, 6), px
+    """The Jacobian law's exact models at states (q (n, joints) rad, s (n, 16) px, Z (n, 8) m):
+    J_θ(q), whose DLS inverse is A (Eq. 12: the 6 x joints camera-frame Jacobian, rows [v; ω],
+    flattened (n, 6·joints)), and L(s, Z) (Eq. 14 at the current features and depths, (n, 16, 6), px
     per unit camera twist; B = ``depth_free_b`` of it), of the arm and camera ``models``
     (default: the nominal ones; ``dataset.law_models``)."""
     from annvs_sim.puma560 import Puma560
@@ -62,10 +62,11 @@ JACOBE_TOL = 1e-9  # products whose weights stay below this fraction of the larg
 
 
 def fit_jacobe(q: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, float]:
-    """Ĵ_θ's weights W (36 x 243) by least squares of J (n, 36) on ``ann.jacobe_features(q)``
-    at up to ``JACOBE_ROWS`` evenly spaced states of q (n, 6) rad, refitted on the products
-    whose weights reach ``JACOBE_TOL`` of the largest (the others, rounding: exactly 0; 81 of 243
-    for the PUMA 560), and the normalised MSE of the fit on all n (``fit_mlp``'s loss)."""
+    """Ĵ_θ's weights W (6·joints x 3^(joints-1)) by least squares of J (n, 6·joints) on
+    ``ann.jacobe_features(q)`` at up to ``JACOBE_ROWS`` evenly spaced states of q (n, joints)
+    rad, refitted on the products whose weights reach ``JACOBE_TOL`` of the largest (the others,
+    rounding: exactly 0; 81 of 243 for the PUMA 560, 192 of 729 for the Panda), and the
+    normalised MSE of the fit on all n (``fit_mlp``'s loss)."""
     F = jacobe_features(q[::max(1, len(q) // JACOBE_ROWS)])
     T = J[::max(1, len(q) // JACOBE_ROWS)]
     W = np.linalg.lstsq(F, T, rcond=None)[0].T
@@ -176,7 +177,8 @@ def fit_factors(patterns, synthetic: tuple[np.ndarray, np.ndarray, np.ndarray], 
 
     t0 = time.perf_counter()
     X = patterns.X
-    q = np.vstack([X[~is_val, Q_SLICE], synthetic[0]])
+    q_cols = layout(joints_of(X.shape[1])).q
+    q = np.vstack([X[~is_val, q_cols], synthetic[0]])
     s = np.vstack([X[~is_val, S_SLICE], synthetic[1]])
     Z = np.vstack([patterns.Z[~is_val], synthetic[2]])
     sv, Zv = X[is_val, S_SLICE], patterns.Z[is_val]
@@ -184,7 +186,7 @@ def fit_factors(patterns, synthetic: tuple[np.ndarray, np.ndarray, np.ndarray], 
                            patterns.meta.get("true_model", False),
                            patterns.meta.get("robot", "puma560"))  # the patterns' teacher's
     J, L = factor_targets(q, s, Z, models)
-    Jv, Lv = factor_targets(X[is_val, Q_SLICE], sv, Zv, models)
+    Jv, Lv = factor_targets(X[is_val, q_cols], sv, Zv, models)
     W, a_train = fit_jacobe(q, J)
     W_L, l_train = fit_interaction(s, Z, L)
     b_init = None if init is None else {k: init[f"b.{k}"] for k in FACTOR_TENSORS}
@@ -199,14 +201,14 @@ def fit_factors(patterns, synthetic: tuple[np.ndarray, np.ndarray, np.ndarray], 
     if roll is not None:
         tensors["b.roll"] = roll
     box = np.vstack([X, np.hstack([synthetic[1], np.zeros((len(synthetic[1]),
-                                                            N_INPUTS - N_FEATURES))])])
-    box[len(X):, Q_SLICE] = synthetic[0]
+                                                            X.shape[1] - N_FEATURES))])])
+    box[len(X):, q_cols] = synthetic[0]
     tensors["x_min"], tensors["x_max"] = box.min(0), box.max(0)
     if init is not None:
         tensors["x_min"] = np.minimum(tensors["x_min"], init["x_min"])
         tensors["x_max"] = np.maximum(tensors["x_max"], init["x_max"])
     hist["a_train"] = [a_train]
-    hist["a_val"] = [normalised_mse(jacobe_features(X[is_val, Q_SLICE]) @ W.T, Jv)]
+    hist["a_val"] = [normalised_mse(jacobe_features(X[is_val, q_cols]) @ W.T, Jv)]
     Fv = interaction_features(sv, 1.0 / Zv).reshape(-1, N_INTERACTION_FEATURES)
     hist["l_train"] = [l_train]
     hist["l_val"] = [normalised_mse(Fv @ W_L.T, Lv.reshape(-1, 12))]

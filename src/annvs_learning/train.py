@@ -26,17 +26,17 @@ import numpy as np
 
 from annvs_controller.ann import (
     E_SLICE,
-    FACTOR_SHAPES,
     FORMAT,
-    INPUT_NAMES,
     N_FEATURES,
     N_INPUTS,
     N_JOINTS,
     N_OUTPUTS,
-    Q_SLICE,
     S_SLICE,
     STRUCTURES,
     augmented_error,
+    factor_shapes,
+    joints_of,
+    layout,
     output_size,
     save_model,
 )
@@ -273,18 +273,20 @@ def write_card(path: Path, result: TrainResult, cfg: TrainConfig | FactorConfig,
     taken before the run wrote anything (a model written into the repository's ``models/``
     would make the tree dirty)."""
     t, robot = result.tensors, patterns.meta.get("robot", "puma560")
+    n = joints_of(patterns.X.shape[1])
+    shapes = factor_shapes(n)
     card = {
         "model": path.with_suffix(".safetensors").name, "format": f"{FORMAT} (safetensors)",
         "paper": "Al-Junaid 2015, Eq. 15 (inputs/outputs), Eq. 16 (loss)",
-        "inputs": list(INPUT_NAMES), "input_units": "px (s, s - s*), rad (q, dq_prev), px/s (edot)",
-        "outputs": [f"dq{i}" for i in range(1, 7)],
+        "inputs": list(layout(n).names),
+        "input_units": "px (s, s - s*), rad (q, dq_prev), px/s (edot)",
+        "outputs": [f"dq{i}" for i in range(1, n + 1)],
         "output_meaning": f"{patterns.teacher.capitalize()}-law joint change over one frame "
                           "before saturation, rad",
         "structure": cfg.structure,
         "robot": {"name": robot, "chain": robot_named(robot).chain_hash},
-        "layers": {"a": list(FACTOR_SHAPES["a"]), "b": [FACTOR_SHAPES["b"][0], *cfg.hidden,
-                                                          FACTOR_SHAPES["b"][1]],
-                   "L": list(FACTOR_SHAPES["L"])}
+        "layers": {"a": list(shapes["a"]), "b": [shapes["b"][0], *cfg.hidden, shapes["b"][1]],
+                   "L": list(shapes["L"])}
         if cfg.structure == "factored" else [N_INPUTS, *cfg.hidden, output_size(cfg.structure)],
         "activation": "a: linear over ann.jacobe_features (the learned Jacobian, inverted); "
                       "b: tanh, tanh, linear (the inverse depths); L: linear over "
@@ -403,7 +405,8 @@ def extra_states(cfg: FactorConfig, family: str, workers: int = 2, progress: boo
                                     dataset.Config(family=name, robot=robot),
                                     workers, progress, desc=f"runs ({name})",
                                     ray_address=ray_address)
-            states.append((runs.X[:, Q_SLICE], runs.X[:, S_SLICE], runs.Z))
+            states.append((runs.X[:, layout(joints_of(runs.X.shape[1])).q], runs.X[:, S_SLICE],
+                           runs.Z))
     return tuple(np.vstack(a) for a in zip(*states, strict=True))
 
 
@@ -501,9 +504,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.true_camera and not (a.regenerate and FAMILIES[a.family].camera_error != CameraError()):
         p.error(f"--true-camera: only with --regenerate and a family whose camera differs from "
                 f"the nominal one (miscalibrated), not {a.family!r}")
-    if (n := robot_named(a.robot).n) != N_JOINTS:
-        p.error(f"--robot {a.robot}: {n} joints; the network's inputs (Eq. 15) are laid out for "
-                f"{N_JOINTS}")
+    if (n := robot_named(a.robot).n) != N_JOINTS and a.structure != "factored":
+        p.error(f"--robot {a.robot}: {n} joints; the {a.structure} network's inputs are laid "
+                f"out for {N_JOINTS} (the factored network takes any arm)")
     if a.ray_address is not None and not a.regenerate:
         p.error("--ray-address: only with --regenerate")
     try:

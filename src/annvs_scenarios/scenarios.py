@@ -36,6 +36,7 @@ limit" family's (``near_limit``: goals with a joint near a limit, ``_near_limit_
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -56,7 +57,6 @@ LIMIT_MARGIN = 0.1  # rad: every start and goal this far inside the joint limits
 MAX_COND = 40.0  # and cond(J) below this (away from singularities)
 Robot = Puma560 | Arm
 ROBOT_NAMES = ("puma560", *ROBOTS)  # the arms scenarios are placed for (TARGET_PLACEMENTS)
-TRAINED_ROBOTS = ("puma560",)  # the arms the ANN's networks are trained on (their scenarios)
 
 
 def robot_named(name: str, camera_mount: np.ndarray | None = None) -> Robot:
@@ -74,10 +74,17 @@ def robot_name(robot: Robot) -> str:
     return robot.name
 
 
-def ann_refusal(name: str) -> str:
-    """Why the ANN law cannot servo the arm ``name`` ('' if it can: ``TRAINED_ROBOTS``)."""
-    return "" if name in TRAINED_ROBOTS else (
-        f"no network for robot {name}: the ANN law's networks are the PUMA 560's")
+def ann_refusal(name: str, model: str | Path | None = None) -> str:
+    """Why the ANN law cannot servo the arm ``name`` with the network ``model`` (default the
+    one shipped for it, ``ann.shipped_model``), '' if it can: no such file, or a model card
+    that names another kinematic chain (``Kinematics.chain_hash``)."""
+    from annvs_controller.ann import chain_refusal, shipped_model
+
+    path = Path(model) if model is not None else shipped_model(name)
+    if not path.is_file():
+        return f"no network for robot {name}: no {path}" + (
+            f" (`make model ROBOT={name}` trains one)" if model is None else "")
+    return chain_refusal(path, robot_named(name).chain_hash)
 
 
 def within_limits(robot: Robot, q: np.ndarray, margin: float = LIMIT_MARGIN) -> bool:
