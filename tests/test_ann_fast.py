@@ -218,3 +218,57 @@ def test_roll_canonical_features_are_those_of_any_roll_and_its_kernel_equals_its
         A, B = kernels.factors(t["x_min"][32:38], s[k], net)
         A2, B2 = mlp.factors_at(t["x_min"][32:38], s[k])
         np.testing.assert_allclose(B, B2, rtol=1e-9, atol=1e-12 * np.abs(B2).max())
+
+
+def test_a_redundant_arms_network_steps_as_the_jacobian_law_and_equals_its_twin():
+    """The Panda (7 joints): Ĵ_θ over the 3⁶ = 729 products (``factors.fit_jacobe``) is its
+    camera-frame Jacobian with 192 of them; with it and the true depths the network's step (the
+    learned twist B(s)·z through the Jacobian law's joint rules with Ĵ_θ) is the Jacobian law's
+    command; its compiled step (``kernels.factored_twist``, ``kernels.joint_step``) equals
+    ``reference_step`` with any depths' MLP, near a joint limit (the null-space task moves the
+    command there) and out of the training range too."""
+    from annvs_controller.ann import layout
+    from annvs_learning import dataset, factors
+    from annvs_scenarios.scenarios import robot_named
+
+    panda, rng = robot_named("panda"), np.random.default_rng(37)
+    q, s, Z = dataset.synthetic_states(range(5_000_000, 5_000_004), "workspace", 30,
+                                       robot="panda")
+    qr = rng.uniform(*panda.qlim, (900, 7))
+    W, loss = factors.fit_jacobe(qr, factors.factor_targets(qr, s[:1].repeat(900, 0),
+                                                            Z[:1].repeat(900, 0),
+                                                            (panda, CAMERA))[0])
+    assert W.shape == (42, 729) and np.any(W != 0, axis=0).sum() == 192 and loss < 1e-20
+    J, L = factors.factor_targets(q, s, Z, (panda, CAMERA))
+    W_L, _ = factors.fit_interaction(s, Z, L)
+    size = layout(7).size
+    t = {"a.W": W, "a.dls": np.array([JacobianLaw.eps, JacobianLaw.lam_max]), "b.L": W_L,
+         "b.W1": rng.normal(0, 0.3, (12, 16)), "b.b1": rng.normal(size=12),
+         "b.W2": rng.normal(0, 0.3, (12, 12)), "b.b2": rng.normal(size=12),
+         "b.W3": np.zeros((8, 12)), "b.b3": 1 / Z[0], "b.in_mean": s.mean(0),
+         "b.in_std": s.std(0), "b.out_mean": np.zeros(8), "b.out_scale": np.ones(8),
+         "x_min": np.full(size, -1e3), "x_max": np.full(size, 1e3)}
+    uv_star = s[-1].reshape(8, 2).T
+
+    def obs(k, qk=None, uv=None):
+        uv = s[k].reshape(8, 2).T if uv is None else uv
+        return Observation(uv, uv_star, Z[k], Z[-1], q[k] if qk is None else qk,
+                           rng.normal(0, 1e-3, 7), 0.02)
+
+    exact = ANNLaw(FactoredMLP(t, 0.02, 2.0), panda, CAMERA)  # ρ̂ = the true 1/Z at s[0]
+    jacobian = JacobianLaw(panda, CAMERA, gain=2.0, max_joint_velocity=np.inf)
+    for a in (exact.step(obs(0)), exact.reference_step(obs(0))):
+        np.testing.assert_allclose(a.qd, jacobian.step(obs(0)).qd, rtol=1e-7, atol=1e-9)
+    mlp = FactoredMLP({**t, "b.W3": rng.normal(0, 0.1, (8, 12)), "b.out_mean": 1 / Z.mean(0)},
+                      0.02, 2.0)
+    law, without = ANNLaw(mlp, panda, CAMERA), ANNLaw(mlp, panda, CAMERA,
+                                                       joint_limit_avoidance=False)
+    lo, span = panda.qlim[0], np.diff(panda.qlim, axis=0)[0]
+    near = [obs(k, np.where(np.arange(7) == k % 7, lo + 0.04 * span, q[k])) for k in range(14)]
+    for o in [*(obs(k) for k in range(0, len(q), 5)), *near,
+              obs(3, uv=s[3].reshape(8, 2).T + 1e4)]:
+        a, b = law.step(o), law.reference_step(o)
+        assert (a.code, a.reason, a.source) == (b.code, b.reason, b.source)
+        np.testing.assert_allclose(a.qd, b.qd, rtol=1e-9, atol=1e-12)
+    assert a.code == StatusCode.LAW_REFUSED and "outside training range" in a.reason
+    assert sum(not np.allclose(law.step(o).qd, without.step(o).qd) for o in near) >= 10
