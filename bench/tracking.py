@@ -1,8 +1,10 @@
 """Moving targets: both laws, ROS-free, over seeded envelope starts (``run_episode``, full
-PUMA 560 dynamics, the node's ``Servo`` with target-motion compensation).
+PUMA 560 dynamics or another arm's, ``--robot``; the node's ``Servo`` with target-motion
+compensation).
 
     .venv/bin/python bench/tracking.py                 # 10 starts per case, both laws
     .venv/bin/python bench/tracking.py --starts 5 --json runs/tracking.json
+    .venv/bin/python bench/tracking.py --robot ur5 --noise 0 --static 0   # the UR5's network
 
 Cases: linear along world x, y and z and the 0.1 m circle, at 2.5, 5 and 10 cm/s; a target that
 moves at 5 cm/s along y and stops; each with and without 0.5 px noise. The arm first converges on
@@ -25,14 +27,13 @@ from multiprocessing import get_context
 
 import numpy as np
 
-from annvs_controller.ann import MAX_REFINE, SHIPPED_MODEL, ANNLaw
+from annvs_controller.ann import MAX_REFINE, ANNLaw, shipped_model
 from annvs_controller.epipolar_law import EpipolarLaw
 from annvs_controller.laws import JacobianLaw
 from annvs_controller.params import ServoParams
 from annvs_msgs_py.defaults import ANN_REFINE, TRACKING_GAIN
 from annvs_scenarios.episodes import run_episode, scenario_scene
-from annvs_scenarios.scenarios import random_scenario
-from annvs_sim.puma560 import Puma560
+from annvs_scenarios.scenarios import ROBOT_NAMES, random_scenario, robot_named
 from annvs_sim.simulator import Simulator
 from annvs_vision.camera import CentralCamera
 from annvs_vision.target import TargetMotion
@@ -54,9 +55,9 @@ def cases(noise: list[float]) -> list[dict]:
 
 
 def _init(compensation: bool, floor: float = np.nan, integral_gain: float = 0.0,
-          model: str = str(SHIPPED_MODEL), refine: int = ANN_REFINE,
-          tracking_gain: float = TRACKING_GAIN) -> None:
-    robot, camera = Puma560(), CentralCamera()
+          model: str = str(shipped_model()), refine: int = ANN_REFINE,
+          tracking_gain: float = TRACKING_GAIN, robot: str = "puma560") -> None:
+    robot, camera = robot_named(robot), CentralCamera()
     _W.update(robot=robot, camera=camera, sim=Simulator(robot), floor=floor, model=model,
               refine=refine,
               params=ServoParams(target_compensation=compensation, integral_gain=integral_gain,
@@ -164,7 +165,9 @@ def main() -> None:
                    help="the servo's integral_gain (1/s; 0: off, the default)")
     p.add_argument("--tracking-gain", type=float, default=TRACKING_GAIN,
                    help="the servo's tracking_gain (1/s; 0: the gain throughout)")
-    p.add_argument("--model", default=str(SHIPPED_MODEL), help="the ANN's model file")
+    p.add_argument("--robot", default="puma560", choices=ROBOT_NAMES, help="the arm")
+    p.add_argument("--model", default=None,
+                   help="the ANN's model file (default the one shipped for --robot)")
     p.add_argument("--refine", type=int, default=ANN_REFINE, choices=range(MAX_REFINE + 1),
                    help="the ANN law's corrections against the forward model (ANNLaw.refine; "
                         "0: the network alone)")
@@ -173,7 +176,9 @@ def main() -> None:
     a = p.parse_args()
     t0 = time.perf_counter()
     ctx = get_context("fork")
-    init = (a.compensation == "on", np.nan, a.integral_gain, a.model, a.refine, a.tracking_gain)
+    a.model = a.model or str(shipped_model(a.robot))
+    init = (a.compensation == "on", np.nan, a.integral_gain, a.model, a.refine, a.tracking_gain,
+            a.robot)
     with ctx.Pool(a.workers, _init, init) as pool:
         floor_rows = pool.map(_run, [("jacobian", {"motion": "linear y", "speed": 0.0,
                                                     "noise": 0.5}, s) for s in range(a.starts)])
@@ -193,7 +198,7 @@ def main() -> None:
     for text, ok in verdicts:
         print(f"{'PASS' if ok else 'FAIL'}  {text}")
     print(f"\ncompensation {a.compensation}, integral gain {a.integral_gain:g}, tracking gain "
-          f"{a.tracking_gain:g}, model "
+          f"{a.tracking_gain:g}, robot {a.robot}, model "
           f"{a.model}, ANN refine {a.refine}, {a.starts} starts per case, "
           f"{time.perf_counter() - t0:.0f} s wall on {a.workers} workers")
     if a.json:
@@ -202,7 +207,7 @@ def main() -> None:
                        "goals": [{"goal": t, "pass": ok} for t, ok in verdicts],
                        "compensation": a.compensation, "integral_gain": a.integral_gain,
                        "tracking_gain": a.tracking_gain,
-                       "model": a.model, "refine": a.refine}, f, indent=1)
+                       "robot": a.robot, "model": a.model, "refine": a.refine}, f, indent=1)
 
 
 if __name__ == "__main__":
