@@ -1,13 +1,15 @@
 """The ANN law (paper Sec. 4, Eq. 15): a four-layer MLP maps features and joint state to Δq_k.
 
-Network input (paper Eq. 15 and one block beyond it, ``N_INPUTS`` = 60, in this order): the
-stacked features ``s_k = [u1, v1, ..., u8, v8]`` (16, px), the feature error ``e_k = s_k - s*``
-(16, px), the joint positions ``q_k`` (6, rad), the previous joint change
-``Δq_{k-1} = q_k - q_{k-1}`` (6, rad) and the servo's target-motion term ``∂ê/∂t`` (16, px/s;
-``annvs_controller.tracking``, zero for a static target), so that the network can track a
-moving target as the compensated Jacobian law does.
-Output: the Jacobian law's joint change over one visual sample, ``Δq_k = q̇_k · dt`` (6, rad), before
-saturation (saturation and joint margins stay explicit, outside the network, in both laws).
+Network input (paper Eq. 15 and one block beyond it, in this order; ``layout(n)`` for an arm of
+n joints: 3·16 + 2n, ``N_INPUTS`` = 60 for the PUMA's 6): the stacked features
+``s_k = [u1, v1, ..., u8, v8]`` (16, px), the feature error ``e_k = s_k - s*`` (16, px), the
+joint positions ``q_k`` (n, rad), the previous joint change ``Δq_{k-1} = q_k - q_{k-1}`` (n, rad)
+and the servo's target-motion term ``∂ê/∂t`` (16, px/s; ``annvs_controller.tracking``, zero for a
+static target), so that the network can track a moving target as the compensated Jacobian law
+does.
+Output: the Jacobian law's joint change over one visual sample, ``Δq_k = q̇_k · dt`` (n, rad),
+before saturation (saturation and joint margins stay explicit, outside the network, in both
+laws). The ``direct`` and ``gain`` networks take 6 joints; the ``factored`` one any n >= 6.
 
 Layers: input, two tanh hidden layers, linear output (four layers). Three output structures:
 
@@ -27,22 +29,27 @@ Layers: input, two tanh hidden layers, linear output (four layers). Three output
   ``factors.fit_interaction``), and ``B = -λ·dt·(L̂ᵀL̂ + μI)⁻¹L̂ᵀ`` (``B_DAMPING`` μ keeps it
   defined; against L̂'s σ_min² it is rounding). Why the depths and not L⁺ itself: ρ̂ is a
   smoother map with 8 outputs (docs/benchmarks.md compares the two).
-  ``A`` (6x6) = the DLS inverse (the Jacobian law's damping, ``laws.dls_inverse``) of a learned
-  camera-frame arm Jacobian ``Ĵ_θ(q) = W·jacobe_features(q)``: a functional-link network, one
-  linear layer over the 3⁵ products of (1, sin q_i, cos q_i) of q2..q6, in which the Jacobian of
-  any revolute arm is exactly linear (each joint's rotation is linear in its cosine and sine;
-  the camera-frame Jacobian does not depend on q1), fitted by least squares
-  (``factors.fit_jacobe``). So A is exact to rounding, and the step solves a 6x6 system, no
-  16x6 pseudo-inverse.
+  ``A`` (n x 6) = the DLS inverse (the Jacobian law's damping, ``laws.dls_inverse``) of a
+  learned camera-frame arm Jacobian ``Ĵ_θ(q) = W·jacobe_features(q)`` (6 x n): a functional-link
+  network, one linear layer over the 3^(n-1) products of (1, sin q_i, cos q_i) of q2..qn, in
+  which the Jacobian of any revolute arm is exactly linear (each joint's rotation is linear in
+  its cosine and sine; the camera-frame Jacobian does not depend on q1), fitted by least
+  squares (``factors.fit_jacobe``), which leaves exactly zero weight on the products the chain
+  never forms: the step evaluates the others only (81 of 243 for the PUMA, 85 for the UR5,
+  192 of 729 for the Panda, 445 for the xArm7). So A is exact to rounding, and the step solves
+  a 6x6 system, no 16x6 pseudo-inverse. On a redundant arm (n > 6) the network's twist
+  B(s)·z/dt goes through the Jacobian law's joint rules with Ĵ_θ (its least-norm Ĵ⁺, the
+  null-space joint-limit task, clamping: ``laws.JacobianLaw.joint_command``), as the
+  teacher's twist does with J_θ.
   Each factor is a function of 5 or 6 degrees of freedom instead of their product's 11, and
   has an exact target that needs no servo run (``factors.factor_targets``), so that it can be
   trained on the states of every scenario in the workspace distribution.
 
 Model file: safetensors (no pickle), tensors ``W1 b1 W2 b2 W3 b3`` (torch ``nn.Linear`` layout,
 W of shape (out, in)) and ``x_mean x_std x_min x_max y_mean y_std`` (``factored``: ``a.W``
-(36 x 243) and ``a.dls`` (ε, λ_max of the damping), ``b.L`` (12 x 9, W_L), ``b.*`` ρ̂'s
-weights, ``in_mean in_std out_mean out_scale``, then ``x_min x_max`` of the 60 inputs,
-``FACTORED_TENSORS``); the safetensors
+(6n x 3^(n-1): 36 x 243 for 6 joints, whose shape gives the arm's n) and ``a.dls`` (ε, λ_max
+of the damping), ``b.L`` (12 x 9, W_L), ``b.*`` ρ̂'s weights, ``in_mean in_std out_mean
+out_scale``, then ``x_min x_max`` of the 3·16 + 2n inputs, ``FACTORED_TENSORS``); the safetensors
 metadata holds ``structure``, ``frame_dt``, ``gain`` (the teacher's λ) and ``format``
 (``FORMAT``). A JSON model card sits beside it (``<stem>.json``).
 
@@ -614,8 +621,10 @@ class ANNLaw:
     observed features and depths, J_θ from the robot): k steps leave ε^(k+1) of the network's
     relative error ε (a Richardson iteration preconditioned by the network).
     ``feature_motion`` (``laws.Law``): the network's own Eq. 2 (``NetworkFeatureMotion``) for a
-    ``factored`` network alone, else the models' (``laws.ModelFeatureMotion``; None without a
-    camera).
+    6-joint ``factored`` network alone, else the models' (``laws.ModelFeatureMotion``; None
+    without a camera; on a redundant arm M = A·B has rank 6 in n joints, no M⁺ to invert).
+    A redundant arm's network (n > 6) takes the Jacobian law's joint rules with its learned
+    Ĵ_θ (``joint_limit_avoidance`` as that law's), needs a camera and no ``refine``.
     """
 
     mlp: MLP
