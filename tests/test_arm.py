@@ -138,21 +138,24 @@ def test_the_published_urdf_reads_back_as_the_same_arm_with_its_camera(name):
 
 
 @pytest.mark.parametrize(("name", "law"), [("ur5", "jacobian"), ("panda", "epipolar"),
-                                           ("xarm7", "jacobian")])
-def test_the_analytic_laws_servo_any_arm_on_its_default_scenario(law, name, camera):
+                                           ("xarm7", "jacobian"), ("ur5", "ann")])
+def test_the_laws_servo_any_arm_on_its_default_scenario(law, name, camera):
     """The default scenario with the target in the arm's workspace (``TARGET_PLACEMENTS``): the
     same desired pose and start offset as the PUMA's; the servo core and the laws on the arm's
-    URDF model (6 or 7 joints), its URDF dynamics in the simulator."""
-    from annvs_controller.epipolar_law import EpipolarLaw
-    from annvs_controller.laws import JacobianLaw
+    URDF model (6 or 7 joints), its URDF dynamics in the simulator; the ANN law with the arm's
+    shipped network (``ann.shipped_model``), alone."""
+    from annvs_controller.ann import MLP, shipped_model
+    from annvs_controller.params import ServoParams
+    from annvs_controller.servo import make_law
     from annvs_scenarios.episodes import run_episode
     from annvs_scenarios.scenarios import default_scenario
     from annvs_sim.simulator import Simulator
 
     arm = Arm.named(name)
     scenario = default_scenario(arm)
-    Law = JacobianLaw if law == "jacobian" else EpipolarLaw
-    r = run_episode(scenario, Law(arm, camera), sim=Simulator(arm, q0=scenario.q0))
+    mlp = MLP.load(shipped_model(name)) if law == "ann" else None
+    r = run_episode(scenario, make_law(ServoParams(law=law, fallback="hold"), arm, camera, mlp),
+                    sim=Simulator(arm, q0=scenario.q0))
     assert r.converged and r.time < 5.0 and r.pose_error_mm < 1.0, (r.reason, r.time)
 
 

@@ -1,6 +1,7 @@
 """``--robot`` on the command lines (ROS-free): annvs-bench and annvs-dataset run another arm's
 scenarios with the analytic laws, annvs-run gives the sim the arm and its scenario's start; the
-ANN, whose networks are the PUMA's, is refused for another arm in one line (exit 2)."""
+ANN is refused in one line (exit 2) for an arm without its network (``ann.shipped_model``) or
+with another chain's."""
 
 from __future__ import annotations
 
@@ -15,14 +16,16 @@ from annvs_learning import dataset, evaluate
 from annvs_scenarios.scenarios import FAMILIES, default_scenario, robot_named, sample_scenario
 
 
-@pytest.mark.parametrize("name", ["ur5", "panda"])
-def test_the_bench_servos_another_arm_with_the_analytic_laws_only(name, tmp_path, capsys):
+@pytest.mark.parametrize(("name", "ann"), [("ur5", True), ("xarm7", False)])
+def test_the_bench_servos_another_arm_with_its_network_if_it_has_one(name, ann, tmp_path,
+                                                                     capsys):
+    """The UR5's shipped network (models/ur5) has its rows; an arm without one, none."""
     out = tmp_path / f"{name}.json"
     assert evaluate.main(["--robot", name, "--laws", "jacobian", "--starts", "3", "--families",
                           "nominal", "--workers", "1", "--no-progress", "--json", str(out)]) == 0
     rows = json.loads(out.read_text())
-    assert list(rows) == ["nominal | jacobian"]  # no ANN row
-    assert rows["nominal | jacobian"]["success"] == 1.0
+    assert list(rows) == ["nominal | jacobian", *(["nominal | ann r0"] if ann else [])]
+    assert all(r["success"] == 1.0 for r in rows.values())
     assert f"robot {name}," in capsys.readouterr().out
 
 

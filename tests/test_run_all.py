@@ -160,11 +160,12 @@ def test_run_all_with_the_shipped_ann_converges(ros, tmp_path):
     assert summary["iterations"] > 50 and summary["message_counts"][COMMAND] > 50
 
 
-@pytest.mark.parametrize(("name", "law"), [("ur5", "epipolar"), ("panda", "jacobian")])
+@pytest.mark.parametrize(("name", "law"), [("ur5", "ann"), ("panda", "jacobian")])
 def test_run_all_servos_another_arm_from_its_scenario(ros, tmp_path, name, law):
     """--robot: the sim gets robot:=R and the start of R's default scenario; the controller
     builds the arm from /robot_description alone (the Panda: 7 joints, J⁺ and the null-space
-    joint-limit task), and annvs-plot reads the Panda's seven joints from its bag."""
+    joint-limit task) and, law ann, loads R's network (models/ur5, its card's chain checked
+    against the description's); annvs-plot reads the Panda's seven joints from its bag."""
     from annvs_bag.plot import joint_rates, load
     from annvs_scenarios.scenarios import default_scenario, robot_named
 
