@@ -60,6 +60,7 @@ from annvs_scenarios.scenarios import (
     ROBOT_NAMES,
     ann_refusal,
     episode_conditions,
+    family_refusal,
     robot_named,
     sample_scenario,
 )
@@ -483,6 +484,8 @@ def _check_args(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
         p.error(f"--seed-start {args.seed_start}: expected >= 0")
     if why := writable(args.out):
         p.error(f"--out {args.out}: {why}")
+    if why := family_refusal([args.family], args.robot):
+        p.error(f"--family: {why}")
     if args.model is not None and (why := ann_refusal(args.robot, args.model)):
         p.error(f"--model: {why}")
     if args.model is not None:

@@ -46,7 +46,13 @@ import numpy as np
 from annvs_controller.ann import MAX_REFINE, MLP, shipped_model
 from annvs_learning import dataset, ray_cluster
 from annvs_msgs_py.defaults import ANN_REFINE, MAX_JOINT_ACCELERATION, TRACKING_GAIN
-from annvs_scenarios.scenarios import FAMILIES, ROBOT_NAMES, ann_refusal
+from annvs_scenarios.scenarios import (
+    FAMILIES,
+    ROBOT_NAMES,
+    ann_refusal,
+    families_for,
+    family_refusal,
+)
 
 NOISY_CONVERGE_PX = 3.0
 
@@ -114,7 +120,7 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
     rows = {}
     laws = [(t, None, 0, t) for t in teachers] + [(f"ann r{r}", str(model), r, "jacobian")
                                                   for r in refine]
-    for name in families or list(FAMILIES):
+    for name in families or families_for(robot):
         results = {}
         for law, path, r, teacher in laws:
             cfg = dataset.Config(model=path, teacher=teacher, family=name, converge_px=0.5,
@@ -182,7 +188,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--max-time", type=float, default=10.0, help="per episode, sim seconds")
     p.add_argument("--families", nargs="+", choices=list(FAMILIES), default=None,
-                   help="scenario families (default: all)")
+                   help="scenario families (default: all of --robot's, "
+                        "scenarios.families_for)")
     p.add_argument("--refine", type=int, nargs="+", default=None,
                    choices=range(MAX_REFINE + 1), metavar="N",
                    help="ANN law rows with these ANNLaw.refine corrections (0: the network alone, "
@@ -213,6 +220,21 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def _range_problem(a: argparse.Namespace) -> str:
+    """The first numeric option out of its range, as an error line ('' if none)."""
+    checks = (
+        (1 <= a.starts <= 1000 and a.workers >= 1,
+         "--starts must be in 1..1000 (seeds 1000+ are training) and --workers >= 1"),
+        (math.isfinite(a.max_time) and 0 < a.max_time <= 600,
+         f"--max-time {a.max_time}: expected 0 < value <= 600 (sim seconds)"),
+        (0 <= a.tracking_gain <= 100,
+         f"--tracking-gain {a.tracking_gain}: expected 0 <= value <= 100 (1/s)"),
+        (0 <= a.max_joint_acceleration <= 1000,
+         f"--max-joint-acceleration {a.max_joint_acceleration}: expected 0 <= value <= 1000 "
+         "(rad/s^2)"))
+    return next((why for ok, why in checks if not ok), "")
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line, checked (a bad option exits 2 naming it), with ``model`` and
     ``refine`` resolved: no ANN rows for an arm the networks are not for."""
@@ -220,17 +242,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     a = p.parse_args(argv)
     if a.ray_address is not None and (why := ray_cluster.address_error(a.ray_address)):
         p.error(f"--ray-address {a.ray_address}: {why}")
-    if not 1 <= a.starts <= 1000 or a.workers < 1:
-        p.error("--starts must be in 1..1000 (seeds 1000+ are training) and --workers >= 1")
-    if not (math.isfinite(a.max_time) and 0 < a.max_time <= 600):
-        p.error(f"--max-time {a.max_time}: expected 0 < value <= 600 (sim seconds)")
-    if not 0 <= a.tracking_gain <= 100:
-        p.error(f"--tracking-gain {a.tracking_gain}: expected 0 <= value <= 100 (1/s)")
-    if not 0 <= a.max_joint_acceleration <= 1000:
-        p.error(f"--max-joint-acceleration {a.max_joint_acceleration}: expected 0 <= value <= "
-                "1000 (rad/s^2)")
+    if why := _range_problem(a):
+        p.error(why)
     if a.json is not None and (why := dataset.writable(a.json)):
         p.error(f"--json {a.json}: {why}")
+    if why := family_refusal(a.families or [], a.robot):
+        p.error(f"--families: {why}")
     refusal = ann_refusal(a.robot, a.model)
     if refusal and (a.model is not None or a.refine is not None):
         p.error(f"--model, --refine: {refusal}")

@@ -42,7 +42,13 @@ from annvs_controller.ann import (
 )
 from annvs_learning import dataset, factors, ray_cluster
 from annvs_learning.nets import torch_mlp
-from annvs_scenarios.scenarios import FAMILIES, ROBOT_NAMES, CameraError, robot_named
+from annvs_scenarios.scenarios import (
+    FAMILIES,
+    ROBOT_NAMES,
+    CameraError,
+    family_refusal,
+    robot_named,
+)
 
 DAGGER_SEED_START = 2_000_000
 RUNS_SEED_START = 4_000_000  # the factored fit's extra servo runs (FactorConfig.extra_runs)
@@ -504,9 +510,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.true_camera and not (a.regenerate and FAMILIES[a.family].camera_error != CameraError()):
         p.error(f"--true-camera: only with --regenerate and a family whose camera differs from "
                 f"the nominal one (miscalibrated), not {a.family!r}")
-    if (n := robot_named(a.robot).n) != N_JOINTS and a.structure != "factored":
-        p.error(f"--robot {a.robot}: {n} joints; the {a.structure} network's inputs are laid "
-                f"out for {N_JOINTS} (the factored network takes any arm)")
+    if why := _robot_problem(a):
+        p.error(why)
     if a.ray_address is not None and not a.regenerate:
         p.error("--ray-address: only with --regenerate")
     try:
@@ -514,6 +519,16 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as err:  # an unreadable pattern file, say
         print(f"error: {err}", file=sys.stderr)
         return 1
+
+
+def _robot_problem(a: argparse.Namespace) -> str:
+    """The error line of ``--robot`` with ``--family`` and ``--structure`` ('' if none)."""
+    if why := family_refusal([a.family], a.robot):
+        return f"--family: {why}"
+    if (n := robot_named(a.robot).n) != N_JOINTS and a.structure != "factored":
+        return (f"--robot {a.robot}: {n} joints; the {a.structure} network's inputs are laid "
+                f"out for {N_JOINTS} (the factored network takes any arm)")
+    return ""
 
 
 def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:

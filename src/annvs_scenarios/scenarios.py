@@ -297,7 +297,8 @@ class CameraError:
 class Family:
     """A named slice of the distribution: its ``ScenarioSpace`` and episode conditions (shares
     of seeds with a moving target and with σ = 0.5 px pixel noise; ± focal-length error) in a
-    world whose camera may differ from the laws' (``camera_error``)."""
+    world whose camera may differ from the laws' (``camera_error``), for the arms ``robots``
+    (``ROBOT_NAMES``; empty: any)."""
 
     space: ScenarioSpace = ScenarioSpace()
     moving: float = 0.0
@@ -305,6 +306,7 @@ class Family:
     focal: float = 0.0
     focal_extremes: bool = False
     camera_error: CameraError = CameraError()
+    robots: tuple[str, ...] = ()
 
 
 WORKSPACE = ScenarioSpace(target_shift=(0.15, 0.2, 0.2), target_yaw=np.radians(30),
@@ -328,7 +330,7 @@ FAMILIES: dict[str, Family] = {
     "miscalibrated": Family(WORKSPACE, moving=0.3, noisy=0.25,
                             camera_error=CameraError(0.9, (20.0, 20.0), 3.0)),
     "wrist singularity": Family(ScenarioSpace(target_pitch=(np.radians(-35), np.radians(-5)),
-                                              path_q5=0.1)),
+                                              path_q5=0.1), robots=("puma560",)),
     "joint limit": Family(replace(WORKSPACE, wide=0.0, near_limit=0.35)),
 }
 """``annvs-bench`` rows: one thing varied at a time, then all of them (the training mix), and
@@ -338,13 +340,28 @@ the target turned about world y by -35° to -5° (at about -20° the goal's wris
 so that |q5*| is up to about 0.6 rad, and only starts (the default envelope) whose straight joint
 path to q* comes within 0.1 rad of q5 = 0, in practice crossing it (q5 changes sign): the
 servo's way passes near the PUMA's wrist singularity, while start and goal are feasible as
-every sample (cond(J) < 40, so neither sits on it). "joint limit" (any arm): the workspace's
+every sample (cond(J) < 40, so neither sits on it); the PUMA's only (``Family.robots``: the
+UR5's draws find no such start in 10,000 tries). "joint limit" (any arm): the workspace's
 goals (target moved and turned, desired pose nearer, farther, off-axis, rolled) whose q* has a
 joint between 0.1 and 0.35 rad inside one of its limits, the default envelope's starts, a still
 target: the servo ends near a limit, where the joint margin (``JointLimits``) and a redundant
 arm's secondary task act. Measured on 200 seeds, the joint nearest its limit: the UR5's wrist 3
 (±2π) in 148, the Panda's joint 5 in 84 and its elbow (joint 4, -3.07..-0.07) in 38, the PUMA's
 wrist joints 4 to 6 in 170."""
+
+
+def family_refusal(families: list[str], robot: str) -> str:
+    """Why the first of ``families`` without scenarios for the arm ``robot`` has none
+    (``Family.robots``); '' if they all have."""
+    for family in families:
+        if (arms := FAMILIES[family].robots) and robot not in arms:
+            return f"{family!r} is a family of {', '.join(arms)} only, not {robot}"
+    return ""
+
+
+def families_for(robot: str) -> list[str]:
+    """The names of ``FAMILIES`` with scenarios for the arm ``robot``, in order."""
+    return [f for f in FAMILIES if not family_refusal([f], robot)]
 
 
 def _rotation(rng: np.random.Generator, roll: float, tilt: float) -> np.ndarray:
