@@ -3,9 +3,10 @@
 Observations are the visual samples of one Jacobian-law run of the default scenario; each law
 steps through all of them, repeated, timed one call at a time with ``time.perf_counter_ns``.
 The Jacobian law also on the UR5 (6 joints), the Panda and the xArm7 (7) from their URDFs,
-each on its own default scenario's samples. Also timed: the same network evaluated by one-sample
-torch eager (what the compiled and numpy
-paths avoid) and by numpy alone (``MLP.__call__``).
+each on its own default scenario's samples, and each arm's shipped network
+(``ann.shipped_model``) on them where it has one. Also timed: the same network evaluated by
+one-sample torch eager (what the compiled and numpy paths avoid) and by numpy alone
+(``MLP.__call__``).
 
     .venv/bin/python bench/control_step.py [--model models/ann.safetensors] [--repeat 20]
 """
@@ -28,6 +29,7 @@ from annvs_controller.ann import (
     augmented_error,
     jacobe_features,
     pattern_input,
+    shipped_model,
 )
 from annvs_controller.laws import JacobianLaw, LawStep, Observation
 from annvs_learning.nets import torch_mlp
@@ -129,6 +131,10 @@ def main() -> None:
         run_episode(scenario, arm_rec, sim=Simulator(arm, q0=scenario.q0))
         rows[f"Jacobian law, compiled, {name} ({arm.n} joints, URDF)"] = \
             time_calls(law.step, arm_rec.obs, a.repeat)
+        if shipped_model(name).is_file():  # the arm's network, alone
+            arm_ann = ANNLaw.load(shipped_model(name), arm, camera, fallback=law)
+            rows[f"ANN law, compiled, {name} ({arm.n} joints, its network)"] = \
+                time_calls(arm_ann.step, arm_rec.obs, a.repeat)
     xs = [pattern_input(o.uv, o.uv_star, o.q, o.dq_prev) for o in rec.obs]
     rows["network only, torch eager, one sample (reference)"] = time_torch(ann, xs, a.repeat)
     rows["network only, numpy (`MLP.__call__`)"] = time_calls(ann.mlp, xs, a.repeat)
