@@ -138,7 +138,8 @@ def test_the_published_urdf_reads_back_as_the_same_arm_with_its_camera(name):
 
 
 @pytest.mark.parametrize(("name", "law"), [("ur5", "jacobian"), ("panda", "epipolar"),
-                                           ("xarm7", "jacobian"), ("ur5", "ann")])
+                                           ("xarm7", "jacobian"), ("ur5", "ann"),
+                                           ("panda", "ann")])
 def test_the_laws_servo_any_arm_on_its_default_scenario(law, name, camera):
     """The default scenario with the target in the arm's workspace (``TARGET_PLACEMENTS``): the
     same desired pose and start offset as the PUMA's; the servo core and the laws on the arm's

@@ -24,9 +24,9 @@ from annvs_vision.camera import CentralCamera
 def warm() -> float:
     """Servo 0.2 s of the default scenario with the Jacobian law and the shipped ANN (alone, the
     node's default, and with corrections against the forward model), and the Panda's (7
-    joints) with the Jacobian law, and drive the simulator at full speed (its torque
-    saturation); the wall time it took (s)."""
-    from annvs_controller.ann import MLP, SHIPPED_MODEL
+    joints) with the Jacobian law and its network, and drive the simulator at full speed (its
+    torque saturation); the wall time it took (s)."""
+    from annvs_controller.ann import MLP, SHIPPED_MODEL, shipped_model
 
     start = time.perf_counter()
     robot, camera = Puma560(), CentralCamera()
@@ -37,8 +37,10 @@ def warm() -> float:
                     max_time=0.2, params=params, until_converged=False)
     panda = Arm.named("panda")  # a redundant arm: the 6 x 7 kernels
     scenario = default_scenario(panda)
-    run_episode(scenario, make_law(ServoParams(), panda, camera), max_time=0.2,
-                sim=Simulator(panda, q0=scenario.q0), until_converged=False)
+    for params in (ServoParams(), ServoParams(law="ann")):
+        law = make_law(params, panda, camera, MLP.load(shipped_model("panda")))
+        run_episode(scenario, law, max_time=0.2, params=params,
+                    sim=Simulator(panda, q0=scenario.q0), until_converged=False)
     sim = Simulator(robot)
     sim.command(robot.qd_max)
     sim.step(20)
