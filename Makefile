@@ -35,7 +35,8 @@ test: $(STAMP)
 	$(PY) -m ruff check src tests bench launch run_all.py
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
-# The arm of `make model` and `make model-check`: puma560 (models/), or ur5 (models/ur5/).
+# The arm of `make model` and `make model-check`: puma560 (models/), or another of
+# scenarios.ROBOT_NAMES (models/ROBOT/: ur5 and panda are shipped).
 ROBOT ?= puma560
 MODEL_DIR = models/$(if $(filter puma560,$(ROBOT)),,$(ROBOT)/)
 
