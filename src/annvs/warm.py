@@ -37,8 +37,9 @@ def warm() -> float:
                     max_time=0.2, params=params, until_converged=False)
     panda = Arm.named("panda")  # a redundant arm: the 6 x 7 kernels
     scenario = default_scenario(panda)
+    panda_mlp = MLP.load(shipped_model("panda"))
     for params in (ServoParams(), ServoParams(law="ann")):
-        law = make_law(params, panda, camera, MLP.load(shipped_model("panda")))
+        law = make_law(params, panda, camera, panda_mlp)
         run_episode(scenario, law, max_time=0.2, params=params,
                     sim=Simulator(panda, q0=scenario.q0), until_converged=False)
     sim = Simulator(robot)
