@@ -1,107 +1,193 @@
-"""Rendering the target and detecting its points back (annvs_vision.render), without ROS."""
+"""The target's image (annvs_vision.render), its lens (lens) and its detection (detection),
+without ROS."""
 
+import cv2
 import numpy as np
 import pytest
 
 from annvs_msgs_py.poses import pose_from_xyz_rpy
-from annvs_vision import render
+from annvs_scenarios.scenarios import WORKSPACE, sample_scenario
+from annvs_sim.puma560 import Puma560
+from annvs_vision import lens, render
+from annvs_vision.camera import CentralCamera
+from annvs_vision.detection import DotDetector, symmetries
 from annvs_vision.scene import Scene
+from annvs_vision.target import box_points
+
+K = CentralCamera().K
+SIZE = (1000, 1000)
+BARREL = lens.lens("plumb_bob", [-0.25, 0.08, 0.001, -0.001, 0.0])
+RATIONAL = lens.lens("rational_polynomial", [0.2, -0.1, 0.001, 0.001, 0.01, 0.5, -0.05, 0.02])
+LENSES = {"none": render.NO_LENS, "plumb_bob": BARREL, "rational_polynomial": RATIONAL}
 
 
-def _separation(uv):
-    d = np.linalg.norm(uv[:, :, None] - uv[:, None, :], axis=0)
-    return np.min(d + np.eye(uv.shape[1]) * 1e9)
+def _ideal(T: np.ndarray, P: np.ndarray) -> np.ndarray:
+    Pc = T[:3, :3] @ P + T[:3, 3:]
+    return (K @ Pc)[:2] / Pc[2]
 
 
-def _poses(n: int, seed: int = 0):
-    """Camera poses around the default desired one that see all 8 dots apart (> 25 px) and
-    30 px inside the image."""
-    rng = np.random.default_rng(seed)
-    base = pose_from_xyz_rpy([0.0, 0.0, -0.5, 0.0, 0.0, 0.0])
-    scene = Scene()
-    while n:
-        T = base @ pose_from_xyz_rpy(np.r_[rng.uniform(-0.1, 0.1, 2), rng.uniform(-0.15, 0.4),
-                                          rng.uniform(-0.25, 0.25, 3)])
-        f = scene.project(T, 0.0)
-        if np.all((f.uv > 30) & (f.uv < 970)) and _separation(f.uv) > 25:
-            n -= 1
-            yield T
+def _detector(P: np.ndarray, desired_in_target: np.ndarray, D: lens.Lens) -> DotDetector:
+    return DotDetector(P, 0.005, K, D, SIZE, _ideal(np.linalg.inv(desired_in_target), P))
 
 
-def test_render_is_a_mono8_image_with_one_dot_per_visible_point():
-    uv = np.array([[100.3, 500.0, 2000.0], [200.7, 400.2, 10.0]])
-    img = render.render(uv, np.array([True, True, False]), (640, 480), 5.0)
-    assert img.shape == (480, 640) and img.dtype == np.uint8
-    assert img[201, 100] == 255 and img[400, 500] == 255 and img[10, 630] == 0
-    assert np.count_nonzero(img) < 2 * np.pi * 7**2  # two dots of radius 5, AA rims
-    assert render.blobs(img).shape == (2, 2)
+def _workspace_views(n: int):
+    """(target in camera, scenario) at the start, half way (in joints) and the goal of the
+    workspace family's first ``n`` scenarios."""
+    robot = Puma560()
+    for seed in range(n):
+        sc = sample_scenario(seed, WORKSPACE, robot)
+        for q in (sc.q0, 0.5 * (sc.q0 + sc.q_star), sc.q_star):
+            yield np.linalg.inv(robot.fkine(q, "camera_optical")) @ sc.target_pose, sc
+
+
+@pytest.mark.parametrize("model", ["plumb_bob", "rational_polynomial"])
+def test_undistortion_inverts_the_lens_to_the_corners(model):
+    u, v = np.meshgrid(np.linspace(0, 999, 11), np.linspace(0, 999, 11))
+    uv = np.vstack([u.ravel(), v.ravel()])
+    D = LENSES[model]
+    image = lens.distort(uv, K, D)
+    assert np.max(np.abs(image - uv)) > 50  # a strong lens: tens of pixels at the corners
+    np.testing.assert_allclose(lens.undistort(image, K, D), uv, atol=1e-6)
+
+
+def test_a_lens_names_its_model_and_coefficients():
+    with pytest.raises(ValueError, match="fisheye"):
+        lens.lens("fisheye", [0.1] * 4)
+    with pytest.raises(ValueError, match="takes 8 coefficients, got 5"):
+        lens.lens("rational_polynomial", [0.1] * 5)
+    with pytest.raises(ValueError, match="finite"):
+        lens.lens("plumb_bob", [0.1, np.nan, 0, 0, 0])
+    assert not lens.lens("plumb_bob", [0.0] * 5).distorted
+
+
+def test_a_tilted_disc_is_an_ellipse_whose_centroid_is_not_its_centre():
+    P = np.zeros((3, 1))
+    T = pose_from_xyz_rpy([0.15, 0.1, 0.3, 0.9, 0.3, 0.0])  # the disc ~55° to its ray
+    img = render.render(K, SIZE, T, P, 0.01)
+    found = render.blobs(img)
+    centre = _ideal(T, P)
+    bias = render.centroid_bias(K, render.NO_LENS, T, P, 0.01)
+    assert np.linalg.norm(bias) > 0.1  # the perspective's bias, well above the goal
+    np.testing.assert_allclose(found, centre + bias, atol=0.02)  # the render's coverage
+    m = cv2.moments(img)
+    assert m["mu20"] != pytest.approx(m["mu02"], rel=0.05)  # not a circle
+
+
+@pytest.mark.parametrize("name", list(LENSES))
+def test_dots_are_detected_within_the_goal_over_the_workspace_family(name):
+    """Issue 38's goal: median <= 0.05 px, p99 <= 0.2 px from each disc centre's true
+    projection, noise-free, at the start, half way and the goal of 20 workspace scenarios."""
+    D = LENSES[name]
+    errors, merged = [], 0
+    for T, sc in _workspace_views(20):
+        det = _detector(sc.points, sc.desired_pose, D)
+        d = det.detect(render.render(K, SIZE, T, sc.points, 0.005, D))
+        assert d.visible.all(), d.reason
+        errors.append(np.linalg.norm(d.uv - _ideal(T, sc.points), axis=0))
+        np.testing.assert_allclose(d.depth, (T[:3, :3] @ sc.points + T[:3, 3:])[2], atol=1e-4)
+        merged += d.merged.sum()
+    e = np.concatenate(errors)
+    assert np.median(e) <= 0.05 and np.percentile(e, 99) <= 0.2, (np.median(e),
+                                                                  np.percentile(e, 99))
+    assert merged > 0  # the family has near and far corners in line: their dots merge
+
+
+def test_the_box_has_eight_symmetries_and_the_labelling_nearest_desired_is_taken():
+    P = box_points()
+    assert len(symmetries(P)) == 8
+    assert len(symmetries(box_points((0.2, 0.3, 0.1)))) == 4
+    desired = pose_from_xyz_rpy([0.0, 0.0, -0.5, 0.0, 0.0, 0.0])
+    for roll in (-40.0, 0.0, 40.0):  # each turn of the box's 90° gives the same image
+        T = np.linalg.inv(desired @ pose_from_xyz_rpy([0.02, 0.0, 0.05, 0.1, 0.0,
+                                                       np.radians(roll)]))
+        d = _detector(P, desired, render.NO_LENS).detect(render.render(K, SIZE, T, P, 0.005))
+        np.testing.assert_allclose(d.uv, _ideal(T, P), atol=0.05)
+
+
+def test_tracking_follows_the_target_and_searches_a_region_of_it():
+    P = box_points()
+    desired = pose_from_xyz_rpy([0.0, 0.0, -0.5, 0.0, 0.0, 0.0])
+    det = _detector(P, desired, BARREL)
+    for k in range(10):
+        T = np.linalg.inv(desired @ pose_from_xyz_rpy([0.005 * k, 0.0, 0.0, 0.0, 0.0,
+                                                       0.03 * k]))
+        d = det.detect(render.render(K, SIZE, T, P, 0.005, BARREL))
+        assert d.visible.all()
+        np.testing.assert_allclose(d.uv, _ideal(T, P), atol=0.05)
+        assert det.roi is not None and det.roi != (0, 0, *SIZE)
+
+
+def test_a_lost_or_partly_seen_target_has_its_dots_not_visible_and_a_reason():
+    P = box_points()
+    desired = pose_from_xyz_rpy([0.0, 0.0, -0.5, 0.0, 0.0, 0.0])
+    det = _detector(P, desired, render.NO_LENS)
+    T = np.linalg.inv(desired)
+    img = render.render(K, SIZE, T, P, 0.005)
+    assert det.detect(img).visible.all()
+    covered = img.copy()
+    covered[:, 500:] = 0  # a hand over the right half while tracking: its dots vanish
+    d = det.detect(covered)
+    lost = np.flatnonzero(~d.visible)
+    assert 0 < lost.size < 8 and f"dots {lost.tolist()} not seen" in d.reason
+    np.testing.assert_allclose(d.uv[:, d.visible], _ideal(T, P)[:, d.visible], atol=0.05)
+    d = det.detect(np.zeros_like(img))
+    assert not d.visible.any() and d.pose is None and "target not found: 0 dots" in d.reason
+    assert det.roi is None and det.last is None  # found again in the whole image
+    d = det.detect(covered)  # half a target is not acquired
+    assert not d.visible.any() and "target not found: 4 dots seen of 8" in d.reason
+    d = det.detect(img)  # seen again
+    assert d.visible.all() and d.reason == ""
+
+
+def test_a_detector_refuses_an_image_of_another_size_or_type():
+    det = _detector(box_points(), pose_from_xyz_rpy([0, 0, -0.5, 0, 0, 0]), render.NO_LENS)
+    with pytest.raises(ValueError, match="expected mono8 1000x1000"):
+        det.detect(np.zeros((480, 640), np.uint8))
+    with pytest.raises(ValueError, match="expected mono8"):
+        det.detect(np.zeros((1000, 1000), np.uint16))
 
 
 @pytest.mark.parametrize("draw_edges", [False, True])
-def test_detected_points_match_the_projection_below_a_tenth_of_a_pixel(draw_edges):
-    scene = Scene(draw_edges=draw_edges)
-    errors = []
-    for T in _poses(40):
-        f = scene.project(T, 0.0)
-        assert f.visible.all()
-        uv, found = render.detect(scene.render(T, 0.0), f.uv)
-        assert found.all()
-        errors.append(uv - f.uv)
-    rms = np.sqrt(np.mean(np.square(errors)))
-    assert rms < 0.1, f"RMS {rms:.3f} px"
-
-
-def test_correspondence_follows_target_order_from_a_rough_prediction():
-    scene = Scene()
-    rng = np.random.default_rng(5)
-    T = next(_poses(1, seed=3))
-    f = scene.project(T, 0.0)
-    img = scene.render(T, 0.0)
-    prediction = f.uv + rng.normal(0.0, 4.0, f.uv.shape)  # a tracker's guess, 4 px off
-    uv, found = render.detect(img, prediction)
-    assert found.all()
-    np.testing.assert_allclose(uv, f.uv, atol=0.3)
-    shuffled, _ = render.detect(img, prediction[:, ::-1])
-    np.testing.assert_allclose(shuffled, f.uv[:, ::-1], atol=0.3)
-
-
-def test_points_out_of_view_or_beyond_the_gate_are_not_found():
-    scene = Scene()
-    T = pose_from_xyz_rpy([0.2, 0.0, -0.5, 0.0, 0.0, 0.0])  # the box's -x half leaves the image
-    f = scene.project(T, 0.0)
-    assert 0 < f.visible.sum() < 8
-    uv, found = render.detect(scene.render(T, 0.0), f.uv)
-    assert np.array_equal(found, f.visible)
-    assert np.isnan(uv[:, ~found]).all()
-    far = f.uv + np.array([[30.0], [0.0]])
-    _, found = render.detect(scene.render(T, 0.0), far, gate=20.0)
-    assert not found.any()
-
-
-def test_detected_feature_source_agrees_with_projected():
-    projected, detected = Scene(), Scene(feature_source="detected")
-    for T in _poses(10, seed=9):
+def test_detected_feature_source_agrees_with_projected(draw_edges):
+    projected, detected = Scene(), Scene(feature_source="detected", draw_edges=draw_edges,
+                                         lens=BARREL, blur=0.7)
+    T0 = projected.desired_camera_pose(0.0)
+    for k in range(10):
+        T = T0 @ pose_from_xyz_rpy([0.004 * k, -0.003 * k, -0.01 * k, 0.01 * k, 0.0, 0.02 * k])
         p, d = projected.observe(T, 0.0), detected.observe(T, 0.0)
         assert np.array_equal(d.visible, p.visible)
-        assert np.max(np.abs(d.uv - p.uv)) < 0.3
-        np.testing.assert_array_equal(d.depth, p.depth)
+        assert np.max(np.abs(d.uv - p.uv)) < 0.1
+        np.testing.assert_allclose(d.depth, p.depth, atol=1e-3)  # by PnP
 
 
-def test_merged_dots_give_at_most_one_point():
-    uv = np.array([[300.0, 304.0, 600.0], [300.0, 301.0, 600.0]])  # two dots overlap
-    img = render.render(uv, np.ones(3, bool), (1000, 1000), 6.0)
-    out, found = render.detect(img, uv)
-    assert found.tolist().count(True) == 2 and found[2]
-    assert np.sum(found[:2]) == 1
+def test_an_occluded_target_is_not_visible_and_its_image_is_empty():
+    scene = Scene(feature_source="detected", occlusion=(1.0, 2.0))
+    T = scene.desired_camera_pose(0.0)
+    assert scene.observe(T, 0.5).visible.all()
+    assert not scene.observe(T, 1.5).visible.any() and not scene.render(T, 1.5).any()
+    assert scene.observe(T, 2.0).visible.all()
+    assert not Scene(occlusion=(1.0, 2.0)).observe(T, 1.5).visible.any()  # projected too
+
+
+def test_blur_and_noise_degrade_the_image():
+    img = render.render(K, SIZE, np.linalg.inv(pose_from_xyz_rpy([0, 0, -0.5, 0, 0, 0])),
+                        box_points(), 0.005)
+    blurred = render.degrade(img.copy(), blur=1.5)
+    assert np.count_nonzero(blurred) > 1.3 * np.count_nonzero(img)  # wider, softer rims
+    noisy = render.degrade(img.copy(), noise=5.0, rng=np.random.default_rng(0))
+    assert 1.5 < noisy[:100, :100].mean() < 2.5  # σ = 5 clipped at black: 5·0.399
 
 
 def test_dots_cut_by_the_image_border_are_not_detected():
-    uv = np.array([[3.0, 500.0, 997.0], [500.0, 500.0, 996.5]])
-    img = render.render(uv, np.ones(3, bool), (1000, 1000), 6.0)
-    _, found = render.detect(img, uv)
-    assert found.tolist() == [False, True, False]
+    P = np.array([[-0.1, 0.0, 0.1], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    T = pose_from_xyz_rpy([0.0, 0.0, 0.16, 0.0, 0.0, 0.0])  # the outer discs on the border
+    found = render.blobs(render.render(K, SIZE, T, P, 0.005))
+    assert found.shape[1] == 1 and abs(found[0, 0] - 500.0) < 0.05
 
 
-def test_dots_shrink_with_depth():
-    r = render.dot_radius_px(np.array([0.25, 0.5, 5.0, -1.0]), 800.0, 0.005)
-    np.testing.assert_allclose(r, [16.0, 8.0, 3.0, 3.0])
+def test_match_pairs_the_nearest_unique_detections():
+    found = np.array([[10.0, 50.0, 90.0], [0.0, 0.0, 0.0]])
+    reference = np.array([[49.0, 11.0, 200.0, np.nan], [0.0, 0.0, 0.0, 0.0]])
+    assert render.match_index(found, reference, 5.0).tolist() == [1, 0, -1, -1]
+    uv, matched = render.match(found, reference, 5.0)
+    assert matched.tolist() == [True, True, False, False] and uv[0, 0] == 50.0

@@ -1,11 +1,18 @@
-"""Render the target into a mono8 image and detect its 8 points back (sub-pixel).
+"""What a camera sees of the target: printed discs in true perspective, and their blobs back.
 
-Rendering: OpenCV anti-aliased filled circles at 1/16 pixel resolution (``shift=4``), one per
-visible point, white (255) on black; optional box edges in grey (``EDGE_LEVEL``), below the
-detection threshold so they never join or bias the dots. Detection: threshold, outer
-contours, intensity-weighted centroid of each blob (image moments); correspondence to target
-order by nearest unique match to reference positions (a tracker's prediction, e.g. the
-projection or the previous detection), within a gate.
+The target's dots are discs of radius ``radius`` (m) centred on its points, printed in the
+planes of the box's ±z faces (normal: the target's z axis). In an image a disc is an ellipse
+(a curve, through a distorting lens) whose centroid is not the image of the disc's centre:
+``centroid_bias`` is that difference, which the detector takes off (``annvs_vision.detection``).
+
+Rendering (``render``): each disc's outline (``N_OUTLINE`` points) is projected through the
+camera and its lens (``lens.distort``, ``cv2.projectPoints``) and filled on a grid
+``SUPERSAMPLE`` times finer than the pixels, which is then averaged down: a pixel's level is
+the share of it the disc covers (to 1/64 and 1/255), white (255) on black. Optional box edges
+in grey (``EDGE_LEVEL``, straight lines between the points' images: cosmetic), below the
+detection threshold, Gaussian blur and pixel noise. Detection (``blobs``): threshold, outer
+contours, intensity-weighted centroid of each blob (image moments), in a region of interest;
+``match`` puts detections in target order by the nearest unique reference.
 """
 
 from __future__ import annotations
@@ -13,105 +20,181 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-SHIFT = 4
+from annvs_vision.lens import Lens, distort
+
+N_OUTLINE = 128  # the inscribed polygon of a disc 20 px across is 0.006 px inside its circle
+SUPERSAMPLE = 8
 EDGE_LEVEL = 60
 THRESHOLD = 100
 BOX_EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4),
              (0, 4), (1, 5), (2, 6), (3, 7))
 """Edges of ``target.box_points`` (vertex index pairs)."""
+NO_LENS = Lens()
 
 
-def dot_radius_px(
-    depth: np.ndarray, fpx: float, dot_radius: float, min_px: float = 3.0
+def disc_outlines(points: np.ndarray, radius: float, n: int = N_OUTLINE) -> np.ndarray:
+    """(N, 3, n) outlines of the discs of ``radius`` (m) centred on ``points`` (3xN, target
+    frame, m), in the target's xy planes, counter-clockwise about +z."""
+    phi = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    ring = radius * np.array([np.cos(phi), np.sin(phi), np.zeros(n)])
+    return np.asarray(points, dtype=float).T[:, :, None] + ring[None]
+
+
+def image_outlines(
+    K: np.ndarray, D: Lens, T: np.ndarray, outlines: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """((N, 2, n) image pixels, (N,) in front) of ``outlines`` ((N, 3, n), target frame) seen
+    from a camera with intrinsics K and lens D, the target at pose T (4x4) in the camera frame.
+    A disc is in front when all its outline is (its pixels are NaN otherwise)."""
+    N, _, n = outlines.shape
+    Pc = np.einsum("ij,kjn->kin", T[:3, :3], outlines) + T[:3, 3][None, :, None]
+    front = np.all(Pc[:, 2] > 1e-6, axis=1)
+    uv = np.full((N, 2, n), np.nan)
+    if front.any():
+        P = Pc[front].transpose(1, 0, 2).reshape(3, -1)
+        ideal = (K @ P)[:2] / P[2]
+        uv[front] = distort(ideal, K, D).reshape(2, -1, n).transpose(1, 0, 2)
+    return uv, front
+
+
+def outline_centroids(uv: np.ndarray) -> np.ndarray:
+    """2xN area centroids of closed polygons ((N, 2, n) vertices; the shoelace formula)."""
+    x, y = uv[:, 0], uv[:, 1]
+    xn, yn = np.roll(x, -1, axis=1), np.roll(y, -1, axis=1)
+    cross = x * yn - xn * y
+    area6 = 3.0 * cross.sum(axis=1)
+    return np.array([((x + xn) * cross).sum(axis=1), ((y + yn) * cross).sum(axis=1)]) / area6
+
+
+def centroid_bias(
+    K: np.ndarray, D: Lens, T: np.ndarray, points: np.ndarray, radius: float
 ) -> np.ndarray:
-    """Image radius (px) of a dot of radius ``dot_radius`` (m) at ``depth`` (m), at least
-    ``min_px``, focal length ``fpx`` in pixels."""
+    """2xN image pixels: the centroid of each disc's image minus the image of its centre, the
+    target at pose T (4x4) in the camera frame (NaN for a disc not in front). A disc of 5 mm at
+    0.5 m, tilted 30°, is 0.03 px; the lens adds its curvature across the disc."""
+    uv, front = image_outlines(K, D, T, disc_outlines(points, radius))
+    Pc = T[:3, :3] @ points + T[:3, 3:]
     with np.errstate(divide="ignore", invalid="ignore"):
-        r = fpx * dot_radius / np.asarray(depth, dtype=float)
-    return np.where(np.isfinite(r) & (r > min_px), r, min_px)
+        centre = distort((K @ Pc)[:2] / Pc[2], K, D)
+    return np.where(front, outline_centroids(uv) - centre, np.nan)
 
 
 def render(
-    uv: np.ndarray,
-    visible: np.ndarray,
+    K: np.ndarray,
     imagesize: tuple[int, int],
-    radius: np.ndarray | float = 6.0,
+    T: np.ndarray,
+    points: np.ndarray,
+    radius: float,
+    D: Lens = NO_LENS,
     edges: tuple[tuple[int, int], ...] | None = None,
     out: np.ndarray | None = None,
 ) -> np.ndarray:
-    """mono8 image (height x width) of dots of ``radius`` px (scalar or one per point) at the
-    visible points of ``uv`` (2xN px); ``edges`` (index pairs) are drawn between points in front
-    of the camera (uv finite). ``out``: an image buffer to reuse (cleared first)."""
+    """mono8 image (height x width) of the discs of ``radius`` (m) on ``points`` (3xN, target
+    frame), the target at pose T (4x4) in the frame of a camera with intrinsics K, lens D.
+    ``edges`` (index pairs) are drawn between points in front of the camera. ``out``: an image
+    buffer to reuse (cleared first)."""
     w, h = imagesize
-    if out is None:
-        img = np.zeros((h, w), np.uint8)
-    else:
-        img = out
-        img.fill(0)
-    scale = 1 << SHIFT
-    uv = np.asarray(uv, dtype=float)
-    r = np.broadcast_to(np.asarray(radius, dtype=float), uv.shape[1:])
-    finite = np.all(np.isfinite(uv), axis=0) & np.all(np.abs(uv) < 1e5, axis=0)
-    fixed = np.zeros(uv.shape, np.int64)
-    fixed[:, finite] = np.rint(uv[:, finite] * scale)
-    for i, j in edges or ():
-        if finite[i] and finite[j]:
-            cv2.line(img, tuple(fixed[:, i].tolist()), tuple(fixed[:, j].tolist()), EDGE_LEVEL,
-                     1, cv2.LINE_AA, SHIFT)
-    for i in np.flatnonzero(np.asarray(visible) & finite):
-        cv2.circle(img, tuple(fixed[:, i].tolist()), int(round(r[i] * scale)), 255, -1,
-                   cv2.LINE_AA, SHIFT)
+    img = np.zeros((h, w), np.uint8) if out is None else out
+    img.fill(0)
+    if edges:
+        uv, front = image_outlines(K, D, T, np.asarray(points, dtype=float).T[:, :, None])
+        fixed = np.rint(np.nan_to_num(uv[:, :, 0]) * 16).astype(np.int64)
+        for i, j in edges:
+            if front[i] and front[j] and np.all(np.abs(uv[[i, j], :, 0]) < 1e5):
+                cv2.line(img, tuple(fixed[i].tolist()), tuple(fixed[j].tolist()), EDGE_LEVEL,
+                         1, cv2.LINE_AA, 4)
+    outlines, front = image_outlines(K, D, T, disc_outlines(points, radius))
+    S = SUPERSAMPLE
+    for poly in outlines[front]:
+        x0, y0 = np.floor(poly.min(axis=1)).astype(int) - 1
+        x1, y1 = np.ceil(poly.max(axis=1)).astype(int) + 2
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        fine = np.zeros(((y1 - y0) * S, (x1 - x0) * S), np.uint8)
+        # a pixel k spans [k - 1/2, k + 1/2); the fine grid's centres are (i + 1/2)/S of it
+        vertices = ((poly - np.array([[x0], [y0]]) + 0.5) * S - 0.5) * 16
+        cv2.fillPoly(fine, [np.rint(vertices.T).astype(np.int32).reshape(-1, 1, 2)], 255,
+                     cv2.LINE_8, 4)
+        level = fine.reshape(y1 - y0, S, x1 - x0, S).mean(axis=(1, 3))
+        patch = img[y0:y1, x0:x1]
+        np.maximum(patch, np.rint(level).astype(np.uint8), out=patch)
     return img
 
 
-def blobs(image: np.ndarray, min_pixels: int = 4, mask: np.ndarray | None = None) -> np.ndarray:
+def degrade(
+    image: np.ndarray, blur: float = 0.0, noise: float = 0.0,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
+    """``image`` (mono8) with a Gaussian blur of ``blur`` px (σ) and Gaussian pixel noise of
+    ``noise`` grey levels (σ), in place."""
+    if blur > 0:
+        cv2.GaussianBlur(image, (0, 0), blur, dst=image)
+    if noise > 0:
+        rng = rng or np.random.default_rng()
+        noisy = image + rng.standard_normal(image.shape, dtype=np.float32) * noise
+        np.clip(noisy, 0, 255, out=noisy)
+        image[:] = np.rint(noisy)
+    return image
+
+
+def blobs(
+    image: np.ndarray, min_pixels: int = 4, mask: np.ndarray | None = None,
+    background: float = 0.0, margin: int = 1,
+    roi: tuple[int, int, int, int] | None = None,
+) -> np.ndarray:
     """Sub-pixel centres (2xM px) of the bright blobs of a mono8 image: pixels above
     ``THRESHOLD`` form blobs (outer contours); each centre is the centroid of the blob's
-    bounding box grown by one pixel, weighted by intensity above ``EDGE_LEVEL`` (image
-    moments). Blobs whose bounding box has fewer than ``min_pixels`` pixels, or that touch the
-    image border (cut dots, biased centres), are ignored. ``mask``: a buffer of the image's size
-    to reuse (a fresh 1 MB allocation per frame costs more than the detection itself)."""
-    _, mask = cv2.threshold(image, THRESHOLD, 255, cv2.THRESH_BINARY, dst=mask)
+    bounding box grown by ``margin`` pixels (a blurred dot's tails), weighted by intensity
+    above ``background`` (image moments). Blobs whose bounding box has fewer than
+    ``min_pixels`` pixels, or that touch the image border or the edge of ``roi`` (x0, y0, x1,
+    y1: the part of the image searched; cut dots, biased centres), are ignored. ``mask``: a
+    buffer of the image's size to reuse (a fresh 1 MB allocation per frame costs more than the
+    detection itself)."""
+    x0, y0, x1, y1 = roi or (0, 0, image.shape[1], image.shape[0])
+    view = image[y0:y1, x0:x1]
+    mask = None if mask is None else mask[y0:y1, x0:x1]
+    _, mask = cv2.threshold(view, THRESHOLD, 255, cv2.THRESH_BINARY, dst=mask)
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    h, w = image.shape
+    h, w = view.shape
     out = []
     for c in contours:
         x, y, bw, bh = cv2.boundingRect(c)
         if bw * bh < min_pixels or x == 0 or y == 0 or x + bw == w or y + bh == h:
             continue
-        x0, y0 = max(x - 1, 0), max(y - 1, 0)
-        roi = cv2.subtract(image[y0:min(y + bh + 1, h), x0:min(x + bw + 1, w)], EDGE_LEVEL)
-        m = cv2.moments(roi)
+        xa, ya = max(x - margin, 0), max(y - margin, 0)
+        patch = view[ya:min(y + bh + margin, h), xa:min(x + bw + margin, w)]
+        m = cv2.moments(cv2.subtract(patch, background) if background > 0 else patch)
         if m["m00"] > 0:
-            out.append((x0 + m["m10"] / m["m00"], y0 + m["m01"] / m["m00"]))
+            out.append((x0 + xa + m["m10"] / m["m00"], y0 + ya + m["m01"] / m["m00"]))
     return np.array(out, dtype=float).T.reshape(2, -1)
 
 
-def match(found: np.ndarray, reference: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
-    """Assign detected centres (2xM) to reference points (2xN) in target order: repeatedly pair
-    the closest unassigned (reference, detection), up to ``gate`` px. Returns (uv 2xN, matched N
-    bool); uv is NaN where unmatched. References that are NaN match nothing."""
-    n = reference.shape[1]
-    uv = np.full((2, n), np.nan)
-    matched = np.zeros(n, bool)
-    if found.shape[1] == 0 or n == 0:
-        return uv, matched
+def match_index(found: np.ndarray, reference: np.ndarray, gate: float) -> np.ndarray:
+    """The detection (column of ``found``, 2xM) of each reference point (2xN), -1 for none:
+    repeatedly pair the closest unassigned (reference, detection), up to ``gate`` px.
+    References that are NaN match nothing."""
+    n, m = reference.shape[1], found.shape[1]
+    index = np.full(n, -1)
+    if m == 0 or n == 0:
+        return index
     d = np.linalg.norm(reference[:, :, None] - found[:, None, :], axis=0)
     d[~np.isfinite(d)] = np.inf
-    used = np.zeros(found.shape[1], bool)
+    used = np.zeros(m, bool)
     for k in np.argsort(d, axis=None):
-        i, j = divmod(int(k), found.shape[1])
+        i, j = divmod(int(k), m)
         if d[i, j] > gate:
             break
-        if not (matched[i] or used[j]):
-            uv[:, i] = found[:, j]
-            matched[i] = used[j] = True
+        if index[i] < 0 and not used[j]:
+            index[i], used[j] = j, True
+    return index
+
+
+def match(found: np.ndarray, reference: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
+    """Detected centres (2xM) in target order (``match_index``): (uv 2xN, matched N bool), uv
+    NaN where unmatched."""
+    index = match_index(found, reference, gate)
+    matched = index >= 0
+    uv = np.full((2, reference.shape[1]), np.nan)
+    uv[:, matched] = found[:, index[matched]]
     return uv, matched
-
-
-def detect(
-    image: np.ndarray, reference: np.ndarray, gate: float = 20.0, mask: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """The target's points in ``image`` in target order: blobs matched to ``reference`` (2xN px
-    predicted positions) within ``gate`` px. Returns (uv 2xN, found N bool)."""
-    return match(blobs(image, mask=mask), np.asarray(reference, dtype=float), gate)

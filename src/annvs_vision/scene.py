@@ -26,10 +26,15 @@ from annvs_msgs_py.features import Features
 from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_vision import epipolar, render
 from annvs_vision.camera import CentralCamera
+from annvs_vision.detection import DotDetector
+from annvs_vision.lens import Lens
 from annvs_vision.target import TargetMotion, box_points
 
 DESIRED_POSE = pose_from_xyz_rpy(defaults.DESIRED_POSE)
-FEATURE_SOURCES = ("projected", "detected")
+FEATURE_SOURCES = ("projected", "detected", "image")
+"""projected: the points' projection; detected: the camera's own images, detected by
+``detection.DotDetector`` (what ``annvs-features`` runs); image: the camera publishes images
+for ``annvs-features`` and no features (a Scene observes as for detected)."""
 FUNDAMENTAL_SOURCES = ("analytic", "estimated")
 
 
@@ -49,7 +54,11 @@ class Scene:
     ``feature_source`` projected | detected (render, then detect), ``fundamental_source``
     analytic (from the true poses and true intrinsics, paper Sec. 2.2) | estimated (OpenCV
     8-point from the current and desired features, as the paper's EGT does). ``gate`` (px):
-    how far a detected blob may be from the projection it is matched to."""
+    how far a dot may move between two images. The image: discs of ``dot_radius`` (m) in true
+    perspective (``render.render``) through the ``lens`` (the true camera's, published with
+    its CameraInfo), ``blur`` (px) and ``image_noise`` (grey levels, σ); the target is hidden
+    from every view in the times ``occlusion`` (t0, t1 s: nothing in the image, no point
+    visible)."""
 
     def __init__(
         self,
@@ -67,6 +76,10 @@ class Scene:
         gate: float = 20.0,
         min_disparity: float = 1.0,
         seed: int | None = None,
+        lens: Lens = render.NO_LENS,
+        blur: float = 0.0,
+        image_noise: float = 0.0,
+        occlusion: tuple[float, float] = (0.0, 0.0),
     ):
         if feature_source not in FEATURE_SOURCES:
             raise ValueError(f"feature_source {feature_source!r} not one of {FEATURE_SOURCES}")
@@ -88,8 +101,13 @@ class Scene:
         self.gate = float(gate)
         self.min_disparity = float(min_disparity)
         self.rng = np.random.default_rng(seed)
+        self.lens, self.blur, self.image_noise = lens, float(blur), float(image_noise)
+        if not (np.isfinite(self.blur) and self.blur >= 0 and np.isfinite(self.image_noise)
+                and self.image_noise >= 0):
+            raise ValueError(f"blur {blur} px and image_noise {image_noise} must be >= 0")
+        self.occlusion = (float(occlusion[0]), float(occlusion[1]))
         w, h = self.true_camera.imagesize
-        self._buffers = (np.zeros((h, w), np.uint8), np.zeros((h, w), np.uint8))  # detection
+        self._image = np.zeros((h, w), np.uint8)
         if (fundamental_source == "estimated" and self.points.shape[1] == 8
                 and epipolar.quadric_family_dim(self.points) > 2):
             raise ValueError(
@@ -101,6 +119,9 @@ class Scene:
             raise ValueError(
                 f"desired_pose: target points {np.flatnonzero(~self._desired.visible).tolist()} "
                 "are not visible from it")
+        self.detector = DotDetector(
+            self.points, self.dot_radius, self.camera.K, lens, self.camera.imagesize,
+            self._desired.uv, self.gate, background=render.EDGE_LEVEL if draw_edges else 0.0)
 
     def target_pose(self, t: float) -> np.ndarray:
         """4x4 target pose in world at time t (s)."""
@@ -128,33 +149,44 @@ class Scene:
         """Noise-free projection by the true camera at ``camera_pose`` (4x4 in world)."""
         return Features(*self.true_camera.project_point(self.world_points(t), camera_pose))
 
+    def occluded(self, t: float) -> bool:
+        """Whether the target is hidden at time t (s)."""
+        return self.occlusion[0] <= t < self.occlusion[1]
+
     def render(
         self, camera_pose: np.ndarray, t: float, out: np.ndarray | None = None
     ) -> np.ndarray:
-        """mono8 image of the target seen by the true camera (dots scale with depth); ``out``:
-        an image buffer to draw into."""
-        uv, depth, visible = self.project(camera_pose, t)
-        radius = render.dot_radius_px(depth, self.true_camera.K[0, 0], self.dot_radius)
-        return render.render(uv, visible, self.true_camera.imagesize, radius, self.edges, out)
+        """mono8 image of the target seen by the true camera at ``camera_pose`` (4x4 in world),
+        time t (s): its discs, the lens, blur and noise; ``out``: an image buffer to draw
+        into."""
+        K, size = self.true_camera.K, self.true_camera.imagesize
+        if self.occluded(t):
+            img = np.zeros(size[::-1], np.uint8) if out is None else out
+            img.fill(0)
+        else:
+            T = np.linalg.inv(camera_pose) @ self.target_pose(t)
+            img = render.render(K, size, T, self.points, self.dot_radius, self.lens,
+                                self.edges, out)
+        return render.degrade(img, self.blur, self.image_noise, self.rng)
 
     def observe(
         self, camera_pose: np.ndarray, t: float, rng: np.random.Generator | None = None
     ) -> Features:
         """Current features at ``camera_pose`` (4x4 in world), time t (s): projected, or
-        detected in the rendered image (matched to the projection); plus pixel noise on the
-        visible points. Depth is the true depth; a point not found is not visible."""
+        detected in the rendered image (``detection.DotDetector``: ideal pixels of the assumed
+        camera, the depth by its PnP); plus pixel noise on the visible points. A point not
+        found, or hidden, is not visible (its uv and depth are then the projection's)."""
         f = self.project(camera_pose, t)
-        uv, visible = f.uv, f.visible
-        if self.feature_source == "detected":
-            image, mask = self._buffers
-            self.render(camera_pose, t, image)
-            uv_found, found = render.detect(image, f.uv, self.gate, mask)
-            visible = visible & found
-            uv = np.where(visible, uv_found, f.uv)
+        uv, depth, visible = f.uv, f.depth, f.visible & (not self.occluded(t))
+        if self.feature_source != "projected":
+            d = self.detector.detect(self.render(camera_pose, t, self._image))
+            visible = d.visible
+            uv = np.where(visible, d.uv, f.uv)
+            depth = np.where(visible, d.depth, f.depth)
         if self.noise_sigma > 0:
             rng = rng or self.rng
             uv = uv + np.where(visible, rng.normal(0.0, self.noise_sigma, uv.shape), 0.0)
-        return Features(uv, f.depth, visible)
+        return Features(uv, depth, visible)
 
     def epipolar(
         self, camera_pose: np.ndarray, t: float, features: Features | None = None

@@ -1,0 +1,282 @@
+"""The target's features from an image: its dots found, told apart, undistorted, and its pose.
+
+``DotDetector.detect(image)`` is what the ``annvs-features`` node does with every image (and the
+``Scene`` with its own renders, ``feature_source`` detected), ROS-free:
+
+1. **Blobs** (``render.blobs``) in a region of interest around the target's last image, or in
+   the whole image when the target was lost: sub-pixel centroids in image pixels.
+2. **Which dot is which.** Tracking: each dot takes the blob nearest its last position (within
+   ``gate`` px). Acquiring (no track, or the track fails the check below): P3P (OpenCV) of
+   three of the target's points (``BASIS``) on every ordered triple of blobs, each of its
+   poses projecting all the points; a pose that puts every point within ``gate`` px of a
+   distinct blob is an assignment, checked by PnP (below). The box is symmetric (its square faces: 4 turns and a flip give the same 8
+   points), so several assignments can explain an image exactly; the one whose pose is the
+   least rotation from the desired pose's is taken (the labelling that needs the least
+   motion; a flipped one would put the camera behind the box).
+3. **Pose and undistortion.** OpenCV's PnP (``SOLVEPNP_SQPNP``, then Levenberg-Marquardt) on
+   the undistorted centroids (``lens.undistort``) gives the target's pose; a disc's centroid is
+   not the image of its centre (``render.centroid_bias``, from that pose), so the bias is taken
+   off the image centroids and the pose solved again (twice). An assignment is accepted when
+   the reprojection RMS is below ``tolerance`` px. Dots whose predicted images meet another's
+   (near and far corners in line) are not measured: their blobs merged; their features are
+   their points' reprojection by the pose from the others.
+4. **Features** in ideal pixels of K (undistorted: what a pinhole camera K would see, the
+   controller's model), depth of each point along the optical axis by the pose. A dot neither
+   found nor merged is not visible: the servo holds (a partly seen target), and a frame with
+   fewer than ``MIN_POINTS`` dots found gives no pose and no visible point.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from annvs_vision import render
+from annvs_vision.lens import Lens, undistort
+
+MIN_POINTS = 4  # dots measured for a pose (the others merged: PnP from their pose guess)
+BASIS = (0, 1, 2)  # acquisition: the points whose images P3P hypothesises
+
+
+class Detection(NamedTuple):
+    """One image's features: ``uv`` 2xN ideal pixels (NaN where unknown), ``depth`` N m (NaN
+    where unknown), ``visible`` N, ``merged`` N (features by reprojection), ``pose`` the 4x4
+    target pose in the camera frame (None when not found), ``rms`` the reprojection RMS (px),
+    ``reason`` why a dot is not visible ("" when all are)."""
+
+    uv: np.ndarray
+    depth: np.ndarray
+    visible: np.ndarray
+    merged: np.ndarray
+    pose: np.ndarray | None
+    rms: float
+    reason: str
+
+
+class _Fit(NamedTuple):
+    pose: np.ndarray
+    uv: np.ndarray  # 2xN ideal px: measured (bias removed) where used, reprojected elsewhere
+    used: np.ndarray  # N bool: measured
+    merged: np.ndarray  # N bool
+    rms: float
+    px: np.ndarray  # 2xN image px of the blob assigned each dot (NaN: none)
+
+
+def _angle(R: np.ndarray) -> float:
+    """The rotation angle (rad) of a 3x3 rotation matrix."""
+    return math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0)))
+
+
+def _pose(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(rvec)[0]
+    T[:3, 3] = tvec.ravel()
+    return T
+
+
+def symmetries(points: np.ndarray, tol: float = 1e-9) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    """The rigid rotations S (3x3) of the target that map its points (3xN) onto its points,
+    each with its permutation σ (S·p_i = p_σ(i), about the points' centroid; None for the
+    identity): a box with square faces has 8."""
+    c = points.mean(axis=1, keepdims=True)
+    X = points - c
+    scale = np.max(np.linalg.norm(X, axis=0))
+    out: list[tuple[np.ndarray, np.ndarray | None]] = [(np.eye(3), None)]
+    seen = {tuple(range(points.shape[1]))}
+    for triple in itertools.permutations(range(points.shape[1]), 3):
+        H = X[:, list(BASIS)] @ X[:, list(triple)].T
+        U, _, Vt = np.linalg.svd(H)
+        S = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+        d = np.linalg.norm((S @ X)[:, :, None] - X[:, None, :], axis=0)
+        sigma = np.argmin(d, axis=1)
+        if np.all(d[np.arange(points.shape[1]), sigma] < tol * scale) and \
+                len(set(sigma.tolist())) == points.shape[1] and tuple(sigma) not in seen:
+            seen.add(tuple(sigma))
+            out.append((S, sigma))
+    return out
+
+
+class DotDetector:
+    """Detector of the discs of ``radius`` (m) on ``points`` (3xN, target frame) for a camera
+    of intrinsics K (3x3 px), lens D and ``imagesize`` (width, height); ``desired`` (2xN ideal
+    px) decides between the box's symmetric labellings. ``gate`` (px): a dot's motion between
+    two images; ``tolerance`` (px): the reprojection RMS an identification must meet;
+    ``margin`` (px): around a blob for its centroid (a blurred dot's tails); ``background``:
+    the grey level under the dots (the box edges' when drawn); ``roi_margin`` (px): around the
+    target's last image for the next search."""
+
+    def __init__(
+        self, points: np.ndarray, radius: float, K: np.ndarray, D: Lens,
+        imagesize: tuple[int, int], desired: np.ndarray, gate: float = 20.0,
+        tolerance: float = 2.0, margin: int = 3, background: float = 0.0,
+        roi_margin: int = 40,
+    ):
+        self.points = np.asarray(points, dtype=float)
+        self.n = self.points.shape[1]
+        self.radius = float(radius)
+        self.K, self.D, self.imagesize = np.asarray(K, dtype=float), D, tuple(imagesize)
+        self.desired = np.asarray(desired, dtype=float)
+        self.gate, self.tolerance = float(gate), float(tolerance)
+        self.margin, self.background, self.roi_margin = int(margin), background, roi_margin
+        self.outlines = render.disc_outlines(self.points, self.radius)
+        self.symmetries = symmetries(self.points)
+        desired_rotation = self._pnp(np.ones(self.n, bool), self.desired)[0]
+        self.desired_rotation = cv2.Rodrigues(desired_rotation)[0]
+        self.last: np.ndarray | None = None  # 2xN image px of the last identification
+        self.roi: tuple[int, int, int, int] | None = None
+        self._mask = np.zeros(self.imagesize[::-1], np.uint8)
+
+    def reset(self) -> None:
+        """Forget the track: the next image is searched whole and the dots acquired anew."""
+        self.last, self.roi = None, None
+
+    def blobs(self, image: np.ndarray, roi: tuple[int, int, int, int] | None) -> np.ndarray:
+        return render.blobs(image, mask=self._mask, background=self.background,
+                            margin=self.margin, roi=roi)
+
+    def detect(self, image: np.ndarray) -> Detection:
+        """The features of a mono8 ``image`` of the camera's size (ValueError otherwise)."""
+        if image.shape != self.imagesize[::-1] or image.dtype != np.uint8:
+            raise ValueError(f"image {image.shape[::-1]} {image.dtype}: expected mono8 "
+                             f"{self.imagesize[0]}x{self.imagesize[1]}")
+        found = self.blobs(image, self.roi)
+        if self.roi is not None and found.shape[1] < self.n:
+            found = self.blobs(image, None)  # left the region: the whole image
+        fit = None
+        if self.last is not None and found.shape[1]:
+            fit = self._fit(found, render.match_index(found, self.last, self.gate))
+            if fit is not None and not np.all(fit.used | fit.merged):  # again, by the pose
+                again = self._fit(found, render.match_index(found, self._predicted(fit.pose),
+                                                            self.gate))
+                fit = again if again is not None and again.used.sum() > fit.used.sum() else fit
+        if fit is None and found.shape[1] >= MIN_POINTS:
+            fit = self._acquire(found)
+        if fit is None:
+            self.reset()
+            nan = np.full(self.n, np.nan)
+            return Detection(np.full((2, self.n), np.nan), nan, np.zeros(self.n, bool),
+                             np.zeros(self.n, bool), None, math.nan,
+                             f"target not found: {found.shape[1]} dots seen of {self.n}")
+        return self._result(fit)
+
+    def _result(self, fit: _Fit) -> Detection:
+        Pc = fit.pose[:3, :3] @ self.points + fit.pose[:3, 3:]
+        seen = fit.used | fit.merged
+        w, h = self.imagesize
+        inside = (fit.uv[0] >= 0) & (fit.uv[0] < w) & (fit.uv[1] >= 0) & (fit.uv[1] < h)
+        visible = seen & inside & (Pc[2] > 0)
+        lost = np.flatnonzero(~visible)
+        reason = f"dots {lost.tolist()} not seen" if lost.size else ""
+        image_px, front = render.image_outlines(self.K, self.D, fit.pose, self.outlines)
+        self.last = np.where(fit.used, fit.px, self._predicted(fit.pose))
+        if front.all():
+            lo = np.floor(np.nanmin(image_px, axis=(0, 2))).astype(int) - self.roi_margin
+            hi = np.ceil(np.nanmax(image_px, axis=(0, 2))).astype(int) + self.roi_margin
+            self.roi = (max(lo[0], 0), max(lo[1], 0), min(hi[0], w), min(hi[1], h))
+        else:
+            self.roi = None
+        return Detection(np.where(visible, fit.uv, np.nan), np.where(visible, Pc[2], np.nan),
+                         visible, fit.merged & visible, fit.pose, fit.rms, reason)
+
+    def _acquire(self, found: np.ndarray) -> _Fit | None:
+        """Identify the dots among ``found`` (2xM image px) without a track (module doc, 2)."""
+        ideal = undistort(found, self.K, self.D)
+        obj = self.points[:, list(BASIS)].T.copy()
+        R, t = [], []
+        for triple in itertools.permutations(range(found.shape[1]), 3):
+            _, rvecs, tvecs = cv2.solveP3P(obj, ideal[:, triple].T.copy(), self.K, None,
+                                           cv2.SOLVEPNP_P3P)
+            for rvec, tvec in zip(rvecs, tvecs, strict=True):
+                R.append(cv2.Rodrigues(rvec)[0])
+                t.append(tvec.ravel())
+        if not R:
+            return None
+        Pc = np.einsum("hij,jn->hin", np.array(R), self.points) + np.array(t)[:, :, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = np.einsum("ij,hjn->hin", self.K[:2, :2], Pc[:, :2] / Pc[:, 2:]) \
+                + self.K[:2, 2][None, :, None]
+        d = np.linalg.norm(uv[:, :, :, None] - ideal[None, :, None, :], axis=1)  # (H, N, M)
+        nearest = np.argmin(d, axis=2)
+        ok = np.all(np.min(d, axis=2) < self.gate, axis=1) & np.all(Pc[:, 2] > 0, axis=1)
+        fits = [f for f in (self._fit(found, np.array(a)) for a in {tuple(a) for a in nearest[ok]})
+                if f is not None]  # two dots on one blob: merged
+        if not fits:
+            return None
+        fit = min(fits, key=lambda f: f.rms)
+        # the symmetric labellings explain the image as well: the least rotation from desired
+        best = min(self.symmetries, key=lambda s: _angle(
+            (fit.pose[:3, :3] @ s[0].T).T @ self.desired_rotation))
+        if best[1] is None:
+            return fit
+        blob_of = np.full(self.n, -1)
+        blob_of[best[1]] = np.where(np.isfinite(fit.px[0]), self._blob_index(found, fit.px), -1)
+        return self._fit(found, blob_of)
+
+    def _predicted(self, T: np.ndarray) -> np.ndarray:
+        """2xN image px: where the dots' centroids are with the target at pose T."""
+        uv, _ = render.image_outlines(self.K, self.D, T, self.outlines)
+        return render.outline_centroids(uv)
+
+    @staticmethod
+    def _blob_index(found: np.ndarray, px: np.ndarray) -> np.ndarray:
+        d = np.linalg.norm(px[:, :, None] - found[:, None, :], axis=0)
+        return np.argmin(np.nan_to_num(d, nan=np.inf), axis=1)
+
+    def _fit(self, found: np.ndarray, blob_of: np.ndarray) -> _Fit | None:
+        """PnP of the dots assigned blobs (``blob_of``: blob index per dot, -1 none), the
+        centroid bias removed, merged dots left out; None below ``MIN_POINTS`` or above
+        ``tolerance``."""
+        has = blob_of >= 0
+        if has.sum() < MIN_POINTS:
+            return None
+        px = np.full((2, self.n), np.nan)
+        px[:, has] = found[:, blob_of[has]]
+        used, merged = has.copy(), np.zeros(self.n, bool)
+        uv = undistort(px[:, used], self.K, self.D)
+        rvec, tvec = self._pnp(used, uv)
+        for _ in range(2):
+            T = _pose(rvec, tvec)
+            merged = self._merged(T)
+            used = has & ~merged
+            if used.sum() < MIN_POINTS:
+                return None
+            bias = render.centroid_bias(self.K, self.D, T, self.points[:, used], self.radius)
+            uv = undistort(px[:, used] - bias, self.K, self.D)
+            rvec, tvec = self._pnp(used, uv, (rvec, tvec))
+        T = _pose(rvec, tvec)
+        Pc = T[:3, :3] @ self.points + T[:3, 3:]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            reprojected = (self.K @ Pc)[:2] / Pc[2]
+        rms = float(np.sqrt(np.mean(np.sum((reprojected[:, used] - uv) ** 2, axis=0))))
+        if not rms <= self.tolerance or not np.all(Pc[2] > 0):
+            return None
+        out = reprojected.copy()
+        out[:, used] = uv
+        return _Fit(T, out, used, merged & ~used, rms, px)
+
+    def _pnp(self, used: np.ndarray, uv: np.ndarray, guess=None):
+        obj = self.points[:, used].T.copy()
+        img = uv.T.copy()
+        if guess is None:
+            ok, rvec, tvec = cv2.solvePnP(obj, img, self.K, None, flags=cv2.SOLVEPNP_SQPNP)
+        else:
+            rvec, tvec = guess[0].copy(), guess[1].copy()
+            ok = True
+        if not ok:
+            raise ValueError("PnP failed")
+        return cv2.solvePnPRefineLM(obj, img, self.K, None, rvec, tvec)
+
+    def _merged(self, T: np.ndarray) -> np.ndarray:
+        """N bool: dots whose predicted image (bounding box, grown by ``margin``) meets
+        another's."""
+        uv, front = render.image_outlines(self.K, self.D, T, self.outlines)
+        lo = np.nanmin(uv, axis=2) - self.margin - 1
+        hi = np.nanmax(uv, axis=2) + self.margin + 1
+        apart = (lo[:, None, :] > hi[None, :, :]) | (hi[:, None, :] < lo[None, :, :])
+        meets = ~np.any(apart, axis=2) & front[:, None] & front[None, :]
+        np.fill_diagonal(meets, False)
+        return np.any(meets, axis=1)
