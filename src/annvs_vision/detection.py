@@ -6,13 +6,13 @@
 1. **Blobs** (``render.blobs``) in a region of interest around the target's last image, or in
    the whole image when the target was lost: sub-pixel centroids in image pixels.
 2. **Which dot is which.** Tracking: each dot takes the blob nearest its last position (within
-   ``gate`` px). Acquiring (no track, or the track fails the check below): P3P (OpenCV) of
-   three of the target's points (``BASIS``) on every ordered triple of blobs, each of its
-   poses projecting all the points; a pose that puts every point within ``gate`` px of a
-   distinct blob is an assignment, checked by PnP (below). The box is symmetric (its square faces: 4 turns and a flip give the same 8
-   points), so several assignments can explain an image exactly; the one whose pose is the
-   least rotation from the desired pose's is taken (the labelling that needs the least
-   motion; a flipped one would put the camera behind the box).
+   ``gate`` px), then those left the blob nearest where the pose so found puts them.
+   Acquiring (no track, or the track fails the check below): P3P (OpenCV) of three of the
+   target's points (``BASIS``) on every ordered triple of blobs; a pose that puts every point
+   within ``gate`` px of a blob (two on one: merged) is an assignment, checked by PnP (below).
+   The box is symmetric (``symmetries``: its square faces give 8 rotations that map its points
+   onto its points), so 8 labellings explain an image exactly; the one whose pose is the least
+   rotation from the desired pose is taken (the labelling that needs the least motion).
 3. **Pose and undistortion.** OpenCV's PnP (``SOLVEPNP_SQPNP``, then Levenberg-Marquardt) on
    the undistorted centroids (``lens.undistort``) gives the target's pose; a disc's centroid is
    not the image of its centre (``render.centroid_bias``, from that pose), so the bias is taken
