@@ -41,7 +41,23 @@
     fundamental_source: "analytic"
     dot_radius: 0.005
     draw_edges: false
+    distortion_model: "plumb_bob"
+    distortion: []
+    blur: 0.0
+    image_noise: 0.0
+    occlusion: [0.0, 0.0]
     seed: 0
+/**/annvs_features:
+  ros__parameters:
+    target_size: [0.2, 0.2, 0.1]
+    target_twist: 0.0
+    dot_radius: 0.005
+    desired_pose: [0.0, 0.0, -0.5, 0.0, 0.0, 0.0]
+    transport: "raw"
+    rectified: false
+    desired_image: ""
+    gate: 20.0
+    tolerance: 2.0
 /**/annvs_controller:
   ros__parameters:
     law: "jacobian"

@@ -40,7 +40,9 @@ def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]
                       "allow_nonzero_velocity_at_trajectory_end": True},
         script_of("camera"): {"target_pose": xyz_rpy(scenario.target_pose),
                          "desired_pose": xyz_rpy(scenario.desired_pose),
-                         "image_rate": args.image_rate},  # the target moves from the servo's start
+                         "image_rate": args.image_rate,  # the target moves from the servo's start
+                         **({"feature_source": "image"} if args.features == "image" else {})},
+        script_of("features"): {"desired_pose": xyz_rpy(scenario.desired_pose)},
         script_of("controller"): {"law": args.law, "command_interface": args.command_interface,
                              "wait_for_subscribers": 1 + len(record),
                              "wait_for_status_subscribers": 1 + len(record)},
@@ -60,6 +62,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     for add in (_run_options, _graph_options, _output_options, _target_options):
         add(p)
     args = p.parse_args(argv)
+    if args.nodes is None:
+        args.nodes = ",".join(n for n in LOOP if n != "features" or args.features == "image")
     args.scripts = [script_of(n) for n in LOOP if n in _node_list(args.nodes)]
     args.out = args.out or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
     if why := _value_problem(args) or _file_problem(args):
@@ -79,6 +83,9 @@ def _run_options(p: argparse.ArgumentParser) -> None:
                    choices=list(COMMAND_INTERFACES),
                    help="what the controller publishes and the sim takes: annvs's joint_command, "
                         "or ros2_control's forward_velocity or joint_trajectory")
+    p.add_argument("--features", default="projected", choices=["projected", "image"],
+                   help="projected by the camera node, or image: the camera renders images and "
+                        "annvs-features detects the target in them")
     p.add_argument("--compare", action="store_true",
                    help="run every law (jacobian, ann, epipolar) on the same start, side by side")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<time>)")
@@ -97,8 +104,9 @@ def _graph_options(p: argparse.ArgumentParser) -> None:
                    help="ROS_DOMAIN_ID of the run (default: one reserved in 1..100)")
     p.add_argument("--namespace", default="",
                    help="run the system in this ROS namespace (e.g. /robot1; /clock too)")
-    p.add_argument("--nodes", default=",".join(LOOP),
-                   help="start only these of sim,camera,controller (the others run elsewhere)")
+    p.add_argument("--nodes", default=None,
+                   help="start only these of sim,camera,features,controller (the others run "
+                        "elsewhere; default the loop's: features with --features image)")
     p.add_argument("--discovery-range", default="LOCALHOST", choices=["LOCALHOST", "SUBNET"],
                    help="ROS_AUTOMATIC_DISCOVERY_RANGE: SUBNET for nodes on several hosts")
 
@@ -108,7 +116,8 @@ def _output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-record-images", action="store_true",
                    help="leave /camera/image_raw (1 MB each) out of the bag")
     p.add_argument("--image-rate", type=float, default=10.0,
-                   help="camera image rate, Hz (0..30, 0 = no image)")
+                   help="camera image rate, Hz (0..30, 0 = no image; with --features image the "
+                        "images come at the frame rate)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -150,6 +159,8 @@ def _value_problem(args: argparse.Namespace) -> str:
          f"--namespace {args.namespace!r}: expected e.g. /robot1"),
         (nodes and all(n in LOOP for n in nodes),
          f"--nodes {args.nodes!r}: expected some of {','.join(LOOP)}"),
+        (args.features == "image" or "features" not in nodes,
+         "--nodes features: the features node runs with --features image"),
     )
     return next((why for ok, why in checks if not ok), "")
 

@@ -134,6 +134,7 @@ class Config:
     true_model: bool = False  # the laws get the family's true camera and mount (``law_models``)
     robot: str = "puma560"  # scenarios.ROBOT_NAMES: the arm
     joint_limit_avoidance: bool = True  # the laws' (a redundant arm's null-space task)
+    features: str = "projected"  # Scene.feature_source: projected, or image (rendered, detected)
 
 
 TEACHERS = {"jacobian": JacobianLaw, "epipolar": EpipolarLaw}
@@ -181,7 +182,7 @@ class Worker:
             actor = ANNLaw(self.mlp, robot, camera, fallback, refine=cfg.refine)
         lab = Labeller(teacher, actor)
         scene = scenario_scene(scenario, CentralCamera(), c.motion, c.noise_px, c.focal_scale,
-                               c.pp_offset, seed=int(seed))
+                               c.pp_offset, cfg.features, seed=int(seed))
         converge_px = cfg.converge_px if c.noise_px == 0 else cfg.noisy_converge_px
         # fresh sim: its clock starts at 0 whichever worker
         res = run_episode(scenario, lab, scene, max_time, FRAME_DT, converge_px,

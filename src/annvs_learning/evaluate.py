@@ -106,7 +106,7 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
              true_model: bool = False, tracking_gain: float = TRACKING_GAIN,
              max_joint_acceleration: float = MAX_JOINT_ACCELERATION,
              check_singularities: bool = True, robot: str = "puma560",
-             joint_limit_avoidance: bool = True) -> dict:
+             joint_limit_avoidance: bool = True, features: str = "projected") -> dict:
     """Rows keyed (family, law) for the analytic laws ``teachers`` (``dataset.TEACHERS``) and
     the ANN law of ``model`` (with the Jacobian law as its fallback, as the node runs it by
     default; ``fallback`` False: hold, the servo holds where the network's inputs leave its
@@ -115,7 +115,9 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
     the same rows). ``true_model``: the laws get the families' true cameras and mounts
     (``dataset.law_models``). ``tracking_gain``, ``max_joint_acceleration`` (0: no limit) and
     ``check_singularities``: the servo's (default the node's). ``robot``: the arm
-    (``scenarios.ROBOT_NAMES``); ``joint_limit_avoidance``: the laws' (a redundant arm's)."""
+    (``scenarios.ROBOT_NAMES``); ``joint_limit_avoidance``: the laws' (a redundant arm's).
+    ``features``: projected, or image (each frame rendered and its dots detected, as
+    ``annvs-features`` does: ``detection.DotDetector``)."""
     seeds = held_out(model, n)
     rows = {}
     laws = [(t, None, 0, t) for t in teachers] + [(f"ann r{r}", str(model), r, "jacobian")
@@ -130,7 +132,8 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
                                  max_joint_acceleration=max_joint_acceleration,
                                  check_singularities=check_singularities,
                                  true_model=true_model, robot=robot,
-                                 joint_limit_avoidance=joint_limit_avoidance)
+                                 joint_limit_avoidance=joint_limit_avoidance,
+                                 features=features)
             results[law] = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}",
                                            ray_address=ray_address)
             rows[(name, law)] = summarise(results[law], path is not None)
@@ -209,6 +212,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--no-joint-limit-avoidance", action="store_true",
                    help="the laws' joint_limit_avoidance false (a redundant arm's null-space "
                         "task; default the node's, true)")
+    p.add_argument("--features", choices=["projected", "image"], default="projected",
+                   help="the features: the points' projection, or image (each frame rendered "
+                        "in true perspective and its dots detected, as annvs-features does)")
     p.add_argument("--true-camera", action="store_true",
                    help="the laws get the true camera and mount of a miscalibrated family "
                         "(default: the nominal ones, as the node has)")
@@ -273,7 +279,8 @@ def main(argv: list[str] | None = None) -> int:
                             a.ray_address, a.fallback == "jacobian", a.true_camera,
                             a.tracking_gain, max_joint_acceleration=a.max_joint_acceleration,
                             check_singularities=not a.no_singularity_check, robot=a.robot,
-                            joint_limit_avoidance=not a.no_joint_limit_avoidance)
+                            joint_limit_avoidance=not a.no_joint_limit_avoidance,
+                            features=a.features)
     except ValueError as err:  # Ray: a bad token, no cluster there
         print(f"error: {err}", file=sys.stderr)
         return 1
@@ -284,7 +291,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{'the true cameras, ' if a.true_camera else ''}tracking_gain {a.tracking_gain:g}, "
           f"max_joint_acceleration {a.max_joint_acceleration:g}, check_singularities "
           f"{str(not a.no_singularity_check).lower()}, joint_limit_avoidance "
-          f"{str(not a.no_joint_limit_avoidance).lower()}; "
+          f"{str(not a.no_joint_limit_avoidance).lower()}, features {a.features}; "
           f"{time.perf_counter() - t0:.0f} s wall on {where}")
     if a.json:
         a.json.write_text(json.dumps({f"{c} | {law}": r for (c, law), r in rows.items()},

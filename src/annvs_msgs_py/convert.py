@@ -16,7 +16,7 @@ import functools
 import math
 import struct
 from collections.abc import Callable, Sequence
-from typing import TypeVar
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 import pinocchio as pin
@@ -473,17 +473,24 @@ def from_forward_command(msg: Float64MultiArray, n: int) -> np.ndarray:
 
 # --- CameraInfo <-> K, image size ----------------------------------------------------------------
 
+DISTORTION_MODELS = {"plumb_bob": 5, "rational_polynomial": 8}
+"""CameraInfo's distortion models annvs reads: the number of coefficients of each (k1 k2 p1 p2
+k3 [k4 k5 k6]; no coefficients is no distortion)."""
+
+
 def to_camera_info(
-    K: np.ndarray, imagesize: tuple[int, int], frame_id: str, stamp: float = 0.0
+    K: np.ndarray, imagesize: tuple[int, int], frame_id: str, stamp: float = 0.0,
+    distortion_model: str = "plumb_bob", D: Sequence[float] = (0.0,) * 5,
 ) -> CameraInfo:
-    """3x3 intrinsics K (pixels) and image size (width, height) -> CameraInfo (no distortion)."""
+    """3x3 intrinsics K (pixels), image size (width, height) and the lens (``distortion_model``
+    and its coefficients D) -> CameraInfo of a raw image (R = I, P = [K | 0])."""
     K = _finite("K", np.asarray(K, dtype=float))
     if K.shape != (3, 3):
         raise ValueError(f"K: expected 3x3, got shape {K.shape}")
     msg = _stamped(CameraInfo(), frame_id, stamp)
     msg.width, msg.height = int(imagesize[0]), int(imagesize[1])
-    msg.distortion_model = "plumb_bob"
-    msg.d = [0.0] * 5
+    msg.distortion_model = distortion_model
+    msg.d = [float(d) for d in D]
     msg.k = K.ravel().tolist()
     msg.r = np.eye(3).ravel().tolist()
     msg.p = np.hstack([K, np.zeros((3, 1))]).ravel().tolist()
@@ -498,6 +505,118 @@ def from_camera_info(msg: CameraInfo) -> tuple[np.ndarray, tuple[int, int]]:
             f"CameraInfo: image {msg.width}x{msg.height}, fx={K[0, 0]}, fy={K[1, 1]} not usable"
         )
     return K, (int(msg.width), int(msg.height))
+
+
+class CameraModel(NamedTuple):
+    """What a CameraInfo says of its image: K (3x3 px), (width, height), the distortion model
+    and its coefficients D, the rectification R (3x3) and the projection P (3x4 px)."""
+
+    K: np.ndarray
+    imagesize: tuple[int, int]
+    distortion_model: str
+    D: tuple[float, ...]
+    R: np.ndarray
+    P: np.ndarray
+
+
+def camera_model(msg: CameraInfo, rectified: bool = False) -> CameraModel:
+    """A usable CameraInfo -> CameraModel; ValueError in one line naming what cannot be used:
+    a zero or non-finite K, a principal point off the image by more than its size, an unknown
+    distortion model or a wrong count of coefficients, and for a ``rectified`` image a P or R
+    that is not a projection and a rotation."""
+    K = np.asarray(msg.k, dtype=float).reshape(3, 3)
+    w, h = int(msg.width), int(msg.height)
+    if w == 0 or h == 0:
+        raise ValueError(f"CameraInfo: image size {w}x{h}")
+    if not np.all(np.isfinite(K)) or not (K[0, 0] > 0 and K[1, 1] > 0 and K[2, 2] == 1):
+        raise ValueError(f"CameraInfo.k {K.ravel().tolist()}: not a camera matrix (finite, "
+                         "fx, fy > 0, k[8] = 1)")
+    if not (-w <= K[0, 2] <= 2 * w and -h <= K[1, 2] <= 2 * h):
+        raise ValueError(f"CameraInfo.k: principal point ({K[0, 2]}, {K[1, 2]}) far off the "
+                         f"{w}x{h} image")
+    model, D = msg.distortion_model, tuple(float(d) for d in msg.d)
+    if model not in DISTORTION_MODELS and (D or model):
+        raise ValueError(f"CameraInfo.distortion_model {model!r}: not one of "
+                         f"{sorted(DISTORTION_MODELS)}")
+    if D and len(D) != DISTORTION_MODELS[model]:
+        raise ValueError(f"CameraInfo.d: {len(D)} coefficients for {model} (expected "
+                         f"{DISTORTION_MODELS[model]})")
+    if not all(math.isfinite(d) for d in D):
+        raise ValueError(f"CameraInfo.d {list(D)}: not finite")
+    R = np.asarray(msg.r, dtype=float).reshape(3, 3)
+    P = np.asarray(msg.p, dtype=float).reshape(3, 4)
+    if rectified:
+        if not (np.all(np.isfinite(R)) and np.allclose(R @ R.T, np.eye(3), atol=1e-6)
+                and np.linalg.det(R) > 0):
+            raise ValueError(f"CameraInfo.r {R.ravel().tolist()}: not a rotation (a rectified "
+                             "image needs it)")
+        if not (np.all(np.isfinite(P)) and P[0, 0] > 0 and P[1, 1] > 0 and P[2, 2] == 1):
+            raise ValueError(f"CameraInfo.p {P.ravel().tolist()}: not a projection (a "
+                             "rectified image needs it)")
+    return CameraModel(K, (w, h), model or "plumb_bob", D, R, P)
+
+
+# --- Image <-> numpy (CDR read and written with struct: a 1 MB image is one copy) ---------------
+
+IMAGE_ENCODINGS = {"mono8": 1, "rgb8": 3, "bgr8": 3}
+"""The raw encodings annvs reads: channels of 8 bits."""
+
+
+def image_cdr(img: np.ndarray, encoding: str, frame_id: str, stamp: float) -> bytes:
+    """sensor_msgs/Image CDR of an 8-bit image (H x W, or H x W x 3 for rgb8/bgr8)."""
+    h, w = img.shape[:2]
+    buf = bytearray(cdr.CDR_LE)
+    cdr.write_header(buf, stamp, frame_id)
+    cdr.pad(buf, 4)
+    buf.extend(struct.pack("<II", h, w))
+    cdr.write_string(buf, encoding)
+    buf.append(0)  # is_bigendian
+    cdr.pad(buf, 4)
+    buf.extend(struct.pack("<II", w * IMAGE_ENCODINGS[encoding], img.nbytes))
+    return bytes(buf) + np.ascontiguousarray(img, np.uint8).tobytes()
+
+
+def _read_string(raw: bytes, at: int, order: str, what: str) -> tuple[str, int]:
+    n, at = cdr.read_count(raw, at, order, f"no {what}")
+    if not 0 < n <= 256 or len(raw) < at + n:
+        raise ValueError(f"{len(raw)} bytes: {what} of {n} bytes")
+    return raw[at:at + n - 1].decode(errors="replace"), at + n
+
+
+def image_from_cdr(raw: bytes) -> tuple[np.ndarray, str, float, str]:
+    """(image H x W or H x W x 3 uint8, a view of ``raw``; encoding; stamp s; frame_id) of a
+    serialised sensor_msgs/Image of ``IMAGE_ENCODINGS``; ValueError naming what is wrong."""
+    stamp, frame_id, at = cdr.read_header(raw)
+    order = cdr.byte_order(raw)
+    at = cdr.align(at, 4)
+    if len(raw) < at + 8:
+        raise ValueError(f"{len(raw)} bytes: Image cut short")
+    h, w = struct.unpack_from(order + "II", raw, at)
+    encoding, at = _read_string(raw, at + 8, order, "Image.encoding")
+    if encoding not in IMAGE_ENCODINGS:
+        raise ValueError(f"Image.encoding {encoding!r}: not one of {sorted(IMAGE_ENCODINGS)}")
+    at = cdr.align(at + 1, 4)
+    if len(raw) < at + 8:
+        raise ValueError(f"{len(raw)} bytes: Image cut short")
+    step, n = struct.unpack_from(order + "II", raw, at)
+    c = IMAGE_ENCODINGS[encoding]
+    if step < w * c or n != step * h or len(raw) < at + 8 + n or h == 0 or w == 0:
+        raise ValueError(f"Image {w}x{h} {encoding}: step {step}, {n} bytes of data, "
+                         f"{len(raw) - at - 8} there")
+    rows = np.frombuffer(raw, np.uint8, n, at + 8).reshape(h, step)[:, :w * c]
+    return (rows if c == 1 else rows.reshape(h, w, c)), encoding, stamp, frame_id
+
+
+def compressed_image_from_cdr(raw: bytes) -> tuple[np.ndarray, str, float, str]:
+    """(the compressed bytes as a uint8 array, a view of ``raw``; format; stamp s; frame_id) of
+    a serialised sensor_msgs/CompressedImage."""
+    stamp, frame_id, at = cdr.read_header(raw)
+    order = cdr.byte_order(raw)
+    fmt, at = _read_string(raw, at, order, "CompressedImage.format")
+    n, at = cdr.read_count(raw, at, order, "no CompressedImage.data")
+    if n == 0 or len(raw) < at + n:
+        raise ValueError(f"CompressedImage: {n} bytes of data, {len(raw) - at} there")
+    return np.frombuffer(raw, np.uint8, n, at), fmt, stamp, frame_id
 
 
 # --- DiagnosticArray <-> Status ------------------------------------------------------------------

@@ -44,6 +44,7 @@ STREAM = keep_last(100)
 LATEST = keep_last(1)
 LATCHED = keep_last(1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 IMAGE = keep_last(5, reliability=ReliabilityPolicy.BEST_EFFORT)
+IMAGE_LATEST = keep_last(1, reliability=ReliabilityPolicy.BEST_EFFORT)  # a detector's: the newest
 POLLED = keep_last(10)
 
 NO_PUB_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)

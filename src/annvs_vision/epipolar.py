@@ -115,6 +115,28 @@ def estimate_fundamental(
     return normalise_fundamental(F), False
 
 
+class EpipolarView(NamedTuple):
+    """F (3x3, p_desired^T F p_current = 0, unit norm or zero), its epipoles (e1 in the current
+    image, e2 in the desired image) and whether F is degenerate (then zero, epipoles zero)."""
+
+    F: np.ndarray
+    epipoles: Epipoles
+    degenerate: bool
+
+
+def estimated_view(uv: np.ndarray, visible: np.ndarray, uv_star: np.ndarray,
+                   min_disparity: float = 1.0) -> EpipolarView:
+    """F and epipoles estimated from the current features ``uv`` (2xN px) and the desired
+    ``uv_star`` (``estimate_fundamental``): degenerate unless every point is visible and one
+    moved at least ``min_disparity`` px from its desired position."""
+    moved = np.max(np.abs(uv - uv_star), initial=0.0) >= min_disparity
+    if np.all(visible) and moved:
+        F, degenerate = estimate_fundamental(uv, uv_star)
+    else:
+        F, degenerate = np.zeros((3, 3)), True
+    return EpipolarView(F, epipoles(F), degenerate)
+
+
 def quadric_family_dim(P: np.ndarray, tol: float = 1e-9) -> int:
     """Dimension of the linear space of quadrics through the 3xN points P (m). With N = 8 it is
     2 for general points; 3 or more (e.g. the vertices of a box) means a quadric through the

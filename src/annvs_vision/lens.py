@@ -5,8 +5,9 @@ Pixels: *ideal* pixels are the pinhole projection ``K·(x, y, 1)`` of the normal
 where the lens puts them: ``K·distort(x, y)``. ``distort`` makes the image (the camera node),
 ``undistort`` reads it (the features node), by OpenCV: ``cv2.projectPoints`` and
 ``cv2.undistortPoints`` with a termination criterion (OpenCV 5 folded 4.x's
-``undistortPointsIter`` into it): 5 fixed iterations leave up to a pixel near the corners of a
-strongly distorted image, ``ITERATIONS`` at ``EPSILON`` leave less than 1e-6 px (a test).
+``undistortPointsIter`` into it): its default 5 iterations left 0.16 px (plumb_bob, k1 = -0.25)
+and 1.3 px (a rational lens) at the corners of a 1000 x 1000 image, ``ITERATIONS`` at
+``EPSILON`` leave less than 1e-6 px (tests/test_render.py).
 """
 
 from __future__ import annotations
@@ -16,9 +17,8 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-MODELS = {"plumb_bob": 5, "rational_polynomial": 8}
-"""CameraInfo's distortion models: the number of coefficients of each (k1 k2 p1 p2 k3 [k4 k5
-k6])."""
+from annvs_msgs_py.convert import DISTORTION_MODELS as MODELS
+
 ITERATIONS = 100
 EPSILON = 1e-12  # of the normalised coordinates' change per iteration
 

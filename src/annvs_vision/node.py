@@ -5,11 +5,13 @@ pose of each 1/``rate`` period) publishes, for that pose and stamped with its ti
 taken where and when the camera was), the features, F, the epipoles, CameraInfo, the target pose
 (also on ``/tf``: world -> target), the target points in ``camera_optical`` (metres), the image at
 ``image_rate`` with the current and desired features as image markers, the desired features once
-(latched), and ``/diagnostics`` once a second. The poses are served on a thread of their own
-(``threads.ServedApart``) and a frame is built as its pose arrives: no timer, and the executor
-serves only the clock, parameters and diagnostics. A malformed or stale (older than
-``pose_timeout`` by the node's clock) pose gives no output and a rate-limited warning, and so
-does no pose at all (checked every ``POSE_CHECK`` s of wall time).
+(latched), and ``/diagnostics`` once a second. With ``feature_source`` image it publishes, every
+frame, the image (mono8: what ``annvs-features`` reads), CameraInfo (K and the lens's D), the
+target pose and points, and no features, F, epipoles or desired features. The poses are served
+on a thread of their own (``threads.ServedApart``) and a frame is built as its pose arrives: no
+timer, and the executor serves only the clock, parameters and diagnostics. A malformed or stale
+(older than ``pose_timeout`` by the node's clock) pose gives no output and a rate-limited
+warning, and so does no pose at all (checked every ``POSE_CHECK`` s of wall time).
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from annvs_rclpy.spin import spin_node
 from annvs_rclpy.threads import PolledClock, ServedApart, locked
 from annvs_rclpy.throttle import Throttle
 from annvs_vision.camera import CentralCamera
+from annvs_vision.lens import lens
 from annvs_vision.params import SCHEMA
 from annvs_vision.scene import Scene
 from annvs_vision.target import TargetMotion, box_points
@@ -66,20 +69,24 @@ class CameraNode(Node):
         self.pose_timeout = v["pose_timeout"]
         try:
             camera = CentralCamera(v["f"], v["rho"], tuple(v["imagesize"]), tuple(v["pp"]))
+            self.lens = lens(v["distortion_model"], v["distortion"])
             self.scene = Scene(camera, self.motion(pose_from_xyz_rpy(v["target_pose"]), 0.0),
                                box_points(v["target_size"], v["target_twist"]),
                                pose_from_xyz_rpy(v["desired_pose"]), v["noise_sigma"],
                                v["focal_scale"], tuple(v["pp_offset"]), v["feature_source"],
                                v["fundamental_source"], v["dot_radius"], v["draw_edges"],
-                               seed=v["seed"])
+                               seed=v["seed"], lens=self.lens, blur=v["blur"],
+                               image_noise=v["image_noise"], occlusion=tuple(v["occlusion"]))
         except ValueError as err:
             raise ParameterError(f"camera/target parameters: {err}") from err
+        self.images_only = v["feature_source"] == "image"  # annvs-features makes the features
         cv2.setNumThreads(1)  # on cores shared with sim and controller, threads only wait
         self.lock = threading.RLock()  # shared with the thread serving camera/pose
         self.pose: tuple[float, np.ndarray] | None = None
         self.slot: int | None = None  # the 1/rate period of the last frame published
         self.checked: int | None = None  # the 1/rate period of the node's clock at the last check
         self.last_image = -math.inf
+        self.image = np.zeros(self.scene.camera.imagesize[::-1], np.uint8)  # reused
         pub = functools.partial(self.create_publisher, event_callbacks=qos.NO_PUB_EVENTS)
         self.pub_features = pub(PolygonStamped, topics.FEATURES, qos.STREAM)
         self.pub_desired = pub(PolygonStamped, topics.FEATURES_DESIRED, qos.LATCHED)
@@ -97,7 +104,9 @@ class CameraNode(Node):
             topics.TARGET_POSE, topics.POINTS)}
         self.frames, self.dropped, self.visible = 0, 0, 0  # since the last diagnostics
         Diagnostics(self, "annvs_camera", self.report)
-        self.pub_desired.publish(self.features_msg(self.scene.desired_features(), self.now()))
+        if not self.images_only:
+            self.pub_desired.publish(self.features_msg(self.scene.desired_features(),
+                                                       self.now()))
         on_live_change(self, SCHEMA, self.apply)
         self.create_timer(POSE_CHECK, self.check_pose, clock=Clock(
             clock_type=ClockType.STEADY_TIME))
@@ -185,25 +194,13 @@ class CameraNode(Node):
         """(publisher, message or its CDR) pairs of one frame at camera pose T (4x4 in world),
         time t: the streams of every frame as CDR (``convert.Serialized``), the image and its
         markers as messages."""
-        f = self.scene.observe(T, t)
-        view = self.scene.epipolar(T, t, f)
-        e = np.array([view.epipoles.e1, view.epipoles.e2])
-        uvz = convert.join_features(f)
-        cam, frame = self.scene.camera, topics.CAMERA_FRAME
+        cam, frame, cdr = self.scene.camera, topics.CAMERA_FRAME, self.cdr
         target = self.scene.target_pose(t)
         points = self.scene.camera_points(T, t)
-        self.visible = int(f.visible.sum())
-        cdr = self.cdr
         out = [
-            (self.pub_features, cdr[topics.FEATURES](
-                lambda: convert.to_polygon(uvz, frame, t), convert.polygon_values(uvz), t)),
-            (self.pub_epipoles, cdr[topics.EPIPOLES](
-                lambda: convert.to_polygon(e, frame, t), convert.polygon_values(e), t)),
-            (self.pub_f, cdr[topics.FUNDAMENTAL](
-                lambda: convert.to_multiarray(view.F, ["rows", "cols"]),
-                convert.multiarray_values(view.F))),
             (self.pub_info, cdr[topics.CAMERA_INFO](
-                lambda: convert.to_camera_info(cam.K, cam.imagesize, frame, t), b"", t)),
+                lambda: convert.to_camera_info(cam.K, cam.imagesize, frame, t, self.lens.model,
+                                               self.lens.D or (0.0,) * 5), b"", t)),
             (self.pub_target, cdr[topics.TARGET_POSE](
                 lambda: convert.to_pose_stamped(target, topics.WORLD_FRAME, t),
                 convert.pose_values(target), t)),
@@ -211,9 +208,26 @@ class CameraNode(Node):
             (self.pub_points, cdr[topics.POINTS](
                 lambda: to_point_cloud(points, frame, t), point_cloud_values(points), t)),
         ]
+        if self.images_only:  # every frame's image, for annvs-features
+            self.visible = int(self.scene.project(T, t).visible.sum())
+            return out + [(self.pub_image, self.image_cdr(T, t))]
+        f = self.scene.observe(T, t)
+        view = self.scene.epipolar(T, t, f)
+        e = np.array([view.epipoles.e1, view.epipoles.e2])
+        uvz = convert.join_features(f)
+        self.visible = int(f.visible.sum())
+        out += [
+            (self.pub_features, cdr[topics.FEATURES](
+                lambda: convert.to_polygon(uvz, frame, t), convert.polygon_values(uvz), t)),
+            (self.pub_epipoles, cdr[topics.EPIPOLES](
+                lambda: convert.to_polygon(e, frame, t), convert.polygon_values(e), t)),
+            (self.pub_f, cdr[topics.FUNDAMENTAL](
+                lambda: convert.to_multiarray(view.F, ["rows", "cols"]),
+                convert.multiarray_values(view.F))),
+        ]
         if self.image_period and t - self.last_image >= self.image_period - 1e-9:
             self.last_image = t
-            out.append((self.pub_image, self.image_msg(self.scene.render(T, t), t)))
+            out.append((self.pub_image, self.image_cdr(T, t)))
             d = self.scene.desired_features()
             out += [
                 (self.pub_markers, to_image_marker(f.uv, f.visible, "features", CURRENT, frame, t)),
@@ -237,11 +251,10 @@ class CameraNode(Node):
         self.poses.close()  # the thread serving camera/pose first (not under the lock)
         super().destroy_node()
 
-    def image_msg(self, img: np.ndarray, t: float) -> Image:
-        msg = Image(height=img.shape[0], width=img.shape[1], encoding="mono8", step=img.shape[1])
-        msg.header.frame_id, msg.header.stamp = topics.CAMERA_FRAME, convert.to_stamp(t)
-        msg.data = img.tobytes()
-        return msg
+    def image_cdr(self, T: np.ndarray, t: float) -> bytes:
+        """The image at camera pose T, time t, as sensor_msgs/Image CDR (mono8)."""
+        return convert.image_cdr(self.scene.render(T, t, self.image), "mono8",
+                                 topics.CAMERA_FRAME, t)
 
 
 def main(args: list[str] | None = None) -> None:

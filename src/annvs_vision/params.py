@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from annvs_msgs_py import defaults
+from annvs_msgs_py.convert import DISTORTION_MODELS
 from annvs_msgs_py.params import Param
 from annvs_vision.scene import FEATURE_SOURCES, FUNDAMENTAL_SOURCES
 from annvs_vision.target import MOTIONS
@@ -57,11 +58,21 @@ SCHEMA: list[Param] = [
           0.5, 2.0),
     Param("pp_offset", [0.0, 0.0], "true principal point - assumed (px)", -1000.0, 1000.0,
           _n(2), "2 values, |value| <= 1000"),
-    Param("feature_source", "projected", "projected, or detected (render, then detect, every "
-          "frame)", choices=FEATURE_SOURCES),
+    Param("feature_source", "projected", "projected; detected (render, then detect, every "
+          "frame); or image (images at rate for annvs-features, no features)",
+          choices=FEATURE_SOURCES),
     Param("fundamental_source", "analytic", "analytic (true poses) or estimated (OpenCV "
           "8-point)", choices=FUNDAMENTAL_SOURCES),
-    Param("dot_radius", 0.005, "rendered dot radius (m)", 1e-4, 0.1),
+    Param("dot_radius", 0.005, "radius of the target's printed discs (m)", 1e-4, 0.1),
     Param("draw_edges", False, "draw the box edges in the image"),
+    Param("distortion_model", "plumb_bob", "the lens's model (CameraInfo's)",
+          choices=tuple(DISTORTION_MODELS)),
+    Param("distortion", [], "the lens's coefficients (k1 k2 p1 p2 k3 [k4 k5 k6]; [] = none); the "
+          "image is distorted, CameraInfo says it", -10.0, 10.0, of=float),
+    Param("blur", 0.0, "Gaussian blur of the image (px, sigma)", 0.0, 10.0),
+    Param("image_noise", 0.0, "Gaussian noise of the image (grey levels, sigma)", 0.0, 100.0),
+    Param("occlusion", [0.0, 0.0], "from, to (s of the camera's clock): the target is hidden "
+          "(nothing in the image, no point visible)", 0.0, 1e6,
+          check=lambda v: len(v) == 2 and v[0] <= v[1], expect="2 times, from <= to"),
     Param("seed", 0, "noise seed", 0, 2**31 - 1),
 ]

@@ -17,8 +17,6 @@ the image centre.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 
 from annvs_msgs_py import defaults
@@ -27,6 +25,7 @@ from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_vision import epipolar, render
 from annvs_vision.camera import CentralCamera
 from annvs_vision.detection import DotDetector
+from annvs_vision.epipolar import EpipolarView
 from annvs_vision.lens import Lens
 from annvs_vision.target import TargetMotion, box_points
 
@@ -36,15 +35,6 @@ FEATURE_SOURCES = ("projected", "detected", "image")
 ``detection.DotDetector`` (what ``annvs-features`` runs); image: the camera publishes images
 for ``annvs-features`` and no features (a Scene observes as for detected)."""
 FUNDAMENTAL_SOURCES = ("analytic", "estimated")
-
-
-class EpipolarView(NamedTuple):
-    """F (3x3, p_desired^T F p_current = 0, unit norm or zero), its epipoles (e1 in the current
-    image, e2 in the desired image) and whether F is degenerate (then zero, epipoles zero)."""
-
-    F: np.ndarray
-    epipoles: epipolar.Epipoles
-    degenerate: bool
 
 
 class Scene:
@@ -194,15 +184,11 @@ class Scene:
         """F and epipoles between the current view (1) and the desired view (2) at time t.
         ``estimated`` uses ``features`` (default: ``observe``); it is degenerate unless all points
         are visible and one moved at least ``min_disparity`` px from its desired position."""
-        if self.fundamental_source == "analytic":
-            R, tr = epipolar.relative_pose(camera_pose, self.desired_camera_pose(t))
-            K = self.true_camera.K
-            F, degenerate = epipolar.fundamental_matrix(K, K, R, tr)
-        else:
+        if self.fundamental_source == "estimated":
             f = features or self.observe(camera_pose, t)
-            moved = np.max(np.abs(f.uv - self._desired.uv), initial=0.0) >= self.min_disparity
-            if np.all(f.visible) and moved:
-                F, degenerate = epipolar.estimate_fundamental(f.uv, self._desired.uv)
-            else:
-                F, degenerate = np.zeros((3, 3)), True
+            return epipolar.estimated_view(f.uv, f.visible, self._desired.uv,
+                                           self.min_disparity)
+        R, tr = epipolar.relative_pose(camera_pose, self.desired_camera_pose(t))
+        K = self.true_camera.K
+        F, degenerate = epipolar.fundamental_matrix(K, K, R, tr)
         return EpipolarView(F, epipolar.epipoles(F), degenerate)
