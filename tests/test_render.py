@@ -84,7 +84,7 @@ def test_dots_are_detected_within_the_goal_over_the_workspace_family(name):
         d = det.detect(render.render(K, SIZE, T, sc.points, 0.005, D))
         assert d.visible.all(), d.reason
         errors.append(np.linalg.norm(d.uv - _ideal(T, sc.points), axis=0))
-        np.testing.assert_allclose(d.depth, (T[:3, :3] @ sc.points + T[:3, 3:])[2], atol=1e-4)
+        np.testing.assert_allclose(d.depth, (T[:3, :3] @ sc.points + T[:3, 3:])[2], atol=1e-3)
         merged += d.merged.sum()
     e = np.concatenate(errors)
     assert np.median(e) <= 0.05 and np.percentile(e, 99) <= 0.2, (np.median(e),

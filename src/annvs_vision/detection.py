@@ -271,12 +271,16 @@ class DotDetector:
         return cv2.solvePnPRefineLM(obj, img, self.K, None, rvec, tvec)
 
     def _merged(self, T: np.ndarray) -> np.ndarray:
-        """N bool: dots whose predicted image (bounding box, grown by ``margin``) meets
-        another's."""
+        """N bool: dots whose predicted images come within ``margin`` + 1 px of another's
+        along the line between their centres (the separating axis of two convex shapes)."""
         uv, front = render.image_outlines(self.K, self.D, T, self.outlines)
-        lo = np.nanmin(uv, axis=2) - self.margin - 1
-        hi = np.nanmax(uv, axis=2) + self.margin + 1
-        apart = (lo[:, None, :] > hi[None, :, :]) | (hi[:, None, :] < lo[None, :, :])
-        meets = ~np.any(apart, axis=2) & front[:, None] & front[None, :]
+        c = np.nanmean(uv, axis=2)  # (N, 2)
+        d = c[None, :, :] - c[:, None, :]  # (N, N, 2): i -> j
+        axis = d / np.maximum(np.linalg.norm(d, axis=2, keepdims=True), 1e-9)
+        along = np.einsum("ijk,lkn->ijln", axis, uv)  # (i, j, dot l, outline point)
+        n = len(c)
+        i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        gap = np.nanmin(along[i, j, j], axis=2) - np.nanmax(along[i, j, i], axis=2)
+        meets = (gap < self.margin + 1) & front[:, None] & front[None, :]
         np.fill_diagonal(meets, False)
         return np.any(meets, axis=1)

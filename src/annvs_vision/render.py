@@ -17,6 +17,8 @@ contours, intensity-weighted centroid of each blob (image moments), in a region 
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -138,19 +140,24 @@ def degrade(
     return image
 
 
+@functools.cache
+def _disc(radius: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
 def blobs(
     image: np.ndarray, min_pixels: int = 4, mask: np.ndarray | None = None,
     background: float = 0.0, margin: int = 1,
     roi: tuple[int, int, int, int] | None = None,
 ) -> np.ndarray:
     """Sub-pixel centres (2xM px) of the bright blobs of a mono8 image: pixels above
-    ``THRESHOLD`` form blobs (outer contours); each centre is the centroid of the blob's
-    bounding box grown by ``margin`` pixels (a blurred dot's tails), weighted by intensity
-    above ``background`` (image moments). Blobs whose bounding box has fewer than
-    ``min_pixels`` pixels, or that touch the image border or the edge of ``roi`` (x0, y0, x1,
-    y1: the part of the image searched; cut dots, biased centres), are ignored. ``mask``: a
-    buffer of the image's size to reuse (a fresh 1 MB allocation per frame costs more than the
-    detection itself)."""
+    ``THRESHOLD`` form blobs (outer contours); each centre is the centroid of the blob and the
+    pixels within ``margin`` of it (its rim, a blurred dot's tails; not a neighbour's further
+    away), weighted by intensity above ``background`` (image moments). Blobs whose bounding
+    box has fewer than ``min_pixels`` pixels, or that touch the image border or the edge of
+    ``roi`` (x0, y0, x1, y1: the part of the image searched; cut dots, biased centres), are
+    ignored. ``mask``: a buffer of the image's size to reuse (a fresh 1 MB allocation per
+    frame costs more than the detection itself)."""
     x0, y0, x1, y1 = roi or (0, 0, image.shape[1], image.shape[0])
     view = image[y0:y1, x0:x1]
     mask = None if mask is None else mask[y0:y1, x0:x1]
@@ -164,7 +171,11 @@ def blobs(
             continue
         xa, ya = max(x - margin, 0), max(y - margin, 0)
         patch = view[ya:min(y + bh + margin, h), xa:min(x + bw + margin, w)]
-        m = cv2.moments(cv2.subtract(patch, background) if background > 0 else patch)
+        own = np.zeros(patch.shape, np.uint8)  # the blob and what is within margin of it
+        cv2.drawContours(own, [c - np.array([xa, ya])], -1, 255, -1)
+        own = cv2.dilate(own, _disc(margin))
+        weights = cv2.subtract(patch, background) if background > 0 else patch
+        m = cv2.moments(cv2.bitwise_and(weights, own))
         if m["m00"] > 0:
             out.append((x0 + xa + m["m10"] / m["m00"], y0 + ya + m["m01"] / m["m00"]))
     return np.array(out, dtype=float).T.reshape(2, -1)
