@@ -70,6 +70,23 @@ class RosGraph:
             self.executor.spin_once(timeout_sec=0.01)
         return cond()
 
+    def set_params(self, node: str, **values) -> list:
+        """The SetParametersResult of each value, set one at a time on ``node``."""
+        from rclpy.parameter import Parameter
+        from rclpy.parameter_client import AsyncParameterClient
+
+        client = AsyncParameterClient(self.node, node)
+        assert client.wait_for_services(timeout_sec=20.0)
+        results = []
+        for name, value in values.items():
+            for _ in range(3):  # a request sent as the reply path is still matching can be lost
+                future = client.set_parameters([Parameter(name, value=value)])
+                if self.spin_until(future.done, 5.0):
+                    break
+            assert future.done(), f"{node}: no reply to set_parameters {name}"
+            results.append(future.result().results[0])
+        return results
+
     def collect(self, msg_type, topic: str, qos=None) -> list:
         """Subscribe and return the list the messages are appended to."""
         from annvs_msgs_py import qos as q

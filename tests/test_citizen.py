@@ -11,8 +11,6 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
-from rclpy.parameter import Parameter
-from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
@@ -30,21 +28,6 @@ def call(ros, srv_type, name: str, request, timeout: float = 20.0):
     future = client.call_async(request)
     assert ros.spin_until(future.done, timeout), name
     return future.result()
-
-
-def set_params(ros, node: str, **values) -> list:
-    """The SetParametersResult of each value, set one at a time on ``node``."""
-    client = AsyncParameterClient(ros.node, node)
-    assert client.wait_for_services(timeout_sec=20.0)
-    results = []
-    for name, value in values.items():
-        for _ in range(3):  # a request sent as the reply path is still matching can be lost
-            future = client.set_parameters([Parameter(name, value=value)])
-            if ros.spin_until(future.done, 5.0):
-                break
-        assert future.done(), f"{node}: no reply to set_parameters {name}"
-        results.append(future.result().results[0])
-    return results
 
 
 def statuses(ros) -> list:
@@ -74,29 +57,29 @@ def test_live_parameters_apply_within_half_a_second_and_bad_ones_are_refused(ros
     assert ros.spin_until(lambda: status and status[-1][1].code == StatusCode.SERVOING, 60)
     assert status[-1][1].value("gain") == 0.3
     t0 = time.monotonic()
-    [ok] = set_params(ros, "/annvs_controller", gain=5.0)
+    [ok] = ros.set_params("/annvs_controller", gain=5.0)
     assert ok.successful, ok.reason
     assert ros.spin_until(lambda: gain(status) == 5.0, 5.0)
     latency = next(t for t, s in status if t > t0 and s.value("gain") == 5.0) - t0
     print(f"live gain change seen in /servo/status after {latency * 1000:.0f} ms")
     assert latency < 0.5
-    bad = set_params(ros, "/annvs_controller", gain="abc", law="foo", interaction="sideways")
-    bad += set_params(ros, "/annvs_controller", gain=-1.0)
-    bad += set_params(ros, "/annvs_controller", gain=0.0)
+    bad = ros.set_params("/annvs_controller", gain="abc", law="foo", interaction="sideways")
+    bad += ros.set_params("/annvs_controller", gain=-1.0)
+    bad += ros.set_params("/annvs_controller", gain=0.0)
     assert [r.successful for r in bad] == [False] * 5
     assert "type" in bad[0].reason and "read-only" in bad[1].reason
     assert "interaction" in bad[2].reason and "0 < value <= 100" in bad[4].reason
     ros.spin_for(0.3)
     assert gain(status) == 5.0  # unchanged by the refusals
-    [ok] = set_params(ros, "/annvs_controller", gain=4)  # an integer for a float: taken
+    [ok] = ros.set_params("/annvs_controller", gain=4)  # an integer for a float: taken
     assert ok.successful and ros.spin_until(lambda: gain(status) == 4.0, 5.0)
-    camera = set_params(ros, "/annvs_camera", image_rate=500.0, noise_sigma=-1.0,
+    camera = ros.set_params("/annvs_camera", image_rate=500.0, noise_sigma=-1.0,
                         target_motion="zigzag")
     assert [r.successful for r in camera] == [False] * 3
     assert "read-only" in camera[0].reason
-    [ok] = set_params(ros, "/annvs_camera", noise_sigma=0.2)
+    [ok] = ros.set_params("/annvs_camera", noise_sigma=0.2)
     assert ok.successful
-    [sim] = set_params(ros, "/annvs_sim", rate=2000.0)
+    [sim] = ros.set_params("/annvs_sim", rate=2000.0)
     assert not sim.successful and "read-only" in sim.reason
 
 

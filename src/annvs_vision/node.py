@@ -121,8 +121,8 @@ class CameraNode(Node):
 
     @locked
     def apply(self, changes: dict) -> None:
-        """Live parameters: noise, pose timeout, and the target motion, which goes on from
-        where the target is now (ValueError refuses them)."""
+        """Live parameters: noise, pose timeout, occlusion, and the target motion, which goes
+        on from where the target is now (ValueError refuses them)."""
         old, self.values = self.values, {**self.values, **changes}
         try:
             if any(k.startswith("target_") for k in changes):
@@ -133,6 +133,7 @@ class CameraNode(Node):
             raise
         self.scene.noise_sigma, self.pose_timeout = self.values["noise_sigma"], \
             self.values["pose_timeout"]
+        self.scene.occlusion = tuple(self.values["occlusion"])
 
     def now(self) -> float:
         self.clock.poll()

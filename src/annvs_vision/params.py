@@ -73,6 +73,7 @@ SCHEMA: list[Param] = [
     Param("image_noise", 0.0, "Gaussian noise of the image (grey levels, sigma)", 0.0, 100.0),
     Param("occlusion", [0.0, 0.0], "from, to (s of the camera's clock): the target is hidden "
           "(nothing in the image, no point visible)", 0.0, 1e6,
-          check=lambda v: len(v) == 2 and v[0] <= v[1], expect="2 times, from <= to"),
+          check=lambda v: len(v) == 2 and v[0] <= v[1], expect="2 times, from <= to",
+          live=True),
     Param("seed", 0, "noise seed", 0, 2**31 - 1),
 ]
