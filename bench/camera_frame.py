@@ -3,8 +3,9 @@
     .venv/bin/python bench/camera_frame.py [--frames 2000] [--cv-threads 1]
 
 Rows: the projected path (projection, interaction matrix, F, epipoles), the image path at
-1000 x 1000 (render, detect), and a full detected frame. Goal: a detected frame within 5 ms,
-so 50 Hz costs < 25 % of a core.
+1000 x 1000 (render, the image's CDR read, detect while tracking and acquiring), the features
+node's frame (read + detect + F; goal: 50 Hz within 0.3 of a core, issue 38) and a full
+detected frame of the camera node.
 """
 
 from __future__ import annotations
@@ -17,8 +18,10 @@ import cv2
 import numpy as np
 from report import Report, add_json_argument
 
+from annvs_msgs_py import convert
 from annvs_msgs_py.poses import pose_from_xyz_rpy
-from annvs_vision import render
+from annvs_vision import image as img
+from annvs_vision.image_features import ImageFeatures
 from annvs_vision.scene import Scene
 from annvs_vision.target import box_points
 
@@ -57,8 +60,23 @@ def main() -> None:
         return run
 
     f = projected.project(T, 0.0)
+    buffer = np.zeros((1000, 1000), np.uint8)
     image = projected.render(T, 0.0)
-    buffer, mask = np.zeros_like(image), np.zeros_like(image)
+    raw = convert.image_cdr(image, "mono8", "camera_optical", 1.0)
+    camera = convert.camera_model(convert.to_camera_info(projected.camera.K, (1000, 1000),
+                                                         "camera_optical"))
+    core = ImageFeatures(twisted, 0.005, projected.desired_pose).with_camera(camera)
+    core.frame(image)  # acquired: the rows below track, as every frame after the first does
+
+    def features_frame() -> object:  # annvs-features' work on one image, but the publishing
+        pixels, encoding, _, _ = convert.image_from_cdr(raw)
+        f, _ = core.frame(img.mono8(pixels, encoding))
+        return core.epipolar(f)
+
+    def acquire() -> object:
+        core.detector.reset()
+        return core.frame(image)
+
     n_img = max(frames // 5, 50)
     rows = [
         ("project_point (8 points)", measure(lambda: projected.project(T, 0.0), frames)),
@@ -69,13 +87,14 @@ def main() -> None:
          measure(frame(projected), frames)),
         ("F estimated (OpenCV 8-point) + epipoles", measure(lambda: estimated.epipolar(T, 0.0, f),
                                                               frames)),
-        ("render 1000x1000, new image", measure(lambda: projected.render(T, 0.0), n_img)),
-        ("render 1000x1000, reused buffer", measure(lambda: projected.render(T, 0.0, buffer),
-                                                    n_img)),
-        ("detect 1000x1000 (blobs + match), new mask",
-         measure(lambda: render.detect(image, f.uv), n_img)),
-        ("detect 1000x1000 (blobs + match), reused mask",
-         measure(lambda: render.detect(image, f.uv, mask=mask), n_img)),
+        ("render 1000x1000 (discs in perspective), reused buffer",
+         measure(lambda: projected.render(T, 0.0, buffer), n_img)),
+        ("image_from_cdr (1 MB Image)", measure(lambda: convert.image_from_cdr(raw), n_img)),
+        ("detect, tracking (region of interest, PnP, bias)",
+         measure(lambda: core.detector.detect(image), n_img)),
+        ("detect, acquiring (whole image, P3P hypotheses)", measure(acquire, max(n_img // 10, 20))),
+        ("**features frame** (image_from_cdr + detect + F + epipoles: annvs-features)",
+         measure(features_frame, n_img)),
         ("**detected frame** (render + detect + visjac_p + F + epipoles)",
          measure(frame(detected), n_img)),
     ]

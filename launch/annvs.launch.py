@@ -2,6 +2,7 @@
 
     ros2 launch annvs annvs.launch.py
     ros2 launch annvs annvs.launch.py namespace:=/robot1 law:=ann nodes:=camera,controller
+    ros2 launch annvs annvs.launch.py features:=image   # camera images -> annvs-features
 
 Starts sim, camera and controller (and the recorder with ``record:=true``) with the shipped
 params file (``share/annvs/config/annvs.yaml``, or ``params_file:=...``), in ``namespace``
@@ -26,10 +27,12 @@ from launch import LaunchDescription
 def nodes(context) -> list:
     arg = lambda name: LaunchConfiguration(name).perform(context)  # noqa: E731
     ns, record = arg("namespace").rstrip("/"), arg("record") == "true"
-    selected = arg("nodes").split(",") + (["recorder"] if record else [])
+    images = arg("features") == "image"
+    selected = arg("nodes").split(",") + ["recorder"] * record + ["features"] * images
     overrides = {
         "sim": {"commander": "annvs_controller"},
-        "camera": {},
+        "camera": {"feature_source": "image"} if images else {},
+        "features": {},
         "controller": {"law": arg("law"), "wait_for_subscribers": 1 + record,
                        "wait_for_status_subscribers": int(record)},
         "recorder": {"exclude": f"^{ns}/camera/image_raw$"},
@@ -48,6 +51,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("nodes", default_value="sim,camera,controller",
                               description="some of sim,camera,controller"),
         DeclareLaunchArgument("record", default_value="false", choices=["true", "false"]),
+        DeclareLaunchArgument("features", default_value="projected",
+                              choices=["projected", "image"],
+                              description="image: the camera's images, annvs-features detects"),
         DeclareLaunchArgument("params_file",
                               default_value=os.path.join(share, "config", "annvs.yaml")),
         OpaqueFunction(function=nodes),
