@@ -31,7 +31,7 @@ def nodes(context) -> list:
     selected = arg("nodes").split(",") + ["recorder"] * record + ["features"] * images
     overrides = {
         "sim": {"commander": "annvs_controller"},
-        "camera": {"feature_source": "image"} if images else {},
+        "camera": {"feature_source": "image" if images else "projected"},
         "features": {},
         "controller": {"law": arg("law"), "wait_for_subscribers": 1 + record,
                        "wait_for_status_subscribers": int(record)},
