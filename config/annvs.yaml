@@ -57,7 +57,7 @@
     rectified: false
     desired_image: ""
     gate: 20.0
-    tolerance: 2.0
+    tolerance: 5.0
 /**/annvs_controller:
   ros__parameters:
     law: "jacobian"

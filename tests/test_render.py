@@ -1,6 +1,8 @@
 """The target's image (annvs_vision.render), its lens (lens) and its detection (detection),
 without ROS."""
 
+import functools
+
 import cv2
 import numpy as np
 import pytest
@@ -30,14 +32,14 @@ def _detector(P: np.ndarray, desired_in_target: np.ndarray, D: lens.Lens) -> Dot
     return DotDetector(P, 0.005, K, D, SIZE, _ideal(np.linalg.inv(desired_in_target), P))
 
 
-def _workspace_views(n: int):
+@functools.cache
+def _workspace_views(n: int) -> list:
     """(target in camera, scenario) at the start, half way (in joints) and the goal of the
     workspace family's first ``n`` scenarios."""
     robot = Puma560()
-    for seed in range(n):
-        sc = sample_scenario(seed, WORKSPACE, robot)
-        for q in (sc.q0, 0.5 * (sc.q0 + sc.q_star), sc.q_star):
-            yield np.linalg.inv(robot.fkine(q, "camera_optical")) @ sc.target_pose, sc
+    scenarios = [sample_scenario(seed, WORKSPACE, robot) for seed in range(n)]
+    return [(np.linalg.inv(robot.fkine(q, "camera_optical")) @ sc.target_pose, sc)
+            for sc in scenarios for q in (sc.q0, 0.5 * (sc.q0 + sc.q_star), sc.q_star)]
 
 
 @pytest.mark.parametrize("model", ["plumb_bob", "rational_polynomial"])

@@ -5,8 +5,10 @@
 
 1. **Blobs** (``render.blobs``) in a region of interest around the target's last image, or in
    the whole image when the target was lost: sub-pixel centroids in image pixels.
-2. **Which dot is which.** Tracking: each dot takes the blob nearest its last position (within
-   ``gate`` px), then those left the blob nearest where the pose so found puts them.
+2. **Which dot is which.** Tracking: each dot takes the blob nearest where its last motion
+   takes it (within ``gate`` px), then those left the blob nearest where the pose so found puts
+   them (a start at full speed moves the dots 8 px a frame, and two dots 17 px apart had
+   swapped).
    Acquiring (no track, or the track fails the check below): P3P (OpenCV) of three of the
    target's points (``BASIS``) on every ordered triple of blobs; a pose that puts every point
    within ``gate`` px of a blob (two on one: merged) is an assignment, checked by PnP (below).
@@ -17,9 +19,12 @@
    the undistorted centroids (``lens.undistort``) gives the target's pose; a disc's centroid is
    not the image of its centre (``render.centroid_bias``, from that pose), so the bias is taken
    off the image centroids and the pose solved again (twice). An assignment is accepted when
-   the reprojection RMS is below ``tolerance`` px. Dots whose predicted images meet another's
-   (near and far corners in line) are not measured: their blobs merged; their features are
-   their points' reprojection by the pose from the others.
+   every dot's reprojection error is below ``tolerance`` px. Dots whose predicted images meet
+   another's (near and far corners in line) are not measured: their blobs merged; their
+   features are
+   where their discs, moved from where the pose from the others puts them, render their blob
+   as it is in the image (render and compare, ``_fitted``: with the focal length 4 % off the
+   pose alone put them 0.5–0.7 px off, which the servo's 0.5 px does not forgive).
 4. **Features** in ideal pixels of K (undistorted: what a pinhole camera K would see, the
    controller's model), depth of each point along the optical axis by the pose. A dot neither
    found nor merged is not visible: the servo holds (a partly seen target), and a frame with
@@ -104,7 +109,8 @@ class DotDetector:
     """Detector of the discs of ``radius`` (m) on ``points`` (3xN, target frame) for a camera
     of intrinsics K (3x3 px), lens D and ``imagesize`` (width, height); ``desired`` (2xN ideal
     px) decides between the box's symmetric labellings. ``gate`` (px): a dot's motion between
-    two images; ``tolerance`` (px): the reprojection RMS an identification must meet;
+    two images, beyond the last motion; ``tolerance`` (px): the largest reprojection error of
+    an identification;
     ``margin`` (px): around a blob for its centroid (a blurred dot's tails); ``background``:
     the grey level under the dots (the box edges' when drawn); ``roi_margin`` (px): around the
     target's last image for the next search."""
@@ -112,7 +118,7 @@ class DotDetector:
     def __init__(
         self, points: np.ndarray, radius: float, K: np.ndarray, D: Lens,
         imagesize: tuple[int, int], desired: np.ndarray, gate: float = 20.0,
-        tolerance: float = 2.0, margin: int = 3, background: float = 0.0,
+        tolerance: float = 5.0, margin: int = 3, background: float = 0.0,
         roi_margin: int = 40,
     ):
         self.points = np.asarray(points, dtype=float)
@@ -127,12 +133,14 @@ class DotDetector:
         desired_rotation = self._pnp(np.ones(self.n, bool), self.desired)[0]
         self.desired_rotation = cv2.Rodrigues(desired_rotation)[0]
         self.last: np.ndarray | None = None  # 2xN image px of the last identification
+        self.velocity = np.zeros((2, self.n))  # px a frame: the last identification's motion
         self.roi: tuple[int, int, int, int] | None = None
         self._mask = np.zeros(self.imagesize[::-1], np.uint8)
 
     def reset(self) -> None:
         """Forget the track: the next image is searched whole and the dots acquired anew."""
         self.last, self.roi = None, None
+        self.velocity = np.zeros((2, self.n))
 
     def blobs(self, image: np.ndarray, roi: tuple[int, int, int, int] | None) -> np.ndarray:
         return render.blobs(image, mask=self._mask, background=self.background,
@@ -143,12 +151,14 @@ class DotDetector:
         if image.shape != self.imagesize[::-1] or image.dtype != np.uint8:
             raise ValueError(f"image {image.shape[::-1]} {image.dtype}: expected mono8 "
                              f"{self.imagesize[0]}x{self.imagesize[1]}")
+        self._image = image  # merged dots are fitted to it
         found = self.blobs(image, self.roi)
         if self.roi is not None and found.shape[1] < self.n:
             found = self.blobs(image, None)  # left the region: the whole image
         fit = None
-        if self.last is not None and found.shape[1]:
-            fit = self._fit(found, render.match_index(found, self.last, self.gate))
+        if self.last is not None and found.shape[1]:  # where the last motion takes them
+            fit = self._fit(found, render.match_index(found, self.last + self.velocity,
+                                                      self.gate))
             if fit is not None and not np.all(fit.used | fit.merged):  # again, by the pose
                 again = self._fit(found, render.match_index(found, self._predicted(fit.pose),
                                                             self.gate))
@@ -172,7 +182,9 @@ class DotDetector:
         lost = np.flatnonzero(~visible)
         reason = f"dots {lost.tolist()} not seen" if lost.size else ""
         image_px, front = render.image_outlines(self.K, self.D, fit.pose, self.outlines)
-        self.last = np.where(fit.used, fit.px, self._predicted(fit.pose))
+        last = np.where(fit.used, fit.px, self._predicted(fit.pose))
+        self.velocity = np.zeros_like(last) if self.last is None else last - self.last
+        self.last = last
         if front.all():
             lo = np.floor(np.nanmin(image_px, axis=(0, 2))).astype(int) - self.roi_margin
             hi = np.ceil(np.nanmax(image_px, axis=(0, 2))).astype(int) + self.roi_margin
@@ -240,7 +252,8 @@ class DotDetector:
         rvec, tvec = self._pnp(used, uv)
         for _ in range(2):
             T = _pose(rvec, tvec)
-            merged = self._merged(T)
+            meets = self._meets(T)
+            merged = np.any(meets, axis=1)
             used = has & ~merged
             if used.sum() < MIN_POINTS:
                 return None
@@ -251,12 +264,68 @@ class DotDetector:
         Pc = T[:3, :3] @ self.points + T[:3, 3:]
         with np.errstate(divide="ignore", invalid="ignore"):
             reprojected = (self.K @ Pc)[:2] / Pc[2]
-        rms = float(np.sqrt(np.mean(np.sum((reprojected[:, used] - uv) ** 2, axis=0))))
-        if not rms <= self.tolerance or not np.all(Pc[2] > 0):
+        residual = np.linalg.norm(reprojected[:, used] - uv, axis=0)
+        rms = float(np.sqrt(np.mean(residual**2)))
+        if not residual.max() <= self.tolerance or not np.all(Pc[2] > 0):
             return None
         out = reprojected.copy()
         out[:, used] = uv
+        for group in self._groups(meets):  # merged: fitted to their blob
+            out[:, group] = self._fitted(T, group)
         return _Fit(T, out, used, merged & ~used, rms, px)
+
+    @staticmethod
+    def _groups(meets: np.ndarray) -> list[list[int]]:
+        """The merged dots in groups: the connected parts of ``meets``."""
+        out, left = [], set(np.flatnonzero(np.any(meets, axis=1)).tolist())
+        while left:
+            group, todo = [], [left.pop()]
+            while todo:
+                i = todo.pop()
+                group.append(i)
+                new = set(np.flatnonzero(meets[i]).tolist()) & left
+                left -= new
+                todo += new
+            out.append(sorted(group))
+        return out
+
+    def _fitted(self, T: np.ndarray, group: list[int]) -> np.ndarray:
+        """2xG ideal px of a group of merged dots: where their discs, moved in the image from
+        where the pose T puts them, render their blob as it is in the image (render and
+        compare: Gauss-Newton on the pixels of the blob's patch, the other discs rendered
+        where T puts them). With the focal length 4 % off, T alone put merged dots 0.5-0.7 px
+        off; the fit takes them back within 0.1 px."""
+        outlines, front = render.image_outlines(self.K, self.D, T, self.outlines)
+        centre = render.image_outlines(self.K, self.D, T, self.points.T[group][:, :, None])[0]
+        centre = centre[:, :, 0].T
+        pad = self.margin + 3
+        h, w = self._image.shape
+        x0, y0 = np.maximum(np.floor(np.nanmin(outlines[group], axis=(0, 2))).astype(int) - pad,
+                            0)
+        x1, y1 = np.minimum(np.ceil(np.nanmax(outlines[group], axis=(0, 2))).astype(int) + pad,
+                            (w, h))
+        measured = self._image[y0:y1, x0:x1].astype(float)
+        others = [k for k in np.flatnonzero(front) if k not in group and
+                  np.nanmax(outlines[k, 0]) > x0 and np.nanmin(outlines[k, 0]) < x1 and
+                  np.nanmax(outlines[k, 1]) > y0 and np.nanmin(outlines[k, 1]) < y1]
+        offset = np.array([[x0], [y0]])
+        fixed = outlines[others] - offset
+
+        def model(shift: np.ndarray) -> np.ndarray:
+            moved = outlines[group] - offset + shift.reshape(2, -1).T[:, :, None]
+            patch = np.zeros(measured.shape, np.uint8)
+            return render.fill(patch, np.concatenate([moved, fixed])).astype(float)
+
+        x, step = np.zeros(2 * len(group)), 0.3
+        for _ in range(4):
+            r = (measured - model(x)).ravel()
+            J = np.column_stack([(model(x + step * e) - model(x - step * e)).ravel() / (2 * step)
+                                 for e in np.eye(x.size)])
+            dx = np.linalg.lstsq(J, r, rcond=None)[0]
+            x += np.clip(dx, -2.0, 2.0)
+            if np.max(np.abs(dx)) < 0.01:
+                break
+        return undistort(centre + x.reshape(2, -1), self.K, self.D)
 
     def _pnp(self, used: np.ndarray, uv: np.ndarray, guess=None):
         obj = self.points[:, used].T.copy()
@@ -270,9 +339,9 @@ class DotDetector:
             raise ValueError("PnP failed")
         return cv2.solvePnPRefineLM(obj, img, self.K, None, rvec, tvec)
 
-    def _merged(self, T: np.ndarray) -> np.ndarray:
-        """N bool: dots whose predicted images come within ``margin`` + 1 px of another's
-        along the line between their centres (the separating axis of two convex shapes)."""
+    def _meets(self, T: np.ndarray) -> np.ndarray:
+        """N x N bool: the dots whose predicted images come within ``margin`` + 1 px of each
+        other along the line between their centres (the separating axis of convex shapes)."""
         uv, front = render.image_outlines(self.K, self.D, T, self.outlines)
         c = np.nanmean(uv, axis=2)  # (N, 2)
         d = c[None, :, :] - c[:, None, :]  # (N, N, 2): i -> j
@@ -283,4 +352,4 @@ class DotDetector:
         gap = np.nanmin(along[i, j, j], axis=2) - np.nanmax(along[i, j, i], axis=2)
         meets = (gap < self.margin + 1) & front[:, None] & front[None, :]
         np.fill_diagonal(meets, False)
-        return np.any(meets, axis=1)
+        return meets | meets.T

@@ -17,7 +17,8 @@ SCHEMA: list[Param] = [
           "a rectified one, its pixels follow CameraInfo's P and R"),
     Param("desired_image", "", "an image file of the desired view (raw or rectified as the "
           "stream): its dots are the desired features; '' = from desired_pose"),
-    Param("gate", 20.0, "how far a dot may move between two images (px)", 1.0, 1000.0),
-    Param("tolerance", 2.0, "the reprojection RMS an identification of the dots must meet (px)",
-          0.01, 100.0),
+    Param("gate", 20.0, "how far a dot may move between two images beyond its last motion (px)",
+          1.0, 1000.0),
+    Param("tolerance", 5.0, "the largest reprojection error of an identification of the dots (px;"
+          " a focal length 4 % off leaves 3, a wrong labelling tens)", 0.01, 100.0),
 ]

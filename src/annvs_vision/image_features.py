@@ -34,7 +34,7 @@ class ImageFeatures:
     ``DotDetector``'s; ``rectified``: the images' kind (module docstring)."""
 
     def __init__(self, points: np.ndarray, radius: float, desired_pose: np.ndarray,
-                 gate: float = 20.0, tolerance: float = 2.0, rectified: bool = False):
+                 gate: float = 20.0, tolerance: float = 5.0, rectified: bool = False):
         self.points, self.radius = np.asarray(points, dtype=float), float(radius)
         self.desired_pose = np.asarray(desired_pose, dtype=float)
         self.gate, self.tolerance, self.rectified = gate, tolerance, rectified

@@ -106,8 +106,15 @@ def render(
                 cv2.line(img, tuple(fixed[i].tolist()), tuple(fixed[j].tolist()), EDGE_LEVEL,
                          1, cv2.LINE_AA, 4)
     outlines, front = image_outlines(K, D, T, disc_outlines(points, radius))
+    return fill(img, outlines[front])
+
+
+def fill(img: np.ndarray, outlines: np.ndarray) -> np.ndarray:
+    """``img`` (mono8) with the closed outlines ((M, 2, n) px) filled white, each pixel at the
+    share of it they cover (module docstring), in place."""
+    h, w = img.shape
     S = SUPERSAMPLE
-    for poly in outlines[front]:
+    for poly in outlines:
         x0, y0 = np.floor(poly.min(axis=1)).astype(int) - 1
         x1, y1 = np.ceil(poly.max(axis=1)).astype(int) + 2
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
