@@ -167,3 +167,22 @@ def test_a_rectified_image_gives_the_features_of_the_optical_frame():
     truth = SCENE.project(POSE, 0.0)
     np.testing.assert_allclose(f.uv, truth.uv, atol=0.05)
     np.testing.assert_allclose(f.depth, truth.depth, atol=1e-3)
+
+
+def test_the_desired_features_from_a_desired_image_are_its_dots():
+    camera = convert.camera_model(_info())
+    core = ImageFeatures(SCENE.points, SCENE.dot_radius, SCENE.desired_pose)
+    shown = SCENE.render(SCENE.desired_camera_pose(0.0), 0.0)  # taught by showing
+    taught = core.with_camera(camera, shown)
+    np.testing.assert_allclose(taught.desired.uv, SCENE.desired_features().uv, atol=0.05)
+    with pytest.raises(ValueError, match="desired image: target not found"):
+        core.with_camera(camera, np.zeros_like(shown))
+
+
+def test_bad_parameters_fail_at_start_naming_them(ros, tmp_path):
+    (tmp_path / "not_an_image.png").write_text("hello")
+    for params, name in (({"desired_image": str(tmp_path / "not_an_image.png")}, "desired_image"),
+                         ({"transport": "carrier_pigeon"}, "transport")):
+        proc = ros.spawn("annvs-features", params)
+        assert proc.wait(timeout=30) == 2
+        assert name in proc.log.read_text()
