@@ -346,10 +346,9 @@ class DotDetector:
         c = np.nanmean(uv, axis=2)  # (N, 2)
         d = c[None, :, :] - c[:, None, :]  # (N, N, 2): i -> j
         axis = d / np.maximum(np.linalg.norm(d, axis=2, keepdims=True), 1e-9)
-        along = np.einsum("ijk,lkn->ijln", axis, uv)  # (i, j, dot l, outline point)
-        n = len(c)
-        i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-        gap = np.nanmin(along[i, j, j], axis=2) - np.nanmax(along[i, j, i], axis=2)
+        near = np.einsum("ijk,ikn->ijn", axis, uv)  # dot i's outline along i -> j
+        far = np.einsum("ijk,jkn->ijn", axis, uv)  # dot j's
+        gap = np.nanmin(far, axis=2) - np.nanmax(near, axis=2)
         meets = (gap < self.margin + 1) & front[:, None] & front[None, :]
         np.fill_diagonal(meets, False)
         return meets | meets.T

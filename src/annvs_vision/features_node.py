@@ -115,6 +115,7 @@ class FeaturesNode(Node):
     def on_image(self, raw: bytes) -> None:
         """An image, raw (CDR; on the thread serving it): its frame's messages."""
         t0 = time.thread_time()
+        self.clock.poll()  # sim time moves on: the diagnostics' timer
         self.take_camera_info()
         try:
             if self.values["transport"] == "compressed":
