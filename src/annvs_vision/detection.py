@@ -214,7 +214,8 @@ class DotDetector:
         d = np.linalg.norm(uv[:, :, :, None] - ideal[None, :, None, :], axis=1)  # (H, N, M)
         nearest = np.argmin(d, axis=2)
         ok = np.all(np.min(d, axis=2) < self.gate, axis=1) & np.all(Pc[:, 2] > 0, axis=1)
-        fits = [f for f in (self._fit(found, np.array(a)) for a in {tuple(a) for a in nearest[ok]})
+        orbits = {self._canonical(a) for a in nearest[ok]}  # one fit per symmetric family
+        fits = [f for f in (self._fit(found, np.array(a)) for a in orbits)
                 if f is not None]  # two dots on one blob: merged
         if not fits:
             return None
@@ -227,6 +228,16 @@ class DotDetector:
         blob_of = np.full(self.n, -1)
         blob_of[best[1]] = np.where(np.isfinite(fit.px[0]), self._blob_index(found, fit.px), -1)
         return self._fit(found, blob_of)
+
+    def _canonical(self, blob_of: np.ndarray) -> tuple[int, ...]:
+        """The least of an assignment's symmetric relabellings (``symmetries``): the
+        assignments that explain an image equally well have one."""
+        out = tuple(blob_of.tolist())
+        for _, sigma in self.symmetries[1:]:
+            relabelled = np.empty_like(blob_of)
+            relabelled[sigma] = blob_of
+            out = min(out, tuple(relabelled.tolist()))
+        return out
 
     def _predicted(self, T: np.ndarray) -> np.ndarray:
         """2xN image px: where the dots' centroids are with the target at pose T."""

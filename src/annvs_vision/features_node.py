@@ -20,21 +20,16 @@ the CameraInfo's, images give no features (one line, throttled).
 
 from __future__ import annotations
 
-import functools
 import threading
 import time
 
 import cv2
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PolygonStamped
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
-from std_msgs.msg import Float64MultiArray
 
 from annvs_msgs_py import convert, qos, topics
-from annvs_msgs_py.features import Features
 from annvs_msgs_py.params import ParameterError
 from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_msgs_py.viz import Diagnostics
@@ -45,6 +40,7 @@ from annvs_rclpy.throttle import Throttle
 from annvs_vision import image
 from annvs_vision.features_params import SCHEMA
 from annvs_vision.image_features import ImageFeatures
+from annvs_vision.streams import FeatureStreams
 from annvs_vision.target import box_points
 
 COMPRESSED = "/compressed"  # image_transport's suffix of a compressed stream
@@ -72,13 +68,7 @@ class FeaturesNode(Node):
         cv2.setNumThreads(1)
         self.lock = threading.RLock()
         self.info = b""  # the last CameraInfo taken, but its stamp
-        pub = functools.partial(self.create_publisher, event_callbacks=qos.NO_PUB_EVENTS)
-        self.pub_features = pub(PolygonStamped, topics.FEATURES, qos.STREAM)
-        self.pub_desired = pub(PolygonStamped, topics.FEATURES_DESIRED, qos.LATCHED)
-        self.pub_epipoles = pub(PolygonStamped, topics.EPIPOLES, qos.STREAM)
-        self.pub_f = pub(Float64MultiArray, topics.FUNDAMENTAL, qos.STREAM)
-        self.cdr = {t: convert.Serialized() for t in (topics.FEATURES, topics.EPIPOLES,
-                                                       topics.FUNDAMENTAL)}
+        self.streams = FeatureStreams(self)
         self.info_sub = self.create_subscription(CameraInfo, topics.CAMERA_INFO, lambda _: None,
                                                  qos.LATEST, callback_group=Polled(), raw=True)
         self.frames = self.lost = self.refused = 0  # since the last diagnostics
@@ -109,8 +99,7 @@ class FeaturesNode(Node):
                 self.throttle.warning("camera_info", f"refused camera/camera_info: {err}")
                 continue
             self.core = core
-            d = self.core.desired
-            self.pub_desired.publish(convert.to_features(d, topics.CAMERA_FRAME, self.now()))
+            self.streams.publish_desired(core.desired, self.now())
 
     def on_image(self, raw: bytes) -> None:
         """An image, raw (CDR; on the thread serving it): its frame's messages."""
@@ -133,25 +122,10 @@ class FeaturesNode(Node):
             self.lost += 1
             self.reason = detection.reason
             self.throttle.warning("lost", f"target: {detection.reason}")
-        for pub, msg in self.frame_msgs(f, stamp):
+        for pub, msg in self.streams.messages(f, self.core.epipolar(f), stamp):
             pub.publish(msg)
         self.frames += 1
         self.cpu += time.thread_time() - t0
-
-    def frame_msgs(self, f: Features, t: float) -> list:
-        view = self.core.epipolar(f)
-        e = np.array([view.epipoles.e1, view.epipoles.e2])
-        uvz = convert.join_features(f)
-        frame, cdr = topics.CAMERA_FRAME, self.cdr
-        return [
-            (self.pub_features, cdr[topics.FEATURES](
-                lambda: convert.to_polygon(uvz, frame, t), convert.polygon_values(uvz), t)),
-            (self.pub_epipoles, cdr[topics.EPIPOLES](
-                lambda: convert.to_polygon(e, frame, t), convert.polygon_values(e), t)),
-            (self.pub_f, cdr[topics.FUNDAMENTAL](
-                lambda: convert.to_multiarray(view.F, ["rows", "cols"]),
-                convert.multiarray_values(view.F))),
-        ]
 
     @locked
     def report(self):

@@ -23,15 +23,13 @@ import threading
 import cv2
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PolygonStamped, PoseStamped
+from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
-from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import ImageMarker
 
 from annvs_msgs_py import convert, qos, topics
-from annvs_msgs_py.features import Features
 from annvs_msgs_py.params import ParameterError
 from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_msgs_py.tf import TfPublisher, to_tf_cdr
@@ -51,6 +49,7 @@ from annvs_vision.camera import CentralCamera
 from annvs_vision.lens import lens
 from annvs_vision.params import SCHEMA
 from annvs_vision.scene import Scene
+from annvs_vision.streams import FeatureStreams
 from annvs_vision.target import TargetMotion, box_points
 
 POSE_CHECK = 0.1  # s of wall time between two checks that a usable pose came
@@ -88,10 +87,7 @@ class CameraNode(Node):
         self.last_image = -math.inf
         self.image = np.zeros(self.scene.camera.imagesize[::-1], np.uint8)  # reused
         pub = functools.partial(self.create_publisher, event_callbacks=qos.NO_PUB_EVENTS)
-        self.pub_features = pub(PolygonStamped, topics.FEATURES, qos.STREAM)
-        self.pub_desired = pub(PolygonStamped, topics.FEATURES_DESIRED, qos.LATCHED)
-        self.pub_epipoles = pub(PolygonStamped, topics.EPIPOLES, qos.STREAM)
-        self.pub_f = pub(Float64MultiArray, topics.FUNDAMENTAL, qos.STREAM)
+        self.streams = FeatureStreams(self)
         self.pub_info = pub(CameraInfo, topics.CAMERA_INFO, qos.STREAM)
         self.pub_target = pub(PoseStamped, topics.TARGET_POSE, qos.STREAM)
         self.pub_image = pub(Image, topics.IMAGE_RAW, qos.IMAGE)
@@ -100,13 +96,11 @@ class CameraNode(Node):
         self.tf = TfPublisher(self)
         # CameraInfo's values are its stamp only: the intrinsics are fixed for the node's life
         self.cdr = {topic: convert.Serialized() for topic in (
-            topics.FEATURES, topics.EPIPOLES, topics.FUNDAMENTAL, topics.CAMERA_INFO,
-            topics.TARGET_POSE, topics.POINTS)}
+            topics.CAMERA_INFO, topics.TARGET_POSE, topics.POINTS)}
         self.frames, self.dropped, self.visible = 0, 0, 0  # since the last diagnostics
         Diagnostics(self, "annvs_camera", self.report)
         if not self.images_only:
-            self.pub_desired.publish(self.features_msg(self.scene.desired_features(),
-                                                       self.now()))
+            self.streams.publish_desired(self.scene.desired_features(), self.now())
         on_live_change(self, SCHEMA, self.apply)
         self.create_timer(POSE_CHECK, self.check_pose, clock=Clock(
             clock_type=ClockType.STEADY_TIME))
@@ -166,9 +160,6 @@ class CameraNode(Node):
         self.slot = slot
         self.frames += 1
 
-    def features_msg(self, f: Features, t: float) -> PolygonStamped:
-        return convert.to_features(f, topics.CAMERA_FRAME, t)
-
     def period(self, t: float) -> int:
         """The 1/``rate`` period that time t (s) falls in."""
         return math.floor(t * self.rate + 1e-6)
@@ -213,19 +204,8 @@ class CameraNode(Node):
             self.visible = int(self.scene.project(T, t).visible.sum())
             return out + [(self.pub_image, self.image_cdr(T, t))]
         f = self.scene.observe(T, t)
-        view = self.scene.epipolar(T, t, f)
-        e = np.array([view.epipoles.e1, view.epipoles.e2])
-        uvz = convert.join_features(f)
         self.visible = int(f.visible.sum())
-        out += [
-            (self.pub_features, cdr[topics.FEATURES](
-                lambda: convert.to_polygon(uvz, frame, t), convert.polygon_values(uvz), t)),
-            (self.pub_epipoles, cdr[topics.EPIPOLES](
-                lambda: convert.to_polygon(e, frame, t), convert.polygon_values(e), t)),
-            (self.pub_f, cdr[topics.FUNDAMENTAL](
-                lambda: convert.to_multiarray(view.F, ["rows", "cols"]),
-                convert.multiarray_values(view.F))),
-        ]
+        out += self.streams.messages(f, self.scene.epipolar(T, t, f), t)
         if self.image_period and t - self.last_image >= self.image_period - 1e-9:
             self.last_image = t
             out.append((self.pub_image, self.image_cdr(T, t)))
