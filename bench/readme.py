@@ -49,6 +49,9 @@ ANN_SECTION = "## The regenerated model on every family (issue 36)"
 PANDA_BENCH = (".venv/bin/annvs-bench --robot panda (and xarm7) --laws jacobian epipolar "
                "--starts 200 --families nominal workspace \"large roll\" \"joint limit\"")
 PANDA_SECTION = "## Any arm: the Panda and the xArm7 (7 joints)"
+IMAGE_BENCH = (".venv/bin/annvs-bench --features image --starts 100 --families nominal "
+               "workspace")
+IMAGE_SECTION = "## Features from images (issue 38)"
 HEADLINES = (
     Headline("Control step: Jacobian law ÷ ViSP 3.5's joint step", "peers/control_step",
              "joint-space law: ViSP `EYEINHAND_L_cVe_eJe` vs `JacobianLaw.step` (compiled)",
@@ -78,6 +81,13 @@ HEADLINES = (
              "workspace | jacobian", "success", "≥ 95 %", PANDA_BENCH),
     Headline("7 joints (Panda / xArm7), large roll: epipolar law success", PANDA_SECTION,
              "large roll | epipolar", "success", "≥ 95 %", PANDA_BENCH),
+    Headline("annvs-features at 50 Hz, 1000 x 1000: core share (image read, dots detected, F)",
+             "camera_frame/frame", "**features frame** (image_from_cdr + detect + F + epipoles: "
+             "annvs-features)", "core share at 50 Hz", "≤ 30 %"),
+    Headline("Features from images, workspace mix: the network alone's success", IMAGE_SECTION,
+             "image | workspace | ann r0", "success", "projected's − 2 points", IMAGE_BENCH),
+    Headline("Features from images, workspace mix: epipolar law success", IMAGE_SECTION,
+             "image | workspace | epipolar", "success", "projected's − 2 points", IMAGE_BENCH),
     Headline("Training patterns (`annvs-dataset`, 2 workers): episodes/min", "patterns/throughput",
              "this code", "episodes/min", "≥ 1500"),
 )
