@@ -58,7 +58,7 @@ def _expect_projection(msg: PolygonStamped) -> None:
     np.testing.assert_allclose(got.depth, f.depth, atol=1e-3)  # by PnP
 
 
-def test_features_of_raw_distorted_images_and_refused_camera_infos(ros):
+def test_features_of_raw_distorted_images_refused_camera_infos_and_a_lost_target(ros):
     features = ros.collect(PolygonStamped, topics.FEATURES)
     desired = ros.collect(PolygonStamped, topics.FEATURES_DESIRED, qos.LATCHED)
     fundamental = ros.collect(Float64MultiArray, topics.FUNDAMENTAL)
@@ -97,6 +97,16 @@ def test_features_of_raw_distorted_images_and_refused_camera_infos(ros):
     state["image"], state["encoding"] = rgb, "rgb8"
     assert ros.spin_until(lambda: len(features) >= n + 3, timeout=10), proc.log.read_text()
     _expect_projection(features[-1])
+
+    # the target lost: published not visible on its own frame, seen again: servoed again
+    state["image"], state["encoding"] = np.zeros((1000, 1000), np.uint8), "mono8"
+    assert ros.spin_until(lambda: not convert.from_features(features[-1], 8).visible.any(),
+                          timeout=10)
+    assert "target: target not found: 0 dots seen of 8" in proc.log.read_text()
+    state["image"] = SCENE.render(POSE, 0.0)
+    assert ros.spin_until(lambda: convert.from_features(features[-1], 8).visible.all(),
+                          timeout=10)
+    _expect_projection(features[-1])
     assert proc.poll() is None
 
 
@@ -105,21 +115,6 @@ def test_features_of_compressed_images(ros):
     proc = ros.spawn("annvs-features", {"use_sim_time": False, "transport": "compressed"})
     _streamer(ros, compressed=True)
     assert ros.spin_until(lambda: len(features) >= 3, timeout=30), proc.log.read_text()
-    _expect_projection(features[-1])
-
-
-def test_a_lost_target_is_published_not_visible_on_its_own_frame(ros):
-    features = ros.collect(PolygonStamped, topics.FEATURES)
-    proc = ros.spawn("annvs-features", {"use_sim_time": False})
-    state = _streamer(ros)
-    assert ros.spin_until(lambda: len(features) >= 3, timeout=30), proc.log.read_text()
-    state["image"] = np.zeros((1000, 1000), np.uint8)
-    assert ros.spin_until(lambda: not convert.from_features(features[-1], 8).visible.any(),
-                          timeout=10)
-    assert "target: target not found: 0 dots seen of 8" in proc.log.read_text()
-    state["image"] = SCENE.render(POSE, 0.0)
-    assert ros.spin_until(lambda: convert.from_features(features[-1], 8).visible.all(),
-                          timeout=10)
     _expect_projection(features[-1])
 
 

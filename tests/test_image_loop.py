@@ -31,7 +31,7 @@ def _statuses(msgs: list) -> list[tuple[float, StatusCode, dict]]:
 def test_a_target_occluded_for_a_second_holds_the_arm_and_the_servo_resumes(ros, tmp_path):
     status = ros.collect(DiagnosticArray, topics.SERVO_STATUS)
     proc = run_all(ros, tmp_path / "run", "--features", "image", "--max-time", "60",
-                   "--real-time-factor", "0.5", "--no-record")
+                   "--no-record")
 
     def servoing() -> bool:  # a second of servoing: the arm well under way
         moving = [t for t, code, _ in _statuses(status) if code == StatusCode.SERVOING]

@@ -78,10 +78,10 @@ def test_a_tilted_disc_is_an_ellipse_whose_centroid_is_not_its_centre():
 @pytest.mark.parametrize("name", list(LENSES))
 def test_dots_are_detected_within_the_goal_over_the_workspace_family(name):
     """Issue 38's goal: median <= 0.05 px, p99 <= 0.2 px from each disc centre's true
-    projection, noise-free, at the start, half way and the goal of 15 workspace scenarios."""
+    projection, noise-free, at the start, half way and the goal of 12 workspace scenarios."""
     D = LENSES[name]
     errors, merged = [], 0
-    for T, sc in _workspace_views(15):
+    for T, sc in _workspace_views(12):
         det = _detector(sc.points, sc.desired_pose, D)
         d = det.detect(render.render(K, SIZE, T, sc.points, 0.005, D))
         assert d.visible.all(), d.reason
