@@ -25,8 +25,11 @@ ROOT = Path(__file__).resolve().parents[1]
 def call(ros, srv_type, name: str, request, timeout: float = 20.0):
     client = ros.node.create_client(srv_type, name)
     assert client.wait_for_service(timeout_sec=timeout), name
-    future = client.call_async(request)
-    assert ros.spin_until(future.done, timeout), name
+    for _ in range(3):  # a request sent as the reply path is still matching can be lost (the
+        future = client.call_async(request)  # server logs "failed to send response")
+        if ros.spin_until(future.done, timeout / 3):
+            break
+    assert future.done(), name
     return future.result()
 
 
