@@ -67,3 +67,24 @@ def test_tag_corners_are_found_within_the_goal(name):
     e = np.concatenate(errors)
     assert np.median(e) <= 0.05 and np.percentile(e, 99) <= 0.2, (np.median(e),
                                                                   np.percentile(e, 99))
+
+
+def test_the_tag_detector_gives_each_corner_and_its_depth_one_tag_alone_too():
+    target = fiducials.DEFAULT
+    det = fiducials.TagDetector(target, K, BARREL, (1000, 1000))
+    views = list(_views(6, seed=3))
+    P = target.points()
+    for T, truth in views:
+        d = det.detect(fiducials.render_tags(target, K, (1000, 1000), T, BARREL))
+        assert d.visible.all() and d.reason == ""
+        np.testing.assert_allclose(d.uv, truth, atol=0.3)
+        np.testing.assert_allclose(d.depth, (T[:3, :3] @ P + T[:3, 3:])[2], atol=1e-3)
+    T, truth = views[-1]
+    img = fiducials.render_tags(target, K, (1000, 1000), T, BARREL)
+    covered = img.copy()
+    covered[:, int(truth[0, 4:].min()) - 20:] = 0  # tag 1 out of sight (its corners 4..7)
+    d = det.detect(covered)
+    assert d.visible.tolist() == [True] * 4 + [False] * 4 and d.reason == "tags [1] not seen"
+    np.testing.assert_allclose(d.depth[:4], (T[:3, :3] @ P[:, :4] + T[:3, 3:])[2], atol=2e-3)
+    d = det.detect(np.zeros_like(img))
+    assert not d.visible.any() and "target not found: tags [0, 1] not seen" in d.reason

@@ -76,7 +76,8 @@ def _angle(R: np.ndarray) -> float:
     return math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0)))
 
 
-def _pose(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
+def pose_of(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
+    """The 4x4 pose of OpenCV's rotation vector and translation."""
     T = np.eye(4)
     T[:3, :3] = cv2.Rodrigues(rvec)[0]
     T[:3, 3] = tvec.ravel()
@@ -262,7 +263,7 @@ class DotDetector:
         uv = undistort(px[:, used], self.K, self.D)
         rvec, tvec = self._pnp(used, uv)
         for _ in range(2):
-            T = _pose(rvec, tvec)
+            T = pose_of(rvec, tvec)
             meets = self._meets(T)
             merged = np.any(meets, axis=1)
             used = has & ~merged
@@ -271,7 +272,7 @@ class DotDetector:
             bias = render.centroid_bias(self.K, self.D, T, self.points[:, used], self.radius)
             uv = undistort(px[:, used] - bias, self.K, self.D)
             rvec, tvec = self._pnp(used, uv, (rvec, tvec))
-        T = _pose(rvec, tvec)
+        T = pose_of(rvec, tvec)
         Pc = T[:3, :3] @ self.points + T[:3, 3:]
         with np.errstate(divide="ignore", invalid="ignore"):
             reprojected = (self.K @ Pc)[:2] / Pc[2]

@@ -32,6 +32,7 @@ import yaml
 
 from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_vision import render
+from annvs_vision.detection import Detection, pose_of
 from annvs_vision.lens import Lens, distort, undistort
 
 FAMILIES = {"apriltag_36h11": cv2.aruco.DICT_APRILTAG_36h11, "aruco_4x4_50": cv2.aruco.DICT_4X4_50,
@@ -255,3 +256,57 @@ def corners(image: np.ndarray, target: FiducialTarget, K: np.ndarray, D: Lens = 
                 uv[:, 4 * i + k] = x[:2] / x[2]
             found[4 * i:4 * i + 4] = True
     return uv, found
+
+
+class TagDetector:
+    """The features of a fiducial target in mono8 images, as ``detection.DotDetector`` gives
+    the dots' (``detect`` returns a ``detection.Detection``): the corners (``corners``), the
+    target's pose by PnP, each corner's depth by it. With two tags or more seen the 8 corners
+    are not coplanar and SQPnP has one answer; one tag alone is a square, whose IPPE pose is
+    ambiguous on a small tag (two poses, mirrored about the line of sight, fit it about as
+    well): the one nearer the last pose is taken, else the better fitting."""
+
+    def __init__(self, target: FiducialTarget, K: np.ndarray, D: Lens,
+                 imagesize: tuple[int, int]):
+        self.target, self.K, self.D, self.imagesize = target, np.asarray(K, float), D, imagesize
+        self.points = target.points()
+        self.aruco = detector(target)
+        self.last: np.ndarray | None = None  # the last pose (4x4)
+
+    def reset(self) -> None:
+        self.last = None
+
+    def detect(self, image: np.ndarray):
+        n = self.points.shape[1]
+        uv, found = corners(image, self.target, self.K, self.D, self.aruco)
+        missing = sorted({self.target.tags[i // 4].id for i in np.flatnonzero(~found)})
+        if found.sum() < 4:
+            self.last = None
+            return Detection(np.full((2, n), np.nan), np.full(n, np.nan), np.zeros(n, bool),
+                             np.zeros(n, bool), None, float("nan"),
+                             f"target not found: tags {missing} not seen")
+        T = self._pose(uv[:, found], found)
+        Pc = T[:3, :3] @ self.points + T[:3, 3:]
+        reprojected = (self.K @ Pc)[:2] / Pc[2]
+        rms = float(np.sqrt(np.mean(np.sum((reprojected[:, found] - uv[:, found]) ** 2,
+                                           axis=0))))
+        w, h = self.imagesize
+        visible = found & (Pc[2] > 0) & (uv[0] >= 0) & (uv[0] < w) & (uv[1] >= 0) & (uv[1] < h)
+        self.last = T
+        return Detection(np.where(visible, uv, np.nan), np.where(visible, Pc[2], np.nan),
+                         visible, np.zeros(n, bool), T, rms,
+                         f"tags {missing} not seen" if missing else "")
+
+    def _pose(self, uv: np.ndarray, found: np.ndarray) -> np.ndarray:
+        obj, img = self.points[:, found].T.copy(), uv.T.copy()
+        if found.sum() == 4:  # one tag: IPPE's two poses
+            _, rvecs, tvecs, errors = cv2.solvePnPGeneric(obj, img, self.K, None,
+                                                          flags=cv2.SOLVEPNP_IPPE)
+            poses = [pose_of(r, t) for r, t in zip(rvecs, tvecs, strict=True)]
+            if self.last is None:
+                return poses[int(np.argmin(np.ravel(errors)))]
+            return min(poses, key=lambda T: np.linalg.norm(T[:3, :3] - self.last[:3, :3]))
+        _, rvec, tvec = cv2.solvePnP(obj, img, self.K, None, flags=cv2.SOLVEPNP_SQPNP)
+        rvec, tvec = cv2.solvePnPRefineLM(obj, img, self.K, None, rvec, tvec)
+        return pose_of(rvec, tvec)
+
