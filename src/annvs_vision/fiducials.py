@@ -125,7 +125,6 @@ def render_tags(target: FiducialTarget, K: np.ndarray, imagesize: tuple[int, int
     w, h = imagesize
     img = np.zeros((h, w), np.uint8) if out is None else out
     img.fill(0)
-    S = render.SUPERSAMPLE
     for tag in target.tags:
         cells = target.cells(tag)
         k = cells.shape[0]
@@ -150,35 +149,8 @@ def render_tags(target: FiducialTarget, K: np.ndarray, imagesize: tuple[int, int
             sizes = np.cumsum([p.shape[1] for p in polys])[:-1]
             to_px.append((value, np.split(uv, sizes, axis=1)))
         else:
-            all_px = np.hstack([p for _, polys in to_px for p in polys])
-            x0, y0 = np.floor(all_px.min(axis=1)).astype(int) - 1
-            x1, y1 = np.ceil(all_px.max(axis=1)).astype(int) + 2
-            x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
-            if x1 <= x0 or y1 <= y0:
-                continue
-            fine = np.zeros(((y1 - y0) * S, (x1 - x0) * S), np.uint8)
-            for value, polys in to_px:
-                polys = [_inset(p, 0.5 / S) for p in polys]  # cv2.fillPoly's extra half pixel
-                pts = [np.rint((((p - np.array([[x0], [y0]])) + 0.5) * S - 0.5).T * 16)
-                       .astype(np.int32).reshape(-1, 1, 2) for p in polys]
-                cv2.fillPoly(fine, pts, value, cv2.LINE_8, 4)
-            level = fine.reshape(y1 - y0, S, x1 - x0, S).mean(axis=(1, 3))
-            patch = img[y0:y1, x0:x1]
-            np.maximum(patch, np.rint(level).astype(np.uint8), out=patch)
+            render.paint(img, to_px, inset=0.5)  # the black square's edges where they are
     return img
-
-
-def _inset(poly: np.ndarray, delta: float) -> np.ndarray:
-    """A closed polygon (2 x m px) with every side moved ``delta`` px inwards. cv2.fillPoly
-    rounds vertices to whole (fine) pixels and fills the pixels on the boundary: half a fine
-    pixel wider on every side, which would move a tag's black edges 0.06 px outwards."""
-    e = np.roll(poly, -1, axis=1) - poly
-    n = np.array([-e[1], e[0]]) / np.linalg.norm(e, axis=0)
-    x, y = poly
-    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:  # clockwise: the normals point out
-        n = -n
-    prev = np.roll(n, 1, axis=1)
-    return poly + delta * (prev + n) / (1.0 + np.sum(prev * n, axis=0))
 
 
 def detector(target: FiducialTarget) -> cv2.aruco.ArucoDetector:

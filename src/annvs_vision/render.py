@@ -111,24 +111,48 @@ def render(
 
 def fill(img: np.ndarray, outlines: np.ndarray) -> np.ndarray:
     """``img`` (mono8) with the closed outlines ((M, 2, n) px) filled white, each pixel at the
-    share of it they cover (module docstring), in place."""
+    share of it they cover (module docstring), in place; where two overlap, the brighter."""
+    for poly in outlines:
+        paint(img, [(255, [poly])])
+    return img
+
+
+def paint(img: np.ndarray, layers: list[tuple[int, list[np.ndarray]]],
+          inset: float = 0.0) -> np.ndarray:
+    """``img`` (mono8) with ``layers`` painted in order, each a grey level and its closed
+    polygons (2 x m px), on a grid ``SUPERSAMPLE`` finer than the pixels around them, averaged
+    down and kept where brighter than the image; in place. ``inset`` (fine pixels): every side
+    moved inwards first (cv2.fillPoly rounds vertices to the grid and fills the pixels on the
+    boundary: half a fine pixel more on every side)."""
     h, w = img.shape
     S = SUPERSAMPLE
-    for poly in outlines:
-        x0, y0 = np.floor(poly.min(axis=1)).astype(int) - 1
-        x1, y1 = np.ceil(poly.max(axis=1)).astype(int) + 2
-        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
-        if x1 <= x0 or y1 <= y0:
-            continue
-        fine = np.zeros(((y1 - y0) * S, (x1 - x0) * S), np.uint8)
+    every = np.hstack([p for _, polys in layers for p in polys])
+    x0, y0 = np.floor(every.min(axis=1)).astype(int) - 1
+    x1, y1 = np.ceil(every.max(axis=1)).astype(int) + 2
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    if x1 <= x0 or y1 <= y0:
+        return img
+    fine = np.zeros(((y1 - y0) * S, (x1 - x0) * S), np.uint8)
+    for value, polys in layers:
         # a pixel k spans [k - 1/2, k + 1/2); the fine grid's centres are (i + 1/2)/S of it
-        vertices = ((poly - np.array([[x0], [y0]]) + 0.5) * S - 0.5) * 16
-        cv2.fillPoly(fine, [np.rint(vertices.T).astype(np.int32).reshape(-1, 1, 2)], 255,
-                     cv2.LINE_8, 4)
-        level = fine.reshape(y1 - y0, S, x1 - x0, S).mean(axis=(1, 3))
-        patch = img[y0:y1, x0:x1]
-        np.maximum(patch, np.rint(level).astype(np.uint8), out=patch)
+        pts = [np.rint(((_inset(p, inset / S) if inset else p) - np.array([[x0], [y0]]) + 0.5)
+                       * S * 16 - 8).T.astype(np.int32).reshape(-1, 1, 2) for p in polys]
+        cv2.fillPoly(fine, pts, value, cv2.LINE_8, 4)
+    level = fine.reshape(y1 - y0, S, x1 - x0, S).mean(axis=(1, 3))
+    patch = img[y0:y1, x0:x1]
+    np.maximum(patch, np.rint(level).astype(np.uint8), out=patch)
     return img
+
+
+def _inset(poly: np.ndarray, delta: float) -> np.ndarray:
+    """A closed polygon (2 x m px) with every side moved ``delta`` px inwards."""
+    e = np.roll(poly, -1, axis=1) - poly
+    n = np.array([-e[1], e[0]]) / np.linalg.norm(e, axis=0)
+    x, y = poly
+    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:  # clockwise: the normals point out
+        n = -n
+    prev = np.roll(n, 1, axis=1)
+    return poly + delta * (prev + n) / (1.0 + np.sum(prev * n, axis=0))
 
 
 def degrade(
