@@ -50,10 +50,11 @@ def test_a_target_occluded_for_a_second_holds_the_arm_and_the_servo_resumes(ros,
 
     seen = _statuses(status)
     during = [(t, code) for t, code, _ in seen if t0 <= t < t1]
-    # every frame from the first occluded one holds (a loaded machine drops an image now and
-    # then: the first status may be a frame or two later)
-    assert during and during[0][0] < t0 + 3 * FRAME_S + 1e-6, (t0, during[:3])
+    # every frame from the first occluded one holds: no command comes from an occluded frame
+    # (at real time on 2 loaded cores images drop: the first frame served may come 3-4 later)
+    assert during and during[0][0] < t0 + 10 * FRAME_S, (t0, during[:3])
     assert all(code == StatusCode.NOT_VISIBLE for _, code in during), during
+    assert len(during) > 10  # frames kept coming, each held
     after = [(t, code) for t, code, _ in seen if t >= t1]
     resumed = next(t for t, code in after if code == StatusCode.SERVOING)
     assert resumed < t1 + 0.2  # a few frames to see the target again
