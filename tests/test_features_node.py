@@ -1,6 +1,7 @@
 """The annvs-features node in its own process, over DDS: features from the images and the
 CameraInfo it is sent, and what it does with ones it cannot use."""
 
+import cv2
 import numpy as np
 import pytest
 from geometry_msgs.msg import PolygonStamped
@@ -10,7 +11,7 @@ from std_msgs.msg import Float64MultiArray
 from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.defaults import DESIRED_POSE, TARGET_POSE
 from annvs_msgs_py.poses import pose_from_xyz_rpy
-from annvs_vision import image, lens, render
+from annvs_vision import lens, render
 from annvs_vision.image_features import ImageFeatures
 from annvs_vision.scene import Scene
 from annvs_vision.target import TargetMotion
@@ -40,7 +41,8 @@ def _streamer(ros, compressed: bool = False):
         state["info"].header.stamp = convert.to_stamp(t)
         pub_info.publish(state["info"])
         if compressed:
-            msg = CompressedImage(format="png", data=image.compress(state["image"]))
+            msg = CompressedImage(format="png",
+                                  data=cv2.imencode(".png", state["image"])[1].tobytes())
             msg.header.frame_id, msg.header.stamp = FRAME, convert.to_stamp(t)
             pub_image.publish(msg)
         else:

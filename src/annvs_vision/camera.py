@@ -11,6 +11,13 @@ import numpy as np
 from annvs_msgs_py import defaults
 
 
+def in_image(uv: np.ndarray, imagesize: tuple[int, int]) -> np.ndarray:
+    """N bool: the points ``uv`` (2xN px) inside an image of ``imagesize`` (width, height):
+    0 <= u < width, 0 <= v < height (NaN is outside)."""
+    w, h = imagesize
+    return (uv[0] >= 0) & (uv[0] < w) & (uv[1] >= 0) & (uv[1] < h)
+
+
 class CentralCamera:
     """Pinhole camera: focal length ``f`` (m), square pixels of side ``rho`` (m),
     ``imagesize`` (width, height) in pixels, principal point ``pp`` (u0, v0) in pixels.
@@ -86,8 +93,7 @@ class CentralCamera:
         with np.errstate(divide="ignore", invalid="ignore"):
             p = self.K @ Pc
             uv = np.where(front, p[:2] / Z, np.nan)
-        w, h = self.imagesize
-        visible = front & (uv[0] >= 0) & (uv[0] < w) & (uv[1] >= 0) & (uv[1] < h)
+        visible = front & in_image(uv, self.imagesize)
         return uv, Z, visible
 
     def visjac_p(self, uv: np.ndarray, depth: np.ndarray | float) -> np.ndarray:

@@ -41,6 +41,7 @@ import cv2
 import numpy as np
 
 from annvs_vision import render
+from annvs_vision.camera import in_image
 from annvs_vision.lens import Lens, undistort
 
 MIN_POINTS = 4  # dots measured for a pose (the others merged: PnP from their pose guess)
@@ -49,7 +50,7 @@ BASIS = (0, 1, 2)  # acquisition: the points whose images P3P hypothesises
 
 class Detection(NamedTuple):
     """One image's features: ``uv`` 2xN ideal pixels (NaN where unknown), ``depth`` N m (NaN
-    where unknown), ``visible`` N, ``merged`` N (features by reprojection), ``pose`` the 4x4
+    where unknown), ``visible`` N, ``merged`` N (features fitted to a merged blob), ``pose`` the 4x4
     target pose in the camera frame (None when not found), ``rms`` the reprojection RMS (px),
     ``reason`` why a dot is not visible ("" when all are)."""
 
@@ -176,16 +177,14 @@ class DotDetector:
 
     def _result(self, fit: _Fit) -> Detection:
         Pc = fit.pose[:3, :3] @ self.points + fit.pose[:3, 3:]
-        seen = fit.used | fit.merged
-        w, h = self.imagesize
-        inside = (fit.uv[0] >= 0) & (fit.uv[0] < w) & (fit.uv[1] >= 0) & (fit.uv[1] < h)
-        visible = seen & inside & (Pc[2] > 0)
+        visible = (fit.used | fit.merged) & in_image(fit.uv, self.imagesize) & (Pc[2] > 0)
         lost = np.flatnonzero(~visible)
         reason = f"dots {lost.tolist()} not seen" if lost.size else ""
         image_px, front = render.image_outlines(self.K, self.D, fit.pose, self.outlines)
-        last = np.where(fit.used, fit.px, self._predicted(fit.pose))
+        last = np.where(fit.used, fit.px, render.outline_centroids(image_px))
         self.velocity = np.zeros_like(last) if self.last is None else last - self.last
         self.last = last
+        w, h = self.imagesize
         if front.all():
             lo = np.floor(np.nanmin(image_px, axis=(0, 2))).astype(int) - self.roi_margin
             hi = np.ceil(np.nanmax(image_px, axis=(0, 2))).astype(int) + self.roi_margin
@@ -284,7 +283,7 @@ class DotDetector:
         out[:, used] = uv
         for group in self._groups(meets):  # merged: fitted to their blob
             out[:, group] = self._fitted(T, group)
-        return _Fit(T, out, used, merged & ~used, rms, px)
+        return _Fit(T, out, used, merged, rms, px)
 
     @staticmethod
     def _groups(meets: np.ndarray) -> list[list[int]]:
@@ -344,11 +343,10 @@ class DotDetector:
         img = uv.T.copy()
         if guess is None:
             ok, rvec, tvec = cv2.solvePnP(obj, img, self.K, None, flags=cv2.SOLVEPNP_SQPNP)
+            if not ok:
+                raise ValueError("PnP failed")
         else:
             rvec, tvec = guess[0].copy(), guess[1].copy()
-            ok = True
-        if not ok:
-            raise ValueError("PnP failed")
         return cv2.solvePnPRefineLM(obj, img, self.K, None, rvec, tvec)
 
     def _meets(self, T: np.ndarray) -> np.ndarray:

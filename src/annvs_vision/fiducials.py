@@ -32,6 +32,7 @@ import yaml
 
 from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_vision import render
+from annvs_vision.camera import in_image
 from annvs_vision.detection import Detection, pose_of
 from annvs_vision.lens import Lens, distort, undistort
 
@@ -262,8 +263,7 @@ class TagDetector:
         reprojected = (self.K @ Pc)[:2] / Pc[2]
         rms = float(np.sqrt(np.mean(np.sum((reprojected[:, found] - uv[:, found]) ** 2,
                                            axis=0))))
-        w, h = self.imagesize
-        visible = found & (Pc[2] > 0) & (uv[0] >= 0) & (uv[0] < w) & (uv[1] >= 0) & (uv[1] < h)
+        visible = found & (Pc[2] > 0) & in_image(uv, self.imagesize)
         self.last = T
         return Detection(np.where(visible, uv, np.nan), np.where(visible, Pc[2], np.nan),
                          visible, np.zeros(n, bool), T, rms,

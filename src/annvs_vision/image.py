@@ -21,10 +21,3 @@ def decompress(data: np.ndarray, fmt: str) -> np.ndarray:
         raise ValueError(f"CompressedImage ({fmt!r}, {data.size} bytes) does not decode")
     return img
 
-
-def compress(img: np.ndarray, fmt: str = "png") -> bytes:
-    """The bytes of a CompressedImage of ``img`` (png or jpeg)."""
-    ok, buf = cv2.imencode("." + fmt, img)
-    if not ok:
-        raise ValueError(f"image does not encode as {fmt}")
-    return buf.tobytes()

@@ -96,8 +96,6 @@ class Scene:
                 and self.image_noise >= 0):
             raise ValueError(f"blur {blur} px and image_noise {image_noise} must be >= 0")
         self.occlusion = (float(occlusion[0]), float(occlusion[1]))
-        w, h = self.true_camera.imagesize
-        self._image = np.zeros((h, w), np.uint8)
         if (fundamental_source == "estimated" and self.points.shape[1] == 8
                 and epipolar.quadric_family_dim(self.points) > 2):
             raise ValueError(
@@ -109,9 +107,14 @@ class Scene:
             raise ValueError(
                 f"desired_pose: target points {np.flatnonzero(~self._desired.visible).tolist()} "
                 "are not visible from it")
-        self.detector = DotDetector(
-            self.points, self.dot_radius, self.camera.K, lens, self.camera.imagesize,
-            self._desired.uv, self.gate, background=render.EDGE_LEVEL if draw_edges else 0.0)
+        self.detector: DotDetector | None = None  # the image's, for the sources that detect
+        if feature_source != "projected":  # (its set-up, ~60 ms, is not every episode's)
+            w, h = self.true_camera.imagesize
+            self._image = np.zeros((h, w), np.uint8)
+            self.detector = DotDetector(
+                self.points, self.dot_radius, self.camera.K, lens, self.camera.imagesize,
+                self._desired.uv, self.gate,
+                background=render.EDGE_LEVEL if draw_edges else 0.0)
 
     def target_pose(self, t: float) -> np.ndarray:
         """4x4 target pose in world at time t (s)."""
