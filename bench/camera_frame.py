@@ -47,9 +47,9 @@ def main() -> None:
     frames = args.frames
     cv2.setNumThreads(args.cv_threads)
     twisted = box_points(twist=np.radians(20))
-    projected = Scene(points=twisted, noise_sigma=0.2, seed=0)
-    detected = Scene(points=twisted, feature_source="detected", noise_sigma=0.2, seed=0)
-    estimated = Scene(points=twisted, fundamental_source="estimated", seed=0)
+    projected = Scene(target=twisted, noise_sigma=0.2, seed=0)
+    detected = Scene(target=twisted, feature_source="detected", noise_sigma=0.2, seed=0)
+    estimated = Scene(target=twisted, fundamental_source="estimated", seed=0)
     T = projected.desired_camera_pose(0.0) @ pose_from_xyz_rpy([0.05, -0.03, -0.1, 0.1, 0.1, 0.2])
 
     def frame(scene: Scene) -> Callable[[], object]:

@@ -26,6 +26,7 @@
     rho: 1.0e-05
     imagesize: [1000, 1000]
     pp: [500.0, 500.0]
+    target: "box"
     target_size: [0.2, 0.2, 0.1]
     target_twist: 0.0
     target_pose: [1.1, -0.15, 0.6, -1.5707963267948966, 0.0, -1.5707963267948966]
@@ -49,6 +50,7 @@
     seed: 0
 /**/annvs_features:
   ros__parameters:
+    target: "box"
     target_size: [0.2, 0.2, 0.1]
     target_twist: 0.0
     dot_radius: 0.005

@@ -148,15 +148,15 @@ def test_epipole_at_infinity_is_a_direction():
 
 
 def test_scene_epipolar_relates_the_current_to_the_desired_view():
-    s = Scene(points=TWISTED)
+    s = Scene(target=TWISTED)
     T1, _ = _views(4)
     view = s.epipolar(T1, 0.0)
     f, d = s.observe(T1, 0.0), s.desired_features()
     assert f.visible.all()
     assert np.max(_line_distance(view.F, f.uv, d.uv)) < 1e-9
-    est = Scene(points=TWISTED, fundamental_source="estimated").epipolar(T1, 0.0)
+    est = Scene(target=TWISTED, fundamental_source="estimated").epipolar(T1, 0.0)
     np.testing.assert_allclose(est.F, view.F, atol=1e-4)
     at_goal = s.epipolar(s.desired_camera_pose(0.0), 0.0)
     assert at_goal.degenerate and not np.any(at_goal.F)
-    noisy = Scene(points=TWISTED, fundamental_source="estimated", noise_sigma=0.3, seed=1)
+    noisy = Scene(target=TWISTED, fundamental_source="estimated", noise_sigma=0.3, seed=1)
     assert noisy.epipolar(noisy.desired_camera_pose(0.0), 0.0).degenerate  # no disparity

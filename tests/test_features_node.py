@@ -11,7 +11,7 @@ from std_msgs.msg import Float64MultiArray
 from annvs_msgs_py import convert, qos, topics
 from annvs_msgs_py.defaults import DESIRED_POSE, TARGET_POSE
 from annvs_msgs_py.poses import pose_from_xyz_rpy
-from annvs_vision import lens, render
+from annvs_vision import lens
 from annvs_vision.image_features import ImageFeatures
 from annvs_vision.scene import Scene
 from annvs_vision.target import TargetMotion
@@ -158,8 +158,8 @@ def test_a_rectified_image_gives_the_features_of_the_optical_frame():
     T = np.linalg.inv(POSE) @ SCENE.target_pose(0.0)
     T_rect = np.eye(4)
     T_rect[:3, :3] = R
-    img = render.render(K_rect, (1000, 1000), T_rect @ T, SCENE.points, SCENE.dot_radius)
-    core = ImageFeatures(SCENE.points, SCENE.dot_radius, SCENE.desired_pose, rectified=True)
+    img = SCENE.target.render(K_rect, (1000, 1000), T_rect @ T)
+    core = ImageFeatures(SCENE.target, SCENE.desired_pose, rectified=True)
     f, _ = core.with_camera(camera).frame(img)
     truth = SCENE.project(POSE, 0.0)
     np.testing.assert_allclose(f.uv, truth.uv, atol=0.05)
@@ -168,7 +168,7 @@ def test_a_rectified_image_gives_the_features_of_the_optical_frame():
 
 def test_the_desired_features_from_a_desired_image_are_its_dots():
     camera = convert.camera_model(_info())
-    core = ImageFeatures(SCENE.points, SCENE.dot_radius, SCENE.desired_pose)
+    core = ImageFeatures(SCENE.target, SCENE.desired_pose)
     shown = SCENE.render(SCENE.desired_camera_pose(0.0), 0.0)  # taught by showing
     taught = core.with_camera(camera, shown)
     np.testing.assert_allclose(taught.desired.uv, SCENE.desired_features().uv, atol=0.05)

@@ -3,6 +3,7 @@ image and their corners (issue 39's first goal)."""
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import yaml
@@ -60,7 +61,7 @@ def test_tag_corners_are_found_within_the_goal(name):
     target, errors = fiducials.DEFAULT, []
     aruco = fiducials.detector(target)
     for T, truth in _views(30):
-        img = fiducials.render_tags(target, K, (1000, 1000), T, D)
+        img = target.render(K, (1000, 1000), T, D)
         uv, found = fiducials.corners(img, target, K, D, aruco)
         assert found.all()
         errors.append(np.linalg.norm(uv - truth, axis=0))
@@ -75,14 +76,17 @@ def test_the_tag_detector_gives_each_corner_and_its_depth_one_tag_alone_too():
     views = list(_views(6, seed=3))
     P = target.points()
     for T, truth in views:
-        d = det.detect(fiducials.render_tags(target, K, (1000, 1000), T, BARREL))
+        d = det.detect(target.render(K, (1000, 1000), T, BARREL))
         assert d.visible.all() and d.reason == ""
         np.testing.assert_allclose(d.uv, truth, atol=0.3)
         np.testing.assert_allclose(d.depth, (T[:3, :3] @ P + T[:3, 3:])[2], atol=1e-3)
     T, truth = views[-1]
-    img = fiducials.render_tags(target, K, (1000, 1000), T, BARREL)
-    covered = img.copy()
-    covered[:, int(truth[0, 4:].min()) - 20:] = 0  # tag 1 out of sight (its corners 4..7)
+    img = target.render(K, (1000, 1000), T, BARREL)
+    covered = img.copy()  # tag 1 (its corners 4..7) and its paper out of sight
+    quad = truth[:, 4:].mean(axis=1, keepdims=True) + 1.3 * (truth[:, 4:] - truth[:, 4:].mean(
+        axis=1, keepdims=True))
+    px = lens.distort(quad, K, BARREL)  # the image's pixels
+    cv2.fillConvexPoly(covered, np.rint(px.T).astype(np.int32), 0)
     d = det.detect(covered)
     assert d.visible.tolist() == [True] * 4 + [False] * 4 and d.reason == "tags [1] not seen"
     np.testing.assert_allclose(d.depth[:4], (T[:3, :3] @ P[:, :4] + T[:3, 3:])[2], atol=2e-3)

@@ -87,7 +87,7 @@ def scenario_scene(
     """The camera node's ``Scene`` for a scenario: ``camera`` is the assumed camera (the image is
     made by ``camera.miscalibrated(focal_scale, pp_offset)``), ``motion`` moves the target
     (default: static at ``scenario.target_pose``), ``noise_px`` is the pixel noise σ."""
-    return Scene(camera, motion or TargetMotion(scenario.target_pose), scenario.points,
+    return Scene(camera, motion or TargetMotion(scenario.target_pose), scenario.target,
                  scenario.desired_pose, noise_px, focal_scale, pp_offset, feature_source,
                  seed=seed)
 

@@ -47,7 +47,8 @@ from annvs_msgs_py.topics import CAMERA_FRAME
 from annvs_sim.arm import ROBOTS, Arm
 from annvs_sim.puma560 import Puma560
 from annvs_vision.camera import CentralCamera
-from annvs_vision.target import TargetMotion, box_points
+from annvs_vision.target import TargetMotion
+from annvs_vision.targets import BOX, Target
 
 IMAGE_MARGIN = 20.0
 MAX_FOCAL_ERROR = 0.05  # sample_scenario: the points in view with the focal length 5 % longer
@@ -117,14 +118,20 @@ def ikine_LM(
 
 @dataclass(frozen=True)
 class Scenario:
-    """Target pose in world, desired camera pose in the target frame, initial joint angles."""
+    """Target pose in world, desired camera pose in the target frame, initial joint angles,
+    and the target (``targets.Dots`` or a ``fiducials.FiducialTarget``)."""
 
     target_pose: np.ndarray  # 4x4 target frame in world
     desired_pose: np.ndarray  # 4x4 desired camera_optical pose in the target frame
     q0: np.ndarray  # (n,) initial joint angles, rad
     q_star: np.ndarray  # (n,) joint angles at the desired camera pose, rad
-    points: np.ndarray  # 3x8 target points in the target frame, m
+    target: Target = BOX
     seed: int | None = None
+
+    @property
+    def points(self) -> np.ndarray:
+        """3xN target points in the target frame, m."""
+        return self.target.points()
 
     @property
     def desired_camera_pose(self) -> np.ndarray:
@@ -189,17 +196,17 @@ def goal_seed(robot: Robot) -> np.ndarray:
     return _SEEDS[key]
 
 
-def default_scenario(robot: Robot | None = None) -> Scenario:
-    """The documented default scenario (module docstring) for ``robot``, its target placed
+def default_scenario(robot: Robot | None = None, target: Target = BOX) -> Scenario:
+    """The documented default scenario (module docstring) for ``robot``, its ``target`` placed
     by ``TARGET_PLACEMENTS``."""
     robot = robot or Puma560()
-    target = target_pose_for(robot)
-    T_star = target @ DESIRED_IN_TARGET
+    placed = target_pose_for(robot)
+    T_star = placed @ DESIRED_IN_TARGET
     q_star, ok = ikine_LM(robot, T_star, goal_seed(robot))
     assert ok, "default desired camera pose unreachable"
     q0, ok = _start(robot, T_star, q_star, pose_from_xyz_rpy(defaults.START_OFFSET))
     assert ok, "default start unreachable"
-    return Scenario(target, DESIRED_IN_TARGET, q0, q_star, box_points())
+    return Scenario(placed, DESIRED_IN_TARGET, q0, q_star, target)
 
 
 def visible_with_margin(camera: CentralCamera, P_world: np.ndarray, pose: np.ndarray,
@@ -213,11 +220,11 @@ def visible_with_margin(camera: CentralCamera, P_world: np.ndarray, pose: np.nda
 
 def random_scenario(
     seed: int, robot: Robot | None = None, camera: CentralCamera | None = None,
-    max_angle: float = np.radians(30), max_shift: float = 0.15,
+    max_angle: float = np.radians(30), max_shift: float = 0.15, target: Target = BOX,
 ) -> Scenario:
     """A start drawn from the envelope (module docstring), deterministic for ``seed``."""
     robot, camera = robot or Puma560(), camera or CentralCamera()
-    base = default_scenario(robot)
+    base = default_scenario(robot, target)
     rng = np.random.default_rng(seed)
     P_world = base.target_pose[:3, :3] @ base.points + base.target_pose[:3, 3:]
     for _ in range(1000):
@@ -415,13 +422,14 @@ def _near_limit_goal(rng, robot: Robot, T_star: np.ndarray, near: float) -> np.n
 
 def sample_scenario(
     seed: int, space: ScenarioSpace = WORKSPACE, robot: Robot | None = None,
-    camera: CentralCamera | None = None,
+    camera: CentralCamera | None = None, target: Target = BOX,
 ) -> Scenario:
-    """A feasible scenario drawn from ``space`` (module docstring), deterministic for ``seed``."""
+    """A feasible scenario drawn from ``space`` (module docstring) for ``target``, deterministic
+    for ``seed``."""
     robot, camera = robot or Puma560(), camera or CentralCamera()
     camera = camera.miscalibrated(1.0 + MAX_FOCAL_ERROR)  # in view for every focal error too
     rng = np.random.default_rng([seed, 11])
-    points = box_points()
+    points = target.points()
     for _ in range(200):
         goal = _goal(rng, space, robot, camera, points)
         if goal is None:
@@ -443,7 +451,7 @@ def sample_scenario(
             if ok and space.path_q5 > 0:  # no draw: the other families' draws unchanged
                 ok = path_min_abs_q5(q0, q_star) < space.path_q5
             if ok:
-                return Scenario(T_target, desired, q0, q_star, points, seed)
+                return Scenario(T_target, desired, q0, q_star, target, seed)
     raise RuntimeError(f"sample_scenario: no feasible scenario found for seed {seed}")
 
 

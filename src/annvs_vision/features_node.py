@@ -41,7 +41,7 @@ from annvs_vision import image
 from annvs_vision.features_params import SCHEMA
 from annvs_vision.image_features import ImageFeatures
 from annvs_vision.streams import FeatureStreams
-from annvs_vision.target import box_points
+from annvs_vision.targets import named
 
 COMPRESSED = "/compressed"  # image_transport's suffix of a compressed stream
 
@@ -54,7 +54,7 @@ class FeaturesNode(Node):
         v = self.values = declare_schema(self, SCHEMA)
         self.throttle = Throttle(self.get_logger())
         try:
-            points = box_points(v["target_size"], v["target_twist"])
+            target = named(v["target"], v["target_size"], v["target_twist"], v["dot_radius"])
         except ValueError as err:
             raise ParameterError(f"target parameters: {err}") from err
         self.desired_image = None
@@ -63,8 +63,8 @@ class FeaturesNode(Node):
             if self.desired_image is None:
                 raise ParameterError(f"parameter 'desired_image': {v['desired_image']!r} is not "
                                      "an image file OpenCV reads")
-        self.core = ImageFeatures(points, v["dot_radius"], pose_from_xyz_rpy(v["desired_pose"]),
-                                  v["gate"], v["tolerance"], v["rectified"])
+        self.core = ImageFeatures(target, pose_from_xyz_rpy(v["desired_pose"]), v["gate"],
+                                  v["tolerance"], v["rectified"])
         cv2.setNumThreads(1)
         self.lock = threading.RLock()
         self.info = b""  # the last CameraInfo taken, but its stamp

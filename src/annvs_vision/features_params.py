@@ -10,7 +10,8 @@ from annvs_vision.params import SCHEMA as CAMERA_SCHEMA
 _CAMERA = {p.name: p for p in CAMERA_SCHEMA}
 
 SCHEMA: list[Param] = [
-    *(_CAMERA[name] for name in ("target_size", "target_twist", "dot_radius", "desired_pose")),
+    *(_CAMERA[name] for name in ("target", "target_size", "target_twist", "dot_radius",
+                                 "desired_pose")),
     Param("transport", "raw", "raw: sensor_msgs/Image (mono8, rgb8, bgr8) on image; compressed: "
           "sensor_msgs/CompressedImage on image/compressed", choices=("raw", "compressed")),
     Param("rectified", False, "false: a raw image, undistorted with CameraInfo's K and D; true: "

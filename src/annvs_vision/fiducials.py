@@ -8,9 +8,9 @@ corners, in ``cv2.aruco``'s order, are top-left (-s/2, -s/2), top-right, bottom-
 bottom-left. ``load`` reads a target from YAML; ``DEFAULT`` is two tags on two faces 60° apart
 (8 corners, not coplanar: every law runs on them).
 
-Rendering (``render_tags``): each tag is printed on white paper one cell wider than it on every
-side; the paper, the black square and its white cells are painted in that order on a grid
-``render.SUPERSAMPLE`` finer than the pixels (their edges through the lens, sampled) and
+Rendering (``FiducialTarget.render``): each tag is printed on white paper one cell wider than
+it on every side; the paper, the black square and its white cells are painted in that order
+on a grid ``render.SUPERSAMPLE`` finer than the pixels (their edges through the lens, sampled) and
 averaged down, as the dots are. The black square is one polygon of many vertices: cv2.fillPoly
 rounds each vertex to the fine grid, and a side made of 8 cells' edges kept their 8 roundings
 (0.07 px scatter across the side, 0.16 px p99 corners); many vertices average them out.
@@ -24,6 +24,7 @@ fitted with a line, and the corners are the intersections of adjacent lines, in 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import cv2
@@ -41,6 +42,7 @@ FAMILIES = {"apriltag_36h11": cv2.aruco.DICT_APRILTAG_36h11, "aruco_4x4_50": cv2
 """The families a target may use: OpenCV's dictionaries."""
 EDGE_SAMPLES = 24  # points along each side of a tag, its ends left out
 EDGE_REACH = 3.0  # px either side of the detector's edge that the sub-pixel edge is looked for
+MIN_PERIMETER_RATE = cv2.aruco.DetectorParameters().minMarkerPerimeterRate  # OpenCV's, 0.03
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,12 @@ class FiducialTarget:
         if not all(t.size > 0 for t in self.tags):
             raise ValueError("every tag's size must be > 0")
 
+    @cached_property
+    def layers(self) -> list[list[tuple[int, np.ndarray]]]:
+        """Each tag's polygons in the target frame, in the order they are painted
+        (``_layers``)."""
+        return [_layers(self, t) for t in self.tags]
+
     @property
     def dictionary(self) -> cv2.aruco.Dictionary:
         return cv2.aruco.getPredefinedDictionary(FAMILIES[self.family])
@@ -81,6 +89,19 @@ class FiducialTarget:
         d = self.dictionary
         k = d.markerSize + 2
         return cv2.aruco.generateImageMarker(d, tag.id, k, borderBits=1) < 128
+
+    def render(self, K: np.ndarray, imagesize: tuple[int, int], T: np.ndarray,
+               D: Lens = render.NO_LENS, out: np.ndarray | None = None) -> np.ndarray:
+        """mono8 image of the tags (module docstring), the target at pose T in the camera frame."""
+        return _render(self, K, imagesize, T, D, out)
+
+    def detector(self, K: np.ndarray, D: Lens, imagesize: tuple[int, int],
+                 desired: np.ndarray, gate: float = 20.0, tolerance: float = 5.0
+                 ) -> TagDetector:
+        """What finds the tags in images (``TagDetector``; each corner is told by its tag's id
+        and its place in the tag, so the desired features and the gate, which tell the dots
+        apart, are not needed)."""
+        return TagDetector(self, K, D, imagesize, tolerance)
 
 
 def _square(size: float) -> np.ndarray:
@@ -104,11 +125,27 @@ def load(path: str | Path) -> FiducialTarget:
         raise ValueError(f"target file {path}: {err}") from None
 
 
-DEFAULT = FiducialTarget("apriltag_36h11", (
-    Tag(0, 0.08, pose_from_xyz_rpy([-0.05, 0.0, 0.02, 0.0, np.radians(30), 0.0])),
-    Tag(1, 0.08, pose_from_xyz_rpy([0.05, 0.0, 0.02, 0.0, np.radians(-30), 0.0])),
-))
-"""Two 8 cm AprilTags on the two faces of a roof 60° apart, its ridge towards the camera."""
+def _roof(family: str, ids: tuple[int, int]) -> FiducialTarget:
+    """Two 8 cm tags on the two faces of a roof 60° apart, its ridge towards the camera, 2 cm
+    either way along the ridge: side by side, the 8 corners and any two camera centres lie on a
+    quadric (``epipolar.quadric_family_dim`` 3, as the untwisted box's), which leaves the
+    8-point estimate of F undetermined."""
+    return FiducialTarget(family, (
+        Tag(ids[0], 0.08, pose_from_xyz_rpy([-0.05, -0.02, 0.02, 0.0, np.radians(30), 0.0])),
+        Tag(ids[1], 0.08, pose_from_xyz_rpy([0.05, 0.02, 0.02, 0.0, np.radians(-30), 0.0])),
+    ))
+
+
+DEFAULT = _roof("apriltag_36h11", (0, 1))
+"""The default fiducial target (``config/targets/apriltag.yaml``): two AprilTags on a roof."""
+TARGETS = {
+    "apriltag": DEFAULT,
+    "aruco": _roof("aruco_4x4_50", (3, 7)),
+    "apriltag_one": FiducialTarget("apriltag_36h11", (Tag(0, 0.12, np.eye(4)),)),
+}
+"""The shipped fiducial targets by name: ``apriltag`` (``DEFAULT``), ``aruco`` (the same roof,
+ArUco 4x4 tags 3 and 7), ``apriltag_one`` (one 12 cm tag in the target's xy plane: 4 coplanar
+corners, the Jacobian law's only)."""
 
 
 def _outline(corners: np.ndarray, per_side: int) -> np.ndarray:
@@ -118,46 +155,50 @@ def _outline(corners: np.ndarray, per_side: int) -> np.ndarray:
                       for i in range(4)])
 
 
-def render_tags(target: FiducialTarget, K: np.ndarray, imagesize: tuple[int, int],
-                T: np.ndarray, D: Lens = render.NO_LENS, out: np.ndarray | None = None,
-                per_side: int = 8) -> np.ndarray:
+def _layers(target: FiducialTarget, tag: Tag, per_side: int = 8) -> list[tuple[int, np.ndarray]]:
+    """What is painted of a tag, in order: (grey level, polygons k x 3 x m in the target frame):
+    its paper, its black square as one polygon, densely sampled (its sides are what is
+    measured), and its white cells."""
+    cells = target.cells(tag)
+    k = cells.shape[0]
+    pitch = tag.size / k
+    r, c = np.nonzero(~cells)
+    x0, y0 = -tag.size / 2 + c * pitch, -tag.size / 2 + r * pitch
+    x, y = np.array([x0, x0 + pitch, x0 + pitch, x0]), np.array([y0, y0, y0 + pitch, y0 + pitch])
+    white = [_outline(np.array([x[:, i], y[:, i], np.zeros(4)]), 2) for i in range(len(r))]
+    return [(value, np.array([_in_target(tag, p) for p in polys])) for value, polys in (
+        (255, [_outline(_square(tag.size + 2 * pitch), per_side)]),
+        (0, [_outline(_square(tag.size), 4 * k)]), (255, white))]
+
+
+def _render(target: FiducialTarget, K: np.ndarray, imagesize: tuple[int, int],
+            T: np.ndarray, D: Lens = render.NO_LENS, out: np.ndarray | None = None
+            ) -> np.ndarray:
     """mono8 image of the target's tags on their white paper, the target at pose T (4x4) in the
     frame of a camera with intrinsics K and lens D (the image is black elsewhere)."""
     w, h = imagesize
     img = np.zeros((h, w), np.uint8) if out is None else out
     img.fill(0)
-    for tag in target.tags:
-        cells = target.cells(tag)
-        k = cells.shape[0]
-        pitch = tag.size / k
-        paper = _square(tag.size + 2 * pitch)
-        white = []  # the data cells that are white, on the black square
-        for r, c in zip(*np.nonzero(~cells), strict=True):
-            x0, y0 = -tag.size / 2 + c * pitch, -tag.size / 2 + r * pitch
-            white.append(_outline(np.array([[x0, x0 + pitch, x0 + pitch, x0],
-                                            [y0, y0, y0 + pitch, y0 + pitch],
-                                            [0.0] * 4]), 2))
-        # the black square as one polygon, densely sampled: its sides are what is measured
-        layers = [(255, [_outline(paper, per_side)]), (0, [_outline(_square(tag.size), 4 * k)]),
-                  (255, white)]
-        to_px = []
+    for layers in target.layers:
+        P = np.hstack([polys.transpose(1, 0, 2).reshape(3, -1) for _, polys in layers])
+        Pc = T[:3, :3] @ P + T[:3, 3:]
+        if not np.all(Pc[2] > 1e-6):
+            continue
+        uv = distort((K @ Pc)[:2] / Pc[2], K, D)
+        to_px, at = [], 0
         for value, polys in layers:
-            P = np.hstack([_in_target(tag, p) for p in polys])
-            Pc = T[:3, :3] @ P + T[:3, 3:]
-            if not np.all(Pc[2] > 1e-6):
-                break
-            uv = distort((K @ Pc)[:2] / Pc[2], K, D)
-            sizes = np.cumsum([p.shape[1] for p in polys])[:-1]
-            to_px.append((value, np.split(uv, sizes, axis=1)))
-        else:
-            render.paint(img, to_px, inset=0.5)  # the black square's edges where they are
+            k, _, m = polys.shape
+            to_px.append((value, uv[:, at:at + k * m].reshape(2, k, m).transpose(1, 0, 2)))
+            at += k * m
+        render.paint(img, to_px, inset=0.5)  # the black square's edges where they are
     return img
 
 
 def detector(target: FiducialTarget) -> cv2.aruco.ArucoDetector:
-    """OpenCV's detector for the target's family, its corners refined to sub-pixel."""
+    """OpenCV's detector for the target's family. Its corners need only be within
+    ``EDGE_REACH`` px: ``corners`` refines them (``CORNER_REFINE_SUBPIX`` cost 1-8 ms more)."""
     params = cv2.aruco.DetectorParameters()
-    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
     return cv2.aruco.ArucoDetector(target.dictionary, params)
 
 
@@ -169,64 +210,78 @@ def _sample(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
                      borderMode=cv2.BORDER_REPLICATE)[0].astype(float).reshape(uv.shape[1:])
 
 
-def _edge_points(image: np.ndarray, a: np.ndarray, b: np.ndarray, cells: int) -> np.ndarray:
-    """2 x m sub-pixel points of the step edge from ``a`` to ``b`` (image px) of a square of
-    ``cells`` cells a side: at each of ``EDGE_SAMPLES`` points along it, the edge's place on its
-    normal from the area under the intensity across it (``EDGE_REACH`` px either side, less for
-    small cells), levelled between its two ends. An area-sampled or blurred step keeps that
-    area: the mid-level crossing of the interpolated profile was 0.07 px off, the area 0.01."""
-    length = np.linalg.norm(b - a)
-    d = (b - a) / length
-    n = np.array([-d[1], d[0]])
-    reach = min(EDGE_REACH, 0.4 * length / cells)
+def _edge_points(image: np.ndarray, a: np.ndarray, b: np.ndarray, cells: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel points of the m step edges from ``a`` to ``b`` (2 x m image px) of squares of
+    ``cells`` cells a side (2 x m x ``EDGE_SAMPLES`` px, and m x ``EDGE_SAMPLES`` bool: an edge
+    there): at each of ``EDGE_SAMPLES`` points along a side, the edge's place on its normal
+    from the area under the intensity across it (``EDGE_REACH`` px either side, less for small
+    cells), levelled between its two ends. An area-sampled or blurred step keeps that area:
+    the mid-level crossing of the interpolated profile was 0.07 px off, the area 0.01."""
+    e = b - a
+    length = np.linalg.norm(e, axis=0)
+    normal = np.array([-e[1], e[0]]) / length
+    reach = np.minimum(EDGE_REACH, 0.4 * length / cells)
     t = np.linspace(0.15, 0.85, EDGE_SAMPLES)
-    s = np.linspace(-reach, reach, 49)
-    base = a[:, None] + (b - a)[:, None] * t[None]
-    pts = base[:, :, None] + n[:, None, None] * s[None, None, :]  # 2 x samples x offsets
-    prof = _sample(image, pts)
-    first, last = prof[:, :4].mean(axis=1), prof[:, -4:].mean(axis=1)
+    s = np.linspace(-1.0, 1.0, 49)  # times the reach
+    base = a[:, :, None] + e[:, :, None] * t  # 2 x m x samples
+    offsets = reach[:, None] * s  # m x 49
+    prof = _sample(image, base[..., None] + normal[:, :, None, None] * offsets[None, :, None])
+    first, last = prof[..., :4].mean(axis=-1), prof[..., -4:].mean(axis=-1)
     ok = np.abs(last - first) > 40
-    frac = (prof - last[:, None]) / np.where(ok, first - last, 1.0)[:, None]  # 1 before the edge
-    ds = s[1] - s[0]
-    area = ds * (frac[:, 1:-1].sum(axis=1) + 0.5 * (frac[:, 0] + frac[:, -1]))
-    edge = -reach + area
-    return (base + n[:, None] * edge[None])[:, ok]
+    frac = (prof - last[..., None]) / np.where(ok, first - last, 1.0)[..., None]  # 1 before it
+    ds = (offsets[:, 1] - offsets[:, 0])[:, None]
+    area = ds * (frac[..., 1:-1].sum(axis=-1) + 0.5 * (frac[..., 0] + frac[..., -1]))
+    edge = area - reach[:, None]
+    return base + normal[:, :, None] * edge[None], ok
 
 
-def _line(points: np.ndarray) -> np.ndarray:
-    """The line (a, b, c; a² + b² = 1) a x + b y + c = 0 fitted to points (2 x m), total least
-    squares."""
-    c = points.mean(axis=1)
-    _, _, vt = np.linalg.svd((points - c[:, None]).T, full_matrices=False)
-    a, b = vt[-1]
-    return np.array([a, b, -(a * c[0] + b * c[1])])
+def _lines(points: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """m x 3: the lines (a, b, c; a² + b² = 1) a x + b y + c = 0 fitted to the ``ok`` of each
+    row of points (2 x m x k), total least squares (the principal axis of their scatter)."""
+    w = ok.astype(float)
+    c = (points * w).sum(axis=-1) / w.sum(axis=-1)
+    d = (points - c[..., None]) * w
+    theta = 0.5 * np.arctan2(2 * (d[0] * d[1]).sum(axis=-1),
+                             (d[0] ** 2).sum(axis=-1) - (d[1] ** 2).sum(axis=-1))
+    a, b = -np.sin(theta), np.cos(theta)
+    return np.column_stack([a, b, -(a * c[0] + b * c[1])])
 
 
 def corners(image: np.ndarray, target: FiducialTarget, K: np.ndarray, D: Lens = render.NO_LENS,
-            aruco: cv2.aruco.ArucoDetector | None = None) -> tuple[np.ndarray, np.ndarray]:
+            aruco: cv2.aruco.ArucoDetector | None = None,
+            roi: tuple[int, int, int, int] | None = None, min_perimeter: float = 0.0
+            ) -> tuple[np.ndarray, np.ndarray]:
     """The target's corners in a mono8 image, in ``points()`` order: (2 x 4n ideal px of K,
-    NaN where a tag was not found; 4n bool found). Each side's sub-pixel edge points are
-    undistorted before the line fit (a lens bends the sides)."""
+    NaN where a tag was not found; 4n bool found). The tags are looked for in ``roi`` (x0, y0,
+    x1, y1 image px; None: the whole image), none of a perimeter below ``min_perimeter`` px
+    (OpenCV's default otherwise: 3 % of the image's side; the contours of a tag's cells, which
+    cv2.aruco decodes as candidates, took 8-10 ms of a region's 9-11). Each side's sub-pixel
+    edge points are undistorted before the line fit (a lens bends the sides); a tag with a
+    side of fewer than half its points on an edge is not found."""
     n = len(target.tags)
     uv = np.full((2, 4 * n), np.nan)
     found = np.zeros(4 * n, bool)
-    quads, ids, _ = (aruco or detector(target)).detectMarkers(image)
+    x0, y0, x1, y1 = roi or (0, 0, image.shape[1], image.shape[0])
+    aruco = aruco or detector(target)
+    params = aruco.getDetectorParameters()
+    params.minMarkerPerimeterRate = max(MIN_PERIMETER_RATE, min_perimeter / max(x1 - x0, y1 - y0))
+    aruco.setDetectorParameters(params)
+    quads, ids, _ = aruco.detectMarkers(image[y0:y1, x0:x1])
     index = {t.id: i for i, t in enumerate(target.tags)}
-    for quad, tag_id in zip(quads, [] if ids is None else ids.ravel(), strict=True):
-        i = index.get(int(tag_id))
-        if i is None:
-            continue
-        q = quad.reshape(4, 2).T.astype(float)
-        lines = []
-        for k in range(4):
-            pts = _edge_points(image, q[:, k], q[:, (k + 1) % 4], target.dictionary.markerSize + 2)
-            if pts.shape[1] < EDGE_SAMPLES // 2:
-                break
-            lines.append(_line(undistort(pts, K, D)))
-        else:
-            for k in range(4):  # corner k is where side k-1 meets side k
-                x = np.cross(lines[k - 1], lines[k])
-                uv[:, 4 * i + k] = x[:2] / x[2]
+    tags = [(index[int(i)], q) for q, i in zip(quads, [] if ids is None else ids.ravel(),
+                                               strict=True) if int(i) in index]
+    if not tags:
+        return uv, found
+    q = np.hstack([quad.reshape(4, 2).T for _, quad in tags]).astype(float) + [[x0], [y0]]
+    nxt = (np.arange(q.shape[1]) // 4) * 4 + (np.arange(q.shape[1]) + 1) % 4  # side k: k, k+1
+    pts, ok = _edge_points(image, q, q[:, nxt], target.dictionary.markerSize + 2)
+    lines = _lines(undistort(pts.reshape(2, -1), K, D).reshape(pts.shape), ok).reshape(-1, 4, 3)
+    x = np.cross(np.roll(lines, 1, axis=1), lines)  # corner k: where side k-1 meets side k
+    whole = (ok.sum(axis=1) >= EDGE_SAMPLES // 2).reshape(-1, 4).all(axis=1)
+    for (i, _), xi, good in zip(tags, x, whole, strict=True):
+        if good:
+            uv[:, 4 * i:4 * i + 4] = xi[:, :2].T / xi[:, 2]
             found[4 * i:4 * i + 4] = True
     return uv, found
 
@@ -237,37 +292,77 @@ class TagDetector:
     target's pose by PnP, each corner's depth by it. With two tags or more seen the 8 corners
     are not coplanar and SQPnP has one answer; one tag alone is a square, whose IPPE pose is
     ambiguous on a small tag (two poses, mirrored about the line of sight, fit it about as
-    well): the one nearer the last pose is taken, else the better fitting."""
+    well): the one nearer the last pose is taken, else the better fitting. The tags are looked
+    for around where the last pose puts their paper (``roi_margin`` px more), in the whole image
+    when one is not there, and none smaller than half the smallest one at the last pose (a
+    1000x1000 image takes ``cv2.aruco`` 7-12 ms, the region 1-2 ms)."""
 
     def __init__(self, target: FiducialTarget, K: np.ndarray, D: Lens,
-                 imagesize: tuple[int, int]):
+                 imagesize: tuple[int, int], tolerance: float = 5.0, roi_margin: int = 40):
         self.target, self.K, self.D, self.imagesize = target, np.asarray(K, float), D, imagesize
+        self.tolerance, self.roi_margin = float(tolerance), int(roi_margin)
         self.points = target.points()
+        k = target.dictionary.markerSize + 2
+        self.paper = np.hstack([_in_target(t, _square(t.size * (k + 2) / k))
+                                for t in target.tags])
         self.aruco = detector(target)
         self.last: np.ndarray | None = None  # the last pose (4x4)
+        self.roi: tuple[int, int, int, int] | None = None
+        self.min_perimeter = 0.0  # px, of a tag in the region
 
     def reset(self) -> None:
-        self.last = None
+        self.last, self.roi = None, None
 
-    def detect(self, image: np.ndarray):
+    def detect(self, image: np.ndarray) -> Detection:
+        """The corners of one mono8 image (``Detection``): a corner is visible when its tag is
+        found and the pose reprojects every found corner within ``tolerance`` px."""
         n = self.points.shape[1]
-        uv, found = corners(image, self.target, self.K, self.D, self.aruco)
+        uv, found = corners(image, self.target, self.K, self.D, self.aruco, self.roi,
+                            self.min_perimeter)
+        if self.roi is not None and not found.all():  # left the region: the whole image
+            uv, found = corners(image, self.target, self.K, self.D, self.aruco)
         missing = sorted({self.target.tags[i // 4].id for i in np.flatnonzero(~found)})
         if found.sum() < 4:
-            self.last = None
-            return Detection(np.full((2, n), np.nan), np.full(n, np.nan), np.zeros(n, bool),
-                             np.zeros(n, bool), None, float("nan"),
-                             f"target not found: tags {missing} not seen")
+            return self._lost(f"target not found: tags {missing} not seen")
         T = self._pose(uv[:, found], found)
         Pc = T[:3, :3] @ self.points + T[:3, 3:]
         reprojected = (self.K @ Pc)[:2] / Pc[2]
-        rms = float(np.sqrt(np.mean(np.sum((reprojected[:, found] - uv[:, found]) ** 2,
-                                           axis=0))))
+        residual = np.linalg.norm(reprojected[:, found] - uv[:, found], axis=0)
+        rms = float(np.sqrt(np.mean(residual ** 2)))
+        if residual.max() > self.tolerance:
+            return self._lost(f"the tags' pose reprojects a corner {residual.max():.1f} px off "
+                              f"(tolerance {self.tolerance:g} px)")
         visible = found & (Pc[2] > 0) & in_image(uv, self.imagesize)
         self.last = T
+        self._region(T)
         return Detection(np.where(visible, uv, np.nan), np.where(visible, Pc[2], np.nan),
                          visible, np.zeros(n, bool), T, rms,
                          f"tags {missing} not seen" if missing else "")
+
+    def _region(self, T: np.ndarray) -> None:
+        """The next search's region: where the tags' paper is at pose T (image px,
+        ``roi_margin`` more; None when some of it is behind the camera or the region is empty)
+        and half the smallest black square's perimeter there."""
+        self.roi, self.min_perimeter = None, 0.0
+        Pc = T[:3, :3] @ np.hstack([self.paper, self.points]) + T[:3, 3:]
+        if not np.all(Pc[2] > 1e-6):
+            return
+        px = distort((self.K @ Pc)[:2] / Pc[2], self.K, self.D)
+        lo = np.floor(px.min(axis=1)).astype(int) - self.roi_margin
+        hi = np.ceil(px.max(axis=1)).astype(int) + self.roi_margin
+        w, h = self.imagesize
+        x0, y0, x1, y1 = max(lo[0], 0), max(lo[1], 0), min(hi[0], w), min(hi[1], h)
+        if x1 - x0 < 2 or y1 - y0 < 2:
+            return
+        squares = px[:, self.paper.shape[1]:].T.reshape(-1, 4, 2)
+        sides = np.linalg.norm(squares - np.roll(squares, 1, axis=1), axis=2).sum(axis=1)
+        self.roi, self.min_perimeter = (x0, y0, x1, y1), 0.5 * float(sides.min())
+
+    def _lost(self, reason: str) -> Detection:
+        n = self.points.shape[1]
+        self.reset()
+        return Detection(np.full((2, n), np.nan), np.full(n, np.nan), np.zeros(n, bool),
+                         np.zeros(n, bool), None, float("nan"), reason)
 
     def _pose(self, uv: np.ndarray, found: np.ndarray) -> np.ndarray:
         obj, img = self.points[:, found].T.copy(), uv.T.copy()

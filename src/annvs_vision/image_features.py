@@ -13,7 +13,8 @@ ideal pixels of CameraInfo's K in the camera's optical frame, whatever the image
 
 So a controller that reads K from the same CameraInfo, as ``annvs-controller`` does, and
 assumes no distortion has the features' camera exactly. The depth of each point is the
-target's PnP pose's (``detection.DotDetector``). A point not seen is not visible, with u = v = 0
+target's PnP pose's (its detector's: ``detection.DotDetector`` for the dots,
+``fiducials.TagDetector`` for tags). A point not seen is not visible, with u = v = 0
 and depth 1 on the wire (``convert.join_features``: z = -1).
 """
 
@@ -24,22 +25,23 @@ import numpy as np
 from annvs_msgs_py.convert import CameraModel
 from annvs_msgs_py.features import Features
 from annvs_vision import epipolar
-from annvs_vision.detection import Detection, DotDetector
+from annvs_vision.detection import Detection
 from annvs_vision.lens import Lens, lens
+from annvs_vision.targets import Target
 
 
 class ImageFeatures:
-    """The target's ``points`` (3xN, target frame, m), its discs of ``radius`` (m) and the
-    desired camera pose in the target frame (4x4); ``gate`` and ``tolerance`` as
-    ``DotDetector``'s; ``rectified``: the images' kind (module docstring)."""
+    """The ``target`` (``targets.Dots`` or a ``fiducials.FiducialTarget``) and the desired
+    camera pose in the target frame (4x4); ``gate`` and ``tolerance`` as its detector's;
+    ``rectified``: the images' kind (module docstring)."""
 
-    def __init__(self, points: np.ndarray, radius: float, desired_pose: np.ndarray,
-                 gate: float = 20.0, tolerance: float = 5.0, rectified: bool = False):
-        self.points, self.radius = np.asarray(points, dtype=float), float(radius)
+    def __init__(self, target: Target, desired_pose: np.ndarray, gate: float = 20.0,
+                 tolerance: float = 5.0, rectified: bool = False):
+        self.target, self.points = target, target.points()
         self.desired_pose = np.asarray(desired_pose, dtype=float)
         self.gate, self.tolerance, self.rectified = gate, tolerance, rectified
         self.camera: CameraModel | None = None
-        self.detector: DotDetector | None = None
+        self.detector = None
         self.desired: Features | None = None
         self.R = np.eye(3)  # rectified frame <- optical frame
         self.K_image = np.eye(3)  # the camera matrix of the image's pixels
@@ -47,10 +49,10 @@ class ImageFeatures:
     def with_camera(self, camera: CameraModel, desired_image: np.ndarray | None = None
                     ) -> ImageFeatures:
         """A copy of these features for a (checked) camera: the desired features are its
-        projection of the points at ``desired_pose``, or the dots of ``desired_image`` (mono8,
-        the camera's size; ValueError when not all are seen)."""
-        out = ImageFeatures(self.points, self.radius, self.desired_pose, self.gate,
-                            self.tolerance, self.rectified)
+        projection of the points at ``desired_pose``, or the points seen in ``desired_image``
+        (mono8, the camera's size; ValueError when not all are seen)."""
+        out = ImageFeatures(self.target, self.desired_pose, self.gate, self.tolerance,
+                            self.rectified)
         if self.rectified:
             out.K_image, out.R, D = camera.P[:, :3], camera.R, Lens()
         else:
@@ -61,9 +63,9 @@ class ImageFeatures:
         out.camera = camera
         out.desired = Features((camera.K @ Pc)[:2] / Pc[2], Pc[2], np.ones(Pc.shape[1], bool))
         P_image = out.R @ Pc
-        out.detector = DotDetector(self.points, self.radius, out.K_image, D, camera.imagesize,
-                                   (out.K_image @ P_image)[:2] / P_image[2], self.gate,
-                                   self.tolerance)
+        out.detector = self.target.detector(out.K_image, D, camera.imagesize,
+                                            (out.K_image @ P_image)[:2] / P_image[2],
+                                            self.gate, self.tolerance)
         if desired_image is not None:
             features, detection = out.frame(desired_image)
             out.detector.reset()

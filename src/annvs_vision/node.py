@@ -50,7 +50,8 @@ from annvs_vision.lens import lens
 from annvs_vision.params import SCHEMA
 from annvs_vision.scene import Scene
 from annvs_vision.streams import FeatureStreams
-from annvs_vision.target import TargetMotion, box_points
+from annvs_vision.target import TargetMotion
+from annvs_vision.targets import named
 
 POSE_CHECK = 0.1  # s of wall time between two checks that a usable pose came
 
@@ -69,12 +70,13 @@ class CameraNode(Node):
         try:
             camera = CentralCamera(v["f"], v["rho"], tuple(v["imagesize"]), tuple(v["pp"]))
             self.lens = lens(v["distortion_model"], v["distortion"])
+            target = named(v["target"], v["target_size"], v["target_twist"], v["dot_radius"],
+                           v["draw_edges"])
             self.scene = Scene(camera, self.motion(pose_from_xyz_rpy(v["target_pose"]), 0.0),
-                               box_points(v["target_size"], v["target_twist"]),
-                               pose_from_xyz_rpy(v["desired_pose"]), v["noise_sigma"],
+                               target, pose_from_xyz_rpy(v["desired_pose"]), v["noise_sigma"],
                                v["focal_scale"], tuple(v["pp_offset"]), v["feature_source"],
-                               v["fundamental_source"], v["dot_radius"], v["draw_edges"],
-                               seed=v["seed"], lens=self.lens, blur=v["blur"],
+                               v["fundamental_source"], seed=v["seed"], lens=self.lens,
+                               blur=v["blur"],
                                image_noise=v["image_noise"], occlusion=tuple(v["occlusion"]))
         except ValueError as err:
             raise ParameterError(f"camera/target parameters: {err}") from err

@@ -9,6 +9,7 @@ from annvs_msgs_py.convert import DISTORTION_MODELS
 from annvs_msgs_py.params import Param
 from annvs_vision.scene import FEATURE_SOURCES, FUNDAMENTAL_SOURCES
 from annvs_vision.target import MOTIONS
+from annvs_vision.targets import TARGET_NAMES
 
 _POSITIVE = "value > 0"
 _POSE = "6 values, |x y z| <= 10 m, |roll pitch yaw| <= 2 pi"
@@ -38,6 +39,11 @@ SCHEMA: list[Param] = [
           _n(2), "2 integers in 1..10000"),
     Param("pp", list(defaults.PRINCIPAL_POINT), "principal point u0, v0 (px)", -1e5, 1e5,
           _n(2), "2 values, |value| <= 1e5"),
+    Param("target", "box", "what the camera sees: box (white discs on the box's vertices: "
+          "target_size, target_twist, dot_radius), a shipped fiducial target (apriltag, aruco, "
+          "apriltag_one) or a target .yaml file (config/targets/apriltag.yaml)",
+          check=lambda v: v in TARGET_NAMES or v.endswith((".yaml", ".yml")),
+          expect=f"one of {', '.join(TARGET_NAMES)} or a .yaml file"),
     Param("target_size", list(defaults.BOX_SIZE), "box size x, y, z (m)", 1e-3, 10.0, _n(3),
           "3 values in 0.001..10"),
     Param("target_twist", 0.0, "rotation of the box's +z face about z (rad); must be != 0 for "

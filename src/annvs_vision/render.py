@@ -117,13 +117,13 @@ def fill(img: np.ndarray, outlines: np.ndarray) -> np.ndarray:
     return img
 
 
-def paint(img: np.ndarray, layers: list[tuple[int, list[np.ndarray]]],
+def paint(img: np.ndarray, layers: list[tuple[int, list[np.ndarray] | np.ndarray]],
           inset: float = 0.0) -> np.ndarray:
     """``img`` (mono8) with ``layers`` painted in order, each a grey level and its closed
-    polygons (2 x m px), on a grid ``SUPERSAMPLE`` finer than the pixels around them, averaged
-    down and kept where brighter than the image; in place. ``inset`` (fine pixels): every side
-    moved inwards first (cv2.fillPoly rounds vertices to the grid and fills the pixels on the
-    boundary: half a fine pixel more on every side)."""
+    polygons (2 x m px; or k x 2 x m, k of m vertices), on a grid ``SUPERSAMPLE`` finer than
+    the pixels around them, averaged down and kept where brighter than the image; in place.
+    ``inset`` (fine pixels): every side moved inwards first (cv2.fillPoly rounds vertices to
+    the grid and fills the pixels on the boundary: half a fine pixel more on every side)."""
     h, w = img.shape
     S = SUPERSAMPLE
     every = np.hstack([p for _, polys in layers for p in polys])
@@ -135,24 +135,30 @@ def paint(img: np.ndarray, layers: list[tuple[int, list[np.ndarray]]],
     fine = np.zeros(((y1 - y0) * S, (x1 - x0) * S), np.uint8)
     for value, polys in layers:
         # a pixel k spans [k - 1/2, k + 1/2); the fine grid's centres are (i + 1/2)/S of it
-        pts = [np.rint(((_inset(p, inset / S) if inset else p) - np.array([[x0], [y0]]) + 0.5)
-                       * S * 16 - 8).T.astype(np.int32).reshape(-1, 1, 2) for p in polys]
+        fixed = [np.rint(((_inset(p, inset / S) if inset else p) - np.array([[x0], [y0]]) + 0.5)
+                         * S * 16 - 8).astype(np.int32).swapaxes(-1, -2) for p in
+                 (polys if isinstance(polys, list) else [polys])]
+        pts = [q for f in fixed for q in (f if f.ndim == 3 else [f])]
         cv2.fillPoly(fine, pts, value, cv2.LINE_8, 4)
-    level = fine.reshape(y1 - y0, S, x1 - x0, S).mean(axis=(1, 3))
+    # the mean of each S x S block, rounded (the grid holds only 0 and 255: 127.5, the one tie,
+    # rounds up as np.rint does); 6x faster than numpy's mean
+    level = cv2.resize(fine, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
     patch = img[y0:y1, x0:x1]
-    np.maximum(patch, np.rint(level).astype(np.uint8), out=patch)
+    np.maximum(patch, level, out=patch)
     return img
 
 
 def _inset(poly: np.ndarray, delta: float) -> np.ndarray:
-    """A closed polygon (2 x m px) with every side moved ``delta`` px inwards."""
-    e = np.roll(poly, -1, axis=1) - poly
-    n = np.array([-e[1], e[0]]) / np.linalg.norm(e, axis=0)
-    x, y = poly
-    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:  # clockwise: the normals point out
-        n = -n
-    prev = np.roll(n, 1, axis=1)
-    return poly + delta * (prev + n) / (1.0 + np.sum(prev * n, axis=0))
+    """A closed polygon (2 x m px; or k x 2 x m, k polygons) with every side moved ``delta`` px
+    inwards."""
+    e = np.roll(poly, -1, axis=-1) - poly
+    ex, ey = e[..., 0, :], e[..., 1, :]
+    n = np.stack([-ey, ex], axis=-2) / np.hypot(ex, ey)[..., None, :]
+    x, y = poly[..., 0, :], poly[..., 1, :]
+    area = np.sum(x * np.roll(y, -1, axis=-1) - np.roll(x, -1, axis=-1) * y, axis=-1)
+    n = n * np.where(area < 0, -1.0, 1.0)[..., None, None]  # clockwise: the normals point out
+    prev = np.roll(n, 1, axis=-1)
+    return poly + delta * (prev + n) / (1.0 + np.sum(prev * n, axis=-2))[..., None, :]
 
 
 def degrade(

@@ -1,4 +1,4 @@
-"""The camera's world: camera, 8-point target and its motion, desired view, noise, calibration.
+"""The camera's world: camera, target and its motion, desired view, noise, calibration.
 
 One ``Scene`` does per frame what the ``annvs-camera`` node publishes, without ROS:
 ``observe`` (current features), ``desired_features``, ``epipolar`` (F and epipoles between the
@@ -24,28 +24,30 @@ from annvs_msgs_py.features import Features
 from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_vision import epipolar, render
 from annvs_vision.camera import CentralCamera
-from annvs_vision.detection import DotDetector
 from annvs_vision.epipolar import EpipolarView
 from annvs_vision.lens import Lens
-from annvs_vision.target import TargetMotion, box_points
+from annvs_vision.target import TargetMotion
+from annvs_vision.targets import Dots, Target
 
 DESIRED_POSE = pose_from_xyz_rpy(defaults.DESIRED_POSE)
 FEATURE_SOURCES = ("projected", "detected", "image")
 """projected: the points' projection; detected: the camera's own images, detected by
-``detection.DotDetector`` (what ``annvs-features`` runs); image: the camera publishes images
+the target's detector (what ``annvs-features`` runs); image: the camera publishes images
 for ``annvs-features`` and no features (a Scene observes as for detected)."""
 FUNDAMENTAL_SOURCES = ("analytic", "estimated")
 
 
 class Scene:
-    """Camera, target (3xN ``points`` in the target frame, m), ``motion`` (target pose in world
-    over time), desired camera pose in the target frame (4x4), pixel noise ``noise_sigma`` (px,
-    Gaussian, on visible current features), miscalibration, and how features and F are made:
-    ``feature_source`` projected | detected (render, then detect), ``fundamental_source``
-    analytic (from the true poses and true intrinsics, paper Sec. 2.2) | estimated (OpenCV
-    8-point from the current and desired features, as the paper's EGT does). ``gate`` (px):
-    how far a dot may move between two images. The image: discs of ``dot_radius`` (m) in true
-    perspective (``render.render``) through the ``lens`` (the true camera's, published with
+    """Camera, ``target`` (``targets.Dots`` or a ``fiducials.FiducialTarget``; a 3xN array:
+    ``Dots`` on those points, of ``dot_radius`` m, the box edges drawn with ``draw_edges``),
+    ``motion`` (target pose in world over time), desired camera pose in the target frame
+    (4x4), pixel noise ``noise_sigma`` (px, Gaussian, on visible current features),
+    miscalibration, and how features and F are made: ``feature_source`` projected | detected
+    (render, then detect), ``fundamental_source`` analytic (from the true poses and true
+    intrinsics, paper Sec. 2.2) | estimated (OpenCV 8-point from the current and desired
+    features, as the paper's EGT does). ``gate`` (px):
+    how far a dot may move between two images. The image: the target's (its discs or tags in
+    true perspective, ``target.render``) through the ``lens`` (the true camera's, published with
     its CameraInfo), ``blur`` (px) and ``image_noise`` (grey levels, σ); the target is hidden
     from every view in the times ``occlusion`` (t0, t1 s: nothing in the image, no point
     visible)."""
@@ -54,7 +56,7 @@ class Scene:
         self,
         camera: CentralCamera | None = None,
         motion: TargetMotion | None = None,
-        points: np.ndarray | None = None,
+        target: Target | np.ndarray | None = None,
         desired_pose: np.ndarray = DESIRED_POSE,
         noise_sigma: float = 0.0,
         focal_scale: float = 1.0,
@@ -81,13 +83,15 @@ class Scene:
         self.camera = camera or CentralCamera()
         self.true_camera = self.camera.miscalibrated(focal_scale, pp_offset)
         self.motion = motion or TargetMotion(np.eye(4))
-        self.points = box_points() if points is None else np.asarray(points, dtype=float)
+        if not isinstance(target, Target):
+            target = Dots(radius=dot_radius, edges=draw_edges) if target is None else Dots(
+                np.asarray(target, dtype=float), dot_radius, draw_edges)
+        self.target = target
+        self.points = target.points()
         self.desired_pose = np.asarray(desired_pose, dtype=float)
         self.noise_sigma = float(noise_sigma)
         self.feature_source = feature_source
         self.fundamental_source = fundamental_source
-        self.dot_radius = float(dot_radius)
-        self.edges = render.BOX_EDGES if draw_edges else None
         self.gate = float(gate)
         self.min_disparity = float(min_disparity)
         self.rng = np.random.default_rng(seed)
@@ -107,14 +111,12 @@ class Scene:
             raise ValueError(
                 f"desired_pose: target points {np.flatnonzero(~self._desired.visible).tolist()} "
                 "are not visible from it")
-        self.detector: DotDetector | None = None  # the image's, for the sources that detect
+        self.detector = None  # the image's, for the sources that detect
         if feature_source != "projected":  # (its set-up, ~60 ms, is not every episode's)
             w, h = self.true_camera.imagesize
             self._image = np.zeros((h, w), np.uint8)
-            self.detector = DotDetector(
-                self.points, self.dot_radius, self.camera.K, lens, self.camera.imagesize,
-                self._desired.uv, self.gate,
-                background=render.EDGE_LEVEL if draw_edges else 0.0)
+            self.detector = target.detector(self.camera.K, lens, self.camera.imagesize,
+                                            self._desired.uv, self.gate)
 
     def target_pose(self, t: float) -> np.ndarray:
         """4x4 target pose in world at time t (s)."""
@@ -150,7 +152,7 @@ class Scene:
         self, camera_pose: np.ndarray, t: float, out: np.ndarray | None = None
     ) -> np.ndarray:
         """mono8 image of the target seen by the true camera at ``camera_pose`` (4x4 in world),
-        time t (s): its discs, the lens, blur and noise; ``out``: an image buffer to draw
+        time t (s): its discs or tags, the lens, blur and noise; ``out``: an image buffer to draw
         into."""
         K, size = self.true_camera.K, self.true_camera.imagesize
         if self.occluded(t):
@@ -158,15 +160,14 @@ class Scene:
             img.fill(0)
         else:
             T = np.linalg.inv(camera_pose) @ self.target_pose(t)
-            img = render.render(K, size, T, self.points, self.dot_radius, self.lens,
-                                self.edges, out)
+            img = self.target.render(K, size, T, self.lens, out)
         return render.degrade(img, self.blur, self.image_noise, self.rng)
 
     def observe(
         self, camera_pose: np.ndarray, t: float, rng: np.random.Generator | None = None
     ) -> Features:
         """Current features at ``camera_pose`` (4x4 in world), time t (s): projected, or
-        detected in the rendered image (``detection.DotDetector``: ideal pixels of the assumed
+        detected in the rendered image (the target's detector: ideal pixels of the assumed
         camera, the depth by its PnP); plus pixel noise on the visible points. A point not
         found, or hidden, is not visible (its uv and depth are then the projection's)."""
         f = self.project(camera_pose, t)
