@@ -36,20 +36,22 @@ test: $(STAMP)
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
 # The arm of `make model` and `make model-check`: puma560 (models/), or another of
-# scenarios.ROBOT_NAMES (models/ROBOT/: ur5 and panda are shipped).
+# scenarios.ROBOT_NAMES (models/ROBOT/: ur5 and panda are shipped); and the target: box, or
+# another of targets.TARGET_NAMES (models/[ROBOT/]TARGET/: the PUMA's apriltag is shipped).
 ROBOT ?= puma560
-MODEL_DIR = models/$(if $(filter puma560,$(ROBOT)),,$(ROBOT)/)
+TARGET ?= box
+MODEL_DIR = models/$(if $(filter puma560,$(ROBOT)),,$(ROBOT)/)$(if $(filter box,$(TARGET)),,$(TARGET)/)
 
 # Regenerates the shipped ANN model of ROBOT from scratch (workspace patterns, synthetic states,
 # the factored fits, two DAgger rounds; 26–30 min on 2 cores, deterministic: make model-check).
 model: $(STAMP)
-	$(VENV)/bin/annvs-train --regenerate $(MODEL_DIR) --robot $(ROBOT) --workers 2
+	$(VENV)/bin/annvs-train --regenerate $(MODEL_DIR) --robot $(ROBOT) --target $(TARGET) --workers 2
 
 # Regenerates ROBOT's model into runs/model-check and compares it with the shipped one, byte
 # for byte (the card differs: its code_version, date and timings).
 model-check: $(STAMP)
 	rm -rf runs/model-check
-	$(VENV)/bin/annvs-train --regenerate runs/model-check/ --robot $(ROBOT) --workers 2
+	$(VENV)/bin/annvs-train --regenerate runs/model-check/ --robot $(ROBOT) --target $(TARGET) --workers 2
 	cmp $(MODEL_DIR)ann.safetensors runs/model-check/ann.safetensors && \
 	  echo "model-check: identical, sha256 $$(sha256sum < $(MODEL_DIR)ann.safetensors | cut -c1-64)"
 

@@ -144,11 +144,13 @@ since B from the learned depths and interaction layer (``b.L``)."""
 MODELS = Path(__file__).resolve().parents[2] / "models"
 
 
-def shipped_model(robot: str = "puma560") -> Path:
-    """The trained model shipped for the arm ``robot`` (``scenarios.ROBOT_NAMES``):
-    ``models/ann.safetensors`` for the PUMA 560, ``models/<robot>/ann.safetensors`` for another
-    (``make model ROBOT=<robot>`` regenerates it); it need not exist."""
-    return MODELS / "ann.safetensors" if robot == "puma560" else MODELS / robot / "ann.safetensors"
+def shipped_model(robot: str = "puma560", target: str = "box") -> Path:
+    """The trained model shipped for the arm ``robot`` (``scenarios.ROBOT_NAMES``) and the
+    ``target`` (``targets.named``'s name): ``models/ann.safetensors`` for the PUMA 560 and the
+    box, ``models/<robot>/`` for another arm, ``.../<target>/`` for another target
+    (``make model ROBOT=<robot> TARGET=<target>`` regenerates it); it need not exist."""
+    folder = MODELS / ("" if robot == "puma560" else robot) / ("" if target == "box" else target)
+    return folder / "ann.safetensors"
 
 
 SHIPPED_MODEL = shipped_model()
@@ -256,6 +258,18 @@ def model_arm(path: str | Path) -> dict | None:
     its ``name`` and ``chain`` (``annvs_sim.arm.Kinematics.chain_hash``); None without one."""
     card = Path(path).with_suffix(".json")
     return json.loads(card.read_text()).get("robot") if card.is_file() else None
+
+
+def target_refusal(path: str | Path, target: str) -> str:
+    """'' unless the model ``path``'s card names another target than ``target`` (a card
+    without one is the box's): then the line that says so. A network learns one target's
+    features: the box's network on the AprilTag roof converged in 0 of 20 nominal starts."""
+    card = Path(path).with_suffix(".json")
+    trained = json.loads(card.read_text()).get("target", "box") if card.is_file() else None
+    if trained is None or trained == target:
+        return ""
+    return (f"{path} is the network of the target {trained}, not {target} "
+            f"(`make model TARGET={target}` trains one)")
 
 
 def chain_refusal(path: str | Path, chain: str | None) -> str:

@@ -65,6 +65,7 @@ from annvs_scenarios.scenarios import (
     sample_scenario,
 )
 from annvs_sim.simulator import Simulator
+from annvs_vision import targets
 from annvs_vision.camera import CentralCamera
 
 TRAIN_CONVERGE_PX = 0.1
@@ -135,6 +136,7 @@ class Config:
     robot: str = "puma560"  # scenarios.ROBOT_NAMES: the arm
     joint_limit_avoidance: bool = True  # the laws' (a redundant arm's null-space task)
     features: str = "projected"  # Scene.feature_source: projected, or image (rendered, detected)
+    target: str = "box"  # targets.named: the box's dots, or a fiducial target
 
 
 TEACHERS = {"jacobian": JacobianLaw, "epipolar": EpipolarLaw}
@@ -171,7 +173,8 @@ class Worker:
         ``law_models``'s."""
         cfg, robot, camera, (world, world_camera) = self.cfg, self.robot, self.camera, self.world
         family = FAMILIES[cfg.family]
-        scenario = sample_scenario(int(seed), family.space, world, world_camera)
+        scenario = sample_scenario(int(seed), family.space, world, world_camera,
+                                   targets.named(cfg.target))
         c = episode_conditions(int(seed), family, scenario, world)
         max_time = cfg.max_time if c.kind == "static" else min(cfg.max_time, MAX_TIME_MOVING)
         teacher = TEACHERS[cfg.teacher](robot, camera, gain=cfg.gain, max_joint_velocity=np.inf,
@@ -269,19 +272,21 @@ def collect(seeds, cfg: Config = Config(), workers: int = 2, progress: bool = Tr
 
 
 def synthetic_states(seeds, family: str = "workspace", per_scenario: int = 200,
-                     jitter: float = 0.05, robot: str = "puma560",
+                     jitter: float = 0.05, robot: str = "puma560", target: str = "box",
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Arm states around the servo paths of ``family``'s scenarios, without a servo run (what the
     ``factored`` network's exact targets need, ``factors.factor_targets``): per seed, joint angles
     on the segment from q0 to q* plus N(0, ``jitter``²) rad per joint, and the features (px) and
     depths (m) the camera sees there (the family's true camera and the arm ``robot``,
-    ``law_models``); states with a point outside the image are redrawn.
+    ``law_models``; the ``target``'s points, ``targets.named``); states with a point outside
+    the image are redrawn.
     Returns q (n, joints), s (n, 16, ``ann.pattern_input`` order), Z (n, 8)."""
     _, (robot, camera) = law_models(family, robot=robot)
     w, h = camera.imagesize
     Q, S, Z = [], [], []
     for seed in seeds:
-        sc = sample_scenario(int(seed), FAMILIES[family].space, robot, camera)
+        sc = sample_scenario(int(seed), FAMILIES[family].space, robot, camera,
+                             targets.named(target))
         rng = np.random.default_rng([int(seed), 7])
         P = sc.target_pose[:3, :3] @ sc.points + sc.target_pose[:3, 3:]
         k = 0
@@ -418,7 +423,7 @@ def make_meta(seeds, cfg: Config) -> dict:
                     "max_joint_velocity": MAX_JOINT_VELOCITY, "joint_margin": JOINT_MARGIN},
             "actor": cfg.teacher if cfg.model is None else f"ann:{Path(cfg.model).name}",
             "frame_dt": FRAME_DT, "converge_px": cfg.converge_px, "robot": cfg.robot,
-            "family": cfg.family, "true_model": cfg.true_model,
+            "family": cfg.family, "true_model": cfg.true_model, "target_name": cfg.target,
             "seeds": [int(s) for s in seeds],
             "code_version": code_version(), "created": datetime.now(UTC).isoformat()}
 

@@ -53,6 +53,7 @@ from annvs_scenarios.scenarios import (
     families_for,
     family_refusal,
 )
+from annvs_vision import targets
 
 NOISY_CONVERGE_PX = 3.0
 
@@ -106,7 +107,8 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
              true_model: bool = False, tracking_gain: float = TRACKING_GAIN,
              max_joint_acceleration: float = MAX_JOINT_ACCELERATION,
              check_singularities: bool = True, robot: str = "puma560",
-             joint_limit_avoidance: bool = True, features: str = "projected") -> dict:
+             joint_limit_avoidance: bool = True, features: str = "projected",
+             target: str = "box") -> dict:
     """Rows keyed (family, law) for the analytic laws ``teachers`` (``dataset.TEACHERS``) and
     the ANN law of ``model`` (with the Jacobian law as its fallback, as the node runs it by
     default; ``fallback`` False: hold, the servo holds where the network's inputs leave its
@@ -116,8 +118,9 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
     (``dataset.law_models``). ``tracking_gain``, ``max_joint_acceleration`` (0: no limit) and
     ``check_singularities``: the servo's (default the node's). ``robot``: the arm
     (``scenarios.ROBOT_NAMES``); ``joint_limit_avoidance``: the laws' (a redundant arm's).
-    ``features``: projected, or image (each frame rendered and its dots detected, as
-    ``annvs-features`` does: ``detection.DotDetector``)."""
+    ``features``: projected, or image (each frame rendered and its target detected, as
+    ``annvs-features`` does); ``target``: the target (``targets.named``: box, a fiducial
+    target)."""
     seeds = held_out(model, n)
     rows = {}
     laws = [(t, None, 0, t) for t in teachers] + [(f"ann r{r}", str(model), r, "jacobian")
@@ -133,7 +136,7 @@ def evaluate(model: Path, n: int = 200, workers: int = 2, max_time: float = 10.0
                                  check_singularities=check_singularities,
                                  true_model=true_model, robot=robot,
                                  joint_limit_avoidance=joint_limit_avoidance,
-                                 features=features)
+                                 features=features, target=target)
             results[law] = dataset.collect(seeds, cfg, workers, progress, desc=f"{law}, {name}",
                                            ray_address=ray_address)
             rows[(name, law)] = summarise(results[law], path is not None)
@@ -215,6 +218,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--features", choices=["projected", "image"], default="projected",
                    help="the features: the points' projection, or image (each frame rendered "
                         "in true perspective and its dots detected, as annvs-features does)")
+    p.add_argument("--target", default="box",
+                   help=f"the target: {', '.join(targets.TARGET_NAMES)} (targets.named) or a "
+                        "target .yaml file; laws that cannot run on it are left out, saying so")
     p.add_argument("--true-camera", action="store_true",
                    help="the laws get the true camera and mount of a miscalibrated family "
                         "(default: the nominal ones, as the node has)")
@@ -241,6 +247,19 @@ def _range_problem(a: argparse.Namespace) -> str:
     return next((why for ok, why in checks if not ok), "")
 
 
+def _target_refusals(p: argparse.ArgumentParser, a: argparse.Namespace) -> str:
+    """``--laws`` without those that cannot run on ``--target`` (each said in one line), and
+    why the ANN law cannot ('' if it can); a bad ``--target`` exits 2."""
+    try:
+        points = targets.named(a.target).points()
+    except ValueError as err:
+        p.error(f"--target: {err}")
+    for law in [law for law in a.laws if targets.law_refusal(law, points)]:
+        print(f"--target {a.target}: no {law} rows: {targets.law_refusal(law, points)}")
+        a.laws.remove(law)
+    return targets.law_refusal("ann", points)
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line, checked (a bad option exits 2 naming it), with ``model`` and
     ``refine`` resolved: no ANN rows for an arm the networks are not for."""
@@ -254,10 +273,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error(f"--json {a.json}: {why}")
     if why := family_refusal(a.families or [], a.robot):
         p.error(f"--families: {why}")
-    refusal = ann_refusal(a.robot, a.model)
+    refusal = _target_refusals(p, a) or ann_refusal(a.robot, a.model, a.target)
     if refusal and (a.model is not None or a.refine is not None):
         p.error(f"--model, --refine: {refusal}")
-    a.model = a.model or shipped_model(a.robot)
+    if refusal:
+        print(f"no ANN rows: {refusal}")
+    a.model = a.model or shipped_model(a.robot, a.target)
     a.refine = () if refusal else tuple(dict.fromkeys(a.refine or [ANN_REFINE]))
     try:
         if a.refine:
@@ -280,7 +301,7 @@ def main(argv: list[str] | None = None) -> int:
                             a.tracking_gain, max_joint_acceleration=a.max_joint_acceleration,
                             check_singularities=not a.no_singularity_check, robot=a.robot,
                             joint_limit_avoidance=not a.no_joint_limit_avoidance,
-                            features=a.features)
+                            features=a.features, target=a.target)
     except ValueError as err:  # Ray: a bad token, no cluster there
         print(f"error: {err}", file=sys.stderr)
         return 1
@@ -291,7 +312,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{'the true cameras, ' if a.true_camera else ''}tracking_gain {a.tracking_gain:g}, "
           f"max_joint_acceleration {a.max_joint_acceleration:g}, check_singularities "
           f"{str(not a.no_singularity_check).lower()}, joint_limit_avoidance "
-          f"{str(not a.no_joint_limit_avoidance).lower()}, features {a.features}; "
+          f"{str(not a.no_joint_limit_avoidance).lower()}, features {a.features}, target "
+          f"{a.target}; "
           f"{time.perf_counter() - t0:.0f} s wall on {where}")
     if a.json:
         a.json.write_text(json.dumps({f"{c} | {law}": r for (c, law), r in rows.items()},

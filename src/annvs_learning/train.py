@@ -49,6 +49,7 @@ from annvs_scenarios.scenarios import (
     family_refusal,
     robot_named,
 )
+from annvs_vision import targets
 
 DAGGER_SEED_START = 2_000_000
 RUNS_SEED_START = 4_000_000  # the factored fit's extra servo runs (FactorConfig.extra_runs)
@@ -256,15 +257,17 @@ def state_dict(t: dict[str, np.ndarray]) -> dict:
 
 def closed_loop(model: Path, seeds, workers: int, progress: bool, max_time: float = 10.0,
                 family: str = "workspace", ray_address: str | None = None,
-                teacher: str = "jacobian", true_model: bool = False, robot: str = "puma560"):
-    """The ANN law alone on ``family``'s scenarios of the arm ``robot``: success rate
+                teacher: str = "jacobian", true_model: bool = False, robot: str = "puma560",
+                target: str = "box"):
+    """The ANN law alone on ``family``'s scenarios of the arm ``robot`` and the ``target``
+    (``targets.named``): success rate
     (static: ‖e‖ < 0.5 px, 3 px with noise; moving: ``dataset.TRACKING_SUCCESS_PX``), median
     steps and final ‖e‖, and the on-policy imitation error (median over starts of the mean
     |Δq_ANN - Δq_teacher| over the first 60 iterations, rad) that DAgger is meant to reduce
     (``true_model``: the teacher's models, ``dataset.law_models``)."""
     cfg = dataset.Config(model=str(model), teacher=teacher, family=family, converge_px=0.5,
                          max_time=max_time, noisy_converge_px=3.0, record=False,
-                         true_model=true_model, robot=robot)
+                         true_model=true_model, robot=robot, target=target)
     res = dataset.collect(seeds, cfg, workers, progress, desc="closed loop",
                           ray_address=ray_address)
     return {"success": float(np.mean([r["success"] for r in res])), "starts": len(res),
@@ -291,6 +294,7 @@ def write_card(path: Path, result: TrainResult, cfg: TrainConfig | FactorConfig,
                           "before saturation, rad",
         "structure": cfg.structure,
         "robot": {"name": robot, "chain": robot_named(robot).chain_hash},
+        "target": patterns.meta.get("target_name", "box"),
         "layers": {"a": list(shapes["a"]), "b": [shapes["b"][0], *cfg.hidden, shapes["b"][1]],
                    "L": list(shapes["L"])}
         if cfg.structure == "factored" else [N_INPUTS, *cfg.hidden, output_size(cfg.structure)],
@@ -360,17 +364,17 @@ def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult,
     teacher (``Patterns.teacher``, with the patterns' ``true_model``, on their arm): returns
     (patterns, result, history rows, histories)."""
     teacher, true_model = patterns.teacher, patterns.meta.get("true_model", False)
-    robot = patterns.meta.get("robot", "puma560")
+    robot, target = patterns.meta.get("robot", "puma560"), patterns.meta.get("target_name", "box")
     rows = [{"round": 0, "patterns": int(len(patterns.X)),
              **closed_loop(model, val_seeds, workers, progress, family=family,
                            ray_address=ray_address, teacher=teacher, true_model=true_model,
-                           robot=robot)}]
+                           robot=robot, target=target)}]
     histories = [result.history]
     for r in range(1, rounds + 1):
         seeds = range(DAGGER_SEED_START + (r - 1) * episodes, DAGGER_SEED_START + r * episodes)
         new, _ = dataset.build(seeds, dataset.Config(model=str(model), teacher=teacher,
                                                      family=family, true_model=true_model,
-                                                     robot=robot),
+                                                     robot=robot, target=target),
                                workers, progress, desc=f"DAgger {r}", ray_address=ray_address)
         patterns = patterns + new
         result = train_model(patterns, cfg, progress, result.tensors, synthetic)
@@ -379,16 +383,17 @@ def dagger(model: Path, patterns: dataset.Patterns, result: TrainResult,
         rows.append({"round": r, "patterns": int(len(patterns.X)),
                      **closed_loop(model, val_seeds, workers, progress, family=family,
                                    ray_address=ray_address, teacher=teacher,
-                                   true_model=true_model, robot=robot)})
+                                   true_model=true_model, robot=robot, target=target)})
         if progress:
             print(f"DAgger round {r}: {rows[-1]}")
     return patterns, result, rows, histories
 
 
 def extra_states(cfg: FactorConfig, family: str, workers: int = 2, progress: bool = False,
-                 ray_address: str | None = None, robot: str = "puma560",
+                 ray_address: str | None = None, robot: str = "puma560", target: str = "box",
                  ) -> tuple[np.ndarray, ...]:
-    """The ``factored`` fit's states beyond the patterns of the arm ``robot``, (q, s, Z):
+    """The ``factored`` fit's states beyond the patterns of the arm ``robot`` and the
+    ``target``, (q, s, Z):
     ``cfg.synthetic`` scenarios of ``family`` (``dataset.synthetic_states``), then
     ``cfg.synthetic_extra``'s (family, scenarios) each from its own seed range
     (5 000 000 + 1 000 000·k),
@@ -402,13 +407,13 @@ def extra_states(cfg: FactorConfig, family: str, workers: int = 2, progress: boo
     parts = [(family, cfg.synthetic), *cfg.synthetic_extra]
     states = [dataset.synthetic_states(range(dataset.SYNTHETIC_SEED_START + k * 1_000_000,
                                              dataset.SYNTHETIC_SEED_START + k * 1_000_000 + n),
-                                       name, cfg.per_scenario, robot=robot)
+                                       name, cfg.per_scenario, robot=robot, target=target)
               for k, (name, n) in enumerate(parts) if n and same_camera(name)]
     for k, (name, n) in enumerate(cfg.extra_runs):
         if n and same_camera(name):
             start = RUNS_SEED_START + k * 1_000_000
             runs, _ = dataset.build(range(start, start + n),
-                                    dataset.Config(family=name, robot=robot),
+                                    dataset.Config(family=name, robot=robot, target=target),
                                     workers, progress, desc=f"runs ({name})",
                                     ray_address=ray_address)
             states.append((runs.X[:, layout(joints_of(runs.X.shape[1])).q], runs.X[:, S_SLICE],
@@ -421,9 +426,9 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
                workers: int = 2, progress: bool = True, patterns_out: Path | None = None,
                family: str = "workspace", ray_address: str | None = None,
                teacher: str = "jacobian", true_model: bool = False,
-               robot: str = "puma560") -> dict:
+               robot: str = "puma560", target: str = "box") -> dict:
     """The shipped model from nothing on ``family``'s scenarios of the arm ``robot``
-    (``scenarios.ROBOT_NAMES``), taught by ``teacher``
+    (``scenarios.ROBOT_NAMES``) and the ``target`` (``targets.named``), taught by ``teacher``
     (``dataset.TEACHERS``; with ``true_model`` as it knows the family's true camera and mount,
     ``dataset.law_models``): patterns (and, ``factored``,
     synthetic states), training, DAgger; writes ``out/ann.*`` (and the aggregated patterns to
@@ -438,9 +443,10 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
     model = out / "ann.safetensors"
     seeds = range(dataset.SEED_START, dataset.SEED_START + episodes)
     patterns, _ = dataset.build(seeds, dataset.Config(family=family, teacher=teacher,
-                                                      true_model=true_model, robot=robot),
+                                                      true_model=true_model, robot=robot,
+                                                      target=target),
                                 workers, progress, ray_address=ray_address)
-    synthetic = extra_states(cfg, family, workers, progress, ray_address, robot) \
+    synthetic = extra_states(cfg, family, workers, progress, ray_address, robot, target) \
         if cfg.structure == "factored" else None
     result = train_model(patterns, cfg, progress, synthetic=synthetic)
     save_model(model, result.tensors, cfg.structure, dataset.FRAME_DT, dataset.GAIN)
@@ -458,6 +464,7 @@ def regenerate(out: Path, episodes: int = 1000, rounds: int = 2, dagger_episodes
                         "validation_seeds": [val_seeds.start, val_seeds.stop - 1]},
              "regenerate": {"episodes": episodes, "workers": workers, "family": family,
                             "teacher": teacher, "true_model": true_model, "robot": robot,
+                            "target": target,
                             "seconds": round(time.perf_counter() - t0, 1)}}
     write_card(model, result, cfg, patterns, extra, version)
     if patterns_out is not None:
@@ -481,6 +488,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--robot", default="puma560", choices=ROBOT_NAMES,
                    help="--regenerate: the arm (scenarios.ROBOT_NAMES); with --data the "
                         "patterns' own")
+    p.add_argument("--target", default="box",
+                   help=f"--regenerate: what the camera sees, {', '.join(targets.TARGET_NAMES)} "
+                        "or a target .yaml file (targets.named; the network learns its "
+                        "features); with --data the patterns' own")
     p.add_argument("--family", default="workspace", choices=list(FAMILIES),
                    help="scenario family of the servo runs (scenarios.FAMILIES)")
     p.add_argument("--teacher", default="jacobian", choices=list(dataset.TEACHERS),
@@ -525,6 +536,11 @@ def _robot_problem(a: argparse.Namespace) -> str:
     """The error line of ``--robot`` with ``--family`` and ``--structure`` ('' if none)."""
     if why := family_refusal([a.family], a.robot):
         return f"--family: {why}"
+    try:
+        if why := targets.law_refusal("ann", targets.named(a.target).points()):
+            return f"--target {a.target}: {why}"
+    except ValueError as err:
+        return f"--target: {err}"
     if (n := robot_named(a.robot).n) != N_JOINTS and a.structure != "factored":
         return (f"--robot {a.robot}: {n} joints; the {a.structure} network's inputs are laid "
                 f"out for {N_JOINTS} (the factored network takes any arm)")
@@ -543,14 +559,15 @@ def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
                                cfg=cfg, workers=a.workers, progress=progress,
                                patterns_out=a.save_patterns, family=a.family,
                                ray_address=a.ray_address, teacher=a.teacher,
-                               true_model=a.true_camera, robot=a.robot)
+                               true_model=a.true_camera, robot=a.robot, target=a.target)
         print(json.dumps(extra, indent=1))
         return 0
     if a.data is None:
         p.error("give --data PATTERNS.npz or --regenerate DIR")
     patterns, version = dataset.load(a.data), dataset.code_version()
     synthetic = extra_states(cfg, a.family, a.workers, progress,
-                             robot=patterns.meta.get("robot", "puma560")) \
+                             robot=patterns.meta.get("robot", "puma560"),
+                             target=patterns.meta.get("target_name", "box")) \
         if cfg.structure == "factored" else None
     result = train_model(patterns, cfg, progress, synthetic=synthetic)
     a.out.parent.mkdir(parents=True, exist_ok=True)

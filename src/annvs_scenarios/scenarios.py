@@ -75,17 +75,20 @@ def robot_name(robot: Robot) -> str:
     return robot.name
 
 
-def ann_refusal(name: str, model: str | Path | None = None) -> str:
-    """Why the ANN law cannot servo the arm ``name`` with the network ``model`` (default the
-    one shipped for it, ``ann.shipped_model``), '' if it can: no such file, or a model card
-    that names another kinematic chain (``Kinematics.chain_hash``)."""
-    from annvs_controller.ann import chain_refusal, shipped_model
+def ann_refusal(name: str, model: str | Path | None = None, target: str = "box") -> str:
+    """Why the ANN law cannot servo the arm ``name`` on ``target`` (``targets.named``'s name)
+    with the network ``model`` (default the one shipped for them, ``ann.shipped_model``), '' if
+    it can: no such file, a model card that names another kinematic chain
+    (``Kinematics.chain_hash``) or another target."""
+    from annvs_controller.ann import chain_refusal, shipped_model, target_refusal
 
-    path = Path(model) if model is not None else shipped_model(name)
+    path = Path(model) if model is not None else shipped_model(name, target)
     if not path.is_file():
-        return f"no network for robot {name}: no {path}" + (
-            f" (`make model ROBOT={name}` trains one)" if model is None else "")
-    return chain_refusal(path, robot_named(name).chain_hash)
+        make = f"ROBOT={name} " * (name != "puma560") + f"TARGET={target}" * (target != "box")
+        return f"no network for robot {name}" + f", target {target}" * (target != "box") + \
+            f": no {path}" + (f" (`make model {make.strip()}` trains one)" if model is None
+                              else "")
+    return chain_refusal(path, robot_named(name).chain_hash) or target_refusal(path, target)
 
 
 def within_limits(robot: Robot, q: np.ndarray, margin: float = LIMIT_MARGIN) -> bool:
