@@ -210,12 +210,12 @@ def test_run_all_with_the_epipolar_law_converges_wrist_first(ros, tmp_path):
 
 def test_run_all_tracks_a_moving_target_and_plots_it(ros, tmp_path):
     proc = run_all(ros, tmp_path / "run", "--target-motion", "linear", "--target-speed", "0.05",
-                   "--max-time", "12", "--image-rate", "0",  # (images: the image tests)
+                   "--max-time", "7", "--image-rate", "0",  # (images: the image tests)
                    "--real-time-factor", "0.5")  # half speed: 3 processes on 2 slow cores
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, output
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["outcome"] == "tracked" and summary["time_to_track_s"] < 10.0
+    assert summary["outcome"] == "tracked" and summary["time_to_track_s"] < 5.0
     tracking = summary["tracking"]
     # median: a process starved of the 2 cores for 0.1-0.3 s now and then lets the arm halt
     assert tracking["median_error_px"] < 1.0 and tracking["mean_lag_mm"] < 5.0, tracking

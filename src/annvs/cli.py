@@ -18,7 +18,9 @@ from annvs_controller.params import COMMAND_INTERFACES, LAWS
 from annvs_msgs_py import topics
 from annvs_msgs_py.poses import xyz_rpy
 from annvs_scenarios.scenarios import ROBOT_NAMES, Scenario, ann_refusal
+from annvs_vision import targets
 from annvs_vision.target import MOTIONS
+from annvs_vision.targets import TARGET_NAMES
 
 MAX_TIME = 3600.0  # s, the largest --max-time
 SEED_MAX = 2**32 - 1
@@ -38,19 +40,21 @@ def node_params(args: argparse.Namespace, scenario: Scenario) -> dict[str, dict]
                       "command_interface": args.command_interface,
                       # as the README's controller YAML: streaming needs it
                       "allow_nonzero_velocity_at_trajectory_end": True},
-        script_of("camera"): {"target_pose": xyz_rpy(scenario.target_pose),
+        script_of("camera"): {"target": args.target, "target_pose": xyz_rpy(scenario.target_pose),
                          "desired_pose": xyz_rpy(scenario.desired_pose),
                          "image_rate": args.image_rate,  # the target moves from the servo's start
                          **({"feature_source": "image"} if args.features == "image" else {})},
-        script_of("features"): {"desired_pose": xyz_rpy(scenario.desired_pose)},
+        script_of("features"): {"target": args.target,
+                                "desired_pose": xyz_rpy(scenario.desired_pose)},
         script_of("controller"): {"law": args.law, "command_interface": args.command_interface,
                              "wait_for_subscribers": 1 + len(record),
                              "wait_for_status_subscribers": 1 + len(record)},
     }
-    if args.robot != "puma560":  # the network of this arm (the node's default is the PUMA's)
-        from annvs_controller.ann import shipped_model
+    if (args.robot, args.target) != ("puma560", "box"):  # the network of this arm and target
+        from annvs_controller.ann import shipped_model  # (the node's default: the PUMA's, box)
 
-        params[script_of("controller")]["model_path"] = str(shipped_model(args.robot))
+        params[script_of("controller")]["model_path"] = str(shipped_model(args.robot,
+                                                                          args.target))
     return {script: p for script, p in params.items()
             if script == script_of("recorder") or script in args.scripts}
 
@@ -66,7 +70,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.nodes = ",".join(n for n in LOOP if n != "features" or args.features == "image")
     args.scripts = [script_of(n) for n in LOOP if n in _node_list(args.nodes)]
     args.out = args.out or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
-    if why := _value_problem(args) or _file_problem(args):
+    if why := _value_problem(args) or _target_problem(args) or _file_problem(args):
         p.error(why)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
@@ -122,6 +126,9 @@ def _output_options(p: argparse.ArgumentParser) -> None:
 
 
 def _target_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--target", default="box",
+                   help=f"what the camera sees: {', '.join(TARGET_NAMES)} (box: the paper's 8 "
+                        "dots; apriltag: two tags on a roof) or a target .yaml file")
     p.add_argument("--target-motion", default="static", choices=list(MOTIONS),
                    help="target motion (a moving target is tracked until --max-time)")
     p.add_argument("--target-speed", type=float, default=0.05, help="m/s, linear or circular")
@@ -138,9 +145,7 @@ def _node_list(nodes: str) -> list[str]:
 def _value_problem(args: argparse.Namespace) -> str:
     """The first option with a value out of its range, as an error line ('' if none)."""
     nodes = _node_list(args.nodes)
-    ann = "--compare" if args.compare else "--law ann" if args.law == "ann" else ""
     checks = (
-        (not (ann and ann_refusal(args.robot)), f"{ann}: {ann_refusal(args.robot)}"),
         (np.isfinite(args.target_speed) and 0 <= args.target_speed <= 1.0,
          "--target-speed must be in 0..1 m/s"),
         (np.all(np.isfinite(args.target_direction)) and any(args.target_direction),
@@ -165,13 +170,35 @@ def _value_problem(args: argparse.Namespace) -> str:
     return next((why for ok, why in checks if not ok), "")
 
 
+def _target_problem(args: argparse.Namespace) -> str:
+    """What is wrong with ``--target`` for the laws ('' if nothing), with ``target`` (the
+    ``targets`` object; a target file's path made absolute, for the nodes) and ``laws`` (those
+    to run: with ``--compare`` every law that runs on the target, the others said in a line)."""
+    try:
+        args.target_object = targets.named(args.target)
+    except ValueError as err:
+        return f"--target: {err}"
+    if args.target not in targets.TARGET_NAMES:
+        args.target = str(Path(args.target).resolve())
+    points = args.target_object.points()
+    args.laws = [law for law in LAWS if not targets.law_refusal(law, points)] if args.compare \
+        else [args.law]
+    if not args.compare and (why := targets.law_refusal(args.law, points)):
+        return f"--law {args.law} --target {args.target}: {why}"
+    for law in sorted(set(LAWS) - set(args.laws)) if args.compare else []:
+        print(f"--compare: no {law} run: {targets.law_refusal(law, points)}")
+    ann = "--compare" if args.compare else "--law ann"
+    why = ann_refusal(args.robot, None, args.target) if "ann" in args.laws else ""
+    return f"{ann}: {why}" if why else ""
+
+
 def _file_problem(args: argparse.Namespace) -> str:
     """What is wrong with ``--params-file`` or ``--out`` ('' if nothing)."""
     if args.params_file is not None and (why := params_file_problem(args.params_file)):
         return f"--params-file {args.params_file}: {why}"
     if args.out.exists() and not args.out.is_dir():
         return f"--out {args.out} is a file, not a directory"
-    bags = [args.out / law / "bag" for law in LAWS] if args.compare else [
+    bags = [args.out / law / "bag" for law in args.laws] if args.compare else [
         args.out / "bag"]
     if not args.no_record and any(b.exists() for b in bags):
         return f"{args.out} already holds a bag: choose another --out"

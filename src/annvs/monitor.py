@@ -47,10 +47,14 @@ class Monitor:
             self.node.create_timer(0.5, self.discover)
 
     def discover(self) -> None:
-        """Count every topic of the graph (raw, no decoding)."""
+        """Count every topic of the graph (raw, no decoding) but the images: 1 MB each at up to
+        50 Hz, a reader of their own would cost what ``--no-record-images`` saves, and the
+        reliable subscription of the other streams is incompatible with their best effort (the
+        bag counts them when they are recorded)."""
 
         for name, types in self.node.get_topic_names_and_types():
-            if name in self.counts or name.startswith("/rosout") or name == "/parameter_events":
+            if name in self.counts or name.startswith("/rosout") or name == "/parameter_events" \
+                    or types[0].startswith("sensor_msgs/msg/") and "Image" in types[0]:
                 continue
             if self.namespace != "/" and not name.startswith(self.namespace + "/"):
                 continue  # another system's

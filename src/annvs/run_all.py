@@ -31,7 +31,6 @@ from annvs.monitor import Monitor, SimClock, live_subscribers
 from annvs.nodes import script as script_of
 from annvs.processes import STARTUP_TIMEOUT, dead, linger, recorder_name, start_node, wait_for
 from annvs.report import print_table, summarise
-from annvs_controller.params import LAWS
 from annvs_msgs_py import topics
 from annvs_rclpy import launch
 from annvs_scenarios.scenarios import Scenario, default_scenario, random_scenario, robot_named
@@ -164,13 +163,14 @@ def servo_once(args: argparse.Namespace, scenario: Scenario) -> dict:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     robot = robot_named(args.robot)
-    scenario = default_scenario(robot) if args.seed is None else random_scenario(args.seed, robot)
+    scenario = default_scenario(robot, args.target_object) if args.seed is None else \
+        random_scenario(args.seed, robot, target=args.target_object)
 
     def interrupted(signum, _frame):
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
     signal.signal(signal.SIGTERM, interrupted)
-    laws = list(LAWS) if args.compare else [args.law]
+    laws = args.laws
     summaries = []
     for law in laws:
         run_args = argparse.Namespace(**{**vars(args), "law": law,

@@ -650,6 +650,7 @@ class ANNLaw:
     refine: int = 0
     name: str = "ann"
     joint_limit_avoidance: bool = True
+    points: ClassVar[int | None] = N_POINTS
 
     def __post_init__(self):
         n = self.robot.qlim.shape[1]

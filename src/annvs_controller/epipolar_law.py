@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import pinocchio as pin
@@ -129,6 +130,7 @@ class EpipolarLaw:
     eps: float = 0.05
     lam_max: float = 0.1
     name: str = "epipolar"
+    points: ClassVar[int | None] = 8
 
     def __post_init__(self):
         if not 0 <= self.gamma_on < self.gamma_off:

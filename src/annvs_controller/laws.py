@@ -11,7 +11,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol
+from typing import ClassVar, NamedTuple, Protocol
 
 import numpy as np
 
@@ -24,6 +24,10 @@ from annvs_msgs_py.status import StatusCode
 from annvs_msgs_py.topics import CAMERA_FRAME
 
 INTERACTIONS = ("current", "desired", "mean")
+MIN_POINTS = 4
+"""The fewest image points a law servos on: L (2N x 6) has rank 6 from 3 points, but 3 points
+have up to 4 poses that image them alike (P3P); a square's 4 corners (one tag) are the fewest in
+use."""
 
 
 @dataclass
@@ -65,9 +69,11 @@ class Law(Protocol):
     without it (or None) has no such model: the servo's estimate of ∂e/∂t then stays zero.
     ``camera_jacobian(q)`` is its model of the camera Jacobian J_c (6 x n, camera frame), which the
     servo's singularity handling conditions; without it (or None) the servo takes the robot
-    model's."""
+    model's. ``points``: the number of image points it servos on (None: any, from
+    ``MIN_POINTS``): the epipolar law's 8-point geometry and the network's inputs take 8."""
 
     name: str
+    points: ClassVar[int | None]
     feature_motion: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
                              np.ndarray | None]
     camera_jacobian: Callable[[np.ndarray], np.ndarray] | None
@@ -189,6 +195,7 @@ class JacobianLaw:
     lam_max: float = 0.1
     frame: str = CAMERA_FRAME
     name: str = "jacobian"
+    points: ClassVar[int | None] = None
 
     def __post_init__(self):
         if self.interaction not in INTERACTIONS:

@@ -275,7 +275,7 @@ class ControllerNode(LifecycleNode):
     @locked
     def on_desired(self, msg: PolygonStamped) -> None:
         try:
-            self.servo.set_desired(convert.from_features(msg, topics.N_POINTS))
+            self.servo.set_desired(convert.from_features(msg))
         except ValueError as err:
             self._rejected("desired features", err, stream=False)
 
@@ -301,7 +301,9 @@ class ControllerNode(LifecycleNode):
         self.take_inputs()
         now = self.now()
         try:
-            frame, stamp = convert.features_from_cdr(raw, topics.N_POINTS)
+            desired = self.servo.desired  # a frame has the desired features' points
+            frame, stamp = convert.features_from_cdr(
+                raw, None if desired is None else desired.uv.shape[1])
         except ValueError as err:
             self._rejected("features", err)
             return self.publish(self.servo.hold(StatusCode.MALFORMED_FEATURES, now))

@@ -22,6 +22,7 @@ import numpy as np
 
 from annvs_controller import kernels
 from annvs_controller.laws import (
+    MIN_POINTS,
     JacobianLaw,
     Law,
     LawStep,
@@ -240,8 +241,11 @@ class Servo:
         self._make_law()
 
     def set_desired(self, f: Features) -> None:
-        """The desired features s*; ValueError unless every point is in front of the camera
-        (z > 0, or NaN: depth unknown) and, once the camera is known, inside its image."""
+        """The desired features s*; ValueError unless they are as many points as the law takes
+        (``Law.points``; any from ``MIN_POINTS`` for the Jacobian law), every one in front of the
+        camera (z > 0, or NaN: depth unknown) and, once the camera is known, inside its image."""
+        if why := self._points_refusal(f):
+            raise ValueError(why)
         if not np.all(f.visible & ~(f.depth <= 0)):
             raise ValueError(f"desired points {np.flatnonzero(~f.visible).tolist()} not visible "
                              "(z <= 0)")
@@ -282,6 +286,19 @@ class Servo:
         if self.robot is not None and self.camera is not None:
             factory = self.law_factory or (lambda r, c: make_law(self.params, r, c, self.mlp))
             self.law = factory(self.robot, self.camera)
+            if self.desired is not None and (why := self._points_refusal(self.desired)):
+                self.desired = None
+                self._warn("desired", f"desired features dropped: {why}")
+
+    def _points_refusal(self, f: Features) -> str:
+        """Why the law cannot servo on the points of ``f`` (``Law.points``), '' if it can."""
+        n, need = f.uv.shape[1], getattr(self.law, "points", None)
+        if n >= MIN_POINTS and (need is None or n == need):
+            return ""
+        law = f"the {self.law.name} law" if self.law is not None else "a law"
+        return f"{n} points: {law} servos on " + (
+            f"{need} (use the jacobian law)" if need and n >= MIN_POINTS
+            else f"{MIN_POINTS} or more")
 
     def _tick(self, now: float) -> None:
         """Track the clock: a step back resets the stamps (``clock_jumped``)."""
