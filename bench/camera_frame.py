@@ -5,7 +5,9 @@
 Rows: the projected path (projection, interaction matrix, F, epipoles), the image path at
 1000 x 1000 (render, the image's CDR read, detect while tracking and acquiring), the features
 node's frame (read + detect + F; goal: 50 Hz within 0.3 of a core, issue 38) and a full
-detected frame of the camera node.
+detected frame of the camera node; then the same for the AprilTag roof (``fiducials.DEFAULT``:
+render, corners while tracking and acquiring, the features node's frame; goal 0.3 of a core,
+issue 39).
 """
 
 from __future__ import annotations
@@ -20,10 +22,12 @@ from report import Report, add_json_argument
 
 from annvs_msgs_py import convert
 from annvs_msgs_py.poses import pose_from_xyz_rpy
+from annvs_vision import fiducials
 from annvs_vision import image as img
 from annvs_vision.image_features import ImageFeatures
 from annvs_vision.scene import Scene
 from annvs_vision.target import box_points
+from annvs_vision.targets import Dots
 
 
 def measure(fn: Callable[[], object], frames: int) -> np.ndarray:
@@ -65,17 +69,26 @@ def main() -> None:
     raw = convert.image_cdr(image, "mono8", "camera_optical", 1.0)
     camera = convert.camera_model(convert.to_camera_info(projected.camera.K, (1000, 1000),
                                                          "camera_optical"))
-    core = ImageFeatures(twisted, 0.005, projected.desired_pose).with_camera(camera)
+    core = ImageFeatures(Dots(twisted), projected.desired_pose).with_camera(camera)
     core.frame(image)  # acquired: the rows below track, as every frame after the first does
+    tags = Scene(target=fiducials.DEFAULT, seed=0)
+    tag_image = tags.render(T, 0.0)
+    tag_raw = convert.image_cdr(tag_image, "mono8", "camera_optical", 1.0)
+    tag_core = ImageFeatures(fiducials.DEFAULT, tags.desired_pose).with_camera(camera)
+    tag_core.frame(tag_image)
 
-    def features_frame() -> object:  # annvs-features' work on one image, but the publishing
-        pixels, encoding, _, _ = convert.image_from_cdr(raw)
-        f, _ = core.frame(img.mono8(pixels, encoding))
-        return core.epipolar(f)
+    def features_frame(core: ImageFeatures, raw: bytes) -> Callable[[], object]:
+        def run():  # annvs-features' work on one image, but the publishing
+            pixels, encoding, _, _ = convert.image_from_cdr(raw)
+            f, _ = core.frame(img.mono8(pixels, encoding))
+            return core.epipolar(f)
+        return run
 
-    def acquire() -> object:
-        core.detector.reset()
-        return core.frame(image)
+    def acquire(core: ImageFeatures, image: np.ndarray) -> Callable[[], object]:
+        def run():
+            core.detector.reset()
+            return core.frame(image)
+        return run
 
     n_img = max(frames // 5, 50)
     rows = [
@@ -92,11 +105,20 @@ def main() -> None:
         ("image_from_cdr (1 MB Image)", measure(lambda: convert.image_from_cdr(raw), n_img)),
         ("detect, tracking (region of interest, PnP, bias)",
          measure(lambda: core.detector.detect(image), n_img)),
-        ("detect, acquiring (whole image, P3P hypotheses)", measure(acquire, max(n_img // 10, 20))),
+        ("detect, acquiring (whole image, P3P hypotheses)",
+         measure(acquire(core, image), max(n_img // 10, 20))),
         ("**features frame** (image_from_cdr + detect + F + epipoles: annvs-features)",
-         measure(features_frame, n_img)),
+         measure(features_frame(core, raw), n_img)),
         ("**detected frame** (render + detect + visjac_p + F + epipoles)",
          measure(frame(detected), n_img)),
+        ("tags: render 1000x1000 (two AprilTags in perspective), reused buffer",
+         measure(lambda: tags.render(T, 0.0, buffer), n_img)),
+        ("tags: corners, tracking (region, cv2.aruco, edge lines, PnP)",
+         measure(lambda: tag_core.detector.detect(tag_image), n_img)),
+        ("tags: corners, acquiring (whole image)",
+         measure(acquire(tag_core, tag_image), max(n_img // 10, 20))),
+        ("**tags: features frame** (image_from_cdr + corners + F + epipoles: annvs-features)",
+         measure(features_frame(tag_core, tag_raw), n_img)),
     ]
     rep = Report("camera_frame")
     rep.note(f"camera frame cost, {frames} frames per row ({n_img} for image rows), "

@@ -7,14 +7,18 @@ import cv2
 import numpy as np
 import pytest
 import yaml
+from test_render import BARREL, LENSES  # the dots' lenses
 
+from annvs_controller.laws import JacobianLaw
 from annvs_msgs_py.poses import pose_from_xyz_rpy
-from annvs_vision import fiducials, lens, render
+from annvs_scenarios.episodes import run_episode, scenario_scene
+from annvs_scenarios.scenarios import WORKSPACE, sample_scenario
+from annvs_sim.puma560 import Puma560
+from annvs_vision import epipolar, fiducials, lens, targets
 from annvs_vision.camera import CentralCamera
 
 ROOT = Path(__file__).resolve().parents[1]
 K = CentralCamera().K
-BARREL = lens.lens("plumb_bob", [-0.25, 0.08, 0.001, -0.001, 0.0])
 
 
 def _views(n: int, seed: int = 0):
@@ -53,18 +57,25 @@ def test_a_bad_target_file_is_refused_naming_it(tmp_path):
             fiducials.load(bad)
 
 
-@pytest.mark.parametrize("name", ["none", "plumb_bob"])
-def test_tag_corners_are_found_within_the_goal(name):
+@pytest.mark.parametrize(("name", "lens_name"), [
+    ("apriltag", "none"), ("apriltag", "plumb_bob"), ("apriltag", "rational_polynomial"),
+    ("apriltag_one", "plumb_bob")])
+def test_tag_corners_are_found_within_the_goal_over_the_workspace_family(name, lens_name):
     """Issue 39's goal: median <= 0.05 px, p99 <= 0.2 px from each corner's true projection,
-    noise-free, with and without a lens (30 views near the desired one)."""
-    D = BARREL if name == "plumb_bob" else render.NO_LENS
-    target, errors = fiducials.DEFAULT, []
-    aruco = fiducials.detector(target)
-    for T, truth in _views(30):
-        img = target.render(K, (1000, 1000), T, D)
-        uv, found = fiducials.corners(img, target, K, D, aruco)
-        assert found.all()
-        errors.append(np.linalg.norm(uv - truth, axis=0))
+    noise-free, with and without a lens, at the start, half way and the goal of 10 workspace
+    scenarios. The one 12 cm tag comes near the image's corners, where the lens bows its sides
+    (the second pass along the curves)."""
+    target, D = fiducials.TARGETS[name], LENSES[lens_name]
+    aruco, robot, errors = fiducials.detector(target), Puma560(), []
+    for seed in range(10):
+        sc = sample_scenario(seed, WORKSPACE, robot, target=target)
+        for q in (sc.q0, 0.5 * (sc.q0 + sc.q_star), sc.q_star):
+            T = np.linalg.inv(robot.fkine(q, "camera_optical")) @ sc.target_pose
+            uv, found = fiducials.corners(target.render(K, (1000, 1000), T, D), target, K, D,
+                                          aruco)
+            assert found.all()
+            Pc = T[:3, :3] @ sc.points + T[:3, 3:]
+            errors.append(np.linalg.norm(uv - (K @ Pc)[:2] / Pc[2], axis=0))
     e = np.concatenate(errors)
     assert np.median(e) <= 0.05 and np.percentile(e, 99) <= 0.2, (np.median(e),
                                                                   np.percentile(e, 99))
@@ -92,3 +103,60 @@ def test_the_tag_detector_gives_each_corner_and_its_depth_one_tag_alone_too():
     np.testing.assert_allclose(d.depth[:4], (T[:3, :3] @ P[:, :4] + T[:3, 3:])[2], atol=2e-3)
     d = det.detect(np.zeros_like(img))
     assert not d.visible.any() and "target not found: tags [0, 1] not seen" in d.reason
+
+
+def test_targets_by_name_or_file_and_which_laws_run_on_them(tmp_path):
+    assert isinstance(targets.named("box"), targets.Dots)
+    assert targets.named("aruco").family == "aruco_4x4_50"
+    f = ROOT / "config" / "targets" / "apriltag.yaml"
+    np.testing.assert_allclose(targets.named(str(f)).points(), fiducials.DEFAULT.points())
+    with pytest.raises(ValueError, match="not one of box, apriltag"):
+        targets.named("qr")
+    for law in ("jacobian", "epipolar", "ann"):  # 8 corners, not coplanar: every law
+        assert targets.law_refusal(law, fiducials.DEFAULT.points()) == ""
+    one = fiducials.TARGETS["apriltag_one"].points()
+    assert targets.law_refusal("jacobian", one) == ""
+    assert "4 coplanar points: use the jacobian law" in targets.law_refusal("epipolar", one)
+    assert "the network's input" in targets.law_refusal("ann", one)
+    # side by side (not 2 cm either way along the ridge) the 8-point F is undetermined
+    side_by_side = fiducials.FiducialTarget("apriltag_36h11", tuple(
+        fiducials.Tag(t.id, t.size, _ridge_centred(t.pose)) for t in fiducials.DEFAULT.tags))
+    assert epipolar.quadric_family_dim(side_by_side.points()) == 3
+    assert epipolar.quadric_family_dim(fiducials.DEFAULT.points()) == 2
+
+
+def _ridge_centred(pose: np.ndarray) -> np.ndarray:
+    centred = pose.copy()
+    centred[1, 3] = 0.0
+    return centred
+
+
+@pytest.mark.parametrize("name", ["apriltag", "apriltag_one"])
+def test_the_jacobian_law_servos_on_the_detected_tags(name):
+    """The Scene renders the tags and detects their corners (``feature_source`` detected, as
+    annvs-features does); the Jacobian law converges on them, one tag's 4 corners too."""
+    robot, target = Puma560(), fiducials.TARGETS[name]
+    sc = sample_scenario(3, WORKSPACE, robot, target=target)
+    scene = scenario_scene(sc, feature_source="detected")
+    r = run_episode(sc, JacobianLaw(robot, CentralCamera()), scene, max_time=8.0)
+    assert r.converged and r.final_error_px < 0.5 and r.pose_error_mm < 3.0, r
+
+
+def test_a_law_refuses_desired_features_of_another_point_count_in_one_line():
+    from annvs_controller.ann import MLP, SHIPPED_MODEL
+    from annvs_controller.params import ServoParams
+    from annvs_controller.servo import Servo
+    from annvs_msgs_py.features import Features
+
+    one = Features(np.array([[400.0, 600, 600, 400], [400, 400, 600, 600]]), np.full(4, 0.5),
+                   np.ones(4, bool))
+    for law, ok in (("jacobian", True), ("epipolar", False), ("ann", False)):
+        servo = Servo(ServoParams(law=law), mlp=MLP.load(SHIPPED_MODEL))
+        servo.set_robot(Puma560())
+        servo.set_camera(CentralCamera().K, (1000, 1000))
+        if ok:
+            servo.set_desired(one)
+            continue
+        with pytest.raises(ValueError, match=f"4 points: the {law} law servos on 8 "
+                                             r"\(use the jacobian law\)"):
+            servo.set_desired(one)

@@ -29,9 +29,13 @@ def _statuses(msgs: list) -> list[tuple[float, StatusCode, dict]]:
 
 
 def test_a_target_occluded_for_a_second_holds_the_arm_and_the_servo_resumes(ros, tmp_path):
+    """The AprilTag roof (issue 39) through the nodes: the camera renders the tags,
+    annvs-features finds their corners, the controller servos on them; hidden for a second,
+    every frame holds, then the tags are found again (the whole image searched) and the servo
+    converges. (The box's dots through the nodes: the replay test below.)"""
     status = ros.collect(DiagnosticArray, topics.SERVO_STATUS)
-    proc = run_all(ros, tmp_path / "run", "--features", "image", "--max-time", "60",
-                   "--no-record")
+    proc = run_all(ros, tmp_path / "run", "--features", "image", "--target", "apriltag",
+                   "--max-time", "60", "--no-record")
 
     def servoing() -> bool:  # a second of servoing: the arm well under way
         moving = [t for t, code, _ in _statuses(status) if code == StatusCode.SERVOING]

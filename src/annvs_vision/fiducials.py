@@ -196,9 +196,13 @@ def _render(target: FiducialTarget, K: np.ndarray, imagesize: tuple[int, int],
 
 def detector(target: FiducialTarget) -> cv2.aruco.ArucoDetector:
     """OpenCV's detector for the target's family. Its corners need only be within
-    ``EDGE_REACH`` px: ``corners`` refines them (``CORNER_REFINE_SUBPIX`` cost 1-8 ms more)."""
+    ``EDGE_REACH`` px: ``corners`` refines them (``CORNER_REFINE_SUBPIX`` cost 1-8 ms more).
+    No margin to the image's border (OpenCV's 3 px missed a whole 12 cm tag whose paper came
+    within 5 px of it); a tag cut by the border has sides without an edge, which ``corners``
+    refuses."""
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+    params.minDistanceToBorder = 0
     return cv2.aruco.ArucoDetector(target.dictionary, params)
 
 
@@ -210,30 +214,36 @@ def _sample(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
                      borderMode=cv2.BORDER_REPLICATE)[0].astype(float).reshape(uv.shape[1:])
 
 
-def _edge_points(image: np.ndarray, a: np.ndarray, b: np.ndarray, cells: int
+def _edge_points(image: np.ndarray, base: np.ndarray, normal: np.ndarray, reach: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Sub-pixel points of the m step edges from ``a`` to ``b`` (2 x m image px) of squares of
-    ``cells`` cells a side (2 x m x ``EDGE_SAMPLES`` px, and m x ``EDGE_SAMPLES`` bool: an edge
-    there): at each of ``EDGE_SAMPLES`` points along a side, the edge's place on its normal
-    from the area under the intensity across it (``EDGE_REACH`` px either side, less for small
-    cells), levelled between its two ends. An area-sampled or blurred step keeps that area:
-    the mid-level crossing of the interpolated profile was 0.07 px off, the area 0.01."""
-    e = b - a
-    length = np.linalg.norm(e, axis=0)
-    normal = np.array([-e[1], e[0]]) / length
-    reach = np.minimum(EDGE_REACH, 0.4 * length / cells)
-    t = np.linspace(0.15, 0.85, EDGE_SAMPLES)
+    """Sub-pixel points of m step edges (2 x m x k image px, and m x k bool: an edge there)
+    near the points ``base`` (2 x m x k px) along their unit ``normal`` (2 x m x k): the edge's
+    place on the normal from the area under the intensity across it (``reach`` px either side,
+    one per edge), levelled between its two ends. An area-sampled or blurred step keeps that
+    area: the mid-level crossing of the interpolated profile was 0.07 px off, the area 0.01."""
     s = np.linspace(-1.0, 1.0, 49)  # times the reach
-    base = a[:, :, None] + e[:, :, None] * t  # 2 x m x samples
     offsets = reach[:, None] * s  # m x 49
-    prof = _sample(image, base[..., None] + normal[:, :, None, None] * offsets[None, :, None])
+    prof = _sample(image, base[..., None] + normal[..., None] * offsets[None, :, None])
     first, last = prof[..., :4].mean(axis=-1), prof[..., -4:].mean(axis=-1)
     ok = np.abs(last - first) > 40
     frac = (prof - last[..., None]) / np.where(ok, first - last, 1.0)[..., None]  # 1 before it
     ds = (offsets[:, 1] - offsets[:, 0])[:, None]
     area = ds * (frac[..., 1:-1].sum(axis=-1) + 0.5 * (frac[..., 0] + frac[..., -1]))
-    edge = area - reach[:, None]
-    return base + normal[:, :, None] * edge[None], ok
+    return base + normal * (area - reach[:, None])[None], ok
+
+
+def _sides(a: np.ndarray, b: np.ndarray, K: np.ndarray, D: Lens
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Where to look for the m sides from ``a`` to ``b`` (2 x m ideal px of K): the images of
+    ``EDGE_SAMPLES`` points along each (through the lens: a side is curved in the image) and
+    their unit normals there (2 x m x k each)."""
+    t = np.linspace(0.15, 0.85, EDGE_SAMPLES)
+    along = (a[:, :, None] + (b - a)[:, :, None] * t)
+    h = 0.5 * (b - a)[:, :, None] / np.linalg.norm(b - a, axis=0)[:, None]  # half a px
+    ends = [distort((along + d).reshape(2, -1), K, D).reshape(along.shape) for d in (-h, h)]
+    tangent = ends[1] - ends[0]
+    normal = np.array([-tangent[1], tangent[0]]) / np.hypot(*tangent)
+    return 0.5 * (ends[0] + ends[1]), normal
 
 
 def _lines(points: np.ndarray, ok: np.ndarray) -> np.ndarray:
@@ -257,7 +267,9 @@ def corners(image: np.ndarray, target: FiducialTarget, K: np.ndarray, D: Lens = 
     x1, y1 image px; None: the whole image), none of a perimeter below ``min_perimeter`` px
     (OpenCV's default otherwise: 3 % of the image's side; the contours of a tag's cells, which
     cv2.aruco decodes as candidates, took 8-10 ms of a region's 9-11). Each side's sub-pixel
-    edge points are undistorted before the line fit (a lens bends the sides); a tag with a
+    edge points are undistorted before the line fit; a lens bends the sides, so they are looked
+    for again along the curves the first lines make (a 270 px side near the image's corner
+    bows by more than the edge search's reach: its corners were 0.56 px off). A tag with a
     side of fewer than half its points on an edge is not found."""
     n = len(target.tags)
     uv = np.full((2, 4 * n), np.nan)
@@ -275,13 +287,20 @@ def corners(image: np.ndarray, target: FiducialTarget, K: np.ndarray, D: Lens = 
         return uv, found
     q = np.hstack([quad.reshape(4, 2).T for _, quad in tags]).astype(float) + [[x0], [y0]]
     nxt = (np.arange(q.shape[1]) // 4) * 4 + (np.arange(q.shape[1]) + 1) % 4  # side k: k, k+1
-    pts, ok = _edge_points(image, q, q[:, nxt], target.dictionary.markerSize + 2)
-    lines = _lines(undistort(pts.reshape(2, -1), K, D).reshape(pts.shape), ok).reshape(-1, 4, 3)
-    x = np.cross(np.roll(lines, 1, axis=1), lines)  # corner k: where side k-1 meets side k
+    ideal = undistort(q, K, D)
+    cells = target.dictionary.markerSize + 2
+    for _ in range(2 if D.distorted else 1):  # again along the sides the first pass found
+        base, normal = _sides(ideal, ideal[:, nxt], K, D)
+        reach = np.minimum(EDGE_REACH, 0.4 * np.linalg.norm(base[:, :, -1] - base[:, :, 0],
+                                                             axis=0) / 0.7 / cells)
+        pts, ok = _edge_points(image, base, normal, reach)
+        lines = _lines(undistort(pts.reshape(2, -1), K, D).reshape(pts.shape), ok)
+        x = np.cross(np.roll(lines.reshape(-1, 4, 3), 1, axis=1), lines.reshape(-1, 4, 3))
+        ideal = (x[..., :2] / x[..., 2:]).reshape(-1, 2).T  # corner k: sides k-1 and k meet
     whole = (ok.sum(axis=1) >= EDGE_SAMPLES // 2).reshape(-1, 4).all(axis=1)
-    for (i, _), xi, good in zip(tags, x, whole, strict=True):
+    for j, ((i, _), good) in enumerate(zip(tags, whole, strict=True)):
         if good:
-            uv[:, 4 * i:4 * i + 4] = xi[:, :2].T / xi[:, 2]
+            uv[:, 4 * i:4 * i + 4] = ideal[:, 4 * j:4 * j + 4]
             found[4 * i:4 * i + 4] = True
     return uv, found
 
