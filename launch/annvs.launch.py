@@ -3,6 +3,7 @@
     ros2 launch annvs annvs.launch.py
     ros2 launch annvs annvs.launch.py namespace:=/robot1 law:=ann nodes:=camera,controller
     ros2 launch annvs annvs.launch.py features:=image   # camera images -> annvs-features
+    ros2 launch annvs annvs.launch.py features:=image target:=apriltag  # two AprilTags
 
 Starts sim, camera and controller (and the recorder with ``record:=true``) with the shipped
 params file (``share/annvs/config/annvs.yaml``, or ``params_file:=...``), in ``namespace``
@@ -31,8 +32,8 @@ def nodes(context) -> list:
     selected = arg("nodes").split(",") + ["recorder"] * record + ["features"] * images
     overrides = {
         "sim": {"commander": "annvs_controller"},
-        "camera": {"feature_source": "image" if images else "projected"},
-        "features": {},
+        "camera": {"feature_source": "image" if images else "projected", "target": arg("target")},
+        "features": {"target": arg("target")},
         "controller": {"law": arg("law"), "wait_for_subscribers": 1 + record,
                        "wait_for_status_subscribers": int(record)},
         "recorder": {"exclude": f"^{ns}/camera/image_raw$"},
@@ -54,6 +55,10 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("features", default_value="projected",
                               choices=["projected", "image"],
                               description="image: the camera's images, annvs-features detects"),
+        DeclareLaunchArgument("target", default_value="box",
+                              description="box, apriltag, aruco, apriltag_one or a target .yaml "
+                                          "(law:=jacobian on any; the ann law's network must be "
+                                          "the target's: model_path)"),
         DeclareLaunchArgument("params_file",
                               default_value=os.path.join(share, "config", "annvs.yaml")),
         OpaqueFunction(function=nodes),

@@ -45,8 +45,10 @@ def stop_ray(temp_dirs: list[str]) -> None:
         time.sleep(1.0)
 
 
-@pytest.fixture
-def cluster(tmp_path):
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """One cluster for the module's tests (each start takes 9-12 s)."""
+    tmp_path = tmp_path_factory.mktemp("ray")
     home = tmp_path / "home"
     home.mkdir()
     env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}
