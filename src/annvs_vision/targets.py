@@ -67,6 +67,8 @@ def named(name: str, size=BOX_SIZE, twist: float = 0.0, radius: float = 0.005,
     a target file (``fiducials.load``). ValueError naming what is wrong."""
     if name == "box":
         return Dots(box_points(size, twist), radius, edges)
+    if edges:
+        raise ValueError(f"draw_edges: the box's edges; target {name!r} has none")
     if name in fiducials.TARGETS:
         return fiducials.TARGETS[name]
     if not name.endswith((".yaml", ".yml")):
