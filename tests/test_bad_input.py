@@ -159,6 +159,15 @@ ROWS = [  # (id, main, argv, what the message must name)
     ("run_all-params-missing", _run_all, ["--params-file", "{missing}"], r"no such file"),
     ("run_all-params-binary", _run_all, ["--params-file", "{params_binary}"], r"--params-file"),
     ("run_all-domain", _run_all, ["--domain-id", "999"], r"--domain-id"),
+    ("run_all-target", _run_all, ["--target", "qr"], r"--target: target 'qr': not one of box"),
+    ("run_all-target-file", _run_all, ["--target", "{missing}.yaml"], r"--target: target file"),
+    ("run_all-law-on-one-tag", _run_all, ["--law", "epipolar", "--target", "apriltag_one"],
+     r"--law epipolar --target apriltag_one: the epipolar law needs 8 target points"),
+    ("run_all-no-network-for-target", _run_all, ["--law", "ann", "--target", "aruco"],
+     r"--law ann: no network for robot puma560, target aruco"),
+    ("camera-target", CAMERA, [ROS, "-p", "target:=qr"], r"parameter 'target'"),
+    ("camera-target-edges", CAMERA, [ROS, "-p", "target:=apriltag", "-p", "draw_edges:=true"],
+     r"draw_edges: the box's edges; target 'apriltag' has none"),
 ]
 
 

@@ -160,3 +160,20 @@ def test_a_law_refuses_desired_features_of_another_point_count_in_one_line():
         with pytest.raises(ValueError, match=f"4 points: the {law} law servos on 8 "
                                              r"\(use the jacobian law\)"):
             servo.set_desired(one)
+
+
+def test_the_roofs_network_servos_on_it_and_the_boxs_is_refused():
+    """The network learns one target's features: the shipped roof network (models/apriltag)
+    converges alone on the roof's default scenario; the box's network is refused there, and a
+    target without a network is told how to train one."""
+    from annvs_controller.ann import ANNLaw, shipped_model
+    from annvs_scenarios.scenarios import ann_refusal, default_scenario
+
+    robot = Puma560()
+    law = ANNLaw.load(shipped_model("puma560", "apriltag"), robot, CentralCamera())  # alone:
+    r = run_episode(default_scenario(robot, fiducials.DEFAULT), law)  # no fallback, it'd hold
+    assert r.converged and r.final_error_px < 0.5 and r.pose_error_mm < 2.0, r
+    assert ann_refusal("puma560", None, "apriltag") == ""
+    assert "is the network of the target box, not apriltag" in ann_refusal(
+        "puma560", shipped_model(), "apriltag")
+    assert "`make model TARGET=aruco` trains one" in ann_refusal("puma560", None, "aruco")
