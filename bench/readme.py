@@ -52,6 +52,9 @@ PANDA_SECTION = "## Any arm: the Panda and the xArm7 (7 joints)"
 IMAGE_BENCH = (".venv/bin/annvs-bench --features image --starts 100 --families nominal "
                "workspace")
 IMAGE_SECTION = "## Features from images (issue 38)"
+TAG_BENCH = (".venv/bin/annvs-bench --features image --target apriltag --starts 100 --families "
+             "nominal workspace --refine 0")
+TAG_SECTION = "## Fiducial targets (issue 39)"
 HEADLINES = (
     Headline("Control step: Jacobian law ÷ ViSP 3.5's joint step", "peers/control_step",
              "joint-space law: ViSP `EYEINHAND_L_cVe_eJe` vs `JacobianLaw.step` (compiled)",
@@ -88,6 +91,17 @@ HEADLINES = (
              "image | workspace | ann r0", "success", "projected's − 2 points", IMAGE_BENCH),
     Headline("Features from images, workspace mix: epipolar law success", IMAGE_SECTION,
              "image | workspace | epipolar", "success", "projected's − 2 points", IMAGE_BENCH),
+    Headline("annvs-features on two AprilTags at 50 Hz, 1000 x 1000: core share",
+             "camera_frame/frame", "**tags: features frame** (image_from_cdr + corners + F + "
+             "epipoles: annvs-features)", "core share at 50 Hz", "≤ 30 %"),
+    Headline("AprilTag roof from images, workspace mix: the network alone's success",
+             TAG_SECTION, "image | workspace | ann r0", "success", "projected's − 2 points",
+             TAG_BENCH),
+    Headline("AprilTag roof from images, workspace mix: epipolar law success", TAG_SECTION,
+             "image | workspace | epipolar", "success", "projected's − 2 points", TAG_BENCH),
+    Headline("AprilTag roof from images: the fallback's share of the network's steps",
+             TAG_SECTION, "image | workspace | ann r0",
+             "fallback's share of the network's steps", "≤ 1 %", TAG_BENCH),
     Headline("Training patterns (`annvs-dataset`, 2 workers): episodes/min", "patterns/throughput",
              "this code", "episodes/min", "≥ 1500"),
 )
