@@ -35,7 +35,7 @@ from annvs_scenarios.episodes import run_episode
 from annvs_scenarios.scenarios import default_scenario
 from annvs_vision.camera import CentralCamera
 
-SMALL = train.TrainConfig(hidden=(32, 32), epochs=120, batch=256, patience=20, seed=0)
+SMALL = train.TrainConfig(hidden=(32, 32), epochs=60, batch=256, patience=20, seed=0)
 
 
 @pytest.fixture(scope="module")

@@ -89,7 +89,7 @@ def test_live_parameters_apply_within_half_a_second_and_bad_ones_are_refused(ros
 def test_pause_start_stop_and_the_managed_controller(ros):
     status = statuses(ros)
     commands = ros.collect(JointState, topics.JOINT_COMMAND)
-    start_loop(ros, lifecycle=True, gain=1.0)
+    start_loop(ros, lifecycle=True)
     state = lambda: call(ros, GetState, "/annvs_controller/get_state",  # noqa: E731
                          GetState.Request()).current_state.id
     assert state() == State.PRIMARY_STATE_UNCONFIGURED

@@ -55,30 +55,6 @@ def test_importing_the_wrapper_runs_nothing_and_the_script_runs_main():
     assert script.returncode == 2 and "unrecognized arguments: --bad" in script.stderr
 
 
-def test_run_all_converges_and_writes_a_summary(ros, tmp_path):
-    # half real time: on 2 slow cores the 4 processes at real time can starve (a fresh-clone run
-    # served 149 frames in 6 s); the assertions are in sim time
-    proc = run_all(ros, tmp_path / "run", "--real-time-factor", "0.5")
-    output, _ = proc.communicate(timeout=120)
-    assert proc.returncode == 0, output
-    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["converged"] and summary["final_error_px"] < 0.5
-    assert summary["final_pose_error_mm"] < 2.0
-    assert not children(proc.pid)  # no orphans left behind
-    # the bag, read by an independent reader, holds the servo from its first step, none lost
-    with AnyReader([Path(summary["bag"])]) as reader:
-        msgs = {name: [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(
-            [c for c in reader.connections if c.topic == name])]
-            for name in (COMMAND, STATUS)}
-    assert len(msgs[COMMAND]) == summary["message_counts"][COMMAND]
-    values = [{kv.key: kv.value for kv in m.status[0].values} for m in msgs[STATUS]]
-    steps = [int(v["iteration"]) for v in values if int(v["code"]) < HOLDING]
-    assert steps == list(range(1, len(steps) + 1))  # from step 1, no gap
-    assert len(steps) >= summary["iterations"] - 2 > 50  # a message in flight at shutdown
-    servo_commands = sum(any(m.velocity) for m in msgs[COMMAND])
-    assert abs(servo_commands - len(steps)) <= 1
-
-
 def test_killing_the_controller_halts_the_arm_and_fails_the_run(ros, tmp_path):
     joints = ros.collect(JointState, topics.JOINT_STATES)
     commands = ros.collect(JointState, topics.JOINT_COMMAND)
@@ -183,12 +159,17 @@ def test_run_all_servos_another_arm_from_its_scenario(ros, tmp_path, name, law):
     assert Q.shape[1] == 7 and np.isfinite(Q).all() and np.abs(Q).max() > 0.01
 
 
-def test_run_all_with_the_epipolar_law_converges_wrist_first(ros, tmp_path):
-    """The paper's two phases through ROS: the wrist's joint rates lead in the first 12 commands
-    of motion (0.25 s at the camera's 50 Hz), the arm's in commands 25 to 100 (paper Fig. 6), and
-    annvs-plot draws them (phases.png). Counted in commands, not sim time: a loaded machine can
-    stall the loop for a while after its first command (a CI run did, for 0.44 s of sim time),
-    and the arm holds still meanwhile, so only the time axis stretches."""
+def test_run_all_with_the_epipolar_law_converges_wrist_first_and_writes_a_summary(ros,
+                                                                                 tmp_path):
+    """run_all converges, writes its summary and leaves no orphans; the bag, read by an
+    independent reader, holds the servo from its first step, none lost. The paper's two phases
+    through ROS: the wrist's joint rates lead in the first 12 commands of motion (0.25 s at the
+    camera's 50 Hz), the arm's in commands 25 to 100 (paper Fig. 6), and annvs-plot draws them
+    (phases.png). Counted in commands, not sim time: a loaded machine can stall the loop for a
+    while after its first command (a CI run did, for 0.44 s of sim time), and the arm holds
+    still meanwhile, so only the time axis stretches. Half real time: on 2 slow cores the 4
+    processes at real time can starve (a fresh-clone run served 149 frames in 6 s); the
+    assertions are in sim time."""
     from annvs_bag.plot import joint_rates, load
 
     proc = run_all(ros, tmp_path / "run", "--law", "epipolar", "--image-rate", "0",
@@ -196,7 +177,20 @@ def test_run_all_with_the_epipolar_law_converges_wrist_first(ros, tmp_path):
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, output
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["law"] == "epipolar" and summary["final_error_px"] < 0.5
+    assert summary["law"] == "epipolar" and summary["converged"]
+    assert summary["final_error_px"] < 0.5 and summary["final_pose_error_mm"] < 2.0
+    assert not children(proc.pid)  # no orphans left behind
+    with AnyReader([Path(summary["bag"])]) as reader:
+        msgs = {name: [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(
+            [c for c in reader.connections if c.topic == name])]
+            for name in (COMMAND, STATUS)}
+    assert len(msgs[COMMAND]) == summary["message_counts"][COMMAND]
+    values = [{kv.key: kv.value for kv in m.status[0].values} for m in msgs[STATUS]]
+    steps = [int(v["iteration"]) for v in values if int(v["code"]) < HOLDING]
+    assert steps == list(range(1, len(steps) + 1))  # from step 1, no gap
+    assert len(steps) >= summary["iterations"] - 2 > 50  # a message in flight at shutdown
+    servo_commands = sum(any(m.velocity) for m in msgs[COMMAND])
+    assert abs(servo_commands - len(steps)) <= 1
     _, Q = joint_rates(load(summary["bag"]))
     Q = Q[np.abs(Q).sum(axis=1) > 0]
     first, later = slice(0, 12), slice(25, 100)
