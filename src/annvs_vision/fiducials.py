@@ -6,7 +6,7 @@ black square, m) and its pose in the target frame. A tag's frame: the tag in its
 printed face seen from -z (as the camera sees the box's near face), x to its right, y down: its
 corners, in ``cv2.aruco``'s order, are top-left (-s/2, -s/2), top-right, bottom-right and
 bottom-left. ``load`` reads a target from YAML; ``DEFAULT`` is two tags on two faces 60° apart
-(8 corners, not coplanar: every law runs on them).
+(8 corners, not coplanar: every law runs on them); ``TARGETS`` are the shipped ones by name.
 
 Rendering (``FiducialTarget.render``): each tag is printed on white paper one cell wider than
 it on every side; the paper, the black square and its white cells are painted in that order
@@ -18,7 +18,9 @@ rounds each vertex to the fine grid, and a side made of 8 cells' edges kept thei
 Corners (``corners``): ``cv2.aruco.ArucoDetector`` finds the tags and their corners to a pixel or
 so; each side of a tag's black square is then found at sub-pixel points along it (the area under
 the intensity across the edge, which an area-sampled or blurred step edge keeps), undistorted,
-fitted with a line, and the corners are the intersections of adjacent lines, in ideal pixels.
+fitted with a line (through a lens, found again along the curve that line makes), and the
+corners are the intersections of adjacent lines, in ideal pixels. ``TagDetector`` tracks them
+and gives the target's pose and each corner's depth (``detection.Detection``).
 """
 
 from __future__ import annotations
