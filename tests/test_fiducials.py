@@ -177,3 +177,39 @@ def test_the_roofs_network_servos_on_it_and_the_boxs_is_refused():
     assert "is the network of the target box, not apriltag" in ann_refusal(
         "puma560", shipped_model(), "apriltag")
     assert "`make model TARGET=aruco` trains one" in ann_refusal("puma560", None, "aruco")
+
+
+PYRAMID = {"family": "aruco_6x6_250", "tags": [  # three 6 cm tags on a pyramid, apex to the camera
+    {"id": 20, "size": 0.06, "pose": [0.0, 0.05362, 0.045, 0.698132, 0.0, 0.0]},
+    {"id": 21, "size": 0.06, "pose": [-0.04644, -0.02681, 0.045, 0.698132, 0.0, 2.094395]},
+    {"id": 22, "size": 0.06, "pose": [0.04644, -0.02681, 0.045, 0.698132, 0.0, -2.094395]}]}
+
+
+def test_a_users_three_tag_target_servos_with_the_jacobian_law(tmp_path):
+    """A target file of the user's (12 corners, another family): the Jacobian law converges on
+    its detected corners, a tag seen at a grazing angle too (seed 9's start: its border cells
+    4 px across, which the edge search's reach now stays within)."""
+    f = tmp_path / "pyramid.yaml"
+    f.write_text(yaml.safe_dump(PYRAMID))
+    robot, target = Puma560(), targets.named(str(f))
+    assert targets.law_refusal("epipolar", target.points()).startswith("the epipolar law needs 8")
+    for seed in (3, 9):
+        sc = sample_scenario(seed, WORKSPACE, robot, target=target)
+        r = run_episode(sc, JacobianLaw(robot, CentralCamera()),
+                        scenario_scene(sc, feature_source="detected"), max_time=8.0)
+        assert r.converged and r.final_error_px < 0.5, (seed, r)
+
+
+def test_tags_hide_what_is_behind_them_and_a_tag_turned_away_is_not_seen():
+    target = fiducials.DEFAULT
+    front = pose_from_xyz_rpy([0.0, 0.0, 0.5, 0.0, 0.0, 0.0])  # the roof in the camera frame
+    turned = front @ pose_from_xyz_rpy([0.0, 0.0, 0.0, 0.0, np.radians(70), 0.0])
+    uv, found = fiducials.corners(target.render(K, (1000, 1000), turned), target, K)
+    assert found.tolist() == [False] * 4 + [True] * 4  # tag 0's face 100° from the axis, 1's 40°
+    # a tag on the camera's side of tag 0, hiding its right half: tag 0 is not found
+    # (its sides are not one straight edge), never found with biased corners
+    cover = fiducials.Tag(5, 0.08, target.tags[0].pose @ pose_from_xyz_rpy(
+        [0.06, 0.0, -0.01, 0.0, 0.0, 0.0]))
+    both = fiducials.FiducialTarget("apriltag_36h11", (target.tags[0], cover))
+    uv, found = fiducials.corners(both.render(K, (1000, 1000), front), both, K)
+    assert found.tolist() == [False] * 4 + [True] * 4

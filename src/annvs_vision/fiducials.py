@@ -45,6 +45,10 @@ FAMILIES = {"apriltag_36h11": cv2.aruco.DICT_APRILTAG_36h11, "aruco_4x4_50": cv2
 EDGE_SAMPLES = 24  # points along each side of a tag, its ends left out
 EDGE_REACH = 3.0  # px either side of the detector's edge that the sub-pixel edge is looked for
 MIN_PERIMETER_RATE = cv2.aruco.DetectorParameters().minMarkerPerimeterRate  # OpenCV's, 0.03
+EDGE_RMS = 0.2
+"""px: a side whose edge points lie farther than this (RMS) from their line is not one straight
+edge (a tag in part behind another: 0.30 px), and its tag is not found; a clean side is 0.03 px,
+0.14 at most with a blur of 1.5 px and noise of 8 grey levels."""
 
 
 @dataclass(frozen=True)
@@ -177,11 +181,17 @@ def _render(target: FiducialTarget, K: np.ndarray, imagesize: tuple[int, int],
             T: np.ndarray, D: Lens = render.NO_LENS, out: np.ndarray | None = None
             ) -> np.ndarray:
     """mono8 image of the target's tags on their white paper, the target at pose T (4x4) in the
-    frame of a camera with intrinsics K and lens D (the image is black elsewhere)."""
+    frame of a camera with intrinsics K and lens D (the image is black elsewhere). A tag whose
+    printed face is turned away from the camera is not seen; the others are painted farthest
+    first, each hiding what is behind its paper."""
     w, h = imagesize
     img = np.zeros((h, w), np.uint8) if out is None else out
     img.fill(0)
-    for layers in target.layers:
+    centres = T[:3, :3] @ np.array([t.pose[:3, 3] for t in target.tags]).T + T[:3, 3:]
+    normals = T[:3, :3] @ np.array([t.pose[:3, 2] for t in target.tags]).T  # the tags' +z
+    facing = np.sum(normals * centres, axis=0) > 0  # its face (seen from -z) towards the camera
+    for i in sorted(np.flatnonzero(facing), key=lambda i: -np.linalg.norm(centres[:, i])):
+        layers = target.layers[i]
         P = np.hstack([polys.transpose(1, 0, 2).reshape(3, -1) for _, polys in layers])
         Pc = T[:3, :3] @ P + T[:3, 3:]
         if not np.all(Pc[2] > 1e-6):
@@ -192,7 +202,7 @@ def _render(target: FiducialTarget, K: np.ndarray, imagesize: tuple[int, int],
             k, _, m = polys.shape
             to_px.append((value, uv[:, at:at + k * m].reshape(2, k, m).transpose(1, 0, 2)))
             at += k * m
-        render.paint(img, to_px, inset=0.5)  # the black square's edges where they are
+        render.paint(img, to_px, inset=0.5, opaque=True)  # the squares' edges where they are
     return img
 
 
@@ -272,7 +282,8 @@ def corners(image: np.ndarray, target: FiducialTarget, K: np.ndarray, D: Lens = 
     edge points are undistorted before the line fit; a lens bends the sides, so they are looked
     for again along the curves the first lines make (a 270 px side near the image's corner
     bows by more than the edge search's reach: its corners were 0.56 px off). A tag with a
-    side of fewer than half its points on an edge is not found."""
+    side of fewer than half its points on an edge, or not straight (``EDGE_RMS``), is not
+    found."""
     n = len(target.tags)
     uv = np.full((2, 4 * n), np.nan)
     found = np.zeros(4 * n, bool)
@@ -293,13 +304,20 @@ def corners(image: np.ndarray, target: FiducialTarget, K: np.ndarray, D: Lens = 
     cells = target.dictionary.markerSize + 2
     for _ in range(2 if D.distorted else 1):  # again along the sides the first pass found
         base, normal = _sides(ideal, ideal[:, nxt], K, D)
-        reach = np.minimum(EDGE_REACH, 0.4 * np.linalg.norm(base[:, :, -1] - base[:, :, 0],
-                                                             axis=0) / 0.7 / cells)
+        # within the border's cells on either side: across a side they span its neighbours'
+        # length over the cells (a tag seen at a grazing angle: 4 px, against 3 px of reach)
+        length = (np.linalg.norm(base[:, :, -1] - base[:, :, 0], axis=0) / 0.7).reshape(-1, 4)
+        across = np.minimum(length, np.minimum(np.roll(length, 1, axis=1),
+                                               np.roll(length, -1, axis=1))).ravel()
+        reach = np.minimum(EDGE_REACH, 0.4 * across / cells)
         pts, ok = _edge_points(image, base, normal, reach)
-        lines = _lines(undistort(pts.reshape(2, -1), K, D).reshape(pts.shape), ok)
+        pts = undistort(pts.reshape(2, -1), K, D).reshape(pts.shape)
+        lines = _lines(pts, ok)
         x = np.cross(np.roll(lines.reshape(-1, 4, 3), 1, axis=1), lines.reshape(-1, 4, 3))
         ideal = (x[..., :2] / x[..., 2:]).reshape(-1, 2).T  # corner k: sides k-1 and k meet
-    whole = (ok.sum(axis=1) >= EDGE_SAMPLES // 2).reshape(-1, 4).all(axis=1)
+    off = lines[:, :1] * pts[0] + lines[:, 1:2] * pts[1] + lines[:, 2:]  # px from its line
+    rms = np.sqrt(np.sum(np.where(ok, off, 0.0) ** 2, axis=1) / np.maximum(ok.sum(axis=1), 1))
+    whole = ((ok.sum(axis=1) >= EDGE_SAMPLES // 2) & (rms <= EDGE_RMS)).reshape(-1, 4).all(axis=1)
     for j, ((i, _), good) in enumerate(zip(tags, whole, strict=True)):
         if good:
             uv[:, 4 * i:4 * i + 4] = ideal[:, 4 * j:4 * j + 4]

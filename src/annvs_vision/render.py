@@ -118,12 +118,15 @@ def fill(img: np.ndarray, outlines: np.ndarray) -> np.ndarray:
 
 
 def paint(img: np.ndarray, layers: list[tuple[int, list[np.ndarray] | np.ndarray]],
-          inset: float = 0.0) -> np.ndarray:
+          inset: float = 0.0, opaque: bool = False) -> np.ndarray:
     """``img`` (mono8) with ``layers`` painted in order, each a grey level and its closed
     polygons (2 x m px; or k x 2 x m, k of m vertices), on a grid ``SUPERSAMPLE`` finer than
-    the pixels around them, averaged down and kept where brighter than the image; in place.
-    ``inset`` (fine pixels): every side moved inwards first (cv2.fillPoly rounds vertices to
-    the grid and fills the pixels on the boundary: half a fine pixel more on every side)."""
+    the pixels around them, averaged down and kept where brighter than the image (light on
+    black: the discs); ``opaque``: over the image, the first layer's polygons hiding what is
+    under them by the share of each pixel they cover (a tag's paper over a farther tag); in
+    place. ``inset`` (fine pixels): every side moved inwards first (cv2.fillPoly rounds
+    vertices to the grid and fills the pixels on the boundary: half a fine pixel more on
+    every side)."""
     h, w = img.shape
     S = SUPERSAMPLE
     every = np.hstack([p for _, polys in layers for p in polys])
@@ -133,18 +136,25 @@ def paint(img: np.ndarray, layers: list[tuple[int, list[np.ndarray] | np.ndarray
     if x1 <= x0 or y1 <= y0:
         return img
     fine = np.zeros(((y1 - y0) * S, (x1 - x0) * S), np.uint8)
-    for value, polys in layers:
+    size, patch, cover = (x1 - x0, y1 - y0), img[y0:y1, x0:x1], None
+    opaque = opaque and patch.any()  # over black, opaque is the same as the brighter
+    for k, (value, polys) in enumerate(layers):
         # a pixel k spans [k - 1/2, k + 1/2); the fine grid's centres are (i + 1/2)/S of it
         fixed = [np.rint(((_inset(p, inset / S) if inset else p) - np.array([[x0], [y0]]) + 0.5)
                          * S * 16 - 8).astype(np.int32).swapaxes(-1, -2) for p in
                  (polys if isinstance(polys, list) else [polys])]
         pts = [q for f in fixed for q in (f if f.ndim == 3 else [f])]
         cv2.fillPoly(fine, pts, value, cv2.LINE_8, 4)
+        if k == 0 and opaque:  # the share of each pixel the first layer covers (of 255)
+            cover = cv2.resize(fine, size, interpolation=cv2.INTER_AREA)
     # the mean of each S x S block, rounded (the grid holds only 0 and 255: 127.5, the one tie,
     # rounds up as np.rint does); 6x faster than numpy's mean
-    level = cv2.resize(fine, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
-    patch = img[y0:y1, x0:x1]
-    np.maximum(patch, level, out=patch)
+    level = cv2.resize(fine, size, interpolation=cv2.INTER_AREA)
+    if cover is None:
+        np.maximum(patch, level, out=patch)
+    else:  # what the polygons leave of the image, and theirs
+        left = (patch.astype(np.uint16) * (255 - cover) + 127) // 255
+        patch[:] = np.minimum(left + level, 255)
     return img
 
 
