@@ -174,6 +174,10 @@ def test_the_desired_features_from_a_desired_image_are_its_dots():
     np.testing.assert_allclose(taught.desired.uv, SCENE.desired_features().uv, atol=0.05)
     with pytest.raises(ValueError, match="desired image: target not found"):
         core.with_camera(camera, np.zeros_like(shown))
+    aside = SCENE.desired_pose @ pose_from_xyz_rpy([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match=r"desired_pose: target points \[.*\] outside the "
+                                         "camera's 1000x1000 image"):
+        ImageFeatures(SCENE.target, aside).with_camera(camera)
 
 
 def test_bad_parameters_fail_at_start_naming_them(ros, tmp_path):

@@ -25,6 +25,7 @@ import numpy as np
 from annvs_msgs_py.convert import CameraModel
 from annvs_msgs_py.features import Features
 from annvs_vision import epipolar
+from annvs_vision.camera import in_image
 from annvs_vision.detection import Detection
 from annvs_vision.lens import Lens, lens
 from annvs_vision.targets import Target
@@ -49,8 +50,9 @@ class ImageFeatures:
     def with_camera(self, camera: CameraModel, desired_image: np.ndarray | None = None
                     ) -> ImageFeatures:
         """A copy of these features for a (checked) camera: the desired features are its
-        projection of the points at ``desired_pose``, or the points seen in ``desired_image``
-        (mono8, the camera's size; ValueError when not all are seen)."""
+        projection of the points at ``desired_pose`` (ValueError naming it when one falls
+        outside this camera's image: the servo could never reach it), or the points seen in
+        ``desired_image`` (mono8, the camera's size; ValueError when not all are seen)."""
         out = ImageFeatures(self.target, self.desired_pose, self.gate, self.tolerance,
                             self.rectified)
         if self.rectified:
@@ -62,6 +64,11 @@ class ImageFeatures:
         Pc = T[:3, :3] @ self.points + T[:3, 3:]
         out.camera = camera
         out.desired = Features((camera.K @ Pc)[:2] / Pc[2], Pc[2], np.ones(Pc.shape[1], bool))
+        outside = ~(in_image(out.desired.uv, camera.imagesize) & (Pc[2] > 0))
+        if desired_image is None and outside.any():
+            w, h = camera.imagesize
+            raise ValueError(f"desired_pose: target points {np.flatnonzero(outside).tolist()} "
+                             f"outside the camera's {w}x{h} image")
         P_image = out.R @ Pc
         out.detector = self.target.detector(out.K_image, D, camera.imagesize,
                                             (out.K_image @ P_image)[:2] / P_image[2],
