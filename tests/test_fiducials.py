@@ -9,7 +9,7 @@ import pytest
 import yaml
 from test_render import BARREL, LENSES  # the dots' lenses
 
-from annvs_controller.laws import JacobianLaw
+from annvs_controller.laws import JacobianLaw, law_refusal
 from annvs_msgs_py.poses import pose_from_xyz_rpy
 from annvs_scenarios.episodes import run_episode, scenario_scene
 from annvs_scenarios.scenarios import WORKSPACE, sample_scenario
@@ -66,7 +66,7 @@ def test_tag_corners_are_found_within_the_goal_over_the_workspace_family(name, l
     scenarios. The one 12 cm tag comes near the image's corners, where the lens bows its sides
     (the second pass along the curves)."""
     target, D = fiducials.TARGETS[name], LENSES[lens_name]
-    aruco, robot, errors = fiducials.detector(target), Puma560(), []
+    aruco, robot, errors = fiducials.aruco_detector(target), Puma560(), []
     for seed in range(10):
         sc = sample_scenario(seed, WORKSPACE, robot, target=target)
         for q in (sc.q0, 0.5 * (sc.q0 + sc.q_star), sc.q_star):
@@ -113,11 +113,11 @@ def test_targets_by_name_or_file_and_which_laws_run_on_them(tmp_path):
     with pytest.raises(ValueError, match="not one of box, apriltag"):
         targets.named("qr")
     for law in ("jacobian", "epipolar", "ann"):  # 8 corners, not coplanar: every law
-        assert targets.law_refusal(law, fiducials.DEFAULT.points()) == ""
+        assert law_refusal(law, fiducials.DEFAULT.points()) == ""
     one = fiducials.TARGETS["apriltag_one"].points()
-    assert targets.law_refusal("jacobian", one) == ""
-    assert "4 coplanar points: use the jacobian law" in targets.law_refusal("epipolar", one)
-    assert "the network's input" in targets.law_refusal("ann", one)
+    assert law_refusal("jacobian", one) == ""
+    assert "4 coplanar points: use the jacobian law" in law_refusal("epipolar", one)
+    assert "the network's input" in law_refusal("ann", one)
     # side by side (not 2 cm either way along the ridge) the 8-point F is undetermined
     side_by_side = fiducials.FiducialTarget("apriltag_36h11", tuple(
         fiducials.Tag(t.id, t.size, _ridge_centred(t.pose)) for t in fiducials.DEFAULT.tags))
@@ -192,7 +192,7 @@ def test_a_users_three_tag_target_servos_with_the_jacobian_law(tmp_path):
     f = tmp_path / "pyramid.yaml"
     f.write_text(yaml.safe_dump(PYRAMID))
     robot, target = Puma560(), targets.named(str(f))
-    assert targets.law_refusal("epipolar", target.points()).startswith("the epipolar law needs 8")
+    assert law_refusal("epipolar", target.points()).startswith("the epipolar law needs 8")
     for seed in (3, 9):
         sc = sample_scenario(seed, WORKSPACE, robot, target=target)
         r = run_episode(sc, JacobianLaw(robot, CentralCamera()),

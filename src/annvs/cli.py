@@ -14,6 +14,7 @@ import yaml
 
 from annvs.nodes import LOOP
 from annvs.nodes import script as script_of
+from annvs_controller.laws import law_refusal
 from annvs_controller.params import COMMAND_INTERFACES, LAWS
 from annvs_msgs_py import topics
 from annvs_msgs_py.poses import xyz_rpy
@@ -181,12 +182,12 @@ def _target_problem(args: argparse.Namespace) -> str:
     if args.target not in targets.TARGET_NAMES:
         args.target = str(Path(args.target).resolve())
     points = args.target_object.points()
-    args.laws = [law for law in LAWS if not targets.law_refusal(law, points)] if args.compare \
+    args.laws = [law for law in LAWS if not law_refusal(law, points)] if args.compare \
         else [args.law]
-    if not args.compare and (why := targets.law_refusal(args.law, points)):
+    if not args.compare and (why := law_refusal(args.law, points)):
         return f"--law {args.law} --target {args.target}: {why}"
     for law in sorted(set(LAWS) - set(args.laws)) if args.compare else []:
-        print(f"--compare: no {law} run: {targets.law_refusal(law, points)}")
+        print(f"--compare: no {law} run: {law_refusal(law, points)}")
     ann = "--compare" if args.compare else "--law ann"
     why = ann_refusal(args.robot, None, args.target) if "ann" in args.laws else ""
     return f"{ann}: {why}" if why else ""

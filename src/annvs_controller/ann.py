@@ -71,6 +71,7 @@ import numpy as np
 from annvs_controller import kernels
 from annvs_controller.kernels import NONE, contiguous
 from annvs_controller.laws import (
+    LAW_POINTS,
     JacobianLaw,
     Law,
     LawStep,
@@ -650,7 +651,7 @@ class ANNLaw:
     refine: int = 0
     name: str = "ann"
     joint_limit_avoidance: bool = True
-    points: ClassVar[int | None] = N_POINTS
+    points: ClassVar[int | None] = LAW_POINTS["ann"]
 
     def __post_init__(self):
         n = self.robot.qlim.shape[1]

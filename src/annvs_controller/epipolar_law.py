@@ -29,6 +29,7 @@ import numpy as np
 import pinocchio as pin
 
 from annvs_controller.laws import (
+    LAW_POINTS,
     JacobianLaw,
     LawStep,
     Observation,
@@ -130,7 +131,7 @@ class EpipolarLaw:
     eps: float = 0.05
     lam_max: float = 0.1
     name: str = "epipolar"
-    points: ClassVar[int | None] = 8
+    points: ClassVar[int | None] = LAW_POINTS["epipolar"]
 
     def __post_init__(self):
         if not 0 <= self.gamma_on < self.gamma_off:

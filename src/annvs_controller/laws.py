@@ -21,13 +21,32 @@ from annvs_controller.limits import JointLimits, joint_limit_avoidance, towards_
 from annvs_controller.tracking import own_motion_change
 from annvs_msgs_py.defaults import GAIN, INTERACTION, JOINT_MARGIN, MAX_JOINT_VELOCITY
 from annvs_msgs_py.status import StatusCode
-from annvs_msgs_py.topics import CAMERA_FRAME
+from annvs_msgs_py.topics import CAMERA_FRAME, N_POINTS
 
 INTERACTIONS = ("current", "desired", "mean")
 MIN_POINTS = 4
 """The fewest image points a law servos on: L (2N x 6) has rank 6 from 3 points, but 3 points
 have up to 4 poses that image them alike (P3P); a square's 4 corners (one tag) are the fewest in
 use."""
+LAW_POINTS: dict[str, int | None] = {"jacobian": None, "epipolar": 8, "ann": N_POINTS}
+"""The image points each law servos on (``Law.points``; None: any from ``MIN_POINTS``): the
+epipolar law's 8-point geometry and the network's inputs take 8, not coplanar."""
+NEEDS = {"epipolar": "the 8-point fundamental matrix", "ann": "the network's input"}
+
+
+def law_refusal(law: str, points: np.ndarray) -> str:
+    """Why ``law`` (``LAW_POINTS``) cannot servo on a target of these points (3xN, target
+    frame), '' if it can: what a start-up tool, which knows the target, refuses in one line (the
+    servo, which sees features only, refuses another count, ``Servo.set_desired``)."""
+    n, need = points.shape[1], LAW_POINTS[law]
+    if n < MIN_POINTS:
+        return f"{n} target points: every law needs {MIN_POINTS} or more"
+    centred = points - points.mean(axis=1, keepdims=True)
+    flat = bool(np.linalg.svd(centred, compute_uv=False)[2] < 1e-6)  # on one plane, to 1 µm
+    if need is None or (n == need and not flat):
+        return ""
+    return (f"the {law} law needs {need} target points, not coplanar ({NEEDS[law]}); this "
+            f"target has {n} {'coplanar points' if flat else 'points'}: use the jacobian law")
 
 
 @dataclass
@@ -195,7 +214,7 @@ class JacobianLaw:
     lam_max: float = 0.1
     frame: str = CAMERA_FRAME
     name: str = "jacobian"
-    points: ClassVar[int | None] = None
+    points: ClassVar[int | None] = LAW_POINTS["jacobian"]
 
     def __post_init__(self):
         if self.interaction not in INTERACTIONS:

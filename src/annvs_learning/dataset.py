@@ -157,7 +157,8 @@ def law_models(family: str, true_model: bool = False, robot: str = "puma560"
 class Worker:
     """What one process of a ``collect`` pool holds for its episodes: the ``Config``, the laws'
     (arm, camera) and the true world (``law_models``), the ANN if ``cfg.model``; ``key`` tells
-    a Ray worker process (reused across calls) which ``ray_chunk`` set it up."""
+    a Ray worker process (reused across calls) which ``ray_chunk`` set it up; the target
+    (``targets.named(cfg.target)``)."""
 
     cfg: Config
     key: tuple = ()
@@ -166,6 +167,7 @@ class Worker:
         (self.robot, self.camera), self.world = law_models(self.cfg.family, self.cfg.true_model,
                                                            self.cfg.robot)
         self.mlp = MLP.load(self.cfg.model) if self.cfg.model else None
+        self.target = targets.named(self.cfg.target)  # once: a target file is read here
 
     def episode(self, seed: int) -> dict:
         """One labelled episode: summary, and the patterns if ``cfg.record``. The scenario, the
@@ -173,8 +175,7 @@ class Worker:
         ``law_models``'s."""
         cfg, robot, camera, (world, world_camera) = self.cfg, self.robot, self.camera, self.world
         family = FAMILIES[cfg.family]
-        scenario = sample_scenario(int(seed), family.space, world, world_camera,
-                                   targets.named(cfg.target))
+        scenario = sample_scenario(int(seed), family.space, world, world_camera, self.target)
         c = episode_conditions(int(seed), family, scenario, world)
         max_time = cfg.max_time if c.kind == "static" else min(cfg.max_time, MAX_TIME_MOVING)
         teacher = TEACHERS[cfg.teacher](robot, camera, gain=cfg.gain, max_joint_velocity=np.inf,
@@ -283,10 +284,9 @@ def synthetic_states(seeds, family: str = "workspace", per_scenario: int = 200,
     Returns q (n, joints), s (n, 16, ``ann.pattern_input`` order), Z (n, 8)."""
     _, (robot, camera) = law_models(family, robot=robot)
     w, h = camera.imagesize
-    Q, S, Z = [], [], []
+    Q, S, Z, seen = [], [], [], targets.named(target)
     for seed in seeds:
-        sc = sample_scenario(int(seed), FAMILIES[family].space, robot, camera,
-                             targets.named(target))
+        sc = sample_scenario(int(seed), FAMILIES[family].space, robot, camera, seen)
         rng = np.random.default_rng([int(seed), 7])
         P = sc.target_pose[:3, :3] @ sc.points + sc.target_pose[:3, 3:]
         k = 0

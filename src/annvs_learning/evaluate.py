@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from annvs_controller.ann import MAX_REFINE, MLP, shipped_model
+from annvs_controller.laws import law_refusal
 from annvs_learning import dataset, ray_cluster
 from annvs_msgs_py.defaults import ANN_REFINE, MAX_JOINT_ACCELERATION, TRACKING_GAIN
 from annvs_scenarios.scenarios import (
@@ -254,10 +255,10 @@ def _target_refusals(p: argparse.ArgumentParser, a: argparse.Namespace) -> str:
         points = targets.named(a.target).points()
     except ValueError as err:
         p.error(f"--target: {err}")
-    for law in [law for law in a.laws if targets.law_refusal(law, points)]:
-        print(f"--target {a.target}: no {law} rows: {targets.law_refusal(law, points)}")
+    for law in [law for law in a.laws if law_refusal(law, points)]:
+        print(f"--target {a.target}: no {law} rows: {law_refusal(law, points)}")
         a.laws.remove(law)
-    return targets.law_refusal("ann", points)
+    return law_refusal("ann", points)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

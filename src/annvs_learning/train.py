@@ -40,6 +40,7 @@ from annvs_controller.ann import (
     output_size,
     save_model,
 )
+from annvs_controller.laws import law_refusal
 from annvs_learning import dataset, factors, ray_cluster
 from annvs_learning.nets import torch_mlp
 from annvs_scenarios.scenarios import (
@@ -537,7 +538,7 @@ def _robot_problem(a: argparse.Namespace) -> str:
     if why := family_refusal([a.family], a.robot):
         return f"--family: {why}"
     try:
-        if why := targets.law_refusal("ann", targets.named(a.target).points()):
+        if why := law_refusal("ann", targets.named(a.target).points()):
             return f"--target {a.target}: {why}"
     except ValueError as err:
         return f"--target: {err}"

@@ -42,7 +42,8 @@ from annvs_vision.lens import Lens, distort, undistort
 FAMILIES = {"apriltag_36h11": cv2.aruco.DICT_APRILTAG_36h11, "aruco_4x4_50": cv2.aruco.DICT_4X4_50,
             "aruco_5x5_100": cv2.aruco.DICT_5X5_100, "aruco_6x6_250": cv2.aruco.DICT_6X6_250}
 """The families a target may use: OpenCV's dictionaries."""
-EDGE_SAMPLES = 24  # points along each side of a tag, its ends left out
+EDGE_SAMPLES = 24  # points along each side of a tag, its ends left out:
+EDGE_SPAN = (0.15, 0.85)  # from 15 % to 85 % of it
 EDGE_REACH = 3.0  # px either side of the detector's edge that the sub-pixel edge is looked for
 MIN_PERIMETER_RATE = cv2.aruco.DetectorParameters().minMarkerPerimeterRate  # OpenCV's, 0.03
 EDGE_RMS = 0.2
@@ -69,7 +70,7 @@ class FiducialTarget:
     def __post_init__(self):
         if self.family not in FAMILIES:
             raise ValueError(f"family {self.family!r} not one of {sorted(FAMILIES)}")
-        n = cv2.aruco.getPredefinedDictionary(FAMILIES[self.family]).bytesList.shape[0]
+        n = self.dictionary.bytesList.shape[0]
         ids = [t.id for t in self.tags]
         if not self.tags or len(set(ids)) != len(ids) or not all(0 <= i < n for i in ids):
             raise ValueError(f"tags {ids}: distinct ids of {self.family} (0..{n - 1}) expected")
@@ -82,7 +83,7 @@ class FiducialTarget:
         (``_layers``)."""
         return [_layers(self, t) for t in self.tags]
 
-    @property
+    @cached_property
     def dictionary(self) -> cv2.aruco.Dictionary:
         return cv2.aruco.getPredefinedDictionary(FAMILIES[self.family])
 
@@ -206,7 +207,7 @@ def _render(target: FiducialTarget, K: np.ndarray, imagesize: tuple[int, int],
     return img
 
 
-def detector(target: FiducialTarget) -> cv2.aruco.ArucoDetector:
+def aruco_detector(target: FiducialTarget) -> cv2.aruco.ArucoDetector:
     """OpenCV's detector for the target's family. Its corners need only be within
     ``EDGE_REACH`` px: ``corners`` refines them (``CORNER_REFINE_SUBPIX`` cost 1-8 ms more).
     No margin to the image's border (OpenCV's 3 px missed a whole 12 cm tag whose paper came
@@ -249,7 +250,7 @@ def _sides(a: np.ndarray, b: np.ndarray, K: np.ndarray, D: Lens
     """Where to look for the m sides from ``a`` to ``b`` (2 x m ideal px of K): the images of
     ``EDGE_SAMPLES`` points along each (through the lens: a side is curved in the image) and
     their unit normals there (2 x m x k each)."""
-    t = np.linspace(0.15, 0.85, EDGE_SAMPLES)
+    t = np.linspace(*EDGE_SPAN, EDGE_SAMPLES)
     along = (a[:, :, None] + (b - a)[:, :, None] * t)
     h = 0.5 * (b - a)[:, :, None] / np.linalg.norm(b - a, axis=0)[:, None]  # half a px
     ends = [distort((along + d).reshape(2, -1), K, D).reshape(along.shape) for d in (-h, h)]
@@ -288,7 +289,7 @@ def corners(image: np.ndarray, target: FiducialTarget, K: np.ndarray, D: Lens = 
     uv = np.full((2, 4 * n), np.nan)
     found = np.zeros(4 * n, bool)
     x0, y0, x1, y1 = roi or (0, 0, image.shape[1], image.shape[0])
-    aruco = aruco or detector(target)
+    aruco = aruco or aruco_detector(target)
     params = aruco.getDetectorParameters()
     params.minMarkerPerimeterRate = max(MIN_PERIMETER_RATE, min_perimeter / max(x1 - x0, y1 - y0))
     aruco.setDetectorParameters(params)
@@ -306,7 +307,8 @@ def corners(image: np.ndarray, target: FiducialTarget, K: np.ndarray, D: Lens = 
         base, normal = _sides(ideal, ideal[:, nxt], K, D)
         # within the border's cells on either side: across a side they span its neighbours'
         # length over the cells (a tag seen at a grazing angle: 4 px, against 3 px of reach)
-        length = (np.linalg.norm(base[:, :, -1] - base[:, :, 0], axis=0) / 0.7).reshape(-1, 4)
+        span = np.linalg.norm(base[:, :, -1] - base[:, :, 0], axis=0)
+        length = (span / (EDGE_SPAN[1] - EDGE_SPAN[0])).reshape(-1, 4)
         across = np.minimum(length, np.minimum(np.roll(length, 1, axis=1),
                                                np.roll(length, -1, axis=1))).ravel()
         reach = np.minimum(EDGE_REACH, 0.4 * across / cells)
@@ -341,10 +343,8 @@ class TagDetector:
         self.target, self.K, self.D, self.imagesize = target, np.asarray(K, float), D, imagesize
         self.tolerance, self.roi_margin = float(tolerance), int(roi_margin)
         self.points = target.points()
-        k = target.dictionary.markerSize + 2
-        self.paper = np.hstack([_in_target(t, _square(t.size * (k + 2) / k))
-                                for t in target.tags])
-        self.aruco = detector(target)
+        self.paper = np.hstack([layers[0][1][0] for layers in target.layers])  # its outline
+        self.aruco = aruco_detector(target)
         self.last: np.ndarray | None = None  # the last pose (4x4)
         self.roi: tuple[int, int, int, int] | None = None
         self.min_perimeter = 0.0  # px, of a tag in the region

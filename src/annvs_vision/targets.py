@@ -7,9 +7,8 @@ features' order), ``render`` (the mono8 image a camera sees of it at a pose) and
 (what finds its points in images: ``detect(image)`` gives a ``detection.Detection``,
 ``reset()`` forgets the track). ``named`` makes one from the ``target`` parameter.
 
-Which laws run on which target (``law_refusal``): the Jacobian law on any target of 4 points or
-more; the epipolar law and the network on 8 points, not coplanar (the 8-point fundamental
-matrix of coplanar points is degenerate, and the network's input is 8 points).
+Which laws run on which target: ``annvs_controller.laws.law_refusal`` (the Jacobian law on any
+target of 4 points or more; the epipolar law and the network on 8 points, not coplanar).
 """
 
 from __future__ import annotations
@@ -75,25 +74,3 @@ def named(name: str, size=BOX_SIZE, twist: float = 0.0, radius: float = 0.005,
         raise ValueError(f"target {name!r}: not one of {', '.join(TARGET_NAMES)} nor a .yaml "
                          "target file")
     return fiducials.load(Path(name))
-
-
-def coplanar(points: np.ndarray, tol: float = 1e-6) -> bool:
-    """Whether the points (3xN, m) lie on one plane (to ``tol`` m)."""
-    P = points - points.mean(axis=1, keepdims=True)
-    return bool(np.linalg.svd(P, compute_uv=False)[2] < tol)
-
-
-def law_refusal(law: str, points: np.ndarray) -> str:
-    """Why ``law`` (jacobian, epipolar, ann) cannot servo on these target points (3xN), '' if
-    it can (module docstring)."""
-    n = points.shape[1]
-    if n < 4:
-        return f"{n} target points: every law needs 4 or more"
-    if law == "jacobian":
-        return ""
-    if n != 8 or coplanar(points):
-        what = "coplanar points" if coplanar(points) else "points"
-        return (f"the {law} law needs 8 target points, not coplanar ("
-                + ("the 8-point fundamental matrix" if law == "epipolar" else "the network's "
-                   "input") + f"); this target has {n} {what}: use the jacobian law")
-    return ""
